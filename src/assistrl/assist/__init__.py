@@ -1,0 +1,34 @@
+"""The dynamics curriculum itself: what alpha does to each environment.
+
+Importing this package registers the built-in assists (``assistrl/<id>`` with Gymnasium too).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+from .core import ActionAssist, Assist, AssistWrapper, assisted_env_ids, check_alpha, make, register_assist
+from .fetch import FetchReachAssist, make_robotics_env
+from .lunar_lander import LunarLanderAssist
+
+__all__ = [
+    "ActionAssist",
+    "Assist",
+    "AssistWrapper",
+    "FetchReachAssist",
+    "LunarLanderAssist",
+    "assisted_env_ids",
+    "check_alpha",
+    "make",
+    "make_robotics_env",
+    "register_assist",
+]
+
+
+def _register_builtins() -> None:
+    register_assist("LunarLander-v3", LunarLanderAssist, overwrite=True)
+    for env_id in ("FetchReach-v4", "FetchReachDense-v4"):
+        register_assist(env_id, FetchReachAssist, partial(make_robotics_env, env_id), overwrite=True)
+
+
+_register_builtins()

@@ -1,0 +1,294 @@
+"""The assist wrapper and the registry of assists.
+
+An *assist* simplifies an environment's dynamics by nudging the agent toward a known goal; a single
+number ``alpha >= 0`` scales the nudge, and ``alpha = 0`` leaves the environment exactly as it was.
+This module holds the pieces every environment shares:
+
+* :class:`Assist`, the interface one environment family implements (what alpha does to it);
+* :class:`ActionAssist`, the common case where the nudge ``alpha * (goal - position)`` is added to
+  some dimensions of the action before the environment sees it (FetchReach, Eq. 6-7);
+* :class:`AssistWrapper`, the Gymnasium wrapper that owns ``alpha`` and reports it in ``info``;
+* :func:`register_assist` and :func:`make`, the public route to give an environment an assist.
+
+Design note: the assist is an object separate from the wrapper (instead of one wrapper subclass per
+environment) so that a user adds an environment by writing the three facts that define an assist
+(goal, current position, how the nudge is applied) without touching wrapper plumbing, and so that the
+wrapper's contract (alpha validation, ``info`` keys, vector-env ``set_attr``) is identical everywhere.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+__all__ = [
+    "ActionAssist",
+    "Assist",
+    "AssistWrapper",
+    "assisted_env_ids",
+    "check_alpha",
+    "make",
+    "register_assist",
+]
+
+
+def check_alpha(value: Any, name: str = "alpha") -> float:
+    """Return ``value`` as a float if it is a valid assist level, else raise ``ValueError``.
+
+    A valid level is a finite real number ``>= 0``.
+
+    >>> check_alpha(0.1)
+    0.1
+    >>> check_alpha(-1)
+    Traceback (most recent call last):
+    ...
+    ValueError: alpha must be a finite number >= 0, got -1
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r} of type {type(value).__name__}")
+    f = float(value)
+    if not math.isfinite(f) or f < 0:
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return f
+
+
+class Assist:
+    """What ``alpha`` does to one environment: the interface an environment family implements.
+
+    The wrapper calls the hooks in this order: :meth:`reset` after every ``env.reset``, then for each
+    step :meth:`before_step` (which may change the action or prepare the physics) and
+    :meth:`after_step`. ``env`` is always the *unwrapped* environment. After each step,
+    :attr:`applied` holds the assist vector applied during that step (zeros at ``alpha = 0``).
+
+    Subclasses set :attr:`dim`, the length of the assist vector.
+    """
+
+    #: length of the assist vector reported in ``info["assist"]``
+    dim: int = 0
+
+    def __init__(self) -> None:
+        self.applied = np.zeros(self.dim, dtype=np.float64)
+
+    def reset(self, env: gym.Env, obs: Any, info: dict) -> None:
+        """Called after every reset with the unwrapped environment and the first observation."""
+        self.applied = np.zeros(self.dim, dtype=np.float64)
+
+    def before_step(self, env: gym.Env, action: Any, alpha: float) -> Any:
+        """Called before every step; returns the action the environment receives."""
+        return action
+
+    def after_step(self, env: gym.Env, obs: Any, info: dict) -> None:
+        """Called after every step with the observation the environment returned."""
+
+
+class ActionAssist(Assist):
+    """An assist that adds ``alpha * (goal - position)`` to some dimensions of the action.
+
+    This is Eq. 6-7 of the paper, written once for any environment whose action moves a point toward
+    a goal. A subclass names the goal and the current position (both read from the latest
+    observation, or from the unwrapped environment), and :attr:`action_dims`, the action dimensions
+    the nudge is added to (one per coordinate of the goal). The nudge is composed *before* the
+    environment's own clipping and scaling, so the environment treats it like any other action.
+
+    Example: a user-defined assist for PointMaze, pushing the ball's force toward the goal
+
+    >>> import numpy as np
+    >>> class PointMazeAssist(ActionAssist):
+    ...     action_dims = (0, 1)
+    ...     def goal(self, env, obs):
+    ...         return obs["desired_goal"]
+    ...     def position(self, env, obs):
+    ...         return obs["achieved_goal"]
+
+    ``examples/point_maze_assist.py`` registers it with :func:`register_assist`.
+    """
+
+    #: the action dimensions that receive the nudge, one per coordinate of the goal
+    action_dims: Sequence[int] = ()
+
+    def __init__(self) -> None:
+        self.dim = len(self.action_dims)
+        super().__init__()
+        self._obs: Any = None
+
+    def goal(self, env: gym.Env, obs: Any) -> np.ndarray:
+        """The goal point, in the same coordinates as :meth:`position`."""
+        raise NotImplementedError
+
+    def position(self, env: gym.Env, obs: Any) -> np.ndarray:
+        """The agent's current point."""
+        raise NotImplementedError
+
+    def reset(self, env: gym.Env, obs: Any, info: dict) -> None:
+        super().reset(env, obs, info)
+        self._obs = obs
+
+    def before_step(self, env: gym.Env, action: Any, alpha: float) -> Any:
+        if alpha == 0.0:
+            self.applied = np.zeros(self.dim, dtype=np.float64)
+            return action
+        nudge = alpha * (np.asarray(self.goal(env, self._obs), np.float64) - np.asarray(self.position(env, self._obs), np.float64))
+        out = np.array(action, dtype=np.float64, copy=True)
+        out[list(self.action_dims)] += nudge
+        self.applied = nudge
+        dtype = getattr(env.action_space, "dtype", None)
+        return out.astype(dtype) if dtype is not None else out
+
+    def after_step(self, env: gym.Env, obs: Any, info: dict) -> None:
+        self._obs = obs
+
+
+class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Gives an environment an assist whose strength ``alpha`` can change between steps.
+
+    ``alpha`` is a property: read it, set it between steps (a schedule or PBT does), or set it on a
+    vector environment with ``envs.set_attr("alpha", values)``. Every ``info`` carries
+    ``info["alpha"]`` (the level in force for that step) and ``info["assist"]`` (the assist vector
+    applied during that step; zeros after a reset and whenever ``alpha = 0``).
+
+    >>> import assistrl
+    >>> env = assistrl.make("LunarLander-v3", alpha=0.1)
+    >>> obs, info = env.reset(seed=0)
+    >>> info["alpha"], info["assist"].shape
+    (0.1, (2,))
+    >>> env.alpha = 0.0          # e.g. for evaluation
+    >>> env.alpha = -1.0
+    Traceback (most recent call last):
+    ...
+    ValueError: alpha must be a finite number >= 0, got -1.0
+
+    :param env: the environment to assist
+    :param assist: what alpha does to this environment (an :class:`Assist`)
+    :param alpha: the initial assist level, a finite number ``>= 0``
+    """
+
+    def __init__(self, env: gym.Env, assist: Assist, alpha: float = 0.0):
+        gym.utils.RecordConstructorArgs.__init__(self, assist=assist, alpha=alpha)
+        gym.Wrapper.__init__(self, env)
+        if not isinstance(assist, Assist):
+            raise TypeError(f"assist must be an assistrl.Assist instance, got {type(assist).__name__}")
+        self.assist = assist
+        self._alpha = check_alpha(alpha)
+
+    @property
+    def alpha(self) -> float:
+        """The assist level: a finite number ``>= 0``; ``0`` is the original environment."""
+        return self._alpha
+
+    @alpha.setter
+    def alpha(self, value: float) -> None:
+        self._alpha = check_alpha(value)
+
+    def _annotate(self, info: dict) -> dict:
+        info["alpha"] = self._alpha
+        info["assist"] = np.array(self.assist.applied, dtype=np.float64)
+        return info
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.assist.reset(self.env.unwrapped, obs, info)
+        return obs, self._annotate(info)
+
+    def step(self, action):
+        alpha = self._alpha
+        action = self.assist.before_step(self.env.unwrapped, action, alpha)
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.assist.after_step(self.env.unwrapped, obs, info)
+        info = self._annotate(info)
+        info["alpha"] = alpha
+        return obs, reward, terminated, truncated, info
+
+
+# ---------------------------------------------------------------------------------------------------
+# Registry
+
+#: env id -> (factory of the Assist, the function that builds the base environment)
+_REGISTRY: dict[str, tuple[Callable[..., Assist], Callable[..., gym.Env]]] = {}
+
+
+def _gym_make(env_id: str) -> Callable[..., gym.Env]:
+    def build(**kwargs: Any) -> gym.Env:
+        return gym.make(env_id, **kwargs)
+
+    return build
+
+
+def register_assist(
+    env_id: str,
+    assist: Callable[..., Assist],
+    make_env: Callable[..., gym.Env] | None = None,
+    *,
+    overwrite: bool = False,
+) -> None:
+    """Give the environment ``env_id`` an assist, so that ``assistrl.make(env_id, alpha=...)`` works.
+
+    This is the public route for a new environment: the built-in LunarLander and Fetch assists are
+    registered through it too. It also registers ``"assistrl/<env_id>"`` with Gymnasium, so that
+    ``gymnasium.make("assistrl/<env_id>", alpha=...)`` builds the assisted environment.
+
+    :param env_id: the Gymnasium id of the base environment, e.g. ``"MountainCarContinuous-v0"``
+    :param assist: a callable (usually an :class:`Assist` subclass) that takes the keyword arguments
+        of ``make`` that belong to the assist (e.g. ``mode``) and returns an :class:`Assist`
+    :param make_env: builds the base environment from the remaining keyword arguments;
+        defaults to ``gymnasium.make(env_id, **kwargs)``
+    :param overwrite: replace an existing registration instead of raising ``ValueError``
+    """
+    if not isinstance(env_id, str) or not env_id:
+        raise ValueError(f"env_id must be a non-empty string, got {env_id!r}")
+    if env_id in _REGISTRY and not overwrite:
+        raise ValueError(f"an assist is already registered for {env_id!r}; pass overwrite=True to replace it")
+    _REGISTRY[env_id] = (assist, make_env or _gym_make(env_id))
+    gym_id = f"assistrl/{env_id}"
+    if gym_id in gym.registry:
+        del gym.registry[gym_id]
+    gym.register(id=gym_id, entry_point=_make_from_gymnasium, kwargs={"env_id": env_id},
+                 disable_env_checker=True, order_enforce=False)
+
+
+def _make_from_gymnasium(env_id: str, **kwargs: Any) -> gym.Env:
+    return make(env_id, **kwargs)
+
+
+def assisted_env_ids() -> list[str]:
+    """The environment ids that have an assist, sorted."""
+    return sorted(_REGISTRY)
+
+
+#: keyword arguments of ``make`` that go to the Assist rather than to the environment
+_ASSIST_KWARGS = ("mode",)
+
+
+def make(env_id: str, alpha: float = 0.0, **env_kwargs: Any) -> AssistWrapper:
+    """Build an assisted environment: the outer wrapper is an :class:`AssistWrapper`.
+
+    :param env_id: an id from :func:`assisted_env_ids` (``"assistrl/"`` in front is accepted)
+    :param alpha: the initial assist level (a finite number ``>= 0``)
+    :param env_kwargs: passed to the environment, except the assist's own options (e.g. ``mode`` for
+        LunarLander)
+
+    >>> import assistrl
+    >>> env = assistrl.make("LunarLander-v3", alpha=0.01, continuous=True)
+    >>> env.alpha
+    0.01
+    """
+    alpha = check_alpha(alpha)
+    if isinstance(env_id, str) and env_id.startswith("assistrl/"):
+        env_id = env_id[len("assistrl/"):]
+    if env_id not in _REGISTRY:
+        raise ValueError(
+            f"no assist is registered for environment {env_id!r}; supported ids: {', '.join(assisted_env_ids())}. "
+            "Use assistrl.register_assist to add one."
+        )
+    assist_factory, make_env = _REGISTRY[env_id]
+    assist_kwargs = {k: env_kwargs.pop(k) for k in _ASSIST_KWARGS if k in env_kwargs}
+    try:
+        assist = assist_factory(**assist_kwargs)
+    except TypeError as exc:
+        raise ValueError(f"the assist for {env_id!r} does not take the options {sorted(assist_kwargs)}: {exc}") from None
+    env = make_env(**env_kwargs)
+    return AssistWrapper(env, assist, alpha=alpha)
