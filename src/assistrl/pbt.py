@@ -1,0 +1,463 @@
+"""Population based training's exploit and explore, as pure seeded logic.
+
+This module decides *who is replaced by whom, and with which hyperparameters*; it never touches a
+network, an environment or a process. The trainer runs every member of the population for one
+iteration, evaluates it (without assist), and hands the scores and the current hyperparameters to
+:meth:`PBT.step`, which returns one :class:`Exploit` per member to replace. The trainer then copies
+the parent's weights into the member and sets the member's new hyperparameters. This is the search
+of §3.3 of the paper:
+
+* **Ready**: :meth:`PBT.ready` is true every ``perturbation_interval`` iterations (default every
+  iteration, as in the paper: "1 PPO iteration has elapsed").
+* **Exploit** (truncation selection): members are ranked by score, higher is better. Each member in
+  the bottom quantile (``quantile_fraction``, default 25%) clones a parent drawn uniformly at random
+  from the top quantile. The number of members in each quantile is
+  ``ceil(population * quantile_fraction)``, capped at ``floor(population / 2)`` so the two quantiles
+  never overlap (16 members: 4 replaced, 4 possible parents). A score that is NaN, ``None`` or
+  ``-inf`` ranks below every real score, so a diverged member is replaced instead of crashing the
+  run. Ties are broken by member index: among equal scores the *lower* index ranks *higher*.
+* **Explore**: the member's new hyperparameters are the parent's, then per searched key: with
+  probability ``resample_probability`` (default 0.25) resample from the search space, otherwise
+  multiply by a factor drawn uniformly from ``perturbation_factors`` (default ``(1.2, 0.8)``); the
+  result is clipped to the search bounds. Keys in ``hold`` are set to their held value and never
+  explored; any other keys are copied from the parent unchanged.
+
+The paper initialises ``alpha`` log-uniformly on ``[1e-5, 1]`` and resamples on ``[1e-4, 1]`` (upper
+bound 10 for FetchReach): :func:`paper_alpha_space` returns that pair. The ablation "PBT without
+assist" is ``PBT({}, hold={"alpha": 0.0})``: exploit only, with alpha held at 0.
+
+The knob names mirror Ray Tune's ``PopulationBasedTraining`` (``quantile_fraction``,
+``resample_probability``, ``perturbation_factors``, ``perturbation_interval``) with the same
+defaults, except that ``perturbation_interval`` counts training iterations here (Ray's default
+counts seconds of ``time_total_s``). One deliberate difference: the quantile size is computed after
+rounding ``population * quantile_fraction`` to 9 decimals, so that e.g. ``10 * 0.3`` gives 3 members
+rather than the 4 that naive float arithmetic (``ceil(3.0000000000000004)``) would give.
+
+All randomness comes from one :class:`numpy.random.Generator` seeded by ``seed``; the same seed and
+the same inputs give the same decisions, and :meth:`PBT.state_dict` / :meth:`PBT.load_state_dict`
+let a resumed run continue the same random stream.
+
+>>> pbt = PBT({"alpha": LogUniform(1e-4, 1.0)}, seed=0)
+>>> hparams = pbt.initial(4)
+>>> exploits = pbt.step([1.0, 4.0, float("nan"), 3.0], hparams)
+>>> [(e.member, e.parent) for e in exploits]
+[(2, 1)]
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import numbers
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Union
+
+import numpy as np
+
+__all__ = [
+    "Exploit",
+    "LogUniform",
+    "PBT",
+    "PBTConfig",
+    "Space",
+    "Uniform",
+    "paper_alpha_space",
+    "rank_members",
+]
+
+_STATE_FORMAT = "assistrl.pbt/1"
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _check_bounds(cls_name: str, low: Any, high: Any, positive: bool) -> tuple[float, float]:
+    if not (_is_real(low) and _is_real(high)):
+        raise ValueError(f"{cls_name} bounds must be real numbers, got low={low!r}, high={high!r}")
+    lo, hi = float(low), float(high)
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ValueError(f"{cls_name} bounds must be finite, got low={low!r}, high={high!r}")
+    if positive and lo <= 0:
+        raise ValueError(f"{cls_name} needs 0 < low < high, got low={low!r}, high={high!r} (low must be > 0)")
+    if lo >= hi:
+        raise ValueError(f"{cls_name} needs low < high, got low={low!r}, high={high!r}")
+    return lo, hi
+
+
+class _Bounded:
+    low: float
+    high: float
+
+    def clip(self, x: float) -> float:
+        """Return ``x`` clipped to ``[low, high]``.
+
+        :param x: a real number (``inf`` is clipped to a bound; NaN raises ``ValueError``)
+        """
+        if not _is_real(x) or math.isnan(float(x)):
+            raise ValueError(f"cannot clip {x!r}: a real, non-NaN number is required")
+        return float(min(max(float(x), self.low), self.high))
+
+
+@dataclass(frozen=True)
+class LogUniform(_Bounded):
+    """A log-uniform distribution on ``[low, high]``, ``0 < low < high``, both finite.
+
+    >>> space = LogUniform(1e-4, 1.0)
+    >>> space.clip(5.0), space.clip(1e-6)
+    (1.0, 0.0001)
+    >>> x = space.sample(np.random.default_rng(0))
+    >>> 1e-4 <= x <= 1.0
+    True
+    >>> LogUniform(0.0, 1.0)
+    Traceback (most recent call last):
+    ...
+    ValueError: LogUniform needs 0 < low < high, got low=0.0, high=1.0 (low must be > 0)
+
+    :param low: the lower bound, finite and ``> 0``
+    :param high: the upper bound, finite and ``> low``
+    """
+
+    low: float
+    high: float
+
+    def __post_init__(self) -> None:
+        lo, hi = _check_bounds("LogUniform", self.low, self.high, positive=True)
+        object.__setattr__(self, "low", lo)
+        object.__setattr__(self, "high", hi)
+
+    def sample(self, rng: np.random.Generator) -> float:
+        """Draw one value whose logarithm is uniform on ``[log(low), log(high)]``.
+
+        :param rng: the random generator to draw from
+        """
+        return self.clip(math.exp(rng.uniform(math.log(self.low), math.log(self.high))))
+
+
+@dataclass(frozen=True)
+class Uniform(_Bounded):
+    """A uniform distribution on ``[low, high]``, ``low < high``, both finite.
+
+    >>> Uniform(0.0, 0.5).clip(0.7)
+    0.5
+
+    :param low: the lower bound, finite
+    :param high: the upper bound, finite and ``> low``
+    """
+
+    low: float
+    high: float
+
+    def __post_init__(self) -> None:
+        lo, hi = _check_bounds("Uniform", self.low, self.high, positive=False)
+        object.__setattr__(self, "low", lo)
+        object.__setattr__(self, "high", hi)
+
+    def sample(self, rng: np.random.Generator) -> float:
+        """Draw one value uniformly from ``[low, high]``.
+
+        :param rng: the random generator to draw from
+        """
+        return self.clip(rng.uniform(self.low, self.high))
+
+
+#: a searchable range for one hyperparameter
+Space = Union[LogUniform, Uniform]
+
+
+def paper_alpha_space(upper: float = 1.0) -> tuple[dict[str, LogUniform], dict[str, LogUniform]]:
+    """The paper's alpha ranges: ``(search_space, init_space)``.
+
+    Explore resamples alpha log-uniformly on ``[1e-4, upper]``; the population is initialised
+    log-uniformly on ``[1e-5, upper]``. ``upper`` is 1 for LunarLander and 10 for FetchReach (§4.2).
+
+    >>> search, init = paper_alpha_space(10.0)
+    >>> search["alpha"], init["alpha"]
+    (LogUniform(low=0.0001, high=10.0), LogUniform(low=1e-05, high=10.0))
+
+    :param upper: the largest alpha, finite and ``> 1e-4``
+    """
+    if not _is_real(upper) or not math.isfinite(float(upper)) or float(upper) <= 1e-4:
+        raise ValueError(f"upper must be a finite number > 1e-4 (the smallest resampled alpha), got {upper!r}")
+    return {"alpha": LogUniform(1e-4, float(upper))}, {"alpha": LogUniform(1e-5, float(upper))}
+
+
+@dataclass(frozen=True)
+class PBTConfig:
+    """The knobs of exploit/explore, named and defaulted as in Ray Tune's ``PopulationBasedTraining``.
+
+    >>> PBTConfig().quantile_size(16)
+    4
+    >>> PBTConfig(quantile_fraction=0.6).validate(16)
+    Traceback (most recent call last):
+    ...
+    ValueError: quantile_fraction must be a number in (0, 0.5], got 0.6
+
+    :param quantile_fraction: fraction of the population in the bottom (replaced) and in the top
+        (parent) quantile, in ``(0, 0.5]``
+    :param resample_probability: probability that explore resamples a hyperparameter from the search
+        space instead of perturbing it, in ``[0, 1]``
+    :param perturbation_factors: the factors a perturbed hyperparameter is multiplied by, one drawn
+        uniformly; positive and finite, at least one
+    :param perturbation_interval: exploit/explore happens every this many iterations, an integer
+        ``>= 1``
+    """
+
+    quantile_fraction: float = 0.25
+    resample_probability: float = 0.25
+    perturbation_factors: tuple[float, ...] = (1.2, 0.8)
+    perturbation_interval: int = 1
+
+    def __post_init__(self) -> None:
+        factors = self.perturbation_factors
+        if isinstance(factors, Sequence) and not isinstance(factors, (str, bytes)):
+            object.__setattr__(self, "perturbation_factors", tuple(factors))
+
+    def validate_fields(self) -> None:
+        """Raise ``ValueError`` naming the first field whose value is not allowed."""
+        q = self.quantile_fraction
+        if not _is_real(q) or not (0.0 < float(q) <= 0.5):
+            raise ValueError(f"quantile_fraction must be a number in (0, 0.5], got {q!r}")
+        p = self.resample_probability
+        if not _is_real(p) or not (0.0 <= float(p) <= 1.0):
+            raise ValueError(f"resample_probability must be a number in [0, 1], got {p!r}")
+        factors = self.perturbation_factors
+        if not isinstance(factors, tuple) or len(factors) == 0:
+            raise ValueError(f"perturbation_factors must be a non-empty sequence of positive finite numbers, got {factors!r}")
+        for f in factors:
+            if not _is_real(f) or not math.isfinite(float(f)) or float(f) <= 0:
+                raise ValueError(f"perturbation_factors must all be positive finite numbers, got {f!r} in {factors!r}")
+        n = self.perturbation_interval
+        if not isinstance(n, numbers.Integral) or isinstance(n, bool) or n < 1:
+            raise ValueError(f"perturbation_interval must be an integer >= 1, got {n!r}")
+
+    def quantile_size(self, population: int) -> int:
+        """How many members are in the bottom (and in the top) quantile of ``population``.
+
+        ``ceil(population * quantile_fraction)`` capped at ``floor(population / 2)``, as in Ray Tune
+        (the product is rounded to 9 decimals first, see the module docstring).
+
+        :param population: the number of members
+        """
+        n = math.ceil(round(population * float(self.quantile_fraction), 9))
+        return int(min(n, population // 2))
+
+    def validate(self, population: int) -> None:
+        """Raise ``ValueError`` if a field, or ``population`` with these fields, is not allowed.
+
+        :param population: the number of members, an integer ``>= 2`` such that each quantile holds
+            at least one member
+        """
+        self.validate_fields()
+        if not isinstance(population, numbers.Integral) or isinstance(population, bool) or population < 2:
+            raise ValueError(f"population must be an integer >= 2 (PBT needs a member to replace and one to clone), got {population!r}")
+        if self.quantile_size(int(population)) < 1:
+            raise ValueError(
+                f"population={population} with quantile_fraction={self.quantile_fraction} gives an empty quantile; "
+                "ceil(population * quantile_fraction), capped at floor(population / 2), must be >= 1"
+            )
+
+
+@dataclass(frozen=True)
+class Exploit:
+    """One replacement decided by :meth:`PBT.step`.
+
+    :param member: the member that is replaced: it takes ``parent``'s weights and ``new``
+    :param parent: the member whose weights (and hyperparameters, before explore) are cloned
+    :param old: ``member``'s hyperparameters before the exploit
+    :param new: ``member``'s hyperparameters after explore
+    """
+
+    member: int
+    parent: int
+    old: dict[str, float]
+    new: dict[str, float]
+
+
+def _score_key(score: Any, index: int) -> float:
+    """A score as a float where NaN, ``None`` and ``-inf`` become ``-inf``."""
+    if score is None:
+        return -math.inf
+    if isinstance(score, bool):
+        raise ValueError(f"score of member {index} must be a number or None, got {score!r}")
+    try:
+        f = float(score)
+    except (TypeError, ValueError):
+        raise ValueError(f"score of member {index} must be a number or None, got {score!r}") from None
+    return -math.inf if math.isnan(f) else f
+
+
+def rank_members(scores: Sequence[Any]) -> list[int]:
+    """Member indices ordered best first (higher score is better).
+
+    NaN, ``None`` and ``-inf`` rank below every real score; equal scores are ordered by member index,
+    lower index first.
+
+    >>> rank_members([1.0, float("nan"), 3.0, 1.0, None])
+    [2, 0, 3, 1, 4]
+
+    :param scores: one score per member
+    """
+    keys = [_score_key(s, i) for i, s in enumerate(scores)]
+    return sorted(range(len(keys)), key=lambda i: (-keys[i], i))
+
+
+class PBT:
+    """Exploit/explore for a population, seeded and checkpointable.
+
+    :param search_space: the hyperparameters explore may change, each with its range (a
+        :class:`LogUniform` or :class:`Uniform`); may be empty (exploit only)
+    :param config: the exploit/explore knobs (:class:`PBTConfig`)
+    :param init_space: the ranges :meth:`initial` samples from; defaults to ``search_space`` and must
+        have the same keys
+    :param seed: seed of the random stream behind every decision
+    :param hold: hyperparameters held at a fixed value and never explored (``{"alpha": 0.0}`` for
+        "PBT without assist"); must not overlap ``search_space``
+    """
+
+    def __init__(
+        self,
+        search_space: Mapping[str, Space],
+        config: PBTConfig = PBTConfig(),
+        init_space: Mapping[str, Space] | None = None,
+        seed: int = 0,
+        hold: Mapping[str, float] | None = None,
+    ) -> None:
+        if not isinstance(config, PBTConfig):
+            raise TypeError(f"config must be a PBTConfig, got {type(config).__name__}")
+        config.validate_fields()
+        self.search_space: dict[str, Space] = self._check_space("search_space", search_space)
+        self.init_space: dict[str, Space] = (
+            dict(self.search_space) if init_space is None else self._check_space("init_space", init_space)
+        )
+        if set(self.init_space) != set(self.search_space):
+            raise ValueError(
+                f"init_space must have the same keys as search_space, got {sorted(self.init_space)} "
+                f"and {sorted(self.search_space)}"
+            )
+        held: dict[str, float] = {}
+        for key, value in (hold or {}).items():
+            if not _is_real(value) or not math.isfinite(float(value)):
+                raise ValueError(f"hold[{key!r}] must be a finite number, got {value!r}")
+            if key in self.search_space:
+                raise ValueError(f"hold[{key!r}]: a hyperparameter cannot be both held and in search_space")
+            held[str(key)] = float(value)
+        self.hold: dict[str, float] = held
+        if not isinstance(seed, numbers.Integral) or isinstance(seed, bool) or seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+        self.config = config
+        self.seed = int(seed)
+        self.steps = 0
+        self._rng = np.random.default_rng(self.seed)
+
+    @staticmethod
+    def _check_space(name: str, space: Mapping[str, Space]) -> dict[str, Space]:
+        if not isinstance(space, Mapping):
+            raise TypeError(f"{name} must be a mapping of name -> LogUniform/Uniform, got {type(space).__name__}")
+        for key, dist in space.items():
+            if not isinstance(key, str):
+                raise ValueError(f"{name} keys must be strings, got {key!r}")
+            if not isinstance(dist, (LogUniform, Uniform)):
+                raise ValueError(f"{name}[{key!r}] must be a LogUniform or Uniform, got {dist!r}")
+        return dict(space)
+
+    def initial(self, population: int) -> list[dict[str, float]]:
+        """Sample the starting hyperparameters of each member from ``init_space`` (plus held values).
+
+        :param population: the number of members (validated with :meth:`PBTConfig.validate`)
+        :return: one dict per member
+        """
+        self.config.validate(population)
+        out = []
+        for _ in range(int(population)):
+            hp = {key: dist.sample(self._rng) for key, dist in self.init_space.items()}
+            hp.update(self.hold)
+            out.append(hp)
+        return out
+
+    def ready(self, iteration: int) -> bool:
+        """Whether exploit/explore happens after (0-based) ``iteration``.
+
+        True when ``(iteration + 1) % perturbation_interval == 0``.
+
+        :param iteration: the iteration just finished, an integer ``>= 0``
+        """
+        if not isinstance(iteration, numbers.Integral) or isinstance(iteration, bool) or iteration < 0:
+            raise ValueError(f"iteration must be an integer >= 0, got {iteration!r}")
+        return (int(iteration) + 1) % int(self.config.perturbation_interval) == 0
+
+    def explore(self, hparams: Mapping[str, Any]) -> dict[str, Any]:
+        """Return an explored copy of ``hparams`` (a parent's): resample or perturb each searched key.
+
+        Searched keys are handled in ``search_space`` order; held keys take their held value; other
+        keys are copied unchanged. Does not mutate ``hparams``.
+
+        :param hparams: the parent's hyperparameters; must hold every key of ``search_space``
+        """
+        new = copy.deepcopy(dict(hparams))
+        cfg = self.config
+        factors = cfg.perturbation_factors
+        for key, dist in self.search_space.items():
+            if self._rng.random() < cfg.resample_probability:
+                new[key] = dist.sample(self._rng)
+            else:
+                factor = float(factors[int(self._rng.integers(len(factors)))])
+                new[key] = dist.clip(float(new[key]) * factor)
+        new.update(self.hold)
+        return new
+
+    def step(self, scores: Sequence[Any], hparams: Sequence[Mapping[str, Any]]) -> list[Exploit]:
+        """Truncation selection and explore for one ready point.
+
+        :param scores: one score per member, higher is better; NaN, ``None`` and ``-inf`` rank lowest
+        :param hparams: one dict of hyperparameters per member (not mutated)
+        :return: one :class:`Exploit` per replaced member, sorted by member
+        """
+        n = len(scores)
+        if len(hparams) != n:
+            raise ValueError(f"scores and hparams must have one entry per member, got {n} scores and {len(hparams)} hparams")
+        self.config.validate(n)
+        for i, hp in enumerate(hparams):
+            if not isinstance(hp, Mapping):
+                raise ValueError(f"hparams[{i}] must be a mapping, got {type(hp).__name__}")
+            for key in self.search_space:
+                if key not in hp:
+                    raise ValueError(f"hparams[{i}] has no {key!r}, a key of search_space")
+                value = hp[key]
+                if not _is_real(value) or not math.isfinite(float(value)):
+                    raise ValueError(f"hparams[{i}][{key!r}] must be a finite number, got {value!r}")
+        order = rank_members(scores)
+        q = self.config.quantile_size(n)
+        top, bottom = order[:q], sorted(order[-q:])
+        exploits = []
+        for member in bottom:
+            parent = top[int(self._rng.integers(q))]
+            new = self.explore(hparams[parent])
+            exploits.append(Exploit(member=member, parent=parent, old=copy.deepcopy(dict(hparams[member])), new=new))
+        self.steps += 1
+        return exploits
+
+    def state_dict(self) -> dict[str, Any]:
+        """A JSON-serialisable snapshot of the random stream (and step count) to resume from."""
+        return {
+            "format": _STATE_FORMAT,
+            "seed": self.seed,
+            "steps": self.steps,
+            "bit_generator": copy.deepcopy(self._rng.bit_generator.state),
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restore a :meth:`state_dict` so that the next decisions continue the saved stream.
+
+        :param state: a dict returned by :meth:`state_dict` (possibly after a JSON round trip)
+        """
+        if not isinstance(state, Mapping) or state.get("format") != _STATE_FORMAT:
+            raise ValueError(f"not a PBT state dict (expected format {_STATE_FORMAT!r})")
+        bg = state.get("bit_generator")
+        expected = type(self._rng.bit_generator).__name__
+        if not isinstance(bg, Mapping) or bg.get("bit_generator") != expected:
+            raise ValueError(f"PBT state dict must hold a {expected} bit generator state")
+        self._rng.bit_generator.state = copy.deepcopy(dict(bg))
+        self.seed = int(state.get("seed", self.seed))
+        self.steps = int(state.get("steps", 0))

@@ -1,0 +1,475 @@
+"""Assist schedules: alpha as a function of the training iteration (and of the member).
+
+A :class:`Schedule` is called as ``schedule(iteration, member)`` with a 0-based iteration and returns
+the alpha that ``member`` trains with during that iteration. The hand-made schedules here are the
+paper's baselines and ablations:
+
+* :class:`NoAssist`: plain training, alpha = 0;
+* :class:`Constant`: alpha held constant, one value for everyone or several spread over the members
+  (Figure 4 holds 0, 1e-4, 1e-3, 1e-2, 0.1 and 1 across 16 members);
+* :class:`Step`: constant, then switched off (Figure 3 switches assist off at iteration 30 of 60);
+* :class:`Linear` and :class:`Exponential`: annealing from a start to an end value;
+* :class:`Replay`: replay a recorded trace, e.g. the schedule PBT found (see :func:`lineage_trace`).
+
+Everywhere a value may be a sequence, member ``i`` gets ``values[i % len(values)]``.
+
+The two remaining names of :data:`SCHEDULE_NAMES`, ``pbt`` and ``pbt-no-assist``, are learned by
+population based training (:mod:`assistrl.pbt`) rather than fixed in advance, so
+:func:`make_schedule` refuses them.
+
+:func:`lineage_trace` recovers, from a PBT results table, the alpha schedule that a final member's
+weights actually experienced (following clones backwards), and :func:`best_final_member` picks the
+member to trace.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import numbers
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+__all__ = [
+    "Constant",
+    "Exponential",
+    "Linear",
+    "NoAssist",
+    "Replay",
+    "SCHEDULE_NAMES",
+    "Schedule",
+    "Step",
+    "best_final_member",
+    "lineage_members",
+    "lineage_trace",
+    "make_schedule",
+]
+
+
+def _alpha(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(float(value)) or float(value) < 0:
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
+def _alphas(value: Any, name: str) -> tuple[float, ...]:
+    """A scalar or a non-empty sequence of alphas as a tuple."""
+    if isinstance(value, (str, bytes)):
+        raise ValueError(f"{name} must be a finite number >= 0 or a non-empty sequence of them, got {value!r}")
+    if isinstance(value, Sequence) or (hasattr(value, "__len__") and hasattr(value, "__getitem__")):
+        values = list(value)
+        if not values:
+            raise ValueError(f"{name} must be a finite number >= 0 or a non-empty sequence of them, got an empty sequence")
+        return tuple(_alpha(v, f"{name}[{i}]") for i, v in enumerate(values))
+    return (_alpha(value, name),)
+
+
+def _count(value: Any, name: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _spread(values: tuple[float, ...], member: int) -> float:
+    return values[member % len(values)]
+
+
+def _show(values: tuple[float, ...]) -> str:
+    return repr(values[0]) if len(values) == 1 else repr(list(values))
+
+
+class Schedule:
+    """Base class: ``schedule(iteration, member=0) -> alpha``.
+
+    Subclasses implement :meth:`value`; :meth:`__call__` validates the arguments first.
+    """
+
+    def __call__(self, iteration: int, member: int = 0) -> float:
+        """The alpha ``member`` trains with during (0-based) ``iteration``.
+
+        :param iteration: the training iteration, an integer ``>= 0``
+        :param member: the population member, an integer ``>= 0``
+        """
+        return self.value(_count(iteration, "iteration", 0), _count(member, "member", 0))
+
+    def value(self, iteration: int, member: int) -> float:
+        """The alpha for validated arguments; implemented by subclasses."""
+        raise NotImplementedError
+
+    def trace(self, iterations: int, member: int = 0) -> list[float]:
+        """The alphas of iterations ``0 .. iterations - 1`` for ``member``.
+
+        >>> Step(0.1, until=2).trace(4)
+        [0.1, 0.1, 0.0, 0.0]
+
+        :param iterations: how many iterations, an integer ``>= 0``
+        :param member: the population member
+        """
+        return [self(i, member) for i in range(_count(iterations, "iterations", 0))]
+
+
+class NoAssist(Schedule):
+    """No assist: alpha = 0 at every iteration.
+
+    >>> NoAssist()(10, member=3)
+    0.0
+    """
+
+    def __init__(self) -> None:
+        pass
+
+    def value(self, iteration: int, member: int) -> float:
+        return 0.0
+
+    def __repr__(self) -> str:
+        return "NoAssist()"
+
+
+class Constant(Schedule):
+    """A constant alpha, the same for everyone or spread over the members.
+
+    >>> Constant(0.01)(59)
+    0.01
+    >>> figure4 = Constant([0, 1e-4, 1e-3, 1e-2, 0.1, 1])
+    >>> [figure4(0, member=m) for m in (0, 1, 5, 6, 7)]
+    [0.0, 0.0001, 1.0, 0.0, 0.0001]
+
+    :param alphas: a finite alpha ``>= 0``, or a non-empty sequence of them (member ``i`` gets
+        ``alphas[i % len(alphas)]``)
+    """
+
+    def __init__(self, alphas: float | Sequence[float]) -> None:
+        self.alphas = _alphas(alphas, "alphas")
+
+    def value(self, iteration: int, member: int) -> float:
+        return _spread(self.alphas, member)
+
+    def __repr__(self) -> str:
+        return f"Constant({_show(self.alphas)})"
+
+
+class Step(Schedule):
+    """Like :class:`Constant` before iteration ``until`` (exclusive), then 0.
+
+    >>> figure3 = Step(0.1, until=30)
+    >>> figure3(29), figure3(30)
+    (0.1, 0.0)
+
+    :param alphas: a finite alpha ``>= 0`` or a non-empty sequence of them, spread over members
+    :param until: the first iteration without assist, an integer ``>= 0``
+    """
+
+    def __init__(self, alphas: float | Sequence[float], until: int) -> None:
+        self.alphas = _alphas(alphas, "alphas")
+        self.until = _count(until, "until", 0)
+
+    def value(self, iteration: int, member: int) -> float:
+        return _spread(self.alphas, member) if iteration < self.until else 0.0
+
+    def __repr__(self) -> str:
+        return f"Step({_show(self.alphas)}, until={self.until})"
+
+
+class Linear(Schedule):
+    """Linear interpolation from ``start`` (iteration 0) to ``end`` (iteration ``iterations``), then ``end``.
+
+    ``alpha(i) = start + (end - start) * min(i, iterations) / iterations``.
+
+    >>> s = Linear(0.1, 0.0, iterations=10)
+    >>> s(0), s(5), s(10), s(50)
+    (0.1, 0.05, 0.0, 0.0)
+
+    :param start: alpha at iteration 0: a finite number ``>= 0`` or a non-empty sequence spread over
+        members
+    :param end: alpha from iteration ``iterations`` on: same form as ``start``
+    :param iterations: length of the ramp, an integer ``>= 1``
+    """
+
+    def __init__(self, start: float | Sequence[float], end: float | Sequence[float], iterations: int) -> None:
+        self.start = _alphas(start, "start")
+        self.end = _alphas(end, "end")
+        self.iterations = _count(iterations, "iterations", 1)
+
+    def value(self, iteration: int, member: int) -> float:
+        a, b = _spread(self.start, member), _spread(self.end, member)
+        t = min(iteration, self.iterations)
+        if t == self.iterations:
+            return b
+        return max(0.0, a + (b - a) * t / self.iterations)
+
+    def __repr__(self) -> str:
+        return f"Linear({_show(self.start)}, {_show(self.end)}, iterations={self.iterations})"
+
+
+class Exponential(Schedule):
+    """Geometric interpolation from ``start`` (iteration 0) to ``end`` (iteration ``iterations``), then ``end``.
+
+    With ``end > 0``: ``alpha(i) = start * (end / start) ** (min(i, iterations) / iterations)``, so
+    alpha changes by the same factor every iteration (``start`` and ``end`` must be ``> 0``; growth is
+    allowed too).
+
+    A geometric path never reaches 0, so ``end == 0`` means: decay geometrically from ``start`` to
+    ``start * zero_ratio`` (default ``1e-3``, three decades) over ``iterations``, and be exactly 0
+    from iteration ``iterations`` on.
+
+    >>> s = Exponential(1.0, 0.01, iterations=2)
+    >>> s(0), round(s(1), 12), s(2), s(9)
+    (1.0, 0.1, 0.01, 0.01)
+    >>> z = Exponential(1.0, 0.0, iterations=3)
+    >>> [round(z(i), 12) for i in range(5)]
+    [1.0, 0.1, 0.01, 0.0, 0.0]
+
+    :param start: alpha at iteration 0: a finite number ``> 0`` or a non-empty sequence of them,
+        spread over members
+    :param end: alpha from iteration ``iterations`` on: a finite number ``> 0``, or ``0``; or a
+        sequence of them
+    :param iterations: length of the decay, an integer ``>= 1``
+    :param zero_ratio: when ``end == 0``, the ratio reached just before switching to 0, in ``(0, 1)``
+    """
+
+    def __init__(
+        self,
+        start: float | Sequence[float],
+        end: float | Sequence[float],
+        iterations: int,
+        *,
+        zero_ratio: float = 1e-3,
+    ) -> None:
+        self.start = _alphas(start, "start")
+        for i, a in enumerate(self.start):
+            if a <= 0:
+                name = "start" if len(self.start) == 1 else f"start[{i}]"
+                raise ValueError(f"{name} must be a finite number > 0 for an exponential schedule, got {a!r}")
+        self.end = _alphas(end, "end")
+        self.iterations = _count(iterations, "iterations", 1)
+        if isinstance(zero_ratio, bool) or not isinstance(zero_ratio, numbers.Real) or not (0.0 < float(zero_ratio) < 1.0):
+            raise ValueError(f"zero_ratio must be a number in (0, 1), got {zero_ratio!r}")
+        self.zero_ratio = float(zero_ratio)
+
+    def value(self, iteration: int, member: int) -> float:
+        a, b = _spread(self.start, member), _spread(self.end, member)
+        t = min(iteration, self.iterations)
+        if t == self.iterations:
+            return b
+        ratio = self.zero_ratio if b == 0.0 else b / a
+        return a * ratio ** (t / self.iterations)
+
+    def __repr__(self) -> str:
+        extra = "" if self.zero_ratio == 1e-3 else f", zero_ratio={self.zero_ratio!r}"
+        return f"Exponential({_show(self.start)}, {_show(self.end)}, iterations={self.iterations}{extra})"
+
+
+class Replay(Schedule):
+    """Replay a recorded trace: alpha at iteration ``i`` is ``trace[i]`` (the last value after the end).
+
+    The same for every member.
+
+    >>> r = Replay([0.0, 0.5, 0.25])
+    >>> r(1), r(2), r(100)
+    (0.5, 0.25, 0.25)
+
+    :param trace: a non-empty sequence of finite alphas ``>= 0``
+    """
+
+    def __init__(self, trace: Sequence[float]) -> None:
+        if isinstance(trace, numbers.Real):
+            raise ValueError(f"trace must be a non-empty sequence of finite numbers >= 0, got the number {trace!r}")
+        self.trace_values = _alphas(trace, "trace")
+
+    def value(self, iteration: int, member: int) -> float:
+        return self.trace_values[min(iteration, len(self.trace_values) - 1)]
+
+    def __repr__(self) -> str:
+        return f"Replay({list(self.trace_values)!r})"
+
+
+_SCHEDULES: dict[str, type[Schedule]] = {
+    "none": NoAssist,
+    "constant": Constant,
+    "step": Step,
+    "linear": Linear,
+    "exponential": Exponential,
+    "replay": Replay,
+}
+
+#: every schedule a run can use: the fixed schedules of :func:`make_schedule`, plus ``pbt`` (alpha
+#: learned by PBT) and ``pbt-no-assist`` (PBT's exploit with alpha held at 0), driven by
+#: :mod:`assistrl.pbt`
+SCHEDULE_NAMES: tuple[str, ...] = (*_SCHEDULES, "pbt", "pbt-no-assist")
+
+
+def make_schedule(name: str, **params: Any) -> Schedule:
+    """Build a fixed schedule by name.
+
+    >>> make_schedule("step", alphas=0.1, until=30)
+    Step(0.1, until=30)
+    >>> make_schedule("pbt")
+    Traceback (most recent call last):
+    ...
+    ValueError: schedule 'pbt' is learned by population based training (assistrl.pbt.PBT), not a fixed Schedule; make_schedule accepts: none, constant, step, linear, exponential, replay
+
+    :param name: one of ``none, constant, step, linear, exponential, replay`` (case-insensitive)
+    :param params: the schedule's parameters (see each class)
+    """
+    allowed = ", ".join(_SCHEDULES)
+    key = name.strip().lower() if isinstance(name, str) else name
+    if key in ("pbt", "pbt-no-assist"):
+        raise ValueError(
+            f"schedule {key!r} is learned by population based training (assistrl.pbt.PBT), not a fixed Schedule; "
+            f"make_schedule accepts: {allowed}"
+        )
+    if key not in _SCHEDULES:
+        raise ValueError(f"unknown schedule {name!r}; allowed: {allowed} (and pbt, pbt-no-assist, driven by assistrl.pbt)")
+    cls = _SCHEDULES[key]
+    sig = inspect.signature(cls.__init__)
+    accepted = [p for p in sig.parameters if p != "self"]
+    try:
+        sig.bind(None, **params)
+    except TypeError as exc:
+        shown = ", ".join(accepted) if accepted else "no parameters"
+        raise ValueError(f"bad parameters {sorted(params)} for schedule {key!r} ({exc}); it accepts: {shown}") from None
+    return cls(**params)
+
+
+# ---------------------------------------------------------------------------------------------
+# results tables
+
+
+def _is_missing(value: Any) -> bool:
+    if value is None:
+        return True
+    if isinstance(value, str):
+        return value.strip().lower() in ("", "nan", "none", "null")
+    try:
+        return math.isnan(float(value))
+    except (TypeError, ValueError):
+        return False
+
+
+def _as_int(value: Any, column: str) -> int:
+    try:
+        f = float(value.strip()) if isinstance(value, str) else float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"column {column!r} must hold integers, got {value!r}") from None
+    if isinstance(value, bool) or not f.is_integer():
+        raise ValueError(f"column {column!r} must hold integers, got {value!r}")
+    return int(f)
+
+
+def _as_float(value: Any, column: str) -> float:
+    if _is_missing(value):
+        return math.nan
+    try:
+        return float(value.strip()) if isinstance(value, str) else float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"column {column!r} must hold numbers, got {value!r}") from None
+
+
+def _get(row: Mapping, column: str) -> Any:
+    if column not in row:
+        raise ValueError(f"results row has no {column!r} column (columns: {sorted(row)})")
+    return row[column]
+
+
+def _table(rows: Iterable[Mapping], repeat: int) -> tuple[dict[tuple[int, int], Mapping], int]:
+    """Rows of ``repeat`` indexed by ``(iteration, member)``, and the last iteration."""
+    repeat = _count(repeat, "repeat", 0)
+    table: dict[tuple[int, int], Mapping] = {}
+    for row in rows:
+        if _as_int(_get(row, "repeat"), "repeat") != repeat:
+            continue
+        key = (_as_int(_get(row, "iteration"), "iteration"), _as_int(_get(row, "member"), "member"))
+        if key in table:
+            raise ValueError(f"repeat {repeat} has two rows for iteration {key[0]}, member {key[1]}")
+        table[key] = row
+    if not table:
+        raise ValueError(f"no rows for repeat {repeat}")
+    return table, max(it for it, _ in table)
+
+
+def _row(table: Mapping[tuple[int, int], Mapping], iteration: int, member: int, repeat: int) -> Mapping:
+    try:
+        return table[(iteration, member)]
+    except KeyError:
+        raise ValueError(f"no row for repeat {repeat}, iteration {iteration}, member {member}") from None
+
+
+def lineage_members(rows: Iterable[Mapping], member: int, repeat: int = 0) -> list[int]:
+    """Whose weights were trained in each iteration, on the way to ``member``'s final weights.
+
+    Entry ``i`` is the member that trained those weights during iteration ``i``; see
+    :func:`lineage_trace` for the table's conventions.
+
+    :param rows: the results table (dicts with ``repeat, iteration, member, cloned_from``)
+    :param member: the member whose final weights are traced
+    :param repeat: which repeat of the experiment
+    """
+    member = _count(member, "member", 0)
+    table, last = _table(rows, repeat)
+    cur = member
+    _row(table, last, cur, repeat)
+    path = [cur]
+    for i in range(last, 0, -1):
+        parent = _get(_row(table, i - 1, cur, repeat), "cloned_from")
+        if not _is_missing(parent):
+            cur = _as_int(parent, "cloned_from")
+        path.append(cur)
+    return path[::-1]
+
+
+def lineage_trace(rows: Iterable[Mapping], member: int, repeat: int = 0) -> list[float]:
+    """The alpha schedule that the final weights of ``member`` experienced, iterations ``0 .. T``.
+
+    ``rows`` is a results table (e.g. from :class:`csv.DictReader`, so values may be strings) with
+    one row per ``(repeat, iteration, member)``: ``alpha`` is the alpha the member trained with in
+    that iteration, and ``cloned_from`` is the member whose weights it took in the exploit right
+    *after* that iteration (``None``, ``''`` or NaN when it was not replaced). Tracing starts at the
+    last iteration ``T`` with ``member``; going from iteration ``i`` to ``i - 1``, if row
+    ``(i - 1, cur)`` has a ``cloned_from``, the weights ``cur`` started iteration ``i`` with were
+    trained by that parent in iteration ``i - 1``, so the trace follows the parent. A clone recorded
+    after the last iteration is ignored: the trace is that of the weights evaluated at ``T``.
+
+    >>> rows = [
+    ...     {"repeat": 0, "iteration": 0, "member": 0, "alpha": 0.1, "cloned_from": None},
+    ...     {"repeat": 0, "iteration": 0, "member": 1, "alpha": 0.2, "cloned_from": 0},
+    ...     {"repeat": 0, "iteration": 1, "member": 0, "alpha": 0.3, "cloned_from": None},
+    ...     {"repeat": 0, "iteration": 1, "member": 1, "alpha": 0.4, "cloned_from": None},
+    ... ]
+    >>> lineage_trace(rows, member=1)
+    [0.1, 0.4]
+
+    :param rows: the results table: mappings with ``repeat, iteration, member, alpha, cloned_from``
+    :param member: the member whose final weights are traced
+    :param repeat: which repeat of the experiment
+    :return: one alpha per iteration, ordered by iteration
+    """
+    rows = list(rows)
+    path = lineage_members(rows, member, repeat)
+    table, _ = _table(rows, repeat)
+    return [_as_float(_get(table[(i, m)], "alpha"), "alpha") for i, m in enumerate(path)]
+
+
+def best_final_member(rows: Iterable[Mapping], repeat: int = 0, metric: str = "eval_return") -> int:
+    """The member with the highest ``metric`` at the last iteration of ``repeat``.
+
+    Missing or NaN values rank lowest; ties go to the lowest member index.
+
+    >>> rows = [{"repeat": 0, "iteration": 0, "member": m, "eval_return": r} for m, r in enumerate("1 3 3".split())]
+    >>> best_final_member(rows)
+    1
+
+    :param rows: the results table: mappings with ``repeat, iteration, member`` and ``metric``
+    :param repeat: which repeat of the experiment
+    :param metric: the column to maximise
+    """
+    table, last = _table(rows, repeat)
+    best: tuple[float, int] | None = None
+    for (it, m), row in table.items():
+        if it != last:
+            continue
+        v = _as_float(_get(row, metric), metric)
+        v = -math.inf if math.isnan(v) else v
+        if best is None or v > best[0] or (v == best[0] and m < best[1]):
+            best = (v, m)
+    assert best is not None
+    return best[1]

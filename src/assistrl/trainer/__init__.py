@@ -1,0 +1,7 @@
+"""The batched population: one process, many members (stacked networks, sharded environments)."""
+
+from .base import EvalResult, IterationStats, Population
+from .ppo import PPOConfig, PPOPopulation
+from .vec_env import EnvSpec, PopulationVecEnv
+
+__all__ = ["EnvSpec", "EvalResult", "IterationStats", "PPOConfig", "PPOPopulation", "Population", "PopulationVecEnv"]

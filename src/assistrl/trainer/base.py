@@ -1,0 +1,237 @@
+"""What every population trainer shares: environments, alphas, evaluation, member state.
+
+A *population* is ``P`` members trained side by side in one process. Each member has ``N``
+training environments of its own with its own ``alpha``, and its own network weights, optimiser
+state and observation statistics, all stored as stacked tensors (see ``nets.py``). An algorithm
+(``PPOPopulation``, ``OffPolicyPopulation``) subclasses :class:`Population` and implements
+``_rollout_and_update``, ``act`` and the lists of per-member tensors that make up a member's state.
+
+One *iteration* is ``steps_per_iteration`` environment steps per member plus the updates they feed,
+and starts from freshly reset environments (seeded from the run seed and the iteration index). That
+choice makes every iteration a pure function of the checkpointed state, so a run resumed from a
+checkpoint repeats, bit for bit, what the uninterrupted run would have done (Box2D and MuJoCo
+simulator state cannot be saved); the cost is that an episode still running at the end of an
+iteration is cut there (and bootstrapped by the value function, as at any rollout boundary).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..assist.core import check_alpha
+from .vec_env import EnvSpec, EpisodeSummary, PopulationVecEnv
+
+__all__ = ["EvalResult", "IterationStats", "Population"]
+
+
+@dataclass
+class IterationStats:
+    """Per-member results of one training iteration (arrays of length ``P``)."""
+
+    train_return: np.ndarray  # mean return of training episodes finished this iteration (NaN if none)
+    train_success: np.ndarray  # their success rate (NaN where the env reports none)
+    episodes: np.ndarray  # how many training episodes finished
+    env_steps: np.ndarray  # training steps so far, per member
+
+
+@dataclass
+class EvalResult:
+    """Per-member evaluation without assist (arrays of length ``P``)."""
+
+    mean_return: np.ndarray
+    success: np.ndarray  # NaN where the env reports no success
+    returns: np.ndarray  # (P, episodes)
+    env_steps: int  # environment steps the evaluation took, all members
+
+
+def seeds_for(seed: int, *keys: int, n: int) -> list[int]:
+    """``n`` reproducible 31-bit seeds derived from ``seed`` and ``keys``."""
+    ss = np.random.SeedSequence([int(seed), *[int(k) for k in keys]])
+    return [int(s) for s in ss.generate_state(n, dtype=np.uint32) % (2**31 - 1)]
+
+
+class Population:
+    """Base class: ``P`` members, ``N`` assisted environments each, batched evaluation.
+
+    :param env: an id that has an assist (``assistrl.assisted_env_ids()``) or an :class:`EnvSpec`
+    :param population: number of members ``P``
+    :param num_envs: training environments per member ``N``
+    :param seed: run seed (weights, sampling, environment seeds)
+    :param num_workers: environment worker processes (0: step in this process)
+    :param eval_episodes: default number of evaluation episodes per member
+    :param deterministic_eval: evaluate with the mode of the policy instead of sampling
+    """
+
+    def __init__(self, env: str | EnvSpec, population: int, num_envs: int, seed: int = 0, num_workers: int = 0,
+                 eval_episodes: int = 10, deterministic_eval: bool = True, env_kwargs: dict | None = None):
+        if isinstance(env, str):
+            env = EnvSpec(env, tuple(sorted((env_kwargs or {}).items())))
+        if not isinstance(population, int) or population < 1:
+            raise ValueError(f"population must be an integer >= 1, got {population!r}")
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if not isinstance(eval_episodes, int) or eval_episodes < 1:
+            raise ValueError(f"eval_episodes must be an integer >= 1, got {eval_episodes!r}")
+        self.spec = env
+        self.P = population
+        self.N = num_envs
+        self.seed = int(seed)
+        self.num_workers = num_workers
+        self.eval_episodes = eval_episodes
+        self.deterministic_eval = deterministic_eval
+        self.venv = PopulationVecEnv(env, population * num_envs, num_workers=num_workers, autoreset=True)
+        self.obs_dim = self.venv.obs_dim
+        self.act_dim = self.venv.act_dim
+        self.discrete = self.venv.discrete
+        self.action_space = self.venv.action_space
+        self._eval_venv: PopulationVecEnv | None = None
+        self.alphas = np.zeros(population)
+        self.iteration = 0
+        self.env_steps = np.zeros(population, dtype=np.int64)
+        self.generator = torch.Generator().manual_seed(self.seed)
+
+    # -- alpha -------------------------------------------------------------------------------------
+    def set_alphas(self, alphas: Sequence[float]) -> None:
+        """Each member's alpha for the next training iteration (validated: finite, >= 0)."""
+        alphas = [check_alpha(a, name=f"alpha of member {i}") for i, a in enumerate(alphas)]
+        if len(alphas) != self.P:
+            raise ValueError(f"need one alpha per member ({self.P}), got {len(alphas)}")
+        self.alphas = np.asarray(alphas, dtype=np.float64)
+        self.venv.set_alphas(np.repeat(self.alphas, self.N))
+
+    # -- training ----------------------------------------------------------------------------------
+    def train_iteration(self) -> IterationStats:
+        """One iteration: a rollout of ``steps_per_iteration`` steps per member and its updates."""
+        obs = self.venv.reset(seeds_for(self.seed, self.iteration, 0, n=self.P * self.N))
+        episodes = self._rollout_and_update(obs)
+        self.iteration += 1
+        return self._summarise(episodes)
+
+    def _summarise(self, episodes: list[EpisodeSummary]) -> IterationStats:
+        rets = [[] for _ in range(self.P)]
+        succ = [[] for _ in range(self.P)]
+        for ep in episodes:
+            m = ep.env_index // self.N
+            rets[m].append(ep.ret)
+            succ[m].append(ep.success)
+        mean = lambda xs: float(np.mean(xs)) if xs and not all(math.isnan(x) for x in xs) else float("nan")  # noqa: E731
+        return IterationStats(
+            train_return=np.array([mean(r) for r in rets]),
+            train_success=np.array([mean(s) for s in succ]),
+            episodes=np.array([len(r) for r in rets]),
+            env_steps=self.env_steps.copy(),
+        )
+
+    def _rollout_and_update(self, obs: np.ndarray) -> list[EpisodeSummary]:
+        raise NotImplementedError
+
+    # -- acting ------------------------------------------------------------------------------------
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """Actions for ``obs`` of shape ``(P, B, obs_dim)``: ``(P, B)`` ints or ``(P, B, act_dim)``."""
+        raise NotImplementedError
+
+    # -- evaluation --------------------------------------------------------------------------------
+    def evaluate(self, episodes: int | None = None, seed_key: int | None = None) -> EvalResult:
+        """Evaluate every member with ``alpha = 0`` over ``episodes`` episodes, all members batched.
+
+        Each member runs its episodes in parallel environments (one episode each) from the same
+        seeds, so members are compared on the same starting states.
+        """
+        E = episodes or self.eval_episodes
+        if self._eval_venv is None or self._eval_venv.num_envs != self.P * E:
+            if self._eval_venv is not None:
+                self._eval_venv.close()
+            self._eval_venv = PopulationVecEnv(self.spec, self.P * E, num_workers=self.num_workers, autoreset=False)
+        venv = self._eval_venv
+        key = self.iteration if seed_key is None else seed_key
+        member_seeds = seeds_for(self.seed, key, 1, n=E)
+        obs = venv.reset(member_seeds * self.P)
+        returns = np.full((self.P, E), np.nan)
+        success = np.full((self.P, E), np.nan)
+        done = np.zeros(self.P * E, dtype=bool)
+        steps = 0
+        while not done.all():
+            actions = self.act(obs.reshape(self.P, E, self.obs_dim), deterministic=self.deterministic_eval)
+            steps += int((~done).sum())
+            for ep in venv.step(actions.reshape(self.P * E, -1)):
+                returns[ep.env_index // E, ep.env_index % E] = ep.ret
+                success[ep.env_index // E, ep.env_index % E] = ep.success
+                done[ep.env_index] = True
+        with np.errstate(all="ignore"):
+            succ = np.array([np.nan if np.isnan(s).all() else float(np.nanmean(s)) for s in success])
+        return EvalResult(returns.mean(1), succ, returns, steps)
+
+    # -- member state (what PBT's exploit needs) ---------------------------------------------------
+    def _member_tensors(self) -> dict[str, torch.Tensor]:
+        """Every stacked tensor whose slice ``i`` belongs to member ``i`` (weights, optimiser, stats)."""
+        raise NotImplementedError
+
+    def get_member_state(self, i: int) -> dict[str, torch.Tensor]:
+        """A copy of member ``i``'s complete state: weights, optimiser state, observation statistics."""
+        self._check_member(i)
+        return {k: t[i].clone() for k, t in self._member_tensors().items()}
+
+    @torch.no_grad()
+    def set_member_state(self, i: int, state: dict[str, torch.Tensor]) -> None:
+        """Overwrite member ``i``'s complete state with ``state`` (from :meth:`get_member_state`)."""
+        self._check_member(i)
+        tensors = self._member_tensors()
+        missing = set(tensors) - set(state)
+        if missing:
+            raise ValueError(f"member state is missing {sorted(missing)}")
+        for k, t in tensors.items():
+            t[i].copy_(state[k])
+
+    def copy_member(self, src: int, dst: int) -> None:
+        """Make member ``dst`` an exact copy of member ``src`` (PBT's exploit), in place."""
+        if src != dst:
+            self.set_member_state(dst, self.get_member_state(src))
+
+    def _check_member(self, i: int) -> None:
+        if not (0 <= int(i) < self.P):
+            raise IndexError(f"member index must be in [0, {self.P}), got {i}")
+
+    # -- checkpoints -------------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Everything needed to continue exactly: tensors, counters, RNG state (plain tensors only)."""
+        return {
+            "tensors": {k: t.detach().clone() for k, t in self._member_tensors().items()},
+            "extra": self._extra_state(),
+            "iteration": self.iteration,
+            "env_steps": torch.as_tensor(self.env_steps),
+            "alphas": torch.as_tensor(self.alphas),
+            "generator": self.generator.get_state(),
+        }
+
+    @torch.no_grad()
+    def load_state_dict(self, state: dict) -> None:
+        for k, t in self._member_tensors().items():
+            t.copy_(state["tensors"][k])
+        self._load_extra_state(state["extra"])
+        self.iteration = int(state["iteration"])
+        self.env_steps = state["env_steps"].numpy().astype(np.int64).copy()
+        self.set_alphas(state["alphas"].tolist())
+        self.generator.set_state(state["generator"])
+
+    def _extra_state(self) -> dict:
+        return {}
+
+    def _load_extra_state(self, state: dict) -> None:
+        pass
+
+    def close(self) -> None:
+        self.venv.close()
+        if self._eval_venv is not None:
+            self._eval_venv.close()
+            self._eval_venv = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -1,0 +1,202 @@
+"""Stacked-parameter networks: every member's weights in one tensor, one forward pass for all.
+
+A population of ``P`` small MLPs is stored as tensors with a leading member dimension: layer ``l`` has
+``weight`` of shape ``(P, in, out)`` and ``bias`` of shape ``(P, 1, out)``, and an input batch of shape
+``(P, B, in)`` goes through ``torch.baddbmm`` (a batched matmul) layer by layer. Member ``i`` only ever
+touches slice ``i`` of every tensor, so one backward pass of ``sum_i loss_i`` gives each member exactly
+the gradient of its own loss; nothing is mixed across members.
+
+``torch.func.functional_call`` with ``vmap`` over stacked module state would do the same; the
+explicit ``baddbmm`` form is used because it is the fastest on CPU for these tiny layers (no vmap
+dispatch overhead per call) and keeps the state a plain dict of tensors, easy to slice, copy and save.
+
+Also here: per-member gradient-norm clipping, a stacked Adam whose learning rate can differ per member
+(PBT may search it), and per-member running observation statistics.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+
+import torch
+from torch import nn
+
+__all__ = ["RunningMeanStd", "StackedAdam", "StackedMLP", "clip_grad_norm_per_member"]
+
+_ACTIVATIONS = {"tanh": torch.tanh, "relu": torch.relu}
+
+
+class StackedMLP(nn.Module):
+    """``P`` independent MLPs evaluated in one pass.
+
+    :param population: number of members ``P``
+    :param sizes: layer widths including input and output, e.g. ``(8, 64, 64, 4)``
+    :param activation: ``"tanh"`` or ``"relu"`` between hidden layers
+    :param out_gain: orthogonal-init gain of the last layer (hidden layers use ``sqrt(2)``)
+    :param generator: torch generator for the initialisation (determinism)
+    """
+
+    def __init__(self, population: int, sizes: Sequence[int], activation: str = "tanh", out_gain: float = 1.0,
+                 generator: torch.Generator | None = None):
+        super().__init__()
+        if activation not in _ACTIVATIONS:
+            raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}")
+        self.population = population
+        self.sizes = tuple(int(s) for s in sizes)
+        self.act = _ACTIVATIONS[activation]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        n_layers = len(self.sizes) - 1
+        for l, (i, o) in enumerate(zip(self.sizes[:-1], self.sizes[1:])):
+            gain = out_gain if l == n_layers - 1 else math.sqrt(2.0)
+            w = torch.empty(population, i, o)
+            for p in range(population):
+                w[p] = _orthogonal(i, o, gain, generator)
+            self.weights.append(nn.Parameter(w))
+            self.biases.append(nn.Parameter(torch.zeros(population, 1, o)))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``x``: ``(P, B, in)`` -> ``(P, B, out)``."""
+        last = len(self.weights) - 1
+        for l, (w, b) in enumerate(zip(self.weights, self.biases)):
+            x = torch.baddbmm(b, x, w)
+            if l != last:
+                x = self.act(x)
+        return x
+
+
+def _orthogonal(rows: int, cols: int, gain: float, generator: torch.Generator | None) -> torch.Tensor:
+    """An orthogonal ``(rows, cols)`` matrix scaled by ``gain`` (as ``nn.init.orthogonal_``, seeded)."""
+    flat = torch.randn(max(rows, cols), min(rows, cols), generator=generator)
+    q, r = torch.linalg.qr(flat)
+    q = q * torch.sign(torch.diagonal(r)).unsqueeze(0)
+    if rows < cols:
+        q = q.T
+    return gain * q[:rows, :cols]
+
+
+@torch.no_grad()
+def clip_grad_norm_per_member(params: Iterable[torch.Tensor], max_norm: float) -> torch.Tensor:
+    """Clip each member's gradient (over all ``params``) to ``max_norm``; returns the norms ``(P,)``.
+
+    Every parameter has the member dimension first. Member ``i``'s norm is computed over slice ``i`` of
+    all gradients, so one member's large gradient never shrinks another member's step.
+    """
+    params = [p for p in params if p.grad is not None]
+    sq = None
+    for p in params:
+        s = p.grad.pow(2).flatten(1).sum(1)
+        sq = s if sq is None else sq + s
+    norms = sq.sqrt()
+    coef = (max_norm / (norms + 1e-6)).clamp(max=1.0)
+    for p in params:
+        p.grad.mul_(coef.view(-1, *([1] * (p.grad.dim() - 1))))
+    return norms
+
+
+class StackedAdam:
+    """Adam on stacked parameters, with a learning rate per member (a ``(P,)`` tensor).
+
+    Adam is elementwise, so members are independent; the only shared quantity is the step count,
+    which is the same for all members since they update together (a cloned member inherits its
+    parent's moments, whose step count is the same).
+    """
+
+    def __init__(self, params: Sequence[torch.Tensor], lr: torch.Tensor, betas=(0.9, 0.999), eps: float = 1e-5):
+        self.params = list(params)
+        self.lr = lr.clone().double()
+        self.b1, self.b2 = betas
+        self.eps = eps
+        self.t = 0
+        self.m = [torch.zeros_like(p) for p in self.params]
+        self.v = [torch.zeros_like(p) for p in self.params]
+
+    def zero_grad(self) -> None:
+        for p in self.params:
+            p.grad = None
+
+    @torch.no_grad()
+    def step(self) -> None:
+        self.t += 1
+        c1 = 1 - self.b1 ** self.t
+        c2 = 1 - self.b2 ** self.t
+        for p, m, v in zip(self.params, self.m, self.v):
+            if p.grad is None:
+                continue
+            g = p.grad
+            m.mul_(self.b1).add_(g, alpha=1 - self.b1)
+            v.mul_(self.b2).addcmul_(g, g, value=1 - self.b2)
+            step = self.lr.to(p.dtype).view(-1, *([1] * (p.dim() - 1))) / c1
+            p.addcdiv_(m * step, (v / c2).sqrt_().add_(self.eps), value=-1.0)
+
+    def member_state(self, i: int) -> dict[str, torch.Tensor]:
+        out = {f"m{j}": m[i].clone() for j, m in enumerate(self.m)}
+        out.update({f"v{j}": v[i].clone() for j, v in enumerate(self.v)})
+        out["lr"] = self.lr[i].clone()
+        return out
+
+    def load_member_state(self, i: int, state: dict[str, torch.Tensor]) -> None:
+        for j, m in enumerate(self.m):
+            m[i].copy_(state[f"m{j}"])
+        for j, v in enumerate(self.v):
+            v[i].copy_(state[f"v{j}"])
+        self.lr[i] = state["lr"]
+
+    def state_dict(self) -> dict:
+        return {"t": self.t, "lr": self.lr.clone(), "m": [m.clone() for m in self.m], "v": [v.clone() for v in self.v]}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.t = int(state["t"])
+        self.lr.copy_(state["lr"])
+        for dst, src in zip(self.m, state["m"]):
+            dst.copy_(src)
+        for dst, src in zip(self.v, state["v"]):
+            dst.copy_(src)
+
+
+class RunningMeanStd:
+    """Per-member running mean and variance of observations (parallel-update formula), ``(P, dim)``."""
+
+    def __init__(self, population: int, dim: int, clip: float = 10.0, eps: float = 1e-8):
+        self.mean = torch.zeros(population, dim, dtype=torch.float64)
+        self.var = torch.ones(population, dim, dtype=torch.float64)
+        self.count = torch.full((population,), 1e-4, dtype=torch.float64)
+        self.clip = clip
+        self.eps = eps
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        """``x``: ``(P, B, dim)``, a batch of each member's observations."""
+        x = x.double()
+        b_mean = x.mean(1)
+        b_var = x.var(1, unbiased=False)
+        b_count = x.shape[1]
+        delta = b_mean - self.mean
+        tot = self.count + b_count
+        self.mean = self.mean + delta * (b_count / tot).unsqueeze(1)
+        m2 = self.var * self.count.unsqueeze(1) + b_var * b_count + delta.pow(2) * (self.count * b_count / tot).unsqueeze(1)
+        self.var = m2 / tot.unsqueeze(1)
+        self.count = tot
+
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        """``x``: ``(P, B, dim)`` float32 -> normalised and clipped."""
+        mean = self.mean.to(x.dtype).unsqueeze(1)
+        std = (self.var + self.eps).sqrt().to(x.dtype).unsqueeze(1)
+        return ((x - mean) / std).clamp(-self.clip, self.clip)
+
+    def member_state(self, i: int) -> dict[str, torch.Tensor]:
+        return {"mean": self.mean[i].clone(), "var": self.var[i].clone(), "count": self.count[i].clone()}
+
+    def load_member_state(self, i: int, state: dict[str, torch.Tensor]) -> None:
+        self.mean[i] = state["mean"]
+        self.var[i] = state["var"]
+        self.count[i] = state["count"]
+
+    def state_dict(self) -> dict:
+        return {"mean": self.mean.clone(), "var": self.var.clone(), "count": self.count.clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.mean = state["mean"].clone()
+        self.var = state["var"].clone()
+        self.count = state["count"].clone()

@@ -1,0 +1,303 @@
+"""PPO for a whole population at once (discrete and continuous actions), on stacked networks.
+
+Read top to bottom, one iteration is:
+
+1. **rollout**: ``T = steps_per_iteration / num_envs`` steps of every member's ``num_envs``
+   environments; one stacked forward pass gives every member's actions, values and log-probabilities.
+   A time-limit truncation is bootstrapped (``r += gamma * V(final_obs)``); a termination is not.
+2. **advantages**: GAE(lambda) per member, from the stored values and the value of the last
+   observation.
+3. **update**: ``update_epochs`` passes over the rollout in ``num_minibatches`` minibatches. Each
+   member's loss (clipped surrogate + ``vf_coef`` * value loss - ``ent_coef`` * entropy) is a mean
+   over its own minibatch, advantages are normalised per member, and gradients are clipped per member;
+   the summed loss gives every member exactly its own gradient (see ``nets.py``).
+
+The defaults follow Stable-Baselines3's PPO (and CleanRL's), with the rollout sized to the paper's
+iteration of 4,000 steps per member, so that ``benchmarks/ppo_parity.py`` can compare like with like.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+import torch
+
+from .base import Population
+from .nets import RunningMeanStd, StackedAdam, StackedMLP, clip_grad_norm_per_member
+from .vec_env import EnvSpec, EpisodeSummary
+
+__all__ = ["PPOConfig", "PPOPopulation"]
+
+
+@dataclass
+class PPOConfig:
+    """PPO hyperparameters (per member). Every field is a documented default."""
+
+    #: environment steps per member per iteration (the paper's RLlib PPO used 4,000)
+    steps_per_iteration: int = 4000
+    #: environments per member; ``steps_per_iteration`` must be a multiple of it
+    num_envs: int = 4
+    #: Adam learning rate (SB3: 3e-4)
+    learning_rate: float = 3e-4
+    #: discount factor (LunarLander's SB3-zoo setting is 0.999; 0.99 is the common default)
+    gamma: float = 0.99
+    #: GAE lambda
+    gae_lambda: float = 0.95
+    #: passes over each rollout (SB3: 10)
+    update_epochs: int = 10
+    #: minibatches per pass; minibatch size = steps_per_iteration / num_minibatches (here 500)
+    num_minibatches: int = 8
+    #: surrogate clipping epsilon
+    clip_coef: float = 0.2
+    #: entropy bonus coefficient (SB3: 0.0; 0.01 keeps LunarLander exploring)
+    ent_coef: float = 0.01
+    #: value loss coefficient
+    vf_coef: float = 0.5
+    #: gradient-norm clip, per member
+    max_grad_norm: float = 0.5
+    #: normalise advantages per member and minibatch
+    norm_adv: bool = True
+    #: running observation normalisation per member
+    normalize_obs: bool = False
+    #: hidden layer widths of the actor and of the critic (separate networks)
+    hidden_sizes: tuple[int, ...] = (64, 64)
+    #: hidden activation, "tanh" or "relu"
+    activation: str = "tanh"
+    #: initial log standard deviation of the Gaussian policy (continuous actions)
+    log_std_init: float = 0.0
+
+    def validate(self) -> None:
+        def need(cond: bool, field: str, allowed: str) -> None:
+            if not cond:
+                raise ValueError(f"ppo.{field} = {getattr(self, field)!r} is not allowed: must be {allowed}")
+
+        need(isinstance(self.num_envs, int) and self.num_envs >= 1, "num_envs", "an integer >= 1")
+        need(isinstance(self.steps_per_iteration, int) and self.steps_per_iteration >= self.num_envs
+             and self.steps_per_iteration % self.num_envs == 0, "steps_per_iteration",
+             f"a positive multiple of num_envs ({self.num_envs})")
+        need(self.learning_rate > 0, "learning_rate", "> 0")
+        need(0 < self.gamma <= 1, "gamma", "in (0, 1]")
+        need(0 <= self.gae_lambda <= 1, "gae_lambda", "in [0, 1]")
+        need(isinstance(self.update_epochs, int) and self.update_epochs >= 1, "update_epochs", "an integer >= 1")
+        need(isinstance(self.num_minibatches, int) and 1 <= self.num_minibatches <= self.steps_per_iteration,
+             "num_minibatches", "an integer in [1, steps_per_iteration]")
+        need(self.clip_coef > 0, "clip_coef", "> 0")
+        need(self.ent_coef >= 0, "ent_coef", ">= 0")
+        need(self.vf_coef >= 0, "vf_coef", ">= 0")
+        need(self.max_grad_norm > 0, "max_grad_norm", "> 0")
+        need(len(self.hidden_sizes) >= 1 and all(int(h) >= 1 for h in self.hidden_sizes), "hidden_sizes",
+             "one or more positive widths")
+        need(self.activation in ("tanh", "relu"), "activation", '"tanh" or "relu"')
+
+    @classmethod
+    def from_dict(cls, d: dict) -> PPOConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown PPO option(s) {unknown}; allowed: {sorted(known)}")
+        d = dict(d)
+        if "hidden_sizes" in d:
+            d["hidden_sizes"] = tuple(int(h) for h in d["hidden_sizes"])
+        cfg = cls(**d)
+        cfg.validate()
+        return cfg
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["hidden_sizes"] = list(self.hidden_sizes)
+        return d
+
+
+class PPOPopulation(Population):
+    """``P`` PPO agents trained side by side, each with its own alpha.
+
+    >>> from assistrl.trainer import PPOPopulation, PPOConfig
+    >>> pop = PPOPopulation("LunarLander-v3", population=2, config=PPOConfig(steps_per_iteration=64, num_envs=2,
+    ...                     num_minibatches=2, update_epochs=1), seed=0)
+    >>> pop.set_alphas([0.0, 0.1])
+    >>> stats = pop.train_iteration()
+    >>> pop.evaluate(episodes=1).mean_return.shape
+    (2,)
+    >>> pop.close()
+
+    :param env: an environment id with an assist, or an :class:`EnvSpec`
+    :param population: number of members
+    :param config: PPO hyperparameters (:class:`PPOConfig`)
+    :param seed: run seed
+    :param num_workers: environment worker processes (0: step in this process)
+    :param eval_episodes: default evaluation episodes per member
+    """
+
+    def __init__(self, env: str | EnvSpec, population: int, config: PPOConfig | None = None, seed: int = 0,
+                 num_workers: int = 0, eval_episodes: int = 10, deterministic_eval: bool = True,
+                 env_kwargs: dict | None = None):
+        self.config = config = config or PPOConfig()
+        config.validate()
+        super().__init__(env, population, config.num_envs, seed=seed, num_workers=num_workers,
+                         eval_episodes=eval_episodes, deterministic_eval=deterministic_eval, env_kwargs=env_kwargs)
+        P, hid = self.P, tuple(config.hidden_sizes)
+        out = int(self.action_space.n) if self.discrete else self.act_dim
+        self.actor = StackedMLP(P, (self.obs_dim, *hid, out), config.activation, out_gain=0.01, generator=self.generator)
+        self.critic = StackedMLP(P, (self.obs_dim, *hid, 1), config.activation, out_gain=1.0, generator=self.generator)
+        self.log_std = torch.nn.Parameter(torch.full((P, self.act_dim), float(config.log_std_init)))
+        self.params = [*self.actor.parameters(), *self.critic.parameters()]
+        if not self.discrete:
+            self.params.append(self.log_std)
+        self.optimizer = StackedAdam(self.params, torch.full((P,), float(config.learning_rate)))
+        self.obs_rms = RunningMeanStd(P, self.obs_dim) if config.normalize_obs else None
+        if not self.discrete:
+            self._low = torch.as_tensor(self.action_space.low, dtype=torch.float32)
+            self._high = torch.as_tensor(self.action_space.high, dtype=torch.float32)
+
+    # -- networks ----------------------------------------------------------------------------------
+    def _norm(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.obs_rms.normalize(obs) if self.obs_rms is not None else obs
+
+    def _dist(self, x: torch.Tensor):
+        out = self.actor(x)
+        if self.discrete:
+            return torch.distributions.Categorical(logits=out)
+        std = self.log_std.exp().unsqueeze(1).expand_as(out)
+        return torch.distributions.Normal(out, std)
+
+    def _logp_entropy(self, dist, actions: torch.Tensor):
+        if self.discrete:
+            return dist.log_prob(actions), dist.entropy()
+        return dist.log_prob(actions).sum(-1), dist.entropy().sum(-1)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        x = self._norm(torch.as_tensor(obs, dtype=torch.float32))
+        if deterministic:
+            out = self.actor(x)
+            a = out.argmax(-1) if self.discrete else torch.maximum(torch.minimum(out, self._high), self._low)
+            return a.numpy()
+        dist = self._dist(x)
+        a = self._sample(dist)
+        return a.numpy() if self.discrete else torch.maximum(torch.minimum(a, self._high), self._low).numpy()
+
+    def _sample(self, dist) -> torch.Tensor:
+        if self.discrete:
+            u = torch.rand(dist.logits.shape[:-1], generator=self.generator)
+            cdf = dist.probs.cumsum(-1)
+            return torch.searchsorted(cdf, u.unsqueeze(-1)).squeeze(-1).clamp(max=dist.logits.shape[-1] - 1)
+        noise = torch.randn(dist.mean.shape, generator=self.generator)
+        return dist.mean + dist.stddev * noise
+
+    def value(self, obs_normed: torch.Tensor) -> torch.Tensor:
+        return self.critic(obs_normed).squeeze(-1)
+
+    # -- one iteration -----------------------------------------------------------------------------
+    def _rollout_and_update(self, obs_np: np.ndarray) -> list[EpisodeSummary]:
+        c = self.config
+        P, N, D = self.P, self.N, self.obs_dim
+        T = c.steps_per_iteration // N
+        buf_obs = torch.zeros(T, P, N, D)
+        buf_act = torch.zeros((T, P, N), dtype=torch.long) if self.discrete else torch.zeros(T, P, N, self.act_dim)
+        buf_logp = torch.zeros(T, P, N)
+        buf_val = torch.zeros(T, P, N)
+        buf_rew = torch.zeros(T, P, N)
+        buf_done = torch.zeros(T, P, N)
+        episodes: list[EpisodeSummary] = []
+        bufs = self.venv.bufs
+        with torch.no_grad():
+            for t in range(T):
+                raw = torch.from_numpy(obs_np).view(P, N, D).clone()
+                if self.obs_rms is not None:
+                    self.obs_rms.update(raw)
+                x = self._norm(raw)
+                dist = self._dist(x)
+                a = self._sample(dist)
+                logp, _ = self._logp_entropy(dist, a)
+                buf_obs[t] = x
+                buf_act[t] = a
+                buf_logp[t] = logp
+                buf_val[t] = self.value(x)
+                if self.discrete:
+                    env_actions = a.reshape(P * N).numpy()
+                else:
+                    env_actions = torch.maximum(torch.minimum(a, self._high), self._low).reshape(P * N, -1).numpy()
+                episodes.extend(self.venv.step(env_actions))
+                rew = torch.from_numpy(bufs["rew"]).float().view(P, N).clone()
+                term = torch.from_numpy(bufs["term"]).view(P, N).clone()
+                trunc = torch.from_numpy(bufs["trunc"]).view(P, N).clone()
+                boot = trunc & ~term
+                if boot.any():
+                    # bootstrap a time-limit truncation with the value of the last observation
+                    final = self._norm(torch.from_numpy(bufs["final_obs"]).view(P, N, D))
+                    rew = rew + c.gamma * self.value(final) * boot
+                buf_rew[t] = rew
+                buf_done[t] = (term | trunc).float()
+            next_value = self.value(self._norm(torch.from_numpy(obs_np).view(P, N, D)))
+            adv = torch.zeros(T, P, N)
+            last = torch.zeros(P, N)
+            for t in reversed(range(T)):
+                nv = next_value if t == T - 1 else buf_val[t + 1]
+                notdone = 1.0 - buf_done[t]
+                delta = buf_rew[t] + c.gamma * nv * notdone - buf_val[t]
+                last = delta + c.gamma * c.gae_lambda * notdone * last
+                adv[t] = last
+            ret = adv + buf_val
+        self.env_steps += T * N
+        self._update(buf_obs, buf_act, buf_logp, adv, ret)
+        return episodes
+
+    def _update(self, obs, act, logp_old, adv, ret) -> None:
+        c = self.config
+        P = self.P
+        B = obs.shape[0] * obs.shape[2]
+
+        def flat(x):  # (T, P, N, ...) -> (P, T*N, ...)
+            return x.transpose(0, 1).reshape(P, B, *x.shape[3:])
+
+        obs, act, logp_old, adv, ret = map(flat, (obs, act, logp_old, adv, ret))
+        mb = B // c.num_minibatches
+        for _ in range(c.update_epochs):
+            perm = torch.randperm(B, generator=self.generator)
+            for start in range(0, mb * c.num_minibatches, mb):
+                idx = perm[start:start + mb]
+                x = obs[:, idx]
+                dist = self._dist(x)
+                logp, entropy = self._logp_entropy(dist, act[:, idx])
+                a = adv[:, idx]
+                if c.norm_adv:
+                    a = (a - a.mean(1, keepdim=True)) / (a.std(1, keepdim=True) + 1e-8)
+                ratio = (logp - logp_old[:, idx]).exp()
+                pg = -torch.minimum(ratio * a, ratio.clamp(1 - c.clip_coef, 1 + c.clip_coef) * a).mean(1)
+                v_loss = 0.5 * (self.value(x) - ret[:, idx]).pow(2).mean(1)
+                loss_per_member = pg + c.vf_coef * v_loss - c.ent_coef * entropy.mean(1)
+                self.optimizer.zero_grad()
+                loss_per_member.sum().backward()
+                clip_grad_norm_per_member(self.params, c.max_grad_norm)
+                self.optimizer.step()
+
+    # -- state -------------------------------------------------------------------------------------
+    def _member_tensors(self) -> dict[str, torch.Tensor]:
+        out: dict[str, torch.Tensor] = {}
+        for name, p in [*(("actor." + n, p) for n, p in self.actor.named_parameters()),
+                        *(("critic." + n, p) for n, p in self.critic.named_parameters()),
+                        ("log_std", self.log_std)]:
+            out[name] = p.data
+        for j, (m, v) in enumerate(zip(self.optimizer.m, self.optimizer.v)):
+            out[f"adam.m{j}"] = m
+            out[f"adam.v{j}"] = v
+        out["adam.lr"] = self.optimizer.lr
+        if self.obs_rms is not None:
+            out["obs_rms.mean"] = self.obs_rms.mean
+            out["obs_rms.var"] = self.obs_rms.var
+            out["obs_rms.count"] = self.obs_rms.count
+        return out
+
+    def _extra_state(self) -> dict:
+        return {"adam_t": self.optimizer.t}
+
+    def _load_extra_state(self, state: dict) -> None:
+        self.optimizer.t = int(state["adam_t"])
+
+    def set_learning_rates(self, lrs) -> None:
+        """Per-member learning rates (e.g. searched by PBT alongside alpha)."""
+        lrs = torch.as_tensor(lrs, dtype=torch.float64)
+        if lrs.shape != (self.P,) or not torch.isfinite(lrs).all() or (lrs <= 0).any():
+            raise ValueError(f"need {self.P} finite learning rates > 0, got {lrs.tolist()}")
+        self.optimizer.lr.copy_(lrs)

@@ -1,0 +1,327 @@
+"""Environment stepping for a whole population, spread over the machine's cores.
+
+``PopulationVecEnv`` holds ``P * N`` assisted environments (``N`` per member, member-major order:
+environment ``k`` belongs to member ``k // N``) and steps them all at once. With ``num_workers > 0``
+worker processes each own a contiguous shard of environments; actions and results travel through
+shared memory (one ``multiprocessing`` shared buffer per array, written in place), and the pipes carry
+only a one-word command and the few episode summaries that finished. ``num_workers = 0`` steps
+everything in this process, for debugging and tests; both modes give identical results.
+
+Why not Gymnasium's ``AsyncVectorEnv``: it runs one process per environment, and a population needs
+64-256 environments on 2 cores; a shard per core keeps the process count at the core count.
+
+This module must not import torch: spawned workers import it, and they only need the environments.
+
+Observations are flattened to ``float32`` vectors. Goal-based environments (Dict observations with
+``observation`` and ``desired_goal``) are flattened as ``concat(observation, desired_goal)``.
+
+Episodes: with ``autoreset=True`` (training) an environment that ends is reset at once; the step's
+``final_obs`` row holds the last observation of the ended episode (needed to bootstrap a
+truncation), and the step returns the finished episodes' summaries. With ``autoreset=False``
+(evaluation) ended environments stay ended and are no longer stepped.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import traceback
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+__all__ = ["EnvSpec", "EpisodeSummary", "PopulationVecEnv", "flatten_obs", "obs_dim_of"]
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """How to build one environment: ``assistrl.make(env_id, alpha=0, **kwargs)`` (picklable)."""
+
+    env_id: str
+    kwargs: tuple[tuple[str, Any], ...] = ()
+    #: modules to import in each worker before building (e.g. one that registers a user assist)
+    imports: tuple[str, ...] = ()
+
+    def build(self) -> gym.Env:
+        import importlib
+
+        for name in self.imports:
+            importlib.import_module(name)
+        import assistrl
+
+        return assistrl.make(self.env_id, alpha=0.0, **dict(self.kwargs))
+
+
+@dataclass
+class EpisodeSummary:
+    env_index: int
+    ret: float
+    length: int
+    success: float  # NaN where the environment reports no success
+
+
+def obs_dim_of(space: gym.Space) -> int:
+    """Length of the flattened observation."""
+    if isinstance(space, gym.spaces.Dict):
+        return int(np.prod(space["observation"].shape) + np.prod(space["desired_goal"].shape))
+    return int(np.prod(space.shape))
+
+
+def flatten_obs(obs: Any) -> np.ndarray:
+    """A float32 vector; Dict goal observations become ``concat(observation, desired_goal)``."""
+    if isinstance(obs, dict):
+        return np.concatenate([np.ravel(obs["observation"]), np.ravel(obs["desired_goal"])]).astype(np.float32)
+    return np.asarray(obs, dtype=np.float32).ravel()
+
+
+def _success(info: dict) -> float:
+    s = info.get("is_success")
+    return float(s) if s is not None else float("nan")
+
+
+class _Shard:
+    """The environments of one worker (or of the in-process mode) and the logic to step them."""
+
+    def __init__(self, spec: EnvSpec, indices: range, bufs: dict[str, np.ndarray]):
+        self.envs = [spec.build() for _ in indices]
+        self.indices = indices
+        self.bufs = bufs
+        self.ret = np.zeros(len(indices))
+        self.len = np.zeros(len(indices), dtype=np.int64)
+        self.done = np.zeros(len(indices), dtype=bool)
+        self.discrete = isinstance(self.envs[0].action_space, gym.spaces.Discrete)
+        space = self.envs[0].action_space
+        self.low = None if self.discrete else space.low.astype(np.float64)
+        self.high = None if self.discrete else space.high.astype(np.float64)
+
+    def set_alpha(self, alphas: Sequence[float]) -> None:
+        for env, a in zip(self.envs, alphas):
+            env.alpha = a
+
+    def reset(self, seeds: Sequence[int]) -> None:
+        obs_buf = self.bufs["obs"]
+        for j, (env, seed) in enumerate(zip(self.envs, seeds)):
+            obs, _ = env.reset(seed=int(seed))
+            obs_buf[self.indices[j]] = flatten_obs(obs)
+        self.ret[:] = 0.0
+        self.len[:] = 0
+        self.done[:] = False
+
+    def step(self, autoreset: bool) -> list[EpisodeSummary]:
+        b = self.bufs
+        finished: list[EpisodeSummary] = []
+        actions = b["actions"]
+        for j, env in enumerate(self.envs):
+            k = self.indices[j]
+            if self.done[j]:
+                b["rew"][k] = 0.0
+                b["term"][k] = False
+                b["trunc"][k] = False
+                continue
+            if self.discrete:
+                action = int(actions[k, 0])
+            else:
+                action = np.clip(actions[k], self.low, self.high).astype(env.action_space.dtype)
+            obs, r, term, trunc, info = env.step(action)
+            self.ret[j] += r
+            self.len[j] += 1
+            b["rew"][k] = r
+            b["term"][k] = term
+            b["trunc"][k] = trunc
+            flat = flatten_obs(obs)
+            if term or trunc:
+                finished.append(EpisodeSummary(k, float(self.ret[j]), int(self.len[j]), _success(info)))
+                self.ret[j] = 0.0
+                self.len[j] = 0
+                b["final_obs"][k] = flat
+                if autoreset:
+                    obs, _ = env.reset()
+                    flat = flatten_obs(obs)
+                else:
+                    self.done[j] = True
+            b["obs"][k] = flat
+        return finished
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+def _worker(spec: EnvSpec, indices: range, shared: dict, conn) -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        bufs = {name: np.frombuffer(raw, dtype=dtype).reshape(shape) for name, (raw, dtype, shape) in shared.items()}
+        shard = _Shard(spec, indices, bufs)
+        conn.send(("ok", None))
+    except Exception:  # pragma: no cover - reported to the parent
+        conn.send(("error", traceback.format_exc()))
+        return
+    while True:
+        try:
+            cmd, arg = conn.recv()
+        except EOFError:
+            break
+        try:
+            if cmd == "step":
+                conn.send(("ok", shard.step(arg)))
+            elif cmd == "reset":
+                shard.reset(arg)
+                conn.send(("ok", None))
+            elif cmd == "alpha":
+                shard.set_alpha(arg)
+                conn.send(("ok", None))
+            elif cmd == "close":
+                shard.close()
+                conn.send(("ok", None))
+                break
+        except Exception:
+            conn.send(("error", traceback.format_exc()))
+
+
+class PopulationVecEnv:
+    """``num_envs`` assisted environments stepped together, sharded over worker processes.
+
+    :param spec: how to build one environment
+    :param num_envs: total number of environments (members x environments per member)
+    :param num_workers: worker processes (0: step in this process); at most ``num_envs``
+    :param autoreset: reset ended environments at once (training) or leave them ended (evaluation)
+    :param start_method: multiprocessing start method for the workers (default: fork where available)
+    """
+
+    def __init__(self, spec: EnvSpec, num_envs: int, num_workers: int = 0, autoreset: bool = True,
+                 start_method: str | None = None):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.spec = spec
+        self.num_envs = num_envs
+        self.autoreset = autoreset
+        probe = spec.build()
+        self.observation_space = probe.observation_space
+        self.action_space = probe.action_space
+        self.goal_based = isinstance(probe.observation_space, gym.spaces.Dict)
+        self._compute_reward = getattr(probe.unwrapped, "compute_reward", None)
+        probe.close()
+        self.obs_dim = obs_dim_of(self.observation_space)
+        self.discrete = isinstance(self.action_space, gym.spaces.Discrete)
+        self.act_dim = 1 if self.discrete else int(np.prod(self.action_space.shape))
+        layout = {
+            "obs": (np.float32, (num_envs, self.obs_dim)),
+            "final_obs": (np.float32, (num_envs, self.obs_dim)),
+            "actions": (np.int64 if self.discrete else np.float64, (num_envs, self.act_dim)),
+            "rew": (np.float64, (num_envs,)),
+            "term": (np.bool_, (num_envs,)),
+            "trunc": (np.bool_, (num_envs,)),
+        }
+        self.num_workers = max(0, min(int(num_workers), num_envs))
+        self._procs: list = []
+        self._conns: list = []
+        if self.num_workers == 0:
+            self.bufs = {k: np.zeros(shape, dtype=dt) for k, (dt, shape) in layout.items()}
+            self._shards = [_Shard(spec, range(num_envs), self.bufs)]
+        else:
+            # fork (Linux) starts workers in milliseconds and needs no __main__ guard in user scripts;
+            # the workers never use torch, so forking after torch has started threads is safe here.
+            if start_method is None:
+                start_method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+            ctx = mp.get_context(start_method)
+            shared = {}
+            self.bufs = {}
+            for k, (dt, shape) in layout.items():
+                raw = ctx.RawArray("b", int(np.prod(shape)) * np.dtype(dt).itemsize)
+                shared[k] = (raw, dt, shape)
+                self.bufs[k] = np.frombuffer(raw, dtype=dt).reshape(shape)
+            bounds = np.linspace(0, num_envs, self.num_workers + 1).astype(int)
+            self._ranges = [range(bounds[w], bounds[w + 1]) for w in range(self.num_workers)]
+            for r in self._ranges:
+                parent, child = ctx.Pipe()
+                p = ctx.Process(target=_worker, args=(spec, r, shared, child), daemon=True)
+                p.start()
+                child.close()
+                self._procs.append(p)
+                self._conns.append(parent)
+            for c in self._conns:
+                try:
+                    self._check(c.recv())
+                except EOFError:
+                    self.close()
+                    raise RuntimeError("an environment worker exited during start-up (see its traceback above)") from None
+            self._shards = []
+
+    # -- plumbing ----------------------------------------------------------------------------------
+    @staticmethod
+    def _check(reply):
+        status, payload = reply
+        if status != "ok":
+            raise RuntimeError(f"environment worker failed:\n{payload}")
+        return payload
+
+    def _broadcast(self, cmd: str, per_worker_args: list) -> list:
+        try:
+            for c, a in zip(self._conns, per_worker_args):
+                c.send((cmd, a))
+            return [self._check(c.recv()) for c in self._conns]
+        except (EOFError, BrokenPipeError, ConnectionResetError):
+            raise RuntimeError(f"an environment worker died while running {cmd!r}") from None
+
+    # -- API ---------------------------------------------------------------------------------------
+    def reset(self, seeds: Sequence[int]) -> np.ndarray:
+        """Reset every environment with its own seed; returns the observations ``(num_envs, obs_dim)``."""
+        seeds = [int(s) for s in seeds]
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"need {self.num_envs} seeds, got {len(seeds)}")
+        if self.num_workers == 0:
+            self._shards[0].reset(seeds)
+        else:
+            self._broadcast("reset", [seeds[r.start:r.stop] for r in self._ranges])
+        return self.bufs["obs"]
+
+    def set_alphas(self, alphas: Sequence[float]) -> None:
+        """Set each environment's alpha (validated by the assist wrapper)."""
+        alphas = [float(a) for a in alphas]
+        if len(alphas) != self.num_envs:
+            raise ValueError(f"need {self.num_envs} alphas, got {len(alphas)}")
+        if self.num_workers == 0:
+            self._shards[0].set_alpha(alphas)
+        else:
+            self._broadcast("alpha", [alphas[r.start:r.stop] for r in self._ranges])
+
+    def step(self, actions: np.ndarray) -> list[EpisodeSummary]:
+        """Step every environment with ``actions`` (``(num_envs,)`` ints or ``(num_envs, act_dim)``).
+
+        Results are in :attr:`bufs`: ``obs`` (after autoreset), ``rew``, ``term``, ``trunc`` and
+        ``final_obs`` (valid where ``term | trunc``). Returns the episodes that finished.
+        """
+        self.bufs["actions"][:] = np.asarray(actions).reshape(self.num_envs, self.act_dim)
+        if self.num_workers == 0:
+            return self._shards[0].step(self.autoreset)
+        out: list[EpisodeSummary] = []
+        for part in self._broadcast("step", [self.autoreset] * self.num_workers):
+            out.extend(part)
+        return out
+
+    def close(self) -> None:
+        if self.num_workers == 0:
+            for s in self._shards:
+                s.close()
+            self._shards = []
+            return
+        for c in self._conns:
+            try:
+                c.send(("close", None))
+                c.recv()
+            except (BrokenPipeError, EOFError, OSError):
+                pass
+        for p in self._procs:
+            p.join(timeout=5)
+            if p.is_alive():
+                p.terminate()
+        self._procs, self._conns = [], []
+
+    def __del__(self):  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
