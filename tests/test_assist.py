@@ -191,7 +191,7 @@ def test_bad_alpha_is_refused_with_a_clear_message(bad):
 
 def test_unknown_env_lists_supported_ids():
     with pytest.raises(ValueError, match="supported ids: .*LunarLander-v3"):
-        assistrl.make("CartPole-v1", alpha=0.1)
+        assistrl.make("Acrobot-v1", alpha=0.1)
 
 
 def test_unknown_mode_is_refused():

@@ -203,6 +203,7 @@ class Population:
             "tensors": {k: t.detach().clone() for k, t in self._member_tensors().items()},
             "extra": self._extra_state(),
             "iteration": self.iteration,
+            "seed": self.seed,
             "env_steps": torch.as_tensor(self.env_steps),
             "alphas": torch.as_tensor(self.alphas),
             "generator": self.generator.get_state(),
@@ -214,6 +215,7 @@ class Population:
             t.copy_(state["tensors"][k])
         self._load_extra_state(state["extra"])
         self.iteration = int(state["iteration"])
+        self.seed = int(state["seed"])
         self.env_steps = state["env_steps"].numpy().astype(np.int64).copy()
         self.set_alphas(state["alphas"].tolist())
         self.generator.set_state(state["generator"])

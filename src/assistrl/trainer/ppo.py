@@ -27,7 +27,22 @@ from .base import Population
 from .nets import RunningMeanStd, StackedAdam, StackedMLP, clip_grad_norm_per_member
 from .vec_env import EnvSpec, EpisodeSummary
 
-__all__ = ["PPOConfig", "PPOPopulation"]
+__all__ = ["PPOConfig", "PPOPopulation", "Rollout"]
+
+
+@dataclass
+class Rollout:
+    """One iteration's experience, every tensor ``(T, P, N, ...)`` (time, member, environment)."""
+
+    obs: torch.Tensor  # normalised observations the policy saw
+    actions: torch.Tensor
+    logp: torch.Tensor
+    values: torch.Tensor
+    rewards: torch.Tensor  # with the bootstrap of truncated episodes added
+    dones: torch.Tensor  # 1 where the episode ended at this step (terminated or truncated)
+    advantages: torch.Tensor
+    returns: torch.Tensor
+    episodes: list[EpisodeSummary]
 
 
 @dataclass
@@ -190,58 +205,65 @@ class PPOPopulation(Population):
 
     # -- one iteration -----------------------------------------------------------------------------
     def _rollout_and_update(self, obs_np: np.ndarray) -> list[EpisodeSummary]:
+        rollout = self.collect_rollout(obs_np)
+        self.update(rollout)
+        return rollout.episodes
+
+    @torch.no_grad()
+    def collect_rollout(self, obs_np: np.ndarray) -> Rollout:
+        """Step every member's environments ``T`` times; returns the rollout with GAE advantages."""
         c = self.config
         P, N, D = self.P, self.N, self.obs_dim
         T = c.steps_per_iteration // N
-        buf_obs = torch.zeros(T, P, N, D)
-        buf_act = torch.zeros((T, P, N), dtype=torch.long) if self.discrete else torch.zeros(T, P, N, self.act_dim)
-        buf_logp = torch.zeros(T, P, N)
-        buf_val = torch.zeros(T, P, N)
-        buf_rew = torch.zeros(T, P, N)
-        buf_done = torch.zeros(T, P, N)
-        episodes: list[EpisodeSummary] = []
+        r = Rollout(
+            obs=torch.zeros(T, P, N, D),
+            actions=torch.zeros((T, P, N), dtype=torch.long) if self.discrete else torch.zeros(T, P, N, self.act_dim),
+            logp=torch.zeros(T, P, N), values=torch.zeros(T, P, N), rewards=torch.zeros(T, P, N),
+            dones=torch.zeros(T, P, N), advantages=torch.zeros(T, P, N), returns=torch.zeros(T, P, N), episodes=[],
+        )
         bufs = self.venv.bufs
-        with torch.no_grad():
-            for t in range(T):
-                raw = torch.from_numpy(obs_np).view(P, N, D).clone()
-                if self.obs_rms is not None:
-                    self.obs_rms.update(raw)
-                x = self._norm(raw)
-                dist = self._dist(x)
-                a = self._sample(dist)
-                logp, _ = self._logp_entropy(dist, a)
-                buf_obs[t] = x
-                buf_act[t] = a
-                buf_logp[t] = logp
-                buf_val[t] = self.value(x)
-                if self.discrete:
-                    env_actions = a.reshape(P * N).numpy()
-                else:
-                    env_actions = torch.maximum(torch.minimum(a, self._high), self._low).reshape(P * N, -1).numpy()
-                episodes.extend(self.venv.step(env_actions))
-                rew = torch.from_numpy(bufs["rew"]).float().view(P, N).clone()
-                term = torch.from_numpy(bufs["term"]).view(P, N).clone()
-                trunc = torch.from_numpy(bufs["trunc"]).view(P, N).clone()
-                boot = trunc & ~term
-                if boot.any():
-                    # bootstrap a time-limit truncation with the value of the last observation
-                    final = self._norm(torch.from_numpy(bufs["final_obs"]).view(P, N, D))
-                    rew = rew + c.gamma * self.value(final) * boot
-                buf_rew[t] = rew
-                buf_done[t] = (term | trunc).float()
-            next_value = self.value(self._norm(torch.from_numpy(obs_np).view(P, N, D)))
-            adv = torch.zeros(T, P, N)
-            last = torch.zeros(P, N)
-            for t in reversed(range(T)):
-                nv = next_value if t == T - 1 else buf_val[t + 1]
-                notdone = 1.0 - buf_done[t]
-                delta = buf_rew[t] + c.gamma * nv * notdone - buf_val[t]
-                last = delta + c.gamma * c.gae_lambda * notdone * last
-                adv[t] = last
-            ret = adv + buf_val
+        for t in range(T):
+            raw = torch.from_numpy(obs_np).view(P, N, D)
+            if self.obs_rms is not None:
+                self.obs_rms.update(raw)
+            x = self._norm(raw)
+            r.obs[t] = x
+            dist = self._dist(r.obs[t])
+            a = self._sample(dist)
+            r.logp[t] = self._logp_entropy(dist, a)[0]
+            r.actions[t] = a
+            r.values[t] = self.value(r.obs[t])
+            if self.discrete:
+                env_actions = a.reshape(P * N).numpy()
+            else:
+                env_actions = torch.maximum(torch.minimum(a, self._high), self._low).reshape(P * N, -1).numpy()
+            r.episodes.extend(self.venv.step(env_actions))
+            rew = torch.from_numpy(bufs["rew"]).view(P, N).float()
+            term = torch.from_numpy(bufs["term"]).view(P, N)
+            trunc = torch.from_numpy(bufs["trunc"]).view(P, N)
+            boot = trunc & ~term
+            if boot.any():
+                # a time-limit truncation is bootstrapped with the value of the episode's last
+                # observation; a termination is not (its future is worth nothing)
+                final = self._norm(torch.from_numpy(bufs["final_obs"]).view(P, N, D))
+                rew = rew + c.gamma * self.value(final) * boot
+            r.rewards[t] = rew
+            r.dones[t] = term | trunc
+        next_value = self.value(self._norm(torch.from_numpy(obs_np).view(P, N, D)))
+        last = torch.zeros(P, N)
+        for t in reversed(range(T)):
+            nv = next_value if t == T - 1 else r.values[t + 1]
+            notdone = 1.0 - r.dones[t]
+            delta = r.rewards[t] + c.gamma * nv * notdone - r.values[t]
+            last = delta + c.gamma * c.gae_lambda * notdone * last
+            r.advantages[t] = last
+        r.returns = r.advantages + r.values
         self.env_steps += T * N
-        self._update(buf_obs, buf_act, buf_logp, adv, ret)
-        return episodes
+        return r
+
+    def update(self, rollout: Rollout) -> None:
+        """``update_epochs`` passes of minibatch PPO updates over ``rollout``, every member at once."""
+        self._update(rollout.obs, rollout.actions, rollout.logp, rollout.advantages, rollout.returns)
 
     def _update(self, obs, act, logp_old, adv, ret) -> None:
         c = self.config

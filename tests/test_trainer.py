@@ -1,0 +1,215 @@
+"""The batched population trainer: stacked networks, member independence, PPO's bootstrapping."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from assistrl.trainer import EnvSpec, PPOConfig, PPOPopulation
+from assistrl.trainer.nets import RunningMeanStd, StackedAdam, StackedMLP, clip_grad_norm_per_member
+
+
+def test_batched_forward_equals_separate_forward_passes():
+    net = StackedMLP(5, (7, 16, 16, 3), "tanh", generator=torch.Generator().manual_seed(0))
+    x = torch.randn(5, 11, 7)
+    out = net(x)
+    for i in range(5):
+        h = x[i]
+        for l, (w, b) in enumerate(zip(net.weights, net.biases)):
+            h = torch.nn.functional.linear(h, w[i].T, b[i, 0])
+            if l < 2:
+                h = torch.tanh(h)
+        torch.testing.assert_close(out[i], h, rtol=1e-5, atol=1e-6)
+
+
+def test_one_members_loss_never_moves_another_members_weights():
+    net = StackedMLP(3, (4, 8, 2), generator=torch.Generator().manual_seed(0))
+    params = list(net.parameters())
+    opt = StackedAdam(params, torch.full((3,), 1e-2))
+    before = [p.detach().clone() for p in params]
+    loss = net(torch.randn(3, 6, 4))[0].pow(2).sum() * 1e6  # only member 0, with a huge gradient
+    loss.backward()
+    clip_grad_norm_per_member(params, 0.5)
+    opt.step()
+    for p, b in zip(params, before):
+        assert not torch.equal(p[0], b[0])
+        assert torch.equal(p[1:], b[1:])
+
+
+def test_per_member_grad_clipping_uses_each_members_own_norm():
+    p = torch.nn.Parameter(torch.zeros(2, 3))
+    p.grad = torch.tensor([[3.0, 4.0, 0.0], [0.3, 0.4, 0.0]])
+    norms = clip_grad_norm_per_member([p], max_norm=1.0)
+    torch.testing.assert_close(norms, torch.tensor([5.0, 0.5]))
+    torch.testing.assert_close(p.grad[0], torch.tensor([0.6, 0.8, 0.0]), rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(p.grad[1], torch.tensor([0.3, 0.4, 0.0]))  # under the limit: untouched
+
+
+def test_running_mean_std_is_per_member():
+    rms = RunningMeanStd(2, 1)
+    rms.update(torch.tensor([[[1.0], [3.0]], [[10.0], [30.0]]]))
+    torch.testing.assert_close(rms.mean[:, 0], torch.tensor([2.0, 20.0], dtype=torch.float64), rtol=1e-3, atol=1e-3)
+
+
+def test_members_are_independent_in_a_full_ppo_iteration(tiny_ppo):
+    """Member 0's training does not depend on member 1's alpha (its data) at all: bit-identical."""
+    finals = []
+    for other_alpha in (0.0, 0.5):
+        pop = PPOPopulation("LunarLander-v3", 2, tiny_ppo, seed=3)
+        pop.set_alphas([0.0, other_alpha])
+        pop.train_iteration()
+        finals.append(pop.get_member_state(0) | {"m1": pop.get_member_state(1)["actor.weights.0"]})
+        pop.close()
+    for k in finals[0]:
+        if k == "m1":
+            assert not torch.equal(finals[0][k], finals[1][k])
+        else:
+            assert torch.equal(finals[0][k], finals[1][k]), k
+
+
+def test_copy_member_makes_actions_identical(tiny_ppo):
+    pop = PPOPopulation("LunarLander-v3", 3, tiny_ppo, seed=0)
+    pop.set_alphas([0.0, 0.1, 0.01])
+    pop.train_iteration()
+    obs = np.random.default_rng(0).normal(size=(1, 20, pop.obs_dim)).astype(np.float32).repeat(3, 0)
+    before = pop.actor(torch.as_tensor(obs))
+    assert not torch.equal(before[0], before[2])
+    pop.copy_member(2, 0)
+    for k, v in pop.get_member_state(0).items():
+        assert torch.equal(v, pop.get_member_state(2)[k]), k
+    a = pop.act(obs, deterministic=True)
+    assert np.array_equal(a[0], a[2])
+    # and they keep behaving identically: same logits on any input
+    x = torch.as_tensor(obs)
+    out = pop.actor(x)
+    assert torch.equal(out[0], out[2])
+    pop.close()
+
+
+def test_member_state_round_trip_and_errors(tiny_ppo):
+    pop = PPOPopulation("LunarLander-v3", 2, tiny_ppo, seed=0)
+    state = pop.get_member_state(1)
+    assert {"actor.weights.0", "critic.weights.0", "adam.m0", "adam.v0", "adam.lr"} <= set(state)
+    with pytest.raises(IndexError, match="member index"):
+        pop.get_member_state(2)
+    with pytest.raises(ValueError, match="missing"):
+        pop.set_member_state(0, {"actor.weights.0": state["actor.weights.0"]})
+    pop.close()
+
+
+def _constant_critic(pop, value):
+    with torch.no_grad():
+        pop.critic.weights[-1].zero_()
+        pop.critic.biases[-1].fill_(value)
+
+
+@pytest.mark.parametrize("end", ["term", "trunc"])
+def test_truncation_is_bootstrapped_and_termination_is_not(end):
+    cfg = PPOConfig(steps_per_iteration=6, num_envs=1, num_minibatches=1, update_epochs=1, gamma=0.9, gae_lambda=1.0)
+    pop = PPOPopulation(EnvSpec("Countdown-v0", (("end", end), ("length", 3))), 1, cfg, seed=0)
+    _constant_critic(pop, 5.0)
+    obs = pop.venv.reset([0])
+    r = pop.collect_rollout(obs)
+    rewards = r.rewards[:, 0, 0].tolist()
+    dones = r.dones[:, 0, 0].tolist()
+    assert dones == [0, 0, 1, 0, 0, 1]
+    end_reward = 1.0 + 0.9 * 5.0 if end == "trunc" else 1.0
+    assert rewards == pytest.approx([1, 1, end_reward, 1, 1, end_reward])
+    # GAE with lambda=1 and a constant critic: the episode boundary cuts the return
+    adv = r.advantages[:, 0, 0]
+    assert adv[2].item() == pytest.approx(end_reward - 5.0)
+    assert adv[0].item() == pytest.approx(1 + 0.9 * 1 + 0.81 * end_reward - 5.0, rel=1e-5)
+    # the last step of the rollout is bootstrapped from the value of the next observation
+    assert adv[5].item() == pytest.approx(end_reward - 5.0)
+    pop.close()
+
+
+def test_rollout_tail_is_bootstrapped_from_next_value():
+    cfg = PPOConfig(steps_per_iteration=2, num_envs=1, num_minibatches=1, update_epochs=1, gamma=0.9, gae_lambda=1.0)
+    pop = PPOPopulation(EnvSpec("Countdown-v0", (("length", 10),)), 1, cfg, seed=0)
+    _constant_critic(pop, 5.0)
+    r = pop.collect_rollout(pop.venv.reset([0]))
+    assert r.advantages[1, 0, 0].item() == pytest.approx(1 + 0.9 * 5.0 - 5.0)
+    pop.close()
+
+
+def _run(seed, workers, cfg, iters=2):
+    pop = PPOPopulation("LunarLander-v3", 2, cfg, seed=seed, num_workers=workers, eval_episodes=2)
+    pop.set_alphas([0.0, 0.05])
+    out = []
+    for _ in range(iters):
+        s = pop.train_iteration()
+        e = pop.evaluate()
+        out.append((s.train_return.tolist(), e.returns.tolist()))
+    state = pop.state_dict()["tensors"]
+    pop.close()
+    return out, state
+
+
+def test_same_seed_gives_identical_results_in_process_and_with_workers(tiny_ppo):
+    a, sa = _run(7, 0, tiny_ppo)
+    b, sb = _run(7, 0, tiny_ppo)
+    c, sc = _run(7, 2, tiny_ppo)
+    d, _ = _run(8, 0, tiny_ppo)
+    np.testing.assert_equal(a, b)  # NaN (no finished training episode) compares equal here
+    np.testing.assert_equal(a, c)
+    for k in sa:
+        assert torch.equal(sa[k], sb[k]) and torch.equal(sa[k], sc[k])
+    assert not np.array_equal(np.array(a[-1][1]), np.array(d[-1][1]))
+
+
+def test_checkpoint_round_trip_continues_identically(tiny_ppo):
+    pop = PPOPopulation("LunarLander-v3", 2, tiny_ppo, seed=1)
+    pop.set_alphas([0.01, 0.0])
+    pop.train_iteration()
+    state = pop.state_dict()
+    pop.train_iteration()
+    ref = pop.evaluate(episodes=2).returns
+    pop.close()
+    fresh = PPOPopulation("LunarLander-v3", 2, tiny_ppo, seed=999)
+    fresh.load_state_dict(state)
+    fresh.train_iteration()
+    assert np.array_equal(fresh.evaluate(episodes=2).returns, ref)
+    fresh.close()
+
+
+def test_continuous_actions_and_goal_observations():
+    cfg = PPOConfig(steps_per_iteration=100, num_envs=2, num_minibatches=2, update_epochs=1, normalize_obs=True)
+    pop = PPOPopulation("FetchReach-v4", 2, cfg, seed=0)
+    assert pop.obs_dim == 10 + 3  # observation + desired_goal
+    pop.set_alphas([0.0, 10.0])
+    stats = pop.train_iteration()
+    assert stats.episodes.tolist() == [2, 2]  # 50-step episodes
+    assert np.isfinite(stats.train_success).all()
+    e = pop.evaluate(episodes=2)
+    assert e.success.shape == (2,)
+    assert stats.env_steps.tolist() == [100, 100]
+    pop.close()
+
+
+def test_bad_configuration_is_refused_with_the_field_name():
+    with pytest.raises(ValueError, match="steps_per_iteration"):
+        PPOConfig(steps_per_iteration=10, num_envs=4).validate()
+    with pytest.raises(ValueError, match="unknown PPO option"):
+        PPOConfig.from_dict({"learnig_rate": 1e-3})
+    with pytest.raises(ValueError, match="alpha of member 1"):
+        pop = PPOPopulation("LunarLander-v3", 2, PPOConfig(steps_per_iteration=8, num_envs=2, num_minibatches=1))
+        try:
+            pop.set_alphas([0.0, -1.0])
+        finally:
+            pop.close()
+
+
+def test_a_tiny_run_learns_cartpole():
+    cfg = PPOConfig(steps_per_iteration=1024, num_envs=4, num_minibatches=4, update_epochs=10, learning_rate=1e-3,
+                    ent_coef=0.0)
+    pop = PPOPopulation("CartPole-v1", 2, cfg, seed=0, eval_episodes=5)
+    pop.set_alphas([0.0, 0.0])
+    first = pop.evaluate().mean_return
+    for _ in range(8):
+        pop.train_iteration()
+    last = pop.evaluate().mean_return
+    pop.close()
+    assert first.max() < 60
+    assert last.min() > 150  # measured: both members near 500 after 8 iterations
