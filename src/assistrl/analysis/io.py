@@ -1,0 +1,324 @@
+"""Read run folders and figure folders written by the trainer.
+
+This module reads *only files*: it never imports the trainer. A **run folder** holds
+
+* ``config.json``: the resolved config (a JSON object; keys used here: ``name``, ``figure``, ``env``,
+  ``algo``, ``schedule``, ``population``, ``iterations``, ``steps_per_iteration``, ``eval_episodes``,
+  ``repeats``, ``seed``, ``step_until``);
+* ``results.csv``: one row per (repeat, iteration, member) with the columns in :data:`RESULT_COLUMNS`.
+
+A **figure folder** (``assistrl reproduce fig1``) holds one run folder per variant as a subdirectory
+and possibly a ``figure.json`` (``{"figure": "fig1", "wall_time_s": ...}``).
+
+:func:`load_run` turns a run folder into a :class:`RunData` whose :meth:`RunData.grid` gives any
+numeric column as a ``(repeats, iterations, members)`` array (missing rows and empty cells are NaN).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "CONFIG_FILE",
+    "FIGURE_FILE",
+    "RESULTS_FILE",
+    "RESULT_COLUMNS",
+    "RunData",
+    "expand_run_dirs",
+    "figure_label",
+    "group_by_figure",
+    "is_figure_dir",
+    "is_run_dir",
+    "load_figure_meta",
+    "load_run",
+    "load_runs",
+]
+
+CONFIG_FILE = "config.json"
+RESULTS_FILE = "results.csv"
+FIGURE_FILE = "figure.json"
+
+#: Columns every ``results.csv`` must have.
+RESULT_COLUMNS: tuple[str, ...] = (
+    "repeat",
+    "iteration",
+    "member",
+    "alpha",
+    "train_return",
+    "eval_return",
+    "eval_success",
+    "env_steps",
+    "wall_time_s",
+    "cloned_from",
+)
+_INT_COLUMNS = ("repeat", "iteration", "member")
+
+PathArg = str | PathLike[str]
+
+
+def _float(text: str | None) -> float:
+    """Parse one CSV cell as a float; empty, ``None``, ``nan`` or ``none`` give NaN."""
+    if text is None:
+        return math.nan
+    s = text.strip()
+    if s == "" or s.lower() in {"nan", "none", "null", "na"}:
+        return math.nan
+    return float(s)
+
+
+@dataclass(frozen=True)
+class RunData:
+    """One run folder in memory.
+
+    Attributes:
+        path: the run folder.
+        config: the parsed ``config.json``.
+        columns: each column of ``results.csv`` as a 1-D float array (one entry per row, in file
+            order; empty cells are NaN; ``cloned_from`` is NaN where no clone happened).
+        repeats, iterations, members: the sorted distinct values of those columns; they index the
+            axes of :meth:`grid`.
+    """
+
+    path: Path
+    config: dict[str, Any]
+    columns: dict[str, np.ndarray]
+    repeats: np.ndarray = field(repr=False)
+    iterations: np.ndarray = field(repr=False)
+    members: np.ndarray = field(repr=False)
+
+    @property
+    def name(self) -> str:
+        """The variant label (``config["name"]``, else the folder name)."""
+        return str(self.config.get("name") or self.path.name)
+
+    @property
+    def figure(self) -> str | None:
+        """``config["figure"]`` if set, else ``None``."""
+        fig = self.config.get("figure")
+        return str(fig) if fig else None
+
+    @property
+    def env(self) -> str:
+        """The environment id (``config["env"]``, ``""`` if absent)."""
+        return str(self.config.get("env") or "")
+
+    @property
+    def algo(self) -> str:
+        """The algorithm (``config["algo"]``, ``""`` if absent)."""
+        return str(self.config.get("algo") or "")
+
+    @property
+    def schedule(self) -> str:
+        """The alpha schedule (``config["schedule"]``, ``"none"`` if absent)."""
+        return str(self.config.get("schedule") or "none")
+
+    @property
+    def is_goal_env(self) -> bool:
+        """True for FetchReach-like envs or when ``eval_success`` has any finite value."""
+        if "fetch" in self.env.lower():
+            return True
+        return bool(np.isfinite(self.columns["eval_success"]).any())
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """``(repeats, iterations, members)`` of :meth:`grid`."""
+        return (len(self.repeats), len(self.iterations), len(self.members))
+
+    def grid(self, column: str) -> np.ndarray:
+        """Return ``column`` as a float array of shape :attr:`shape`; missing rows are NaN.
+
+        If a (repeat, iteration, member) appears more than once the last row wins.
+        """
+        if column not in self.columns:
+            raise KeyError(f"{self.path / RESULTS_FILE} has no column {column!r}")
+        out = np.full(self.shape, np.nan)
+        r = np.searchsorted(self.repeats, self.columns["repeat"])
+        t = np.searchsorted(self.iterations, self.columns["iteration"])
+        m = np.searchsorted(self.members, self.columns["member"])
+        out[r, t, m] = self.columns[column]
+        return out
+
+
+def is_run_dir(path: PathArg) -> bool:
+    """True if ``path`` is a directory holding both ``config.json`` and ``results.csv``."""
+    p = Path(path)
+    return p.is_dir() and (p / CONFIG_FILE).is_file() and (p / RESULTS_FILE).is_file()
+
+
+def is_figure_dir(path: PathArg) -> bool:
+    """True if ``path`` is a directory (not a run folder) with at least one run folder inside."""
+    p = Path(path)
+    if not p.is_dir() or is_run_dir(p):
+        return False
+    return any(is_run_dir(c) for c in p.iterdir())
+
+
+def _read_config(path: Path) -> dict[str, Any]:
+    cfg_path = path / CONFIG_FILE
+    try:
+        cfg = json.loads(cfg_path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{cfg_path}: not valid JSON ({e})") from e
+    if not isinstance(cfg, dict):
+        raise ValueError(f"{cfg_path}: expected a JSON object, got {type(cfg).__name__}")
+    return cfg
+
+
+def _read_results(path: Path) -> dict[str, np.ndarray]:
+    csv_path = path / RESULTS_FILE
+    with csv_path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        header = [h.strip() for h in (reader.fieldnames or [])]
+        missing = [c for c in RESULT_COLUMNS if c not in header]
+        if missing:
+            raise ValueError(f"{csv_path}: missing column(s) {', '.join(missing)} (has: {', '.join(header) or 'none'})")
+        values: dict[str, list[float]] = {c: [] for c in header}
+        for lineno, row in enumerate(reader, start=2):
+            row = {(k or "").strip(): v for k, v in row.items()}
+            for c in header:
+                try:
+                    values[c].append(_float(row.get(c)))
+                except ValueError:
+                    # non-numeric extra columns are kept as NaN; required ones must parse
+                    if c in RESULT_COLUMNS:
+                        raise ValueError(f"{csv_path}, line {lineno}: column {c!r} is not a number: {row.get(c)!r}") from None
+                    values[c].append(math.nan)
+    cols = {c: np.asarray(v, dtype=float) for c, v in values.items()}
+    if len(cols["repeat"]) == 0:
+        raise ValueError(f"{csv_path}: no data rows")
+    for c in _INT_COLUMNS:
+        if not np.isfinite(cols[c]).all():
+            raise ValueError(f"{csv_path}: column {c!r} has empty cells")
+    return cols
+
+
+def load_run(path: PathArg) -> RunData:
+    """Load one run folder.
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist, or lacks ``config.json`` or ``results.csv``
+            (the message names the path and the missing file(s)).
+        ValueError: a file is malformed (not JSON, missing CSV columns, no rows).
+    """
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"run folder {p} does not exist")
+    if not p.is_dir():
+        raise ValueError(f"{p} is not a directory (expected a run folder with {CONFIG_FILE} and {RESULTS_FILE})")
+    missing = [f for f in (CONFIG_FILE, RESULTS_FILE) if not (p / f).is_file()]
+    if missing:
+        raise FileNotFoundError(f"{p} is not a run folder: missing {' and '.join(missing)}")
+    config = _read_config(p)
+    cols = _read_results(p)
+    return RunData(
+        path=p,
+        config=config,
+        columns=cols,
+        repeats=np.unique(cols["repeat"]),
+        iterations=np.unique(cols["iteration"]),
+        members=np.unique(cols["member"]),
+    )
+
+
+def expand_run_dirs(paths: PathArg | Iterable[PathArg]) -> list[Path]:
+    """Turn run folders and figure folders into a list of run folders (duplicates removed).
+
+    A run folder is kept as is; a figure folder is replaced by its run-folder subdirectories in
+    sorted order.
+
+    Raises:
+        FileNotFoundError: a path does not exist.
+        ValueError: a path is neither a run folder nor a figure folder (the message says what a
+            run folder needs), or no path was given.
+    """
+    if isinstance(paths, (str, PathLike)):
+        paths = [paths]
+    out: list[Path] = []
+    seen: set[Path] = set()
+    given = [Path(p) for p in paths]
+    if not given:
+        raise ValueError("no run or figure folders given")
+    for p in given:
+        if not p.exists():
+            raise FileNotFoundError(f"{p} does not exist")
+        if is_run_dir(p):
+            found = [p]
+        elif is_figure_dir(p):
+            found = sorted(c for c in p.iterdir() if is_run_dir(c))
+        else:
+            raise ValueError(
+                f"{p} is neither a run folder (needs {CONFIG_FILE} and {RESULTS_FILE}) nor a figure folder "
+                f"(needs subdirectories that are run folders)"
+            )
+        for f in found:
+            key = f.resolve()
+            if key not in seen:
+                seen.add(key)
+                out.append(f)
+    return out
+
+
+def load_runs(paths: PathArg | Iterable[PathArg]) -> list[RunData]:
+    """:func:`expand_run_dirs` then :func:`load_run` on each."""
+    return [load_run(p) for p in expand_run_dirs(paths)]
+
+
+def load_figure_meta(run_path: PathArg) -> dict[str, Any] | None:
+    """The ``figure.json`` of the figure folder containing ``run_path`` (its parent), or ``None``."""
+    f = Path(run_path).parent / FIGURE_FILE
+    if not f.is_file():
+        return None
+    try:
+        meta = json.loads(f.read_text())
+    except json.JSONDecodeError:
+        return None
+    return meta if isinstance(meta, dict) else None
+
+
+def figure_label(run: RunData) -> str:
+    """The figure a run belongs to.
+
+    In order: ``config["figure"]``; ``figure`` in the parent's ``figure.json``; the parent folder's
+    name if it looks like ``fig<N>``; else ``"runs"``.
+    """
+    if run.figure:
+        return run.figure
+    meta = load_figure_meta(run.path)
+    if meta and meta.get("figure"):
+        return str(meta["figure"])
+    parent = run.path.parent.name
+    if parent.lower().startswith("fig") and parent[3:].isdigit():
+        return parent.lower()
+    return "runs"
+
+
+def group_by_figure(runs: Sequence[RunData]) -> dict[str, dict[str, RunData]]:
+    """Group runs as ``{figure: {variant name: run}}``, figures in natural order (fig2 < fig10).
+
+    Raises:
+        ValueError: two different run folders of one figure have the same variant name.
+    """
+    groups: dict[str, dict[str, RunData]] = {}
+    for run in runs:
+        fig = figure_label(run)
+        variants = groups.setdefault(fig, {})
+        if run.name in variants and variants[run.name].path.resolve() != run.path.resolve():
+            raise ValueError(
+                f"figure {fig!r} has two runs named {run.name!r}: {variants[run.name].path} and {run.path}"
+            )
+        variants[run.name] = run
+
+    def key(fig: str) -> tuple[int, int, str]:
+        digits = fig[3:] if fig.lower().startswith("fig") else ""
+        return (0, int(digits), fig) if digits.isdigit() else (1, 0, fig)
+
+    return {f: groups[f] for f in sorted(groups, key=key)}

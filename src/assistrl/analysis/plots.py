@@ -1,0 +1,290 @@
+"""Plots of run folders in the style of the paper's Figures 1-6.
+
+:func:`plot_runs` writes, for each figure (a figure folder, or runs sharing ``config["figure"]``):
+
+* ``<fig>_eval_return.png``: evaluation return (alpha 0) vs iteration, one line per variant;
+* ``<fig>_train_return.png``: training return (with the variant's assist) likewise;
+* ``<fig>_eval_success.png``: evaluation success rate, for goal environments (FetchReach);
+* ``<fig>_alpha.png``: the assist schedule of every variant whose schedule is ``pbt`` (median alpha of
+  the top half, log scale);
+* ``<fig>_<variant>_eval_return_by_alpha.png`` and ``<fig>_<variant>_train_return_by_alpha.png`` for
+  variants whose schedule is ``constant`` or ``step`` (Figures 3 and 4): one line per assigned alpha,
+  with a vertical line where a step schedule switches assist off.
+
+Lines and bands are defined in :mod:`assistrl.analysis.stats` (top-half mean, bootstrap 95% CI
+pooled over repeats; assigned-alpha groups use all their members). Only matplotlib's Agg canvas is
+used (no pyplot, no global state).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from matplotlib import colormaps
+from matplotlib.axes import Axes
+from matplotlib.colors import Normalize
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
+
+from .io import PathArg, RunData, group_by_figure, load_runs
+from .stats import (
+    N_RESAMPLES,
+    RANDOM_STATE,
+    Band,
+    alpha_groups,
+    group_band,
+    step_switch_iteration,
+    top_half_band,
+    top_half_median,
+)
+
+__all__ = ["GROUPED_SCHEDULES", "PAPER_FIGURES", "PlotFile", "plot_figures", "plot_runs"]
+
+#: Schedules plotted per assigned alpha instead of per variant.
+GROUPED_SCHEDULES = frozenset({"constant", "step"})
+
+#: What each of the paper's figures shows (used in titles and captions).
+PAPER_FIGURES: dict[str, str] = {
+    "fig1": "Figure 1: PPO with and without an assist schedule (PBT)",
+    "fig2": "Figure 2: PBT exploitation without assist vs assist",
+    "fig3": "Figure 3: naive schedule, assist switched off halfway",
+    "fig4": "Figure 4: constant assist (no modulation)",
+    "fig5": "Figure 5: PPO with and without assist, sparse FetchReach",
+    "fig6": "Figure 6: DDPG with and without assist, sparse FetchReach",
+}
+
+_VARIANT_COLORS = {"pbt": "C0", "no-assist": "C1", "pbt-no-assist": "C2"}
+_METRIC_LABEL = {
+    "eval_return": "Evaluation return (alpha = 0)",
+    "train_return": "Training return (with assist)",
+    "eval_success": "Evaluation success rate (alpha = 0)",
+    "alpha": "Assist alpha",
+}
+_METRIC_TITLE = {
+    "eval_return": "evaluation return, no assist",
+    "train_return": "training return, assist on",
+    "eval_success": "evaluation success rate, no assist",
+    "alpha": "learned assist schedule",
+}
+
+
+@dataclass(frozen=True)
+class PlotFile:
+    """One written PNG.
+
+    Attributes:
+        path: where it was written.
+        figure: the figure label (``"fig1"``, ...).
+        kind: ``eval_return``, ``train_return``, ``eval_success``, ``alpha``,
+            ``eval_return_by_alpha`` or ``train_return_by_alpha``.
+        caption: a caption describing exactly what is drawn.
+        variant: the variant of a by-alpha plot, else ``None``.
+    """
+
+    path: Path
+    figure: str
+    kind: str
+    caption: str
+    variant: str | None = None
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-") or "run"
+
+
+def _fig_title(fig: str) -> str:
+    return PAPER_FIGURES.get(fig, fig)
+
+
+def _describe_runs(runs: Sequence[RunData]) -> str:
+    envs = sorted({r.env for r in runs if r.env})
+    algos = sorted({r.algo.upper() for r in runs if r.algo})
+    return ", ".join(envs + algos)
+
+
+def _format_alpha(a: float) -> str:
+    return "0" if a == 0 else f"{a:g}"
+
+
+def _draw_band(ax: Axes, b: Band, label: str, color: str | tuple[float, ...]) -> None:
+    ok = np.isfinite(b.center)
+    ax.plot(b.iterations[ok], b.center[ok], color=color, lw=2.0, label=label)
+    okb = ok & np.isfinite(b.low) & np.isfinite(b.high)
+    ax.fill_between(b.iterations, np.where(okb, b.low, np.nan), np.where(okb, b.high, np.nan), color=color, alpha=0.25, lw=0)
+
+
+def _new_axes(title: str, ylabel: str) -> tuple[Figure, Axes]:
+    fig = Figure(figsize=(7.0, 4.4), dpi=110, layout="constrained")
+    ax = fig.subplots()
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel("Iteration")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    return fig, ax
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    return path
+
+
+def _variant_color(name: str, i: int) -> str:
+    return _VARIANT_COLORS.get(name, f"C{(i + 3) % 10}")
+
+
+def _population_text(runs: Sequence[RunData]) -> str:
+    parts = []
+    for r in runs:
+        n_rep, _, n_mem = r.shape
+        parts.append(f"{r.name}: {n_rep} repeat(s) x {n_mem} members")
+    return "; ".join(parts)
+
+
+def _plot_variants(
+    fig_label: str, runs: Sequence[RunData], column: str, out_dir: Path, n_resamples: int, random_state: int
+) -> PlotFile | None:
+    """Top-half mean of ``column`` per variant (ranked by eval_return), with bootstrap bands."""
+    fig, ax = _new_axes(f"{_fig_title(fig_label)}\n{_describe_runs(runs)}: {_METRIC_TITLE[column]}", _METRIC_LABEL[column])
+    drawn = 0
+    for i, run in enumerate(runs):
+        values = run.grid(column)
+        if not np.isfinite(values).any():
+            continue
+        b = top_half_band(values, run.grid("eval_return"), "mean", iterations=run.iterations, n_resamples=n_resamples, random_state=random_state)
+        _draw_band(ax, b, run.name, _variant_color(run.name, i))
+        drawn += 1
+    if not drawn:
+        return None
+    if column == "eval_success":
+        ax.set_ylim(-0.05, 1.05)
+    ax.legend(fontsize=8)
+    path = _save(fig, out_dir / f"{fig_label}_{column}.png")
+    caption = (
+        f"{_fig_title(fig_label)} — {_METRIC_LABEL[column].lower()} vs iteration ({_describe_runs(runs)}). "
+        f"Thick line: mean of the top half of the population (ranked by evaluation return at each iteration); "
+        f"shaded: bootstrapped 95% CI pooled over repeats ({_population_text(runs)}). "
+        + ("Evaluation is always without assist. " if column.startswith("eval") else "Training returns are with the variant's assist on. ")
+    )
+    return PlotFile(path, fig_label, column, caption)
+
+
+def _plot_alpha(fig_label: str, runs: Sequence[RunData], out_dir: Path, n_resamples: int, random_state: int) -> PlotFile | None:
+    """Median alpha of the top half for the PBT variants, log scale."""
+    pbt = [r for r in runs if r.schedule == "pbt"]
+    if not pbt:
+        return None
+    fig, ax = _new_axes(f"{_fig_title(fig_label)}\n{_describe_runs(pbt)}: {_METRIC_TITLE['alpha']}", _METRIC_LABEL["alpha"])
+    positive = False
+    for i, run in enumerate(runs):
+        if run.schedule != "pbt":
+            continue
+        alpha, ev = run.grid("alpha"), run.grid("eval_return")
+        color = _variant_color(run.name, i)
+        b = top_half_band(alpha, ev, "median", iterations=run.iterations, n_resamples=n_resamples, random_state=random_state)
+        _draw_band(ax, b, f"{run.name} (median of top half, all repeats)", color)
+        if alpha.shape[0] > 1:
+            for r in range(alpha.shape[0]):
+                ax.plot(run.iterations, top_half_median(alpha[r], ev[r]), color=color, lw=0.7, alpha=0.5)
+        positive = positive or bool((np.isfinite(b.center) & (b.center > 0)).any())
+    if positive:
+        ax.set_yscale("log", nonpositive="mask")
+    ax.legend(fontsize=8)
+    path = _save(fig, out_dir / f"{fig_label}_alpha.png")
+    caption = (
+        f"{_fig_title(fig_label)} — assist schedule learned by PBT ({_describe_runs(pbt)}). "
+        "Thick line: median alpha of the top half of the population (ranked by evaluation return at each iteration), "
+        "pooled over repeats; shaded: bootstrapped 95% CI of that median; thin lines: the same median for each repeat. "
+        "Alpha at an iteration is the alpha the member trained with during it. Log scale."
+    )
+    return PlotFile(path, fig_label, "alpha", caption)
+
+
+def _plot_by_alpha(
+    fig_label: str, run: RunData, column: str, out_dir: Path, n_resamples: int, random_state: int
+) -> PlotFile | None:
+    """One line per assigned alpha (all members of the group), for constant / step schedules."""
+    groups = alpha_groups(run)
+    values = run.grid(column)
+    if not groups or not np.isfinite(values).any():
+        return None
+    switch = step_switch_iteration(run) if run.schedule == "step" else None
+    what = "assist switched off" if run.schedule == "step" else "constant assist"
+    fig, ax = _new_axes(f"{_fig_title(fig_label)}\n{_describe_runs([run])}, {run.name}: {_METRIC_TITLE[column]}", _METRIC_LABEL[column])
+    keys = list(groups)
+    pos = [k for k in keys if k > 0]
+    norm = Normalize(vmin=math.log10(min(pos)) - 1, vmax=math.log10(max(pos))) if pos else None
+    cmap = colormaps["viridis"]
+    for k in keys:
+        mask = groups[k]
+        color = "black" if k == 0 or norm is None else cmap(0.1 + 0.8 * float(norm(math.log10(k))))
+        b = group_band(values, mask, "mean", iterations=run.iterations, n_resamples=n_resamples, random_state=random_state)
+        _draw_band(ax, b, f"alpha = {_format_alpha(k)} (n={int(mask.sum())})", color)
+    if switch is not None:
+        ax.axvline(switch, color="tab:blue", ls="--", lw=1.5, label=f"assist off (iteration {switch})")
+    ax.legend(fontsize=7, ncol=2)
+    path = _save(fig, out_dir / f"{fig_label}_{_slug(run.name)}_{column}_by_alpha.png")
+    caption = (
+        f"{_fig_title(fig_label)} — {_METRIC_LABEL[column].lower()} vs iteration, {what} ({_describe_runs([run])}, variant {run.name}). "
+        "One line per assigned alpha (the member's alpha at the first iteration): mean over all members of the group pooled over "
+        f"{run.shape[0]} repeat(s); shaded: bootstrapped 95% CI."
+        + (f" Dashed vertical line: iteration {switch}, where assist is switched off." if switch is not None else "")
+    )
+    return PlotFile(path, fig_label, f"{column}_by_alpha", caption, run.name)
+
+
+def plot_figures(
+    runs: Iterable[RunData],
+    out_dir: PathArg,
+    *,
+    n_resamples: int = N_RESAMPLES,
+    random_state: int = RANDOM_STATE,
+) -> list[PlotFile]:
+    """Write every plot for already-loaded runs and describe each (see the module docstring)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files: list[PlotFile] = []
+    for fig_label, variants in group_by_figure(list(runs)).items():
+        plain = [r for r in variants.values() if r.schedule not in GROUPED_SCHEDULES]
+        grouped = [r for r in variants.values() if r.schedule in GROUPED_SCHEDULES]
+        if plain:
+            columns = ["eval_return", "train_return"]
+            if any(r.is_goal_env for r in plain):
+                columns.append("eval_success")
+            for col in columns:
+                pf = _plot_variants(fig_label, plain, col, out, n_resamples, random_state)
+                if pf is not None:
+                    files.append(pf)
+            pf = _plot_alpha(fig_label, plain, out, n_resamples, random_state)
+            if pf is not None:
+                files.append(pf)
+        for run in grouped:
+            for col in ("eval_return", "train_return"):
+                pf = _plot_by_alpha(fig_label, run, col, out, n_resamples, random_state)
+                if pf is not None:
+                    files.append(pf)
+    return files
+
+
+def plot_runs(
+    run_dirs: PathArg | Iterable[PathArg],
+    out_dir: PathArg,
+    *,
+    n_resamples: int = N_RESAMPLES,
+    random_state: int = RANDOM_STATE,
+) -> list[Path]:
+    """Write the PNGs for run folders and/or figure folders into ``out_dir``; return their paths.
+
+    Args:
+        run_dirs: run folders, figure folders, or a mix (see :func:`assistrl.analysis.io.expand_run_dirs`).
+        out_dir: created if needed.
+        n_resamples: bootstrap resamples per band (lower it for speed in tests).
+        random_state: bootstrap seed.
+    """
+    return [p.path for p in plot_figures(load_runs(run_dirs), out_dir, n_resamples=n_resamples, random_state=random_state)]

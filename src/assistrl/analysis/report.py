@@ -1,0 +1,647 @@
+"""``REPORT.md``: what was run, the plots, and a verdict on each of the paper's claims.
+
+Every verdict is ``held``, ``not held`` or ``not run`` and comes from a *pure* function of the
+measured numbers (``claim_1`` ... ``claim_8``), so it can be checked on synthetic numbers;
+:func:`evaluate_claims` only extracts those numbers from run folders. The decision statistics are
+those of :mod:`assistrl.analysis.stats` (see :data:`~assistrl.analysis.stats.STATISTIC_DEFINITIONS`);
+the claim-specific definitions are in :data:`CLAIM_DEFINITIONS`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .io import PathArg, RunData, group_by_figure, load_figure_meta, load_runs
+from .plots import PlotFile, plot_figures
+from .stats import (
+    FINAL_FRACTION,
+    MIN_LEAD,
+    N_RESAMPLES,
+    RANDOM_STATE,
+    STATISTIC_DEFINITIONS,
+    FinalStat,
+    VariantSummary,
+    alpha_groups,
+    beats_reason,
+    final_window,
+    first_reach,
+    group_final,
+    group_mean,
+    step_switch_iteration,
+    summarize_variant,
+    top_half_mean,
+    top_half_median,
+)
+
+__all__ = [
+    "CLAIMS",
+    "CLAIM_DEFINITIONS",
+    "HELD",
+    "NOT_HELD",
+    "NOT_RUN",
+    "RETURN_MARGIN",
+    "ClaimResult",
+    "GroupFinal",
+    "StepGroup",
+    "claim_1",
+    "claim_2",
+    "claim_3",
+    "claim_4",
+    "claim_5",
+    "claim_6",
+    "claim_7",
+    "claim_8",
+    "evaluate_claims",
+    "write_report",
+]
+
+HELD = "held"
+NOT_HELD = "not held"
+NOT_RUN = "not run"
+
+#: Margin, in return units (LunarLander), used by claims 4 and 5.
+RETURN_MARGIN = 50.0
+#: Claim 6: the success threshold must be reached at an iteration index below this (0-based).
+FETCH_WITHIN = 60
+#: Claim 8: the agent "starts to succeed" when the top-half mean eval_success first reaches this.
+SUCCESS_ONSET = 0.1
+#: Claim 5: iterations averaged just before / just after the switch.
+SWITCH_WINDOW = 3
+
+#: The paper's claims: number -> (figure(s), statement).
+CLAIMS: dict[int, tuple[str, str]] = {
+    1: ("fig1", "PBT with assist (pbt) learns LunarLander faster and ends higher than PPO without assist (no-assist)."),
+    2: ("fig1", "The learned schedule starts with a small alpha, rises around iterations 10-20, then falls near the end."),
+    3: ("fig2 (+fig1)", "PBT without assist (pbt-no-assist) already beats plain PPO (no-assist), and PBT with assist (pbt) still beats pbt-no-assist."),
+    4: ("fig4", "Constant alpha >= 0.1 gives high training return but transfers badly to alpha 0; alpha 1 does worse than 0.1 even with assist on; a tiny constant alpha 1e-4 modestly helps."),
+    5: ("fig3", "With assist switched off halfway, high-assist policies (alpha >= 0.1) collapse, while small-assist ones (alpha <= 1e-3) carry on."),
+    6: ("fig5", "On sparse FetchReach, PPO with assist (pbt) learns to reach within 60 iterations; without assist (no-assist) it fails."),
+    7: ("fig6", "DDPG with assist (pbt) learns sparse FetchReach (compared with no-assist)."),
+    8: ("fig5", "The FetchReach schedule starts small, rises as the agent starts to succeed, then falls."),
+}
+
+CLAIM_DEFINITIONS = f"""\
+* **Claim 1** held iff `pbt` beats `no-assist` (fig1).
+* **Claim 2** on the fig1 `pbt` curve `a(t)` = median alpha of the top half (pooled over repeats):
+  `early` = mean of `a` over iterations 0-4, `rise` = mean over iterations 10-20 (inclusive), `late` =
+  mean over the final window (last 10%). Held iff `rise > early` and `late < max(a over 10-20)`.
+  `not run` if the run is too short for the final window to start after iteration 20.
+* **Claim 3** held iff `pbt-no-assist` beats `no-assist` AND `pbt` beats `pbt-no-assist`. Variants are
+  taken from fig2, falling back to fig1 for `no-assist` and `pbt`; `not run` without `pbt-no-assist`
+  and `no-assist`.
+* **Claim 4** (fig4, schedule `constant`, groups by assigned alpha, all members, final = final-window
+  mean): (a) every group with alpha >= 0.1 has train final - eval final > {RETURN_MARGIN:g} and eval final <
+  eval final of the alpha 0 group; (b) train final of alpha 1 < train final of alpha 0.1; (c) eval final of
+  alpha 1e-4 > eval final of alpha 0. Held iff all sub-parts hold; `not held` if any fails; `not run` if
+  none fails but a needed group is absent.
+* **Claim 5** (fig3, schedule `step`, switch iteration `s` = `step_until`, groups by assigned alpha, curves
+  = group means): `train_before` / `eval_before` = mean over iterations s-{SWITCH_WINDOW}..s-1, `eval_after` =
+  mean eval return over iterations s..s+{SWITCH_WINDOW - 1}. A group with alpha >= 0.1 *collapses* iff
+  `eval_after < train_before - {RETURN_MARGIN:g}`; a group with alpha <= 1e-3 (alpha 0 included) *carries on* iff
+  `eval_after >= eval_before - {RETURN_MARGIN:g}`. Held iff every high group collapses and every small group
+  carries on; `not run` without at least one group of each kind.
+* **Claim 6** held iff fig5 `pbt` reaches top-half mean eval_success >= 0.5 at an iteration < {FETCH_WITHIN}
+  (0-based, i.e. within {FETCH_WITHIN} iterations) and `no-assist` never does.
+* **Claim 7** held iff fig6 `pbt` reaches top-half mean eval_success >= 0.5; `no-assist` is reported for
+  comparison, not required.
+* **Claim 8** on the fig5 `pbt` curves: onset `t_on` = first iteration at which the top-half mean
+  eval_success reaches {SUCCESS_ONSET:g}; `early` = mean median-alpha over iterations 0-4; `peak` = max median-alpha
+  over iterations max(5, t_on-5)..t_on+5; `late` = mean over the final window. Held iff the agent starts to
+  succeed, `peak > early` and `late < peak`.
+* Margins are in return units: {RETURN_MARGIN:g} for LunarLander, a quarter of the 200 points at which LunarLander counts as solved.
+"""
+
+
+@dataclass(frozen=True)
+class ClaimResult:
+    """One row of the claims table.
+
+    Attributes:
+        number: claim number (1-8, see :data:`CLAIMS`).
+        claim: the statement tested.
+        figures: which figure(s) it needs.
+        verdict: ``held``, ``not held`` or ``not run``.
+        measured: the numbers the verdict follows from (one line).
+        details: extra lines (sub-parts, reasons).
+    """
+
+    number: int
+    claim: str
+    figures: str
+    verdict: str
+    measured: str
+    details: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class GroupFinal:
+    """Final performance of one assigned-alpha group (claim 4)."""
+
+    alpha: float
+    eval_final: FinalStat
+    train_final: FinalStat
+
+
+@dataclass(frozen=True)
+class StepGroup:
+    """Returns of one assigned-alpha group around the switch of a step schedule (claim 5)."""
+
+    alpha: float
+    train_before: float
+    eval_before: float
+    eval_after: float
+
+
+def _result(n: int, verdict: str, measured: str, details: Iterable[str] = ()) -> ClaimResult:
+    fig, text = CLAIMS[n]
+    return ClaimResult(n, text, fig, verdict, measured, tuple(details))
+
+
+def _f(x: float | None, digits: int = 1) -> str:
+    if x is None or not math.isfinite(x):
+        return "n/a"
+    if x != 0 and abs(x) < 10 ** (-digits):
+        return f"{x:.2g}"
+    return f"{x:.{digits}f}"
+
+
+def _ci(s: FinalStat, digits: int = 1) -> str:
+    return f"{_f(s.mean, digits)} [{_f(s.low, digits)}, {_f(s.high, digits)}]"
+
+
+def _reach(v: VariantSummary) -> str:
+    what = "success" if v.speed_metric == "eval_success" else "return"
+    thr = "no threshold" if v.threshold is None else f"{what} >= {v.threshold:g}"
+    return f"{thr} at iteration {v.reach}" if v.reach is not None else f"{thr} never"
+
+
+def _summary_text(v: VariantSummary) -> str:
+    text = f"{v.name}: final eval return {_ci(v.final)} (iterations {v.final.first}-{v.final.last}), {_reach(v)}"
+    if v.final_success is not None:
+        text += f", final success {_ci(v.final_success, 2)}"
+    return text
+
+
+def _beats_text(a: VariantSummary, b: VariantSummary, min_lead: int) -> tuple[bool, str]:
+    why = beats_reason(a, b, min_lead)
+    return why is not None, (f"{a.name} beats {b.name} ({why})" if why else f"{a.name} does not beat {b.name}")
+
+
+# ------------------------------------------------------------------------------- pure verdicts
+def claim_1(pbt: VariantSummary | None, no_assist: VariantSummary | None, min_lead: int = MIN_LEAD) -> ClaimResult:
+    """Claim 1: held iff ``pbt`` beats ``no_assist``; ``not run`` if either is missing."""
+    if pbt is None or no_assist is None:
+        missing = [n for n, v in (("pbt", pbt), ("no-assist", no_assist)) if v is None]
+        return _result(1, NOT_RUN, f"fig1 variant(s) absent: {', '.join(missing)}")
+    ok, text = _beats_text(pbt, no_assist, min_lead)
+    return _result(1, HELD if ok else NOT_HELD, f"{_summary_text(pbt)}; {_summary_text(no_assist)}; {text}")
+
+
+def _window_mean(curve: np.ndarray, its: np.ndarray, lo: float, hi: float) -> tuple[float, float]:
+    """Mean and max of ``curve`` over iterations ``lo..hi`` inclusive (NaN if empty)."""
+    sel = (its >= lo) & (its <= hi) & np.isfinite(curve)
+    if not sel.any():
+        return math.nan, math.nan
+    return float(np.mean(curve[sel])), float(np.max(curve[sel]))
+
+
+def claim_2(
+    alpha_curve: np.ndarray | None,
+    iterations: np.ndarray | None = None,
+    *,
+    early: tuple[int, int] = (0, 4),
+    rise: tuple[int, int] = (10, 20),
+    fraction: float = FINAL_FRACTION,
+) -> ClaimResult:
+    """Claim 2 on the median top-half alpha curve: ``rise mean > early mean`` and ``late mean < rise max``.
+
+    Windows are inclusive iteration ranges; ``late`` is the final window. ``not run`` if there is no
+    curve or the final window does not start after ``rise``.
+    """
+    if alpha_curve is None:
+        return _result(2, NOT_RUN, "fig1 variant pbt absent")
+    c = np.asarray(alpha_curve, dtype=float)
+    its = np.arange(c.size) if iterations is None else np.asarray(iterations, dtype=float)
+    w = final_window(c.size, fraction)
+    if c.size == 0 or its[w][0] <= rise[1]:
+        return _result(2, NOT_RUN, f"run has {c.size} iterations; the final window must start after iteration {rise[1]}")
+    e_mean, _ = _window_mean(c, its, *early)
+    r_mean, r_max = _window_mean(c, its, *rise)
+    late = float(np.nanmean(c[w])) if np.isfinite(c[w]).any() else math.nan
+    rises, falls = r_mean > e_mean, late < r_max
+    measured = (
+        f"median top-half alpha: iterations {early[0]}-{early[1]} mean {_f(e_mean, 4)}; {rise[0]}-{rise[1]} mean {_f(r_mean, 4)}, "
+        f"max {_f(r_max, 4)}; last {w.stop - w.start} iterations mean {_f(late, 4)}"
+    )
+    details = [f"rises (window mean > early mean): {rises}", f"falls (late mean < window max): {falls}"]
+    return _result(2, HELD if rises and falls else NOT_HELD, measured, details)
+
+
+def claim_3(
+    pbt_no_assist: VariantSummary | None,
+    no_assist: VariantSummary | None,
+    pbt: VariantSummary | None,
+    min_lead: int = MIN_LEAD,
+) -> ClaimResult:
+    """Claim 3: held iff ``pbt_no_assist`` beats ``no_assist`` and ``pbt`` beats ``pbt_no_assist``."""
+    if pbt_no_assist is None or no_assist is None:
+        missing = [n for n, v in (("pbt-no-assist (fig2)", pbt_no_assist), ("no-assist (fig2 or fig1)", no_assist)) if v is None]
+        return _result(3, NOT_RUN, f"absent: {', '.join(missing)}")
+    ok1, t1 = _beats_text(pbt_no_assist, no_assist, min_lead)
+    parts = [_summary_text(pbt_no_assist), _summary_text(no_assist), t1]
+    if pbt is None:
+        return _result(3, NOT_HELD if not ok1 else NOT_RUN, "; ".join(parts + ["pbt absent"]))
+    ok2, t2 = _beats_text(pbt, pbt_no_assist, min_lead)
+    parts[2:2] = [_summary_text(pbt)]
+    return _result(3, HELD if ok1 and ok2 else NOT_HELD, "; ".join(parts + [t2]), [f"part 1: {t1}", f"part 2: {t2}"])
+
+
+def _find(groups: Mapping[float, object], alpha: float) -> object | None:
+    for k, g in groups.items():
+        if math.isclose(k, alpha, rel_tol=1e-3, abs_tol=1e-12):
+            return g
+    return None
+
+
+def _combine(parts: Sequence[tuple[str, str, str]]) -> str:
+    verdicts = [v for _, v, _ in parts]
+    if NOT_HELD in verdicts:
+        return NOT_HELD
+    if NOT_RUN in verdicts:
+        return NOT_RUN
+    return HELD
+
+
+def claim_4(groups: Mapping[float, GroupFinal] | None, margin: float = RETURN_MARGIN) -> ClaimResult:
+    """Claim 4 (constant assist) from each assigned-alpha group's final eval and train returns.
+
+    Sub-parts: (a) alpha >= 0.1 groups: ``train - eval > margin`` and ``eval < eval(alpha 0)``;
+    (b) ``train(1) < train(0.1)``; (c) ``eval(1e-4) > eval(0)``. Held iff all hold; ``not held`` if
+    one fails (the details say which); ``not run`` if none fails but a needed group is absent.
+    """
+    if not groups:
+        return _result(4, NOT_RUN, "fig4 (schedule constant) absent")
+    g0 = _find(groups, 0.0)
+    parts: list[tuple[str, str, str]] = []
+    high = [g for a, g in sorted(groups.items()) if a >= 0.1 - 1e-12]
+    if not high or g0 is None:
+        parts.append(("(a)", NOT_RUN, "needs alpha 0 and at least one alpha >= 0.1 group"))
+    else:
+        assert isinstance(g0, GroupFinal)
+        bits, ok = [], True
+        for g in high:
+            gap = g.train_final.mean - g.eval_final.mean
+            good = gap > margin and g.eval_final.mean < g0.eval_final.mean
+            ok &= good
+            bits.append(
+                f"alpha {g.alpha:g}: train {_f(g.train_final.mean)} - eval {_f(g.eval_final.mean)} = {_f(gap)} "
+                f"(> {margin:g}? {gap > margin}), eval < alpha-0 eval {_f(g0.eval_final.mean)}? {g.eval_final.mean < g0.eval_final.mean}"
+            )
+        parts.append(("(a)", HELD if ok else NOT_HELD, "; ".join(bits)))
+    g1, g01 = _find(groups, 1.0), _find(groups, 0.1)
+    if isinstance(g1, GroupFinal) and isinstance(g01, GroupFinal):
+        ok = g1.train_final.mean < g01.train_final.mean
+        parts.append(("(b)", HELD if ok else NOT_HELD, f"train final alpha 1 {_ci(g1.train_final)} vs alpha 0.1 {_ci(g01.train_final)}"))
+    else:
+        parts.append(("(b)", NOT_RUN, "needs alpha 1 and alpha 0.1 groups"))
+    g4 = _find(groups, 1e-4)
+    if isinstance(g4, GroupFinal) and isinstance(g0, GroupFinal):
+        ok = g4.eval_final.mean > g0.eval_final.mean
+        parts.append(("(c)", HELD if ok else NOT_HELD, f"eval final alpha 1e-4 {_ci(g4.eval_final)} vs alpha 0 {_ci(g0.eval_final)}"))
+    else:
+        parts.append(("(c)", NOT_RUN, "needs alpha 1e-4 and alpha 0 groups"))
+    verdict = _combine(parts)
+    failed = [name for name, v, _ in parts if v == NOT_HELD]
+    measured = "; ".join(f"{name} {v}" for name, v, _ in parts)
+    if failed:
+        measured += f" (failed: {', '.join(failed)})"
+    return _result(4, verdict, measured, [f"{name} {v}: {text}" for name, v, text in parts])
+
+
+def claim_5(groups: Mapping[float, StepGroup] | None, step_until: int | None = None, margin: float = RETURN_MARGIN) -> ClaimResult:
+    """Claim 5 (step schedule) from each group's returns around the switch.
+
+    High groups (alpha >= 0.1) collapse iff ``eval_after < train_before - margin``; small groups
+    (alpha <= 1e-3) carry on iff ``eval_after >= eval_before - margin``. Held iff all high groups
+    collapse and all small groups carry on; ``not run`` without a group of each kind.
+    """
+    if not groups:
+        return _result(5, NOT_RUN, "fig3 (schedule step) absent")
+    high = [g for a, g in sorted(groups.items()) if a >= 0.1 - 1e-12]
+    small = [g for a, g in sorted(groups.items()) if a <= 1e-3 + 1e-12]
+    where = f"switch at iteration {step_until}" if step_until is not None else "switch iteration unknown"
+    if not high or not small:
+        return _result(5, NOT_RUN, f"{where}; needs at least one alpha >= 0.1 and one alpha <= 1e-3 group")
+    details, ok = [], True
+    for g in high:
+        c = g.eval_after < g.train_before - margin
+        ok &= c
+        details.append(f"alpha {g.alpha:g}: train before {_f(g.train_before)}, eval after {_f(g.eval_after)}: collapses {c}")
+    for g in small:
+        c = g.eval_after >= g.eval_before - margin
+        ok &= c
+        details.append(f"alpha {g.alpha:g}: eval before {_f(g.eval_before)}, eval after {_f(g.eval_after)}: carries on {c}")
+    return _result(5, HELD if ok else NOT_HELD, f"{where}; " + "; ".join(details), details)
+
+
+def claim_6(pbt: VariantSummary | None, no_assist: VariantSummary | None, within: int = FETCH_WITHIN) -> ClaimResult:
+    """Claim 6: held iff ``pbt`` reaches the success threshold at an iteration ``< within`` and ``no_assist`` never does."""
+    if pbt is None or no_assist is None:
+        missing = [n for n, v in (("pbt", pbt), ("no-assist", no_assist)) if v is None]
+        return _result(6, NOT_RUN, f"fig5 variant(s) absent: {', '.join(missing)}")
+    learns = pbt.reach is not None and pbt.reach < within
+    fails = no_assist.reach is None
+    details = [f"pbt reaches within {within} iterations: {learns}", f"no-assist never reaches: {fails}"]
+    return _result(6, HELD if learns and fails else NOT_HELD, f"{_summary_text(pbt)}; {_summary_text(no_assist)}", details)
+
+
+def claim_7(pbt: VariantSummary | None, no_assist: VariantSummary | None) -> ClaimResult:
+    """Claim 7: held iff DDPG ``pbt`` reaches the success threshold (``no_assist`` reported only)."""
+    if pbt is None:
+        return _result(7, NOT_RUN, "fig6 variant pbt absent")
+    other = _summary_text(no_assist) if no_assist is not None else "no-assist not run"
+    return _result(7, HELD if pbt.reach is not None else NOT_HELD, f"{_summary_text(pbt)}; {other}")
+
+
+def claim_8(
+    alpha_curve: np.ndarray | None,
+    success_curve: np.ndarray | None,
+    iterations: np.ndarray | None = None,
+    *,
+    onset: float = SUCCESS_ONSET,
+    early: tuple[int, int] = (0, 4),
+    half_width: int = 5,
+    fraction: float = FINAL_FRACTION,
+) -> ClaimResult:
+    """Claim 8: with ``t_on`` the first iteration success reaches ``onset``, held iff
+    ``max(alpha over max(5, t_on-5)..t_on+5) > mean(alpha over early)`` and ``mean(alpha, final window) < that max``."""
+    if alpha_curve is None or success_curve is None:
+        return _result(8, NOT_RUN, "fig5 variant pbt absent")
+    a = np.asarray(alpha_curve, dtype=float)
+    s = np.asarray(success_curve, dtype=float)
+    its = np.arange(a.size) if iterations is None else np.asarray(iterations, dtype=float)
+    t_on = first_reach(s, onset, its)
+    if t_on is None:
+        return _result(8, NOT_HELD, f"top-half success never reaches {onset:g}, so the schedule cannot rise with it")
+    e_mean, _ = _window_mean(a, its, *early)
+    lo, hi = max(early[1] + 1, t_on - half_width), t_on + half_width
+    _, peak = _window_mean(a, its, lo, hi)
+    w = final_window(a.size, fraction)
+    late = float(np.nanmean(a[w])) if np.isfinite(a[w]).any() else math.nan
+    rises, falls = peak > e_mean, late < peak
+    measured = (
+        f"success onset (>= {onset:g}) at iteration {t_on}; median top-half alpha: early mean {_f(e_mean, 4)}, "
+        f"max over iterations {lo}-{hi} {_f(peak, 4)}, last {w.stop - w.start} iterations mean {_f(late, 4)}"
+    )
+    return _result(8, HELD if rises and falls else NOT_HELD, measured, [f"rises: {rises}", f"falls: {falls}"])
+
+
+# ------------------------------------------------------------------------- extraction from runs
+def _variant(figs: Mapping[str, Mapping[str, RunData]], name: str, *where: str) -> RunData | None:
+    for fig in where:
+        run = figs.get(fig, {}).get(name)
+        if run is not None:
+            return run
+    return None
+
+
+def _by_schedule(figs: Mapping[str, Mapping[str, RunData]], fig: str, schedule: str) -> RunData | None:
+    for run in figs.get(fig, {}).values():
+        if run.schedule == schedule:
+            return run
+    return None
+
+
+def evaluate_claims(
+    runs: Sequence[RunData],
+    *,
+    thresholds: Mapping[str, tuple[str, float]] | None = None,
+    margin: float = RETURN_MARGIN,
+    n_resamples: int = N_RESAMPLES,
+    random_state: int = RANDOM_STATE,
+) -> list[ClaimResult]:
+    """Extract each claim's numbers from loaded runs and return the eight verdicts."""
+    figs = group_by_figure(runs)
+    cache: dict[Path, VariantSummary] = {}
+
+    def summary(run: RunData | None) -> VariantSummary | None:
+        if run is None:
+            return None
+        if run.path not in cache:
+            cache[run.path] = summarize_variant(run, thresholds=thresholds, n_resamples=n_resamples, random_state=random_state)
+        return cache[run.path]
+
+    def alpha_curve(run: RunData | None) -> np.ndarray | None:
+        return None if run is None else top_half_median(run.grid("alpha"), run.grid("eval_return"))
+
+    fig1_pbt, fig1_none = _variant(figs, "pbt", "fig1"), _variant(figs, "no-assist", "fig1")
+    out = [claim_1(summary(fig1_pbt), summary(fig1_none))]
+    out.append(claim_2(alpha_curve(fig1_pbt), None if fig1_pbt is None else fig1_pbt.iterations))
+    out.append(
+        claim_3(
+            summary(_variant(figs, "pbt-no-assist", "fig2")),
+            summary(_variant(figs, "no-assist", "fig2", "fig1")),
+            summary(_variant(figs, "pbt", "fig2", "fig1")),
+        )
+    )
+
+    const = _by_schedule(figs, "fig4", "constant")
+    groups4: dict[float, GroupFinal] | None = None
+    if const is not None:
+        ev, tr = const.grid("eval_return"), const.grid("train_return")
+        groups4 = {
+            a: GroupFinal(
+                a,
+                group_final(ev, m, iterations=const.iterations, n_resamples=n_resamples, random_state=random_state),
+                group_final(tr, m, iterations=const.iterations, n_resamples=n_resamples, random_state=random_state),
+            )
+            for a, m in alpha_groups(const).items()
+        }
+    out.append(claim_4(groups4, margin))
+
+    step = _by_schedule(figs, "fig3", "step")
+    groups5: dict[float, StepGroup] | None = None
+    s: int | None = None
+    if step is not None:
+        s = step_switch_iteration(step)
+        if s is not None:
+            its = step.iterations
+            before = (its >= s - SWITCH_WINDOW) & (its < s)
+            after = (its >= s) & (its < s + SWITCH_WINDOW)
+            ev, tr = step.grid("eval_return"), step.grid("train_return")
+
+            def wmean(c: np.ndarray, sel: np.ndarray) -> float:
+                v = c[sel]
+                v = v[np.isfinite(v)]
+                return float(v.mean()) if v.size else math.nan
+
+            groups5 = {}
+            for a, m in alpha_groups(step).items():
+                ce, ct = group_mean(ev, m), group_mean(tr, m)
+                groups5[a] = StepGroup(a, wmean(ct, before), wmean(ce, before), wmean(ce, after))
+    out.append(claim_5(groups5, s, margin))
+
+    fig5_pbt = _variant(figs, "pbt", "fig5")
+    out.append(claim_6(summary(fig5_pbt), summary(_variant(figs, "no-assist", "fig5"))))
+    out.append(claim_7(summary(_variant(figs, "pbt", "fig6")), summary(_variant(figs, "no-assist", "fig6"))))
+    success = None if fig5_pbt is None else top_half_mean(fig5_pbt.grid("eval_success"), fig5_pbt.grid("eval_return"))
+    out.append(claim_8(alpha_curve(fig5_pbt), success, None if fig5_pbt is None else fig5_pbt.iterations))
+    return out
+
+
+# ------------------------------------------------------------------------------------ markdown
+def _rst_to_md(text: str) -> str:
+    """Turn the reST markup of a docstring (``x``, :func:`x`) into Markdown code spans."""
+    text = re.sub(r":\w+:`~?([^`]+)`", r"`\1`", text)
+    return text.replace("``", "`")
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "/").replace("\n", " ")
+
+
+def _max_finite(a: np.ndarray) -> float | None:
+    a = a[np.isfinite(a)]
+    return float(a.max()) if a.size else None
+
+
+def _runs_table(figs: Mapping[str, Mapping[str, RunData]]) -> list[str]:
+    lines = [
+        "| figure | variant | env | algo | schedule | population | iterations | steps/iteration | eval episodes | repeats | seed | max env_steps | max wall_time_s |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for fig, variants in figs.items():
+        for run in variants.values():
+            c = run.config
+            n_rep, n_it, n_mem = run.shape
+            extra = f" (step_until {c.get('step_until')})" if run.schedule == "step" and c.get("step_until") is not None else ""
+            env_steps, wall = _max_finite(run.columns["env_steps"]), _max_finite(run.columns["wall_time_s"])
+            cells = [
+                fig,
+                run.name,
+                run.env or "?",
+                run.algo or "?",
+                run.schedule + extra,
+                str(c.get("population", n_mem)),
+                str(c.get("iterations", n_it)),
+                str(c.get("steps_per_iteration", "?")),
+                str(c.get("eval_episodes", "?")),
+                str(c.get("repeats", n_rep)),
+                str(c.get("seed", "?")),
+                "n/a" if env_steps is None else f"{env_steps:.0f}",
+                "n/a" if wall is None else f"{wall:.0f}",
+            ]
+            lines.append("| " + " | ".join(_cell(x) for x in cells) + " |")
+    return lines
+
+
+def _figure_wall_times(figs: Mapping[str, Mapping[str, RunData]]) -> list[str]:
+    out = []
+    for fig, variants in figs.items():
+        metas = {json.dumps(m, sort_keys=True): m for r in variants.values() if (m := load_figure_meta(r.path))}
+        for m in metas.values():
+            if m.get("wall_time_s") is not None:
+                out.append(f"- {fig}: {float(m['wall_time_s']):.0f} s wall time (figure.json)")
+    return out
+
+
+def _commands(figs: Mapping[str, Mapping[str, RunData]], command: str | None) -> list[str]:
+    out = []
+    if command:
+        out.append(f"- report: `{command}`")
+    for fig, variants in figs.items():
+        cmds = {str(r.config["command"]) for r in variants.values() if r.config.get("command")}
+        for r in variants.values():
+            m = load_figure_meta(r.path)
+            if m and m.get("command"):
+                cmds.add(str(m["command"]))
+        if cmds:
+            out.extend(f"- {fig}: `{c}`" for c in sorted(cmds))
+        elif fig.startswith("fig"):
+            out.append(f"- {fig}: `assistrl reproduce {fig}` (inferred from the folder layout; no command recorded)")
+    return out
+
+
+def write_report(
+    run_dirs: PathArg | Iterable[PathArg],
+    out_path: PathArg,
+    *,
+    command: str | None = None,
+    make_plots: bool = True,
+    thresholds: Mapping[str, tuple[str, float]] | None = None,
+    margin: float = RETURN_MARGIN,
+    n_resamples: int = N_RESAMPLES,
+    random_state: int = RANDOM_STATE,
+) -> Path:
+    """Write ``REPORT.md`` for run and/or figure folders; return its path.
+
+    Args:
+        run_dirs: run folders, figure folders, or a mix.
+        out_path: the report file, or a directory (then ``<dir>/REPORT.md``). The PNGs are written by
+            :func:`~assistrl.analysis.plots.plot_figures` into the same directory and embedded by
+            relative path.
+        command: the command that produced the report, shown in the header.
+        make_plots: write and embed the plots (``False``: claims and tables only).
+        thresholds, margin: see :func:`~assistrl.analysis.stats.threshold_for` and :data:`RETURN_MARGIN`.
+        n_resamples, random_state: bootstrap settings.
+    """
+    out = Path(out_path)
+    if out.is_dir() or (not out.suffix and not out.exists()):
+        out = out / "REPORT.md"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    runs = load_runs(run_dirs)
+    figs = group_by_figure(runs)
+    plots: list[PlotFile] = plot_figures(runs, out.parent, n_resamples=n_resamples, random_state=random_state) if make_plots else []
+    claims = evaluate_claims(runs, thresholds=thresholds, margin=margin, n_resamples=n_resamples, random_state=random_state)
+
+    lines = ["# Reproduction report: Automated Dynamics Curriculums for Deep RL", ""]
+    lines += ["## What was run", ""]
+    lines.append(f"Figures: {', '.join(figs) or 'none'}. Variants: " + "; ".join(f"{f}: {', '.join(v)}" for f, v in figs.items()) + ".")
+    lines.append("")
+    lines += _runs_table(figs)
+    lines.append("")
+    lines.append("`max env_steps` and `max wall_time_s` are the largest values of those columns in the run's results.csv.")
+    walls = _figure_wall_times(figs)
+    if walls:
+        lines += ["", "Wall time per figure:", *walls]
+    cmds = _commands(figs, command)
+    if cmds:
+        lines += ["", "Commands:", *cmds]
+    lines.append("")
+
+    counts = {v: sum(c.verdict == v for c in claims) for v in (HELD, NOT_HELD, NOT_RUN)}
+    lines += ["## Claims", "", f"{counts[HELD]} held, {counts[NOT_HELD]} not held, {counts[NOT_RUN]} not run.", ""]
+    lines += ["| # | claim (paper) | figure | measured | verdict |", "| --- | --- | --- | --- | --- |"]
+    for c in claims:
+        lines.append(f"| {c.number} | {_cell(c.claim)} | {c.figures} | {_cell(c.measured)} | **{c.verdict}** |")
+    lines.append("")
+    detailed = [c for c in claims if c.details]
+    if detailed:
+        lines += ["### Claim details", ""]
+        for c in detailed:
+            lines.append(f"- Claim {c.number} ({c.verdict}):")
+            lines += [f"  - {d}" for d in c.details]
+        lines.append("")
+
+    if plots:
+        lines += ["## Figures", ""]
+        for fig in figs:
+            mine = [p for p in plots if p.figure == fig]
+            if not mine:
+                continue
+            lines += [f"### {fig}", ""]
+            for p in mine:
+                rel = Path(os.path.relpath(p.path, out.parent)).as_posix()
+                lines += [f"![{p.figure} {p.kind}]({rel})", "", f"*{p.caption.strip()}*", ""]
+
+    lines += ["## How the numbers are computed", "", _rst_to_md(STATISTIC_DEFINITIONS).replace("1000 resamples", f"{n_resamples} resamples").replace("fixed seed 0", f"fixed seed {random_state}"), "", CLAIM_DEFINITIONS]
+    out.write_text("\n".join(lines) + "\n")
+    return out

@@ -1,0 +1,174 @@
+"""The ``assistrl`` command line: train, reproduce, plot, report, render, envs."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+def _parse_value(text: str):
+    """A ``--set`` value: TOML syntax (numbers, true/false, [lists], "strings"), else a bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _train_overrides(args: argparse.Namespace) -> dict:
+    over: dict = {}
+    simple = {
+        "name": args.name, "env": args.env, "algo": args.algo, "schedule": args.schedule, "alpha": args.alpha,
+        "population": args.population, "iterations": args.iterations, "steps_per_iteration": args.steps_per_iteration,
+        "eval_episodes": args.eval_episodes, "seed": args.seed, "repeats": args.repeats, "num_workers": args.num_workers,
+        "step_until": args.step_until, "alpha_end": args.alpha_end, "replay_from": args.replay_from,
+        "decay_iterations": args.decay_iterations,
+    }
+    over.update({k: v for k, v in simple.items() if v is not None})
+    pbt = {
+        "quantile_fraction": args.quantile_fraction, "resample_probability": args.resample_probability,
+        "perturbation_factors": args.perturbation_factors, "perturbation_interval": args.perturbation_interval,
+        "low": args.alpha_low, "high": args.alpha_high, "init_low": args.alpha_init_low,
+    }
+    pbt = {k: v for k, v in pbt.items() if v is not None}
+    if pbt:
+        over["pbt"] = pbt
+    algo = {"learning_rate": args.learning_rate, "num_envs": args.num_envs, "gamma": args.gamma,
+            "ent_coef": args.ent_coef}
+    algo = {k: v for k, v in algo.items() if v is not None}
+    for item in args.set or []:
+        if "=" not in item:
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE, e.g. --set ppo.learning_rate=1e-3")
+        key, value = item.split("=", 1)
+        parts = key.strip().split(".")
+        target = over
+        for p in parts[:-1]:
+            target = target.setdefault(p, {})
+        target[parts[-1]] = _parse_value(value.strip())
+    if algo:
+        over.setdefault("ppo", {}).update(algo)
+    return over
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from .experiment import ExperimentConfig, _merge, load_config, run
+
+    if args.resume:
+        out = run(None, args.resume, resume=True, progress=not args.quiet)
+        print(f"run folder: {out}")
+        return 0
+    over = _train_overrides(args)
+    if args.config:
+        cfg = load_config(args.config, over)
+    else:
+        cfg = ExperimentConfig.from_dict(_merge({}, over), source="command line")
+    out = args.out or f"runs/{cfg.name}-{cfg.env}-{time.strftime('%Y%m%d-%H%M%S')}"
+    print(f"run folder: {out}", file=sys.stderr)
+    run(cfg, out, progress=not args.quiet)
+    print(f"run folder: {out}")
+    return 0
+
+
+def _cmd_envs(args: argparse.Namespace) -> int:
+    import assistrl
+
+    for env_id in assistrl.assisted_env_ids():
+        print(env_id)
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from .analysis import plot_runs
+
+    out = Path(args.out) if args.out else Path(args.run_dirs[0])
+    for path in plot_runs([Path(p) for p in args.run_dirs], out):
+        print(path)
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from .analysis import write_report
+
+    out = Path(args.out) if args.out else Path(args.run_dirs[0]) / "REPORT.md"
+    print(write_report([Path(p) for p in args.run_dirs], out))
+    return 0
+
+
+def _add_train(sub) -> None:
+    p = sub.add_parser("train", help="train a population with an assist schedule (PBT by default)",
+                       description="Train a population on an assisted environment. Defaults: the paper's "
+                                   "LunarLander PBT experiment (16 PPO members, 60 iterations of 4,000 steps).")
+    p.add_argument("--config", help="a TOML spec; flags given here override it")
+    p.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
+    p.add_argument("--out", help="run folder (default runs/NAME-ENV-TIME)")
+    p.add_argument("--name", help="label of this variant (default: pbt)")
+    p.add_argument("--env", help="environment id with an assist (see `assistrl envs`)")
+    p.add_argument("--algo", help="ppo")
+    p.add_argument("--schedule", help="none | constant | step | linear | exponential | pbt | pbt-no-assist | replay")
+    p.add_argument("--alpha", type=float, nargs="+", help="alpha value(s) of a fixed schedule, spread over members")
+    p.add_argument("--alpha-end", type=float, help="end value of linear/exponential decay")
+    p.add_argument("--step-until", type=int, help="iteration at which the step schedule switches assist off")
+    p.add_argument("--decay-iterations", type=int, help="iterations of linear/exponential decay")
+    p.add_argument("--replay-from", help="PBT run folder whose best member's alpha trace to replay")
+    p.add_argument("--population", type=int)
+    p.add_argument("--iterations", type=int)
+    p.add_argument("--steps-per-iteration", type=int, help="environment steps per member per iteration")
+    p.add_argument("--eval-episodes", type=int)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--repeats", type=int)
+    p.add_argument("--num-workers", type=int, help="environment worker processes (default: one per core)")
+    g = p.add_argument_group("PBT (Ray Tune's names)")
+    g.add_argument("--quantile-fraction", type=float)
+    g.add_argument("--resample-probability", type=float)
+    g.add_argument("--perturbation-factors", type=float, nargs="+")
+    g.add_argument("--perturbation-interval", type=int)
+    g.add_argument("--alpha-low", type=float, help="lower bound of explored alphas (1e-4)")
+    g.add_argument("--alpha-high", type=float, help="upper bound of alphas (1; 10 for FetchReach)")
+    g.add_argument("--alpha-init-low", type=float, help="lower bound of initial alphas (1e-5)")
+    h = p.add_argument_group("algorithm")
+    h.add_argument("--learning-rate", type=float)
+    h.add_argument("--num-envs", type=int, help="environments per member")
+    h.add_argument("--gamma", type=float)
+    h.add_argument("--ent-coef", type=float)
+    h.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="any spec field, e.g. --set ppo.update_epochs=4 --set pbt.high=10")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="assistrl", description="Assist curricula for deep reinforcement learning.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_train(sub)
+    e = sub.add_parser("envs", help="list the environments that have an assist")
+    e.set_defaults(func=_cmd_envs)
+    pl = sub.add_parser("plot", help="draw a run's (or figure folder's) curves as PNG files")
+    pl.add_argument("run_dirs", nargs="+")
+    pl.add_argument("--out", help="folder for the PNGs (default: the first run folder)")
+    pl.set_defaults(func=_cmd_plot)
+    rp = sub.add_parser("report", help="write REPORT.md: figures and the paper's claims, held or not")
+    rp.add_argument("run_dirs", nargs="+")
+    rp.add_argument("--out", help="path of the report (default: RUN_DIR/REPORT.md)")
+    rp.set_defaults(func=_cmd_report)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, FileExistsError) as exc:
+        print(f"assistrl {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"assistrl {args.command}: interrupted; resume with --resume RUN_DIR", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

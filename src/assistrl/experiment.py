@@ -1,0 +1,465 @@
+"""An experiment: a spec, the run loop over the population, and the run folder it leaves.
+
+``ExperimentConfig`` is the whole spec (a TOML file, CLI flags, or Python); :func:`run` executes it and
+writes a *run folder*:
+
+``config.json``
+    the resolved spec (every default filled in), so the folder says exactly what ran;
+``results.csv``
+    one row per repeat, iteration and member: ``repeat, iteration, member, alpha, train_return,
+    train_success, eval_return, eval_success, env_steps, wall_time_s, cloned_from``. The row for
+    iteration ``i`` holds the alpha the member trained with in iteration ``i``, its evaluation (alpha
+    0) after that training, and in ``cloned_from`` the member whose weights it took in the exploit
+    right after (empty if none); ``env_steps`` counts that member's training steps so far;
+``lineage.csv``
+    one row per exploit: ``repeat, iteration, member, parent, alpha_before, alpha_after``;
+``checkpoint.pt``
+    everything needed to continue (population state, PBT random stream, rows so far), rewritten
+    atomically after every iteration; ``final_repeat{r}.pt`` holds each finished repeat's population.
+
+Resume: ``run(..., resume=True)`` (``assistrl train --resume RUN_DIR``) reloads ``checkpoint.pt`` and
+continues. Each iteration is a pure function of the checkpointed state (environments are re-seeded at
+every iteration start, see ``trainer/base.py``), so a run killed at any moment and resumed ends with
+the same ``results.csv`` as the run left alone, except ``wall_time_s``. Every file is written to a
+temporary name and renamed into place, so no reader ever sees half a file; checkpoints hold only
+tensors and plain containers and are loaded with ``torch.load(..., weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import time
+import tomllib
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import schedules as sched
+from .assist import assisted_env_ids, check_alpha
+from .pbt import PBT, LogUniform, PBTConfig
+
+__all__ = ["COLUMNS", "ExperimentConfig", "PBTSection", "load_config", "run"]
+
+COLUMNS = ["repeat", "iteration", "member", "alpha", "train_return", "train_success", "eval_return", "eval_success",
+           "env_steps", "wall_time_s", "cloned_from"]
+ALGOS = ("ppo",)
+SCHEDULES = ("none", "constant", "step", "linear", "exponential", "pbt", "pbt-no-assist", "replay")
+
+
+@dataclass
+class PBTSection:
+    """PBT's knobs (Ray Tune's names and defaults) and alpha's ranges (paper §4.1)."""
+
+    quantile_fraction: float = 0.25
+    resample_probability: float = 0.25
+    perturbation_factors: tuple[float, ...] = (1.2, 0.8)
+    perturbation_interval: int = 1
+    #: initial alphas are log-uniform on [init_low, high]
+    init_low: float = 1e-5
+    #: explore resamples log-uniform on [low, high] and clips perturbations to it
+    low: float = 1e-4
+    #: upper bound of alpha (the paper uses 10 for FetchReach)
+    high: float = 1.0
+
+
+@dataclass
+class ExperimentConfig:
+    """The whole spec of an experiment. Every field has a default; see ``assistrl train --help``."""
+
+    #: a label for this variant (used in plots and reports)
+    name: str = "pbt"
+    #: the paper figure this run belongs to, if any (``fig1`` ... ``fig6``)
+    figure: str | None = None
+    env: str = "LunarLander-v3"
+    env_kwargs: dict = field(default_factory=dict)
+    algo: str = "ppo"
+    #: none | constant | step | linear | exponential | pbt | pbt-no-assist | replay
+    schedule: str = "pbt"
+    #: alpha value(s) of the fixed schedules, spread over members (constant, step; start of linear/exponential)
+    alpha: list[float] = field(default_factory=lambda: [0.0])
+    #: end value of linear/exponential decay
+    alpha_end: float = 0.0
+    #: iteration at which a step schedule switches assist off (default: half of ``iterations``)
+    step_until: int | None = None
+    #: iterations over which linear/exponential decay runs (default: ``iterations``)
+    decay_iterations: int | None = None
+    #: a finished PBT run folder whose best final member's alpha trace the replay schedule applies
+    replay_from: str | None = None
+    population: int = 16
+    iterations: int = 60
+    #: environment steps per member per iteration
+    steps_per_iteration: int = 4000
+    eval_episodes: int = 10
+    seed: int = 0
+    repeats: int = 1
+    #: environment worker processes; None = one per core when the population has enough environments
+    num_workers: int | None = None
+    pbt: PBTSection = field(default_factory=PBTSection)
+    #: algorithm hyperparameters (fields of PPOConfig), e.g. {"learning_rate": 3e-4}
+    ppo: dict = field(default_factory=dict)
+
+    # -- construction ------------------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls, d: dict, source: str = "config") -> ExperimentConfig:
+        d = dict(d)
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"{source}: unknown key(s) {unknown}; allowed: {sorted(known)}")
+        pbt = d.pop("pbt", {}) or {}
+        if isinstance(pbt, PBTSection):
+            pbt = asdict(pbt)
+        pknown = {f.name for f in fields(PBTSection)}
+        punknown = sorted(set(pbt) - pknown)
+        if punknown:
+            raise ValueError(f"{source}: unknown key(s) in [pbt]: {punknown}; allowed: {sorted(pknown)}")
+        if "perturbation_factors" in pbt:
+            pbt["perturbation_factors"] = tuple(pbt["perturbation_factors"])
+        if "alpha" in d and not isinstance(d["alpha"], (list, tuple)):
+            d["alpha"] = [d["alpha"]]
+        cfg = cls(**d, pbt=PBTSection(**pbt))
+        cfg.validate()
+        return cfg
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["pbt"]["perturbation_factors"] = list(self.pbt.perturbation_factors)
+        return d
+
+    # -- validation --------------------------------------------------------------------------------
+    def validate(self) -> None:
+        """Refuse a bad spec before any training, naming the field and what is allowed."""
+
+        def bad(fieldname: str, value: Any, allowed: str) -> None:
+            raise ValueError(f"{fieldname} = {value!r} is not allowed: {allowed}")
+
+        def positive_int(fieldname: str, value: Any, minimum: int = 1) -> None:
+            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+                bad(fieldname, value, f"must be an integer >= {minimum}")
+
+        if self.env not in assisted_env_ids():
+            bad("env", self.env, f"must be one of {', '.join(assisted_env_ids())} (or register an assist)")
+        if self.algo not in ALGOS:
+            bad("algo", self.algo, f"must be one of {', '.join(ALGOS)}")
+        if self.schedule not in SCHEDULES:
+            bad("schedule", self.schedule, f"must be one of {', '.join(SCHEDULES)}")
+        for name in ("population", "iterations", "steps_per_iteration", "eval_episodes", "repeats"):
+            positive_int(name, getattr(self, name))
+        positive_int("seed", self.seed, 0)
+        if self.num_workers is not None:
+            positive_int("num_workers", self.num_workers, 0)
+        if not self.alpha:
+            bad("alpha", self.alpha, "must list at least one value")
+        for a in self.alpha:
+            try:
+                check_alpha(a)
+            except ValueError:
+                bad("alpha", self.alpha, "every value must be a finite number >= 0")
+        try:
+            check_alpha(self.alpha_end)
+        except ValueError:
+            bad("alpha_end", self.alpha_end, "must be a finite number >= 0")
+        if self.step_until is not None:
+            positive_int("step_until", self.step_until, 0)
+        if self.decay_iterations is not None:
+            positive_int("decay_iterations", self.decay_iterations)
+        if self.schedule == "replay" and not self.replay_from:
+            bad("replay_from", self.replay_from, "the replay schedule needs a finished PBT run folder")
+        p = self.pbt
+        for name in ("init_low", "low", "high"):
+            v = getattr(p, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                bad(f"pbt.{name}", v, "must be a finite number > 0")
+        if not p.low < p.high:
+            bad("pbt.low", p.low, f"must be below pbt.high ({p.high})")
+        if not p.init_low < p.high:
+            bad("pbt.init_low", p.init_low, f"must be below pbt.high ({p.high})")
+        if self.schedule in ("pbt", "pbt-no-assist"):
+            try:
+                self.pbt_config().validate(self.population)
+            except ValueError as exc:
+                raise ValueError(f"pbt: {exc}") from None
+        self.ppo_config()  # validates the algorithm's options
+
+    # -- derived objects ---------------------------------------------------------------------------
+    def pbt_config(self) -> PBTConfig:
+        p = self.pbt
+        return PBTConfig(quantile_fraction=p.quantile_fraction, resample_probability=p.resample_probability,
+                         perturbation_factors=tuple(p.perturbation_factors), perturbation_interval=p.perturbation_interval)
+
+    def ppo_config(self):
+        from .trainer.ppo import PPOConfig
+
+        opts = dict(self.ppo)
+        if "steps_per_iteration" in opts:
+            raise ValueError("ppo.steps_per_iteration: set steps_per_iteration at the top level instead")
+        return PPOConfig.from_dict({**opts, "steps_per_iteration": self.steps_per_iteration})
+
+    def make_pbt(self, repeat: int) -> PBT | None:
+        seed = self.seed + 7919 * repeat + 1
+        if self.schedule == "pbt":
+            p = self.pbt
+            return PBT({"alpha": LogUniform(p.low, p.high)}, self.pbt_config(),
+                       init_space={"alpha": LogUniform(p.init_low, p.high)}, seed=seed)
+        if self.schedule == "pbt-no-assist":
+            return PBT({}, self.pbt_config(), seed=seed, hold={"alpha": 0.0})
+        return None
+
+    def make_schedule(self) -> sched.Schedule | None:
+        alphas = [float(a) for a in self.alpha]
+        decay = self.decay_iterations or self.iterations
+        if self.schedule == "none":
+            return sched.NoAssist()
+        if self.schedule == "constant":
+            return sched.Constant(alphas)
+        if self.schedule == "step":
+            return sched.Step(alphas, self.iterations // 2 if self.step_until is None else self.step_until)
+        if self.schedule == "linear":
+            return sched.Linear(alphas, self.alpha_end, decay)
+        if self.schedule == "exponential":
+            return sched.Exponential(alphas, self.alpha_end, decay)
+        if self.schedule == "replay":
+            rows = read_results(Path(self.replay_from))
+            best = sched.best_final_member(rows, repeat=0)
+            return sched.Replay(sched.lineage_trace(rows, best, repeat=0))
+        return None
+
+
+def load_config(path: str | os.PathLike, overrides: dict | None = None) -> ExperimentConfig:
+    """Read a TOML spec (top-level keys are :class:`ExperimentConfig` fields; ``[pbt]`` and ``[ppo]``
+    tables), apply ``overrides`` on top, and validate."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"config file {str(path)!r} does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    merged = _merge(data, overrides or {})
+    return ExperimentConfig.from_dict(merged, source=str(path))
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------
+# files
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that a reader (or a crash) sees the old file or the new, never half."""
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode())
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return "" if math.isnan(v) else repr(v)
+    return str(v)
+
+
+def rows_to_csv(rows: list[dict], columns: list[str]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    for r in rows:
+        w.writerow([_fmt(r.get(c)) for c in columns])
+    return buf.getvalue()
+
+
+def read_results(run_dir: Path) -> list[dict]:
+    """The rows of ``run_dir/results.csv`` as dicts of strings."""
+    path = Path(run_dir) / "results.csv"
+    if not path.is_file():
+        raise FileNotFoundError(f"{str(path)!r} does not exist: is {str(run_dir)!r} a finished run folder?")
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _save_checkpoint(path: Path, state: dict) -> None:
+    import torch
+
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _load_checkpoint(path: Path) -> dict:
+    import torch
+
+    return torch.load(path, weights_only=True)
+
+
+# ---------------------------------------------------------------------------------------------------
+# the run loop
+
+
+def _auto_workers(cfg: ExperimentConfig, num_envs: int) -> int:
+    if cfg.num_workers is not None:
+        return cfg.num_workers
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    return cores if cores > 1 and cfg.population * num_envs >= 8 else 0
+
+
+def _make_population(cfg: ExperimentConfig, seed: int):
+    from .trainer.ppo import PPOPopulation
+
+    pcfg = cfg.ppo_config()
+    return PPOPopulation(cfg.env, cfg.population, pcfg, seed=seed, num_workers=_auto_workers(cfg, pcfg.num_envs),
+                         eval_episodes=cfg.eval_episodes, env_kwargs=cfg.env_kwargs)
+
+
+def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False, progress: bool = True,
+        stop_after: int | None = None) -> Path:
+    """Run ``cfg`` and write its run folder ``out_dir``; returns the folder.
+
+    :param resume: continue the run in ``out_dir`` from its ``checkpoint.pt`` (its ``config.json``
+        is used; ``cfg`` may be None)
+    :param progress: show a progress bar on stderr
+    :param stop_after: stop after this many iterations in this call (for tests and time-boxed runs);
+        the run can be resumed later
+    """
+    out = Path(out_dir)
+    ckpt_path = out / "checkpoint.pt"
+    if resume:
+        cfg_path = out / "config.json"
+        if not cfg_path.is_file():
+            raise FileNotFoundError(f"cannot resume: {str(cfg_path)!r} does not exist")
+        cfg = ExperimentConfig.from_dict(json.loads(cfg_path.read_text()), source=str(cfg_path))
+        state = _load_checkpoint(ckpt_path) if ckpt_path.is_file() else None
+    else:
+        if cfg is None:
+            raise ValueError("run() needs a config unless resume=True")
+        cfg.validate()
+        if (out / "results.csv").exists() or ckpt_path.exists():
+            raise FileExistsError(f"{str(out)!r} already holds a run; resume it with --resume or choose another --out")
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "config.json", json.dumps(cfg.to_dict(), indent=2) + "\n")
+        state = None
+
+    rows: list[dict] = list(state["rows"]) if state else []
+    lineage: list[dict] = list(state["lineage"]) if state else []
+    start_repeat = int(state["repeat"]) if state else 0
+    schedule = cfg.make_schedule()
+    done_iters = 0
+    bar = _progress(cfg, progress, already=len(rows) // cfg.population)
+    try:
+        for repeat in range(start_repeat, cfg.repeats):
+            seed = cfg.seed + 1000 * repeat
+            pop = _make_population(cfg, seed)
+            pbt = cfg.make_pbt(repeat)
+            if state is not None and int(state["repeat"]) == repeat and state.get("population") is not None:
+                pop.load_state_dict(state["population"])
+                hparams = [dict(h) for h in state["hparams"]]
+                if pbt is not None:
+                    pbt.load_state_dict(state["pbt"])
+                wall0 = time.perf_counter() - float(state["wall_time_s"])
+            else:
+                hparams = pbt.initial(cfg.population) if pbt is not None else [{} for _ in range(cfg.population)]
+                wall0 = time.perf_counter()
+            state = None
+            try:
+                while pop.iteration < cfg.iterations:
+                    if stop_after is not None and done_iters >= stop_after:
+                        return out
+                    i = pop.iteration
+                    if pbt is None:
+                        alphas = [schedule(i, m) for m in range(cfg.population)]
+                        hparams = [{"alpha": a} for a in alphas]
+                    else:
+                        alphas = [h["alpha"] for h in hparams]
+                    pop.set_alphas(alphas)
+                    stats = pop.train_iteration()
+                    ev = pop.evaluate(seed_key=i)
+                    wall = time.perf_counter() - wall0
+                    exploits = []
+                    if pbt is not None and pbt.ready(i):
+                        exploits = pbt.step(list(ev.mean_return), hparams)
+                    parent_of = {e.member: e.parent for e in exploits}
+                    for m in range(cfg.population):
+                        rows.append({
+                            "repeat": repeat, "iteration": i, "member": m, "alpha": float(alphas[m]),
+                            "train_return": float(stats.train_return[m]), "train_success": float(stats.train_success[m]),
+                            "eval_return": float(ev.mean_return[m]), "eval_success": float(ev.success[m]),
+                            "env_steps": int(stats.env_steps[m]), "wall_time_s": round(wall, 3),
+                            "cloned_from": parent_of.get(m),
+                        })
+                    for e in exploits:
+                        pop.copy_member(e.parent, e.member)
+                        hparams[e.member] = dict(e.new)
+                        lineage.append({"repeat": repeat, "iteration": i, "member": e.member, "parent": e.parent,
+                                        "alpha_before": float(e.old.get("alpha", 0.0)),
+                                        "alpha_after": float(e.new.get("alpha", 0.0))})
+                    _save_checkpoint(ckpt_path, {
+                        "repeat": repeat, "rows": rows, "lineage": lineage, "population": pop.state_dict(),
+                        "hparams": hparams, "pbt": pbt.state_dict() if pbt is not None else None,
+                        "wall_time_s": wall,
+                    })
+                    _write_tables(out, rows, lineage)
+                    done_iters += 1
+                    _tick(bar, cfg, repeat, i, ev.mean_return, alphas)
+                _save_checkpoint(out / f"final_repeat{repeat}.pt", {"population": pop.state_dict(),
+                                                                     "config": cfg.to_dict()})
+                _save_checkpoint(ckpt_path, {"repeat": repeat + 1, "rows": rows, "lineage": lineage,
+                                             "population": None, "hparams": None, "pbt": None, "wall_time_s": 0.0})
+            finally:
+                pop.close()
+    finally:
+        if bar is not None:
+            bar.close()
+    _write_tables(out, rows, lineage)
+    return out
+
+
+def _write_tables(out: Path, rows: list[dict], lineage: list[dict]) -> None:
+    atomic_write_text(out / "results.csv", rows_to_csv(rows, COLUMNS))
+    atomic_write_text(out / "lineage.csv", rows_to_csv(
+        lineage, ["repeat", "iteration", "member", "parent", "alpha_before", "alpha_after"]))
+
+
+def _progress(cfg: ExperimentConfig, enabled: bool, already: int):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=cfg.repeats * cfg.iterations, initial=already, desc=f"{cfg.name} {cfg.env}", unit="it",
+                dynamic_ncols=True)
+
+
+def _tick(bar, cfg: ExperimentConfig, repeat: int, i: int, scores: np.ndarray, alphas) -> None:
+    if bar is None:
+        return
+    finite = scores[np.isfinite(scores)]
+    a = np.asarray(alphas, dtype=float)
+    bar.set_postfix_str(
+        f"rep {repeat} it {i} best {finite.max() if finite.size else float('nan'):.1f} "
+        f"median {np.median(finite) if finite.size else float('nan'):.1f} "
+        f"alpha med {np.median(a):.2g} [{a.min():.2g}, {a.max():.2g}]"
+    )
+    bar.update(1)
