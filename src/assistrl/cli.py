@@ -98,6 +98,33 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .reproduce import available_figures, reproduce
+
+    over = {"num_workers": args.num_workers} if args.num_workers is not None else None
+    figures = available_figures() if args.figure == "all" else [args.figure]
+    done = []
+    for fig in figures:
+        t = time.perf_counter()
+        folder = reproduce(fig, args.budget, args.out, progress=not args.quiet, overrides=over)
+        print(f"{fig}: {folder} ({time.perf_counter() - t:.0f} s)")
+        done.append(folder)
+    if len(done) > 1:
+        from .analysis import write_report
+
+        print(write_report(done, Path(args.out) / "REPORT.md",
+                           command=f"assistrl reproduce all --budget {args.budget} --out {args.out}"))
+    return 0
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from .render import render_run
+
+    path, ret = render_run(args.run_dir, args.out, member=args.member, repeat=args.repeat, seed=args.seed)
+    print(f"{path} (return without assist: {ret:.1f})")
+    return 0
+
+
 def _add_train(sub) -> None:
     p = sub.add_parser("train", help="train a population with an assist schedule (PBT by default)",
                        description="Train a population on an assisted environment. Defaults: the paper's "
@@ -144,6 +171,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="assistrl", description="Assist curricula for deep reinforcement learning.")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_train(sub)
+    r = sub.add_parser("reproduce", help="run a paper figure's preset experiment, then plot and report it",
+                       description="Reproduce a figure of the paper (fig1 ... fig6, or all) from its shipped preset.")
+    r.add_argument("figure", help="fig1 | fig2 | fig3 | fig4 | fig5 | fig6 | all | a preset .toml file")
+    r.add_argument("--budget", default="quick", help="quick (minutes, a smoke test) or paper (the paper's budget)")
+    r.add_argument("--out", default="runs", help="root folder; the figure goes to OUT/figN (default: runs)")
+    r.add_argument("--num-workers", type=int, help="environment worker processes (default: one per core)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=_cmd_reproduce)
+    rd = sub.add_parser("render", help="write a GIF/MP4 of the best member's episode without assist")
+    rd.add_argument("run_dir")
+    rd.add_argument("--out", help="output file, .gif or .mp4 (default RUN_DIR/episode_memberM.gif)")
+    rd.add_argument("--member", type=int, help="member to show (default: best eval return at the last iteration)")
+    rd.add_argument("--repeat", type=int, default=0)
+    rd.add_argument("--seed", type=int, default=0, help="episode seed")
+    rd.set_defaults(func=_cmd_render)
     e = sub.add_parser("envs", help="list the environments that have an assist")
     e.set_defaults(func=_cmd_envs)
     pl = sub.add_parser("plot", help="draw a run's (or figure folder's) curves as PNG files")

@@ -96,6 +96,8 @@ class ExperimentConfig:
     #: environment steps per member per iteration
     steps_per_iteration: int = 4000
     eval_episodes: int = 10
+    #: evaluate with the policy's most likely action (False: sample actions)
+    eval_deterministic: bool = True
     seed: int = 0
     repeats: int = 1
     #: environment worker processes; None = one per core when the population has enough environments
@@ -152,6 +154,8 @@ class ExperimentConfig:
         for name in ("population", "iterations", "steps_per_iteration", "eval_episodes", "repeats"):
             positive_int(name, getattr(self, name))
         positive_int("seed", self.seed, 0)
+        if not isinstance(self.eval_deterministic, bool):
+            bad("eval_deterministic", self.eval_deterministic, "must be true or false")
         if self.num_workers is not None:
             positive_int("num_workers", self.num_workers, 0)
         if not self.alpha:
@@ -332,7 +336,8 @@ def _make_population(cfg: ExperimentConfig, seed: int):
 
     pcfg = cfg.ppo_config()
     return PPOPopulation(cfg.env, cfg.population, pcfg, seed=seed, num_workers=_auto_workers(cfg, pcfg.num_envs),
-                         eval_episodes=cfg.eval_episodes, env_kwargs=cfg.env_kwargs)
+                         eval_episodes=cfg.eval_episodes, deterministic_eval=cfg.eval_deterministic,
+                         env_kwargs=cfg.env_kwargs)
 
 
 def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False, progress: bool = True,

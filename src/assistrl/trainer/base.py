@@ -16,7 +16,9 @@ iteration is cut there (and bootstrapped by the value function, as at any rollou
 
 from __future__ import annotations
 
+import contextlib
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -47,6 +49,26 @@ class EvalResult:
     success: np.ndarray  # NaN where the env reports no success
     returns: np.ndarray  # (P, episodes)
     env_steps: int  # environment steps the evaluation took, all members
+
+
+@contextlib.contextmanager
+def torch_threads(n: int | None):
+    """Run the block with ``n`` torch threads (None: leave as is), then restore.
+
+    While worker processes step environments, the main process's idle OpenMP threads spin-wait and
+    steal the workers' cores: measured here, 64 LunarLander environments on 2 workers step at 14,400
+    steps/s next to 2-thread torch inference and at 26,500 steps/s next to 1-thread inference.
+    Rollouts and evaluation therefore run torch single-threaded (the batches are tiny anyway).
+    """
+    if n is None:
+        yield
+        return
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
 
 
 def seeds_for(seed: int, *keys: int, n: int) -> list[int]:
@@ -94,6 +116,9 @@ class Population:
         self.iteration = 0
         self.env_steps = np.zeros(population, dtype=np.int64)
         self.generator = torch.Generator().manual_seed(self.seed)
+        #: seconds spent per phase (env stepping, policy inference, update, evaluation), for profiling
+        self.timings: dict[str, float] = {"train_env": 0.0, "train_policy": 0.0, "update": 0.0, "eval_env": 0.0,
+                                          "eval_policy": 0.0}
 
     # -- alpha -------------------------------------------------------------------------------------
     def set_alphas(self, alphas: Sequence[float]) -> None:
@@ -108,7 +133,8 @@ class Population:
     def train_iteration(self) -> IterationStats:
         """One iteration: a rollout of ``steps_per_iteration`` steps per member and its updates."""
         obs = self.venv.reset(seeds_for(self.seed, self.iteration, 0, n=self.P * self.N))
-        episodes = self._rollout_and_update(obs)
+        with torch_threads(1 if self.num_workers else None):
+            episodes = self._rollout_and_update(obs)
         self.iteration += 1
         return self._summarise(episodes)
 
@@ -153,18 +179,30 @@ class Population:
         obs = venv.reset(member_seeds * self.P)
         returns = np.full((self.P, E), np.nan)
         success = np.full((self.P, E), np.nan)
-        done = np.zeros(self.P * E, dtype=bool)
-        steps = 0
-        while not done.all():
-            actions = self.act(obs.reshape(self.P, E, self.obs_dim), deterministic=self.deterministic_eval)
-            steps += int((~done).sum())
-            for ep in venv.step(actions.reshape(self.P * E, -1)):
-                returns[ep.env_index // E, ep.env_index % E] = ep.ret
-                success[ep.env_index // E, ep.env_index % E] = ep.success
-                done[ep.env_index] = True
+        with torch_threads(1 if self.num_workers else None):
+            steps = self._eval_loop(venv, obs, returns, success, E)
         with np.errstate(all="ignore"):
             succ = np.array([np.nan if np.isnan(s).all() else float(np.nanmean(s)) for s in success])
         return EvalResult(returns.mean(1), succ, returns, steps)
+
+    def _eval_loop(self, venv, obs, returns, success, E) -> int:
+        """Step until every evaluation environment has finished its episode; returns the steps."""
+        clock = time.perf_counter
+        done = np.zeros(self.P * E, dtype=bool)
+        steps = 0
+        while not done.all():
+            t0 = clock()
+            actions = self.act(obs.reshape(self.P, E, self.obs_dim), deterministic=self.deterministic_eval)
+            steps += int((~done).sum())
+            t1 = clock()
+            finished = venv.step(actions.reshape(self.P * E, -1))
+            self.timings["eval_policy"] += t1 - t0
+            self.timings["eval_env"] += clock() - t1
+            for ep in finished:
+                returns[ep.env_index // E, ep.env_index % E] = ep.ret
+                success[ep.env_index // E, ep.env_index % E] = ep.success
+                done[ep.env_index] = True
+        return steps
 
     # -- member state (what PBT's exploit needs) ---------------------------------------------------
     def _member_tensors(self) -> dict[str, torch.Tensor]:

@@ -12,12 +12,18 @@ Read top to bottom, one iteration is:
    over its own minibatch, advantages are normalised per member, and gradients are clipped per member;
    the summed loss gives every member exactly its own gradient (see ``nets.py``).
 
-The defaults follow Stable-Baselines3's PPO (and CleanRL's), with the rollout sized to the paper's
-iteration of 4,000 steps per member, so that ``benchmarks/ppo_parity.py`` can compare like with like.
+The rollout is sized to the paper's iteration of 4,000 steps per member. The other defaults were
+chosen on LunarLander-v3 *without assist* (alpha = 0, so the choice is neutral to every assist claim),
+among four settings, 4 members x 40 iterations each (``docs/ppo_defaults.md``): SB3's generic
+defaults with 500-sample minibatches reached a mean training return of -12; SB3-zoo's LunarLander
+discounting (gamma 0.999, lambda 0.98) +26; that plus 125-sample minibatches (320 gradient steps per
+iteration) +78, the default here. ``benchmarks/ppo_parity.py`` runs SB3's PPO with the same values.
 """
 
 from __future__ import annotations
 
+import math
+import time
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
@@ -28,6 +34,8 @@ from .nets import RunningMeanStd, StackedAdam, StackedMLP, clip_grad_norm_per_me
 from .vec_env import EnvSpec, EpisodeSummary
 
 __all__ = ["PPOConfig", "PPOPopulation", "Rollout"]
+
+_HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 
 
 @dataclass
@@ -55,14 +63,14 @@ class PPOConfig:
     num_envs: int = 4
     #: Adam learning rate (SB3: 3e-4)
     learning_rate: float = 3e-4
-    #: discount factor (LunarLander's SB3-zoo setting is 0.999; 0.99 is the common default)
-    gamma: float = 0.99
-    #: GAE lambda
-    gae_lambda: float = 0.95
+    #: discount factor (0.999 as in SB3-zoo's LunarLander setting: the +100 landing bonus comes late)
+    gamma: float = 0.999
+    #: GAE lambda (SB3-zoo's LunarLander setting)
+    gae_lambda: float = 0.98
     #: passes over each rollout (SB3: 10)
     update_epochs: int = 10
-    #: minibatches per pass; minibatch size = steps_per_iteration / num_minibatches (here 500)
-    num_minibatches: int = 8
+    #: minibatches per pass; minibatch size = steps_per_iteration / num_minibatches (here 125)
+    num_minibatches: int = 32
     #: surrogate clipping epsilon
     clip_coef: float = 0.2
     #: entropy bonus coefficient (SB3: 0.0; 0.01 keeps LunarLander exploring)
@@ -169,36 +177,44 @@ class PPOPopulation(Population):
     def _norm(self, obs: torch.Tensor) -> torch.Tensor:
         return self.obs_rms.normalize(obs) if self.obs_rms is not None else obs
 
-    def _dist(self, x: torch.Tensor):
+    # The policy's distribution is written out by hand (categorical via log-softmax, diagonal Gaussian)
+    # rather than with torch.distributions: on these tiny batches the distribution objects' argument
+    # checks and broadcasting cost more than the network itself (measured: about a third of the
+    # rollout's policy time).
+    def _logp_all(self, x: torch.Tensor) -> torch.Tensor:
+        """Discrete: log-probabilities of every action ``(P, B, n)``; continuous: the mean ``(P, B, d)``."""
         out = self.actor(x)
-        if self.discrete:
-            return torch.distributions.Categorical(logits=out)
-        std = self.log_std.exp().unsqueeze(1).expand_as(out)
-        return torch.distributions.Normal(out, std)
+        return out.log_softmax(-1) if self.discrete else out
 
-    def _logp_entropy(self, dist, actions: torch.Tensor):
+    def _sample(self, head: torch.Tensor) -> torch.Tensor:
         if self.discrete:
-            return dist.log_prob(actions), dist.entropy()
-        return dist.log_prob(actions).sum(-1), dist.entropy().sum(-1)
+            u = torch.rand((*head.shape[:-1], 1), generator=self.generator)
+            cdf = head.exp().cumsum(-1)
+            return (cdf < u).sum(-1).clamp_(max=head.shape[-1] - 1)
+        noise = torch.randn(head.shape, generator=self.generator)
+        return head + self.log_std.exp().unsqueeze(1) * noise
+
+    def _logp(self, head: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        if self.discrete:
+            return head.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+        log_std = self.log_std.unsqueeze(1)
+        z = (actions - head) * torch.exp(-log_std)
+        return (-0.5 * z.pow(2) - log_std - _HALF_LOG_2PI).sum(-1)
+
+    def _entropy(self, head: torch.Tensor) -> torch.Tensor:
+        if self.discrete:
+            return -(head.exp() * head).sum(-1)
+        return (0.5 + _HALF_LOG_2PI + self.log_std).sum(-1).unsqueeze(1).expand(head.shape[:-1])
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         x = self._norm(torch.as_tensor(obs, dtype=torch.float32))
+        head = self._logp_all(x)
         if deterministic:
-            out = self.actor(x)
-            a = out.argmax(-1) if self.discrete else torch.maximum(torch.minimum(out, self._high), self._low)
-            return a.numpy()
-        dist = self._dist(x)
-        a = self._sample(dist)
+            a = head.argmax(-1) if self.discrete else head
+        else:
+            a = self._sample(head)
         return a.numpy() if self.discrete else torch.maximum(torch.minimum(a, self._high), self._low).numpy()
-
-    def _sample(self, dist) -> torch.Tensor:
-        if self.discrete:
-            u = torch.rand(dist.logits.shape[:-1], generator=self.generator)
-            cdf = dist.probs.cumsum(-1)
-            return torch.searchsorted(cdf, u.unsqueeze(-1)).squeeze(-1).clamp(max=dist.logits.shape[-1] - 1)
-        noise = torch.randn(dist.mean.shape, generator=self.generator)
-        return dist.mean + dist.stddev * noise
 
     def value(self, obs_normed: torch.Tensor) -> torch.Tensor:
         return self.critic(obs_normed).squeeze(-1)
@@ -206,7 +222,9 @@ class PPOPopulation(Population):
     # -- one iteration -----------------------------------------------------------------------------
     def _rollout_and_update(self, obs_np: np.ndarray) -> list[EpisodeSummary]:
         rollout = self.collect_rollout(obs_np)
+        t = time.perf_counter()
         self.update(rollout)
+        self.timings["update"] += time.perf_counter() - t
         return rollout.episodes
 
     @torch.no_grad()
@@ -222,22 +240,26 @@ class PPOPopulation(Population):
             dones=torch.zeros(T, P, N), advantages=torch.zeros(T, P, N), returns=torch.zeros(T, P, N), episodes=[],
         )
         bufs = self.venv.bufs
+        clock = time.perf_counter
+        t_start, t_env = clock(), 0.0
         for t in range(T):
             raw = torch.from_numpy(obs_np).view(P, N, D)
             if self.obs_rms is not None:
                 self.obs_rms.update(raw)
             x = self._norm(raw)
             r.obs[t] = x
-            dist = self._dist(r.obs[t])
-            a = self._sample(dist)
-            r.logp[t] = self._logp_entropy(dist, a)[0]
+            head = self._logp_all(x)
+            a = self._sample(head)
+            r.logp[t] = self._logp(head, a)
             r.actions[t] = a
             r.values[t] = self.value(r.obs[t])
             if self.discrete:
                 env_actions = a.reshape(P * N).numpy()
             else:
                 env_actions = torch.maximum(torch.minimum(a, self._high), self._low).reshape(P * N, -1).numpy()
+            t0 = clock()
             r.episodes.extend(self.venv.step(env_actions))
+            t_env += clock() - t0
             rew = torch.from_numpy(bufs["rew"]).view(P, N).float()
             term = torch.from_numpy(bufs["term"]).view(P, N)
             trunc = torch.from_numpy(bufs["trunc"]).view(P, N)
@@ -259,6 +281,8 @@ class PPOPopulation(Population):
             r.advantages[t] = last
         r.returns = r.advantages + r.values
         self.env_steps += T * N
+        self.timings["train_env"] += t_env
+        self.timings["train_policy"] += clock() - t_start - t_env
         return r
 
     def update(self, rollout: Rollout) -> None:
@@ -280,8 +304,8 @@ class PPOPopulation(Population):
             for start in range(0, mb * c.num_minibatches, mb):
                 idx = perm[start:start + mb]
                 x = obs[:, idx]
-                dist = self._dist(x)
-                logp, entropy = self._logp_entropy(dist, act[:, idx])
+                head = self._logp_all(x)
+                logp, entropy = self._logp(head, act[:, idx]), self._entropy(head)
                 a = adv[:, idx]
                 if c.norm_adv:
                     a = (a - a.mean(1, keepdim=True)) / (a.std(1, keepdim=True) + 1e-8)

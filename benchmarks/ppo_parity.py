@@ -1,0 +1,83 @@
+"""Learning parity: assistrl's PPO against Stable-Baselines3's PPO, same hyperparameters and steps.
+
+    python benchmarks/ppo_parity.py [--seeds 5] [--steps 240000]
+
+Both learn LunarLander-v3 (no assist) for the same number of environment steps with the same
+hyperparameters (assistrl's PPOConfig defaults, mapped onto SB3's names); each final policy is then
+evaluated over 10 deterministic episodes. assistrl runs its seeds as the members of one population
+(members are independent: tests/test_trainer.py checks that a member's training is bit-identical
+whatever the other members do), SB3 runs one model per seed. Prints each side's per-seed returns,
+mean and standard deviation, and whether ours is no worse than SB3's within the seeds' spread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+
+def ours(seeds: int, steps: int, eval_episodes: int) -> tuple[np.ndarray, float]:
+    from assistrl.trainer import PPOConfig, PPOPopulation
+
+    cfg = PPOConfig()
+    iterations = steps // cfg.steps_per_iteration
+    t = time.perf_counter()
+    pop = PPOPopulation("LunarLander-v3", seeds, cfg, seed=12345, num_workers=2, eval_episodes=eval_episodes)
+    pop.set_alphas([0.0] * seeds)
+    for _ in range(iterations):
+        pop.train_iteration()
+    wall = time.perf_counter() - t
+    returns = pop.evaluate(seed_key=10**6).mean_return
+    pop.close()
+    return returns, wall
+
+
+def sb3(seeds: int, steps: int, eval_episodes: int) -> tuple[np.ndarray, float]:
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    from assistrl.trainer import PPOConfig
+
+    c = PPOConfig()
+    out, wall = [], 0.0
+    for s in range(seeds):
+        t = time.perf_counter()
+        env = make_vec_env("LunarLander-v3", n_envs=c.num_envs, seed=1000 + s)
+        model = PPO("MlpPolicy", env, n_steps=c.steps_per_iteration // c.num_envs,
+                    batch_size=c.steps_per_iteration // c.num_minibatches, n_epochs=c.update_epochs,
+                    learning_rate=c.learning_rate, gamma=c.gamma, gae_lambda=c.gae_lambda, clip_range=c.clip_coef,
+                    ent_coef=c.ent_coef, vf_coef=c.vf_coef, max_grad_norm=c.max_grad_norm,
+                    policy_kwargs={"net_arch": {"pi": list(c.hidden_sizes), "vf": list(c.hidden_sizes)},
+                                   "activation_fn": torch.nn.Tanh},
+                    seed=1000 + s, device="cpu", verbose=0)
+        model.learn(total_timesteps=steps)
+        wall += time.perf_counter() - t
+        eval_env = make_vec_env("LunarLander-v3", n_envs=1, seed=10**6 + s)
+        mean, _ = evaluate_policy(model, eval_env, n_eval_episodes=eval_episodes, deterministic=True)
+        out.append(mean)
+    return np.array(out), wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=240_000, help="environment steps per run (paper: 60 x 4000)")
+    ap.add_argument("--eval-episodes", type=int, default=10)
+    args = ap.parse_args()
+    a, wa = ours(args.seeds, args.steps, args.eval_episodes)
+    b, wb = sb3(args.seeds, args.steps, args.eval_episodes)
+    print(f"LunarLander-v3, {args.steps} steps per run, {args.seeds} seeds, eval {args.eval_episodes} deterministic episodes")
+    print(f"{'':10} {'per-seed mean eval return':>50}  {'mean':>8} {'std':>7} {'wall s':>7}")
+    for name, r, w in (("assistrl", a, wa), ("SB3", b, wb)):
+        print(f"{name:10} {' '.join(f'{x:8.1f}' for x in r):>50}  {r.mean():8.1f} {r.std(ddof=1):7.1f} {w:7.1f}")
+    spread = max(a.std(ddof=1), b.std(ddof=1))
+    ok = a.mean() >= b.mean() - spread
+    print(f"assistrl - SB3 = {a.mean() - b.mean():+.1f}; no worse within the seeds' spread ({spread:.1f}): {ok}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,76 @@
+"""Watch a trained member: one episode without assist, written as a GIF (or MP4).
+
+``assistrl render RUN_DIR`` picks the best member of the last iteration (highest ``eval_return`` in
+``results.csv``) of the chosen repeat, loads the population saved at the end of that repeat
+(``final_repeat{r}.pt``, or the latest ``checkpoint.pt`` of an unfinished run), and plays one episode
+with ``alpha = 0`` and the evaluation's deterministic actions.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .experiment import ExperimentConfig, _load_checkpoint, _make_population, read_results
+from .schedules import best_final_member
+from .trainer.vec_env import flatten_obs
+
+__all__ = ["render_run"]
+
+
+def render_run(run_dir: str | Path, out: str | Path | None = None, member: int | None = None, repeat: int = 0,
+               seed: int = 0, fps: int = 30, max_steps: int = 1000) -> tuple[Path, float]:
+    """Render one episode of ``member`` (default: the best final one); returns the file and its return."""
+    import assistrl
+
+    run_dir = Path(run_dir)
+    cfg_path = run_dir / "config.json"
+    if not cfg_path.is_file():
+        raise FileNotFoundError(f"{str(run_dir)!r} is not a run folder: it has no config.json")
+    cfg = ExperimentConfig.from_dict(json.loads(cfg_path.read_text()))
+    final = run_dir / f"final_repeat{repeat}.pt"
+    if final.is_file():
+        state = _load_checkpoint(final)["population"]
+    elif (run_dir / "checkpoint.pt").is_file():
+        ck = _load_checkpoint(run_dir / "checkpoint.pt")
+        if ck.get("population") is None or int(ck["repeat"]) != repeat:
+            raise FileNotFoundError(f"no saved population for repeat {repeat} in {run_dir}")
+        state = ck["population"]
+    else:
+        raise FileNotFoundError(f"{run_dir} has no final_repeat{repeat}.pt or checkpoint.pt to load a policy from")
+    if member is None:
+        member = best_final_member(read_results(run_dir), repeat=repeat)
+    if not 0 <= member < cfg.population:
+        raise ValueError(f"member = {member} is not allowed: must be in [0, {cfg.population})")
+    cfg.num_workers = 0
+    pop = _make_population(cfg, cfg.seed)
+    try:
+        pop.load_state_dict(state)
+        env = assistrl.make(cfg.env, alpha=0.0, render_mode="rgb_array", **cfg.env_kwargs)
+        obs, _ = env.reset(seed=seed)
+        frames = [env.render()]
+        total = 0.0
+        for _ in range(max_steps):
+            x = np.zeros((pop.P, 1, pop.obs_dim), dtype=np.float32)
+            x[member, 0] = flatten_obs(obs)
+            action = pop.act(x, deterministic=True)[member, 0]
+            if pop.discrete:
+                action = int(action)
+            obs, r, term, trunc, _ = env.step(action)
+            total += float(r)
+            frames.append(env.render())
+            if term or trunc:
+                break
+        env.close()
+    finally:
+        pop.close()
+    out = Path(out) if out else run_dir / f"episode_member{member}.gif"
+    import imageio.v2 as imageio
+
+    if out.suffix.lower() == ".mp4":
+        imageio.mimsave(out, frames, fps=fps)
+    else:
+        imageio.mimsave(out, frames, duration=1000 / fps, loop=0)
+    return out, total

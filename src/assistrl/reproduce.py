@@ -1,0 +1,166 @@
+"""The paper's figures as preset experiments: ``assistrl reproduce fig1 ... fig6 | all``.
+
+A preset is a TOML file shipped in ``assistrl/presets/`` (copy one and edit it to make your own):
+``[common]`` holds the spec every variant shares, ``[variants.NAME]`` what differs per curve of the
+figure, and ``[budget.quick]`` the overrides of the smoke-test budget. ``--budget paper`` runs the
+paper's budget as written in ``[common]``.
+
+``reproduce`` writes a *figure folder* ``OUT/figN/`` with one run folder per variant, a ``figure.json``
+(budget, wall time, command, machine), the plots and ``REPORT.md``. It is resumable: a finished variant
+is skipped, an interrupted one is resumed from its checkpoint. A variant whose resolved spec equals a
+finished run of another figure under ``OUT`` (e.g. Figure 2's PBT arm, which is Figure 1's) is copied
+rather than trained again.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import shutil
+import sys
+import time
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+from .experiment import ExperimentConfig, _merge, atomic_write_text, read_results, run
+
+__all__ = ["BUDGETS", "FIGURES", "load_preset", "preset_configs", "reproduce"]
+
+FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6")
+BUDGETS = ("quick", "paper")
+
+
+def available_figures() -> list[str]:
+    return [f for f in FIGURES if resources.files("assistrl.presets").joinpath(f"{f}.toml").is_file()]
+
+
+def load_preset(figure: str) -> dict:
+    """The preset of ``figure`` as a dict (or of a TOML file path given instead of a name)."""
+    path = Path(figure)
+    if path.suffix == ".toml" and path.is_file():
+        return tomllib.loads(path.read_text())
+    if figure not in FIGURES:
+        raise ValueError(f"unknown figure {figure!r}; allowed: {', '.join(FIGURES)}, all, or a preset .toml file")
+    res = resources.files("assistrl.presets").joinpath(f"{figure}.toml")
+    if not res.is_file():
+        raise ValueError(f"figure {figure!r} has no preset in this version; available: {', '.join(available_figures())}")
+    return tomllib.loads(res.read_text())
+
+
+def preset_configs(figure: str, budget: str = "paper", overrides: dict | None = None) -> list[ExperimentConfig]:
+    """One validated :class:`ExperimentConfig` per variant of the figure, at ``budget``."""
+    if budget not in BUDGETS:
+        raise ValueError(f"budget = {budget!r} is not allowed: must be one of {', '.join(BUDGETS)}")
+    preset = load_preset(figure)
+    unknown = sorted(set(preset) - {"figure", "title", "common", "variants", "budget"})
+    if unknown:
+        raise ValueError(f"preset {figure}: unknown key(s) {unknown}")
+    name = preset.get("figure", figure)
+    common = preset.get("common", {})
+    if budget != "paper":
+        common = _merge(common, preset.get("budget", {}).get(budget, {}))
+    out = []
+    for variant, spec in preset.get("variants", {}).items():
+        merged = _merge(_merge(common, spec), overrides or {})
+        merged.update(name=variant, figure=name)
+        out.append(ExperimentConfig.from_dict(merged, source=f"preset {figure}, variant {variant}"))
+    if not out:
+        raise ValueError(f"preset {figure}: no [variants.*] tables")
+    return out
+
+
+def _finished(run_dir: Path, cfg: ExperimentConfig) -> bool:
+    try:
+        rows = read_results(run_dir)
+    except FileNotFoundError:
+        return False
+    return len(rows) == cfg.repeats * cfg.iterations * cfg.population and (
+        run_dir / f"final_repeat{cfg.repeats - 1}.pt").is_file()
+
+
+def _spec_key(cfg: ExperimentConfig) -> str:
+    d = cfg.to_dict()
+    d.pop("name")
+    d.pop("figure")
+    d.pop("num_workers")
+    return json.dumps(d, sort_keys=True)
+
+
+def _find_reusable(root: Path, cfg: ExperimentConfig, exclude: Path) -> Path | None:
+    key = _spec_key(cfg)
+    for cfg_path in sorted(root.glob("*/*/config.json")):
+        run_dir = cfg_path.parent
+        if run_dir == exclude:
+            continue
+        try:
+            other = ExperimentConfig.from_dict(json.loads(cfg_path.read_text()))
+        except (ValueError, TypeError, json.JSONDecodeError):
+            continue
+        if _spec_key(other) == key and _finished(run_dir, other):
+            return run_dir
+    return None
+
+
+def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", progress: bool = True,
+              overrides: dict | None = None, plots: bool = True) -> Path:
+    """Run every variant of ``figure`` (skipping finished ones), then plot and report; returns the folder."""
+    configs = preset_configs(figure, budget, overrides)
+    root = Path(out)
+    fig_dir = root / configs[0].figure
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    meta_path = fig_dir / "figure.json"
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    if meta.get("budget") not in (None, budget):
+        raise ValueError(f"{fig_dir} holds a {meta['budget']!r}-budget run; use another --out for budget {budget!r}")
+    variants = meta.get("variants", {})
+    for cfg in configs:
+        run_dir = fig_dir / cfg.name
+        info = variants.get(cfg.name, {"wall_time_s": 0.0})
+        if _finished(run_dir, cfg):
+            variants[cfg.name] = info
+            continue
+        t0 = time.perf_counter()
+        source = None if run_dir.exists() else _find_reusable(root, cfg, run_dir)
+        if source is not None:
+            shutil.copytree(source, run_dir, ignore=shutil.ignore_patterns("*.png", "REPORT.md"))
+            copied = json.loads((run_dir / "config.json").read_text())
+            copied.update(name=cfg.name, figure=cfg.figure)
+            atomic_write_text(run_dir / "config.json", json.dumps(copied, indent=2) + "\n")
+            info["reused_from"] = str(source)
+        elif (run_dir / "config.json").is_file():
+            run(None, run_dir, resume=True, progress=progress)
+        else:
+            run(cfg, run_dir, progress=progress)
+        info["wall_time_s"] = round(float(info.get("wall_time_s", 0.0)) + time.perf_counter() - t0, 1)
+        variants[cfg.name] = info
+        _write_meta(meta_path, configs[0].figure, budget, variants)
+    _write_meta(meta_path, configs[0].figure, budget, variants)
+    if plots:
+        from .analysis import write_report
+
+        write_report([fig_dir], fig_dir / "REPORT.md",
+                     command=f"assistrl reproduce {figure} --budget {budget} --out {root}")
+    return fig_dir
+
+
+def _write_meta(path: Path, figure: str, budget: str, variants: dict) -> None:
+    meta = {
+        "figure": figure,
+        "budget": budget,
+        "wall_time_s": round(sum(float(v.get("wall_time_s", 0.0)) for v in variants.values()), 1),
+        "variants": variants,
+        "command": " ".join(["assistrl", *sys.argv[1:]]) if sys.argv and sys.argv[0].endswith("assistrl") else None,
+        "machine": {"platform": platform.platform(), "python": platform.python_version(),
+                    "cpus": _cpus(), "processor": platform.processor() or platform.machine()},
+    }
+    atomic_write_text(path, json.dumps(meta, indent=2) + "\n")
+
+
+def _cpus() -> int:
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover
+        return os.cpu_count() or 1

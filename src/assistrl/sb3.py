@@ -1,0 +1,76 @@
+"""Assist schedules for Stable-Baselines3 users: a callback that sets alpha on the training envs.
+
+>>> from stable_baselines3 import PPO                                       # doctest: +SKIP
+>>> from stable_baselines3.common.env_util import make_vec_env              # doctest: +SKIP
+>>> import assistrl
+>>> from assistrl.schedules import Step
+>>> from assistrl.sb3 import AlphaScheduleCallback
+>>> env = make_vec_env(lambda: assistrl.make("LunarLander-v3"), n_envs=4)   # doctest: +SKIP
+>>> model = PPO("MlpPolicy", env, n_steps=1000)                             # doctest: +SKIP
+>>> model.learn(240_000, callback=AlphaScheduleCallback(Step(0.01, until=30)))  # doctest: +SKIP
+
+Any schedule of :mod:`assistrl.schedules` works (``Constant``, ``Step``, ``Linear``, ``Exponential``,
+``Replay`` of a trace learned by a PBT run). The *iteration* is SB3's rollout (one
+``collect_rollouts``, ``n_steps * n_envs`` steps for PPO) by default, or every
+``steps_per_iteration`` environment steps. Alpha is set through ``env_method("set_wrapper_attr")``, so
+it reaches the :class:`~assistrl.AssistWrapper` beneath SB3's ``Monitor`` in Dummy and Subproc vector
+environments alike, and it is logged as ``assist/alpha``.
+"""
+
+from __future__ import annotations
+
+try:
+    from stable_baselines3.common.callbacks import BaseCallback
+except ImportError as exc:  # pragma: no cover - exercised only without SB3
+    raise ImportError("assistrl.sb3 needs Stable-Baselines3: pip install 'assistrl[sb3]'") from exc
+
+from .schedules import Schedule
+
+__all__ = ["AlphaScheduleCallback"]
+
+
+class AlphaScheduleCallback(BaseCallback):
+    """Set ``alpha`` on every training environment from ``schedule`` before each rollout.
+
+    :param schedule: an :class:`assistrl.schedules.Schedule` (``schedule(iteration, member)``)
+    :param steps_per_iteration: if given, the iteration is ``num_timesteps // steps_per_iteration``
+        instead of the number of rollouts so far
+    :param per_env: pass each environment's index as the schedule's ``member`` (spreads the values of
+        a ``Constant([...])`` over the environments); by default every environment gets member 0's alpha
+    :param verbose: SB3 verbosity
+    """
+
+    def __init__(self, schedule: Schedule, steps_per_iteration: int | None = None, per_env: bool = False,
+                 verbose: int = 0):
+        super().__init__(verbose)
+        if not callable(schedule):
+            raise TypeError(f"schedule must be an assistrl Schedule, got {type(schedule).__name__}")
+        if steps_per_iteration is not None and (not isinstance(steps_per_iteration, int) or steps_per_iteration < 1):
+            raise ValueError(f"steps_per_iteration must be an integer >= 1, got {steps_per_iteration!r}")
+        self.schedule = schedule
+        self.steps_per_iteration = steps_per_iteration
+        self.per_env = per_env
+        self.rollouts = 0
+        self.alphas: list[float] = []
+
+    def _iteration(self) -> int:
+        if self.steps_per_iteration is not None:
+            return self.num_timesteps // self.steps_per_iteration
+        return self.rollouts
+
+    def _on_rollout_start(self) -> None:
+        i = self._iteration()
+        env = self.training_env
+        for j in range(env.num_envs):
+            alpha = float(self.schedule(i, j if self.per_env else 0))
+            env.env_method("set_wrapper_attr", "alpha", alpha, indices=[j])
+        self.alphas = [float(a) for a in env.env_method("get_wrapper_attr", "alpha")]
+        self.logger.record("assist/alpha", sum(self.alphas) / len(self.alphas))
+        if self.verbose:
+            print(f"assist: iteration {i}, alpha {self.alphas}")
+
+    def _on_rollout_end(self) -> None:
+        self.rollouts += 1
+
+    def _on_step(self) -> bool:
+        return True

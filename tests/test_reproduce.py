@@ -1,0 +1,77 @@
+"""`assistrl reproduce`: every preset resolves and runs at a tiny budget; figures, report, render."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from assistrl.cli import main
+from assistrl.reproduce import available_figures, preset_configs, reproduce
+
+# below the quick budget: the smallest run that still exercises every variant's code path
+TINY = {"iterations": 2, "steps_per_iteration": 64, "eval_episodes": 1, "num_workers": 0, "repeats": 1,
+        "ppo": {"num_envs": 2, "num_minibatches": 2, "update_epochs": 1}}
+
+
+@pytest.mark.parametrize("figure", available_figures())
+@pytest.mark.parametrize("budget", ["quick", "paper"])
+def test_every_preset_resolves(figure, budget):
+    configs = preset_configs(figure, budget)
+    assert configs and all(c.figure == figure for c in configs)
+    if budget == "paper":
+        assert all(c.population == 16 and c.iterations == 60 and c.eval_episodes == 10 for c in configs)
+
+
+def test_paper_budget_matches_the_paper():
+    fig1 = {c.name: c for c in preset_configs("fig1", "paper")}
+    assert set(fig1) == {"pbt", "no-assist"}
+    assert fig1["pbt"].repeats == 3 and fig1["pbt"].steps_per_iteration == 4000
+    assert fig1["pbt"].pbt.init_low == 1e-5 and fig1["pbt"].pbt.low == 1e-4 and fig1["pbt"].pbt.high == 1.0
+    fig3 = preset_configs("fig3", "paper")[0]
+    assert fig3.alpha == [0.0, 1e-4, 1e-3, 1e-2, 0.1, 1.0] and fig3.step_until == 30
+    fig5 = {c.name: c for c in preset_configs("fig5", "paper")}
+    assert fig5["pbt"].pbt.high == 10.0 and fig5["pbt"].env == "FetchReach-v4"
+
+
+@pytest.mark.parametrize("figure", available_figures())
+def test_every_preset_runs_at_a_tiny_budget(figure, tmp_path):
+    overrides = dict(TINY)
+    if any(c.env.startswith("LunarLander") for c in preset_configs(figure, "quick")):
+        overrides["env_kwargs"] = {"max_episode_steps": 100}
+    folder = reproduce(figure, "quick", tmp_path, progress=False, overrides=overrides)
+    meta = json.loads((folder / "figure.json").read_text())
+    assert meta["budget"] == "quick" and set(meta["variants"]) == {c.name for c in preset_configs(figure, "quick")}
+    assert (folder / "REPORT.md").is_file()
+    assert list(folder.glob("*.png"))
+    # a second call finds everything finished and only redraws
+    again = reproduce(figure, "quick", tmp_path, progress=False, overrides=overrides)
+    assert json.loads((again / "figure.json").read_text())["variants"] == meta["variants"]
+
+
+def test_a_variant_already_run_by_another_figure_is_reused(tmp_path):
+    overrides = {**TINY, "env_kwargs": {"max_episode_steps": 100}}
+    reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
+    reproduce("fig2", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
+    meta = json.loads((tmp_path / "fig2" / "figure.json").read_text())
+    assert meta["variants"]["pbt"]["reused_from"].endswith("fig1/pbt")
+    assert (tmp_path / "fig2" / "pbt" / "results.csv").read_text() == (tmp_path / "fig1" / "pbt" / "results.csv").read_text()
+
+
+def test_unknown_figure_and_budget_are_refused(capsys):
+    assert main(["reproduce", "fig9"]) == 2
+    assert "unknown figure 'fig9'" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="budget"):
+        preset_configs("fig1", "huge")
+
+
+def test_render_writes_a_gif_of_the_best_member(tmp_path):
+    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.render import render_run
+
+    cfg = ExperimentConfig.from_dict({**TINY, "population": 2, "env_kwargs": {"max_episode_steps": 60},
+                                      "schedule": "none"})
+    out = run(cfg, tmp_path / "run", progress=False)
+    path, ret = render_run(out, tmp_path / "ep.gif")
+    assert path.stat().st_size > 1000 and path.read_bytes()[:3] == b"GIF"
+    assert isinstance(ret, float)
