@@ -37,6 +37,10 @@ def test_paper_budget_matches_the_paper():
 @pytest.mark.parametrize("figure", available_figures())
 def test_every_preset_runs_at_a_tiny_budget(figure, tmp_path):
     overrides = dict(TINY)
+    algo = preset_configs(figure, "quick")[0].algo
+    if algo != "ppo":
+        overrides.pop("ppo")
+        overrides[algo] = {"num_envs": 2, "learning_starts": 32, "batch_size": 16, "hidden_sizes": [16]}
     if any(c.env.startswith("LunarLander") for c in preset_configs(figure, "quick")):
         overrides["env_kwargs"] = {"max_episode_steps": 100}
     folder = reproduce(figure, "quick", tmp_path, progress=False, overrides=overrides)

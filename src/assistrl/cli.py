@@ -50,7 +50,12 @@ def _train_overrides(args: argparse.Namespace) -> dict:
             target = target.setdefault(p, {})
         target[parts[-1]] = _parse_value(value.strip())
     if algo:
-        over.setdefault("ppo", {}).update(algo)
+        section = over.get("algo", "ppo")
+        if section != "ppo":
+            for k in ("learning_rate", "ent_coef"):
+                if k in algo:
+                    raise ValueError(f"--{k.replace('_', '-')} is a PPO option; for {section} use --set {section}.KEY=VALUE")
+        over.setdefault(section, {}).update(algo)
     return over
 
 
@@ -134,7 +139,7 @@ def _add_train(sub) -> None:
     p.add_argument("--out", help="run folder (default runs/NAME-ENV-TIME)")
     p.add_argument("--name", help="label of this variant (default: pbt)")
     p.add_argument("--env", help="environment id with an assist (see `assistrl envs`)")
-    p.add_argument("--algo", help="ppo")
+    p.add_argument("--algo", help="ppo | ddpg | td3")
     p.add_argument("--schedule", help="none | constant | step | linear | exponential | pbt | pbt-no-assist | replay")
     p.add_argument("--alpha", type=float, nargs="+", help="alpha value(s) of a fixed schedule, spread over members")
     p.add_argument("--alpha-end", type=float, help="end value of linear/exponential decay")

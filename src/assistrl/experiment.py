@@ -48,7 +48,7 @@ __all__ = ["COLUMNS", "ExperimentConfig", "PBTSection", "load_config", "run"]
 
 COLUMNS = ["repeat", "iteration", "member", "alpha", "train_return", "train_success", "eval_return", "eval_success",
            "env_steps", "wall_time_s", "cloned_from"]
-ALGOS = ("ppo",)
+ALGOS = ("ppo", "ddpg", "td3")
 SCHEDULES = ("none", "constant", "step", "linear", "exponential", "pbt", "pbt-no-assist", "replay")
 
 
@@ -93,8 +93,8 @@ class ExperimentConfig:
     replay_from: str | None = None
     population: int = 16
     iterations: int = 60
-    #: environment steps per member per iteration
-    steps_per_iteration: int = 4000
+    #: environment steps per member per iteration (default: 4000 for ppo, 1000 for ddpg/td3)
+    steps_per_iteration: int | None = None
     eval_episodes: int = 10
     #: evaluate with the policy's most likely action (False: sample actions)
     eval_deterministic: bool = True
@@ -103,8 +103,12 @@ class ExperimentConfig:
     #: environment worker processes; None = one per core when the population has enough environments
     num_workers: int | None = None
     pbt: PBTSection = field(default_factory=PBTSection)
-    #: algorithm hyperparameters (fields of PPOConfig), e.g. {"learning_rate": 3e-4}
+    #: PPO hyperparameters (fields of PPOConfig), e.g. {"learning_rate": 3e-4}
     ppo: dict = field(default_factory=dict)
+    #: DDPG hyperparameters (fields of OffPolicyConfig), e.g. {"her": true}
+    ddpg: dict = field(default_factory=dict)
+    #: TD3 hyperparameters (fields of OffPolicyConfig)
+    td3: dict = field(default_factory=dict)
 
     # -- construction ------------------------------------------------------------------------------
     @classmethod
@@ -126,6 +130,8 @@ class ExperimentConfig:
         if "alpha" in d and not isinstance(d["alpha"], (list, tuple)):
             d["alpha"] = [d["alpha"]]
         cfg = cls(**d, pbt=PBTSection(**pbt))
+        if cfg.steps_per_iteration is None and cfg.algo in ALGOS:
+            cfg.steps_per_iteration = 4000 if cfg.algo == "ppo" else 1000
         cfg.validate()
         return cfg
 
@@ -189,7 +195,7 @@ class ExperimentConfig:
                 self.pbt_config().validate(self.population)
             except ValueError as exc:
                 raise ValueError(f"pbt: {exc}") from None
-        self.ppo_config()  # validates the algorithm's options
+        self.algo_config()  # validates the algorithm's options
 
     # -- derived objects ---------------------------------------------------------------------------
     def pbt_config(self) -> PBTConfig:
@@ -197,13 +203,18 @@ class ExperimentConfig:
         return PBTConfig(quantile_fraction=p.quantile_fraction, resample_probability=p.resample_probability,
                          perturbation_factors=tuple(p.perturbation_factors), perturbation_interval=p.perturbation_interval)
 
-    def ppo_config(self):
+    def algo_config(self):
+        """The algorithm's config (PPOConfig or OffPolicyConfig), validated."""
+        from .trainer.offpolicy import OffPolicyConfig
         from .trainer.ppo import PPOConfig
 
-        opts = dict(self.ppo)
-        if "steps_per_iteration" in opts:
-            raise ValueError("ppo.steps_per_iteration: set steps_per_iteration at the top level instead")
-        return PPOConfig.from_dict({**opts, "steps_per_iteration": self.steps_per_iteration})
+        opts = dict(getattr(self, self.algo))
+        for key in ("steps_per_iteration", "algo"):
+            if key in opts:
+                raise ValueError(f"{self.algo}.{key}: set {key} at the top level instead")
+        if self.algo == "ppo":
+            return PPOConfig.from_dict({**opts, "steps_per_iteration": self.steps_per_iteration})
+        return OffPolicyConfig.from_dict({**opts, "algo": self.algo, "steps_per_iteration": self.steps_per_iteration})
 
     def make_pbt(self, repeat: int) -> PBT | None:
         seed = self.seed + 7919 * repeat + 1
@@ -332,12 +343,13 @@ def _auto_workers(cfg: ExperimentConfig, num_envs: int) -> int:
 
 
 def _make_population(cfg: ExperimentConfig, seed: int):
+    from .trainer.offpolicy import OffPolicyPopulation
     from .trainer.ppo import PPOPopulation
 
-    pcfg = cfg.ppo_config()
-    return PPOPopulation(cfg.env, cfg.population, pcfg, seed=seed, num_workers=_auto_workers(cfg, pcfg.num_envs),
-                         eval_episodes=cfg.eval_episodes, deterministic_eval=cfg.eval_deterministic,
-                         env_kwargs=cfg.env_kwargs)
+    acfg = cfg.algo_config()
+    cls = PPOPopulation if cfg.algo == "ppo" else OffPolicyPopulation
+    return cls(cfg.env, cfg.population, acfg, seed=seed, num_workers=_auto_workers(cfg, acfg.num_envs),
+               eval_episodes=cfg.eval_episodes, deterministic_eval=cfg.eval_deterministic, env_kwargs=cfg.env_kwargs)
 
 
 def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False, progress: bool = True,

@@ -1,7 +1,8 @@
 """The batched population: one process, many members (stacked networks, sharded environments)."""
 
 from .base import EvalResult, IterationStats, Population
+from .offpolicy import OffPolicyConfig, OffPolicyPopulation
 from .ppo import PPOConfig, PPOPopulation
 from .vec_env import EnvSpec, PopulationVecEnv
 
-__all__ = ["EnvSpec", "EvalResult", "IterationStats", "PPOConfig", "PPOPopulation", "Population", "PopulationVecEnv"]
+__all__ = ["EnvSpec", "EvalResult", "IterationStats", "OffPolicyConfig", "OffPolicyPopulation", "PPOConfig", "PPOPopulation", "Population", "PopulationVecEnv"]

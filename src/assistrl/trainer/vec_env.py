@@ -13,7 +13,8 @@ Why not Gymnasium's ``AsyncVectorEnv``: it runs one process per environment, and
 This module must not import torch: spawned workers import it, and they only need the environments.
 
 Observations are flattened to ``float32`` vectors. Goal-based environments (Dict observations with
-``observation`` and ``desired_goal``) are flattened as ``concat(observation, desired_goal)``.
+``observation`` and ``desired_goal``) are flattened as ``concat(observation, desired_goal)``, and their
+``achieved_goal`` is kept in buffers of its own (``ag``, ``final_ag``) for hindsight relabelling.
 
 Episodes: with ``autoreset=True`` (training) an environment that ends is reset at once; the step's
 ``final_obs`` row holds the last observation of the ended episode (needed to bootstrap a
@@ -87,6 +88,7 @@ class _Shard:
 
     def __init__(self, spec: EnvSpec, indices: range, bufs: dict[str, np.ndarray]):
         self.envs = [spec.build() for _ in indices]
+        self.goal_based = "ag" in bufs
         self.indices = indices
         self.bufs = bufs
         self.ret = np.zeros(len(indices))
@@ -106,6 +108,8 @@ class _Shard:
         for j, (env, seed) in enumerate(zip(self.envs, seeds)):
             obs, _ = env.reset(seed=int(seed))
             obs_buf[self.indices[j]] = flatten_obs(obs)
+            if self.goal_based:
+                self.bufs["ag"][self.indices[j]] = obs["achieved_goal"]
         self.ret[:] = 0.0
         self.len[:] = 0
         self.done[:] = False
@@ -137,12 +141,16 @@ class _Shard:
                 self.ret[j] = 0.0
                 self.len[j] = 0
                 b["final_obs"][k] = flat
+                if self.goal_based:
+                    b["final_ag"][k] = obs["achieved_goal"]
                 if autoreset:
                     obs, _ = env.reset()
                     flat = flatten_obs(obs)
                 else:
                     self.done[j] = True
             b["obs"][k] = flat
+            if self.goal_based:
+                b["ag"][k] = obs["achieved_goal"]
         return finished
 
     def close(self) -> None:
@@ -215,6 +223,12 @@ class PopulationVecEnv:
             "term": (np.bool_, (num_envs,)),
             "trunc": (np.bool_, (num_envs,)),
         }
+        if self.goal_based:
+            self.goal_dim = int(np.prod(self.observation_space["desired_goal"].shape))
+            layout["ag"] = (np.float32, (num_envs, self.goal_dim))
+            layout["final_ag"] = (np.float32, (num_envs, self.goal_dim))
+        else:
+            self.goal_dim = 0
         self.num_workers = max(0, min(int(num_workers), num_envs))
         self._procs: list = []
         self._conns: list = []

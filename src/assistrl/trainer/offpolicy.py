@@ -1,0 +1,367 @@
+"""DDPG and TD3 for a whole population at once, with replay per member and optional HER.
+
+Read top to bottom, one iteration (``steps_per_iteration`` environment steps per member) is a loop
+over vector steps; at each one:
+
+1. **act**: before ``learning_starts`` transitions per member, uniform random actions; after, the
+   actor's action plus exploration noise (Gaussian by default, Ornstein-Uhlenbeck as an option),
+   clipped to the action bounds;
+2. **store** the transition in the member's slice of the stacked replay buffer (``buffers.py``). A
+   time-limit truncation stores the episode's real last observation as ``next_obs`` and is
+   bootstrapped; a termination is not;
+3. **learn**: every ``train_freq`` vector steps, ``gradient_steps`` updates, each on a batch sampled
+   from every member's own slice (with ``her=True``, a fraction ``n_sampled_goal / (n_sampled_goal +
+   1)`` of it relabelled with "future" goals and rewards recomputed by the environment's
+   ``compute_reward``). The critic regresses on ``r + gamma * (1 - terminated) * Q'(s', mu'(s'))``;
+   the actor ascends ``Q(s, mu(s))``; target networks follow by Polyak averaging with ``tau``.
+
+TD3 (Fujimoto et al., 2018) adds twin critics (the target uses their minimum), target policy
+smoothing (clipped Gaussian noise on the target action) and delayed actor and target updates
+(every ``policy_delay`` critic updates).
+
+Every member's loss is a mean over its own batch and the summed loss gives each member exactly its
+own gradient (stacked networks, ``nets.py``), as in PPO.
+
+Defaults are Stable-Baselines3's for DDPG/TD3 (networks 400-300 with ReLU, Adam 1e-3, batch 256,
+tau 0.005, gamma 0.99, one gradient step per vector step, Gaussian noise 0.1), except
+``learning_starts``: 1,000 transitions per member, i.e. the first iteration explores at random, as
+RLlib's DDPG (the paper's, 1,500 steps) does. The paper kept RLlib's DDPG defaults; those differ
+mainly in tau (0.002) and the noise (OU); both are options here.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+import torch
+
+from .base import Population
+from .buffers import ReplayBuffer
+from .nets import RunningMeanStd, StackedAdam, StackedMLP
+from .vec_env import EnvSpec, EpisodeSummary
+
+__all__ = ["OffPolicyConfig", "OffPolicyPopulation"]
+
+
+@dataclass
+class OffPolicyConfig:
+    """DDPG/TD3 hyperparameters (per member). Every field is a documented default."""
+
+    #: "ddpg" or "td3"
+    algo: str = "ddpg"
+    #: environment steps per member per iteration (RLlib's DDPG reported every 1,000 steps)
+    steps_per_iteration: int = 1000
+    #: environments per member; ``steps_per_iteration`` must be a multiple of it
+    num_envs: int = 2
+    #: replay capacity per member, in transitions
+    buffer_size: int = 1_000_000
+    #: transitions per member collected with uniform random actions before learning starts
+    learning_starts: int = 1000
+    #: minibatch size per member
+    batch_size: int = 256
+    #: learn every ``train_freq`` vector steps (each is ``num_envs`` transitions per member)
+    train_freq: int = 1
+    #: gradient steps each time it learns
+    gradient_steps: int = 1
+    gamma: float = 0.99
+    #: Polyak coefficient of the target networks
+    tau: float = 0.005
+    actor_lr: float = 1e-3
+    critic_lr: float = 1e-3
+    hidden_sizes: tuple[int, ...] = (400, 300)
+    activation: str = "relu"
+    #: exploration noise: "gaussian" or "ou" (Ornstein-Uhlenbeck)
+    noise: str = "gaussian"
+    #: noise scale, as a fraction of half the action range
+    noise_sigma: float = 0.1
+    #: OU mean-reversion rate
+    ou_theta: float = 0.15
+    #: TD3: critic updates per actor/target update
+    policy_delay: int = 2
+    #: TD3: std of the target policy smoothing noise
+    target_policy_noise: float = 0.2
+    #: TD3: clip of the target policy smoothing noise
+    target_noise_clip: float = 0.5
+    #: hindsight experience replay ("future" strategy) for goal-based environments
+    her: bool = False
+    #: relabelled goals per real transition (HER's k)
+    n_sampled_goal: int = 4
+    #: running observation normalisation per member (applied when acting and learning; raw storage)
+    normalize_obs: bool = False
+    #: PBT exploit: the clone also takes its parent's replay buffer (else it keeps its own)
+    exploit_copies_buffer: bool = True
+
+    def validate(self) -> None:
+        def need(cond: bool, field: str, allowed: str) -> None:
+            if not cond:
+                raise ValueError(f"{self.algo}.{field} = {getattr(self, field)!r} is not allowed: must be {allowed}")
+
+        need(self.algo in ("ddpg", "td3"), "algo", '"ddpg" or "td3"')
+        need(isinstance(self.num_envs, int) and self.num_envs >= 1, "num_envs", "an integer >= 1")
+        need(isinstance(self.steps_per_iteration, int) and self.steps_per_iteration >= self.num_envs
+             and self.steps_per_iteration % self.num_envs == 0, "steps_per_iteration",
+             f"a positive multiple of num_envs ({self.num_envs})")
+        need(isinstance(self.buffer_size, int) and self.buffer_size >= self.num_envs, "buffer_size",
+             "an integer >= num_envs")
+        need(isinstance(self.learning_starts, int) and self.learning_starts >= 0, "learning_starts", "an integer >= 0")
+        need(isinstance(self.batch_size, int) and self.batch_size >= 1, "batch_size", "an integer >= 1")
+        need(isinstance(self.train_freq, int) and self.train_freq >= 1, "train_freq", "an integer >= 1")
+        need(isinstance(self.gradient_steps, int) and self.gradient_steps >= 0, "gradient_steps", "an integer >= 0")
+        need(0 < self.gamma <= 1, "gamma", "in (0, 1]")
+        need(0 < self.tau <= 1, "tau", "in (0, 1]")
+        need(self.actor_lr > 0, "actor_lr", "> 0")
+        need(self.critic_lr > 0, "critic_lr", "> 0")
+        need(self.noise in ("gaussian", "ou"), "noise", '"gaussian" or "ou"')
+        need(self.noise_sigma >= 0, "noise_sigma", ">= 0")
+        need(isinstance(self.policy_delay, int) and self.policy_delay >= 1, "policy_delay", "an integer >= 1")
+        need(isinstance(self.n_sampled_goal, int) and self.n_sampled_goal >= 1, "n_sampled_goal", "an integer >= 1")
+        need(self.activation in ("tanh", "relu"), "activation", '"tanh" or "relu"')
+
+    @classmethod
+    def from_dict(cls, d: dict) -> OffPolicyConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown {d.get('algo', 'ddpg')} option(s) {unknown}; allowed: {sorted(known)}")
+        d = dict(d)
+        if "hidden_sizes" in d:
+            d["hidden_sizes"] = tuple(int(h) for h in d["hidden_sizes"])
+        cfg = cls(**d)
+        cfg.validate()
+        return cfg
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["hidden_sizes"] = list(self.hidden_sizes)
+        return d
+
+
+class OffPolicyPopulation(Population):
+    """``P`` DDPG or TD3 agents trained side by side, each with its own alpha and replay slice.
+
+    :param env: an environment id with an assist (continuous actions), or an :class:`EnvSpec`
+    :param population: number of members
+    :param config: hyperparameters (:class:`OffPolicyConfig`)
+    :param seed: run seed
+    :param num_workers: environment worker processes (0: step in this process)
+    :param eval_episodes: default evaluation episodes per member
+    """
+
+    def __init__(self, env: str | EnvSpec, population: int, config: OffPolicyConfig | None = None, seed: int = 0,
+                 num_workers: int = 0, eval_episodes: int = 10, deterministic_eval: bool = True,
+                 env_kwargs: dict | None = None):
+        self.config = c = config or OffPolicyConfig()
+        c.validate()
+        super().__init__(env, population, c.num_envs, seed=seed, num_workers=num_workers,
+                         eval_episodes=eval_episodes, deterministic_eval=deterministic_eval, env_kwargs=env_kwargs)
+        if self.discrete:
+            self.close()
+            raise ValueError(f"{c.algo} needs continuous actions; {self.spec.env_id} has discrete actions "
+                             "(LunarLander: pass env_kwargs={'continuous': True})")
+        if c.her and not self.venv.goal_based:
+            self.close()
+            raise ValueError(f"her=True needs a goal-based environment (Dict observations); {self.spec.env_id} is not")
+        P, hid, D, A = self.P, tuple(c.hidden_sizes), self.obs_dim, self.act_dim
+        g = self.generator
+        self.actor = StackedMLP(P, (D, *hid, A), c.activation, out_gain=0.01, generator=g)
+        n_critics = 2 if c.algo == "td3" else 1
+        self.critics = [StackedMLP(P, (D + A, *hid, 1), c.activation, out_gain=1.0, generator=g)
+                        for _ in range(n_critics)]
+        self.actor_target = StackedMLP(P, (D, *hid, A), c.activation, generator=g)
+        self.critic_targets = [StackedMLP(P, (D + A, *hid, 1), c.activation, generator=g) for _ in range(n_critics)]
+        with torch.no_grad():
+            for dst, src in zip([self.actor_target, *self.critic_targets], [self.actor, *self.critics]):
+                for pd, ps in zip(dst.parameters(), src.parameters()):
+                    pd.copy_(ps)
+                    pd.requires_grad_(False)
+        self.actor_params = list(self.actor.parameters())
+        self.critic_params = [p for q in self.critics for p in q.parameters()]
+        self.actor_opt = StackedAdam(self.actor_params, torch.full((P,), float(c.actor_lr)), eps=1e-8)
+        self.critic_opt = StackedAdam(self.critic_params, torch.full((P,), float(c.critic_lr)), eps=1e-8)
+        self.obs_rms = RunningMeanStd(P, D) if c.normalize_obs else None
+        self.buffer = ReplayBuffer(P, self.N, c.buffer_size, D, A, self.venv.goal_dim if c.her else 0)
+        low = torch.as_tensor(self.action_space.low, dtype=torch.float32)
+        high = torch.as_tensor(self.action_space.high, dtype=torch.float32)
+        self._low, self._high = low, high
+        self._scale, self._center = (high - low) / 2, (high + low) / 2
+        self._ou = torch.zeros(P, self.N, A)
+        self.updates = 0
+        self._reward_env = None
+        if c.her:
+            self._reward_env = self.spec.build()
+            self._compute_reward = self._reward_env.unwrapped.compute_reward
+
+    # -- networks ----------------------------------------------------------------------------------
+    def _norm(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.obs_rms.normalize(obs) if self.obs_rms is not None else obs
+
+    def _mu(self, net: StackedMLP, x: torch.Tensor) -> torch.Tensor:
+        """Deterministic action in the environment's bounds, from normalised observations."""
+        return self._center + self._scale * torch.tanh(net(x))
+
+    def _q(self, net: StackedMLP, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return net(torch.cat([x, (a - self._center) / self._scale], -1)).squeeze(-1)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """The actors' actions for ``obs`` ``(P, B, obs_dim)`` (evaluation is always noise-free)."""
+        return self._mu(self.actor, self._norm(torch.as_tensor(obs, dtype=torch.float32))).numpy()
+
+    def _explore(self, x: torch.Tensor) -> torch.Tensor:
+        c = self.config
+        a = self._mu(self.actor, x)
+        if c.noise == "ou":
+            self._ou += -c.ou_theta * self._ou + c.noise_sigma * torch.randn(self._ou.shape, generator=self.generator)
+            noise = self._ou
+        else:
+            noise = c.noise_sigma * torch.randn(a.shape, generator=self.generator)
+        return torch.maximum(torch.minimum(a + noise * self._scale, self._high), self._low)
+
+    # -- one iteration -----------------------------------------------------------------------------
+    def _rollout_and_update(self, obs_np: np.ndarray) -> list[EpisodeSummary]:
+        c = self.config
+        P, N, D = self.P, self.N, self.obs_dim
+        T = c.steps_per_iteration // N
+        bufs = self.venv.bufs
+        episodes: list[EpisodeSummary] = []
+        self.buffer.start_episodes()
+        self._ou.zero_()
+        clock = time.perf_counter
+        t_env = t_upd = 0.0
+        t_start = clock()
+        for t in range(T):
+            raw = torch.from_numpy(obs_np).view(P, N, D).clone()
+            if self.obs_rms is not None:
+                self.obs_rms.update(raw)
+            if self.env_steps[0] < c.learning_starts:
+                u = torch.rand((P, N, self.act_dim), generator=self.generator)
+                a = self._low + u * (self._high - self._low)
+            else:
+                with torch.no_grad():
+                    a = self._explore(self._norm(raw))
+            t0 = clock()
+            episodes.extend(self.venv.step(a.reshape(P * N, -1).numpy()))
+            t_env += clock() - t0
+            rew = torch.from_numpy(bufs["rew"]).view(P, N).float()
+            term = torch.from_numpy(bufs["term"]).view(P, N)
+            trunc = torch.from_numpy(bufs["trunc"]).view(P, N)
+            done = term | trunc
+            nxt = torch.from_numpy(obs_np).view(P, N, D).clone()
+            if done.any():
+                final = torch.from_numpy(bufs["final_obs"]).view(P, N, D)
+                nxt[done] = final[done]
+            next_ag = None
+            if self.buffer.goal_dim:
+                next_ag = torch.from_numpy(bufs["ag"]).view(P, N, -1).clone()
+                if done.any():
+                    next_ag[done] = torch.from_numpy(bufs["final_ag"]).view(P, N, -1)[done]
+            self.buffer.add(raw, nxt, a, rew, term.float(), done, next_ag)
+            if c.noise == "ou" and done.any():
+                self._ou[done] = 0.0
+            self.env_steps += N
+            if self.env_steps[0] >= c.learning_starts and t % c.train_freq == 0 and self.buffer.size > 0:
+                t0 = clock()
+                for _ in range(c.gradient_steps):
+                    self._train_step()
+                t_upd += clock() - t0
+        self.timings["train_env"] += t_env
+        self.timings["update"] += t_upd
+        self.timings["train_policy"] += clock() - t_start - t_env - t_upd
+        return episodes
+
+    def _sample_batch(self) -> dict[str, torch.Tensor]:
+        c = self.config
+        env, pos = self.buffer.sample(c.batch_size, self.generator)
+        if c.her:
+            p = c.n_sampled_goal / (c.n_sampled_goal + 1)
+            relabel = torch.rand(env.shape, generator=self.generator) < p
+            return self.buffer.her_batch(env, pos, relabel, self.generator, self._compute_reward)
+        return {k: self.buffer.gather(k, env, pos) for k in ("obs", "next_obs", "action", "reward", "terminated")}
+
+    def _train_step(self) -> None:
+        c = self.config
+        b = self._sample_batch()
+        x, x2 = self._norm(b["obs"]), self._norm(b["next_obs"])
+        with torch.no_grad():
+            a2 = self._mu(self.actor_target, x2)
+            if c.algo == "td3":
+                eps = (torch.randn(a2.shape, generator=self.generator) * c.target_policy_noise)
+                eps = eps.clamp(-c.target_noise_clip, c.target_noise_clip) * self._scale
+                a2 = torch.maximum(torch.minimum(a2 + eps, self._high), self._low)
+            q2 = torch.stack([self._q(q, x2, a2) for q in self.critic_targets]).min(0).values
+            target = b["reward"] + c.gamma * (1.0 - b["terminated"]) * q2
+        critic_loss = sum(((self._q(q, x, b["action"]) - target) ** 2).mean(1) for q in self.critics)
+        self.critic_opt.zero_grad()
+        critic_loss.sum().backward()
+        self.critic_opt.step()
+        self.updates += 1
+        if c.algo == "ddpg" or self.updates % c.policy_delay == 0:
+            actor_loss = -self._q(self.critics[0], x, self._mu(self.actor, x)).mean(1)
+            self.actor_opt.zero_grad()
+            actor_loss.sum().backward()
+            self.actor_opt.step()
+            for p in self.critic_params:  # the actor's backward also reached the critic
+                p.grad = None
+            self._polyak()
+
+    @torch.no_grad()
+    def _polyak(self) -> None:
+        tau = self.config.tau
+        for dst, src in zip([self.actor_target, *self.critic_targets], [self.actor, *self.critics]):
+            dparams, sparams = list(dst.parameters()), list(src.parameters())
+            torch._foreach_mul_(dparams, 1.0 - tau)
+            torch._foreach_add_(dparams, sparams, alpha=tau)
+
+    # -- state -------------------------------------------------------------------------------------
+    def _member_tensors(self) -> dict[str, torch.Tensor]:
+        out: dict[str, torch.Tensor] = {}
+        nets = {"actor": self.actor, "actor_target": self.actor_target}
+        for k, q in enumerate(self.critics):
+            nets[f"critic{k}"] = q
+        for k, q in enumerate(self.critic_targets):
+            nets[f"critic{k}_target"] = q
+        for name, net in nets.items():
+            for pname, p in net.named_parameters():
+                out[f"{name}.{pname}"] = p.data
+        for oname, opt in (("actor_adam", self.actor_opt), ("critic_adam", self.critic_opt)):
+            for j, (m, v) in enumerate(zip(opt.m, opt.v)):
+                out[f"{oname}.m{j}"] = m
+                out[f"{oname}.v{j}"] = v
+            out[f"{oname}.lr"] = opt.lr
+        if self.obs_rms is not None:
+            out["obs_rms.mean"], out["obs_rms.var"], out["obs_rms.count"] = (
+                self.obs_rms.mean, self.obs_rms.var, self.obs_rms.count)
+        return out
+
+    def get_member_state(self, i: int) -> dict[str, torch.Tensor]:
+        state = super().get_member_state(i)
+        if self.config.exploit_copies_buffer:
+            state.update({f"buffer.{k}": v for k, v in self.buffer.member_state(i).items()})
+        return state
+
+    @torch.no_grad()
+    def set_member_state(self, i: int, state: dict[str, torch.Tensor]) -> None:
+        super().set_member_state(i, {k: v for k, v in state.items() if not k.startswith("buffer.")})
+        buf = {k[len("buffer."):]: v for k, v in state.items() if k.startswith("buffer.")}
+        if buf:
+            self.buffer.load_member_state(i, buf)
+
+    def _extra_state(self) -> dict:
+        return {"actor_t": self.actor_opt.t, "critic_t": self.critic_opt.t, "updates": self.updates,
+                "buffer": self.buffer.state_dict(), "ou": self._ou.clone()}
+
+    def _load_extra_state(self, state: dict) -> None:
+        self.actor_opt.t = int(state["actor_t"])
+        self.critic_opt.t = int(state["critic_t"])
+        self.updates = int(state["updates"])
+        self.buffer.load_state_dict(state["buffer"])
+        self._ou.copy_(state["ou"])
+
+    def close(self) -> None:
+        super().close()
+        if getattr(self, "_reward_env", None) is not None:
+            self._reward_env.close()
+            self._reward_env = None
+
