@@ -1,0 +1,73 @@
+"""What alpha does to each built-in environment, measured: prints the tables of docs/assist.md.
+
+    python docs/measure_assist.py
+
+LunarLander-v3: mean return (and landings) of a do-nothing policy and of Gymnasium's built-in
+heuristic pilot over 10 seeds, for both assist modes. FetchReach-v4 (sparse): success rate of random
+actions over 20 episodes (success at the episode's last step, and at any step).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium.envs.box2d.lunar_lander import heuristic
+
+import assistrl
+
+ALPHAS = [0.0, 1e-4, 1e-3, 1e-2, 0.1, 0.3, 1.0]
+
+
+def lander(alpha: float, mode: str, pilot: str, seeds=range(10)) -> tuple[float, int, float]:
+    rets, landed, lengths = [], 0, []
+    for seed in seeds:
+        env = assistrl.make("LunarLander-v3", alpha=alpha, mode=mode)
+        obs, _ = env.reset(seed=seed)
+        total, t = 0.0, 0
+        while True:
+            action = 0 if pilot == "do-nothing" else heuristic(env.unwrapped, obs)
+            obs, r, term, trunc, _ = env.step(action)
+            total += r
+            t += 1
+            if term or trunc:
+                landed += bool(term and r == 100)
+                break
+        rets.append(total)
+        lengths.append(t)
+    return float(np.mean(rets)), landed, float(np.mean(lengths))
+
+
+def fetch(alpha: float, episodes: int = 20) -> tuple[float, float]:
+    env = assistrl.make("FetchReach-v4", alpha=alpha)
+    env.action_space.seed(0)
+    final = anytime = 0
+    for seed in range(episodes):
+        env.reset(seed=seed)
+        hit = False
+        for _ in range(50):
+            _, _, _, _, info = env.step(env.action_space.sample())
+            hit |= info["is_success"] > 0
+        final += info["is_success"] > 0
+        anytime += hit
+    return final / episodes, anytime / episodes
+
+
+def main() -> None:
+    print("| mode | pilot | " + " | ".join(f"alpha {a:g}" for a in ALPHAS) + " |")
+    print("| --- | --- | " + " | ".join("---" for _ in ALPHAS) + " |")
+    for mode in ("transient", "impulse"):
+        for pilot in ("do-nothing", "heuristic"):
+            cells = []
+            for a in ALPHAS:
+                ret, landed, length = lander(a, mode, pilot)
+                cells.append(f"{ret:.0f} ({landed}/10 landed, {length:.0f} steps)")
+            print(f"| {mode} | {pilot} | " + " | ".join(cells) + " |")
+    print()
+    print("| FetchReach-v4, random actions | " + " | ".join(f"alpha {a:g}" for a in (0, 1, 3, 10, 30)) + " |")
+    print("| --- | " + " | ".join("---" for _ in range(5)) + " |")
+    res = [fetch(a) for a in (0, 1, 3, 10, 30)]
+    print("| success at the last step | " + " | ".join(f"{f:.2f}" for f, _ in res) + " |")
+    print("| success at any step | " + " | ".join(f"{x:.2f}" for _, x in res) + " |")
+
+
+if __name__ == "__main__":
+    main()
