@@ -72,12 +72,14 @@ class LunarLanderAssist(Assist):
     def reset(self, env: gym.Env, obs: Any, info: dict) -> None:
         super().reset(env, obs, info)
         self._env = env
+        self._bodies = (env.lander, *env.legs)
+        self._goal = self.goal(env)
         world = env.world  # a new Box2D world is created on every reset
         real_step = world.Step
 
         def assisted_step(time_step: float, vel_iters: int, pos_iters: int) -> None:
             if self._alpha == 0.0:
-                self.applied = np.zeros(2)
+                self.applied = _ZERO2
                 return real_step(time_step, vel_iters, pos_iters)
             self._step(real_step, time_step, vel_iters, pos_iters)
             return None
@@ -97,19 +99,17 @@ class LunarLanderAssist(Assist):
         return VIEWPORT_W / SCALE / 2, env.helipad_y + LEG_DOWN / SCALE
 
     def _step(self, real_step, dt: float, vel_iters: int, pos_iters: int) -> None:
-        import Box2D
-
-        env = self._env
-        hull = env.lander
-        bodies = [hull, *env.legs]
-        gx, gy = self.goal(env)
+        bodies = self._bodies
+        hull = bodies[0]
+        gx, gy = self._goal
         px, py = hull.position
-        dvx = self._alpha * (gx - px) / dt
-        dvy = self._alpha * (gy - py) / dt
+        k = self._alpha / dt
+        dvx = k * (gx - px)
+        dvy = k * (gy - py)
         # keep the total velocity inside Box2D's per-step translation clamp (see module docs)
         vx, vy = hull.linearVelocity
-        limit = 0.95 * Box2D.b2_maxTranslation / dt
-        if math.hypot(vx + dvx, vy + dvy) > limit:
+        limit = _CLAMP_FRACTION * _MAX_TRANSLATION / dt
+        if (vx + dvx) ** 2 + (vy + dvy) ** 2 > limit * limit:
             a = dvx * dvx + dvy * dvy
             b = 2.0 * (vx * dvx + vy * dvy)
             c = vx * vx + vy * vy - limit * limit
@@ -122,10 +122,22 @@ class LunarLanderAssist(Assist):
         real_step(dt, vel_iters, pos_iters)
         if self.mode == "transient":
             rx, ry = dvx, dvy
-            if ry < 0.0 and any(leg.ground_contact for leg in env.legs):
+            if ry < 0.0 and (bodies[1].ground_contact or bodies[2].ground_contact):
                 ry = 0.0  # the ground absorbed the downward push
             for body in bodies:
                 if body.awake:  # a body Box2D put to sleep has zero velocity: leave it asleep
                     wx, wy = body.linearVelocity
                     body.linearVelocity = (wx - rx, wy - ry)
-        self.applied = np.array([dvx, dvy])
+        self.applied = np.array((dvx, dvy))
+
+
+def _box2d_max_translation() -> float:
+    import Box2D
+
+    return float(Box2D.b2_maxTranslation)
+
+
+_MAX_TRANSLATION = _box2d_max_translation()
+_CLAMP_FRACTION = 0.95
+_ZERO2 = np.zeros(2)
+_ZERO2.flags.writeable = False

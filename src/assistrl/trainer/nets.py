@@ -107,15 +107,11 @@ def clip_grad_norm_per_member(params: Iterable[torch.Tensor], max_norm: float) -
     Every parameter has the member dimension first. Member ``i``'s norm is computed over slice ``i`` of
     all gradients, so one member's large gradient never shrinks another member's step.
     """
-    params = [p for p in params if p.grad is not None]
-    sq = None
-    for p in params:
-        s = p.grad.pow(2).flatten(1).sum(1)
-        sq = s if sq is None else sq + s
+    grads = [p.grad for p in params if p.grad is not None]
+    sq = torch.stack([g.pow(2).flatten(1).sum(1) for g in grads]).sum(0)
     norms = sq.sqrt()
     coef = (max_norm / (norms + 1e-6)).clamp(max=1.0)
-    for p in params:
-        p.grad.mul_(coef.view(-1, *([1] * (p.grad.dim() - 1))))
+    torch._foreach_mul_(grads, [coef.view(-1, *([1] * (g.dim() - 1))) for g in grads])
     return norms
 
 
@@ -145,14 +141,23 @@ class StackedAdam:
         self.t += 1
         c1 = 1 - self.b1 ** self.t
         c2 = 1 - self.b2 ** self.t
-        for p, m, v in zip(self.params, self.m, self.v):
-            if p.grad is None:
-                continue
-            g = p.grad
-            m.mul_(self.b1).add_(g, alpha=1 - self.b1)
-            v.mul_(self.b2).addcmul_(g, g, value=1 - self.b2)
-            step = self.lr.to(p.dtype).view(-1, *([1] * (p.dim() - 1))) / c1
-            p.addcdiv_(m * step, (v / c2).sqrt_().add_(self.eps), value=-1.0)
+        live = [(p, m, v) for p, m, v in zip(self.params, self.m, self.v) if p.grad is not None]
+        if not live:
+            return
+        ps, ms, vs = (list(x) for x in zip(*live))
+        gs = [p.grad for p in ps]
+        # the same arithmetic as one loop over parameters, in a few multi-tensor kernels
+        torch._foreach_mul_(ms, self.b1)
+        torch._foreach_add_(ms, gs, alpha=1 - self.b1)
+        torch._foreach_mul_(vs, self.b2)
+        torch._foreach_addcmul_(vs, gs, gs, value=1 - self.b2)
+        denom = torch._foreach_div(vs, c2)
+        torch._foreach_sqrt_(denom)
+        torch._foreach_add_(denom, self.eps)
+        lr = self.lr.to(ps[0].dtype) / c1
+        steps = torch._foreach_mul(ms, [lr.view(-1, *([1] * (p.dim() - 1))) for p in ps])
+        torch._foreach_div_(steps, denom)
+        torch._foreach_sub_(ps, steps)
 
     def member_state(self, i: int) -> dict[str, torch.Tensor]:
         out = {f"m{j}": m[i].clone() for j, m in enumerate(self.m)}
