@@ -71,6 +71,17 @@ def torch_threads(n: int | None):
         torch.set_num_threads(old)
 
 
+def _halves(n: int) -> list[slice]:
+    """``[0, ceil(n/2))`` and ``[ceil(n/2), n)``; one slice when ``n == 1``."""
+    h = (n + 1) // 2
+    return [slice(0, h), slice(h, n)] if n > 1 else [slice(0, n)]
+
+
+def _group_of(population: int, n: int) -> list[int]:
+    """Group id of every environment (member-major): its half of its member's ``n`` environments."""
+    return [0 if (k % n) < (n + 1) // 2 else 1 for k in range(population * n)] if n > 1 else [0] * (population * n)
+
+
 def seeds_for(seed: int, *keys: int, n: int) -> list[int]:
     """``n`` reproducible 31-bit seeds derived from ``seed`` and ``keys``."""
     ss = np.random.SeedSequence([int(seed), *[int(k) for k in keys]])
@@ -107,6 +118,9 @@ class Population:
         self.eval_episodes = eval_episodes
         self.deterministic_eval = deterministic_eval
         self.venv = PopulationVecEnv(env, population * num_envs, num_workers=num_workers, autoreset=True)
+        #: the halves of each member's environments, stepped in turn (see PopulationVecEnv.set_groups)
+        self._env_groups = _halves(num_envs)
+        self.venv.set_groups(_group_of(population, num_envs))
         self.obs_dim = self.venv.obs_dim
         self.act_dim = self.venv.act_dim
         self.discrete = self.venv.discrete
@@ -173,6 +187,7 @@ class Population:
             if self._eval_venv is not None:
                 self._eval_venv.close()
             self._eval_venv = PopulationVecEnv(self.spec, self.P * E, num_workers=self.num_workers, autoreset=False)
+            self._eval_venv.set_groups(_group_of(self.P, E))
         venv = self._eval_venv
         key = self.iteration if seed_key is None else seed_key
         member_seeds = seeds_for(self.seed, key, 1, n=E)
@@ -186,22 +201,43 @@ class Population:
         return EvalResult(returns.mean(1), succ, returns, steps)
 
     def _eval_loop(self, venv, obs, returns, success, E) -> int:
-        """Step until every evaluation environment has finished its episode; returns the steps."""
+        """Step until every evaluation environment has finished its episode; returns the steps.
+
+        As in training, the two halves of each member's environments take turns, so that the
+        policy's forward pass for one half overlaps the workers' stepping of the other.
+        """
         clock = time.perf_counter
-        done = np.zeros(self.P * E, dtype=bool)
+        P, D = self.P, self.obs_dim
+        done = np.zeros(P * E, dtype=bool)
+        halves = _halves(E)
+        running = [True] * len(halves)
         steps = 0
-        while not done.all():
+
+        def start(g: int, sl: slice) -> None:
+            nonlocal steps
             t0 = clock()
-            actions = self.act(obs.reshape(self.P, E, self.obs_dim), deterministic=self.deterministic_eval)
-            steps += int((~done).sum())
-            t1 = clock()
-            finished = venv.step(actions.reshape(self.P * E, -1))
-            self.timings["eval_policy"] += t1 - t0
-            self.timings["eval_env"] += clock() - t1
-            for ep in finished:
-                returns[ep.env_index // E, ep.env_index % E] = ep.ret
-                success[ep.env_index // E, ep.env_index % E] = ep.success
-                done[ep.env_index] = True
+            actions = self.act(obs.reshape(P, E, D)[:, sl], deterministic=self.deterministic_eval)
+            steps += int((~done.reshape(P, E)[:, sl]).sum())
+            self.timings["eval_policy"] += clock() - t0
+            venv.step_async(g, actions.reshape(-1, self.act_dim) if not self.discrete else actions.reshape(-1))
+
+        for g, sl in enumerate(halves):
+            start(g, sl)
+        while any(running):
+            for g, sl in enumerate(halves):
+                if not running[g]:
+                    continue
+                t0 = clock()
+                finished = venv.step_wait(g)
+                self.timings["eval_env"] += clock() - t0
+                for ep in finished:
+                    returns[ep.env_index // E, ep.env_index % E] = ep.ret
+                    success[ep.env_index // E, ep.env_index % E] = ep.success
+                    done[ep.env_index] = True
+                if done.reshape(P, E)[:, sl].all():
+                    running[g] = False
+                else:
+                    start(g, sl)
         return steps
 
     # -- member state (what PBT's exploit needs) ---------------------------------------------------

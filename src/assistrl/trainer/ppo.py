@@ -239,38 +239,56 @@ class PPOPopulation(Population):
             logp=torch.zeros(T, P, N), values=torch.zeros(T, P, N), rewards=torch.zeros(T, P, N),
             dones=torch.zeros(T, P, N), advantages=torch.zeros(T, P, N), returns=torch.zeros(T, P, N), episodes=[],
         )
-        bufs = self.venv.bufs
+        bufs, venv = self.venv.bufs, self.venv
         clock = time.perf_counter
         t_start, t_env = clock(), 0.0
-        for t in range(T):
-            raw = torch.from_numpy(obs_np).view(P, N, D)
+
+        def act(t: int, g: int, sl: slice) -> None:
+            """Choose group ``g``'s actions for step ``t`` and start stepping its environments."""
+            raw = torch.from_numpy(obs_np).view(P, N, D)[:, sl]
             if self.obs_rms is not None:
                 self.obs_rms.update(raw)
             x = self._norm(raw)
-            r.obs[t] = x
+            r.obs[t, :, sl] = x
             head = self._logp_all(x)
             a = self._sample(head)
-            r.logp[t] = self._logp(head, a)
-            r.actions[t] = a
-            r.values[t] = self.value(r.obs[t])
+            r.logp[t, :, sl] = self._logp(head, a)
+            r.actions[t, :, sl] = a
+            r.values[t, :, sl] = self.value(x)
             if self.discrete:
-                env_actions = a.reshape(P * N).numpy()
+                env_actions = a.reshape(-1).numpy()
             else:
-                env_actions = torch.maximum(torch.minimum(a, self._high), self._low).reshape(P * N, -1).numpy()
+                env_actions = torch.maximum(torch.minimum(a, self._high), self._low).reshape(-1, self.act_dim).numpy()
+            venv.step_async(g, env_actions)
+
+        def record(t: int, g: int, sl: slice) -> float:
+            """Wait for group ``g``'s step ``t`` and store its rewards and episode ends."""
             t0 = clock()
-            r.episodes.extend(self.venv.step(env_actions))
-            t_env += clock() - t0
-            rew = torch.from_numpy(bufs["rew"]).view(P, N).float()
-            term = torch.from_numpy(bufs["term"]).view(P, N)
-            trunc = torch.from_numpy(bufs["trunc"]).view(P, N)
+            r.episodes.extend(venv.step_wait(g))
+            waited = clock() - t0
+            rew = torch.from_numpy(bufs["rew"]).view(P, N)[:, sl].float()
+            term = torch.from_numpy(bufs["term"]).view(P, N)[:, sl]
+            trunc = torch.from_numpy(bufs["trunc"]).view(P, N)[:, sl]
             boot = trunc & ~term
             if boot.any():
                 # a time-limit truncation is bootstrapped with the value of the episode's last
                 # observation; a termination is not (its future is worth nothing)
-                final = self._norm(torch.from_numpy(bufs["final_obs"]).view(P, N, D))
+                final = self._norm(torch.from_numpy(bufs["final_obs"]).view(P, N, D)[:, sl])
                 rew = rew + c.gamma * self.value(final) * boot
-            r.rewards[t] = rew
-            r.dones[t] = term | trunc
+            r.rewards[t, :, sl] = rew
+            r.dones[t, :, sl] = (term | trunc).float()
+            return waited
+
+        # the two halves of every member's environments take turns: while the workers step one
+        # half, this process computes the other half's actions (see PopulationVecEnv.set_groups)
+        groups = self._env_groups
+        for g, sl in enumerate(groups):
+            act(0, g, sl)
+        for t in range(T):
+            for g, sl in enumerate(groups):
+                t_env += record(t, g, sl)
+                if t + 1 < T:
+                    act(t + 1, g, sl)
         next_value = self.value(self._norm(torch.from_numpy(obs_np).view(P, N, D)))
         last = torch.zeros(P, N)
         for t in reversed(range(T)):

@@ -114,11 +114,13 @@ class _Shard:
         self.len[:] = 0
         self.done[:] = False
 
-    def step(self, autoreset: bool) -> list[EpisodeSummary]:
+    def step(self, autoreset: bool, group: Sequence[int] | None = None) -> list[EpisodeSummary]:
+        """Step this shard's environments, or only those at local positions ``group``."""
         b = self.bufs
         finished: list[EpisodeSummary] = []
         actions = b["actions"]
-        for j, env in enumerate(self.envs):
+        for j in range(len(self.envs)) if group is None else group:
+            env = self.envs[j]
             k = self.indices[j]
             if self.done[j]:
                 b["rew"][k] = 0.0
@@ -174,7 +176,7 @@ def _worker(spec: EnvSpec, indices: range, shared: dict, conn) -> None:
             break
         try:
             if cmd == "step":
-                conn.send(("ok", shard.step(arg)))
+                conn.send(("ok", shard.step(*arg)))
             elif cmd == "reset":
                 shard.reset(arg)
                 conn.send(("ok", None))
@@ -312,8 +314,57 @@ class PopulationVecEnv:
         if self.num_workers == 0:
             return self._shards[0].step(self.autoreset)
         out: list[EpisodeSummary] = []
-        for part in self._broadcast("step", [self.autoreset] * self.num_workers):
+        for part in self._broadcast("step", [(self.autoreset, None)] * self.num_workers):
             out.extend(part)
+        return out
+
+    # -- split stepping: overlap the policy's work with the workers' ---------------------------------
+    def set_groups(self, group_of: Sequence[int]) -> None:
+        """Partition the environments into groups that can be stepped one after the other.
+
+        With two groups, the caller computes group B's actions while the workers step group A
+        (:meth:`step_async` / :meth:`step_wait`), so neither the cores nor the policy wait. Each group
+        should have environments on every worker (e.g. half of each member's environments).
+        """
+        group_of = np.asarray(group_of, dtype=np.int64)
+        if group_of.shape != (self.num_envs,):
+            raise ValueError(f"need a group for each of the {self.num_envs} environments")
+        self.groups = [np.flatnonzero(group_of == g) for g in range(int(group_of.max()) + 1)]
+        ranges = self._ranges if self.num_workers else [range(self.num_envs)]
+        self._local = [[[k - r.start for k in idx if r.start <= k < r.stop] for r in ranges] for idx in self.groups]
+        self._pending: list[int] = []
+        self._inproc_results: dict[int, list[EpisodeSummary]] = {}
+
+    def step_async(self, group: int, actions: np.ndarray) -> None:
+        """Start stepping the environments of ``group`` with ``actions`` (one row per env of the group)."""
+        idx = self.groups[group]
+        self.bufs["actions"][idx] = np.asarray(actions).reshape(len(idx), self.act_dim)
+        if self.num_workers == 0:
+            self._inproc_results[group] = self._shards[0].step(self.autoreset, self._local[group][0])
+            return
+        try:
+            for c, local in zip(self._conns, self._local[group]):
+                c.send(("step", (self.autoreset, local)))
+        except (BrokenPipeError, ConnectionResetError):
+            raise RuntimeError("an environment worker died while running 'step'") from None
+        self._pending.append(group)
+
+    def step_wait(self, group: int) -> list[EpisodeSummary]:
+        """Wait for the step of ``group`` started by :meth:`step_async`; returns its finished episodes.
+
+        Groups must be waited for in the order they were started.
+        """
+        if self.num_workers == 0:
+            return self._inproc_results.pop(group)
+        if not self._pending or self._pending[0] != group:
+            raise RuntimeError(f"step_wait({group}) out of order: pending groups {self._pending}")
+        self._pending.pop(0)
+        out: list[EpisodeSummary] = []
+        try:
+            for c in self._conns:
+                out.extend(self._check(c.recv()))
+        except (EOFError, ConnectionResetError):
+            raise RuntimeError("an environment worker died while running 'step'") from None
         return out
 
     def close(self) -> None:
