@@ -32,12 +32,13 @@ mainly in tau (0.002) and the noise (OU); both are options here.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from .base import Population
+from .config import AlgoConfig
 from .buffers import ReplayBuffer
 from .nets import RunningMeanStd, StackedAdam, StackedMLP
 from .vec_env import EnvSpec, EpisodeSummary
@@ -46,7 +47,7 @@ __all__ = ["OffPolicyConfig", "OffPolicyPopulation"]
 
 
 @dataclass
-class OffPolicyConfig:
+class OffPolicyConfig(AlgoConfig):
     """DDPG/TD3 hyperparameters (per member). Every field is a documented default."""
 
     #: "ddpg" or "td3"
@@ -93,11 +94,11 @@ class OffPolicyConfig:
     #: PBT exploit: the clone also takes its parent's replay buffer (else it keeps its own)
     exploit_copies_buffer: bool = True
 
-    def validate(self) -> None:
-        def need(cond: bool, field: str, allowed: str) -> None:
-            if not cond:
-                raise ValueError(f"{self.algo}.{field} = {getattr(self, field)!r} is not allowed: must be {allowed}")
+    def _label(self) -> str:
+        return self.algo
 
+    def validate(self) -> None:
+        need = self._need
         need(self.algo in ("ddpg", "td3"), "algo", '"ddpg" or "td3"')
         need(isinstance(self.num_envs, int) and self.num_envs >= 1, "num_envs", "an integer >= 1")
         need(isinstance(self.steps_per_iteration, int) and self.steps_per_iteration >= self.num_envs
@@ -118,24 +119,6 @@ class OffPolicyConfig:
         need(isinstance(self.policy_delay, int) and self.policy_delay >= 1, "policy_delay", "an integer >= 1")
         need(isinstance(self.n_sampled_goal, int) and self.n_sampled_goal >= 1, "n_sampled_goal", "an integer >= 1")
         need(self.activation in ("tanh", "relu"), "activation", '"tanh" or "relu"')
-
-    @classmethod
-    def from_dict(cls, d: dict) -> OffPolicyConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown {d.get('algo', 'ddpg')} option(s) {unknown}; allowed: {sorted(known)}")
-        d = dict(d)
-        if "hidden_sizes" in d:
-            d["hidden_sizes"] = tuple(int(h) for h in d["hidden_sizes"])
-        cfg = cls(**d)
-        cfg.validate()
-        return cfg
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["hidden_sizes"] = list(self.hidden_sizes)
-        return d
 
 
 class OffPolicyPopulation(Population):

@@ -24,12 +24,13 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from .base import Population
+from .config import AlgoConfig
 from .nets import RunningMeanStd, StackedAdam, StackedMLP, clip_grad_norm_per_member
 from .vec_env import EnvSpec, EpisodeSummary
 
@@ -54,7 +55,7 @@ class Rollout:
 
 
 @dataclass
-class PPOConfig:
+class PPOConfig(AlgoConfig):
     """PPO hyperparameters (per member). Every field is a documented default."""
 
     #: environment steps per member per iteration (the paper's RLlib PPO used 4,000)
@@ -90,11 +91,11 @@ class PPOConfig:
     #: initial log standard deviation of the Gaussian policy (continuous actions)
     log_std_init: float = 0.0
 
-    def validate(self) -> None:
-        def need(cond: bool, field: str, allowed: str) -> None:
-            if not cond:
-                raise ValueError(f"ppo.{field} = {getattr(self, field)!r} is not allowed: must be {allowed}")
+    def _label(self) -> str:
+        return "ppo"
 
+    def validate(self) -> None:
+        need = self._need
         need(isinstance(self.num_envs, int) and self.num_envs >= 1, "num_envs", "an integer >= 1")
         need(isinstance(self.steps_per_iteration, int) and self.steps_per_iteration >= self.num_envs
              and self.steps_per_iteration % self.num_envs == 0, "steps_per_iteration",
@@ -112,24 +113,6 @@ class PPOConfig:
         need(len(self.hidden_sizes) >= 1 and all(int(h) >= 1 for h in self.hidden_sizes), "hidden_sizes",
              "one or more positive widths")
         need(self.activation in ("tanh", "relu"), "activation", '"tanh" or "relu"')
-
-    @classmethod
-    def from_dict(cls, d: dict) -> PPOConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown PPO option(s) {unknown}; allowed: {sorted(known)}")
-        d = dict(d)
-        if "hidden_sizes" in d:
-            d["hidden_sizes"] = tuple(int(h) for h in d["hidden_sizes"])
-        cfg = cls(**d)
-        cfg.validate()
-        return cfg
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["hidden_sizes"] = list(self.hidden_sizes)
-        return d
 
 
 class PPOPopulation(Population):
