@@ -59,11 +59,30 @@ def _train_overrides(args: argparse.Namespace) -> dict:
     return over
 
 
+def _run_ray(cfg, out: str, args: argparse.Namespace, resume: bool = False):
+    """The Ray backend (raises BackendUnavailable, reported by main, when Ray is not installed)."""
+    from .backends.ray_tune import run_ray
+
+    return run_ray(cfg, out, address=args.address, scheduler=args.scheduler, synch=not args.asynch,
+                   progress=not args.quiet, resume=resume, cpus_per_trial=args.cpus_per_trial)
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
+    from .backends import backend_of
     from .experiment import ExperimentConfig, _merge, load_config, run
 
+    backend = args.backend or (backend_of(args.resume)["backend"] if args.resume else "local")
+    if backend != "ray" and (args.address or args.scheduler != "pbt" or args.asynch or args.cpus_per_trial):
+        raise ValueError("--address, --scheduler, --asynch and --cpus-per-trial need --backend ray")
+    if backend == "ray":
+        from .backends.ray_tune import _require_ray
+
+        _require_ray()  # before anything else: a missing Ray is the first thing to hear about
     if args.resume:
-        out = run(None, args.resume, resume=True, progress=not args.quiet)
+        if backend == "ray":
+            out = _run_ray(None, args.resume, args, resume=True)
+        else:
+            out = run(None, args.resume, resume=True, progress=not args.quiet)
         print(f"run folder: {out}")
         return 0
     over = _train_overrides(args)
@@ -71,9 +90,16 @@ def _cmd_train(args: argparse.Namespace) -> int:
         cfg = load_config(args.config, over)
     else:
         cfg = ExperimentConfig.from_dict(_merge({}, over), source="command line")
+    if backend == "ray":
+        from .backends.ray_tune import check_setup
+
+        check_setup(cfg, args.scheduler, not args.asynch)
     out = args.out or f"runs/{cfg.name}-{cfg.env}-{time.strftime('%Y%m%d-%H%M%S')}"
     print(f"run folder: {out}", file=sys.stderr)
-    run(cfg, out, progress=not args.quiet)
+    if backend == "ray":
+        _run_ray(cfg, out, args)
+    else:
+        run(cfg, out, progress=not args.quiet)
     print(f"run folder: {out}")
     return 0
 
@@ -168,6 +194,18 @@ def _add_train(sub) -> None:
     h.add_argument("--ent-coef", type=float)
     h.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="any spec field, e.g. --set ppo.update_epochs=4 --set pbt.high=10")
+    b = p.add_argument_group("backend")
+    b.add_argument("--backend", choices=("local", "ray"),
+                   help="local: the population in this process (default); ray: one Ray Tune trial per member, "
+                        "on this machine or a Ray cluster (pip install 'assistrl[ray]'); with --resume: the "
+                        "backend that made the run folder")
+    b.add_argument("--address", help="Ray cluster to join, HOST:6379 (default: start Ray on this machine)")
+    b.add_argument("--scheduler", choices=("pbt", "pb2"), default="pbt",
+                   help="Ray Tune scheduler of the pbt schedule: pbt (PopulationBasedTraining, default) or pb2")
+    b.add_argument("--asynch", action="store_true", help="Ray Tune's asynchronous PBT (default: synchronous)")
+    b.add_argument("--cpus-per-trial", type=float,
+                   help="CPUs each member's Ray trial reserves (default 1); when all members fit at once, "
+                        "only clones are restarted")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)
 
@@ -205,11 +243,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .backends import BackendUnavailable
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, FileExistsError) as exc:
+    except (ValueError, FileNotFoundError, FileExistsError, BackendUnavailable) as exc:
         print(f"assistrl {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
