@@ -7,7 +7,8 @@ Runs one small experiment (LunarLander-v3, PPO, schedule pbt; sizes are flags) w
 local backend (the whole population in one process, environments on one worker per core), then once
 per ``--ray`` variant with the Ray backend (one Ray Tune trial per member; Ray started here with one CPU
 per core). A variant is ``MODE:CPUS``: ``synch`` or ``asynch`` PBT, and the CPUs each trial reserves
-(``auto``: the backend's default; a number, e.g. ``0.25``). Prints each wall time, each Ray variant's
+(``auto``: the backend's default, 1; a fraction such as ``0.25`` = cores / population lets all members
+run at once on this machine, so that only clones restart). Prints each wall time, each Ray variant's
 ratio to the local backend, how many times Tune (re)started a trial (a start, a resume after a pause,
 a restore after an exploit) and in how many worker processes. Run folders
 go to a temporary directory (``--out`` to keep them).

@@ -104,7 +104,6 @@ from typing import Any
 import numpy as np
 
 from ..experiment import (
-    COLUMNS,
     ExperimentConfig,
     _load_checkpoint,
     _make_population,
@@ -136,7 +135,6 @@ __all__ = [
 ]
 
 SCHEDULERS = ("pbt", "pb2")
-LINEAGE_COLUMNS = ["repeat", "iteration", "member", "parent", "alpha_before", "alpha_after"]
 #: the metric Tune's schedulers maximise: the evaluation return without assist (NaN reported as -inf)
 METRIC = "score"
 #: name of the member state file inside a Tune checkpoint directory
