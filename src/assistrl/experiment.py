@@ -352,6 +352,25 @@ def _make_population(cfg: ExperimentConfig, seed: int):
                eval_episodes=cfg.eval_episodes, deterministic_eval=cfg.eval_deterministic, env_kwargs=cfg.env_kwargs)
 
 
+def open_run_folder(cfg: ExperimentConfig | None, out: Path, resume: bool,
+                    caller: str = "run()") -> tuple[ExperimentConfig, dict | None]:
+    """The spec and the checkpoint to start from: the folder's own when resuming, else ``cfg`` validated
+    (refusing a folder that already holds a run). Shared by every backend."""
+    ckpt_path = out / "checkpoint.pt"
+    if resume:
+        cfg_path = out / "config.json"
+        if not cfg_path.is_file():
+            raise FileNotFoundError(f"cannot resume: {str(cfg_path)!r} does not exist")
+        cfg = ExperimentConfig.from_dict(json.loads(cfg_path.read_text()), source=str(cfg_path))
+        return cfg, (_load_checkpoint(ckpt_path) if ckpt_path.is_file() else None)
+    if cfg is None:
+        raise ValueError(f"{caller} needs a config unless resume=True")
+    cfg.validate()
+    if (out / "results.csv").exists() or ckpt_path.exists():
+        raise FileExistsError(f"{str(out)!r} already holds a run; resume it with --resume or choose another --out")
+    return cfg, None
+
+
 def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False, progress: bool = True,
         stop_after: int | None = None) -> Path:
     """Run ``cfg`` and write its run folder ``out_dir``; returns the folder.
@@ -364,18 +383,8 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
     """
     out = Path(out_dir)
     ckpt_path = out / "checkpoint.pt"
-    if resume:
-        cfg_path = out / "config.json"
-        if not cfg_path.is_file():
-            raise FileNotFoundError(f"cannot resume: {str(cfg_path)!r} does not exist")
-        cfg = ExperimentConfig.from_dict(json.loads(cfg_path.read_text()), source=str(cfg_path))
-        state = _load_checkpoint(ckpt_path) if ckpt_path.is_file() else None
-    else:
-        if cfg is None:
-            raise ValueError("run() needs a config unless resume=True")
-        cfg.validate()
-        if (out / "results.csv").exists() or ckpt_path.exists():
-            raise FileExistsError(f"{str(out)!r} already holds a run; resume it with --resume or choose another --out")
+    cfg, state = open_run_folder(cfg, out, resume, caller="run()")
+    if not resume:
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out / "config.json", json.dumps(cfg.to_dict(), indent=2) + "\n")
         state = None

@@ -373,12 +373,17 @@ def top_half_final(
     return final_stat(values, top_half_mask(_as_rtm(rank_by)), iterations=iterations, fraction=fraction, n_resamples=n_resamples, random_state=random_state)
 
 
-def group_mean(values: np.ndarray, members: np.ndarray) -> np.ndarray:
-    """Per iteration, the mean of a fixed ``(repeats, members)`` group's finite values pooled over repeats."""
+def _group_mask(values: np.ndarray, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``values`` as ``(repeats, iterations, members)`` and a fixed group mask broadcast to that shape."""
     v = _as_rtm(values)
     g = np.asarray(members, dtype=bool)
     g = g[None] if g.ndim == 1 else g
-    mask = np.broadcast_to(g[:, None, :], v.shape)
+    return v, np.broadcast_to(g[:, None, :], v.shape)
+
+
+def group_mean(values: np.ndarray, members: np.ndarray) -> np.ndarray:
+    """Per iteration, the mean of a fixed ``(repeats, members)`` group's finite values pooled over repeats."""
+    v, mask = _group_mask(values, members)
     out = np.full(v.shape[1], np.nan)
     for t in range(v.shape[1]):
         s = _pooled(v, mask, t)
@@ -397,10 +402,7 @@ def group_final(
     random_state: int = RANDOM_STATE,
 ) -> FinalStat:
     """:func:`final_stat` over a fixed ``(repeats, members)`` group mask."""
-    v = _as_rtm(values)
-    g = np.asarray(members, dtype=bool)
-    g = g[None] if g.ndim == 1 else g
-    mask = np.broadcast_to(g[:, None, :], v.shape)
+    v, mask = _group_mask(values, members)
     return final_stat(v, mask, iterations=iterations, fraction=fraction, n_resamples=n_resamples, random_state=random_state)
 
 

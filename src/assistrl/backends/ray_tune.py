@@ -106,6 +106,7 @@ import numpy as np
 from ..experiment import (
     ExperimentConfig,
     _load_checkpoint,
+    open_run_folder,
     _make_population,
     _save_checkpoint,
     _write_tables,
@@ -795,22 +796,11 @@ def run_ray(cfg: ExperimentConfig | None, out_dir: str | os.PathLike, address: s
         raise ValueError(f"cpus_per_trial = {cpus_per_trial!r} is not allowed: must be a number > 0")
     out = Path(out_dir).resolve()
     ckpt_path = out / "checkpoint.pt"
+    cfg, state = open_run_folder(cfg, out, resume, caller="run_ray()")
     if resume:
-        cfg_path = out / "config.json"
-        if not cfg_path.is_file():
-            raise FileNotFoundError(f"cannot resume: {str(cfg_path)!r} does not exist")
-        cfg = ExperimentConfig.from_dict(json.loads(cfg_path.read_text()), source=str(cfg_path))
         info_path = out / BACKEND_FILE
         info = json.loads(info_path.read_text()) if info_path.is_file() else {}
         scheduler, synch = info.get("scheduler", scheduler), bool(info.get("synch", synch))
-        state = _load_checkpoint(ckpt_path) if ckpt_path.is_file() else None
-    else:
-        if cfg is None:
-            raise ValueError("run_ray() needs a config unless resume=True")
-        cfg.validate()
-        if (out / "results.csv").exists() or ckpt_path.exists():
-            raise FileExistsError(f"{str(out)!r} already holds a run; resume it with --resume or choose another --out")
-        state = None
     is_pbt = cfg.schedule in ("pbt", "pbt-no-assist")
     check_setup(cfg, scheduler, synch)  # refuse a bad combination before starting Ray
     rows: list[dict] = list(state["rows"]) if state else []
