@@ -79,3 +79,18 @@ def test_render_writes_a_gif_of_the_best_member(tmp_path):
     path, ret = render_run(out, tmp_path / "ep.gif")
     assert path.stat().st_size > 1000 and path.read_bytes()[:3] == b"GIF"
     assert isinstance(ret, float)
+
+
+def test_a_resumed_variant_reports_its_checkpointed_training_time(tmp_path):
+    from assistrl.experiment import read_results, run
+
+    overrides = {**TINY, "iterations": 3, "env_kwargs": {"max_episode_steps": 100}}
+    cfg = {c.name: c for c in preset_configs("fig1", "quick", overrides)}["pbt"]
+    run(cfg, tmp_path / "fig1" / "pbt", progress=False, stop_after=1)  # interrupted after 1 of 3 iterations
+    reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
+    meta = json.loads((tmp_path / "fig1" / "figure.json").read_text())
+    rows = read_results(tmp_path / "fig1" / "pbt")
+    assert len(rows) == 3 * cfg.population
+    total = max(float(r["wall_time_s"]) for r in rows)
+    assert meta["variants"]["pbt"]["train_time_s"] == pytest.approx(total, abs=0.1)
+    assert meta["train_time_s"] == pytest.approx(sum(v["train_time_s"] for v in meta["variants"].values()), abs=0.2)

@@ -6,7 +6,7 @@ figure, and ``[budget.quick]`` the overrides of the smoke-test budget. ``--budge
 paper's budget as written in ``[common]``.
 
 ``reproduce`` writes a *figure folder* ``OUT/figN/`` with one run folder per variant, a ``figure.json``
-(budget, wall time, command, machine), the plots and ``REPORT.md``. It is resumable: a finished variant
+(budget, wall time of this command and the runs' checkpointed training time, command, machine), the plots and ``REPORT.md``. It is resumable: a finished variant
 is skipped, an interrupted one is resumed from its checkpoint. A variant whose resolved spec equals a
 finished run of another figure under ``OUT`` (e.g. Figure 2's PBT arm, which is Figure 1's) is copied
 rather than trained again.
@@ -133,6 +133,7 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
         else:
             run(cfg, run_dir, progress=progress)
         info["wall_time_s"] = round(float(info.get("wall_time_s", 0.0)) + time.perf_counter() - t0, 1)
+        info["train_time_s"] = _train_time(run_dir)
         variants[cfg.name] = info
         _write_meta(meta_path, configs[0].figure, budget, variants)
     _write_meta(meta_path, configs[0].figure, budget, variants)
@@ -144,11 +145,26 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
     return fig_dir
 
 
+def _train_time(run_dir: Path) -> float:
+    """Training clock of a run from its ``results.csv``: the sum over repeats of the last ``wall_time_s``.
+
+    ``wall_time_s`` in ``figure.json`` is this command's own clock, so the part of an interrupted run
+    done before the interruption is missing from it; the run's checkpointed clock is not, which makes
+    this the figure to quote for a run that was resumed (time lost after the last checkpoint excluded).
+    """
+    last: dict[int, float] = {}
+    for row in read_results(run_dir):
+        r = int(row["repeat"])
+        last[r] = max(last.get(r, 0.0), float(row["wall_time_s"]))
+    return round(sum(last.values()), 1)
+
+
 def _write_meta(path: Path, figure: str, budget: str, variants: dict) -> None:
     meta = {
         "figure": figure,
         "budget": budget,
         "wall_time_s": round(sum(float(v.get("wall_time_s", 0.0)) for v in variants.values()), 1),
+        "train_time_s": round(sum(float(v.get("train_time_s", 0.0)) for v in variants.values()), 1),
         "variants": variants,
         "command": " ".join(["assistrl", *sys.argv[1:]]) if sys.argv and sys.argv[0].endswith("assistrl") else None,
         "machine": {"platform": platform.platform(), "python": platform.python_version(),

@@ -549,7 +549,10 @@ def _figure_wall_times(figs: Mapping[str, Mapping[str, RunData]]) -> list[str]:
         metas = {json.dumps(m, sort_keys=True): m for r in variants.values() if (m := load_figure_meta(r.path))}
         for m in metas.values():
             if m.get("wall_time_s") is not None:
-                out.append(f"- {fig}: {float(m['wall_time_s']):.0f} s wall time (figure.json)")
+                line = f"- {fig}: {float(m['wall_time_s']):.0f} s wall time of the reproduce command(s)"
+                if m.get("train_time_s") is not None:
+                    line += f", {float(m['train_time_s']):.0f} s checkpointed training time of the runs"
+                out.append(line + " (figure.json)")
     return out
 
 
