@@ -118,6 +118,7 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
         run_dir = fig_dir / cfg.name
         info = variants.get(cfg.name, {"wall_time_s": 0.0})
         if _finished(run_dir, cfg):
+            info.setdefault("train_time_s", _train_time(run_dir))
             variants[cfg.name] = info
             continue
         t0 = time.perf_counter()
