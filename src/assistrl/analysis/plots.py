@@ -220,10 +220,12 @@ def _plot_by_alpha(
     keys = list(groups)
     pos = [k for k in keys if k > 0]
     norm = Normalize(vmin=math.log10(min(pos)) - 1, vmax=math.log10(max(pos))) if pos else None
-    cmap = colormaps["viridis"]
+    # an ordered palette whose hues stay apart for the paper's six alphas (viridis put 0.01 and 0.1
+    # in near-identical greens); the pale-yellow end is left out so every line shows on white
+    cmap = colormaps["plasma"]
     for k in keys:
         mask = groups[k]
-        color = "black" if k == 0 or norm is None else cmap(0.1 + 0.8 * float(norm(math.log10(k))))
+        color = "black" if k == 0 or norm is None else cmap(0.85 * float(norm(math.log10(k))))
         b = group_band(values, mask, "mean", iterations=run.iterations, n_resamples=n_resamples, random_state=random_state)
         _draw_band(ax, b, f"alpha = {_format_alpha(k)} (n={int(mask.sum())})", color)
     if switch is not None:
