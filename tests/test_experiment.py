@@ -64,14 +64,16 @@ def test_pbt_clone_takes_parents_alpha_times_a_factor(tmp_path):
                 ratio = float(table[(i + 1, m)]["alpha"]) / float(table[(i, parent)]["alpha"])
                 clipped = float(table[(i + 1, m)]["alpha"]) in (1e-4, 1.0)
                 assert clipped or ratio == pytest.approx(1.2) or ratio == pytest.approx(0.8)
-    assert n_clones == 4  # one per iteration, the last iteration included
+    # one per iteration except after the last: the final weights are the ones the last rows evaluated
+    assert n_clones == 3
+    assert not any(r["cloned_from"] for r in rows if int(r["iteration"]) == 3)
 
 
 def test_pbt_no_assist_holds_alpha_at_zero_and_still_exploits(tmp_path):
     cfg = ExperimentConfig.from_dict({**TINY, "schedule": "pbt-no-assist", "name": "pbt-no-assist"})
     rows = _rows(run(cfg, tmp_path / "run", progress=False))
     assert {float(r["alpha"]) for r in rows} == {0.0}
-    assert sum(1 for r in rows if r["cloned_from"]) == 4
+    assert sum(1 for r in rows if r["cloned_from"]) == 3
 
 
 def test_step_and_constant_schedules_spread_alphas_over_members(tmp_path):
@@ -105,8 +107,23 @@ def test_replay_applies_the_best_members_lineage(tmp_path):
         ({"pbt": {"quantile_fraction": 0.7}}, "quantile_fraction"),
         ({"schedule": "cosine"}, "schedule = 'cosine'"),
         ({"alpha": [-0.5], "schedule": "constant"}, "alpha"),
-        ({"ppo": {"learnig_rate": 1.0}}, "unknown PPO option"),
+        ({"ppo": {"learnig_rate": 1.0}}, "unknown ppo option"),
         ({"populaton": 4}, "unknown key"),
+        # wrong types are named, not left to fail deep inside (or, for booleans, silently truthy)
+        ({"ppo": {"learning_rate": "abc"}}, r"ppo.learning_rate = 'abc' is not allowed: must be a finite number"),
+        ({"ppo": {"learning_rate": ".001"}}, r"digit before the point: write 0.001"),
+        ({"ppo": {"norm_adv": "yes"}}, r"ppo.norm_adv = 'yes' .* true or false"),
+        ({"ppo": {"hidden_sizes": "abc"}}, r"ppo.hidden_sizes = 'abc'"),
+        ({"ppo": {"num_envs": 2.5}}, r"ppo.num_envs = 2.5 .* an integer"),
+        ({"ppo": 3}, r"ppo = 3 is not allowed: must be a table"),
+        ({"env_kwargs": 3}, r"env_kwargs = 3"),
+        ({"pbt": 3}, r"pbt = 3"),
+        ({"pbt": {"perturbation_factors": 3}}, r"pbt.perturbation_factors = 3"),
+        ({"pbt": {"quantile_fraction": "a"}}, r"pbt.quantile_fraction = 'a'"),
+        # the sections of the algorithms not in use are checked too
+        ({"ddpg": {"exploit_copies_buffer": "False"}}, r"ddpg.exploit_copies_buffer = 'False' .* lower case: false"),
+        ({"td3": {"bogus": 1}}, r"unknown td3 option\(s\) \['bogus'\]"),
+        ({"schedule": "replay", "replay_from": "/nonexistent/run"}, r"replay_from = '/nonexistent/run'"),
     ],
 )
 def test_bad_configuration_stops_before_training(change, message):
@@ -133,11 +150,66 @@ def test_toml_file_equals_flags_and_unknown_toml_keys_are_refused(tmp_path, caps
         load_config(spec)
 
 
+def test_algorithm_flags_go_to_the_config_files_algorithm(tmp_path):
+    from assistrl.cli import _train_config, build_parser
+
+    spec = tmp_path / "d.toml"
+    spec.write_text('algo = "ddpg"\nenv = "FetchReach-v4"\n')
+    cfg = _train_config(build_parser().parse_args(["train", "--config", str(spec), "--gamma", "0.5", "--num-envs", "4"]))
+    assert cfg.ddpg == {"gamma": 0.5, "num_envs": 4} and cfg.ppo == {}
+    assert cfg.algo_config().gamma == 0.5 and cfg.algo_config().num_envs == 4
+    with pytest.raises(ValueError, match="--learning-rate is a PPO option"):
+        _train_config(build_parser().parse_args(["train", "--config", str(spec), "--learning-rate", "1e-3"]))
+    # --algo on the command line wins over the file's
+    cfg = _train_config(build_parser().parse_args(["train", "--config", str(spec), "--algo", "td3", "--gamma", "0.9"]))
+    assert cfg.algo == "td3" and cfg.td3 == {"gamma": 0.9}
+
+
+def test_default_name_is_the_schedule():
+    assert ExperimentConfig.from_dict({**TINY, "schedule": "none"}).name == "none"
+    assert ExperimentConfig.from_dict({**TINY, "schedule": "none", "name": "baseline"}).name == "baseline"
+    assert ExperimentConfig().name == "pbt"
+
+
+def test_resume_refuses_spec_flags(tmp_path, capsys):
+    run(ExperimentConfig.from_dict({**TINY, "iterations": 1}), tmp_path / "run", progress=False)
+    before = (tmp_path / "run" / "results.csv").read_text()
+    assert main(["train", "--resume", str(tmp_path / "run"), "--iterations", "100", "--population", "64"]) == 2
+    err = capsys.readouterr().err
+    assert "--resume" in err and "iterations" in err and "population" in err
+    assert (tmp_path / "run" / "results.csv").read_text() == before
+
+
+def test_bad_env_kwargs_and_action_space_are_refused_before_a_run_folder_exists(tmp_path):
+    with pytest.raises(ValueError, match=r"env_kwargs = \{'continous': True\} is not accepted by LunarLander-v3"):
+        run(ExperimentConfig.from_dict({**TINY, "env_kwargs": {"continous": True}}), tmp_path / "a", progress=False)
+    assert not (tmp_path / "a").exists()
+    with pytest.raises(ValueError, match="algo = 'ddpg' needs continuous actions"):
+        run(ExperimentConfig.from_dict({**TINY, "algo": "ddpg", "ppo": {}}), tmp_path / "b", progress=False)
+    assert not (tmp_path / "b").exists()
+
+
+def test_replay_needs_a_pbt_source_covering_the_run(tmp_path):
+    short = run(ExperimentConfig.from_dict({**TINY, "iterations": 2}), tmp_path / "pbt", progress=False)
+    with pytest.raises(ValueError, match=r"has 2 iteration\(s\) of alpha schedule; this run needs 4"):
+        ExperimentConfig.from_dict({**TINY, "schedule": "replay", "replay_from": str(short)})
+    const = run(ExperimentConfig.from_dict({**TINY, "schedule": "constant"}), tmp_path / "const", progress=False)
+    with pytest.raises(ValueError, match="must be a PBT run; that folder's schedule is 'constant'"):
+        ExperimentConfig.from_dict({**TINY, "schedule": "replay", "replay_from": str(const)})
+
+
 def test_existing_run_folder_is_not_overwritten(tmp_path, capsys):
     cfg = ExperimentConfig.from_dict({**TINY, "iterations": 1})
     run(cfg, tmp_path / "run", progress=False)
     with pytest.raises(FileExistsError, match="--resume"):
         run(cfg, tmp_path / "run", progress=False)
+    # a run killed before its first checkpoint left only config.json (or a Ray run's backend.json):
+    # a new run must not take the folder over either
+    for name in ("config.json", "backend.json"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / name).write_text("{}")
+        with pytest.raises(FileExistsError, match=rf"already holds a run \({name}\)"):
+            run(cfg, tmp_path / name, progress=False)
 
 
 def test_stop_and_resume_gives_the_same_results(tmp_path):

@@ -94,3 +94,11 @@ def test_a_resumed_variant_reports_its_checkpointed_training_time(tmp_path):
     total = max(float(r["wall_time_s"]) for r in rows)
     assert meta["variants"]["pbt"]["train_time_s"] == pytest.approx(total, abs=0.1)
     assert meta["train_time_s"] == pytest.approx(sum(v["train_time_s"] for v in meta["variants"].values()), abs=0.2)
+
+
+def test_a_variant_folder_of_another_spec_is_not_skipped_or_resumed(tmp_path):
+    overrides = {**TINY, "env_kwargs": {"max_episode_steps": 100}}
+    reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
+    edited = {**overrides, "ppo": {**TINY["ppo"], "learning_rate": 1e-3}}  # as after editing a preset's copy
+    with pytest.raises(ValueError, match=r"holds a run of a different spec \(differs in: ppo\)"):
+        reproduce("fig1", "quick", tmp_path, progress=False, overrides=edited, plots=False)

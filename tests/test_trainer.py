@@ -191,7 +191,7 @@ def test_continuous_actions_and_goal_observations():
 def test_bad_configuration_is_refused_with_the_field_name():
     with pytest.raises(ValueError, match="steps_per_iteration"):
         PPOConfig(steps_per_iteration=10, num_envs=4).validate()
-    with pytest.raises(ValueError, match="unknown PPO option"):
+    with pytest.raises(ValueError, match="unknown ppo option"):
         PPOConfig.from_dict({"learnig_rate": 1e-3})
     with pytest.raises(ValueError, match="alpha of member 1"):
         pop = PPOPopulation("LunarLander-v3", 2, PPOConfig(steps_per_iteration=8, num_envs=2, num_minibatches=1))

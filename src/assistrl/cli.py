@@ -19,7 +19,13 @@ def _parse_value(text: str):
         return text
 
 
-def _train_overrides(args: argparse.Namespace) -> dict:
+def _train_overrides(args: argparse.Namespace, file_algo: str | None = None) -> dict:
+    """The spec fields given on the command line, as a dict to merge over the ``--config`` file's.
+
+    ``--learning-rate``, ``--num-envs``, ``--gamma`` and ``--ent-coef`` go to the section of the
+    algorithm the run will use: ``--algo`` if given, else the config file's ``algo`` (``file_algo``),
+    else PPO.
+    """
     over: dict = {}
     simple = {
         "name": args.name, "env": args.env, "algo": args.algo, "schedule": args.schedule, "alpha": args.alpha,
@@ -45,18 +51,32 @@ def _train_overrides(args: argparse.Namespace) -> dict:
             raise ValueError(f"--set {item!r}: expected KEY=VALUE, e.g. --set ppo.learning_rate=1e-3")
         key, value = item.split("=", 1)
         parts = key.strip().split(".")
+        if not all(parts):
+            raise ValueError(f"--set {item!r}: empty key part; expected KEY=VALUE, e.g. --set ppo.learning_rate=1e-3")
         target = over
-        for p in parts[:-1]:
+        for i, p in enumerate(parts[:-1]):
             target = target.setdefault(p, {})
+            if not isinstance(target, dict):
+                raise ValueError(f"--set {item!r}: {'.'.join(parts[:i + 1])} is a value, not a table")
         target[parts[-1]] = _parse_value(value.strip())
     if algo:
-        section = over.get("algo", "ppo")
+        section = over.get("algo", file_algo or "ppo")
         if section != "ppo":
             for k in ("learning_rate", "ent_coef"):
                 if k in algo:
                     raise ValueError(f"--{k.replace('_', '-')} is a PPO option; for {section} use --set {section}.KEY=VALUE")
         over.setdefault(section, {}).update(algo)
     return over
+
+
+def _train_config(args: argparse.Namespace):
+    """The validated spec of ``assistrl train``: the ``--config`` file (if any) with the flags on top."""
+    from .experiment import ExperimentConfig, _merge, load_config, read_config_file
+
+    if args.config:
+        file_algo = read_config_file(args.config).get("algo")
+        return load_config(args.config, _train_overrides(args, file_algo if isinstance(file_algo, str) else None))
+    return ExperimentConfig.from_dict(_merge({}, _train_overrides(args)), source="command line")
 
 
 def _run_ray(cfg, out: str, args: argparse.Namespace, resume: bool = False):
@@ -69,7 +89,7 @@ def _run_ray(cfg, out: str, args: argparse.Namespace, resume: bool = False):
 
 def _cmd_train(args: argparse.Namespace) -> int:
     from .backends import backend_of
-    from .experiment import ExperimentConfig, _merge, load_config, run
+    from .experiment import run
 
     backend = args.backend or (backend_of(args.resume)["backend"] if args.resume else "local")
     if backend != "ray" and (args.address or args.scheduler != "pbt" or args.asynch or args.cpus_per_trial):
@@ -79,17 +99,17 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
         _require_ray()  # before anything else: a missing Ray is the first thing to hear about
     if args.resume:
+        given = sorted(_train_overrides(args)) + (["config"] if args.config else []) + (["out"] if args.out else [])
+        if given:
+            raise ValueError(f"--resume continues the run exactly as its config.json specifies; it cannot be "
+                             f"combined with spec options (given: {', '.join(given)}). Start a new run to change them.")
         if backend == "ray":
             out = _run_ray(None, args.resume, args, resume=True)
         else:
             out = run(None, args.resume, resume=True, progress=not args.quiet)
         print(f"run folder: {out}")
         return 0
-    over = _train_overrides(args)
-    if args.config:
-        cfg = load_config(args.config, over)
-    else:
-        cfg = ExperimentConfig.from_dict(_merge({}, over), source="command line")
+    cfg = _train_config(args)
     if backend == "ray":
         from .backends.ray_tune import check_setup
 
@@ -163,7 +183,7 @@ def _add_train(sub) -> None:
     p.add_argument("--config", help="a TOML spec; flags given here override it")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
     p.add_argument("--out", help="run folder (default runs/NAME-ENV-TIME)")
-    p.add_argument("--name", help="label of this variant (default: pbt)")
+    p.add_argument("--name", help="label of this variant (default: the schedule's name)")
     p.add_argument("--env", help="environment id with an assist (see `assistrl envs`)")
     p.add_argument("--algo", help="ppo | ddpg | td3")
     p.add_argument("--schedule", help="none | constant | step | linear | exponential | pbt | pbt-no-assist | replay")

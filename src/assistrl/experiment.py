@@ -72,8 +72,8 @@ class PBTSection:
 class ExperimentConfig:
     """The whole spec of an experiment. Every field has a default; see ``assistrl train --help``."""
 
-    #: a label for this variant (used in plots and reports)
-    name: str = "pbt"
+    #: a label for this variant (used in plots and reports); default: the schedule's name
+    name: str | None = None
     #: the paper figure this run belongs to, if any (``fig1`` ... ``fig6``)
     figure: str | None = None
     env: str = "LunarLander-v3"
@@ -110,6 +110,10 @@ class ExperimentConfig:
     #: TD3 hyperparameters (fields of OffPolicyConfig)
     td3: dict = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        if self.name is None:
+            self.name = self.schedule
+
     # -- construction ------------------------------------------------------------------------------
     @classmethod
     def from_dict(cls, d: dict, source: str = "config") -> ExperimentConfig:
@@ -121,12 +125,22 @@ class ExperimentConfig:
         pbt = d.pop("pbt", {}) or {}
         if isinstance(pbt, PBTSection):
             pbt = asdict(pbt)
+        if not isinstance(pbt, dict):
+            raise ValueError(f"{source}: pbt = {pbt!r} is not allowed: must be a table of PBT options")
         pknown = {f.name for f in fields(PBTSection)}
         punknown = sorted(set(pbt) - pknown)
         if punknown:
             raise ValueError(f"{source}: unknown key(s) in [pbt]: {punknown}; allowed: {sorted(pknown)}")
+        for key, value in pbt.items():
+            _check_pbt_value(key, value)
         if "perturbation_factors" in pbt:
             pbt["perturbation_factors"] = tuple(pbt["perturbation_factors"])
+        for key in ("env_kwargs", *ALGOS):
+            if key in d and not isinstance(d[key], dict):
+                raise ValueError(f"{source}: {key} = {d[key]!r} is not allowed: must be a table (e.g. [{key}] in TOML)")
+        for key in ("name", "env", "algo", "schedule"):
+            if key in d and not isinstance(d[key], str):
+                raise ValueError(f"{source}: {key} = {d[key]!r} is not allowed: must be a string")
         if "alpha" in d and not isinstance(d["alpha"], (list, tuple)):
             d["alpha"] = [d["alpha"]]
         cfg = cls(**d, pbt=PBTSection(**pbt))
@@ -179,8 +193,8 @@ class ExperimentConfig:
             positive_int("step_until", self.step_until, 0)
         if self.decay_iterations is not None:
             positive_int("decay_iterations", self.decay_iterations)
-        if self.schedule == "replay" and not self.replay_from:
-            bad("replay_from", self.replay_from, "the replay schedule needs a finished PBT run folder")
+        if self.schedule == "replay":
+            self._check_replay_source(bad)
         p = self.pbt
         for name in ("init_low", "low", "high"):
             v = getattr(p, name)
@@ -197,6 +211,25 @@ class ExperimentConfig:
                 raise ValueError(f"pbt: {exc}") from None
         self.algo_config()  # validates the algorithm's options
 
+    def _check_replay_source(self, bad) -> None:
+        """The replay source must be a PBT run whose repeat 0 covers this run's iterations."""
+        if not self.replay_from or not isinstance(self.replay_from, str):
+            bad("replay_from", self.replay_from, "the replay schedule needs a finished PBT run folder")
+        src = Path(self.replay_from)
+        try:
+            rows = [r for r in read_results(src) if int(r["repeat"]) == 0]
+        except FileNotFoundError:
+            bad("replay_from", self.replay_from, "must be a run folder holding results.csv (a finished PBT run)")
+        cfg_path = src / "config.json"
+        if cfg_path.is_file():
+            schedule = json.loads(cfg_path.read_text()).get("schedule")
+            if schedule not in ("pbt", "pbt-no-assist"):
+                bad("replay_from", self.replay_from, f"must be a PBT run; that folder's schedule is {schedule!r}")
+        done = len({int(r["iteration"]) for r in rows})
+        if done < self.iterations:
+            bad("replay_from", self.replay_from, f"its repeat 0 has {done} iteration(s) of alpha schedule; "
+                f"this run needs {self.iterations} (lower iterations or finish the source run)")
+
     # -- derived objects ---------------------------------------------------------------------------
     def pbt_config(self) -> PBTConfig:
         p = self.pbt
@@ -208,10 +241,12 @@ class ExperimentConfig:
         from .trainer.offpolicy import OffPolicyConfig
         from .trainer.ppo import PPOConfig
 
+        for algo in ALGOS:  # the inactive sections too: a typo there should not wait for the day it is used
+            for key in ("steps_per_iteration", "algo"):
+                if key in getattr(self, algo):
+                    raise ValueError(f"{algo}.{key}: set {key} at the top level instead")
+            (PPOConfig if algo == "ppo" else OffPolicyConfig).check_types(getattr(self, algo), algo)
         opts = dict(getattr(self, self.algo))
-        for key in ("steps_per_iteration", "algo"):
-            if key in opts:
-                raise ValueError(f"{self.algo}.{key}: set {key} at the top level instead")
         if self.algo == "ppo":
             return PPOConfig.from_dict({**opts, "steps_per_iteration": self.steps_per_iteration})
         return OffPolicyConfig.from_dict({**opts, "algo": self.algo, "steps_per_iteration": self.steps_per_iteration})
@@ -246,18 +281,37 @@ class ExperimentConfig:
         return None
 
 
+def _check_pbt_value(key: str, value: Any) -> None:
+    def number(v: Any) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+    if key == "perturbation_factors":
+        ok = isinstance(value, (list, tuple)) and len(value) >= 1 and all(number(v) and v > 0 for v in value)
+        want = "a list of positive numbers, e.g. [1.2, 0.8]"
+    elif key == "perturbation_interval":
+        ok, want = isinstance(value, int) and not isinstance(value, bool), "an integer"
+    else:
+        ok, want = number(value), "a finite number"
+    if not ok:
+        raise ValueError(f"pbt.{key} = {value!r} is not allowed: must be {want}")
+
+
 def load_config(path: str | os.PathLike, overrides: dict | None = None) -> ExperimentConfig:
     """Read a TOML spec (top-level keys are :class:`ExperimentConfig` fields; ``[pbt]`` and ``[ppo]``
     tables), apply ``overrides`` on top, and validate."""
+    merged = _merge(read_config_file(path), overrides or {})
+    return ExperimentConfig.from_dict(merged, source=str(path))
+
+
+def read_config_file(path: str | os.PathLike) -> dict:
+    """The raw table of a TOML spec file (not validated)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"config file {str(path)!r} does not exist")
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: not valid TOML: {exc}") from None
-    merged = _merge(data, overrides or {})
-    return ExperimentConfig.from_dict(merged, source=str(path))
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -366,9 +420,31 @@ def open_run_folder(cfg: ExperimentConfig | None, out: Path, resume: bool,
     if cfg is None:
         raise ValueError(f"{caller} needs a config unless resume=True")
     cfg.validate()
-    if (out / "results.csv").exists() or ckpt_path.exists():
-        raise FileExistsError(f"{str(out)!r} already holds a run; resume it with --resume or choose another --out")
+    held = [n for n in ("results.csv", "checkpoint.pt", "config.json", "backend.json") if (out / n).exists()]
+    if held:
+        raise FileExistsError(f"{str(out)!r} already holds a run ({', '.join(held)}); resume it with --resume "
+                              f"or choose another --out")
+    check_env(cfg)
     return cfg, None
+
+
+def check_env(cfg: ExperimentConfig) -> None:
+    """Build one environment of ``cfg`` so that bad ``env_kwargs`` or an algorithm that cannot act in
+    the environment are refused before a run folder exists, with the value named."""
+    import gymnasium as gym
+
+    from .assist import make
+
+    try:
+        env = make(cfg.env, **cfg.env_kwargs)
+    except TypeError as exc:
+        raise ValueError(f"env_kwargs = {cfg.env_kwargs!r} is not accepted by {cfg.env}: {exc}") from None
+    try:
+        if cfg.algo != "ppo" and not isinstance(env.action_space, gym.spaces.Box):
+            raise ValueError(f"algo = {cfg.algo!r} needs continuous actions; {cfg.env} has {env.action_space} "
+                             f"(use algo = 'ppo', or env_kwargs = {{continuous = true}} for LunarLander)")
+    finally:
+        env.close()
 
 
 def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False, progress: bool = True,
@@ -425,7 +501,9 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
                     ev = pop.evaluate(seed_key=i)
                     wall = time.perf_counter() - wall0
                     exploits = []
-                    if pbt is not None and pbt.ready(i):
+                    # no exploit after the last iteration: the final checkpoint then holds, for every
+                    # member, the weights whose evaluation the last row records (what render shows)
+                    if pbt is not None and pbt.ready(i) and i < cfg.iterations - 1:
                         exploits = pbt.step(list(ev.mean_return), hparams)
                     parent_of = {e.member: e.parent for e in exploits}
                     for m in range(cfg.population):

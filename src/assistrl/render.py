@@ -26,6 +26,16 @@ def render_run(run_dir: str | Path, out: str | Path | None = None, member: int |
     import assistrl
 
     run_dir = Path(run_dir)
+    if out is not None:
+        suffix = Path(out).suffix.lower()
+        if suffix not in (".gif", ".mp4"):
+            raise ValueError(f"out = {str(out)!r} is not allowed: the file must end in .gif or .mp4")
+        if suffix == ".mp4":
+            try:
+                import imageio_ffmpeg  # noqa: F401
+            except ImportError:
+                raise ValueError("MP4 output needs ffmpeg for imageio: pip install -e '.[video]' "
+                                 "(or write a .gif, which needs nothing extra)") from None
     cfg_path = run_dir / "config.json"
     if not cfg_path.is_file():
         raise FileNotFoundError(f"{str(run_dir)!r} is not a run folder: it has no config.json")

@@ -38,8 +38,13 @@ def available_figures() -> list[str]:
 def load_preset(figure: str) -> dict:
     """The preset of ``figure`` as a dict (or of a TOML file path given instead of a name)."""
     path = Path(figure)
-    if path.suffix == ".toml" and path.is_file():
-        return tomllib.loads(path.read_text())
+    if path.suffix == ".toml":
+        if not path.is_file():
+            raise FileNotFoundError(f"preset file {str(path)!r} does not exist")
+        try:
+            return tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML: {exc}") from None
     if figure not in FIGURES:
         raise ValueError(f"unknown figure {figure!r}; allowed: {', '.join(FIGURES)}, all, or a preset .toml file")
     res = resources.files("assistrl.presets").joinpath(f"{figure}.toml")
@@ -79,6 +84,23 @@ def _finished(run_dir: Path, cfg: ExperimentConfig) -> bool:
         run_dir / f"final_repeat{cfg.repeats - 1}.pt").is_file()
 
 
+def _check_same_spec(run_dir: Path, cfg: ExperimentConfig) -> None:
+    """Refuse to skip or resume a variant folder that was started from a different spec (an edited
+    preset, other overrides): its results would be reported as this preset's."""
+    path = run_dir / "config.json"
+    if not path.is_file():
+        return
+    try:
+        old = ExperimentConfig.from_dict(json.loads(path.read_text()), source=str(path))
+    except (ValueError, TypeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path} is not a valid run spec ({exc}); move the folder away to rerun the variant") from None
+    if _spec_key(old) != _spec_key(cfg):
+        a, b = json.loads(_spec_key(old)), json.loads(_spec_key(cfg))
+        diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+        raise ValueError(f"{run_dir} holds a run of a different spec (differs in: {', '.join(diff)}); "
+                         f"use another --out, or move that folder away to rerun the variant")
+
+
 def _spec_key(cfg: ExperimentConfig) -> str:
     d = cfg.to_dict()
     d.pop("name")
@@ -116,6 +138,7 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
     variants = meta.get("variants", {})
     for cfg in configs:
         run_dir = fig_dir / cfg.name
+        _check_same_spec(run_dir, cfg)
         info = variants.get(cfg.name, {"wall_time_s": 0.0})
         if _finished(run_dir, cfg):
             info.setdefault("train_time_s", _train_time(run_dir))
