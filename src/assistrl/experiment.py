@@ -303,11 +303,11 @@ def load_config(path: str | os.PathLike, overrides: dict | None = None) -> Exper
     return ExperimentConfig.from_dict(merged, source=str(path))
 
 
-def read_config_file(path: str | os.PathLike) -> dict:
-    """The raw table of a TOML spec file (not validated)."""
+def read_config_file(path: str | os.PathLike, what: str = "config file") -> dict:
+    """The raw table of a TOML spec file (not validated); ``what`` names the file in errors."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"config file {str(path)!r} does not exist")
+        raise FileNotFoundError(f"{what} {str(path)!r} does not exist")
     try:
         return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:

@@ -23,7 +23,7 @@ import tomllib
 from importlib import resources
 from pathlib import Path
 
-from .experiment import ExperimentConfig, _merge, atomic_write_text, read_results, run
+from .experiment import ExperimentConfig, _merge, atomic_write_text, read_config_file, read_results, run
 
 __all__ = ["BUDGETS", "FIGURES", "load_preset", "preset_configs", "reproduce"]
 
@@ -39,12 +39,7 @@ def load_preset(figure: str) -> dict:
     """The preset of ``figure`` as a dict (or of a TOML file path given instead of a name)."""
     path = Path(figure)
     if path.suffix == ".toml":
-        if not path.is_file():
-            raise FileNotFoundError(f"preset file {str(path)!r} does not exist")
-        try:
-            return tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+        return read_config_file(path, what="preset file")
     if figure not in FIGURES:
         raise ValueError(f"unknown figure {figure!r}; allowed: {', '.join(FIGURES)}, all, or a preset .toml file")
     res = resources.files("assistrl.presets").joinpath(f"{figure}.toml")
