@@ -46,6 +46,8 @@ def test_every_preset_runs_at_a_tiny_budget(figure, tmp_path):
     folder = reproduce(figure, "quick", tmp_path, progress=False, overrides=overrides)
     meta = json.loads((folder / "figure.json").read_text())
     assert meta["budget"] == "quick" and set(meta["variants"]) == {c.name for c in preset_configs(figure, "quick")}
+    # every trained variant records the code version (git commit) that produced it
+    assert all(v["commits"] and v["commits"][0] for v in meta["variants"].values())
     assert (folder / "REPORT.md").is_file()
     assert list(folder.glob("*.png"))
     # a second call finds everything finished and only redraws
@@ -59,6 +61,8 @@ def test_a_variant_already_run_by_another_figure_is_reused(tmp_path):
     reproduce("fig2", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
     meta = json.loads((tmp_path / "fig2" / "figure.json").read_text())
     assert meta["variants"]["pbt"]["reused_from"].endswith("fig1/pbt")
+    fig1 = json.loads((tmp_path / "fig1" / "figure.json").read_text())
+    assert meta["variants"]["pbt"]["commits"] == fig1["variants"]["pbt"]["commits"]
     assert (tmp_path / "fig2" / "pbt" / "results.csv").read_text() == (tmp_path / "fig1" / "pbt" / "results.csv").read_text()
 
 

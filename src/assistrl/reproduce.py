@@ -147,10 +147,17 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
             copied.update(name=cfg.name, figure=cfg.figure)
             atomic_write_text(run_dir / "config.json", json.dumps(copied, indent=2) + "\n")
             info["reused_from"] = str(source)
-        elif (run_dir / "config.json").is_file():
-            run(None, run_dir, resume=True, progress=progress)
+            src_meta = source.parent / "figure.json"
+            if src_meta.is_file():
+                src_info = json.loads(src_meta.read_text()).get("variants", {}).get(source.name, {})
+                if src_info.get("commits"):
+                    info["commits"] = list(src_info["commits"])
         else:
-            run(cfg, run_dir, progress=progress)
+            _note_commit(info)
+            if (run_dir / "config.json").is_file():
+                run(None, run_dir, resume=True, progress=progress)
+            else:
+                run(cfg, run_dir, progress=progress)
         info["wall_time_s"] = round(float(info.get("wall_time_s", 0.0)) + time.perf_counter() - t0, 1)
         info["train_time_s"] = _train_time(run_dir)
         variants[cfg.name] = info
@@ -162,6 +169,32 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
         write_report([fig_dir], fig_dir / "REPORT.md",
                      command=f"assistrl reproduce {figure} --budget {budget} --out {root}")
     return fig_dir
+
+
+def _note_commit(info: dict) -> None:
+    commits = info.setdefault("commits", [])
+    version = code_version()
+    if not commits or commits[-1] != version:
+        commits.append(version)
+
+
+def code_version() -> str:
+    """The git commit of the assistrl code that is running (``+dirty`` when it has uncommitted
+    changes), or ``assistrl X.Y.Z`` when the package is not a git checkout. Recorded per variant in
+    ``figure.json`` (``commits``: one entry per code version that trained part of the variant)."""
+    import subprocess
+
+    here = Path(__file__).resolve().parent
+    try:
+        head = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
+                              text=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no", "--", "."],
+                               capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        from . import __version__
+
+        return f"assistrl {__version__}"
+    return head + ("+dirty" if dirty else "")
 
 
 def _train_time(run_dir: Path) -> float:
