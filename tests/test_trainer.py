@@ -213,3 +213,80 @@ def test_a_tiny_run_learns_cartpole():
     pop.close()
     assert first.max() < 60
     assert last.min() > 150  # measured: both members near 500 after 8 iterations
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+def test_episodes_run_on_across_iterations_and_a_checkpoint_resumes_them_exactly(workers):
+    # 16 steps per environment per iteration, episodes of up to 60 steps: most episodes span iterations
+    cfg = PPOConfig(steps_per_iteration=32, num_envs=2, num_minibatches=2, update_epochs=1)
+    spec = EnvSpec("LunarLander-v3", (("max_episode_steps", 60),))
+
+    def make(seed):
+        pop = PPOPopulation(spec, 2, cfg, seed=seed, num_workers=workers)
+        pop.set_alphas([0.05, 0.0])
+        return pop
+
+    ref = make(3)
+    stats = [ref.train_iteration() for _ in range(6)]
+    # an episode longer than one iteration's 16 steps per environment was not cut at the boundary
+    assert np.nanmax([s.episode_length for s in stats]) > 16
+    ref_weights = {k: v.clone() for k, v in ref._member_tensors().items()}
+    ref.close()
+
+    cut = make(3)
+    for _ in range(3):
+        cut.train_iteration()
+    state = cut.state_dict()
+    cut.close()
+    resumed = make(999)
+    resumed.load_state_dict(state)
+    again = [resumed.train_iteration() for _ in range(3)]
+    for a, b in zip(again, stats[3:]):
+        np.testing.assert_equal(a.train_return, b.train_return)
+        np.testing.assert_equal(a.episode_length, b.episode_length)
+    for k, v in resumed._member_tensors().items():
+        assert torch.equal(v, ref_weights[k]), k
+    resumed.close()
+
+
+def test_a_checkpoint_whose_environments_do_not_replay_is_refused(tiny_ppo):
+    pop = PPOPopulation(EnvSpec("LunarLander-v3", (("max_episode_steps", 60),)), 1, tiny_ppo, seed=0)
+    pop.train_iteration()
+    state = pop.state_dict()
+    state["envs"]["obs"][0, 0] += 1.0  # as if the simulator had not been deterministic
+    with pytest.raises(RuntimeError, match="did not replay"):
+        pop.load_state_dict(state)
+    pop.close()
+
+
+@pytest.mark.parametrize("env_id,kwargs", [("LunarLander-v3", {}), ("LunarLander-v3", {"continuous": True}),
+                                           ("FetchReach-v4", {})])
+def test_box2d_and_mujoco_environments_replay_deterministically(env_id, kwargs):
+    from assistrl.trainer.vec_env import PopulationVecEnv
+
+    spec = EnvSpec(env_id, tuple(sorted(kwargs.items())))
+    rng = np.random.default_rng(0)
+    a = PopulationVecEnv(spec, 3, record=True)
+    a.reset([11, 12, 13])
+    a.set_alphas([0.0, 0.3, 1.0])
+
+    def actions():
+        if a.discrete:
+            return rng.integers(0, a.action_space.n, 3)
+        return rng.uniform(-1, 1, (3, a.act_dim))
+
+    for t in range(37):
+        a.step(actions())
+        if t == 20:
+            a.set_alphas([0.5, 0.0, 0.1])  # alpha changes mid-episode are part of the recipe
+    b = PopulationVecEnv(spec, 3, record=True)
+    b.set_alphas([0.5, 0.0, 0.1])
+    np.testing.assert_array_equal(b.set_state(a.get_state()), a.bufs["obs"])
+    for _ in range(20):  # and both go on identically
+        acts = actions()
+        ea, eb = a.step(acts), b.step(acts)
+        np.testing.assert_array_equal(a.bufs["obs"], b.bufs["obs"])
+        np.testing.assert_array_equal(a.bufs["rew"], b.bufs["rew"])
+        assert [(e.env_index, e.ret, e.length) for e in ea] == [(e.env_index, e.ret, e.length) for e in eb]
+    a.close()
+    b.close()

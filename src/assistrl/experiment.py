@@ -18,8 +18,9 @@ writes a *run folder*:
     atomically after every iteration; ``final_repeat{r}.pt`` holds each finished repeat's population.
 
 Resume: ``run(..., resume=True)`` (``assistrl train --resume RUN_DIR``) reloads ``checkpoint.pt`` and
-continues. Each iteration is a pure function of the checkpointed state (environments are re-seeded at
-every iteration start, see ``trainer/base.py``), so a run killed at any moment and resumed ends with
+continues. Each iteration is a pure function of the checkpointed state (the running training
+environments are saved as the seed and actions that rebuild them, see ``trainer/vec_env.py``), so a run
+killed at any moment and resumed ends with
 the same ``results.csv`` as the run left alone, except ``wall_time_s``. Every file is written to a
 temporary name and renamed into place, so no reader ever sees half a file; checkpoints hold only
 tensors and plain containers and are loaded with ``torch.load(..., weights_only=True)``.

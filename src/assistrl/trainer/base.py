@@ -6,12 +6,15 @@ state and observation statistics, all stored as stacked tensors (see ``nets.py``
 (``PPOPopulation``, ``OffPolicyPopulation``) subclasses :class:`Population` and implements
 ``_rollout_and_update``, ``act`` and the lists of per-member tensors that make up a member's state.
 
-One *iteration* is ``steps_per_iteration`` environment steps per member plus the updates they feed,
-and starts from freshly reset environments (seeded from the run seed and the iteration index). That
-choice makes every iteration a pure function of the checkpointed state, so a run resumed from a
-checkpoint repeats, bit for bit, what the uninterrupted run would have done (Box2D and MuJoCo
-simulator state cannot be saved); the cost is that an episode still running at the end of an
-iteration is cut there (and bootstrapped by the value function, as at any rollout boundary).
+One *iteration* is ``steps_per_iteration`` environment steps per member plus the updates they feed.
+The training environments run on across iterations, as in SB3 and CleanRL: an episode still running
+when an iteration ends continues in the next one (with the alpha that the next iteration sets), the
+rollout boundary is bootstrapped by the value function, and the episode's return is counted once,
+whole, in the iteration where it ends. (Until this version every iteration started from freshly reset
+environments; that cut episodes at the boundary, and ``train_return``, the mean over episodes that
+finished inside an iteration, leaned toward short episodes.) The environments are saved in every
+checkpoint as the seed and actions that rebuild them (``vec_env.py``), so a run resumed from a
+checkpoint repeats, bit for bit, what the uninterrupted run would have done.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ class IterationStats:
     train_success: np.ndarray  # their success rate (NaN where the env reports none)
     episodes: np.ndarray  # how many training episodes finished
     env_steps: np.ndarray  # training steps so far, per member
+    episode_length: np.ndarray | None = None  # mean length of those episodes (NaN if none)
 
 
 @dataclass
@@ -117,7 +121,10 @@ class Population:
         self.num_workers = num_workers
         self.eval_episodes = eval_episodes
         self.deterministic_eval = deterministic_eval
-        self.venv = PopulationVecEnv(env, population * num_envs, num_workers=num_workers, autoreset=True)
+        self.venv = PopulationVecEnv(env, population * num_envs, num_workers=num_workers, autoreset=True,
+                                     record=True)
+        #: whether the training environments hold running episodes (False until the first iteration)
+        self._envs_started = False
         #: the halves of each member's environments, stepped in turn (see PopulationVecEnv.set_groups)
         self._env_groups = _halves(num_envs)
         self.venv.set_groups(_group_of(population, num_envs))
@@ -146,7 +153,10 @@ class Population:
     # -- training ----------------------------------------------------------------------------------
     def train_iteration(self) -> IterationStats:
         """One iteration: a rollout of ``steps_per_iteration`` steps per member and its updates."""
-        obs = self.venv.reset(seeds_for(self.seed, self.iteration, 0, n=self.P * self.N))
+        if not self._envs_started:
+            self.venv.reset(seeds_for(self.seed, self.iteration, 0, n=self.P * self.N))
+            self._envs_started = True
+        obs = self.venv.bufs["obs"]
         with torch_threads(1 if self.num_workers else None):
             episodes = self._rollout_and_update(obs)
         self.iteration += 1
@@ -155,16 +165,19 @@ class Population:
     def _summarise(self, episodes: list[EpisodeSummary]) -> IterationStats:
         rets = [[] for _ in range(self.P)]
         succ = [[] for _ in range(self.P)]
+        lens = [[] for _ in range(self.P)]
         for ep in episodes:
             m = ep.env_index // self.N
             rets[m].append(ep.ret)
             succ[m].append(ep.success)
+            lens[m].append(ep.length)
         mean = lambda xs: float(np.mean(xs)) if xs and not all(math.isnan(x) for x in xs) else float("nan")  # noqa: E731
         return IterationStats(
             train_return=np.array([mean(r) for r in rets]),
             train_success=np.array([mean(s) for s in succ]),
             episodes=np.array([len(r) for r in rets]),
             env_steps=self.env_steps.copy(),
+            episode_length=np.array([float(np.mean(x)) if x else float("nan") for x in lens]),
         )
 
     def _rollout_and_update(self, obs: np.ndarray) -> list[EpisodeSummary]:
@@ -281,7 +294,42 @@ class Population:
             "env_steps": torch.as_tensor(self.env_steps),
             "alphas": torch.as_tensor(self.alphas),
             "generator": self.generator.get_state(),
+            "envs": self._env_state(),
         }
+
+    def _env_state(self) -> dict | None:
+        """The training environments as tensors: per environment the recipe that rebuilds it
+        (``vec_env.py``) and the observation the replay must land on; None before the first iteration."""
+        if not self._envs_started:
+            return None
+        recipes = self.venv.get_state()
+        return {
+            "base_seed": torch.tensor([r["base_seed"] for r in recipes], dtype=torch.int64),
+            "episode_no": torch.tensor([r["episode_no"] for r in recipes], dtype=torch.int64),
+            "ret": torch.tensor([r["ret"] for r in recipes], dtype=torch.float64),
+            "len": torch.tensor([r["len"] for r in recipes], dtype=torch.int64),
+            "actions": [torch.from_numpy(r["actions"]) for r in recipes],
+            "alphas": [torch.from_numpy(r["alphas"]) for r in recipes],
+            "obs": torch.from_numpy(self.venv.bufs["obs"].copy()),
+        }
+
+    def _load_env_state(self, envs: dict | None) -> None:
+        if envs is None:
+            # before the first iteration, or a checkpoint from a version whose iterations started from
+            # freshly reset environments: the next iteration resets them (as that version did)
+            self._envs_started = False
+            return
+        recipes = [{"base_seed": int(envs["base_seed"][k]), "episode_no": int(envs["episode_no"][k]),
+                    "ret": float(envs["ret"][k]), "len": int(envs["len"][k]),
+                    "actions": envs["actions"][k].numpy(), "alphas": envs["alphas"][k].numpy()}
+                   for k in range(len(envs["actions"]))]
+        obs = self.venv.set_state(recipes)
+        if not np.array_equal(obs, envs["obs"].numpy()):
+            bad = int(np.flatnonzero((obs != envs["obs"].numpy()).any(1))[0])
+            raise RuntimeError(f"training environment {bad} did not replay to its saved observation: the "
+                               f"environment {self.spec.env_id} is not deterministic, so this checkpoint cannot be "
+                               "resumed exactly")
+        self._envs_started = True
 
     @torch.no_grad()
     def load_state_dict(self, state: dict) -> None:
@@ -293,6 +341,7 @@ class Population:
         self.env_steps = state["env_steps"].numpy().astype(np.int64).copy()
         self.set_alphas(state["alphas"].tolist())
         self.generator.set_state(state["generator"])
+        self._load_env_state(state.get("envs"))
 
     def _extra_state(self) -> dict:
         return {}

@@ -20,6 +20,16 @@ Episodes: with ``autoreset=True`` (training) an environment that ends is reset a
 ``final_obs`` row holds the last observation of the ended episode (needed to bootstrap a
 truncation), and the step returns the finished episodes' summaries. With ``autoreset=False``
 (evaluation) ended environments stay ended and are no longer stepped.
+
+Saving a running environment (``record=True``, the training environments). Box2D and MuJoCo state
+cannot be pickled, but both simulators are deterministic, so an environment is saved as the recipe
+that rebuilds it: the seed its current episode was reset with and the actions (and the alpha in force
+at each) taken since. Every episode is reset with an explicit seed (the first with the seed given to
+:meth:`PopulationVecEnv.reset`, the ``n``-th after it with one derived from that seed and ``n``), so
+the recipe is complete. :meth:`PopulationVecEnv.get_state` returns the recipes and
+:meth:`PopulationVecEnv.set_state` replays them, checking that the replay lands on the saved
+observation. An episode then runs on across training iterations as in SB3, and a run resumed from a
+checkpoint continues every episode exactly where it stood.
 """
 
 from __future__ import annotations
@@ -83,11 +93,25 @@ def _success(info: dict) -> float:
     return float(s) if s is not None else float("nan")
 
 
+def episode_seed(base: int, n: int) -> int:
+    """Seed of the ``n``-th episode after the one reset with ``base`` (``n = 0``: ``base`` itself)."""
+    if n == 0:
+        return int(base)
+    return int(np.random.SeedSequence([int(base), int(n)]).generate_state(1, dtype=np.uint32)[0] % (2**31 - 1))
+
+
 class _Shard:
     """The environments of one worker (or of the in-process mode) and the logic to step them."""
 
-    def __init__(self, spec: EnvSpec, indices: range, bufs: dict[str, np.ndarray]):
+    def __init__(self, spec: EnvSpec, indices: range, bufs: dict[str, np.ndarray], record: bool = False):
         self.envs = [spec.build() for _ in indices]
+        #: keep each running episode's recipe (seed, actions, alphas) so that it can be saved
+        self.record = record
+        n = len(indices)
+        self.base_seed = np.zeros(n, dtype=np.int64)
+        self.episode_no = np.zeros(n, dtype=np.int64)
+        self.log_actions: list[list] = [[] for _ in range(n)]
+        self.log_alphas: list[list[float]] = [[] for _ in range(n)]
         self.goal_based = "ag" in bufs
         self.indices = indices
         self.bufs = bufs
@@ -110,9 +134,55 @@ class _Shard:
             obs_buf[self.indices[j]] = flatten_obs(obs)
             if self.goal_based:
                 self.bufs["ag"][self.indices[j]] = obs["achieved_goal"]
+            self.base_seed[j] = int(seed)
+            self.episode_no[j] = 0
+            self.log_actions[j] = []
+            self.log_alphas[j] = []
         self.ret[:] = 0.0
         self.len[:] = 0
         self.done[:] = False
+
+    def get_state(self) -> list[dict]:
+        """Each environment's recipe: ``base_seed``, ``episode_no``, ``actions``, ``alphas``, ``ret``, ``len``."""
+        if not self.record:
+            raise RuntimeError("these environments do not record their episodes (record=False)")
+        out = []
+        for j, env in enumerate(self.envs):
+            acts = self.log_actions[j]
+            if self.discrete:
+                actions = np.asarray(acts, dtype=np.int64)
+            else:
+                actions = np.asarray(acts, dtype=np.float64).reshape(len(acts), -1)
+            out.append({"base_seed": int(self.base_seed[j]), "episode_no": int(self.episode_no[j]),
+                        "actions": actions, "alphas": np.asarray(self.log_alphas[j], dtype=np.float64),
+                        "ret": float(self.ret[j]), "len": int(self.len[j])})
+        return out
+
+    def set_state(self, states: Sequence[dict]) -> None:
+        """Rebuild each environment from its recipe (:meth:`get_state`) by resetting and replaying."""
+        for j, (env, st) in enumerate(zip(self.envs, states)):
+            base, n = int(st["base_seed"]), int(st["episode_no"])
+            obs, _ = env.reset(seed=episode_seed(base, n))
+            alpha_now = env.alpha
+            actions = np.asarray(st["actions"])
+            alphas = np.asarray(st["alphas"], dtype=np.float64)
+            for a, al in zip(actions, alphas):
+                env.alpha = float(al)
+                action = int(a) if self.discrete else np.asarray(a).astype(env.action_space.dtype)
+                obs, _, term, trunc, _ = env.step(action)
+                if term or trunc:
+                    raise RuntimeError(f"environment {self.indices[j]}: the saved episode ended during its replay "
+                                       "(the environment is not deterministic)")
+            env.alpha = alpha_now
+            self.base_seed[j], self.episode_no[j] = base, n
+            self.log_actions[j] = list(actions)
+            self.log_alphas[j] = [float(x) for x in alphas]
+            self.ret[j] = float(st["ret"])
+            self.len[j] = int(st["len"])
+            self.done[j] = False
+            self.bufs["obs"][self.indices[j]] = flatten_obs(obs)
+            if self.goal_based:
+                self.bufs["ag"][self.indices[j]] = obs["achieved_goal"]
 
     def step(self, autoreset: bool, group: Sequence[int] | None = None) -> list[EpisodeSummary]:
         """Step this shard's environments, or only those at local positions ``group``."""
@@ -131,6 +201,9 @@ class _Shard:
                 action = int(actions[k, 0])
             else:
                 action = np.clip(actions[k], self.low, self.high).astype(env.action_space.dtype)
+            if self.record:
+                self.log_actions[j].append(action)
+                self.log_alphas[j].append(env.alpha)
             obs, r, term, trunc, info = env.step(action)
             self.ret[j] += r
             self.len[j] += 1
@@ -146,8 +219,12 @@ class _Shard:
                 if self.goal_based:
                     b["final_ag"][k] = obs["achieved_goal"]
                 if autoreset:
-                    obs, _ = env.reset()
+                    self.episode_no[j] += 1
+                    obs, _ = env.reset(seed=episode_seed(int(self.base_seed[j]), int(self.episode_no[j])))
                     flat = flatten_obs(obs)
+                    if self.record:
+                        self.log_actions[j] = []
+                        self.log_alphas[j] = []
                 else:
                     self.done[j] = True
             b["obs"][k] = flat
@@ -160,11 +237,11 @@ class _Shard:
             env.close()
 
 
-def _worker(spec: EnvSpec, indices: range, shared: dict, conn) -> None:
+def _worker(spec: EnvSpec, indices: range, shared: dict, conn, record: bool = False) -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     try:
         bufs = {name: np.frombuffer(raw, dtype=dtype).reshape(shape) for name, (raw, dtype, shape) in shared.items()}
-        shard = _Shard(spec, indices, bufs)
+        shard = _Shard(spec, indices, bufs, record=record)
         conn.send(("ok", None))
     except Exception:  # pragma: no cover - reported to the parent
         conn.send(("error", traceback.format_exc()))
@@ -183,6 +260,11 @@ def _worker(spec: EnvSpec, indices: range, shared: dict, conn) -> None:
             elif cmd == "alpha":
                 shard.set_alpha(arg)
                 conn.send(("ok", None))
+            elif cmd == "get_state":
+                conn.send(("ok", shard.get_state()))
+            elif cmd == "set_state":
+                shard.set_state(arg)
+                conn.send(("ok", None))
             elif cmd == "close":
                 shard.close()
                 conn.send(("ok", None))
@@ -199,15 +281,17 @@ class PopulationVecEnv:
     :param num_workers: worker processes (0: step in this process); at most ``num_envs``
     :param autoreset: reset ended environments at once (training) or leave them ended (evaluation)
     :param start_method: multiprocessing start method for the workers (default: fork where available)
+    :param record: keep each running episode's recipe so that :meth:`get_state` can save it
     """
 
     def __init__(self, spec: EnvSpec, num_envs: int, num_workers: int = 0, autoreset: bool = True,
-                 start_method: str | None = None):
+                 start_method: str | None = None, record: bool = False):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.spec = spec
         self.num_envs = num_envs
         self.autoreset = autoreset
+        self.record = record
         probe = spec.build()
         self.observation_space = probe.observation_space
         self.action_space = probe.action_space
@@ -236,7 +320,7 @@ class PopulationVecEnv:
         self._conns: list = []
         if self.num_workers == 0:
             self.bufs = {k: np.zeros(shape, dtype=dt) for k, (dt, shape) in layout.items()}
-            self._shards = [_Shard(spec, range(num_envs), self.bufs)]
+            self._shards = [_Shard(spec, range(num_envs), self.bufs, record=record)]
         else:
             # fork (Linux) starts workers in milliseconds and needs no __main__ guard in user scripts;
             # the workers never use torch, so forking after torch has started threads is safe here.
@@ -253,7 +337,7 @@ class PopulationVecEnv:
             self._ranges = [range(bounds[w], bounds[w + 1]) for w in range(self.num_workers)]
             for r in self._ranges:
                 parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker, args=(spec, r, shared, child), daemon=True)
+                p = ctx.Process(target=_worker, args=(spec, r, shared, child, record), daemon=True)
                 p.start()
                 child.close()
                 self._procs.append(p)
@@ -292,6 +376,26 @@ class PopulationVecEnv:
             self._shards[0].reset(seeds)
         else:
             self._broadcast("reset", [seeds[r.start:r.stop] for r in self._ranges])
+        return self.bufs["obs"]
+
+    def get_state(self) -> list[dict]:
+        """Every environment's recipe (seed, actions and alphas since its episode's reset, return and
+        length so far), in environment order; needs ``record=True``. See the module docstring."""
+        if self.num_workers == 0:
+            return self._shards[0].get_state()
+        out: list[dict] = []
+        for part in self._broadcast("get_state", [None] * self.num_workers):
+            out.extend(part)
+        return out
+
+    def set_state(self, states: Sequence[dict]) -> np.ndarray:
+        """Rebuild every environment from :meth:`get_state`'s recipes; returns the observations."""
+        if len(states) != self.num_envs:
+            raise ValueError(f"need {self.num_envs} environment states, got {len(states)}")
+        if self.num_workers == 0:
+            self._shards[0].set_state(states)
+        else:
+            self._broadcast("set_state", [list(states[r.start:r.stop]) for r in self._ranges])
         return self.bufs["obs"]
 
     def set_alphas(self, alphas: Sequence[float]) -> None:
