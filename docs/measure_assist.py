@@ -3,8 +3,9 @@
     python docs/measure_assist.py
 
 LunarLander-v3: mean return (and landings) of a do-nothing policy and of Gymnasium's built-in
-heuristic pilot over 10 seeds, for both assist modes. FetchReach-v4 (sparse): success rate of random
-actions over 20 episodes (success at the episode's last step, and at any step).
+heuristic pilot over 10 seeds, for each reading of Eq. 4-5 in READINGS (the assist's ``mode`` and
+``clamp_compensation``). FetchReach-v4 (sparse): success rate of random actions over 20 episodes
+(success at the episode's last step, and at any step).
 """
 
 from __future__ import annotations
@@ -16,11 +17,19 @@ import assistrl
 
 ALPHAS = [0.0, 1e-4, 1e-3, 1e-2, 0.1, 0.3, 1.0]
 
+#: the readings of Eq. 4-5 measured: (label, mode, clamp_compensation)
+READINGS = [
+    ("(i) transient, clamp compensation (default)", "transient", True),
+    ("(ii) transient, no clamp compensation", "transient", False),
+    ("(iii) impulse (clamp compensation)", "impulse", True),
+    ("impulse, no clamp compensation", "impulse", False),
+]
 
-def lander(alpha: float, mode: str, pilot: str, seeds=range(10)) -> tuple[float, int, float]:
+
+def lander(alpha: float, mode: str, pilot: str, seeds=range(10), clamp_compensation: bool = True) -> tuple[float, int, float]:
     rets, landed, lengths = [], 0, []
     for seed in seeds:
-        env = assistrl.make("LunarLander-v3", alpha=alpha, mode=mode)
+        env = assistrl.make("LunarLander-v3", alpha=alpha, mode=mode, clamp_compensation=clamp_compensation)
         obs, _ = env.reset(seed=seed)
         total, t = 0.0, 0
         while True:
@@ -52,15 +61,15 @@ def fetch(alpha: float, episodes: int = 20) -> tuple[float, float]:
 
 
 def main() -> None:
-    print("| mode | pilot | " + " | ".join(f"alpha {a:g}" for a in ALPHAS) + " |")
+    print("| reading | pilot | " + " | ".join(f"alpha {a:g}" for a in ALPHAS) + " |")
     print("| --- | --- | " + " | ".join("---" for _ in ALPHAS) + " |")
-    for mode in ("transient", "impulse"):
+    for label, mode, compensation in READINGS:
         for pilot in ("do-nothing", "heuristic"):
             cells = []
             for a in ALPHAS:
-                ret, landed, length = lander(a, mode, pilot)
+                ret, landed, length = lander(a, mode, pilot, clamp_compensation=compensation)
                 cells.append(f"{ret:.0f} ({landed}/10 landed, {length:.0f} steps)")
-            print(f"| {mode} | {pilot} | " + " | ".join(cells) + " |")
+            print(f"| {label} | {pilot} | " + " | ".join(cells) + " |")
     print()
     print("| FetchReach-v4, random actions | " + " | ".join(f"alpha {a:g}" for a in (0, 1, 3, 10, 30)) + " |")
     print("| --- | " + " | ".join("---" for _ in range(5)) + " |")

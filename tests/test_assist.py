@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -197,6 +199,113 @@ def test_unknown_env_lists_supported_ids():
 def test_unknown_mode_is_refused():
     with pytest.raises(ValueError, match="mode must be one of"):
         assistrl.make("LunarLander-v3", mode="teleport")
+
+
+# ------------------------------------------------------------------- clamp compensation (ablation)
+@pytest.mark.parametrize("kwargs", [{}, {"continuous": True}, {"mode": "impulse"}])
+def test_lunar_lander_alpha_zero_is_bit_identical_without_clamp_compensation(kwargs):
+    plain = {k: v for k, v in kwargs.items() if k != "mode"}
+    for seed in range(3):
+        ref = _rollout(gym.make("LunarLander-v3", **plain), seed, _random)
+        ours = _rollout(assistrl.make("LunarLander-v3", alpha=0.0, clamp_compensation=False, **kwargs), seed, _random)
+        _same(ref, ours)
+
+
+def _first_step(alpha, **kwargs):
+    """Hull velocity (Box2D m/s) after one do-nothing step from seed 0's spawn, the assist applied, and
+    the hull position before the step and the goal."""
+    env = assistrl.make("LunarLander-v3", alpha=alpha, **kwargs)
+    env.reset(seed=0)
+    u = env.unwrapped
+    pos = np.array(u.lander.position)
+    goal = np.array(env.assist.goal(u))
+    _, _, _, _, info = env.step(0)
+    return np.array(u.lander.linearVelocity), info["assist"], pos, goal
+
+
+def test_transient_without_clamp_compensation_leaves_the_spurious_kick():
+    import Box2D
+    from gymnasium.envs.box2d.lunar_lander import FPS
+
+    clamp = Box2D.b2_maxTranslation * FPS  # Box2D's speed limit: 2 m per step
+    plain, _, _, _ = _first_step(0.0)
+    # alpha 1 asks to jump to the pad (about 9 m below the spawn) in one step: far beyond the clamp
+    v_on, dv_on, pos, goal = _first_step(1.0)
+    v_off, dv_off, _, _ = _first_step(1.0, clamp_compensation=False)
+    to_goal = (goal - pos) / np.linalg.norm(goal - pos)
+    np.testing.assert_allclose(dv_off, (goal - pos) * FPS, rtol=1e-6)  # the full assist was added
+    # compensated: the assist is scaled to keep the total within 95% of the clamp, and after the step
+    # the lander has its own velocity back (within what gravity adds in one step)
+    assert np.linalg.norm(dv_off) > 2 * clamp > np.linalg.norm(dv_on)
+    assert np.linalg.norm(v_on + dv_on) <= 0.95 * clamp + 1.0
+    assert np.linalg.norm(v_on - plain) < 0.5
+    # without compensation: Box2D clamped the total velocity to its limit, then the full assist was
+    # removed, so the lander is left flying away from the pad at hundreds of m/s
+    assert np.linalg.norm(v_off + dv_off) == pytest.approx(clamp, rel=1e-3)
+    assert np.dot(v_off, to_goal) < -(np.linalg.norm(dv_off) - clamp) + 1.0
+    assert np.dot(v_off, to_goal) < -300
+    # below the clamp the option changes nothing
+    for alpha in (0.01, 0.1):
+        on, off = _first_step(alpha), _first_step(alpha, clamp_compensation=False)
+        for a, b in zip(on, off):
+            assert np.array_equal(a, b)
+
+
+def test_impulse_without_clamp_compensation_is_limited_by_box2d_instead():
+    import Box2D
+    from gymnasium.envs.box2d.lunar_lander import FPS
+
+    clamp = Box2D.b2_maxTranslation * FPS
+    v_on, dv_on, _, _ = _first_step(1.0, mode="impulse")
+    v_off, dv_off, _, _ = _first_step(1.0, mode="impulse", clamp_compensation=False)
+    # nothing is removed in impulse mode: the kick stays, capped at 95% of the clamp by the compensation,
+    # at 100% (the whole velocity scaled by Box2D) without it
+    assert np.linalg.norm(v_on) == pytest.approx(0.95 * clamp, abs=1.0)
+    assert np.linalg.norm(v_off) == pytest.approx(clamp, rel=1e-3)
+    assert np.linalg.norm(dv_off) > 2 * clamp > np.linalg.norm(dv_on)
+    assert np.dot(v_off, dv_off) > 0  # still toward the pad
+
+
+def test_heuristic_pilot_no_longer_lands_at_alpha_1_without_clamp_compensation():
+    def landings(**kwargs):
+        env = assistrl.make("LunarLander-v3", alpha=1.0, **kwargs)
+        landed = 0
+        for seed in range(3):
+            obs, _ = env.reset(seed=seed)
+            while True:
+                obs, r, term, trunc, _ = env.step(heuristic(env.unwrapped, obs))
+                if term or trunc:
+                    landed += bool(term and r == 100)
+                    break
+        return landed
+
+    # measured over 10 seeds (docs/assist.md): 10/10 landed with the compensation, 0/10 without
+    assert landings() == 3
+    assert landings(clamp_compensation=False) == 0
+
+
+@pytest.mark.parametrize("bad", [0, 1, "false", None, np.bool_(False), 0.0])
+def test_clamp_compensation_must_be_a_bool(bad):
+    with pytest.raises(ValueError, match=r"clamp_compensation must be a bool .*got " + re.escape(repr(bad))):
+        assistrl.make("LunarLander-v3", alpha=0.1, clamp_compensation=bad)
+
+
+def test_clamp_compensation_is_refused_by_an_assist_without_it():
+    with pytest.raises(ValueError, match=r"does not take the options \['clamp_compensation'\]"):
+        assistrl.make("FetchReach-v4", alpha=1.0, clamp_compensation=False)
+
+
+def test_clamp_compensation_through_env_kwargs_of_a_spec():
+    from assistrl.experiment import ExperimentConfig, check_env
+
+    ok = ExperimentConfig.from_dict({"env": "LunarLander-v3", "env_kwargs": {"clamp_compensation": False}})
+    check_env(ok)
+    env = assistrl.make(ok.env, alpha=0.1, **ok.env_kwargs)
+    assert env.assist.clamp_compensation is False and env.assist.mode == "transient"
+    assert assistrl.make("LunarLander-v3").assist.clamp_compensation is True
+    bad = ExperimentConfig.from_dict({"env": "LunarLander-v3", "env_kwargs": {"clamp_compensation": "no"}})
+    with pytest.raises(ValueError, match="clamp_compensation must be a bool .*'no'"):
+        check_env(bad)
 
 
 def test_gymnasium_make_and_vector_set_attr():

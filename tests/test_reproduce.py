@@ -1,20 +1,22 @@
-"""`assistrl reproduce`: every preset resolves and runs at a tiny budget; figures, report, render."""
+"""`assistrl reproduce`: every preset (the paper's figures and their ablations) resolves and runs at a
+tiny budget; figures, report, render."""
 
 from __future__ import annotations
 
 import json
+import shutil
 
 import pytest
 
 from assistrl.cli import main
-from assistrl.reproduce import available_figures, preset_configs, reproduce
+from assistrl.reproduce import ABLATIONS, FIGURES, available_figures, available_presets, load_preset, preset_configs, reproduce
 
 # below the quick budget: the smallest run that still exercises every variant's code path
 TINY = {"iterations": 2, "steps_per_iteration": 64, "eval_episodes": 1, "num_workers": 0, "repeats": 1,
         "ppo": {"num_envs": 2, "num_minibatches": 2, "update_epochs": 1}}
 
 
-@pytest.mark.parametrize("figure", available_figures())
+@pytest.mark.parametrize("figure", available_presets())
 @pytest.mark.parametrize("budget", ["quick", "paper"])
 def test_every_preset_resolves(figure, budget):
     configs = preset_configs(figure, budget)
@@ -34,7 +36,7 @@ def test_paper_budget_matches_the_paper():
     assert fig5["pbt"].pbt.high == 10.0 and fig5["pbt"].env == "FetchReach-v4"
 
 
-@pytest.mark.parametrize("figure", available_figures())
+@pytest.mark.parametrize("figure", available_presets())
 def test_every_preset_runs_at_a_tiny_budget(figure, tmp_path):
     overrides = dict(TINY)
     algo = preset_configs(figure, "quick")[0].algo
@@ -106,3 +108,85 @@ def test_a_variant_folder_of_another_spec_is_not_skipped_or_resumed(tmp_path):
     edited = {**overrides, "ppo": {**TINY["ppo"], "learning_rate": 1e-3}}  # as after editing a preset's copy
     with pytest.raises(ValueError, match=r"holds a run of a different spec \(differs in: ppo\)"):
         reproduce("fig1", "quick", tmp_path, progress=False, overrides=edited, plots=False)
+
+
+# ------------------------------------------------------------------------ ablations of Figures 3-4
+ABLATION_ENV_KWARGS = {"plain": {"clamp_compensation": False}, "impulse": {"mode": "impulse"}}
+
+
+def test_ablation_presets_are_their_figure_with_another_reading_of_the_assist():
+    assert set(ABLATIONS) <= set(available_presets()) and available_figures() == list(FIGURES)
+    for name in ABLATIONS:
+        base, reading = name.split("-")
+        for budget in ("quick", "paper"):
+            ours, theirs = preset_configs(name, budget), preset_configs(base, budget)
+            assert [c.figure for c in ours] == [name] * len(ours)
+            assert [c.env_kwargs for c in ours] == [ABLATION_ENV_KWARGS[reading]] * len(ours)
+            # fig3.toml's [budget.quick] step_until is overridden by its variant's; the ablations' is not
+            skip = ("figure", "env_kwargs") + (("step_until",) if budget == "quick" else ())
+            a = [{k: v for k, v in c.to_dict().items() if k not in skip} for c in ours]
+            b = [{k: v for k, v in c.to_dict().items() if k not in skip} for c in theirs]
+            assert a == b
+            if base == "fig3":  # the assist is switched off inside the run at both budgets
+                assert all(c.schedule == "step" and 0 < c.step_until < c.iterations for c in ours)
+        # the override's env_kwargs are merged into the preset's, not put in their place
+        over = preset_configs(name, "quick", {"env_kwargs": {"max_episode_steps": 100}})[0].env_kwargs
+        assert over == {**ABLATION_ENV_KWARGS[reading], "max_episode_steps": 100}
+
+
+def test_an_ablation_gets_the_claim_of_its_figure_in_the_report(tmp_path):
+    from assistrl.analysis import evaluate_claims, write_report
+    from assistrl.analysis.io import base_figure, load_runs
+
+    assert base_figure("fig3-impulse") == "fig3" and base_figure("fig3") == "fig3" and base_figure("runs") is None
+    overrides = {**TINY, "env_kwargs": {"max_episode_steps": 100}}
+    for name in ("fig3-impulse", "fig4-plain"):
+        extra = {"step_until": 1} if name.startswith("fig3") else {}  # a switch inside the 2 tiny iterations
+        reproduce(name, "quick", tmp_path, progress=False, overrides={**overrides, **extra}, plots=False)
+    report = write_report([tmp_path / "fig3-impulse", tmp_path / "fig4-plain"], tmp_path / "REPORT.md",
+                          make_plots=False, n_resamples=50).read_text()
+    claims = evaluate_claims(load_runs([tmp_path / "fig3-impulse", tmp_path / "fig4-plain"]), n_resamples=50)
+    assert [(c.number, c.figures) for c in claims] == [
+        (1, "fig1"), (2, "fig1"), (3, "fig2 (+fig1)"), (4, "fig4"), (4, "fig4-plain"), (5, "fig3"),
+        (5, "fig3-impulse"), (6, "fig5"), (7, "fig6"), (8, "fig5")]
+    by_fig = {c.figures: c for c in claims}
+    assert by_fig["fig4"].verdict == "not run" and by_fig["fig3"].verdict == "not run"
+    # the ablation rows are computed from the ablation's runs, with claim 4's sub-parts and claim 5's switch
+    assert by_fig["fig4-plain"].measured.startswith("(a) ") and "absent" not in by_fig["fig4-plain"].measured
+    assert by_fig["fig3-impulse"].measured.startswith("switch at iteration 1; alpha 0.1:")
+    assert by_fig["fig3-impulse"].verdict in ("held", "not held")
+    for c in (by_fig["fig4-plain"], by_fig["fig3-impulse"]):
+        assert f"| {c.number} | {c.claim} | {c.figures} | {c.measured.replace('|', '/')} | **{c.verdict}** |" in report
+        assert f"- Claim {c.number} on {c.figures} ({c.verdict}):" in report
+    # a figure folder recognised by its name alone (no figure in config.json, no figure.json)
+    bare = tmp_path / "bare" / "fig3-impulse"
+    shutil.copytree(tmp_path / "fig3-impulse", bare)
+    (bare / "figure.json").unlink()
+    cfg = json.loads((bare / "step" / "config.json").read_text())
+    del cfg["figure"]
+    (bare / "step" / "config.json").write_text(json.dumps(cfg))
+    again = {c.figures: c for c in evaluate_claims(load_runs([bare]), n_resamples=50)}
+    assert again["fig3-impulse"].measured == by_fig["fig3-impulse"].measured
+
+
+def test_an_ablation_folder_holding_another_reading_is_refused(tmp_path):
+    from assistrl.experiment import read_results, run
+
+    overrides = {**TINY, "env_kwargs": {"max_episode_steps": 100}}
+    plain = preset_configs("fig3-plain", "quick", overrides)[0]
+    # fig3-impulse/step holds an interrupted run of the fig3-plain spec (e.g. a folder renamed by hand)
+    run(plain, tmp_path / "fig3-impulse" / "step", progress=False, stop_after=1)
+    rows = read_results(tmp_path / "fig3-impulse" / "step")
+    with pytest.raises(ValueError, match=r"fig3-impulse/step holds a run of a different spec \(differs in: env_kwargs\)"):
+        reproduce("fig3-impulse", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
+    assert read_results(tmp_path / "fig3-impulse" / "step") == rows  # not resumed
+
+
+def test_an_unknown_preset_name_lists_the_available_ones(capsys):
+    names = available_presets()
+    assert {"fig3-impulse", "fig3-plain", "fig4-impulse", "fig4-plain", "fig1", "fig6"} <= set(names)
+    with pytest.raises(ValueError, match="unknown figure 'fig3-impulsive'; available: " + ", ".join(names) + ", all"):
+        load_preset("fig3-impulsive")
+    assert main(["reproduce", "fig3-impulsive", "--budget", "quick"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown figure 'fig3-impulsive'" in err and all(n in err for n in names)

@@ -1,5 +1,11 @@
 """The paper's figures as preset experiments: ``assistrl reproduce fig1 ... fig6 | all``.
 
+Besides the paper's six figures there are the *ablation* presets of :data:`ABLATIONS`, named
+``figN-<reading>``: Figure N's experiment with another reading of the assist (``fig3-plain``,
+``fig4-plain``: the LunarLander assist without its clamp compensation; ``fig3-impulse``,
+``fig4-impulse``: ``mode = "impulse"``; see ``docs/assist.md``). The report checks Figure N's claims
+on them too, in rows of their own. ``all`` runs the paper's figures only; run an ablation by its name.
+
 A preset is a TOML file shipped in ``assistrl/presets/`` (copy one and edit it to make your own):
 ``[common]`` holds the spec every variant shares, ``[variants.NAME]`` what differs per curve of the
 figure, and ``[budget.quick]`` the overrides of the smoke-test budget. ``--budget paper`` runs the
@@ -25,14 +31,30 @@ from pathlib import Path
 
 from .experiment import ExperimentConfig, _merge, atomic_write_text, read_config_file, read_results, run
 
-__all__ = ["BUDGETS", "FIGURES", "load_preset", "preset_configs", "reproduce"]
+__all__ = ["ABLATIONS", "BUDGETS", "FIGURES", "PRESETS", "available_figures", "available_presets", "load_preset",
+           "preset_configs", "reproduce"]
 
+#: the paper's figures (``assistrl reproduce all`` runs those that have a preset)
 FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6")
+#: ablations of the paper's figures, ``figN-<reading>``: the report checks Figure N's claims on them
+ABLATIONS = ("fig3-plain", "fig3-impulse", "fig4-plain", "fig4-impulse")
+#: every preset name ``reproduce`` accepts
+PRESETS = FIGURES + ABLATIONS
 BUDGETS = ("quick", "paper")
 
 
+def _has_preset(name: str) -> bool:
+    return resources.files("assistrl.presets").joinpath(f"{name}.toml").is_file()
+
+
 def available_figures() -> list[str]:
-    return [f for f in FIGURES if resources.files("assistrl.presets").joinpath(f"{f}.toml").is_file()]
+    """The paper's figures that have a preset in this version (what ``reproduce all`` runs)."""
+    return [f for f in FIGURES if _has_preset(f)]
+
+
+def available_presets() -> list[str]:
+    """Every preset name that has a preset file in this version: the paper's figures, then the ablations."""
+    return [f for f in PRESETS if _has_preset(f)]
 
 
 def load_preset(figure: str) -> dict:
@@ -40,11 +62,12 @@ def load_preset(figure: str) -> dict:
     path = Path(figure)
     if path.suffix == ".toml":
         return read_config_file(path, what="preset file")
-    if figure not in FIGURES:
-        raise ValueError(f"unknown figure {figure!r}; allowed: {', '.join(FIGURES)}, all, or a preset .toml file")
+    if figure not in PRESETS:
+        raise ValueError(f"unknown figure {figure!r}; available: {', '.join(available_presets())}, all, "
+                         "or a preset .toml file")
     res = resources.files("assistrl.presets").joinpath(f"{figure}.toml")
     if not res.is_file():
-        raise ValueError(f"figure {figure!r} has no preset in this version; available: {', '.join(available_figures())}")
+        raise ValueError(f"figure {figure!r} has no preset in this version; available: {', '.join(available_presets())}")
     return tomllib.loads(res.read_text())
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
@@ -33,6 +34,7 @@ __all__ = [
     "RESULTS_FILE",
     "RESULT_COLUMNS",
     "RunData",
+    "base_figure",
     "expand_run_dirs",
     "figure_label",
     "group_by_figure",
@@ -284,25 +286,37 @@ def load_figure_meta(run_path: PathArg) -> dict[str, Any] | None:
     return meta if isinstance(meta, dict) else None
 
 
+#: a figure label: a paper figure ``fig<N>``, or an ablation of it ``fig<N>-<reading>`` (e.g. ``fig3-impulse``)
+_FIGURE_LABEL = re.compile(r"fig(\d+)(?:-[a-z0-9]+)*")
+
+
+def base_figure(label: str) -> str | None:
+    """The paper figure a figure label is (``"fig3"``) or is an ablation of (``"fig3-impulse"`` ->
+    ``"fig3"``); ``None`` for any other label."""
+    m = _FIGURE_LABEL.fullmatch(label)
+    return f"fig{int(m.group(1))}" if m else None
+
+
 def figure_label(run: RunData) -> str:
     """The figure a run belongs to.
 
     In order: ``config["figure"]``; ``figure`` in the parent's ``figure.json``; the parent folder's
-    name if it looks like ``fig<N>``; else ``"runs"``.
+    name if it looks like ``fig<N>`` or ``fig<N>-<reading>`` (see :func:`base_figure`); else ``"runs"``.
     """
     if run.figure:
         return run.figure
     meta = load_figure_meta(run.path)
     if meta and meta.get("figure"):
         return str(meta["figure"])
-    parent = run.path.parent.name
-    if parent.lower().startswith("fig") and parent[3:].isdigit():
-        return parent.lower()
+    parent = run.path.parent.name.lower()
+    if base_figure(parent) is not None:
+        return parent
     return "runs"
 
 
 def group_by_figure(runs: Sequence[RunData]) -> dict[str, dict[str, RunData]]:
-    """Group runs as ``{figure: {variant name: run}}``, figures in natural order (fig2 < fig10).
+    """Group runs as ``{figure: {variant name: run}}``, figures in natural order (fig2 < fig10), each
+    ablation right after its figure (fig3 < fig3-impulse < fig3-plain < fig4).
 
     Raises:
         ValueError: two different run folders of one figure have the same variant name.
@@ -318,7 +332,7 @@ def group_by_figure(runs: Sequence[RunData]) -> dict[str, dict[str, RunData]]:
         variants[run.name] = run
 
     def key(fig: str) -> tuple[int, int, str]:
-        digits = fig[3:] if fig.lower().startswith("fig") else ""
-        return (0, int(digits), fig) if digits.isdigit() else (1, 0, fig)
+        m = _FIGURE_LABEL.fullmatch(fig.lower())
+        return (0, int(m.group(1)), fig) if m else (1, 0, fig)
 
     return {f: groups[f] for f in sorted(groups, key=key)}

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import PathArg, RunData, group_by_figure, load_figure_meta, load_runs
+from .io import PathArg, RunData, base_figure, group_by_figure, load_figure_meta, load_runs
 from .plots import PlotFile, plot_figures
 from .stats import (
     FINAL_FRACTION,
@@ -116,6 +116,10 @@ CLAIM_DEFINITIONS = f"""\
   eval_success reaches {SUCCESS_ONSET:g}; `early` = mean median-alpha over iterations 0-4; `peak` = max median-alpha
   over iterations max(5, t_on-5)..t_on+5; `late` = mean over the final window. Held iff the agent starts to
   succeed, `peak > early` and `late < peak`.
+* **Ablations** (`fig4-<reading>`, `fig3-<reading>`, e.g. `fig4-impulse`: the figure's experiment with
+  another reading of the assist, docs/assist.md): claim 4 is checked on every `fig4-*` figure and claim 5
+  on every `fig3-*` figure with the definitions above, each in a row of its own (its figure column names
+  the ablation) right after the claim's row for the paper's figure.
 * Margins are in return units: {RETURN_MARGIN:g} for LunarLander, a quarter of the 200 points at which LunarLander counts as solved.
 """
 
@@ -127,7 +131,7 @@ class ClaimResult:
     Attributes:
         number: claim number (1-8, see :data:`CLAIMS`).
         claim: the statement tested.
-        figures: which figure(s) it needs.
+        figures: which figure(s) it needs (for a claim checked on an ablation, the ablation's label).
         verdict: ``held``, ``not held`` or ``not run``.
         measured: the numbers the verdict follows from (one line).
         details: extra lines (sub-parts, reasons).
@@ -160,9 +164,9 @@ class StepGroup:
     eval_after: float
 
 
-def _result(n: int, verdict: str, measured: str, details: Iterable[str] = ()) -> ClaimResult:
+def _result(n: int, verdict: str, measured: str, details: Iterable[str] = (), figure: str | None = None) -> ClaimResult:
     fig, text = CLAIMS[n]
-    return ClaimResult(n, text, fig, verdict, measured, tuple(details))
+    return ClaimResult(n, text, figure or fig, verdict, measured, tuple(details))
 
 
 def _f(x: float | None, digits: int = 1) -> str:
@@ -280,15 +284,16 @@ def _combine(parts: Sequence[tuple[str, str, str]]) -> str:
     return HELD
 
 
-def claim_4(groups: Mapping[float, GroupFinal] | None, margin: float = RETURN_MARGIN) -> ClaimResult:
+def claim_4(groups: Mapping[float, GroupFinal] | None, margin: float = RETURN_MARGIN, figure: str = "fig4") -> ClaimResult:
     """Claim 4 (constant assist) from each assigned-alpha group's final eval and train returns.
 
     Sub-parts: (a) alpha >= 0.1 groups: ``train - eval > margin`` and ``eval < eval(alpha 0)``;
     (b) ``train(1) < train(0.1)``; (c) ``eval(1e-4) > eval(0)``. Held iff all hold; ``not held`` if
     one fails (the details say which); ``not run`` if none fails but a needed group is absent.
+    ``figure``: the figure the groups come from, ``fig4`` or an ablation of it (``fig4-impulse``).
     """
     if not groups:
-        return _result(4, NOT_RUN, "fig4 (schedule constant) absent")
+        return _result(4, NOT_RUN, f"{figure} (schedule constant) absent", figure=figure)
     g0 = _find(groups, 0.0)
     parts: list[tuple[str, str, str]] = []
     high = [g for a, g in sorted(groups.items()) if a >= 0.1 - 1e-12]
@@ -323,23 +328,25 @@ def claim_4(groups: Mapping[float, GroupFinal] | None, margin: float = RETURN_MA
     measured = "; ".join(f"{name} {v}" for name, v, _ in parts)
     if failed:
         measured += f" (failed: {', '.join(failed)})"
-    return _result(4, verdict, measured, [f"{name} {v}: {text}" for name, v, text in parts])
+    return _result(4, verdict, measured, [f"{name} {v}: {text}" for name, v, text in parts], figure=figure)
 
 
-def claim_5(groups: Mapping[float, StepGroup] | None, step_until: int | None = None, margin: float = RETURN_MARGIN) -> ClaimResult:
+def claim_5(groups: Mapping[float, StepGroup] | None, step_until: int | None = None, margin: float = RETURN_MARGIN,
+            figure: str = "fig3") -> ClaimResult:
     """Claim 5 (step schedule) from each group's returns around the switch.
 
     High groups (alpha >= 0.1) collapse iff ``eval_after < train_before - margin``; small groups
     (alpha <= 1e-3) carry on iff ``eval_after >= eval_before - margin``. Held iff all high groups
     collapse and all small groups carry on; ``not run`` without a group of each kind.
+    ``figure``: the figure the groups come from, ``fig3`` or an ablation of it (``fig3-impulse``).
     """
     if not groups:
-        return _result(5, NOT_RUN, "fig3 (schedule step) absent")
+        return _result(5, NOT_RUN, f"{figure} (schedule step) absent", figure=figure)
     high = [g for a, g in sorted(groups.items()) if a >= 0.1 - 1e-12]
     small = [g for a, g in sorted(groups.items()) if a <= 1e-3 + 1e-12]
     where = f"switch at iteration {step_until}" if step_until is not None else "switch iteration unknown"
     if not high or not small:
-        return _result(5, NOT_RUN, f"{where}; needs at least one alpha >= 0.1 and one alpha <= 1e-3 group")
+        return _result(5, NOT_RUN, f"{where}; needs at least one alpha >= 0.1 and one alpha <= 1e-3 group", figure=figure)
     details, ok = [], True
     for g in high:
         c = g.eval_after < g.train_before - margin
@@ -349,7 +356,7 @@ def claim_5(groups: Mapping[float, StepGroup] | None, step_until: int | None = N
         c = g.eval_after >= g.eval_before - margin
         ok &= c
         details.append(f"alpha {g.alpha:g}: eval before {_f(g.eval_before)}, eval after {_f(g.eval_after)}: carries on {c}")
-    return _result(5, HELD if ok else NOT_HELD, f"{where}; " + "; ".join(details), details)
+    return _result(5, HELD if ok else NOT_HELD, f"{where}; " + "; ".join(details), details, figure=figure)
 
 
 def claim_6(pbt: VariantSummary | None, no_assist: VariantSummary | None, within: int = FETCH_WITHIN) -> ClaimResult:
@@ -428,7 +435,9 @@ def evaluate_claims(
     n_resamples: int = N_RESAMPLES,
     random_state: int = RANDOM_STATE,
 ) -> list[ClaimResult]:
-    """Extract each claim's numbers from loaded runs and return the eight verdicts."""
+    """Extract each claim's numbers from loaded runs and return the eight verdicts, in claim order,
+    plus one row of claim 4 per ablation of fig4 and one of claim 5 per ablation of fig3 present in
+    ``runs`` (right after the claim's own row; see :func:`~assistrl.analysis.io.base_figure`)."""
     figs = group_by_figure(runs)
     cache: dict[Path, VariantSummary] = {}
 
@@ -453,41 +462,52 @@ def evaluate_claims(
         )
     )
 
-    const = _by_schedule(figs, "fig4", "constant")
-    groups4: dict[float, GroupFinal] | None = None
-    if const is not None:
-        ev, tr = const.grid("eval_return"), const.grid("train_return")
-        groups4 = {
-            a: GroupFinal(
-                a,
-                group_final(ev, m, iterations=const.iterations, n_resamples=n_resamples, random_state=random_state),
-                group_final(tr, m, iterations=const.iterations, n_resamples=n_resamples, random_state=random_state),
-            )
-            for a, m in alpha_groups(const).items()
-        }
-    out.append(claim_4(groups4, margin))
+    def check_4(fig: str) -> ClaimResult:
+        const = _by_schedule(figs, fig, "constant")
+        groups4: dict[float, GroupFinal] | None = None
+        if const is not None:
+            ev, tr = const.grid("eval_return"), const.grid("train_return")
+            groups4 = {
+                a: GroupFinal(
+                    a,
+                    group_final(ev, m, iterations=const.iterations, n_resamples=n_resamples, random_state=random_state),
+                    group_final(tr, m, iterations=const.iterations, n_resamples=n_resamples, random_state=random_state),
+                )
+                for a, m in alpha_groups(const).items()
+            }
+        return claim_4(groups4, margin, figure=fig)
 
-    step = _by_schedule(figs, "fig3", "step")
-    groups5: dict[float, StepGroup] | None = None
-    s: int | None = None
-    if step is not None:
-        s = step_switch_iteration(step)
-        if s is not None:
-            its = step.iterations
-            before = (its >= s - SWITCH_WINDOW) & (its < s)
-            after = (its >= s) & (its < s + SWITCH_WINDOW)
-            ev, tr = step.grid("eval_return"), step.grid("train_return")
+    def check_5(fig: str) -> ClaimResult:
+        step = _by_schedule(figs, fig, "step")
+        groups5: dict[float, StepGroup] | None = None
+        s: int | None = None
+        if step is not None:
+            s = step_switch_iteration(step)
+            if s is not None:
+                its = step.iterations
+                before = (its >= s - SWITCH_WINDOW) & (its < s)
+                after = (its >= s) & (its < s + SWITCH_WINDOW)
+                ev, tr = step.grid("eval_return"), step.grid("train_return")
 
-            def wmean(c: np.ndarray, sel: np.ndarray) -> float:
-                v = c[sel]
-                v = v[np.isfinite(v)]
-                return float(v.mean()) if v.size else math.nan
+                def wmean(c: np.ndarray, sel: np.ndarray) -> float:
+                    v = c[sel]
+                    v = v[np.isfinite(v)]
+                    return float(v.mean()) if v.size else math.nan
 
-            groups5 = {}
-            for a, m in alpha_groups(step).items():
-                ce, ct = group_mean(ev, m), group_mean(tr, m)
-                groups5[a] = StepGroup(a, wmean(ct, before), wmean(ce, before), wmean(ce, after))
-    out.append(claim_5(groups5, s, margin))
+                groups5 = {}
+                for a, m in alpha_groups(step).items():
+                    ce, ct = group_mean(ev, m), group_mean(tr, m)
+                    groups5[a] = StepGroup(a, wmean(ct, before), wmean(ce, before), wmean(ce, after))
+        return claim_5(groups5, s, margin, figure=fig)
+
+    # the ablations of a figure (fig4-impulse, ...) get that figure's claim, in rows of their own
+    def ablations(of: str) -> list[str]:
+        return [f for f in figs if f != of and base_figure(f) == of]
+
+    out.append(check_4("fig4"))
+    out.extend(check_4(f) for f in ablations("fig4"))
+    out.append(check_5("fig3"))
+    out.extend(check_5(f) for f in ablations("fig3"))
 
     fig5_pbt = _variant(figs, "pbt", "fig5")
     out.append(claim_6(summary(fig5_pbt), summary(_variant(figs, "no-assist", "fig5"))))
@@ -630,7 +650,8 @@ def write_report(
     if detailed:
         lines += ["### Claim details", ""]
         for c in detailed:
-            lines.append(f"- Claim {c.number} ({c.verdict}):")
+            on = f" on {c.figures}" if c.figures != CLAIMS[c.number][0] else ""
+            lines.append(f"- Claim {c.number}{on} ({c.verdict}):")
             lines += [f"  - {d}" for d in c.details]
         lines.append("")
 

@@ -23,11 +23,19 @@ and the lander moves with ``v_original + alpha * v_assist`` during the step (Eq.
 
 Two engine facts shape the transient mode, both documented because they change numbers:
 
-* Box2D clamps a body's translation to ``b2_maxTranslation`` (2 m) per step. An assist velocity
-  beyond that would be silently clamped during the step and then removed in full afterwards, leaving
-  the lander with a large spurious velocity away from the goal. The assist is therefore scaled down
-  so that the lander's total velocity stays within 95% of the clamp (this only binds for
-  alpha >~ 0.2, while the lander is far from the pad).
+* Box2D clamps a body's translation to ``b2_maxTranslation`` (2 m) per step, by scaling the body's
+  whole velocity down to 2 m per step (100 m/s at LunarLander's 50 FPS). An assist
+  velocity beyond that would be silently clamped during the step and then removed in full
+  afterwards, leaving the lander with a large spurious velocity away from the goal (the clamped
+  velocity minus the full assist). The assist is therefore scaled down so that the lander's total
+  velocity stays within 95% of the clamp (this only binds for alpha >~ 0.2, while the lander is far
+  from the pad). This *clamp compensation* is on by default; ``clamp_compensation=False`` turns it
+  off, for ablation: the assist velocity is then added in full, whatever its size, which is what a
+  plain implementation of Eq. 4-5 does. In ``mode="transient"`` the clamped step is then followed by
+  the removal of the full assist, and the spurious kick is left in the lander's momentum. In
+  ``mode="impulse"`` nothing is removed, so turning the compensation off only changes who limits the
+  speed: Box2D's clamp (the total velocity scaled to 100% of the limit, the lander's own velocity
+  included) instead of the assist scaling (the assist alone scaled, to 95%).
 * When a leg touches the ground and the assist pushes down, the ground absorbs that push; removing
   it afterwards would bounce the lander up. So the downward part of the assist is not removed while a
   leg is in ground contact.
@@ -53,18 +61,29 @@ _MODES = ("transient", "impulse")
 class LunarLanderAssist(Assist):
     """Velocity assist toward the landing pad for ``LunarLander-v3`` (discrete or continuous).
 
-    ``info["assist"]`` is ``alpha * v_assist`` in Box2D units (m/s), as applied in that step.
+    ``info["assist"]`` is ``alpha * v_assist`` in Box2D units (m/s), as applied in that step (after
+    the clamp compensation's scaling; with ``clamp_compensation=False``, the full assist velocity that
+    was added, before Box2D's clamp).
 
     :param mode: ``"transient"`` (default) or ``"impulse"``, see the module documentation
+    :param clamp_compensation: scale the assist so the total velocity stays within Box2D's per-step
+        translation clamp (default ``True``); ``False`` adds the full assist velocity (ablation, see
+        the module documentation). Must be a ``bool``.
     """
 
     dim = 2
 
-    def __init__(self, mode: str = "transient"):
+    def __init__(self, mode: str = "transient", clamp_compensation: bool = True):
         if mode not in _MODES:
             raise ValueError(f"mode must be one of {_MODES}, got {mode!r}")
+        if not isinstance(clamp_compensation, bool):
+            kind = type(clamp_compensation)
+            kind_name = kind.__qualname__ if kind.__module__ == "builtins" else f"{kind.__module__}.{kind.__qualname__}"
+            raise ValueError(f"clamp_compensation must be a bool (true or false), got {clamp_compensation!r} "
+                             f"of type {kind_name}")
         super().__init__()
         self.mode = mode
+        self.clamp_compensation = clamp_compensation
         self._alpha = 0.0
         self._env: Any = None
 
@@ -109,7 +128,7 @@ class LunarLanderAssist(Assist):
         # keep the total velocity inside Box2D's per-step translation clamp (see module docs)
         vx, vy = hull.linearVelocity
         limit = _CLAMP_FRACTION * _MAX_TRANSLATION / dt
-        if (vx + dvx) ** 2 + (vy + dvy) ** 2 > limit * limit:
+        if self.clamp_compensation and (vx + dvx) ** 2 + (vy + dvy) ** 2 > limit * limit:
             a = dvx * dvx + dvy * dvy
             b = 2.0 * (vx * dvx + vy * dvy)
             c = vx * vx + vy * vy - limit * limit
