@@ -3,11 +3,13 @@
     python benchmarks/ppo_parity.py [--seeds 5] [--steps 240000]
 
 Both learn LunarLander-v3 (no assist) for the same number of environment steps with the same
-hyperparameters (assistrl's PPOConfig defaults, mapped onto SB3's names); each final policy is then
-evaluated over 10 deterministic episodes. assistrl runs its seeds as the members of one population
-(members are independent: tests/test_trainer.py checks that a member's training is bit-identical
-whatever the other members do), SB3 runs one model per seed. Prints each side's per-seed returns,
-mean and standard deviation, and whether ours is no worse than SB3's within the seeds' spread.
+hyperparameters (assistrl's PPOConfig defaults, mapped onto SB3's names; SB3 gets half our vf_coef,
+since its value loss is the MSE and ours half of it, so that both minimise the same loss); each final
+policy is then evaluated over 10 deterministic episodes. assistrl runs its seeds as the members of one
+population (members are independent: tests/test_trainer.py checks that a member's training is
+bit-identical whatever the other members do), SB3 runs one model per seed. Prints each side's
+per-seed returns, mean and standard deviation, and whether ours is no worse than SB3's within the
+seeds' spread.
 """
 
 from __future__ import annotations
@@ -43,6 +45,9 @@ def sb3(seeds: int, steps: int, eval_episodes: int) -> tuple[np.ndarray, float]:
     from assistrl.trainer import PPOConfig
 
     c = PPOConfig()
+    # Our value loss is 0.5 * MSE (CleanRL's convention), SB3's is MSE: SB3's vf_coef must be half of
+    # ours for the value term to weigh the same in the loss (0.5 * MSE * vf_coef == MSE * vf_coef / 2).
+    sb3_vf_coef = 0.5 * c.vf_coef
     out, wall = [], 0.0
     for s in range(seeds):
         t = time.perf_counter()
@@ -50,7 +55,7 @@ def sb3(seeds: int, steps: int, eval_episodes: int) -> tuple[np.ndarray, float]:
         model = PPO("MlpPolicy", env, n_steps=c.steps_per_iteration // c.num_envs,
                     batch_size=c.steps_per_iteration // c.num_minibatches, n_epochs=c.update_epochs,
                     learning_rate=c.learning_rate, gamma=c.gamma, gae_lambda=c.gae_lambda, clip_range=c.clip_coef,
-                    ent_coef=c.ent_coef, vf_coef=c.vf_coef, max_grad_norm=c.max_grad_norm,
+                    ent_coef=c.ent_coef, vf_coef=sb3_vf_coef, max_grad_norm=c.max_grad_norm,
                     policy_kwargs={"net_arch": {"pi": list(c.hidden_sizes), "vf": list(c.hidden_sizes)},
                                    "activation_fn": torch.nn.Tanh},
                     seed=1000 + s, device="cpu", verbose=0)

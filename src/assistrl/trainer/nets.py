@@ -27,7 +27,11 @@ __all__ = ["RunningMeanStd", "StackedAdam", "StackedMLP", "clip_grad_norm_per_me
 class _Tanh(torch.autograd.Function):
     """``tanh(x)`` computed as ``2 * sigmoid(2x) - 1``, with the backward ``g * (1 - y^2)``.
 
-    The same function (to float rounding, < 2e-7); measured here, PyTorch's CPU tanh kernel takes
+    The same function to float rounding in absolute terms: within two machine epsilons of
+    ``torch.tanh`` (float32: < 2.4e-7, float64: < 4.5e-16; ``tests/test_numerics.py``). The relative
+    error is larger near 0, where ``sigmoid(2x)`` is close to 0.5: in float32 it grows as about
+    ``1e-7 / |x|`` (7e-5 at ``|x| = 1e-3``) and ``y = 0`` for ``|x| < 4.5e-8``, which an activation
+    followed by a linear layer does not notice. Measured here, PyTorch's CPU tanh kernel takes
     400 us on a (16, 125, 64) float32 tensor where sigmoid takes 55 us, and tanh was the largest
     single cost of a PPO update.
     """
@@ -105,7 +109,8 @@ def clip_grad_norm_per_member(params: Iterable[torch.Tensor], max_norm: float) -
     """Clip each member's gradient (over all ``params``) to ``max_norm``; returns the norms ``(P,)``.
 
     Every parameter has the member dimension first. Member ``i``'s norm is computed over slice ``i`` of
-    all gradients, so one member's large gradient never shrinks another member's step.
+    all gradients, so one member's large gradient never shrinks another member's step: member ``i``'s
+    slices are scaled as ``torch.nn.utils.clip_grad_norm_(slices, max_norm)`` would scale them.
     """
     grads = [p.grad for p in params if p.grad is not None]
     sq = torch.stack([g.pow(2).flatten(1).sum(1) for g in grads]).sum(0)
@@ -120,7 +125,23 @@ class StackedAdam:
 
     Adam is elementwise, so members are independent; the only shared quantity is the step count,
     which is the same for all members since they update together (a cloned member inherits its
-    parent's moments, whose step count is the same).
+    parent's moments, whose step count is the same). Member ``i``'s slices follow the updates of
+    ``torch.optim.Adam(slices, lr=lr[i], betas=betas, eps=eps)`` (no weight decay, no amsgrad, not
+    maximising) to float rounding (``tests/test_numerics.py``). Gradient clipping is not part of the
+    optimiser: call :func:`clip_grad_norm_per_member` before :meth:`step`.
+
+    The default ``eps = 1e-5`` is SB3's and CleanRL's for PPO (``torch.optim.Adam``'s is ``1e-8``).
+    A parameter whose ``.grad`` is ``None`` is skipped in that step (value and moments unchanged), but
+    the shared step count still advances, whereas ``torch.optim.Adam`` counts steps per parameter; the
+    trainers give every parameter of an optimiser a gradient at every step, where the two agree.
+
+    >>> import torch
+    >>> w = torch.zeros(2, 3, requires_grad=True)            # 2 members, 3 weights each
+    >>> opt = StackedAdam([w], lr=torch.tensor([0.1, 0.01]))
+    >>> w.grad = torch.ones(2, 3)
+    >>> opt.step()                            # Adam's first step is about lr * sign(grad)
+    >>> [round(x, 6) for x in w[:, 0].tolist()]
+    [-0.099999, -0.01]
     """
 
     def __init__(self, params: Sequence[torch.Tensor], lr: torch.Tensor, betas=(0.9, 0.999), eps: float = 1e-5):
@@ -185,22 +206,43 @@ class StackedAdam:
 
 
 class RunningMeanStd:
-    """Per-member running mean and variance of observations (parallel-update formula), ``(P, dim)``."""
+    """Per-member running mean and variance of observations (parallel-update formula), ``(P, dim)``.
+
+    After updates with batches ``x_1, ..., x_k`` of member ``i``'s observations, ``mean[i]`` and
+    ``var[i]`` are the mean and the (population, ``ddof=0``) variance of all of them together, whatever
+    the batch sizes: the batches' moments are merged exactly (Chan et al.'s pairwise formula, in float64).
+    ``tests/test_numerics.py`` checks this against numpy over arbitrary chunkings of one stream.
+
+    Before the first update ``mean`` is 0 and ``var`` 1 (:meth:`normalize` leaves ``x`` as it is, but
+    clipped). Unlike SB3's
+    ``RunningMeanStd`` there is no pseudo-count (SB3 starts at ``count = 1e-4`` with that mean and
+    variance, which biases its statistics by about ``1e-4 / n``); ``count`` starts at 0 and the first
+    update replaces the initial values.
+
+    >>> import torch
+    >>> rms = RunningMeanStd(population=1, dim=1)
+    >>> rms.update(torch.tensor([[[1.0], [2.0]]]))
+    >>> rms.update(torch.tensor([[[3.0], [4.0], [5.0]]]))
+    >>> rms.mean.tolist(), rms.var.tolist(), rms.count.tolist()
+    ([[3.0]], [[2.0]], [5.0])
+    """
 
     def __init__(self, population: int, dim: int, clip: float = 10.0, eps: float = 1e-8):
         self.mean = torch.zeros(population, dim, dtype=torch.float64)
         self.var = torch.ones(population, dim, dtype=torch.float64)
-        self.count = torch.full((population,), 1e-4, dtype=torch.float64)
+        self.count = torch.zeros(population, dtype=torch.float64)
         self.clip = clip
         self.eps = eps
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
-        """``x``: ``(P, B, dim)``, a batch of each member's observations."""
+        """``x``: ``(P, B, dim)``, a batch of each member's observations (an empty batch changes nothing)."""
+        b_count = x.shape[1]
+        if b_count == 0:
+            return
         x = x.double()
         b_mean = x.mean(1)
         b_var = x.var(1, unbiased=False)
-        b_count = x.shape[1]
         delta = b_mean - self.mean
         tot = self.count + b_count
         self.mean = self.mean + delta * (b_count / tot).unsqueeze(1)
