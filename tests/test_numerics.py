@@ -298,9 +298,6 @@ def _head_with_short_cdf() -> torch.Tensor:
     pytest.skip("no float32 head with a cdf total below 1 - 2^-24 found")
 
 
-@pytest.mark.xfail(strict=True, reason="ppo.py _sample: a uniform draw above the float32 cdf's total (which "
-                   "rounds below 1 for about a quarter of heads) is clamped to the last action, possible or not; "
-                   "fix in ppo.py: u = rand * cdf[..., -1:], action = (cdf <= u).sum(-1)")
 def test_categorical_sampler_edges_of_the_uniform_draw(discrete_pop, monkeypatch):
     head = _head_with_short_cdf()
     largest_below_one = torch.tensor(1 - 2**-24, dtype=torch.float32)

@@ -106,7 +106,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if backend == "ray":
             out = _run_ray(None, args.resume, args, resume=True)
         else:
-            out = run(None, args.resume, resume=True, progress=not args.quiet)
+            out = run(None, args.resume, resume=True, progress=not args.quiet, tensorboard=not args.no_tensorboard)
         print(f"run folder: {out}")
         return 0
     cfg = _train_config(args)
@@ -119,7 +119,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if backend == "ray":
         _run_ray(cfg, out, args)
     else:
-        run(cfg, out, progress=not args.quiet)
+        run(cfg, out, progress=not args.quiet, tensorboard=not args.no_tensorboard)
     print(f"run folder: {out}")
     return 0
 
@@ -157,7 +157,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     done = []
     for fig in figures:
         t = time.perf_counter()
-        folder = reproduce(fig, args.budget, args.out, progress=not args.quiet, overrides=over)
+        folder = reproduce(fig, args.budget, args.out, progress=not args.quiet, overrides=over,
+                           tensorboard=not args.no_tensorboard)
         print(f"{fig}: {folder} ({time.perf_counter() - t:.0f} s)")
         done.append(folder)
     if len(done) > 1:
@@ -227,6 +228,8 @@ def _add_train(sub) -> None:
                    help="CPUs each member's Ray trial reserves (default 1); when all members fit at once, "
                         "only clones are restarted")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-tensorboard", action="store_true",
+                   help="do not write TensorBoard event files (default: RUN_DIR/tb; tensorboard --logdir RUN_DIR/tb)")
     p.set_defaults(func=_cmd_train)
 
 
@@ -241,6 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="runs", help="root folder; the figure goes to OUT/figN (default: runs)")
     r.add_argument("--num-workers", type=int, help="environment worker processes (default: one per core)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard event files")
     r.set_defaults(func=_cmd_reproduce)
     rd = sub.add_parser("render", help="write a GIF/MP4 of the best member's episode without assist")
     rd.add_argument("run_dir")

@@ -13,6 +13,11 @@ writes a *run folder*:
     right after (empty if none); ``env_steps`` counts that member's training steps so far;
 ``lineage.csv``
     one row per exploit: ``repeat, iteration, member, parent, alpha_before, alpha_after``;
+``metrics.csv``
+    training diagnostics, one row per repeat, iteration and member: ``repeat, iteration, member``, then
+    :data:`COMMON_METRICS` and the algorithm's (``PPO_METRICS`` or ``OFFPOLICY_METRICS``);
+``tb/``
+    the same numbers as TensorBoard event files, one run per member (``assistrl.tblog``);
 ``checkpoint.pt``
     everything needed to continue (population state, PBT random stream, rows so far), rewritten
     atomically after every iteration; ``final_repeat{r}.pt`` holds each finished repeat's population.
@@ -49,6 +54,11 @@ __all__ = ["COLUMNS", "ExperimentConfig", "PBTSection", "load_config", "run"]
 
 COLUMNS = ["repeat", "iteration", "member", "alpha", "train_return", "train_success", "eval_return", "eval_success",
            "env_steps", "wall_time_s", "cloned_from"]
+#: diagnostics every algorithm reports: training episodes finished, their mean length, and the
+#: population's training steps per second of the iteration (a timing column: it differs between an
+#: interrupted-and-resumed run and the same run left alone, like ``wall_time_s``)
+COMMON_METRICS = ("episodes", "episode_length", "steps_per_s")
+TIMING_METRICS = ("steps_per_s",)
 ALGOS = ("ppo", "ddpg", "td3")
 SCHEDULES = ("none", "constant", "step", "linear", "exponential", "pbt", "pbt-no-assist", "replay")
 
@@ -387,6 +397,27 @@ def _load_checkpoint(path: Path) -> dict:
 # the run loop
 
 
+def metric_columns(algo: str) -> list[str]:
+    """The columns of ``metrics.csv`` for ``algo``."""
+    if algo == "ppo":
+        from .trainer.ppo import PPO_METRICS as algo_metrics
+    else:
+        from .trainer.offpolicy import OFFPOLICY_METRICS as algo_metrics
+    return ["repeat", "iteration", "member", *COMMON_METRICS, *algo_metrics]
+
+
+def _metric_rows(repeat: int, i: int, stats, population: int, columns: list[str]) -> list[dict]:
+    values = {"episodes": stats.episodes, "episode_length": stats.episode_length, **(stats.metrics or {})}
+    rows = []
+    for m in range(population):
+        row: dict = {"repeat": repeat, "iteration": i, "member": m}
+        for c in columns[3:]:
+            v = values.get(c)
+            row[c] = None if v is None else (int(v[m]) if c == "episodes" else float(v[m]))
+        rows.append(row)
+    return rows
+
+
 def _auto_workers(cfg: ExperimentConfig, num_envs: int) -> int:
     if cfg.num_workers is not None:
         return cfg.num_workers
@@ -421,7 +452,8 @@ def open_run_folder(cfg: ExperimentConfig | None, out: Path, resume: bool,
     if cfg is None:
         raise ValueError(f"{caller} needs a config unless resume=True")
     cfg.validate()
-    held = [n for n in ("results.csv", "checkpoint.pt", "config.json", "backend.json") if (out / n).exists()]
+    held = [n for n in ("results.csv", "checkpoint.pt", "config.json", "backend.json", "lineage.csv", "metrics.csv",
+                        "tb") if (out / n).exists()] + sorted(p.name for p in out.glob("final_repeat*.pt"))
     if held:
         raise FileExistsError(f"{str(out)!r} already holds a run ({', '.join(held)}); resume it with --resume "
                               f"or choose another --out")
@@ -449,7 +481,7 @@ def check_env(cfg: ExperimentConfig) -> None:
 
 
 def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False, progress: bool = True,
-        stop_after: int | None = None) -> Path:
+        stop_after: int | None = None, tensorboard: bool = True) -> Path:
     """Run ``cfg`` and write its run folder ``out_dir``; returns the folder.
 
     :param resume: continue the run in ``out_dir`` from its ``checkpoint.pt`` (its ``config.json``
@@ -457,6 +489,7 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
     :param progress: show a progress bar on stderr
     :param stop_after: stop after this many iterations in this call (for tests and time-boxed runs);
         the run can be resumed later
+    :param tensorboard: also write TensorBoard event files under ``out_dir/tb`` (``assistrl.tblog``)
     """
     out = Path(out_dir)
     ckpt_path = out / "checkpoint.pt"
@@ -468,6 +501,9 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
 
     rows: list[dict] = list(state["rows"]) if state else []
     lineage: list[dict] = list(state["lineage"]) if state else []
+    # a checkpoint written before metrics.csv existed has none: the table then starts at the resume
+    metrics: list[dict] = list(state.get("metrics", [])) if state else []
+    mcols = metric_columns(cfg.algo)
     start_repeat = int(state["repeat"]) if state else 0
     schedule = cfg.make_schedule()
     done_iters = 0
@@ -487,7 +523,12 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
                 hparams = pbt.initial(cfg.population) if pbt is not None else [{} for _ in range(cfg.population)]
                 wall0 = time.perf_counter()
             state = None
+            tb = None
             try:
+                if tensorboard:
+                    from .tblog import TensorBoardLog
+
+                    tb = TensorBoardLog(out / "tb", repeat, cfg.population, start_iteration=pop.iteration)
                 while pop.iteration < cfg.iterations:
                     if stop_after is not None and done_iters >= stop_after:
                         return out
@@ -507,6 +548,7 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
                     if pbt is not None and pbt.ready(i) and i < cfg.iterations - 1:
                         exploits = pbt.step(list(ev.mean_return), hparams)
                     parent_of = {e.member: e.parent for e in exploits}
+                    first_row = len(rows)
                     for m in range(cfg.population):
                         rows.append({
                             "repeat": repeat, "iteration": i, "member": m, "alpha": float(alphas[m]),
@@ -515,37 +557,52 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
                             "env_steps": int(stats.env_steps[m]), "wall_time_s": round(wall, 3),
                             "cloned_from": parent_of.get(m),
                         })
+                    new_metrics = _metric_rows(repeat, i, stats, cfg.population, mcols)
+                    metrics.extend(new_metrics)
+                    if tb is not None:
+                        tb.log(i, rows[first_row:], new_metrics)
                     for e in exploits:
                         pop.copy_member(e.parent, e.member)
                         hparams[e.member] = dict(e.new)
                         lineage.append({"repeat": repeat, "iteration": i, "member": e.member, "parent": e.parent,
                                         "alpha_before": float(e.old.get("alpha", 0.0)),
                                         "alpha_after": float(e.new.get("alpha", 0.0))})
+                        if tb is not None:
+                            tb.exploit(i, e.member, e.parent, lineage[-1]["alpha_before"], lineage[-1]["alpha_after"])
                     _save_checkpoint(ckpt_path, {
-                        "repeat": repeat, "rows": rows, "lineage": lineage, "population": pop.state_dict(),
+                        "repeat": repeat, "rows": rows, "lineage": lineage, "metrics": metrics,
+                        "population": pop.state_dict(),
                         "hparams": hparams, "pbt": pbt.state_dict() if pbt is not None else None,
                         "wall_time_s": wall,
                     })
-                    _write_tables(out, rows, lineage)
+                    _write_tables(out, rows, lineage, metrics, mcols)
+                    if tb is not None:
+                        tb.flush()
                     done_iters += 1
                     _tick(bar, cfg, repeat, i, ev.mean_return, alphas)
                 _save_checkpoint(out / f"final_repeat{repeat}.pt", {"population": pop.state_dict(),
                                                                      "config": cfg.to_dict()})
                 _save_checkpoint(ckpt_path, {"repeat": repeat + 1, "rows": rows, "lineage": lineage,
-                                             "population": None, "hparams": None, "pbt": None, "wall_time_s": 0.0})
+                                             "metrics": metrics, "population": None, "hparams": None, "pbt": None,
+                                             "wall_time_s": 0.0})
             finally:
                 pop.close()
+                if tb is not None:
+                    tb.close()
     finally:
         if bar is not None:
             bar.close()
-    _write_tables(out, rows, lineage)
+    _write_tables(out, rows, lineage, metrics, mcols)
     return out
 
 
-def _write_tables(out: Path, rows: list[dict], lineage: list[dict]) -> None:
+def _write_tables(out: Path, rows: list[dict], lineage: list[dict], metrics: list[dict] | None = None,
+                  metric_cols: list[str] | None = None) -> None:
     atomic_write_text(out / "results.csv", rows_to_csv(rows, COLUMNS))
     atomic_write_text(out / "lineage.csv", rows_to_csv(
         lineage, ["repeat", "iteration", "member", "parent", "alpha_before", "alpha_after"]))
+    if metrics is not None and metric_cols is not None:
+        atomic_write_text(out / "metrics.csv", rows_to_csv(metrics, metric_cols))
 
 
 def _progress(cfg: ExperimentConfig, enabled: bool, already: int):

@@ -143,7 +143,7 @@ def _find_reusable(root: Path, cfg: ExperimentConfig, exclude: Path) -> Path | N
 
 
 def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", progress: bool = True,
-              overrides: dict | None = None, plots: bool = True) -> Path:
+              overrides: dict | None = None, plots: bool = True, tensorboard: bool = True) -> Path:
     """Run every variant of ``figure`` (skipping finished ones), then plot and report; returns the folder."""
     configs = preset_configs(figure, budget, overrides)
     root = Path(out)
@@ -165,7 +165,7 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
         t0 = time.perf_counter()
         source = None if run_dir.exists() else _find_reusable(root, cfg, run_dir)
         if source is not None:
-            shutil.copytree(source, run_dir, ignore=shutil.ignore_patterns("*.png", "REPORT.md"))
+            shutil.copytree(source, run_dir, ignore=shutil.ignore_patterns("*.png", "REPORT.md", "tb"))
             copied = json.loads((run_dir / "config.json").read_text())
             copied.update(name=cfg.name, figure=cfg.figure)
             atomic_write_text(run_dir / "config.json", json.dumps(copied, indent=2) + "\n")
@@ -178,9 +178,9 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
         else:
             _note_commit(info)
             if (run_dir / "config.json").is_file():
-                run(None, run_dir, resume=True, progress=progress)
+                run(None, run_dir, resume=True, progress=progress, tensorboard=tensorboard)
             else:
-                run(cfg, run_dir, progress=progress)
+                run(cfg, run_dir, progress=progress, tensorboard=tensorboard)
         info["wall_time_s"] = round(float(info.get("wall_time_s", 0.0)) + time.perf_counter() - t0, 1)
         info["train_time_s"] = _train_time(run_dir)
         variants[cfg.name] = info

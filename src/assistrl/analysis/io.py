@@ -43,11 +43,14 @@ __all__ = [
     "load_figure_meta",
     "load_run",
     "load_runs",
+    "load_metrics",
+    "METRICS_FILE",
 ]
 
 CONFIG_FILE = "config.json"
 RESULTS_FILE = "results.csv"
 FIGURE_FILE = "figure.json"
+METRICS_FILE = "metrics.csv"
 
 #: Columns every ``results.csv`` must have.
 RESULT_COLUMNS: tuple[str, ...] = (
@@ -229,6 +232,40 @@ def load_run(path: PathArg) -> RunData:
         iterations=np.unique(cols["iteration"]),
         members=np.unique(cols["member"]),
     )
+
+
+def load_metrics(run: RunData) -> dict[str, np.ndarray]:
+    """The training diagnostics of ``run`` (its ``metrics.csv``), each metric a ``(repeats, iterations,
+    members)`` array on the axes of :meth:`RunData.grid` (rows it lacks are NaN); ``{}`` when the run
+    folder has no ``metrics.csv`` (runs written before it existed)."""
+    csv_path = run.path / METRICS_FILE
+    if not csv_path.is_file():
+        return {}
+    with csv_path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        header = [h.strip() for h in (reader.fieldnames or [])]
+        if not set(_INT_COLUMNS) <= set(header):
+            raise ValueError(f"{csv_path}: missing column(s) {', '.join(c for c in _INT_COLUMNS if c not in header)}")
+        rows = list(reader)
+    out = {c: np.full(run.shape, np.nan) for c in header if c not in _INT_COLUMNS}
+    for lineno, row in enumerate(rows, start=2):
+        try:
+            key = [int(row[c]) for c in _INT_COLUMNS]
+        except (TypeError, ValueError):
+            raise ValueError(f"{csv_path}, line {lineno}: repeat, iteration and member must be integers") from None
+        idx = []
+        for axis, k in zip((run.repeats, run.iterations, run.members), key):
+            pos = int(np.searchsorted(axis, k))
+            if pos >= len(axis) or axis[pos] != k:
+                break
+            idx.append(pos)
+        else:
+            for c in out:
+                try:
+                    out[c][tuple(idx)] = _float(row.get(c))
+                except ValueError:
+                    pass  # a non-numeric cell stays NaN
+    return out
 
 
 def expand_run_dirs(paths: PathArg | Iterable[PathArg]) -> list[Path]:

@@ -9,7 +9,11 @@
   the top half, log scale);
 * ``<fig>_<variant>_eval_return_by_alpha.png`` and ``<fig>_<variant>_train_return_by_alpha.png`` for
   variants whose schedule is ``constant`` or ``step`` (Figures 3 and 4): one line per assigned alpha,
-  with a vertical line where a step schedule switches assist off.
+  with a vertical line where a step schedule switches assist off;
+* ``<fig>_<variant>_diagnostics.png`` for every variant whose run folder has ``metrics.csv``: the
+  training diagnostics (PPO: approx_kl, entropy, explained variance; DDPG/TD3: critic loss, mean Q,
+  actor loss) as top-half mean with band, and every member's alpha over iterations (repeat 0) with
+  PBT's exploits marked.
 
 Lines and bands are defined in :mod:`assistrl.analysis.stats` (top-half mean, bootstrap 95% CI
 pooled over repeats; assigned-alpha groups use all their members). Only matplotlib's Agg canvas is
@@ -31,7 +35,7 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from .io import PathArg, RunData, group_by_figure, load_runs
+from .io import PathArg, RunData, group_by_figure, load_metrics, load_runs
 from .stats import (
     N_RESAMPLES,
     RANDOM_STATE,
@@ -81,7 +85,7 @@ class PlotFile:
         path: where it was written.
         figure: the figure label (``"fig1"``, ...).
         kind: ``eval_return``, ``train_return``, ``eval_success``, ``alpha``,
-            ``eval_return_by_alpha`` or ``train_return_by_alpha``.
+            ``eval_return_by_alpha``, ``train_return_by_alpha`` or ``diagnostics``.
         caption: a caption describing exactly what is drawn.
         variant: the variant of a by-alpha plot, else ``None``.
     """
@@ -241,6 +245,57 @@ def _plot_by_alpha(
     return PlotFile(path, fig_label, f"{column}_by_alpha", caption, run.name)
 
 
+_DIAGNOSTICS = {"ppo": (("approx_kl", "approx KL"), ("entropy", "policy entropy"),
+                        ("explained_variance", "explained variance")),
+                "offpolicy": (("critic_loss", "critic loss"), ("q_mean", "mean Q(s, a)"), ("actor_loss", "actor loss"))}
+
+
+def _plot_diagnostics(fig_label: str, run: RunData, out_dir: Path, n_resamples: int, random_state: int) -> PlotFile | None:
+    """Three training diagnostics (top-half mean, band) and every member's alpha with exploits marked."""
+    metrics = load_metrics(run)
+    panels = _DIAGNOSTICS["ppo" if run.algo in ("ppo", "") else "offpolicy"]
+    if not any(name in metrics and np.isfinite(metrics[name]).any() for name, _ in panels):
+        return None
+    fig = Figure(figsize=(11.0, 7.0), dpi=100, layout="constrained")
+    axes = fig.subplots(2, 2).ravel()
+    fig.suptitle(f"{_fig_title(fig_label)}: training diagnostics\n{_describe_runs([run])}, {run.name}", fontsize=10)
+    rank = run.grid("eval_return")
+    color = _variant_color(run.name, 0)
+    for ax, (name, title) in zip(axes, panels):
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("Iteration")
+        ax.grid(True, alpha=0.3)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        if name in metrics and np.isfinite(metrics[name]).any():
+            b = top_half_band(metrics[name], rank, "mean", iterations=run.iterations, n_resamples=n_resamples,
+                              random_state=random_state)
+            _draw_band(ax, b, "top half (by evaluation return)", color)
+            ax.legend(fontsize=7)
+        else:
+            ax.text(0.5, 0.5, f"no {name} in metrics.csv", ha="center", va="center", transform=ax.transAxes)
+    ax = axes[3]
+    ax.set_title("alpha of every member (repeat 0); dots: exploits (the clone's new alpha)", fontsize=9)
+    ax.set_xlabel("Iteration")
+    ax.grid(True, alpha=0.3)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    alpha, cloned = run.grid("alpha")[0], run.grid("cloned_from")[0]
+    cmap = colormaps["tab20"]
+    for m in range(alpha.shape[1]):
+        ax.plot(run.iterations, alpha[:, m], lw=0.8, color=cmap(m % 20))
+        # cloned_from at iteration i: the member took a parent's weights after i and trains with its
+        # new alpha in iteration i + 1
+        hit = np.flatnonzero(np.isfinite(cloned[:-1, m]))
+        ax.scatter(run.iterations[hit + 1], alpha[hit + 1, m], s=10, color=cmap(m % 20), zorder=3)
+    if (np.isfinite(alpha) & (alpha > 0)).any():
+        ax.set_yscale("log", nonpositive="mask")
+    path = _save(fig, out_dir / f"{fig_label}_{_slug(run.name)}_diagnostics.png")
+    names = ", ".join(t for _, t in panels)
+    caption = (f"{_fig_title(fig_label)}: training diagnostics of variant {run.name} ({_describe_runs([run])}): {names}, "
+               "each the mean over the top half of the population (ranked by evaluation return) with a bootstrapped 95% CI, "
+               "from metrics.csv; bottom right: every member's alpha in repeat 0, dots where a PBT exploit gave it a new alpha.")
+    return PlotFile(path, fig_label, "diagnostics", caption, run.name)
+
+
 def plot_figures(
     runs: Iterable[RunData],
     out_dir: PathArg,
@@ -271,6 +326,10 @@ def plot_figures(
                 pf = _plot_by_alpha(fig_label, run, col, out, n_resamples, random_state)
                 if pf is not None:
                     files.append(pf)
+        for run in variants.values():
+            pf = _plot_diagnostics(fig_label, run, out, n_resamples, random_state)
+            if pf is not None:
+                files.append(pf)
     return files
 
 

@@ -43,6 +43,9 @@ class IterationStats:
     episodes: np.ndarray  # how many training episodes finished
     env_steps: np.ndarray  # training steps so far, per member
     episode_length: np.ndarray | None = None  # mean length of those episodes (NaN if none)
+    #: the algorithm's diagnostics of this iteration per member (``PPO_METRICS``, ``OFFPOLICY_METRICS``)
+    #: and ``steps_per_s``, the population's training steps per second of the iteration's wall time
+    metrics: dict[str, np.ndarray] | None = None
 
 
 @dataclass
@@ -137,6 +140,8 @@ class Population:
         self.iteration = 0
         self.env_steps = np.zeros(population, dtype=np.int64)
         self.generator = torch.Generator().manual_seed(self.seed)
+        #: the algorithm's diagnostics of the last iteration, per member (set by ``_rollout_and_update``)
+        self.metrics: dict[str, np.ndarray] = {}
         #: seconds spent per phase (env stepping, policy inference, update, evaluation), for profiling
         self.timings: dict[str, float] = {"train_env": 0.0, "train_policy": 0.0, "update": 0.0, "eval_env": 0.0,
                                           "eval_policy": 0.0}
@@ -157,10 +162,16 @@ class Population:
             self.venv.reset(seeds_for(self.seed, self.iteration, 0, n=self.P * self.N))
             self._envs_started = True
         obs = self.venv.bufs["obs"]
+        t0, steps0 = time.perf_counter(), int(self.env_steps.sum())
+        self.metrics = {}
         with torch_threads(1 if self.num_workers else None):
             episodes = self._rollout_and_update(obs)
         self.iteration += 1
-        return self._summarise(episodes)
+        stats = self._summarise(episodes)
+        elapsed = time.perf_counter() - t0
+        stats.metrics = {**self.metrics,
+                         "steps_per_s": np.full(self.P, (int(self.env_steps.sum()) - steps0) / max(elapsed, 1e-9))}
+        return stats
 
     def _summarise(self, episodes: list[EpisodeSummary]) -> IterationStats:
         rets = [[] for _ in range(self.P)]

@@ -43,7 +43,15 @@ from .buffers import ReplayBuffer
 from .nets import RunningMeanStd, StackedAdam, StackedMLP
 from .vec_env import EnvSpec, EpisodeSummary
 
-__all__ = ["OffPolicyConfig", "OffPolicyPopulation"]
+__all__ = ["OFFPOLICY_METRICS", "OffPolicyConfig", "OffPolicyPopulation"]
+
+#: the diagnostics an iteration reports per member (``metrics.csv``), means over its gradient steps:
+#: ``critic_loss`` (summed over TD3's twin critics), ``actor_loss`` (-Q(s, mu(s))), ``q_mean`` the
+#: critic's Q(s, a) on the sampled batches, ``target_q_mean`` the regression target
+#: r + gamma (1 - terminated) Q'(s', mu'(s')), ``noise_std`` the standard deviation of the exploration
+#: noise actually added (in the actions' units; NaN while actions are still uniform random), and
+#: ``replay_fill`` the filled fraction of the member's replay buffer.
+OFFPOLICY_METRICS = ("actor_loss", "critic_loss", "q_mean", "target_q_mean", "noise_std", "replay_fill")
 
 
 @dataclass

@@ -8,7 +8,7 @@ Read top to bottom, one iteration is:
 2. **advantages**: GAE(lambda) per member, from the stored values and the value of the last
    observation.
 3. **update**: ``update_epochs`` passes over the rollout in ``num_minibatches`` minibatches. Each
-   member's loss (clipped surrogate + ``vf_coef`` * value loss - ``ent_coef`` * entropy) is a mean
+   member's loss (clipped surrogate + ``vf_coef`` * value loss (0.5 x MSE) - ``ent_coef`` * entropy) is a mean
    over its own minibatch, advantages are normalised per member, and gradients are clipped per member;
    the summed loss gives every member exactly its own gradient (see ``nets.py``).
 
@@ -17,7 +17,8 @@ chosen on LunarLander-v3 *without assist* (alpha = 0, so the choice is neutral t
 among four settings, 4 members x 40 iterations each (``docs/ppo_defaults.md``): SB3's generic
 defaults with 500-sample minibatches reached a mean training return of -12; SB3-zoo's LunarLander
 discounting (gamma 0.999, lambda 0.98) +26; that plus 125-sample minibatches (320 gradient steps per
-iteration) +78, the default here. ``benchmarks/ppo_parity.py`` runs SB3's PPO with the same values.
+iteration) +78, the default here. ``benchmarks/ppo_parity.py`` runs SB3's PPO with the same values
+(SB3's ``vf_coef`` halved, for its MSE value loss).
 """
 
 from __future__ import annotations
@@ -34,7 +35,16 @@ from .config import AlgoConfig
 from .nets import RunningMeanStd, StackedAdam, StackedMLP, clip_grad_norm_per_member
 from .vec_env import EnvSpec, EpisodeSummary
 
-__all__ = ["PPOConfig", "PPOPopulation", "Rollout"]
+__all__ = ["PPO_METRICS", "PPOConfig", "PPOPopulation", "Rollout"]
+
+#: the diagnostics an iteration reports per member (``metrics.csv``), means over its minibatch updates:
+#: losses as optimised (``value_loss`` is 0.5 x MSE, CleanRL's convention), ``approx_kl`` the
+#: ``(ratio - 1) - log ratio`` estimator, ``clip_fraction`` the share of samples whose ratio left
+#: [1 - clip, 1 + clip], ``grad_norm`` the member's gradient norm before clipping,
+#: ``explained_variance`` of the rollout's returns by the values before the update, ``epochs`` the
+#: passes actually run (fewer than ``update_epochs`` when ``target_kl`` stopped the member).
+PPO_METRICS = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "explained_variance",
+               "grad_norm", "learning_rate", "epochs")
 
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 
@@ -76,7 +86,8 @@ class PPOConfig(AlgoConfig):
     clip_coef: float = 0.2
     #: entropy bonus coefficient (SB3: 0.0; 0.01 keeps LunarLander exploring)
     ent_coef: float = 0.01
-    #: value loss coefficient
+    #: value loss coefficient; the value loss is 0.5 x MSE (CleanRL's convention). SB3's is the MSE
+    #: itself, so the SB3 equivalent of a vf_coef here is half of it (benchmarks/ppo_parity.py)
     vf_coef: float = 0.5
     #: gradient-norm clip, per member
     max_grad_norm: float = 0.5
@@ -90,6 +101,9 @@ class PPOConfig(AlgoConfig):
     activation: str = "tanh"
     #: initial log standard deviation of the Gaussian policy (continuous actions)
     log_std_init: float = 0.0
+    #: stop a member's epochs for this iteration once a minibatch's approx_kl exceeds 1.5 x target_kl
+    #: (SB3's rule, per member: the other members go on); None: off
+    target_kl: float | None = None
 
     def _label(self) -> str:
         return "ppo"
@@ -113,6 +127,9 @@ class PPOConfig(AlgoConfig):
         need(len(self.hidden_sizes) >= 1 and all(int(h) >= 1 for h in self.hidden_sizes), "hidden_sizes",
              "one or more positive widths")
         need(self.activation in ("tanh", "relu"), "activation", '"tanh" or "relu"')
+        need(self.target_kl is None or (not isinstance(self.target_kl, bool) and isinstance(self.target_kl, (int, float))
+                                        and math.isfinite(self.target_kl) and self.target_kl > 0),
+             "target_kl", "a finite number > 0, or absent (off)")
 
 
 class PPOPopulation(Population):
@@ -150,7 +167,7 @@ class PPOPopulation(Population):
         self.params = [*self.actor.parameters(), *self.critic.parameters()]
         if not self.discrete:
             self.params.append(self.log_std)
-        self.optimizer = StackedAdam(self.params, torch.full((P,), float(config.learning_rate)))
+        self.optimizer = StackedAdam(self.params, torch.full((P,), float(config.learning_rate), dtype=torch.float64))
         self.obs_rms = RunningMeanStd(P, self.obs_dim) if config.normalize_obs else None
         if not self.discrete:
             self._low = torch.as_tensor(self.action_space.low, dtype=torch.float32)
@@ -171,9 +188,11 @@ class PPOPopulation(Population):
 
     def _sample(self, head: torch.Tensor) -> torch.Tensor:
         if self.discrete:
-            u = torch.rand((*head.shape[:-1], 1), generator=self.generator)
+            # inverse CDF; u is scaled to the float32 total (often 1 - 1e-7), so that an action of
+            # probability 0 is never drawn, at either end (tests/test_numerics.py)
             cdf = head.exp().cumsum(-1)
-            return (cdf < u).sum(-1).clamp_(max=head.shape[-1] - 1)
+            u = torch.rand((*head.shape[:-1], 1), generator=self.generator) * cdf[..., -1:]
+            return (cdf <= u).sum(-1)
         noise = torch.randn(head.shape, generator=self.generator)
         return head + self.log_std.exp().unsqueeze(1) * noise
 
@@ -287,8 +306,16 @@ class PPOPopulation(Population):
         return r
 
     def update(self, rollout: Rollout) -> None:
-        """``update_epochs`` passes of minibatch PPO updates over ``rollout``, every member at once."""
+        """``update_epochs`` passes of minibatch PPO updates over ``rollout``, every member at once.
+
+        Leaves the iteration's diagnostics per member in :attr:`metrics` (see :data:`PPO_METRICS`).
+        """
+        with torch.no_grad():  # how much of the return's variance the critic explained before the update
+            v, ret = rollout.values.transpose(0, 1).reshape(self.P, -1), rollout.returns.transpose(0, 1).reshape(self.P, -1)
+            var = ret.var(1)
+            ev = torch.where(var > 0, 1 - (ret - v).var(1) / var, torch.full_like(var, float("nan")))
         self._update(rollout.obs, rollout.actions, rollout.logp, rollout.advantages, rollout.returns)
+        self.metrics["explained_variance"] = ev.numpy().astype(np.float64)
 
     def _update(self, obs, act, logp_old, adv, ret) -> None:
         c = self.config
@@ -300,6 +327,10 @@ class PPOPopulation(Population):
 
         obs, act, logp_old, adv, ret = map(flat, (obs, act, logp_old, adv, ret))
         mb = B // c.num_minibatches
+        # diagnostics, summed over the minibatch updates each member took (SB3 / CleanRL report means)
+        sums = torch.zeros(6, P, dtype=torch.float64)  # policy loss, value loss, entropy, approx_kl, clip frac, grad norm
+        updates = torch.zeros(P, dtype=torch.float64)
+        active = torch.ones(P, dtype=torch.bool)  # members still updating (target_kl stops them one by one)
         for _ in range(c.update_epochs):
             perm = torch.randperm(B, generator=self.generator)
             for start in range(0, mb * c.num_minibatches, mb):
@@ -310,14 +341,49 @@ class PPOPopulation(Population):
                 a = adv[:, idx]
                 if c.norm_adv:
                     a = (a - a.mean(1, keepdim=True)) / (a.std(1, keepdim=True) + 1e-8)
-                ratio = (logp - logp_old[:, idx]).exp()
+                log_ratio = logp - logp_old[:, idx]
+                ratio = log_ratio.exp()
+                with torch.no_grad():
+                    approx_kl = ((ratio - 1) - log_ratio).mean(1)
+                    clip_frac = ((ratio - 1).abs() > c.clip_coef).float().mean(1)
+                if c.target_kl is not None:
+                    active &= ~(approx_kl > 1.5 * c.target_kl)
+                    if not active.any():
+                        break
                 pg = -torch.minimum(ratio * a, ratio.clamp(1 - c.clip_coef, 1 + c.clip_coef) * a).mean(1)
                 v_loss = 0.5 * (self.value(x) - ret[:, idx]).pow(2).mean(1)
-                loss_per_member = pg + c.vf_coef * v_loss - c.ent_coef * entropy.mean(1)
+                ent = entropy.mean(1)
+                loss_per_member = pg + c.vf_coef * v_loss - c.ent_coef * ent
                 self.optimizer.zero_grad()
                 loss_per_member.sum().backward()
-                clip_grad_norm_per_member(self.params, c.max_grad_norm)
-                self.optimizer.step()
+                norms = clip_grad_norm_per_member(self.params, c.max_grad_norm)
+                if c.target_kl is not None and not active.all():
+                    self._step_members(active)
+                else:
+                    self.optimizer.step()
+                with torch.no_grad():
+                    w = active.double()
+                    sums += torch.stack([pg, v_loss, ent, approx_kl, clip_frac, norms]).double() * w
+                    updates += w
+            else:
+                continue
+            break  # every member stopped by target_kl
+        with torch.no_grad():
+            means = (sums / updates.clamp(min=1)).where(updates > 0, torch.full_like(sums, float("nan"))).numpy()
+        self.metrics = {name: means[k] for k, name in enumerate(
+            ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm"))}
+        self.metrics["learning_rate"] = self.optimizer.lr.numpy().astype(np.float64).copy()
+        self.metrics["epochs"] = (updates / c.num_minibatches).numpy()
+
+    @torch.no_grad()
+    def _step_members(self, active: torch.Tensor) -> None:
+        """An optimiser step that leaves the members not in ``active`` exactly as they were (weights and
+        Adam moments); the shared Adam step count still advances (see :class:`StackedAdam`)."""
+        frozen = torch.nonzero(~active).flatten()
+        keep = [(t, t[frozen].clone()) for t in (*self.params, *self.optimizer.m, *self.optimizer.v)]
+        self.optimizer.step()
+        for t, saved in keep:
+            t[frozen] = saved
 
     # -- state -------------------------------------------------------------------------------------
     def _member_tensors(self) -> dict[str, torch.Tensor]:
