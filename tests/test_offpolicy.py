@@ -72,13 +72,13 @@ def test_her_relabelled_rewards_match_compute_reward_and_future_goals():
     expected = pop._compute_reward(next_ag.numpy(), goal.numpy(), None)
     np.testing.assert_array_equal(batch["reward"].numpy(), expected.astype(np.float32))
     # the relabelled goal is an achieved goal of this step or a later one in the same episode
-    start, t, length = (buf.gather(k, env, pos) for k in ("ep_start", "ep_t", "ep_len"))
-    assert torch.all(length == 50)
+    t, length = (buf.gather(k, env, pos) for k in ("ep_t", "ep_len"))
+    assert torch.all(length == 50) and torch.equal(buf.future_steps(env, pos), 49 - t)
     found = 0
     for m in range(2):
         for b in range(50):
-            s, tt = int(start[m, b]), int(t[m, b])
-            future = buf.fields["next_ag"][m, int(env[m, b]), s + tt: s + 50]
+            p, tt = int(pos[m, b]), int(t[m, b])
+            future = buf.fields["next_ag"][m, int(env[m, b]), p: p + 50 - tt]
             found += bool((future == goal[m, b]).all(-1).any())
     assert found == 100
     # some relabelled transitions succeed (reward 0) though random actions almost never reach the real goal

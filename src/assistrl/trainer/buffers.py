@@ -2,19 +2,45 @@
 
 Layout: every field is a tensor ``(P, N, C, ...)``: member, environment stream, position. All members
 step in lockstep, so one write pointer serves them all, and each environment's transitions form a
-contiguous (circular) stream, so an episode is a contiguous run of positions. That is what hindsight
-relabelling needs: for a transition at position ``t`` of an episode, the "future" goals are the
-achieved goals at positions ``t .. end`` of the same run.
+contiguous (circular) stream, so an episode is a contiguous run of positions.
 
 Sampling draws, for every member independently, ``batch`` (stream, position) pairs uniformly over the
 filled part of *that member's* slice, so a member only ever learns from its own experience (or from
 the experience it inherited with a cloned buffer, see ``exploit_copies_buffer``).
 
-Memory: ``P * buffer_size * (2 * obs_dim + act_dim + 2 + 3 * goal_dim + 3)`` values of 4 bytes; for the
-default 16 members x 10^6 transitions on FetchReach (obs 13, act 4, goal 3) that is 16 * 10^6 * 48 *
-4 B = 3.1 GB if completely filled. The tensors are allocated with ``torch.zeros``, whose pages the
-operating system only backs once written, so a run uses what it fills (60 iterations x 1,000 steps
-is 6% of it).
+Hindsight relabelling ("future" strategy, as in Andrychowicz et al. 2017 and SB3's
+``HerReplayBuffer``). A transition at step ``t`` of an episode gets as its new goal the *next achieved
+goal* (the achieved goal after the step, field ``next_ag``) of a step ``t'`` drawn uniformly from
+``t <= t' <= end``, where ``end`` is the last step of the episode that is stored. ``t' = t`` is
+included: the transition's own next achieved goal, which makes it a success, is one of the
+``end - t + 1`` equally likely choices (and the only one for the last stored step).
+
+What "the stored episode" is, is the buffer's bookkeeping (fields ``ep_t`` and ``ep_len`` and, per
+stream, ``run_len``):
+
+* a stream's *running* episode is its last ``run_len`` writes (all ``C`` positions if it is longer
+  than the stream: it has overwritten its own oldest steps); its end is the newest write, read at
+  sampling time, so a running episode offers every step stored so far;
+* an episode is *closed* when ``done`` marks its last step (termination or truncation), or when it is
+  *cut*: the next step's ``obs`` is not the stored ``next_obs`` of the previous step of that stream
+  (its environment was reset between the two without an episode end, e.g. by a trainer that resets
+  its environments between iterations; the trainers here let episodes run on, and such an episode
+  stays whole), a member's slice is replaced by another member's (PBT's exploit: the clone's
+  environments do not continue the parent's episodes), or :meth:`ReplayBuffer.end_episodes` is
+  called. A cut episode ends at its last stored step. Closing writes the episode's length into
+  ``ep_len`` of each of its stored steps (``ep_t`` is the step's index in the episode, counted from
+  the episode's first stored step);
+* when the ring overwrites the oldest steps of an episode, its remaining steps keep valid
+  bookkeeping: positions are overwritten in the order they were written, so every step after a
+  stored one is still stored and still of the same episode. A future goal therefore never comes from
+  another episode, and partly overwritten episodes need no invalidation (SB3 drops the rest of such
+  an episode instead; here it stays usable).
+
+Memory: with HER ``4 * (2 * obs_dim + act_dim + 2 + goal_dim) + 16`` bytes per transition (without,
+``goal_dim = 0`` and no 16); for the default 16 members x 10^6 transitions on FetchReach (obs 13,
+act 4, goal 3) that is 16 * 10^6 * 156 B = 2.5 GB if completely filled. The tensors are allocated
+with ``torch.zeros``, whose pages the operating system only backs once written, so a run uses what
+it fills (60 iterations x 1,000 steps is 6% of it).
 """
 
 from __future__ import annotations
@@ -52,47 +78,68 @@ class ReplayBuffer:
         self.goal_dim = goal_dim
         if goal_dim:
             self.fields["next_ag"] = torch.zeros(*shape, goal_dim)
-            self.fields["ep_start"] = torch.zeros(shape, dtype=torch.long)  # position of the episode's first step
-            self.fields["ep_t"] = torch.zeros(shape, dtype=torch.long)  # index of this step in its episode
-            self.fields["ep_len"] = torch.zeros(shape, dtype=torch.long)  # steps of the episode stored so far
-            self._cur_start = torch.zeros(population, num_envs, dtype=torch.long)
-            self._cur_t = torch.zeros(population, num_envs, dtype=torch.long)
+            # index of this step in its episode (from the episode's first stored step)
+            self.fields["ep_t"] = torch.zeros(shape, dtype=torch.long)
+            # steps of this step's episode once it is closed; 0 while it is running
+            self.fields["ep_len"] = torch.zeros(shape, dtype=torch.long)
+            #: steps of each stream's running episode written so far (0: none running)
+            self.run_len = torch.zeros(population, num_envs, dtype=torch.long)
         self.ptr = 0
         self.size = 0
 
-    def start_episodes(self) -> None:
-        """Every stream starts a new episode at the next write (environments were reset)."""
-        if self.goal_dim:
-            self._cur_start.fill_(self.ptr)
-            self._cur_t.zero_()
-
+    # -- storing -----------------------------------------------------------------------------------
     def add(self, obs, next_obs, action, reward, terminated, done, next_ag=None) -> None:
-        """Store one vector step: every argument is ``(P, N, ...)``; ``done`` marks episode ends."""
+        """Store one vector step: every argument is ``(P, N, ...)``; ``done`` marks episode ends.
+
+        With hindsight bookkeeping, a stream whose ``obs`` differs from the ``next_obs`` stored for its
+        previous step has had its running episode cut (see the module docstring): that episode is
+        closed at its last stored step before this step starts a new one.
+        """
         p = self.ptr
         f = self.fields
         f["obs"][:, :, p] = obs
+        if self.goal_dim and self.size:
+            # compare stored values (the dtype the buffer holds), before next_obs[p] is written
+            prev = (p - 1) % self.C
+            cut = (self.run_len > 0) & (f["obs"][:, :, p] != f["next_obs"][:, :, prev]).any(-1)
+            self._close(cut)
         f["next_obs"][:, :, p] = next_obs
         f["action"][:, :, p] = action
         f["reward"][:, :, p] = reward
         f["terminated"][:, :, p] = terminated
         if self.goal_dim:
             f["next_ag"][:, :, p] = next_ag
-            f["ep_start"][:, :, p] = self._cur_start
-            f["ep_t"][:, :, p] = self._cur_t
-            length = self._cur_t + 1
-            # every stored step of a running episode knows how far the episode has got
-            f["ep_len"][:, :, p] = length
-            ended = torch.nonzero(done, as_tuple=False)
-            for m, j in ended.tolist():
-                start, n = int(self._cur_start[m, j]), int(length[m, j])
-                idx = (start + torch.arange(n)) % self.C
-                f["ep_len"][m, j, idx] = n
-            self._cur_t += 1
-            self._cur_t[done] = 0
-            self._cur_start[done] = (p + 1) % self.C
+            f["ep_t"][:, :, p] = self.run_len
+            f["ep_len"][:, :, p] = 0
+            self.run_len += 1
         self.ptr = (p + 1) % self.C
         self.size = min(self.size + 1, self.C)
+        if self.goal_dim:
+            self._close(torch.as_tensor(done, dtype=torch.bool))
 
+    def end_episodes(self) -> None:
+        """Close every running episode at its last stored step (its environments will not continue it)."""
+        if self.goal_dim:
+            self._close(self.run_len > 0)
+
+    def _close(self, mask: torch.Tensor) -> None:
+        """Close the running episodes of the streams in ``mask`` ``(P, N)``; each ends at the newest write.
+
+        The episode of stream ``(m, j)`` is its last ``min(run_len, C)`` writes; all of them get
+        ``ep_len = run_len``, in one vectorised write over every closed stream.
+        """
+        mask = mask & (self.run_len > 0)
+        if not mask.any():
+            return
+        m, j = torch.nonzero(mask, as_tuple=True)
+        n = self.run_len[m, j]
+        stored = n.clamp(max=self.C)
+        back = torch.arange(int(stored.max()))
+        r, c = torch.nonzero(back.unsqueeze(0) < stored.unsqueeze(1), as_tuple=True)  # stream r, c steps back
+        self.fields["ep_len"][m[r], j[r], (self.ptr - 1 - c) % self.C] = n[r]
+        self.run_len[mask] = 0
+
+    # -- sampling ----------------------------------------------------------------------------------
     def sample(self, batch: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
         """``batch`` uniformly drawn (stream, position) indices per member, each ``(P, batch)``."""
         env = torch.randint(0, self.N, (self.P, batch), generator=generator)
@@ -105,25 +152,35 @@ class ReplayBuffer:
         m = torch.arange(self.P).unsqueeze(1).expand_as(env)
         return t[m, env, pos]
 
+    def future_steps(self, env: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
+        """Stored steps of the same episode after each indexed step ``(P, B)`` (0: the last stored one).
+
+        For a step of a running episode that is the number of writes to its stream since (read now);
+        for a closed one, ``ep_len - 1 - ep_t``.
+        """
+        m = torch.arange(self.P).unsqueeze(1).expand_as(env)
+        after = (self.ptr - 1 - pos) % self.C  # writes to this stream after position pos
+        running = after < self.run_len[m, env]
+        closed = self.fields["ep_len"][m, env, pos] - 1 - self.fields["ep_t"][m, env, pos]
+        return torch.where(running, after, closed)
+
     def her_batch(self, env: torch.Tensor, pos: torch.Tensor, relabel: torch.Tensor, generator: torch.Generator,
                   compute_reward: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> dict[str, torch.Tensor]:
         """A batch in which the ``relabel`` entries get a "future" goal of the same episode.
 
-        The new goal is the achieved goal of a step drawn uniformly from this step to the last stored
-        step of its episode; the reward is recomputed with the environment's ``compute_reward``.
+        The new goal is the next achieved goal of a step drawn uniformly from this step to the last
+        stored step of its episode (module docstring); the reward is recomputed with the
+        environment's ``compute_reward``.
         """
         obs = self.gather("obs", env, pos).clone()
         next_obs = self.gather("next_obs", env, pos).clone()
         reward = self.gather("reward", env, pos).clone()
         if relabel.any():
-            start = self.gather("ep_start", env, pos)
-            t = self.gather("ep_t", env, pos)
-            length = self.gather("ep_len", env, pos)
+            k = self.future_steps(env, pos)
             u = torch.rand(env.shape, generator=generator)
-            # t <= future_t <= length - 1, uniformly (u < 1; the minimum guards float rounding)
-            future_t = torch.minimum(t + (u * (length - t).float()).long(), length - 1)
-            future_pos = (start + future_t) % self.C
-            goal = self.gather("next_ag", env, future_pos)
+            # 0 <= offset <= k, uniformly (u < 1; the minimum guards float rounding)
+            offset = torch.minimum((u * (k + 1).float()).long(), k)
+            goal = self.gather("next_ag", env, (pos + offset) % self.C)
             g = self.goal_dim
             obs[..., -g:] = torch.where(relabel.unsqueeze(-1), goal, obs[..., -g:])
             next_obs[..., -g:] = torch.where(relabel.unsqueeze(-1), goal, next_obs[..., -g:])
@@ -136,17 +193,31 @@ class ReplayBuffer:
 
     # -- member state ------------------------------------------------------------------------------
     def member_state(self, i: int) -> dict[str, torch.Tensor]:
-        return {k: t[i, :, : self.size].clone() for k, t in self.fields.items()}
+        """A copy of member ``i``'s slice (and, with hindsight bookkeeping, its running-episode lengths)."""
+        out = {k: t[i, :, : self.size].clone() for k, t in self.fields.items()}
+        if self.goal_dim:
+            out["run_len"] = self.run_len[i].clone()
+        return out
 
     def load_member_state(self, i: int, state: dict[str, torch.Tensor]) -> None:
+        """Replace member ``i``'s slice with ``state`` (from :meth:`member_state`).
+
+        The running episodes that come with it are closed: member ``i``'s environments do not continue
+        them.
+        """
         for k, t in self.fields.items():
             t[i, :, : self.size] = state[k][:, : self.size]
+        if self.goal_dim:
+            self.run_len[i] = state["run_len"]
+            member = torch.zeros(self.P, self.N, dtype=torch.bool)
+            member[i] = True
+            self._close(member)
 
     def state_dict(self) -> dict:
         out = {k: t[:, :, : self.size].clone() for k, t in self.fields.items()}
         out["ptr"], out["size"] = self.ptr, self.size
         if self.goal_dim:
-            out["cur_start"], out["cur_t"] = self._cur_start.clone(), self._cur_t.clone()
+            out["run_len"] = self.run_len.clone()
         return out
 
     def load_state_dict(self, state: dict) -> None:
@@ -154,5 +225,5 @@ class ReplayBuffer:
         for k, t in self.fields.items():
             t[:, :, : self.size] = state[k]
         if self.goal_dim:
-            self._cur_start.copy_(state["cur_start"])
-            self._cur_t.copy_(state["cur_t"])
+            # checkpoints written before run_len kept the same count as cur_t
+            self.run_len.copy_(state["run_len"] if "run_len" in state else state["cur_t"])

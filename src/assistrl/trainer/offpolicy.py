@@ -217,7 +217,6 @@ class OffPolicyPopulation(Population):
         T = c.steps_per_iteration // N
         bufs = self.venv.bufs
         episodes: list[EpisodeSummary] = []
-        self.buffer.start_episodes()
         self._ou.zero_()
         clock = time.perf_counter
         t_env = t_upd = 0.0
@@ -248,6 +247,8 @@ class OffPolicyPopulation(Population):
                 next_ag = torch.from_numpy(bufs["ag"]).view(P, N, -1).clone()
                 if done.any():
                     next_ag[done] = torch.from_numpy(bufs["final_ag"]).view(P, N, -1)[done]
+            # the buffer ends an episode at ``done``, and by itself where one was cut (a stored obs that is
+            # not its stream's previous next_obs); episodes that run on across iterations stay whole
             self.buffer.add(raw, nxt, a, rew, term.float(), done, next_ag)
             if c.noise == "ou" and done.any():
                 self._ou[done] = 0.0
