@@ -116,3 +116,37 @@ def test_bad_target_kl_is_refused(value):
 def test_ppo_metric_names_are_the_documented_ones():
     assert set(PPO_METRICS) >= {"policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction",
                                 "explained_variance", "grad_norm", "learning_rate", "epochs"}
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+def test_offpolicy_metrics_are_written_per_member(tmp_path, algo):
+    from assistrl.trainer.offpolicy import OFFPOLICY_METRICS
+
+    cfg = ExperimentConfig.from_dict(dict(
+        env="FetchReach-v4", algo=algo, schedule="constant", alpha=[0.0, 1.0], population=2, iterations=3,
+        steps_per_iteration=40, eval_episodes=1, num_workers=0,
+        **{algo: {"num_envs": 2, "learning_starts": 50, "batch_size": 16, "hidden_sizes": [16]}}))
+    out = run(cfg, tmp_path / "run", progress=False, tensorboard=False)
+    rows = _read(out / "metrics.csv")
+    assert list(rows[0]) == metric_columns(algo) and set(OFFPOLICY_METRICS) <= set(rows[0])
+    first, later = rows[:2], rows[2:]
+    for r in first:  # iteration 0 explores uniformly at random and does not learn yet
+        assert r["critic_loss"] == "" and r["noise_std"] == ""
+        assert float(r["replay_fill"]) > 0
+    for r in later:
+        assert float(r["critic_loss"]) >= 0
+        assert r["actor_loss"] != "" and r["q_mean"] != "" and r["target_q_mean"] != ""
+        # Gaussian noise of sigma 0.1 in units of half the action range (FetchReach: [-1, 1])
+        assert float(r["noise_std"]) == pytest.approx(0.1, rel=0.3)
+    fill = [float(r["replay_fill"]) for r in rows if r["member"] == "0"]
+    assert fill == sorted(fill) and fill[-1] > fill[0]
+
+
+def test_a_replay_buffer_larger_than_memory_warns_with_the_numbers(monkeypatch):
+    from assistrl.trainer import offpolicy
+    from assistrl.trainer.offpolicy import OffPolicyConfig, OffPolicyPopulation
+
+    monkeypatch.setattr(offpolicy, "available_memory_bytes", lambda: 10 * 2**20)  # 10 MiB
+    with pytest.warns(UserWarning, match=r"need .* GiB when full .* ddpg\.buffer_size"):
+        pop = OffPolicyPopulation("FetchReach-v4", 2, OffPolicyConfig(buffer_size=1_000_000, hidden_sizes=(8,)))
+    pop.close()

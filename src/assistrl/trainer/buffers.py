@@ -140,6 +140,10 @@ class ReplayBuffer:
         self.run_len[mask] = 0
 
     # -- sampling ----------------------------------------------------------------------------------
+    def nbytes(self) -> int:
+        """Bytes of all stored fields once completely filled (pages are backed as they fill)."""
+        return sum(t.numel() * t.element_size() for t in self.fields.values())
+
     def sample(self, batch: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
         """``batch`` uniformly drawn (stream, position) indices per member, each ``(P, batch)``."""
         env = torch.randint(0, self.N, (self.P, batch), generator=generator)

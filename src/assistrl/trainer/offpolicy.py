@@ -22,10 +22,14 @@ smoothing (clipped Gaussian noise on the target action) and delayed actor and ta
 Every member's loss is a mean over its own batch and the summed loss gives each member exactly its
 own gradient (stacked networks, ``nets.py``), as in PPO.
 
-Defaults are Stable-Baselines3's for DDPG/TD3 (networks 400-300 with ReLU, Adam 1e-3, batch 256,
-tau 0.005, gamma 0.99, one gradient step per vector step, Gaussian noise 0.1), except
-``learning_starts``: 1,000 transitions per member, i.e. the first iteration explores at random, as
-RLlib's DDPG (the paper's, 1,500 steps) does. The paper kept RLlib's DDPG defaults; those differ
+Defaults follow Stable-Baselines3's DDPG/TD3 (networks 400-300 with ReLU, Adam 1e-3, batch 256,
+tau 0.005, gamma 0.99, one gradient step per vector step), except: the exploration noise is Gaussian
+with sigma 0.1 of half the action range, where SB3's default is no action noise (``action_noise=None``;
+0.1 is the usual explicit choice, and ``benchmarks/ddpg_parity.py`` passes it to SB3); weights are
+initialised orthogonally (gain sqrt(2) in hidden layers, 0.01 for the actor's output layer, 1 for the
+critic's, zero biases), where SB3 keeps PyTorch's default ``nn.Linear`` init; and ``learning_starts``
+is 1,000 transitions per member (SB3: 100), i.e. the first iteration explores at random, as RLlib's
+DDPG (the paper's, 1,500 steps) does. The paper kept RLlib's DDPG defaults; those differ
 mainly in tau (0.002) and the noise (OU); both are options here.
 """
 
@@ -169,10 +173,13 @@ class OffPolicyPopulation(Population):
                     pd.requires_grad_(False)
         self.actor_params = list(self.actor.parameters())
         self.critic_params = [p for q in self.critics for p in q.parameters()]
-        self.actor_opt = StackedAdam(self.actor_params, torch.full((P,), float(c.actor_lr)), eps=1e-8)
-        self.critic_opt = StackedAdam(self.critic_params, torch.full((P,), float(c.critic_lr)), eps=1e-8)
+        self.actor_opt = StackedAdam(self.actor_params, torch.full((P,), float(c.actor_lr), dtype=torch.float64), eps=1e-8)
+        self.critic_opt = StackedAdam(self.critic_params, torch.full((P,), float(c.critic_lr), dtype=torch.float64),
+                                      eps=1e-8)
+        self._acc: dict | None = None
         self.obs_rms = RunningMeanStd(P, D) if c.normalize_obs else None
         self.buffer = ReplayBuffer(P, self.N, c.buffer_size, D, A, self.venv.goal_dim if c.her else 0)
+        _warn_if_replay_exceeds_memory(self.buffer, c)
         low = torch.as_tensor(self.action_space.low, dtype=torch.float32)
         high = torch.as_tensor(self.action_space.high, dtype=torch.float32)
         self._low, self._high = low, high
@@ -208,7 +215,11 @@ class OffPolicyPopulation(Population):
             noise = self._ou
         else:
             noise = c.noise_sigma * torch.randn(a.shape, generator=self.generator)
-        return torch.maximum(torch.minimum(a + noise * self._scale, self._high), self._low)
+        scaled = noise * self._scale
+        if self._acc is not None:
+            self._acc["noise_sq"] += scaled.pow(2).flatten(1).mean(1).double()
+            self._acc["noise_n"] += 1
+        return torch.maximum(torch.minimum(a + scaled, self._high), self._low)
 
     # -- one iteration -----------------------------------------------------------------------------
     def _rollout_and_update(self, obs_np: np.ndarray) -> list[EpisodeSummary]:
@@ -217,6 +228,10 @@ class OffPolicyPopulation(Population):
         T = c.steps_per_iteration // N
         bufs = self.venv.bufs
         episodes: list[EpisodeSummary] = []
+        P_zero = torch.zeros(P, dtype=torch.float64)
+        self._acc = {k: P_zero.clone() for k in ("critic_loss", "q_mean", "target_q_mean", "actor_loss",
+                                                  "noise_sq")}
+        self._acc.update(critic_n=0, actor_n=0, noise_n=0)
         self._ou.zero_()
         clock = time.perf_counter
         t_env = t_upd = 0.0
@@ -261,6 +276,17 @@ class OffPolicyPopulation(Population):
         self.timings["train_env"] += t_env
         self.timings["update"] += t_upd
         self.timings["train_policy"] += clock() - t_start - t_env - t_upd
+        acc, nan = self._acc, torch.full((P,), float("nan"), dtype=torch.float64)
+
+        def mean(key: str, n: int) -> np.ndarray:
+            return (acc[key] / n if n else nan).numpy().copy()
+
+        self.metrics = {"actor_loss": mean("actor_loss", acc["actor_n"]),
+                        "critic_loss": mean("critic_loss", acc["critic_n"]),
+                        "q_mean": mean("q_mean", acc["critic_n"]),
+                        "target_q_mean": mean("target_q_mean", acc["critic_n"]),
+                        "noise_std": np.sqrt(mean("noise_sq", acc["noise_n"])),
+                        "replay_fill": np.full(P, self.buffer.size / self.buffer.C)}
         return episodes
 
     def _sample_batch(self) -> dict[str, torch.Tensor]:
@@ -284,16 +310,26 @@ class OffPolicyPopulation(Population):
                 a2 = torch.maximum(torch.minimum(a2 + eps, self._high), self._low)
             q2 = torch.stack([self._q(q, x2, a2) for q in self.critic_targets]).min(0).values
             target = b["reward"] + c.gamma * (1.0 - b["terminated"]) * q2
-        critic_loss = sum(((self._q(q, x, b["action"]) - target) ** 2).mean(1) for q in self.critics)
+        qs = [self._q(q, x, b["action"]) for q in self.critics]
+        critic_loss = sum(((qv - target) ** 2).mean(1) for qv in qs)
         self.critic_opt.zero_grad()
         critic_loss.sum().backward()
         self.critic_opt.step()
         self.updates += 1
+        acc = self._acc
+        if acc is not None:
+            acc["critic_loss"] += critic_loss.detach().double()
+            acc["q_mean"] += qs[0].detach().mean(1).double()
+            acc["target_q_mean"] += target.mean(1).double()
+            acc["critic_n"] += 1
         if c.algo == "ddpg" or self.updates % c.policy_delay == 0:
             actor_loss = -self._q(self.critics[0], x, self._mu(self.actor, x)).mean(1)
             self.actor_opt.zero_grad()
             actor_loss.sum().backward()
             self.actor_opt.step()
+            if acc is not None:
+                acc["actor_loss"] += actor_loss.detach().double()
+                acc["actor_n"] += 1
             for p in self.critic_params:  # the actor's backward also reached the critic
                 p.grad = None
             self._polyak()
@@ -357,3 +393,39 @@ class OffPolicyPopulation(Population):
             self._reward_env.close()
             self._reward_env = None
 
+
+
+def available_memory_bytes() -> int | None:
+    """The memory the OS can still give this process (Linux: MemAvailable), or None if unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        import os
+
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        return None
+
+
+def _warn_if_replay_exceeds_memory(buffer: ReplayBuffer, config: OffPolicyConfig) -> None:
+    """Warn at start, with the numbers, when the replay buffers will not fit in memory once full.
+
+    The buffers' pages are only backed as they fill (``buffers.py``), so a run starts either way; this
+    says how far it can get (as SB3 warns for its replay buffer).
+    """
+    import warnings
+
+    need = buffer.nbytes()
+    avail = available_memory_bytes()
+    if avail is None or need <= avail:
+        return
+    fits = max(1, int(config.buffer_size * avail / need))
+    warnings.warn(
+        f"the replay buffers need {need / 2**30:.1f} GiB when full ({buffer.P} members x {config.buffer_size:,} "
+        f"transitions), but only {avail / 2**30:.1f} GiB of memory is available; reduce {config.algo}.buffer_size "
+        f"(e.g. --set {config.algo}.buffer_size={fits // 2}) or the population", stacklevel=3)
