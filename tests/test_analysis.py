@@ -292,7 +292,8 @@ def test_write_report_embeds_plots_and_claims(tmp_path: Path) -> None:
         assert f"]({p.name})" in text
     assert "| # | claim (paper) | figure | measured | verdict |" in text
     rows = [line for line in text.splitlines() if line.startswith("| ") and line.split("|")[1].strip().isdigit()]
-    assert [r.split("|")[1].strip() for r in rows] == [str(i) for i in range(1, 9)]
+    # claim 8 has a row per onset rule (v1, v2)
+    assert [r.split("|")[1].strip() for r in rows] == [str(i) for i in range(1, 9)] + ["8"]
     verdicts = {int(r.split("|")[1]): r.split("|")[5].strip().strip("*") for r in rows}
     assert verdicts[1] == HELD and verdicts[2] == HELD and verdicts[4] == HELD
     assert all(verdicts[i] == NOT_RUN for i in (3, 5, 6, 7, 8))
@@ -389,3 +390,8 @@ def test_claim_6_7_8_verdicts() -> None:
     assert claim_8(np.full(30, 0.5), success, its).verdict == NOT_HELD
     assert claim_8(alpha, np.zeros(30), its).verdict == NOT_HELD
     assert claim_8(None, None).verdict == NOT_RUN
+    # rule v2 reads the population mean: a population whose mean never reaches the onset cannot hold,
+    # however well its top half does by selection
+    v2 = claim_8(alpha, np.full(30, 0.05), its, rule="v2", baseline=0.05)
+    assert v2.verdict == NOT_HELD and "population-mean" in v2.figures and "iteration 0: 0.05" in v2.measured
+    assert claim_8(alpha, success, its, rule="v2", figure="fig6").figures.startswith("fig6 (rule v2")

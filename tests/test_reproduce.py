@@ -148,7 +148,7 @@ def test_an_ablation_gets_the_claim_of_its_figure_in_the_report(tmp_path):
     claims = evaluate_claims(load_runs([tmp_path / "fig3-impulse", tmp_path / "fig4-plain"]), n_resamples=50)
     assert [(c.number, c.figures) for c in claims] == [
         (1, "fig1"), (2, "fig1"), (3, "fig2 (+fig1)"), (4, "fig4"), (4, "fig4-plain"), (5, "fig3"),
-        (5, "fig3-impulse"), (6, "fig5"), (7, "fig6"), (8, "fig5")]
+        (5, "fig3-impulse"), (6, "fig5"), (7, "fig6"), (8, "fig5 (rule v1: top-half onset)"), (8, "fig5 (rule v2: population-mean onset)")]
     by_fig = {c.figures: c for c in claims}
     assert by_fig["fig4"].verdict == "not run" and by_fig["fig3"].verdict == "not run"
     # the ablation rows are computed from the ablation's runs, with claim 4's sub-parts and claim 5's switch

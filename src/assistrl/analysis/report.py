@@ -71,7 +71,8 @@ NOT_RUN = "not run"
 RETURN_MARGIN = 50.0
 #: Claim 6: the success threshold must be reached at an iteration index below this (0-based).
 FETCH_WITHIN = 60
-#: Claim 8: the agent "starts to succeed" when the top-half mean eval_success first reaches this.
+#: Claim 8: the agent "starts to succeed" when the top-half mean eval_success first reaches this
+#: (rule v1), or the population mean eval_success (rule v2, see CLAIM_DEFINITIONS).
 SUCCESS_ONSET = 0.1
 #: Claim 5: iterations averaged just before / just after the switch.
 SWITCH_WINDOW = 3
@@ -112,10 +113,18 @@ CLAIM_DEFINITIONS = f"""\
   (0-based, i.e. within {FETCH_WITHIN} iterations) and `no-assist` never does.
 * **Claim 7** held iff fig6 `pbt` reaches top-half mean eval_success >= 0.5; `no-assist` is reported for
   comparison, not required.
-* **Claim 8** on the fig5 `pbt` curves: onset `t_on` = first iteration at which the top-half mean
-  eval_success reaches {SUCCESS_ONSET:g}; `early` = mean median-alpha over iterations 0-4; `peak` = max median-alpha
-  over iterations max(5, t_on-5)..t_on+5; `late` = mean over the final window. Held iff the agent starts to
-  succeed, `peak > early` and `late < peak`.
+* **Claim 8** on the fig5 `pbt` curves (and, with the same rules, on fig6's): `early` = mean median-alpha
+  over iterations 0-4; `peak` = max median-alpha over iterations max(5, t_on-5)..t_on+5; `late` = mean over
+  the final window. Held iff the agent starts to succeed, `peak > early` and `late < peak`. Two rules for
+  the onset `t_on`, both reported:
+  * **rule v1** (the first rule): the first iteration at which the *top-half* mean eval_success reaches
+    {SUCCESS_ONSET:g}. Selection alone can meet it: the top half of 16 untrained FetchReach policies, ranked
+    by their own 10 evaluation episodes, already succeeds 14% of the time, so v1 put fig5's onset at 0.
+  * **rule v2** (written down on 2026-12-14, before fig6 had any result and without new fig5 runs): the
+    first iteration at which the *population mean* eval_success (every member, pooled over repeats)
+    reaches {SUCCESS_ONSET:g}. Ranking cannot lift a mean over all members, so an onset under v2 means that
+    the population as a whole has started to succeed. The population mean of the same variant at
+    iteration 0 (untrained policies) is reported beside it.
 * **Ablations** (`fig4-<reading>`, `fig3-<reading>`, e.g. `fig4-impulse`: the figure's experiment with
   another reading of the assist, docs/assist.md): claim 4 is checked on every `fig4-*` figure and claim 5
   on every `fig3-*` figure with the definitions above, each in a row of its own (its figure column names
@@ -387,17 +396,27 @@ def claim_8(
     early: tuple[int, int] = (0, 4),
     half_width: int = 5,
     fraction: float = FINAL_FRACTION,
+    rule: str = "v1",
+    figure: str = "fig5",
+    baseline: float | None = None,
 ) -> ClaimResult:
-    """Claim 8: with ``t_on`` the first iteration success reaches ``onset``, held iff
-    ``max(alpha over max(5, t_on-5)..t_on+5) > mean(alpha over early)`` and ``mean(alpha, final window) < that max``."""
+    """Claim 8: with ``t_on`` the first iteration ``success_curve`` reaches ``onset``, held iff
+    ``max(alpha over max(5, t_on-5)..t_on+5) > mean(alpha over early)`` and ``mean(alpha, final window) < that max``.
+
+    ``rule`` names the onset rule (``v1``: ``success_curve`` is the top-half mean; ``v2``: the population
+    mean, with ``baseline`` its value at iteration 0), see :data:`CLAIM_DEFINITIONS`."""
+    what = {"v1": "top-half", "v2": "population-mean"}[rule]
+    label = f"{figure} (rule {rule}: {what} onset)"
     if alpha_curve is None or success_curve is None:
-        return _result(8, NOT_RUN, "fig5 variant pbt absent")
+        return _result(8, NOT_RUN, f"{figure} variant pbt absent", figure=label)
     a = np.asarray(alpha_curve, dtype=float)
     s = np.asarray(success_curve, dtype=float)
     its = np.arange(a.size) if iterations is None else np.asarray(iterations, dtype=float)
     t_on = first_reach(s, onset, its)
+    base = "" if baseline is None else f" (iteration 0: {_f(baseline, 2)})"
     if t_on is None:
-        return _result(8, NOT_HELD, f"top-half success never reaches {onset:g}, so the schedule cannot rise with it")
+        return _result(8, NOT_HELD, f"{what} success never reaches {onset:g}{base}, so the schedule cannot rise with it",
+                       figure=label)
     e_mean, _ = _window_mean(a, its, *early)
     lo, hi = max(early[1] + 1, t_on - half_width), t_on + half_width
     _, peak = _window_mean(a, its, lo, hi)
@@ -405,10 +424,11 @@ def claim_8(
     late = float(np.nanmean(a[w])) if np.isfinite(a[w]).any() else math.nan
     rises, falls = peak > e_mean, late < peak
     measured = (
-        f"success onset (>= {onset:g}) at iteration {t_on}; median top-half alpha: early mean {_f(e_mean, 4)}, "
-        f"max over iterations {lo}-{hi} {_f(peak, 4)}, last {w.stop - w.start} iterations mean {_f(late, 4)}"
+        f"{what} success onset (>= {onset:g}) at iteration {t_on}{base}; median top-half alpha: early mean "
+        f"{_f(e_mean, 4)}, max over iterations {lo}-{hi} {_f(peak, 4)}, last {w.stop - w.start} iterations mean {_f(late, 4)}"
     )
-    return _result(8, HELD if rises and falls else NOT_HELD, measured, [f"rises: {rises}", f"falls: {falls}"])
+    return _result(8, HELD if rises and falls else NOT_HELD, measured, [f"rises: {rises}", f"falls: {falls}"],
+                   figure=label)
 
 
 # ------------------------------------------------------------------------- extraction from runs
@@ -512,8 +532,33 @@ def evaluate_claims(
     fig5_pbt = _variant(figs, "pbt", "fig5")
     out.append(claim_6(summary(fig5_pbt), summary(_variant(figs, "no-assist", "fig5"))))
     out.append(claim_7(summary(_variant(figs, "pbt", "fig6")), summary(_variant(figs, "no-assist", "fig6"))))
-    success = None if fig5_pbt is None else top_half_mean(fig5_pbt.grid("eval_success"), fig5_pbt.grid("eval_return"))
-    out.append(claim_8(alpha_curve(fig5_pbt), success, None if fig5_pbt is None else fig5_pbt.iterations))
+    def check_8(fig: str, required: bool) -> list[ClaimResult]:
+        pbt = _variant(figs, "pbt", fig)
+        if pbt is None and not required:
+            return []
+        if pbt is None:
+            return [claim_8(None, None, rule=r, figure=fig) for r in ("v1", "v2")]
+        succ = pbt.grid("eval_success")
+        top = top_half_mean(succ, pbt.grid("eval_return"))
+        pop = _population_mean(succ)
+        return [claim_8(alpha_curve(pbt), top, pbt.iterations, rule="v1", figure=fig),
+                claim_8(alpha_curve(pbt), pop, pbt.iterations, rule="v2", figure=fig, baseline=float(pop[0]))]
+
+    out.extend(check_8("fig5", required=True))
+    out.extend(check_8("fig6", required=False))
+    return out
+
+
+def _population_mean(values: np.ndarray) -> np.ndarray:
+    """Per iteration, the mean of every member's finite value, pooled over repeats."""
+    v = np.asarray(values, dtype=float)
+    v = v[None] if v.ndim == 2 else v
+    flat = v.transpose(1, 0, 2).reshape(v.shape[1], -1)
+    out = np.full(flat.shape[0], np.nan)
+    for t, row in enumerate(flat):
+        row = row[np.isfinite(row)]
+        if row.size:
+            out[t] = float(row.mean())
     return out
 
 
