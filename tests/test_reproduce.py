@@ -12,7 +12,7 @@ from assistrl.cli import main
 from assistrl.reproduce import ABLATIONS, FIGURES, available_figures, available_presets, load_preset, preset_configs, reproduce
 
 # below the quick budget: the smallest run that still exercises every variant's code path
-TINY = {"iterations": 2, "steps_per_iteration": 64, "eval_episodes": 1, "num_workers": 0, "repeats": 1,
+TINY = {"iterations": 3, "steps_per_iteration": 64, "eval_episodes": 1, "num_workers": 0, "repeats": 1,
         "ppo": {"num_envs": 2, "num_minibatches": 2, "update_epochs": 1}}
 
 

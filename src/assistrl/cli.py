@@ -91,6 +91,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from .backends import backend_of
     from .experiment import run
 
+    if args.resume and args.backend and args.backend != backend_of(args.resume)["backend"]:
+        raise ValueError(f"--backend {args.backend}: {args.resume} was started with the "
+                         f"{backend_of(args.resume)['backend']} backend and resumes only with it (leave out --backend)")
+    if args.restart and not args.resume:
+        raise ValueError("--restart only applies to --resume RUN_DIR (a run whose checkpoint.pt is gone)")
     backend = args.backend or (backend_of(args.resume)["backend"] if args.resume else "local")
     if backend != "ray" and (args.address or args.scheduler != "pbt" or args.asynch or args.cpus_per_trial):
         raise ValueError("--address, --scheduler, --asynch and --cpus-per-trial need --backend ray")
@@ -103,10 +108,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if given:
             raise ValueError(f"--resume continues the run exactly as its config.json specifies; it cannot be "
                              f"combined with spec options (given: {', '.join(given)}). Start a new run to change them.")
+        _RESUME_HINT.append(f"assistrl train --resume {args.resume}")
         if backend == "ray":
             out = _run_ray(None, args.resume, args, resume=True)
         else:
-            out = run(None, args.resume, resume=True, progress=not args.quiet, tensorboard=not args.no_tensorboard)
+            out = run(None, args.resume, resume=True, progress=not args.quiet, tensorboard=not args.no_tensorboard,
+                      restart=args.restart)
         print(f"run folder: {out}")
         return 0
     cfg = _train_config(args)
@@ -114,8 +121,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
         from .backends.ray_tune import check_setup
 
         check_setup(cfg, args.scheduler, not args.asynch)
+    from .experiment import check_env
+
+    check_env(cfg)  # bad env_kwargs are refused before anything is printed or written
     out = args.out or f"runs/{cfg.name}-{cfg.env}-{time.strftime('%Y%m%d-%H%M%S')}"
-    print(f"run folder: {out}", file=sys.stderr)
+    _RESUME_HINT.append(f"assistrl train --resume {out}")
     if backend == "ray":
         _run_ray(cfg, out, args)
     else:
@@ -156,6 +166,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     figures = available_figures() if args.figure == "all" else [args.figure]
     done = []
     for fig in figures:
+        _RESUME_HINT.append(f"assistrl reproduce {args.figure} --budget {args.budget} --out {args.out}")
         t = time.perf_counter()
         folder = reproduce(fig, args.budget, args.out, progress=not args.quiet, overrides=over,
                            tensorboard=not args.no_tensorboard)
@@ -228,6 +239,8 @@ def _add_train(sub) -> None:
                    help="CPUs each member's Ray trial reserves (default 1); when all members fit at once, "
                         "only clones are restarted")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--restart", action="store_true",
+                   help="with --resume: start over from iteration 0 a run whose checkpoint.pt is gone")
     p.add_argument("--no-tensorboard", action="store_true",
                    help="do not write TensorBoard event files (default: RUN_DIR/tb; tensorboard --logdir RUN_DIR/tb)")
     p.set_defaults(func=_cmd_train)
@@ -235,6 +248,7 @@ def _add_train(sub) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="assistrl", description="Assist curricula for deep reinforcement learning.")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error (also: ASSISTRL_DEBUG=1)")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_train(sub)
     r = sub.add_parser("reproduce", help="run a paper figure's preset experiment, then plot and report it",
@@ -266,19 +280,67 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C: nothing more is finished, the last checkpoint stays."""
+
+
+def _on_sigterm(signum, frame):  # pragma: no cover - exercised through a subprocess in the tests
+    raise Terminated()
+
+
+#: what to tell a user whose command was interrupted: set by the commands once their folder is known
+_RESUME_HINT: list[str] = []
+
+
 def main(argv: list[str] | None = None) -> int:
+    """``assistrl ...``: every failure is one line on stderr (``--debug`` or ``ASSISTRL_DEBUG=1``: the traceback).
+
+    Exit status: 0 done, 2 refused or failed (the message says why), 130 Ctrl-C, 143 SIGTERM.
+    """
+    import os
+    import signal
+
     from .backends import BackendUnavailable
+    from .experiment import RunFolderBusy
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    debug = getattr(args, "debug", False) or os.environ.get("ASSISTRL_DEBUG", "") not in ("", "0")
+    old_term = signal.signal(signal.SIGTERM, _on_sigterm) if argv is None else None
+    _RESUME_HINT.clear()
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, FileExistsError, BackendUnavailable) as exc:
-        print(f"assistrl {args.command}: error: {exc}", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        hint = _RESUME_HINT[-1] if _RESUME_HINT else "the same command"
+        what = "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted"
+        print(f"assistrl {args.command}: {what}; the last finished iteration is kept; continue with {hint}", file=sys.stderr)
+        return 143 if isinstance(exc, Terminated) else 130
+    except (ValueError, FileNotFoundError, FileExistsError, BackendUnavailable, RunFolderBusy, OSError,
+            MemoryError) as exc:
+        if debug:
+            raise
+        print(f"assistrl {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"assistrl {args.command}: interrupted; resume with --resume RUN_DIR", file=sys.stderr)
-        return 130
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+
+
+def _one_line(exc: BaseException) -> str:
+    """The message of ``exc`` on one line, with what an OSError is about (the file, a full disk)."""
+    import errno
+
+    if isinstance(exc, MemoryError):
+        return "out of memory (" + (str(exc) or "an allocation failed") + "); lower the population, steps or buffer size"
+    if isinstance(exc, OSError) and exc.strerror:  # raised by the OS (errno set), not by assistrl's own checks
+        where = f" ({exc.filename})" if exc.filename else ""
+        if exc.errno == errno.ENOSPC:
+            return f"the disk is full{where}: free space, then resume with --resume (the last checkpoint is intact)"
+        if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+            return f"cannot write{where}: {exc.strerror}; choose an --out you can write to"
+        return f"{exc.strerror}{where}"
+    text = str(exc).strip() or type(exc).__name__
+    return " ".join(text.split("\n"))
 
 
 if __name__ == "__main__":

@@ -38,6 +38,8 @@ import io
 import json
 import math
 import os
+import shutil
+import sys
 import time
 import tomllib
 from dataclasses import asdict, dataclass, field, fields
@@ -48,6 +50,7 @@ import numpy as np
 
 from . import schedules as sched
 from .assist import assisted_env_ids, check_alpha
+from .assist.core import max_alpha_of
 from .pbt import PBT, LogUniform, PBTConfig
 
 __all__ = ["COLUMNS", "ExperimentConfig", "PBTSection", "load_config", "run"]
@@ -185,21 +188,24 @@ class ExperimentConfig:
         for name in ("population", "iterations", "steps_per_iteration", "eval_episodes", "repeats"):
             positive_int(name, getattr(self, name))
         positive_int("seed", self.seed, 0)
+        if self.seed >= 2**32:
+            bad("seed", self.seed, "must be below 2**32 (4294967296)")
         if not isinstance(self.eval_deterministic, bool):
             bad("eval_deterministic", self.eval_deterministic, "must be true or false")
         if self.num_workers is not None:
             positive_int("num_workers", self.num_workers, 0)
         if not self.alpha:
             bad("alpha", self.alpha, "must list at least one value")
+        top = max_alpha_of(self.env)
         for a in self.alpha:
             try:
-                check_alpha(a)
+                check_alpha(a, maximum=top)
             except ValueError:
-                bad("alpha", self.alpha, "every value must be a finite number >= 0")
+                bad("alpha", self.alpha, f"every value must be a finite number in [0, {top:g}] ({self.env}'s max_alpha)")
         try:
-            check_alpha(self.alpha_end)
+            check_alpha(self.alpha_end, maximum=top)
         except ValueError:
-            bad("alpha_end", self.alpha_end, "must be a finite number >= 0")
+            bad("alpha_end", self.alpha_end, f"must be a finite number in [0, {top:g}]")
         if self.step_until is not None:
             positive_int("step_until", self.step_until, 0)
         if self.decay_iterations is not None:
@@ -211,6 +217,8 @@ class ExperimentConfig:
             v = getattr(p, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 bad(f"pbt.{name}", v, "must be a finite number > 0")
+        if isinstance(p.high, (int, float)) and p.high > top:
+            bad("pbt.high", p.high, f"must be at most {top:g}, {self.env}'s max_alpha")
         if not p.low < p.high:
             bad("pbt.low", p.low, f"must be below pbt.high ({p.high})")
         if not p.init_low < p.high:
@@ -220,7 +228,44 @@ class ExperimentConfig:
                 self.pbt_config().validate(self.population)
             except ValueError as exc:
                 raise ValueError(f"pbt: {exc}") from None
-        self.algo_config()  # validates the algorithm's options
+        self.algo_config()  # validates the algorithm's options (those of the sections not in use too)
+        self._check_unused_options(bad)
+
+    def _check_unused_options(self, bad) -> None:
+        """Refuse options that the chosen schedule or algorithm would ignore: a run's config.json must
+        not record an option as if it had been used."""
+        users = {
+            "alpha": ("constant", "step", "linear", "exponential"),
+            "alpha_end": ("linear", "exponential"),
+            "step_until": ("step",),
+            "decay_iterations": ("linear", "exponential"),
+            "replay_from": ("replay",),
+        }
+        defaults = {"alpha": [0.0], "alpha_end": 0.0, "step_until": None, "decay_iterations": None, "replay_from": None}
+        for name, schedules in users.items():
+            value = getattr(self, name)
+            if self.schedule not in schedules and value != defaults[name] and not (
+                    name == "alpha" and isinstance(value, (list, tuple)) and list(value) == [0]):
+                bad(name, value, f"is not used by schedule {self.schedule!r}; only {', '.join(schedules)} "
+                                 f"use{'s' if len(schedules) == 1 else ''} it (leave it out)")
+        for algo in ALGOS:
+            section = getattr(self, algo)
+            if algo != self.algo and section:
+                keys = ", ".join(f"{algo}.{k}" for k in sorted(section))
+                bad(algo, section, f"this run's algo is {self.algo!r}, so {keys} would be ignored "
+                                   f"(set algo = {algo!r}, or move the options to [{self.algo}])")
+        if self.schedule in ("constant", "step", "linear", "exponential") and isinstance(self.population, int) \
+                and isinstance(self.alpha, (list, tuple)) and len(self.alpha) > self.population:
+            bad("alpha", self.alpha, f"lists {len(self.alpha)} values for {self.population} members; the values are "
+                                     "spread over the members (member i gets alpha[i % n]), so at most one per member")
+        if self.step_until is not None and isinstance(self.iterations, int) and isinstance(self.step_until, int) \
+                and not isinstance(self.step_until, bool) and self.step_until >= self.iterations:
+            bad("step_until", self.step_until, f"must be below iterations ({self.iterations}): the assist is switched "
+                                               "off at that iteration, and the run's last iteration is "
+                                               f"{self.iterations - 1}")
+        if self.name is not None and (not isinstance(self.name, str) or not self.name or "/" in self.name
+                                      or "\\" in self.name or self.name in (".", "..") or self.name.startswith(".")):
+            bad("name", self.name, "must be a plain name: no path separators, not starting with '.'")
 
     def _check_replay_source(self, bad) -> None:
         """The replay source must be a PBT run whose repeat 0 covers this run's iterations."""
@@ -317,12 +362,16 @@ def load_config(path: str | os.PathLike, overrides: dict | None = None) -> Exper
 def read_config_file(path: str | os.PathLike, what: str = "config file") -> dict:
     """The raw table of a TOML spec file (not validated); ``what`` names the file in errors."""
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{what} {str(path)!r} is a folder, not a TOML file")
     if not path.is_file():
         raise FileNotFoundError(f"{what} {str(path)!r} does not exist")
     try:
         return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text file (TOML must be UTF-8 text)") from None
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -342,11 +391,15 @@ def _merge(base: dict, over: dict) -> dict:
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` so that a reader (or a crash) sees the old file or the new, never half."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # a failed write (a full disk, an interrupt) leaves no temporary file
+        raise
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -379,6 +432,17 @@ def read_results(run_dir: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+def read_run_config(path: Path) -> dict:
+    """The JSON object of a run folder's ``config.json``; a damaged file is a ValueError naming it."""
+    try:
+        d = json.loads(Path(path).read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc}); the run's spec is lost, so it cannot be resumed") from None
+    if not isinstance(d, dict):
+        raise ValueError(f"{path}: expected a JSON object (the run's spec), got {type(d).__name__}")
+    return d
+
+
 def _save_checkpoint(path: Path, state: dict) -> None:
     import torch
 
@@ -388,9 +452,18 @@ def _save_checkpoint(path: Path, state: dict) -> None:
 
 
 def _load_checkpoint(path: Path) -> dict:
+    """A checkpoint written by :func:`_save_checkpoint`; a damaged file is a ValueError naming it."""
     import torch
 
-    return torch.load(path, weights_only=True)
+    try:
+        state = torch.load(path, weights_only=True)
+    except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for a damaged file
+        raise ValueError(f"{path} cannot be read ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'empty'}): "
+                         "the file is damaged (truncated, empty or not a checkpoint), so the iterations it held cannot "
+                         "be recovered; move it away, then resume with --restart to start over") from None
+    if not isinstance(state, dict):
+        raise ValueError(f"{path} is not an assistrl checkpoint (it holds a {type(state).__name__})")
+    return state
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -438,8 +511,44 @@ def _make_population(cfg: ExperimentConfig, seed: int):
                eval_episodes=cfg.eval_episodes, deterministic_eval=cfg.eval_deterministic, env_kwargs=cfg.env_kwargs)
 
 
+LOCK_FILE = ".lock"
+
+
+class RunFolderBusy(RuntimeError):
+    """Another process holds the run folder's lock (it is training or resuming that run)."""
+
+
+def lock_run_folder(out: Path):
+    """Take the run folder's exclusive lock for the life of this process's run, or refuse at once.
+
+    ``fcntl.flock`` on ``out/.lock``: the OS releases it when the process ends however it ends
+    (SIGKILL included), so a lock is never stale. The file keeps the holder's pid for the message.
+    Returns the open lock file (close it to release); creates ``out`` if needed.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / LOCK_FILE
+    f = open(path, "a+")
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX: no lock
+        return f
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.seek(0)
+        holder = f.read().strip() or "unknown"
+        f.close()
+        raise RunFolderBusy(f"{str(out)!r} is in use by another assistrl process (pid {holder}); wait for it to "
+                            "finish, or stop it and resume with --resume") from None
+    f.seek(0)
+    f.truncate()
+    f.write(f"{os.getpid()}\n")
+    f.flush()
+    return f
+
+
 def open_run_folder(cfg: ExperimentConfig | None, out: Path, resume: bool,
-                    caller: str = "run()") -> tuple[ExperimentConfig, dict | None]:
+                    caller: str = "run()", restart: bool = False) -> tuple[ExperimentConfig, dict | None]:
     """The spec and the checkpoint to start from: the folder's own when resuming, else ``cfg`` validated
     (refusing a folder that already holds a run). Shared by every backend."""
     ckpt_path = out / "checkpoint.pt"
@@ -447,8 +556,17 @@ def open_run_folder(cfg: ExperimentConfig | None, out: Path, resume: bool,
         cfg_path = out / "config.json"
         if not cfg_path.is_file():
             raise FileNotFoundError(f"cannot resume: {str(cfg_path)!r} does not exist")
-        cfg = ExperimentConfig.from_dict(json.loads(cfg_path.read_text()), source=str(cfg_path))
-        return cfg, (_load_checkpoint(ckpt_path) if ckpt_path.is_file() else None)
+        cfg = ExperimentConfig.from_dict(read_run_config(cfg_path), source=str(cfg_path))
+        if ckpt_path.is_file():
+            return cfg, _load_checkpoint(ckpt_path)
+        done = len(read_results(out)) if (out / "results.csv").is_file() else 0
+        if done and not restart:
+            raise FileNotFoundError(
+                f"cannot resume {str(out)!r}: checkpoint.pt is missing but results.csv holds {done} row(s), so the run "
+                "cannot continue where it stopped; pass --restart to start it over from iteration 0 (rewriting its "
+                "tables), or move the folder away")
+        print(f"assistrl: {out} has no checkpoint yet; starting it from iteration 0", file=sys.stderr)
+        return cfg, None
     if cfg is None:
         raise ValueError(f"{caller} needs a config unless resume=True")
     cfg.validate()
@@ -476,12 +594,16 @@ def check_env(cfg: ExperimentConfig) -> None:
         if cfg.algo != "ppo" and not isinstance(env.action_space, gym.spaces.Box):
             raise ValueError(f"algo = {cfg.algo!r} needs continuous actions; {cfg.env} has {env.action_space} "
                              f"(use algo = 'ppo', or env_kwargs = {{continuous = true}} for LunarLander)")
+        if cfg.algo != "ppo" and getattr(cfg, cfg.algo).get("her") and not isinstance(env.observation_space,
+                                                                                       gym.spaces.Dict):
+            raise ValueError(f"{cfg.algo}.her = true needs a goal-based environment (Dict observations with "
+                             f"achieved_goal and desired_goal); {cfg.env} is not one")
     finally:
         env.close()
 
 
 def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False, progress: bool = True,
-        stop_after: int | None = None, tensorboard: bool = True) -> Path:
+        stop_after: int | None = None, tensorboard: bool = True, restart: bool = False) -> Path:
     """Run ``cfg`` and write its run folder ``out_dir``; returns the folder.
 
     :param resume: continue the run in ``out_dir`` from its ``checkpoint.pt`` (its ``config.json``
@@ -490,14 +612,47 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
     :param stop_after: stop after this many iterations in this call (for tests and time-boxed runs);
         the run can be resumed later
     :param tensorboard: also write TensorBoard event files under ``out_dir/tb`` (``assistrl.tblog``)
+    :param restart: with ``resume``, start over from iteration 0 a run whose ``checkpoint.pt`` is gone
+        (without it, such a resume is refused)
+
+    One process at a time writes a run folder: ``run`` holds the folder's lock (:func:`lock_run_folder`)
+    from before it looks at the folder until it returns, and a second ``run`` on it is refused at once.
     """
     out = Path(out_dir)
     ckpt_path = out / "checkpoint.pt"
-    cfg, state = open_run_folder(cfg, out, resume, caller="run()")
     if not resume:
-        out.mkdir(parents=True, exist_ok=True)
+        if cfg is None:
+            raise ValueError("run() needs a config unless resume=True")
+        cfg.validate()
+        check_env(cfg)
+    existed, lock_existed = out.exists(), (out / LOCK_FILE).exists()
+    lock = lock_run_folder(out)
+    started = False
+    try:
+        cfg, state = open_run_folder(cfg, out, resume, caller="run()", restart=restart)
+        started = True
+        return _run_locked(cfg, state, out, ckpt_path, resume, progress, stop_after, tensorboard)
+    except BaseException as exc:
+        fresh_failure = (started and not resume and not ckpt_path.exists() and not isinstance(exc, KeyboardInterrupt))
+        if not existed and (not started or fresh_failure):
+            # a refused spec, or a new run that failed before its first checkpoint: no folder is left behind
+            shutil.rmtree(out, ignore_errors=True)
+        elif not started and not lock_existed:
+            (out / LOCK_FILE).unlink(missing_ok=True)  # a refused command leaves the folder as it was
+        raise
+    finally:
+        lock.close()
+
+
+def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path: Path, resume: bool, progress: bool,
+                stop_after: int | None, tensorboard: bool) -> Path:
+    if not resume:
         atomic_write_text(out / "config.json", json.dumps(cfg.to_dict(), indent=2) + "\n")
         state = None
+    if state is not None and int(state["repeat"]) >= cfg.repeats:
+        print(f"assistrl: {out} is already finished ({cfg.repeats} repeat(s) x {cfg.iterations} iterations); "
+              "nothing to do", file=sys.stderr)
+        return out
 
     rows: list[dict] = list(state["rows"]) if state else []
     lineage: list[dict] = list(state["lineage"]) if state else []
@@ -514,7 +669,12 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
             pop = _make_population(cfg, seed)
             pbt = cfg.make_pbt(repeat)
             if state is not None and int(state["repeat"]) == repeat and state.get("population") is not None:
-                pop.load_state_dict(state["population"])
+                try:
+                    pop.load_state_dict(state["population"])
+                except (KeyError, RuntimeError, IndexError, TypeError) as exc:
+                    raise ValueError(f"{ckpt_path} does not fit {out / 'config.json'} (population {cfg.population}, "
+                                     f"{cfg.algo} on {cfg.env}): {str(exc).splitlines()[0]}; was one of the two files "
+                                     "replaced? Restore the pair, or start a new run") from None
                 hparams = [dict(h) for h in state["hparams"]]
                 if pbt is not None:
                     pbt.load_state_dict(state["pbt"])

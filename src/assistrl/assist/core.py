@@ -32,15 +32,17 @@ __all__ = [
     "AssistWrapper",
     "assisted_env_ids",
     "check_alpha",
+    "max_alpha_of",
     "make",
     "register_assist",
 ]
 
 
-def check_alpha(value: Any, name: str = "alpha") -> float:
+def check_alpha(value: Any, name: str = "alpha", maximum: float | None = None) -> float:
     """Return ``value`` as a float if it is a valid assist level, else raise ``ValueError``.
 
-    A valid level is a finite real number ``>= 0``.
+    A valid level is a finite real number ``>= 0`` (and ``<= maximum`` when given: an environment's
+    :attr:`Assist.max_alpha`).
 
     >>> check_alpha(0.1)
     0.1
@@ -54,7 +56,18 @@ def check_alpha(value: Any, name: str = "alpha") -> float:
     f = float(value)
     if not math.isfinite(f) or f < 0:
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    if maximum is not None and f > maximum:
+        raise ValueError(f"{name} must be at most {maximum:g} for this environment (its assist's max_alpha), got {value!r}")
     return f
+
+
+def max_alpha_of(env_id: str) -> float:
+    """The largest alpha the assist registered for ``env_id`` accepts (:attr:`Assist.max_alpha`)."""
+    if env_id.startswith("assistrl/"):
+        env_id = env_id[len("assistrl/"):]
+    if env_id not in _REGISTRY:
+        raise ValueError(f"no assist is registered for environment {env_id!r}")
+    return float(getattr(_REGISTRY[env_id][0], "max_alpha", Assist.max_alpha))
 
 
 class Assist:
@@ -70,6 +83,9 @@ class Assist:
 
     #: length of the assist vector reported in ``info["assist"]``
     dim: int = 0
+    #: the largest alpha accepted: beyond it an assist no longer simplifies the task but breaks the
+    #: simulation (e.g. alpha = 1e308 makes LunarLander's physics NaN); subclasses set their own
+    max_alpha: float = 1000.0
 
     def __init__(self) -> None:
         self.applied = np.zeros(self.dim, dtype=np.float64)
@@ -173,7 +189,7 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if not isinstance(assist, Assist):
             raise TypeError(f"assist must be an assistrl.Assist instance, got {type(assist).__name__}")
         self.assist = assist
-        self._alpha = check_alpha(alpha)
+        self._alpha = check_alpha(alpha, maximum=assist.max_alpha)
 
     @property
     def alpha(self) -> float:
@@ -182,7 +198,7 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     @alpha.setter
     def alpha(self, value: float) -> None:
-        self._alpha = check_alpha(value)
+        self._alpha = check_alpha(value, maximum=self.assist.max_alpha)
 
     def _annotate(self, info: dict) -> dict:
         info["alpha"] = self._alpha

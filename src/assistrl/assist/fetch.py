@@ -34,6 +34,9 @@ class FetchReachAssist(ActionAssist):
     """Goal-directed nudge of the gripper's position deltas for ``FetchReach-v4``."""
 
     action_dims = (0, 1, 2)
+    #: the nudge is added before the env's clip to [-1, 1], so beyond ~30 (random actions then succeed
+    #: every time, docs/assist.md) more alpha changes nothing; 100 is the documented ceiling
+    max_alpha = 100.0
 
     def goal(self, env: gym.Env, obs: Any) -> np.ndarray:
         return obs["desired_goal"]

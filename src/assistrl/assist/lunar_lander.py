@@ -72,6 +72,8 @@ class LunarLanderAssist(Assist):
     """
 
     dim = 2
+    #: alpha = 1 asks for the whole distance to the pad in one step; 10 is far past any useful assist
+    max_alpha = 10.0
 
     def __init__(self, mode: str = "transient", clamp_compensation: bool = True):
         if mode not in _MODES:

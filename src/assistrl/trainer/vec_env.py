@@ -36,7 +36,9 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import sys
 import traceback
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -237,8 +239,45 @@ class _Shard:
             env.close()
 
 
-def _worker(spec: EnvSpec, indices: range, shared: dict, conn, record: bool = False) -> None:
+#: this process's ends of every worker pipe (of every PopulationVecEnv): a forked worker closes them all
+_PARENT_ENDS: weakref.WeakSet = weakref.WeakSet()
+
+
+def _die_with_parent(parent_pid: int, inherited_fds: Sequence[int]) -> None:
+    """Make this worker end when the process that started it ends, however that ends.
+
+    On Linux the kernel sends SIGKILL when the parent dies (``prctl(PR_SET_PDEATHSIG)``); elsewhere the
+    command loop polls the parent's pid. The worker also closes the parent's ends of the pipes that a
+    fork copied into it, so a dead parent is end-of-file on its pipe rather than a silent hang. Ctrl-C
+    goes to the parent alone: the parent stops the workers (no traceback per worker).
+    """
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for fd in inherited_fds:
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            PR_SET_PDEATHSIG = 1
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):  # pragma: no cover - exotic libc
+            pass
+    if os.getppid() != parent_pid:  # the parent died before the death signal was armed
+        os._exit(0)
+
+
+def _worker(spec: EnvSpec, indices: range, shared: dict, conn, record: bool = False, parent_pid: int | None = None,
+            inherited_fds: Sequence[int] = ()) -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    if parent_pid is not None:
+        _die_with_parent(parent_pid, inherited_fds)
+    poll_parent = parent_pid is not None and not sys.platform.startswith("linux")
     try:
         bufs = {name: np.frombuffer(raw, dtype=dtype).reshape(shape) for name, (raw, dtype, shape) in shared.items()}
         shard = _Shard(spec, indices, bufs, record=record)
@@ -248,8 +287,12 @@ def _worker(spec: EnvSpec, indices: range, shared: dict, conn, record: bool = Fa
         return
     while True:
         try:
+            if poll_parent:
+                while not conn.poll(1.0):
+                    if os.getppid() != parent_pid:
+                        return
             cmd, arg = conn.recv()
-        except EOFError:
+        except (EOFError, OSError):
             break
         try:
             if cmd == "step":
@@ -337,7 +380,12 @@ class PopulationVecEnv:
             self._ranges = [range(bounds[w], bounds[w + 1]) for w in range(self.num_workers)]
             for r in self._ranges:
                 parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker, args=(spec, r, shared, child, record), daemon=True)
+                # a forked child inherits every pipe end this process holds: it closes the parent's
+                # ends (this worker's, the earlier workers', other vector envs'), so none outlives this process
+                _PARENT_ENDS.add(parent)
+                inherited = [c.fileno() for c in list(_PARENT_ENDS) if not c.closed] if start_method == "fork" else []
+                p = ctx.Process(target=_worker, args=(spec, r, shared, child, record, os.getpid(), inherited),
+                                daemon=True)
                 p.start()
                 child.close()
                 self._procs.append(p)
@@ -487,6 +535,8 @@ class PopulationVecEnv:
             p.join(timeout=5)
             if p.is_alive():
                 p.terminate()
+        for c in self._conns:
+            c.close()
         self._procs, self._conns = [], []
 
     def __del__(self):  # pragma: no cover - best effort

@@ -1,0 +1,336 @@
+"""Hostile input and faults: every refusal is one line naming the field or file, exits 2, writes no
+folder for a refused spec and leaves every existing folder byte-identical; workers die with their
+parent; SIGTERM and SIGINT keep the last checkpoint; one writer per run folder."""
+
+from __future__ import annotations
+
+import errno
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from assistrl.cli import main
+
+# a run small enough to finish in seconds
+TINY_FLAGS = ["--population", "2", "--iterations", "2", "--steps-per-iteration", "32", "--eval-episodes", "1",
+              "--num-workers", "0", "--schedule", "constant", "--alpha", "0", "0.1",
+              "--set", "env_kwargs.max_episode_steps=50", "--set", "ppo.num_envs=2", "--set", "ppo.num_minibatches=2",
+              "--set", "ppo.update_epochs=1", "--quiet", "--no-tensorboard"]
+
+
+def snapshot(folder: Path) -> dict[str, str]:
+    """Every file under ``folder`` with the hash of its bytes."""
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def refused(capsys, argv: list[str], *needles: str, status: int = 2) -> str:
+    assert main(argv) == status
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.strip().splitlines() if ln]
+    assert len(lines) == 1, err  # one line, no traceback
+    assert "Traceback" not in err
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("finished") / "run"
+    assert main(["train", *TINY_FLAGS, "--out", str(out)]) == 0
+    return out
+
+
+# ------------------------------------------------------------------------------ spec refusals
+BAD_SPECS = [
+    (["--population", "0"], "population"),
+    (["--population", "-3"], "population"),
+    (["--iterations", "0"], "iterations"),
+    (["--eval-episodes", "0"], "eval_episodes"),
+    (["--repeats", "0"], "repeats"),
+    (["--steps-per-iteration", "3"], "steps_per_iteration"),
+    (["--seed", "-1"], "seed"),
+    (["--seed", str(2**64)], "seed"),
+    (["--num-workers", "-1"], "num_workers"),
+    (["--env", "Nope-v0"], "env"),
+    (["--algo", "sac"], "algo"),
+    (["--schedule", "magic"], "schedule"),
+    (["--schedule", "constant", "--alpha", "-1"], "alpha"),
+    (["--schedule", "constant", "--alpha", "nan"], "alpha"),
+    (["--schedule", "constant", "--alpha", "1e308"], "alpha"),  # past LunarLander's max_alpha
+    (["--schedule", "pbt", "--alpha-high", "50"], "pbt.high"),
+    (["--schedule", "pbt", "--alpha", "0.1"], "alpha"),  # ignored by pbt
+    (["--schedule", "pbt-no-assist", "--alpha", "0.1"], "alpha"),
+    (["--schedule", "none", "--alpha", "0.1"], "alpha"),
+    (["--schedule", "constant", "--alpha", "0.1", "--alpha-end", "0.5"], "alpha_end"),
+    (["--schedule", "constant", "--alpha", "0.1", "--step-until", "3"], "step_until"),
+    (["--schedule", "pbt", "--replay-from", "runs/x"], "replay_from"),
+    (["--schedule", "constant", "--alpha", "0", "0.1", "0.2", "--population", "2"], "alpha"),
+    (["--schedule", "step", "--alpha", "0.1", "--step-until", "60", "--iterations", "60"], "step_until"),
+    (["--set", "ddpg.batch_size=64"], "ddpg"),  # algo is ppo
+    (["--algo", "ddpg", "--set", "env_kwargs.continuous=true", "--set", "ppo.learning_rate=0.001"], "ppo"),
+    (["--name", "../../x"], "name"),
+    (["--name", "a/b"], "name"),
+    (["--name", ".hidden"], "name"),
+    (["--set", "ppo.learning_rate=.001"], "0.001"),  # a TOML hint
+    (["--set", "ppo.learning_rate=-1"], "learning_rate"),
+    (["--set", "ppo.no_such_option=1"], "no_such_option"),
+    (["--set", "ppo.target_kl=0"], "target_kl"),
+    (["--set", "garbage"], "KEY=VALUE"),
+    (["--set", "env_kwargs.no_such_kwarg=1"], "env_kwargs"),
+    (["--algo", "ddpg"], "continuous"),  # LunarLander is discrete by default
+    (["--algo", "ddpg", "--set", "env_kwargs.continuous=true", "--set", "ddpg.her=true"], "her"),  # not a goal env
+    (["--schedule", "replay", "--replay-from", "no/such/run"], "replay_from"),
+]
+
+
+@pytest.mark.parametrize("flags,field", BAD_SPECS, ids=[" ".join(f) for f, _ in BAD_SPECS])
+def test_a_bad_spec_is_one_line_and_leaves_no_folder(tmp_path, capsys, flags, field):
+    out = tmp_path / "run"
+    base = ["--population", "4", "--iterations", "2", "--steps-per-iteration", "32", "--eval-episodes", "1",
+            "--num-workers", "0", "--quiet", "--no-tensorboard"]
+    refused(capsys, ["train", *base, *flags, "--out", str(out)], field)
+    assert not out.exists()
+
+
+def test_bad_config_files_name_the_file(tmp_path, capsys):
+    missing = tmp_path / "missing.toml"
+    refused(capsys, ["train", "--config", str(missing)], "missing.toml")
+    refused(capsys, ["train", "--config", str(tmp_path)], str(tmp_path))  # a folder
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"\x00\xff\xfe garbage \x80")
+    refused(capsys, ["train", "--config", str(binary)], "binary.toml")
+    unknown = tmp_path / "unknown.toml"
+    unknown.write_text("populaton = 4\n")
+    refused(capsys, ["train", "--config", str(unknown)], "populaton")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["binary.toml", "unknown.toml"]
+
+
+# ------------------------------------------------------------------------------ folders that exist
+@pytest.mark.parametrize("existing", ["results.csv", "lineage.csv", "metrics.csv", "final_repeat0.pt", "checkpoint.pt",
+                                      "config.json"])
+def test_a_new_run_never_overwrites_an_earlier_runs_files(tmp_path, capsys, existing):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / existing).write_bytes(b"earlier run")
+    before = snapshot(out)
+    refused(capsys, ["train", *TINY_FLAGS, "--out", str(out)], existing, "--resume")
+    assert snapshot(out) == before and sorted(p.name for p in out.iterdir()) == [existing]
+
+
+def _copy_run(src: Path, dst: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src, dst)
+    (dst / ".lock").unlink(missing_ok=True)
+    return dst
+
+
+@pytest.mark.parametrize("damage,needle", [
+    ("truncate", "checkpoint.pt"), ("empty", "checkpoint.pt"), ("garbage", "checkpoint.pt"),
+    ("config-not-json", "config.json"), ("config-list", "config.json"), ("config-population", "checkpoint.pt"),
+    ("no-checkpoint", "--restart"),
+])
+def test_a_damaged_run_folder_is_named_and_left_as_it_is(tmp_path, capsys, damage, needle):
+    from assistrl.experiment import ExperimentConfig, run
+
+    out = tmp_path / "run"
+    cfg = ExperimentConfig.from_dict(dict(population=2, iterations=3, steps_per_iteration=32, eval_episodes=1,
+                                          num_workers=0, schedule="constant", alpha=[0.0, 0.1],
+                                          env_kwargs={"max_episode_steps": 50},
+                                          ppo={"num_envs": 2, "num_minibatches": 2, "update_epochs": 1}))
+    run(cfg, out, progress=False, stop_after=1, tensorboard=False)
+    ckpt, conf = out / "checkpoint.pt", out / "config.json"
+    if damage == "truncate":
+        ckpt.write_bytes(ckpt.read_bytes()[:1000])
+    elif damage == "empty":
+        ckpt.write_bytes(b"")
+    elif damage == "garbage":
+        ckpt.write_bytes(os.urandom(5000))
+    elif damage == "config-not-json":
+        conf.write_text("{not json")
+    elif damage == "config-list":
+        conf.write_text("[1, 2]")
+    elif damage == "config-population":
+        d = json.loads(conf.read_text())
+        d["population"] = 3
+        d["alpha"] = [0.0, 0.1]
+        conf.write_text(json.dumps(d))
+    elif damage == "no-checkpoint":
+        ckpt.unlink()
+    before = snapshot(out)
+    refused(capsys, ["train", "--resume", str(out), "--quiet", "--no-tensorboard"], needle)
+    assert snapshot(out) == before
+
+
+def test_restart_starts_a_run_without_checkpoint_over(tmp_path, capsys, finished_run):
+    out = _copy_run(finished_run, tmp_path / "run")
+    (out / "checkpoint.pt").unlink()
+    assert main(["train", "--resume", str(out), "--restart", "--quiet", "--no-tensorboard"]) == 0
+
+    def no_clock(path):
+        import csv
+
+        with open(path, newline="") as f:
+            return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in csv.DictReader(f)]
+
+    assert no_clock(out / "results.csv") == no_clock(finished_run / "results.csv")
+
+
+def test_resuming_a_finished_run_changes_no_file(tmp_path, capsys, finished_run):
+    out = _copy_run(finished_run, tmp_path / "run")
+    before = snapshot(out)
+    assert main(["train", "--resume", str(out), "--quiet", "--no-tensorboard"]) == 0
+    after = snapshot(out)
+    after.pop(".lock", None)
+    assert after == before
+    assert "already finished" in capsys.readouterr().err
+
+
+def test_resume_refuses_another_backend_and_restart_needs_resume(tmp_path, capsys, finished_run):
+    out = _copy_run(finished_run, tmp_path / "run")
+    before = snapshot(out)
+    refused(capsys, ["train", "--resume", str(out), "--backend", "ray"], "--backend", "local")
+    refused(capsys, ["train", *TINY_FLAGS, "--restart", "--out", str(tmp_path / "new")], "--restart")
+    refused(capsys, ["train", "--resume", str(tmp_path / "nothing-here")], "nothing-here")
+    assert snapshot(out) == before and not (tmp_path / "new").exists()
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes anywhere")
+def test_an_unwritable_out_is_one_line(tmp_path, capsys):  # pragma: no cover - CI runs as root
+    ro = tmp_path / "ro"
+    ro.mkdir(mode=0o500)
+    refused(capsys, ["train", *TINY_FLAGS, "--out", str(ro / "run")], str(ro))
+
+
+def test_an_out_below_a_file_or_in_proc_is_one_line(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    refused(capsys, ["train", *TINY_FLAGS, "--out", str(f / "run")], str(f))
+    refused(capsys, ["train", *TINY_FLAGS, "--out", "/proc/assistrl-run"], "/proc")
+    assert f.read_text() == "x"
+
+
+def test_a_full_disk_is_one_line_and_leaves_no_temporary_file(tmp_path, capsys, monkeypatch):
+    from assistrl import experiment
+
+    real = os.replace
+    calls = {"n": 0}
+
+    def replace(src, dst):
+        calls["n"] += 1
+        if str(dst).endswith("checkpoint.pt"):
+            raise OSError(errno.ENOSPC, "No space left on device", str(dst))
+        return real(src, dst)
+
+    monkeypatch.setattr(experiment.os, "replace", replace)
+    out = tmp_path / "run"
+    refused(capsys, ["train", *TINY_FLAGS, "--out", str(out)], "disk is full", "checkpoint.pt")
+    leftovers = [p.name for p in out.rglob("*")] if out.exists() else []
+    assert not [n for n in leftovers if ".tmp" in n], leftovers
+
+
+# ------------------------------------------------------------------------------ processes and signals
+_HOLD = """
+import sys, time
+from pathlib import Path
+from assistrl.experiment import lock_run_folder
+f = lock_run_folder(Path(sys.argv[1]))
+print("locked", flush=True)
+time.sleep(60)
+"""
+
+
+def test_a_second_writer_is_refused_at_once_naming_the_holder(tmp_path, capsys, finished_run):
+    out = _copy_run(finished_run, tmp_path / "run")
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        before = snapshot(out)
+        t = time.monotonic()
+        line = refused(capsys, ["train", "--resume", str(out), "--quiet"], "in use", str(holder.pid))
+        assert time.monotonic() - t < 10, line
+        refused(capsys, ["train", *TINY_FLAGS, "--out", str(out)], "in use")
+        assert snapshot(out) == before
+    finally:
+        holder.kill()
+        holder.wait()
+    # the OS released the lock with the process: the folder is free again
+    assert main(["train", "--resume", str(out), "--quiet", "--no-tensorboard"]) == 0
+
+
+_WORKERS = """
+import time
+from assistrl.trainer.vec_env import EnvSpec, PopulationVecEnv
+a = PopulationVecEnv(EnvSpec("LunarLander-v3"), 4, num_workers=2)
+b = PopulationVecEnv(EnvSpec("LunarLander-v3"), 4, num_workers=2, autoreset=False)
+print(" ".join(str(p.pid) for p in a._procs + b._procs), flush=True)
+time.sleep(120)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_workers_die_with_their_parent(sig):
+    p = subprocess.Popen([sys.executable, "-c", _WORKERS], stdout=subprocess.PIPE, text=True)
+    pids = [int(x) for x in p.stdout.readline().split()]
+    assert len(pids) == 4 and all(_alive(q) for q in pids)
+    os.kill(p.pid, sig)
+    p.wait()
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and any(_alive(q) for q in pids):
+        time.sleep(0.1)
+    assert not [q for q in pids if _alive(q)]
+
+
+def _train_cmd(out: Path, iterations: int = 40) -> list[str]:
+    flags = list(TINY_FLAGS)
+    flags[flags.index("--iterations") + 1] = str(iterations)
+    flags[flags.index("--num-workers") + 1] = "2"
+    flags[flags.index("--population") + 1] = "4"
+    flags[flags.index("--alpha") + 1: flags.index("--alpha") + 3] = ["0", "0.1"]
+    return [sys.executable, "-m", "assistrl.cli", "train", *flags, "--out", str(out)]
+
+
+@pytest.mark.parametrize("sig,status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_sigterm_and_sigint_keep_the_last_checkpoint_and_say_how_to_resume(tmp_path, sig, status):
+    out = tmp_path / "run"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    def own_group():  # a process group of its own (what a terminal gives a command), Ctrl-C not ignored
+        os.setpgrp()
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    p = subprocess.Popen(_train_cmd(out), stderr=subprocess.PIPE, text=True, env=env, preexec_fn=own_group)
+    deadline = time.monotonic() + 120
+    while not (out / "checkpoint.pt").exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert (out / "checkpoint.pt").exists()
+    # SIGINT goes to the whole process group, as Ctrl-C does
+    os.killpg(p.pid, sig) if sig == signal.SIGINT else os.kill(p.pid, sig)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == status, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err
+    assert f"assistrl train --resume {out}" in err.strip().splitlines()[-1]
+    from assistrl.experiment import _load_checkpoint
+
+    assert _load_checkpoint(out / "checkpoint.pt")["rows"]  # the last finished iteration is kept
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(pytest.main([__file__, "-q"]))
