@@ -40,3 +40,23 @@ def test_callback_per_env_and_step_based_iterations():
     assert cb.seen[0] == [0.0, 0.1]
     with pytest.raises(ValueError, match="steps_per_iteration"):
         AlphaScheduleCallback(Constant(0.1), steps_per_iteration=0)
+
+
+def test_adaptive_schedule_learns_in_an_sb3_loop_from_evaluations_without_assist():
+    from assistrl.schedules import Adaptive
+
+    env = make_vec_env(lambda: assistrl.make("LunarLander-v3", max_episode_steps=60), n_envs=2, seed=0)
+    eval_env = assistrl.make("LunarLander-v3", max_episode_steps=60, alpha=0.5)  # the callback zeroes it
+    model = PPO("MlpPolicy", env, n_steps=32, batch_size=32, n_epochs=1, device="cpu", seed=0)
+    sched = Adaptive(grid=(0.0, 0.01, 0.1))
+    cb = _Recorder(sched, eval_env=eval_env, eval_episodes=2)
+    model.learn(5 * 64, callback=cb)
+    # one evaluation per rollout, without assist, each told to the schedule
+    assert len(cb.evaluations) == 5 and eval_env.alpha == 0.0
+    assert [r[0] for r in sched.history[0]] == [0, 1, 2, 3, 4]
+    # untried arms first, smallest first; then the bandit's choice, always an alpha of the grid
+    assert [s[0] for s in cb.seen[:3]] == [0.0, 0.01, 0.1]
+    assert all(s[0] in (0.0, 0.01, 0.1) for s in cb.seen)
+    assert [round(r[2], 6) for r in sched.history[0]] == [round(e[2], 6) for e in cb.evaluations]
+    with pytest.raises(ValueError, match="eval_env"):
+        AlphaScheduleCallback(Adaptive())

@@ -198,7 +198,8 @@ def _add_train(sub) -> None:
     p.add_argument("--name", help="label of this variant (default: the schedule's name)")
     p.add_argument("--env", help="environment id with an assist (see `assistrl envs`)")
     p.add_argument("--algo", help="ppo | ddpg | td3")
-    p.add_argument("--schedule", help="none | constant | step | linear | exponential | pbt | pbt-no-assist | replay")
+    p.add_argument("--schedule", help="none | constant | step | linear | exponential | pbt | pbt-no-assist | replay | "
+                                      "adaptive (each member learns its own alpha; options: --set adaptive.rule=progress)")
     p.add_argument("--alpha", type=float, nargs="+", help="alpha value(s) of a fixed schedule, spread over members")
     p.add_argument("--alpha-end", type=float, help="end value of linear/exponential decay")
     p.add_argument("--step-until", type=int, help="iteration at which the step schedule switches assist off")
@@ -253,7 +254,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_train(sub)
     r = sub.add_parser("reproduce", help="run a paper figure's preset experiment, then plot and report it",
                        description="Reproduce a figure of the paper (fig1 ... fig6, or all) from its shipped preset.")
-    r.add_argument("figure", help="fig1 ... fig6, an ablation (fig3-plain, fig3-impulse, fig4-plain, fig4-impulse), all, or a preset .toml file")
+    r.add_argument("figure", help="fig1 ... fig6, an ablation (fig3-plain, fig3-impulse, fig4-plain, fig4-impulse), adaptive, all, "
+                                    "or a preset .toml file")
     r.add_argument("--budget", default="quick", help="quick (minutes, a smoke test) or paper (the paper's budget)")
     r.add_argument("--out", default="runs", help="root folder; the figure goes to OUT/figN (default: runs)")
     r.add_argument("--num-workers", type=int, help="environment worker processes (default: one per core)")

@@ -34,6 +34,7 @@ tensors and plain containers and are loaded with ``torch.load(..., weights_only=
 from __future__ import annotations
 
 import csv
+import inspect
 import io
 import json
 import math
@@ -63,7 +64,7 @@ COLUMNS = ["repeat", "iteration", "member", "alpha", "train_return", "train_succ
 COMMON_METRICS = ("episodes", "episode_length", "steps_per_s")
 TIMING_METRICS = ("steps_per_s",)
 ALGOS = ("ppo", "ddpg", "td3")
-SCHEDULES = ("none", "constant", "step", "linear", "exponential", "pbt", "pbt-no-assist", "replay")
+SCHEDULES = ("none", "constant", "step", "linear", "exponential", "pbt", "pbt-no-assist", "replay", "adaptive")
 
 
 @dataclass
@@ -123,6 +124,8 @@ class ExperimentConfig:
     ddpg: dict = field(default_factory=dict)
     #: TD3 hyperparameters (fields of OffPolicyConfig)
     td3: dict = field(default_factory=dict)
+    #: parameters of the adaptive schedule (assistrl.schedules.Adaptive), e.g. {"rule": "bandit"}
+    adaptive: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.name is None:
@@ -149,7 +152,7 @@ class ExperimentConfig:
             _check_pbt_value(key, value)
         if "perturbation_factors" in pbt:
             pbt["perturbation_factors"] = tuple(pbt["perturbation_factors"])
-        for key in ("env_kwargs", *ALGOS):
+        for key in ("env_kwargs", "adaptive", *ALGOS):
             if key in d and not isinstance(d[key], dict):
                 raise ValueError(f"{source}: {key} = {d[key]!r} is not allowed: must be a table (e.g. [{key}] in TOML)")
         for key in ("name", "env", "algo", "schedule"):
@@ -212,6 +215,8 @@ class ExperimentConfig:
             positive_int("decay_iterations", self.decay_iterations)
         if self.schedule == "replay":
             self._check_replay_source(bad)
+        if self.schedule == "adaptive":
+            self._make_adaptive()
         p = self.pbt
         for name in ("init_low", "low", "high"):
             v = getattr(p, name)
@@ -231,6 +236,19 @@ class ExperimentConfig:
         self.algo_config()  # validates the algorithm's options (those of the sections not in use too)
         self._check_unused_options(bad)
 
+    def _make_adaptive(self) -> sched.Adaptive:
+        opts = dict(self.adaptive)
+        known = [p for p in inspect.signature(sched.Adaptive.__init__).parameters if p != "self"]
+        unknown = sorted(set(opts) - set(known))
+        if unknown:
+            raise ValueError(f"unknown adaptive option(s) {unknown}; allowed: {known}")
+        if "grid" in opts and isinstance(opts["grid"], list):
+            top = max_alpha_of(self.env)
+            if any(isinstance(a, (int, float)) and not isinstance(a, bool) and a > top for a in opts["grid"]):
+                raise ValueError(f"adaptive.grid = {opts['grid']!r} is not allowed: values must be at most {top:g} "
+                                 f"({self.env}'s max_alpha)")
+        return sched.Adaptive(**opts)
+
     def _check_unused_options(self, bad) -> None:
         """Refuse options that the chosen schedule or algorithm would ignore: a run's config.json must
         not record an option as if it had been used."""
@@ -248,6 +266,12 @@ class ExperimentConfig:
                     name == "alpha" and isinstance(value, (list, tuple)) and list(value) == [0]):
                 bad(name, value, f"is not used by schedule {self.schedule!r}; only {', '.join(schedules)} "
                                  f"use{'s' if len(schedules) == 1 else ''} it (leave it out)")
+        if self.schedule != "adaptive" and self.adaptive:
+            bad("adaptive", self.adaptive, f"is used by schedule 'adaptive' only; this run's schedule is {self.schedule!r}")
+        if self.schedule == "adaptive" and self.pbt != PBTSection():
+            changed = sorted(k for k, v in asdict(self.pbt).items() if v != asdict(PBTSection())[k])
+            bad("pbt", {k: getattr(self.pbt, k) for k in changed},
+                "is used by PBT only; the adaptive schedule has no population step (its options go in [adaptive])")
         for algo in ALGOS:
             section = getattr(self, algo)
             if algo != self.algo and section:
@@ -330,6 +354,8 @@ class ExperimentConfig:
             return sched.Linear(alphas, self.alpha_end, decay)
         if self.schedule == "exponential":
             return sched.Exponential(alphas, self.alpha_end, decay)
+        if self.schedule == "adaptive":
+            return self._make_adaptive()
         if self.schedule == "replay":
             rows = read_results(Path(self.replay_from))
             best = sched.best_final_member(rows, repeat=0)
@@ -660,7 +686,6 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path:
     metrics: list[dict] = list(state.get("metrics", [])) if state else []
     mcols = metric_columns(cfg.algo)
     start_repeat = int(state["repeat"]) if state else 0
-    schedule = cfg.make_schedule()
     done_iters = 0
     bar = _progress(cfg, progress, already=len(rows) // cfg.population)
     try:
@@ -668,6 +693,8 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path:
             seed = cfg.seed + 1000 * repeat
             pop = _make_population(cfg, seed)
             pbt = cfg.make_pbt(repeat)
+            schedule = cfg.make_schedule()  # per repeat: an adaptive schedule starts each repeat afresh
+            learns = hasattr(schedule, "observe")
             if state is not None and int(state["repeat"]) == repeat and state.get("population") is not None:
                 try:
                     pop.load_state_dict(state["population"])
@@ -678,6 +705,8 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path:
                 hparams = [dict(h) for h in state["hparams"]]
                 if pbt is not None:
                     pbt.load_state_dict(state["pbt"])
+                if learns and state.get("schedule") is not None:
+                    schedule.load_state_dict(state["schedule"])
                 wall0 = time.perf_counter() - float(state["wall_time_s"])
             else:
                 hparams = pbt.initial(cfg.population) if pbt is not None else [{} for _ in range(cfg.population)]
@@ -717,6 +746,11 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path:
                             "env_steps": int(stats.env_steps[m]), "wall_time_s": round(wall, 3),
                             "cloned_from": parent_of.get(m),
                         })
+                    if learns:  # the adaptive schedule learns from each member's own results only
+                        for m in range(cfg.population):
+                            schedule.observe(i, m, alpha=float(alphas[m]), eval_return=float(ev.mean_return[m]),
+                                             train_return=float(stats.train_return[m]),
+                                             eval_success=float(ev.success[m]))
                     new_metrics = _metric_rows(repeat, i, stats, cfg.population, mcols)
                     metrics.extend(new_metrics)
                     if tb is not None:
@@ -733,6 +767,7 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path:
                         "repeat": repeat, "rows": rows, "lineage": lineage, "metrics": metrics,
                         "population": pop.state_dict(),
                         "hparams": hparams, "pbt": pbt.state_dict() if pbt is not None else None,
+                        "schedule": schedule.state_dict() if learns else None,
                         "wall_time_s": wall,
                     })
                     _write_tables(out, rows, lineage, metrics, mcols)

@@ -38,8 +38,11 @@ __all__ = ["ABLATIONS", "BUDGETS", "FIGURES", "PRESETS", "available_figures", "a
 FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6")
 #: ablations of the paper's figures, ``figN-<reading>``: the report checks Figure N's claims on them
 ABLATIONS = ("fig3-plain", "fig3-impulse", "fig4-plain", "fig4-impulse")
+#: experiments beyond the paper: ``adaptive`` compares the population-free adaptive schedule with
+#: PBT and no assist at equal compute (issue 13)
+EXTENSIONS = ("adaptive",)
 #: every preset name ``reproduce`` accepts
-PRESETS = FIGURES + ABLATIONS
+PRESETS = FIGURES + ABLATIONS + EXTENSIONS
 BUDGETS = ("quick", "paper")
 
 
@@ -53,7 +56,8 @@ def available_figures() -> list[str]:
 
 
 def available_presets() -> list[str]:
-    """Every preset name that has a preset file in this version: the paper's figures, then the ablations."""
+    """Every preset name that has a preset file in this version: the paper's figures, the ablations,
+    then the extensions."""
     return [f for f in PRESETS if _has_preset(f)]
 
 

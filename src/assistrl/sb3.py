@@ -10,7 +10,9 @@
 >>> model.learn(240_000, callback=AlphaScheduleCallback(Step(0.01, until=30)))  # doctest: +SKIP
 
 Any schedule of :mod:`assistrl.schedules` works (``Constant``, ``Step``, ``Linear``, ``Exponential``,
-``Replay`` of a trace learned by a PBT run). The *iteration* is SB3's rollout (one
+``Replay`` of a trace learned by a PBT run, and ``Adaptive``, which learns the agent's own schedule:
+give the callback an ``eval_env`` and it evaluates the model without assist after every rollout and
+tells the schedule, as ``assistrl train --schedule adaptive`` does for each member). The *iteration* is SB3's rollout (one
 ``collect_rollouts``, ``n_steps * n_envs`` steps for PPO) by default, or every
 ``steps_per_iteration`` environment steps. Alpha is set through ``env_method("set_wrapper_attr")``, so
 it reaches the :class:`~assistrl.AssistWrapper` beneath SB3's ``Monitor`` in Dummy and Subproc vector
@@ -37,21 +39,38 @@ class AlphaScheduleCallback(BaseCallback):
         instead of the number of rollouts so far
     :param per_env: pass each environment's index as the schedule's ``member`` (spreads the values of
         a ``Constant([...])`` over the environments); by default every environment gets member 0's alpha
+    :param eval_env: for a schedule that learns (``Adaptive``): an environment (or SB3 VecEnv) to
+        evaluate the model in after each rollout; its alpha is set to 0 for the evaluation
+    :param eval_episodes: evaluation episodes per rollout (with ``eval_env``)
+    :param deterministic: evaluate with the policy's most likely action
     :param verbose: SB3 verbosity
     """
 
     def __init__(self, schedule: Schedule, steps_per_iteration: int | None = None, per_env: bool = False,
-                 verbose: int = 0):
+                 eval_env=None, eval_episodes: int = 10, deterministic: bool = True, verbose: int = 0):
         super().__init__(verbose)
         if not callable(schedule):
             raise TypeError(f"schedule must be an assistrl Schedule, got {type(schedule).__name__}")
         if steps_per_iteration is not None and (not isinstance(steps_per_iteration, int) or steps_per_iteration < 1):
             raise ValueError(f"steps_per_iteration must be an integer >= 1, got {steps_per_iteration!r}")
+        if isinstance(eval_episodes, bool) or not isinstance(eval_episodes, int) or eval_episodes < 1:
+            raise ValueError(f"eval_episodes must be an integer >= 1, got {eval_episodes!r}")
+        learns = hasattr(schedule, "observe")
+        if learns and eval_env is None:
+            raise ValueError(f"{type(schedule).__name__} learns from evaluations without assist: pass eval_env= "
+                             "(e.g. assistrl.make(env_id)) so the callback can evaluate after every rollout")
+        if learns and steps_per_iteration is not None:
+            raise ValueError("a learning schedule is told one evaluation per rollout; leave steps_per_iteration out")
         self.schedule = schedule
         self.steps_per_iteration = steps_per_iteration
         self.per_env = per_env
+        self.eval_env = eval_env
+        self.eval_episodes = eval_episodes
+        self.deterministic = deterministic
         self.rollouts = 0
         self.alphas: list[float] = []
+        #: with a learning schedule: ``(rollout, alpha, mean evaluation return)`` after each rollout
+        self.evaluations: list[tuple[int, float, float]] = []
 
     def _iteration(self) -> int:
         if self.steps_per_iteration is not None:
@@ -70,7 +89,27 @@ class AlphaScheduleCallback(BaseCallback):
             print(f"assist: iteration {i}, alpha {self.alphas}")
 
     def _on_rollout_end(self) -> None:
+        if self.eval_env is not None and hasattr(self.schedule, "observe"):
+            from stable_baselines3.common.evaluation import evaluate_policy
+
+            _set_alpha(self.eval_env, 0.0)
+            mean, _ = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.eval_episodes,
+                                      deterministic=self.deterministic)
+            alpha = self.alphas[0] if self.alphas else 0.0
+            self.schedule.observe(self.rollouts, 0, alpha=alpha, eval_return=float(mean))
+            self.evaluations.append((self.rollouts, alpha, float(mean)))
+            self.logger.record("assist/eval_return", float(mean))
         self.rollouts += 1
 
     def _on_step(self) -> bool:
         return True
+
+
+def _set_alpha(env, alpha: float) -> None:
+    """Set alpha on a Gymnasium env (through its wrappers) or on every env of an SB3 VecEnv."""
+    if hasattr(env, "env_method"):
+        env.env_method("set_wrapper_attr", "alpha", alpha)
+    elif hasattr(env, "set_wrapper_attr"):
+        env.set_wrapper_attr("alpha", alpha)
+    else:
+        env.alpha = alpha
