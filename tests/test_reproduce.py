@@ -190,3 +190,15 @@ def test_an_unknown_preset_name_lists_the_available_ones(capsys):
     assert main(["reproduce", "fig3-impulsive", "--budget", "quick"]) == 2
     err = capsys.readouterr().err
     assert "unknown figure 'fig3-impulsive'" in err and all(n in err for n in names)
+
+
+def test_variants_run_in_separate_calls_and_the_report_waits_for_all(tmp_path):
+    overrides = {**TINY, "env_kwargs": {"max_episode_steps": 100}}
+    folder = reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, variants_only=["pbt"])
+    assert (folder / "pbt" / "results.csv").is_file() and not (folder / "no-assist").exists()
+    assert not (folder / "REPORT.md").exists()
+    reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, variants_only=["no-assist"])
+    meta = json.loads((folder / "figure.json").read_text())
+    assert set(meta["variants"]) == {"pbt", "no-assist"} and (folder / "REPORT.md").is_file()
+    with pytest.raises(ValueError, match="has the variants"):
+        reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, variants_only=["nope"])

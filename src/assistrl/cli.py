@@ -166,10 +166,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     figures = available_figures() if args.figure == "all" else [args.figure]
     done = []
     for fig in figures:
-        _RESUME_HINT.append(f"assistrl reproduce {args.figure} --budget {args.budget} --out {args.out}")
+        only = "".join(f" --variant {v}" for v in args.variant or [])
+        _RESUME_HINT.append(f"assistrl reproduce {args.figure} --budget {args.budget} --out {args.out}{only}")
         t = time.perf_counter()
         folder = reproduce(fig, args.budget, args.out, progress=not args.quiet, overrides=over,
-                           tensorboard=not args.no_tensorboard)
+                           tensorboard=not args.no_tensorboard, variants_only=args.variant)
         print(f"{fig}: {folder} ({time.perf_counter() - t:.0f} s)")
         done.append(folder)
     if len(done) > 1:
@@ -261,6 +262,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--num-workers", type=int, help="environment worker processes (default: one per core)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard event files")
+    r.add_argument("--variant", action="append", metavar="NAME",
+                   help="run only this variant (repeatable); e.g. two processes, one per variant, side by side")
     r.set_defaults(func=_cmd_reproduce)
     rd = sub.add_parser("render", help="write a GIF/MP4 of the best member's episode without assist")
     rd.add_argument("run_dir")

@@ -147,9 +147,21 @@ def _find_reusable(root: Path, cfg: ExperimentConfig, exclude: Path) -> Path | N
 
 
 def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", progress: bool = True,
-              overrides: dict | None = None, plots: bool = True, tensorboard: bool = True) -> Path:
-    """Run every variant of ``figure`` (skipping finished ones), then plot and report; returns the folder."""
+              overrides: dict | None = None, plots: bool = True, tensorboard: bool = True,
+              variants_only: list[str] | None = None) -> Path:
+    """Run every variant of ``figure`` (skipping finished ones), then plot and report; returns the folder.
+
+    :param variants_only: run only these variants (``--variant``), e.g. to train two variants in two
+        processes side by side; the plots and the report are written once every variant is finished.
+        Each variant's run folder has its own lock, and ``figure.json`` is updated under a lock of its
+        own, so such processes never write over each other.
+    """
     configs = preset_configs(figure, budget, overrides)
+    if variants_only:
+        names = [c.name for c in configs]
+        unknown = [v for v in variants_only if v not in names]
+        if unknown:
+            raise ValueError(f"--variant {', '.join(unknown)}: {figure} has the variants {', '.join(names)}")
     root = Path(out)
     fig_dir = root / configs[0].figure
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -164,7 +176,9 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
         info = variants.get(cfg.name, {"wall_time_s": 0.0})
         if _finished(run_dir, cfg):
             info.setdefault("train_time_s", _train_time(run_dir))
-            variants[cfg.name] = info
+            variants = _update_meta(meta_path, configs[0].figure, budget, cfg.name, info)
+            continue
+        if variants_only and cfg.name not in variants_only:
             continue
         t0 = time.perf_counter()
         source = None if run_dir.exists() else _find_reusable(root, cfg, run_dir)
@@ -187,9 +201,13 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
                 run(cfg, run_dir, progress=progress, tensorboard=tensorboard)
         info["wall_time_s"] = round(float(info.get("wall_time_s", 0.0)) + time.perf_counter() - t0, 1)
         info["train_time_s"] = _train_time(run_dir)
-        variants[cfg.name] = info
-        _write_meta(meta_path, configs[0].figure, budget, variants)
-    _write_meta(meta_path, configs[0].figure, budget, variants)
+        variants = _update_meta(meta_path, configs[0].figure, budget, cfg.name, info)
+    variants = _update_meta(meta_path, configs[0].figure, budget)
+    pending = [c.name for c in configs if not _finished(fig_dir / c.name, c)]
+    if pending:
+        print(f"{fig_dir}: variant(s) {', '.join(pending)} not finished yet; the plots and REPORT.md are written "
+              "when every variant is", file=sys.stderr)
+        return fig_dir
     if plots:
         from .analysis import write_report
 
@@ -236,6 +254,20 @@ def _train_time(run_dir: Path) -> float:
         r = int(row["repeat"])
         last[r] = max(last.get(r, 0.0), float(row["wall_time_s"]))
     return round(sum(last.values()), 1)
+
+
+def _update_meta(path: Path, figure: str, budget: str, name: str | None = None, info: dict | None = None) -> dict:
+    """Re-read ``figure.json``, set variant ``name``'s entry to ``info`` and write it back, under the
+    figure folder's lock (another ``reproduce --variant`` may be updating it); returns the variants."""
+    import fcntl
+
+    with open(path.parent / ".figure.lock", "a+") as lock:
+        fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
+        variants = json.loads(path.read_text()).get("variants", {}) if path.is_file() else {}
+        if name is not None:
+            variants[name] = info
+        _write_meta(path, figure, budget, variants)
+    return variants
 
 
 def _write_meta(path: Path, figure: str, budget: str, variants: dict) -> None:
