@@ -64,23 +64,26 @@ def test_interrupted_and_resumed_run_has_the_same_metrics_except_timing(tmp_path
 def test_tensorboard_event_files_hold_each_members_scalars_and_exploits(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    cfg = ExperimentConfig.from_dict({**TINY, "schedule": "pbt", "iterations": 4})
+    # the paper's shape (16 members, PBT), at a tiny number of steps
+    cfg = ExperimentConfig.from_dict({**TINY, "schedule": "pbt", "population": 16, "iterations": 5,
+                                      "steps_per_iteration": 32})
     out = run(cfg, tmp_path / "run", progress=False, stop_after=2)
     run(None, out, resume=True, progress=False)  # a resumed run appends to the same runs
     members = sorted(p.name for p in (out / "tb" / "repeat0").iterdir())
-    assert members == ["member00", "member01", "member02", "member03"]
+    assert members == [f"member{m:02d}" for m in range(16)]
+    assert len(_read(out / "metrics.csv")) == 16 * 5
     exploited = {int(r["member"]) for r in _read(out / "lineage.csv")}
-    assert exploited  # 4 members, quantile 0.25: one exploit per iteration
+    assert exploited  # quantile 0.25: four exploits per iteration
     for m, name in enumerate(members):
         acc = EventAccumulator(str(out / "tb" / "repeat0" / name))
         acc.Reload()
         tags = acc.Tags()["scalars"]
         for tag in ("alpha", "eval/return", "diag/approx_kl", "diag/entropy", "diag/explained_variance"):
             assert tag in tags, (name, tag)
-        assert [e.step for e in acc.Scalars("eval/return")] == [0, 1, 2, 3]
+        events = sorted((e.step, e.value) for e in acc.Scalars("eval/return"))  # one event file per process
+        assert [step for step, _ in events] == [0, 1, 2, 3, 4]  # every iteration once
         results = [r for r in _read(out / "results.csv") if int(r["member"]) == m]
-        np.testing.assert_allclose([e.value for e in acc.Scalars("eval/return")],
-                                   [float(r["eval_return"]) for r in results], rtol=1e-6)
+        np.testing.assert_allclose([v for _, v in events], [float(r["eval_return"]) for r in results], rtol=1e-6)
         if m in exploited:
             assert "exploit/text_summary" in acc.Tags()["tensors"]
 

@@ -122,7 +122,8 @@ def test_bad_call_arguments_are_refused(iteration, member, match):
 
 
 def test_schedule_names():
-    assert set(SCHEDULE_NAMES) == {"none", "constant", "step", "linear", "exponential", "replay", "pbt", "pbt-no-assist"}
+    assert set(SCHEDULE_NAMES) == {"none", "constant", "step", "linear", "exponential", "replay", "adaptive", "pbt",
+                                   "pbt-no-assist"}
 
 
 @pytest.mark.parametrize(

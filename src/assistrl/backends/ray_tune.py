@@ -653,7 +653,13 @@ def merge_member_states(states: list[dict]) -> dict:
             return torch.cat(values, dim=0)
         return first
 
-    out = {k: merge([s[k] for s in states]) for k in states[0] if k not in ("generator", "seed")}
+    out = {k: merge([s[k] for s in states]) for k in states[0] if k not in ("generator", "seed", "envs")}
+    envs = [s.get("envs") for s in states]
+    if all(e is not None for e in envs):  # the running training environments: lists of recipes, member-major
+        out["envs"] = {k: ([x for e in envs for x in e[k]] if isinstance(envs[0][k], list) else merge([e[k] for e in envs]))
+                       for k in envs[0]}
+    else:
+        out["envs"] = None
     out["generator"] = states[0]["generator"]
     out["seed"] = states[0]["seed"]
     return out

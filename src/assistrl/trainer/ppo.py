@@ -135,6 +135,9 @@ class PPOConfig(AlgoConfig):
 class PPOPopulation(Population):
     """``P`` PPO agents trained side by side, each with its own alpha.
 
+    ``diagnostics = False`` (class or instance attribute) skips the per-minibatch diagnostics
+    (their metrics are then NaN); ``benchmarks/logging_overhead.py`` uses it to measure their cost.
+
     >>> from assistrl.trainer import PPOPopulation, PPOConfig
     >>> pop = PPOPopulation("LunarLander-v3", population=2, config=PPOConfig(steps_per_iteration=64, num_envs=2,
     ...                     num_minibatches=2, update_epochs=1), seed=0)
@@ -181,6 +184,9 @@ class PPOPopulation(Population):
     # rather than with torch.distributions: on these tiny batches the distribution objects' argument
     # checks and broadcasting cost more than the network itself (measured: about a third of the
     # rollout's policy time).
+    #: compute the per-minibatch diagnostics of :data:`PPO_METRICS` (see the class docstring)
+    diagnostics: bool = True
+
     def _logp_all(self, x: torch.Tensor) -> torch.Tensor:
         """Discrete: log-probabilities of every action ``(P, B, n)``; continuous: the mean ``(P, B, d)``."""
         out = self.actor(x)
@@ -343,9 +349,10 @@ class PPOPopulation(Population):
                     a = (a - a.mean(1, keepdim=True)) / (a.std(1, keepdim=True) + 1e-8)
                 log_ratio = logp - logp_old[:, idx]
                 ratio = log_ratio.exp()
-                with torch.no_grad():
-                    approx_kl = ((ratio - 1) - log_ratio).mean(1)
-                    clip_frac = ((ratio - 1).abs() > c.clip_coef).float().mean(1)
+                if self.diagnostics or c.target_kl is not None:
+                    with torch.no_grad():
+                        approx_kl = ((ratio - 1) - log_ratio).mean(1)
+                        clip_frac = ((ratio - 1).abs() > c.clip_coef).float().mean(1)
                 if c.target_kl is not None:
                     active &= ~(approx_kl > 1.5 * c.target_kl)
                     if not active.any():
@@ -363,7 +370,8 @@ class PPOPopulation(Population):
                     self.optimizer.step()
                 with torch.no_grad():
                     w = active.double()
-                    sums += torch.stack([pg, v_loss, ent, approx_kl, clip_frac, norms]).double() * w
+                    if self.diagnostics:
+                        sums += torch.stack([pg, v_loss, ent, approx_kl, clip_frac, norms]).double() * w
                     updates += w
             else:
                 continue
