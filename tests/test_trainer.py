@@ -290,3 +290,19 @@ def test_box2d_and_mujoco_environments_replay_deterministically(env_id, kwargs):
         assert [(e.env_index, e.ret, e.length) for e in ea] == [(e.env_index, e.ret, e.length) for e in eb]
     a.close()
     b.close()
+
+
+@pytest.mark.parametrize("env_id,kwargs", [("LunarLander-v3", {}), ("FetchReach-v4", {})])
+def test_environments_saved_right_after_a_reset_restore(env_id, kwargs):
+    # FetchReach's 50-step episodes end exactly at an iteration boundary: every env has 0 steps
+    from assistrl.trainer.vec_env import PopulationVecEnv
+
+    spec = EnvSpec(env_id, tuple(sorted(kwargs.items())))
+    a = PopulationVecEnv(spec, 2, record=True)
+    a.reset([1, 2])
+    state = a.get_state()
+    assert all(len(s["actions"]) == 0 for s in state)
+    b = PopulationVecEnv(spec, 2, record=True)
+    np.testing.assert_array_equal(b.set_state(state), a.bufs["obs"])
+    a.close()
+    b.close()

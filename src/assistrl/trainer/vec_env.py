@@ -152,9 +152,9 @@ class _Shard:
         for j, env in enumerate(self.envs):
             acts = self.log_actions[j]
             if self.discrete:
-                actions = np.asarray(acts, dtype=np.int64)
-            else:
-                actions = np.asarray(acts, dtype=np.float64).reshape(len(acts), -1)
+                actions = np.asarray(acts, dtype=np.int64).reshape(len(acts))
+            else:  # (steps, act_dim), also for an episode that has just been reset (0 steps)
+                actions = np.asarray(acts, dtype=np.float64).reshape(len(acts), len(self.low))
             out.append({"base_seed": int(self.base_seed[j]), "episode_no": int(self.episode_no[j]),
                         "actions": actions, "alphas": np.asarray(self.log_alphas[j], dtype=np.float64),
                         "ret": float(self.ret[j]), "len": int(self.len[j])})
