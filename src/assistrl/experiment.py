@@ -675,6 +675,8 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path:
     if not resume:
         atomic_write_text(out / "config.json", json.dumps(cfg.to_dict(), indent=2) + "\n")
         state = None
+    if progress:
+        print(f"run folder: {out}", file=sys.stderr)
     if state is not None and int(state["repeat"]) >= cfg.repeats:
         print(f"assistrl: {out} is already finished ({cfg.repeats} repeat(s) x {cfg.iterations} iterations); "
               "nothing to do", file=sys.stderr)
