@@ -110,18 +110,23 @@ def test_lander_reaches_pad_region_faster_with_assist():
     assert steps_to_pad(0.05) < 0.7 * steps_to_pad(0.0)
 
 
-@pytest.mark.parametrize("alpha", [0.01, 0.1])
-def test_landed_lander_still_terminates_with_plus_100(alpha):
-    env = assistrl.make("LunarLander-v3", alpha=alpha)
+def heuristic_landings(seeds: int, alpha: float, **kwargs) -> int:
+    """Episodes (seeds 0 .. seeds-1) in which Gymnasium's heuristic pilot lands (+100 at termination)."""
+    env = assistrl.make("LunarLander-v3", alpha=alpha, **kwargs)
     landed = 0
-    for seed in range(5):
+    for seed in range(seeds):
         obs, _ = env.reset(seed=seed)
         while True:
             obs, r, term, trunc, _ = env.step(heuristic(env.unwrapped, obs))
             if term or trunc:
                 landed += bool(term and r == 100)
                 break
-    assert landed >= 4
+    return landed
+
+
+@pytest.mark.parametrize("alpha", [0.01, 0.1])
+def test_landed_lander_still_terminates_with_plus_100(alpha):
+    assert heuristic_landings(5, alpha) >= 4
 
 
 def test_lander_observation_shows_own_velocity_and_info_reports_assist():
@@ -268,16 +273,7 @@ def test_impulse_without_clamp_compensation_is_limited_by_box2d_instead():
 
 def test_heuristic_pilot_no_longer_lands_at_alpha_1_without_clamp_compensation():
     def landings(**kwargs):
-        env = assistrl.make("LunarLander-v3", alpha=1.0, **kwargs)
-        landed = 0
-        for seed in range(3):
-            obs, _ = env.reset(seed=seed)
-            while True:
-                obs, r, term, trunc, _ = env.step(heuristic(env.unwrapped, obs))
-                if term or trunc:
-                    landed += bool(term and r == 100)
-                    break
-        return landed
+        return heuristic_landings(3, 1.0, **kwargs)
 
     # measured over 10 seeds (docs/assist.md): 10/10 landed with the compensation, 0/10 without
     assert landings() == 3
