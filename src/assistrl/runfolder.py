@@ -1,0 +1,449 @@
+"""The run folder: what one run leaves on disk, and the one module that writes and reads it.
+
+:func:`assistrl.experiment.run` (and the Ray backend, :mod:`assistrl.backends.ray_tune`) writes a
+*run folder*:
+
+``config.json`` (:data:`CONFIG_FILE`)
+    the resolved spec (every default filled in), so the folder says exactly what ran;
+``results.csv`` (:data:`RESULTS_FILE`)
+    one row per repeat, iteration and member, with the columns :data:`RESULTS_COLUMNS`: ``repeat,
+    iteration, member, alpha, train_return, train_success, eval_return, eval_success, env_steps,
+    wall_time_s, cloned_from``. The row for iteration ``i`` holds the alpha the member trained with in
+    iteration ``i``, its evaluation (alpha 0) after that training, and in ``cloned_from`` the member
+    whose weights it took in the exploit right after (empty if none); ``env_steps`` counts that
+    member's training steps so far;
+``lineage.csv`` (:data:`LINEAGE_FILE`)
+    one row per exploit, with the columns :data:`LINEAGE_COLUMNS`: ``repeat, iteration, member, parent,
+    alpha_before, alpha_after``;
+``metrics.csv`` (:data:`METRICS_FILE`)
+    training diagnostics, one row per repeat, iteration and member: :func:`metric_columns`, that is
+    ``repeat, iteration, member``, then :data:`COMMON_METRICS` and the algorithm's (``PPO_METRICS`` or
+    ``OFFPOLICY_METRICS``);
+``tb/`` (:data:`TB_DIR`)
+    the same numbers as TensorBoard event files, one run per member (``assistrl.tblog``);
+``checkpoint.pt`` (:data:`CHECKPOINT_FILE`)
+    everything needed to continue (population state, PBT random stream, rows so far), rewritten
+    atomically after every iteration; ``final_repeat{r}.pt`` (:func:`final_file`) holds each finished
+    repeat's population;
+``backend.json`` (:data:`BACKEND_FILE`)
+    only in a Ray backend's folder: which backend and scheduler made it (see :mod:`assistrl.backends`);
+``.lock`` (:data:`LOCK_FILE`)
+    the lock of the process writing the folder (:func:`lock_run_folder`).
+
+Every file is written to a temporary name and renamed into place (:func:`atomic_write_bytes`), so no
+reader, and no crash, ever sees half a file; checkpoints hold only tensors and plain containers and
+are loaded with ``torch.load(..., weights_only=True)``.
+
+Writing: :func:`write_run_config`, :func:`write_tables` (``results.csv``, ``lineage.csv``,
+``metrics.csv``), :func:`save_checkpoint`. Reading: :func:`read_results_table` is the one reader of
+``results.csv`` (every cell as the text written); :func:`read_results_rows` (dicts of strings) and
+:func:`read_results_columns` (float arrays, validated) are built on it; :func:`read_run_config`,
+:func:`load_checkpoint`.
+
+Why one module owns the folder: the local backend, the Ray backend, resume, the replay schedule (which
+reads another run's ``results.csv``), ``render``, ``reproduce`` and the analysis all meet in these files.
+With each file's name, columns and format defined here, and every write and read going through the
+functions here, a change of format is made in one place, and no reader can drift from the writer
+(``results.csv`` used to have a reader in the experiment and another in the analysis, each with its own
+idea of a header and an empty cell). The seeds a run derives from its
+``seed`` (:func:`population_seed`, :func:`pbt_seed`) are here too: what ``config.json`` means is
+"this spec with these seeds", so both backends must derive them alike.
+
+This module reads and writes files only; it imports the trainer (for the algorithms' metric names,
+:func:`metric_columns`), torch (checkpoints) and pandas (:func:`read_results_table`) when asked for them.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import warnings
+from pathlib import Path
+from typing import IO, TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = [
+    "BACKEND_FILE",
+    "CHECKPOINT_FILE",
+    "COMMON_METRICS",
+    "CONFIG_FILE",
+    "KEY_COLUMNS",
+    "LINEAGE_COLUMNS",
+    "LINEAGE_FILE",
+    "LOCK_FILE",
+    "METRICS_FILE",
+    "REQUIRED_RESULTS_COLUMNS",
+    "RESULTS_COLUMNS",
+    "RESULTS_FILE",
+    "RUN_FILES",
+    "TB_DIR",
+    "TIMING_METRICS",
+    "RunFolderBusy",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "final_file",
+    "load_checkpoint",
+    "lock_run_folder",
+    "metric_columns",
+    "parse_float",
+    "pbt_seed",
+    "population_seed",
+    "read_csv_table",
+    "read_results_columns",
+    "read_results_rows",
+    "read_results_table",
+    "read_run_config",
+    "rows_to_csv",
+    "run_files_in",
+    "save_checkpoint",
+    "write_run_config",
+    "write_tables",
+]
+
+# ---------------------------------------------------------------------------------------------------
+# the schema
+
+CONFIG_FILE = "config.json"
+RESULTS_FILE = "results.csv"
+LINEAGE_FILE = "lineage.csv"
+METRICS_FILE = "metrics.csv"
+CHECKPOINT_FILE = "checkpoint.pt"
+TB_DIR = "tb"
+BACKEND_FILE = "backend.json"
+LOCK_FILE = ".lock"
+#: the files (and the folder ``tb``) whose presence means a folder holds a run, besides ``final_repeat*.pt``
+RUN_FILES = (RESULTS_FILE, CHECKPOINT_FILE, CONFIG_FILE, BACKEND_FILE, LINEAGE_FILE, METRICS_FILE, TB_DIR)
+
+#: the columns of ``results.csv``, in order
+RESULTS_COLUMNS = ["repeat", "iteration", "member", "alpha", "train_return", "train_success", "eval_return",
+                   "eval_success", "env_steps", "wall_time_s", "cloned_from"]
+#: the columns a reader of ``results.csv`` insists on (:func:`read_results_columns`): all but
+#: ``train_success``, which a table written by other tools may lack
+REQUIRED_RESULTS_COLUMNS: tuple[str, ...] = tuple(c for c in RESULTS_COLUMNS if c != "train_success")
+#: the columns of ``lineage.csv``, in order
+LINEAGE_COLUMNS = ["repeat", "iteration", "member", "parent", "alpha_before", "alpha_after"]
+#: the columns that say which row is which in ``results.csv`` and ``metrics.csv`` (integers, never empty)
+KEY_COLUMNS = ("repeat", "iteration", "member")
+#: diagnostics every algorithm reports: training episodes finished, their mean length, and the
+#: population's training steps per second of the iteration (a timing column: it differs between an
+#: interrupted-and-resumed run and the same run left alone, like ``wall_time_s``)
+COMMON_METRICS = ("episodes", "episode_length", "steps_per_s")
+TIMING_METRICS = ("steps_per_s",)
+
+
+def metric_columns(algo: str) -> list[str]:
+    """The columns of ``metrics.csv`` for ``algo`` (``ppo``, ``ddpg`` or ``td3``)."""
+    if algo == "ppo":
+        from .trainer.ppo import PPO_METRICS as algo_metrics
+    else:
+        from .trainer.offpolicy import OFFPOLICY_METRICS as algo_metrics
+    return [*KEY_COLUMNS, *COMMON_METRICS, *algo_metrics]
+
+
+def final_file(repeat: int) -> str:
+    """The name of the file holding repeat ``repeat``'s final population.
+
+    >>> final_file(2)
+    'final_repeat2.pt'
+    """
+    return f"final_repeat{repeat}.pt"
+
+
+def run_files_in(out: Path) -> list[str]:
+    """The names of the run files (:data:`RUN_FILES`, ``final_repeat*.pt``) that folder ``out`` holds."""
+    out = Path(out)
+    return [n for n in RUN_FILES if (out / n).exists()] + sorted(p.name for p in out.glob("final_repeat*.pt"))
+
+
+# ---------------------------------------------------------------------------------------------------
+# seeds
+
+
+def population_seed(seed: int, repeat: int) -> int:
+    """The seed of repeat ``repeat``'s population (its weights, environments and evaluation episodes)
+    in a run of seed ``seed``; every backend uses it.
+
+    >>> population_seed(0, 0), population_seed(5, 2)
+    (0, 2005)
+    """
+    return seed + 1000 * repeat
+
+
+def pbt_seed(seed: int, repeat: int) -> int:
+    """The seed of repeat ``repeat``'s PBT random stream (initial alphas, explore decisions) in a run of
+    seed ``seed``; every backend uses it.
+
+    >>> pbt_seed(0, 0), pbt_seed(5, 2)
+    (1, 15844)
+    """
+    return seed + 7919 * repeat + 1
+
+
+# ---------------------------------------------------------------------------------------------------
+# writing
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that a reader (or a crash) sees the old file or the new, never half."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # a failed write (a full disk, an interrupt) leaves no temporary file
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """:func:`atomic_write_bytes` of ``text`` as UTF-8."""
+    atomic_write_bytes(path, text.encode())
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return "" if math.isnan(v) else repr(v)
+    return str(v)
+
+
+def rows_to_csv(rows: list[dict], columns: list[str]) -> str:
+    """``rows`` as CSV text with a header of ``columns``: ``None`` and NaN are empty cells, floats are
+    written in full (``repr``), a key a row lacks is an empty cell.
+
+    >>> print(rows_to_csv([{"a": 1, "b": 0.1}, {"a": None, "b": float("nan")}], ["a", "b"]), end="")
+    a,b
+    1,0.1
+    ,
+    """
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    for r in rows:
+        w.writerow([_fmt(r.get(c)) for c in columns])
+    return buf.getvalue()
+
+
+def write_tables(out: Path, rows: list[dict], lineage: list[dict], metrics: list[dict] | None = None,
+                 metric_cols: list[str] | None = None) -> None:
+    """Write ``results.csv`` and ``lineage.csv`` of run folder ``out``, and ``metrics.csv`` when
+    ``metrics`` and its columns (:func:`metric_columns`) are given."""
+    out = Path(out)
+    atomic_write_text(out / RESULTS_FILE, rows_to_csv(rows, RESULTS_COLUMNS))
+    atomic_write_text(out / LINEAGE_FILE, rows_to_csv(lineage, LINEAGE_COLUMNS))
+    if metrics is not None and metric_cols is not None:
+        atomic_write_text(out / METRICS_FILE, rows_to_csv(metrics, metric_cols))
+
+
+def write_run_config(out: Path, config: dict) -> None:
+    """Write ``config`` (a resolved spec, ``ExperimentConfig.to_dict()``) as run folder ``out``'s ``config.json``."""
+    atomic_write_text(Path(out) / CONFIG_FILE, json.dumps(config, indent=2) + "\n")
+
+
+# ---------------------------------------------------------------------------------------------------
+# reading
+
+
+def read_run_config(path: str | os.PathLike, resuming: bool = False) -> dict:
+    """The JSON object of a run folder's ``config.json``; ``path`` is the file or the run folder.
+
+    A damaged file is a ValueError naming it; with ``resuming`` the message adds that the run cannot be
+    resumed (what a damaged spec means to ``--resume``).
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / CONFIG_FILE
+    try:
+        d = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        lost = "; the run's spec is lost, so it cannot be resumed" if resuming else ""
+        raise ValueError(f"{path}: not valid JSON ({exc}){lost}") from None
+    if not isinstance(d, dict):
+        raise ValueError(f"{path}: expected a JSON object (the run's spec), got {type(d).__name__}")
+    return d
+
+
+def read_csv_table(path: str | os.PathLike) -> pd.DataFrame:
+    """One CSV table of a run folder, every cell as the text written (``""`` for an empty cell and for a
+    cell missing from a short row; cells beyond the header are dropped), header names stripped of spaces.
+
+    An empty file is a table without columns. The file must exist; a file that is not CSV text is a
+    ValueError naming it.
+    """
+    import pandas as pd
+
+    path = Path(path)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", pd.errors.ParserWarning)  # a row longer than the header
+            table = pd.read_csv(path, dtype=str, keep_default_na=False, index_col=False)
+    except pd.errors.EmptyDataError:
+        return pd.DataFrame()
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text file (expected a CSV table)") from None
+    except pd.errors.ParserError as exc:
+        raise ValueError(f"{path}: not a readable CSV table ({str(exc).strip()})") from None
+    table.columns = [str(c).strip() for c in table.columns]
+    return table.fillna("")  # (pandas versions differ on the cells missing from a short row)
+
+
+def read_results_table(run_dir: str | os.PathLike) -> pd.DataFrame:
+    """The one reader of ``run_dir/results.csv``: the table, every cell as the text written (see
+    :func:`read_csv_table`); :func:`read_results_rows` and :func:`read_results_columns` are built on it.
+
+    :raises FileNotFoundError: the folder has no ``results.csv``
+    """
+    path = Path(run_dir) / RESULTS_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{str(path)!r} does not exist: is {str(run_dir)!r} a finished run folder?")
+    return read_csv_table(path)
+
+
+def read_results_rows(run_dir: str | os.PathLike) -> list[dict[str, str]]:
+    """The rows of ``run_dir/results.csv`` as dicts of strings (as :class:`csv.DictReader` gives them),
+    in file order: what :func:`assistrl.schedules.lineage_trace` and
+    :func:`~assistrl.schedules.best_final_member` take."""
+    return read_results_table(run_dir).to_dict("records")
+
+
+def parse_float(text: str | None) -> float:
+    """One CSV cell as a float; empty, ``None``, ``nan``, ``none``, ``null`` or ``na`` give NaN.
+
+    >>> parse_float(" 2.5 "), parse_float(""), parse_float("NaN")
+    (2.5, nan, nan)
+
+    :raises ValueError: the cell is text that is not a number
+    """
+    if text is None:
+        return math.nan
+    s = text.strip()
+    if s == "" or s.lower() in {"nan", "none", "null", "na"}:
+        return math.nan
+    return float(s)
+
+
+def _parse_column(cells: list[str]) -> tuple[np.ndarray, int | None]:
+    """The cells as floats (NaN where not a number) and the index of the first non-number, if any."""
+    out = np.empty(len(cells), dtype=float)
+    bad = None
+    for i, cell in enumerate(cells):
+        try:
+            out[i] = parse_float(cell)
+        except ValueError:
+            out[i] = math.nan
+            if bad is None:
+                bad = i
+    return out, bad
+
+
+def read_results_columns(run_dir: str | os.PathLike,
+                         required: tuple[str, ...] = REQUIRED_RESULTS_COLUMNS) -> dict[str, np.ndarray]:
+    """Each column of ``run_dir/results.csv`` as a 1-D float array, one entry per row in file order
+    (empty cells are NaN, and so are the cells of a column outside ``required`` that are not numbers).
+
+    :raises FileNotFoundError: the folder has no ``results.csv``
+    :raises ValueError: a column of ``required`` is missing or holds a cell that is not a number (the
+        message names the line), the table has no rows, or a :data:`KEY_COLUMNS` column has empty cells
+    """
+    path = Path(run_dir) / RESULTS_FILE
+    table = read_results_table(run_dir)
+    header = list(table.columns)
+    missing = [c for c in required if c not in header]
+    if missing:
+        raise ValueError(f"{path}: missing column(s) {', '.join(missing)} (has: {', '.join(header) or 'none'})")
+    cols: dict[str, np.ndarray] = {}
+    first_bad: tuple[int, int, str] | None = None  # (row, column position, column) of the first bad cell
+    for pos, c in enumerate(header):
+        cols[c], bad = _parse_column(table[c].tolist())
+        if bad is not None and c in required and (first_bad is None or (bad, pos) < first_bad[:2]):
+            first_bad = (bad, pos, c)
+    if first_bad is not None:
+        row, _, c = first_bad
+        # line 1 is the header (blank lines, which are skipped, are not counted)
+        raise ValueError(f"{path}, line {row + 2}: column {c!r} is not a number: {table[c].iloc[row]!r}")
+    if len(table) == 0:
+        raise ValueError(f"{path}: no data rows")
+    for c in KEY_COLUMNS:
+        if c in cols and not np.isfinite(cols[c]).all():
+            raise ValueError(f"{path}: column {c!r} has empty cells")
+    return cols
+
+
+# ---------------------------------------------------------------------------------------------------
+# checkpoints
+
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    """Write ``state`` (tensors and plain containers) to ``path`` with ``torch.save``, atomically."""
+    import torch
+
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    atomic_write_bytes(Path(path), buf.getvalue())
+
+
+def load_checkpoint(path: Path) -> dict:
+    """A checkpoint written by :func:`save_checkpoint` (``torch.load(..., weights_only=True)``); a
+    damaged file is a ValueError naming it."""
+    import torch
+
+    try:
+        state = torch.load(path, weights_only=True)
+    except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for a damaged file
+        raise ValueError(f"{path} cannot be read ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'empty'}): "
+                         "the file is damaged (truncated, empty or not a checkpoint), so the iterations it held cannot "
+                         "be recovered; move it away, then resume with --restart to start over") from None
+    if not isinstance(state, dict):
+        raise ValueError(f"{path} is not an assistrl checkpoint (it holds a {type(state).__name__})")
+    return state
+
+
+# ---------------------------------------------------------------------------------------------------
+# the lock
+
+
+class RunFolderBusy(RuntimeError):
+    """Another process holds the run folder's lock (it is training or resuming that run)."""
+
+
+def lock_run_folder(out: Path) -> IO[str]:
+    """Take the run folder's exclusive lock for the life of this process's run, or refuse at once.
+
+    ``fcntl.flock`` on ``out/.lock``: the OS releases it when the process ends however it ends
+    (SIGKILL included), so a lock is never stale. The file keeps the holder's pid for the message.
+    Returns the open lock file (close it to release); creates ``out`` if needed.
+
+    :raises RunFolderBusy: another process holds the lock
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / LOCK_FILE
+    f = open(path, "a+")
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX: no lock
+        return f
+    try:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.seek(0)
+        holder = f.read().strip() or "unknown"
+        f.close()
+        raise RunFolderBusy(f"{str(out)!r} is in use by another assistrl process (pid {holder}); wait for it to "
+                            "finish, or stop it and resume with --resume") from None
+    f.seek(0)
+    f.truncate()
+    f.write(f"{os.getpid()}\n")
+    f.flush()
+    return f
