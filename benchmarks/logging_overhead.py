@@ -17,7 +17,6 @@ on a shared machine; the ratio is the number to read (run it with nothing else r
 from __future__ import annotations
 
 import argparse
-import csv
 import statistics
 import tempfile
 from pathlib import Path
@@ -25,13 +24,13 @@ from pathlib import Path
 
 def one(iterations: int, diagnostics: bool, folder: Path, seed: int) -> float:
     from assistrl.experiment import ExperimentConfig, run
+    from assistrl.runfolder import read_results_rows
     from assistrl.trainer.ppo import PPOPopulation
 
     PPOPopulation.diagnostics = diagnostics
     cfg = ExperimentConfig.from_dict({"iterations": iterations, "seed": seed, "schedule": "pbt"})
     run(cfg, folder, progress=False, tensorboard=diagnostics)
-    with open(folder / "results.csv", newline="") as f:
-        walls = sorted({float(r["wall_time_s"]) for r in csv.DictReader(f)})
+    walls = sorted({float(r["wall_time_s"]) for r in read_results_rows(folder)})
     # per-iteration time from the run's own clock, without the start-up before iteration 0
     return (walls[-1] - walls[0]) / (len(walls) - 1) if len(walls) > 1 else walls[0]
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from assistrl.experiment import ExperimentConfig, metric_columns, run
+from assistrl.experiment import ExperimentConfig, run
+from assistrl.runfolder import metric_columns
 from assistrl.trainer import PPOConfig, PPOPopulation
 from assistrl.trainer.ppo import PPO_METRICS
 

@@ -152,17 +152,17 @@ def test_toml_file_equals_flags_and_unknown_toml_keys_are_refused(tmp_path, caps
 
 
 def test_algorithm_flags_go_to_the_config_files_algorithm(tmp_path):
-    from assistrl.cli import _train_config, build_parser
+    from assistrl.cli import build_parser, train_config
 
     spec = tmp_path / "d.toml"
     spec.write_text('algo = "ddpg"\nenv = "FetchReach-v4"\n')
-    cfg = _train_config(build_parser().parse_args(["train", "--config", str(spec), "--gamma", "0.5", "--num-envs", "4"]))
+    cfg = train_config(build_parser().parse_args(["train", "--config", str(spec), "--gamma", "0.5", "--num-envs", "4"]))
     assert cfg.ddpg == {"gamma": 0.5, "num_envs": 4} and cfg.ppo == {}
     assert cfg.algo_config().gamma == 0.5 and cfg.algo_config().num_envs == 4
     with pytest.raises(ValueError, match="--learning-rate is a PPO option"):
-        _train_config(build_parser().parse_args(["train", "--config", str(spec), "--learning-rate", "1e-3"]))
+        train_config(build_parser().parse_args(["train", "--config", str(spec), "--learning-rate", "1e-3"]))
     # --algo on the command line wins over the file's
-    cfg = _train_config(build_parser().parse_args(["train", "--config", str(spec), "--algo", "td3", "--gamma", "0.9"]))
+    cfg = train_config(build_parser().parse_args(["train", "--config", str(spec), "--algo", "td3", "--gamma", "0.9"]))
     assert cfg.algo == "td3" and cfg.td3 == {"gamma": 0.9}
 
 

@@ -24,7 +24,8 @@ from assistrl.backends.ray_tune import (
     parse_pbt_log,
 )
 from assistrl.cli import main
-from assistrl.experiment import COLUMNS, ExperimentConfig, _load_checkpoint, _make_population
+from assistrl.experiment import ExperimentConfig, make_population
+from assistrl.runfolder import RESULTS_COLUMNS, load_checkpoint
 
 P, T = 4, 3
 TINY = dict(population=P, iterations=T, steps_per_iteration=64, eval_episodes=1, num_workers=0,
@@ -70,7 +71,7 @@ def _clones(out: Path) -> list[tuple[int, int, int]]:
 
 def test_run_folder_has_the_local_backends_schema(ray_run):
     rows = _rows(ray_run)
-    assert list(rows[0]) == COLUMNS
+    assert list(rows[0]) == RESULTS_COLUMNS
     assert len(rows) == P * T
     assert sorted((int(r["repeat"]), int(r["iteration"]), int(r["member"])) for r in rows) == [
         (0, i, m) for i in range(T) for m in range(P)]
@@ -85,15 +86,15 @@ def test_run_folder_has_the_local_backends_schema(ray_run):
 
 
 def test_final_checkpoint_loads_into_a_population_like_the_local_one(ray_run):
-    saved = _load_checkpoint(ray_run / "final_repeat0.pt")
+    saved = load_checkpoint(ray_run / "final_repeat0.pt")
     cfg = ExperimentConfig.from_dict({**TINY, "num_workers": 0})
-    pop = _make_population(cfg, 0)
+    pop = make_population(cfg, 0)
     try:
         pop.load_state_dict(saved["population"])  # what `assistrl render` does
         assert pop.iteration == T
     finally:
         pop.close()
-    ck = _load_checkpoint(ray_run / "checkpoint.pt")
+    ck = load_checkpoint(ray_run / "checkpoint.pt")
     assert ck["repeat"] == 1 and len(ck["rows"]) == P * T
 
 
@@ -233,7 +234,7 @@ def test_assemble_rows_places_async_exploits_on_the_weights_history():
     log = [LoggedExploit(1, 0, 2, 1, {"alpha": 0.12}), LoggedExploit(2, 0, 1, 3, {"alpha": 0.08})]
     rows, lineage = assemble_rows(events, log, repeat=0, population=3, iterations=4)
     table = {(r["iteration"], r["member"]): r for r in rows}
-    assert len(rows) == 12 and list(rows[0]) == COLUMNS
+    assert len(rows) == 12 and list(rows[0]) == RESULTS_COLUMNS
     assert table[(0, 1)]["cloned_from"] == 0 and table[(1, 1)]["alpha"] == 0.12
     assert table[(0, 2)]["cloned_from"] == 0
     assert [table[(k, 2)]["eval_return"] for k in (1, 2)] == [1.0, 2.0]  # member 0's iterations 1, 2

@@ -88,14 +88,15 @@ def test_render_writes_a_gif_of_the_best_member(tmp_path):
 
 
 def test_a_resumed_variant_reports_its_checkpointed_training_time(tmp_path):
-    from assistrl.experiment import read_results, run
+    from assistrl.experiment import run
+    from assistrl.runfolder import read_results_rows
 
     overrides = {**TINY, "iterations": 3, "env_kwargs": {"max_episode_steps": 100}}
     cfg = {c.name: c for c in preset_configs("fig1", "quick", overrides)}["pbt"]
     run(cfg, tmp_path / "fig1" / "pbt", progress=False, stop_after=1)  # interrupted after 1 of 3 iterations
     reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
     meta = json.loads((tmp_path / "fig1" / "figure.json").read_text())
-    rows = read_results(tmp_path / "fig1" / "pbt")
+    rows = read_results_rows(tmp_path / "fig1" / "pbt")
     assert len(rows) == 3 * cfg.population
     total = max(float(r["wall_time_s"]) for r in rows)
     assert meta["variants"]["pbt"]["train_time_s"] == pytest.approx(total, abs=0.1)
@@ -170,16 +171,17 @@ def test_an_ablation_gets_the_claim_of_its_figure_in_the_report(tmp_path):
 
 
 def test_an_ablation_folder_holding_another_reading_is_refused(tmp_path):
-    from assistrl.experiment import read_results, run
+    from assistrl.experiment import run
+    from assistrl.runfolder import read_results_rows
 
     overrides = {**TINY, "env_kwargs": {"max_episode_steps": 100}}
     plain = preset_configs("fig3-plain", "quick", overrides)[0]
     # fig3-impulse/step holds an interrupted run of the fig3-plain spec (e.g. a folder renamed by hand)
     run(plain, tmp_path / "fig3-impulse" / "step", progress=False, stop_after=1)
-    rows = read_results(tmp_path / "fig3-impulse" / "step")
+    rows = read_results_rows(tmp_path / "fig3-impulse" / "step")
     with pytest.raises(ValueError, match=r"fig3-impulse/step holds a run of a different spec \(differs in: env_kwargs\)"):
         reproduce("fig3-impulse", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
-    assert read_results(tmp_path / "fig3-impulse" / "step") == rows  # not resumed
+    assert read_results_rows(tmp_path / "fig3-impulse" / "step") == rows  # not resumed
 
 
 def test_an_unknown_preset_name_lists_the_available_ones(capsys):

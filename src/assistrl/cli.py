@@ -69,14 +69,19 @@ def _train_overrides(args: argparse.Namespace, file_algo: str | None = None) -> 
     return over
 
 
-def _train_config(args: argparse.Namespace):
+def train_config(args: argparse.Namespace):
     """The validated spec of ``assistrl train``: the ``--config`` file (if any) with the flags on top."""
-    from .experiment import ExperimentConfig, _merge, load_config, read_config_file
+    from .experiment import (
+        ExperimentConfig,
+        load_config,
+        merge_overrides,
+        read_config_file,
+    )
 
     if args.config:
         file_algo = read_config_file(args.config).get("algo")
         return load_config(args.config, _train_overrides(args, file_algo if isinstance(file_algo, str) else None))
-    return ExperimentConfig.from_dict(_merge({}, _train_overrides(args)), source="command line")
+    return ExperimentConfig.from_dict(merge_overrides({}, _train_overrides(args)), source="command line")
 
 
 def _run_ray(cfg, out: str, args: argparse.Namespace, resume: bool = False):
@@ -116,7 +121,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                       restart=args.restart)
         print(f"run folder: {out}")
         return 0
-    cfg = _train_config(args)
+    cfg = train_config(args)
     if backend == "ray":
         from .backends.ray_tune import check_setup
 
@@ -306,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
     import signal
 
     from .backends import BackendUnavailable
-    from .experiment import RunFolderBusy
+    from .runfolder import RunFolderBusy
 
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -1,26 +1,10 @@
 """An experiment: a spec, the run loop over the population, and the run folder it leaves.
 
 ``ExperimentConfig`` is the whole spec (a TOML file, CLI flags, or Python); :func:`run` executes it and
-writes a *run folder*:
-
-``config.json``
-    the resolved spec (every default filled in), so the folder says exactly what ran;
-``results.csv``
-    one row per repeat, iteration and member: ``repeat, iteration, member, alpha, train_return,
-    train_success, eval_return, eval_success, env_steps, wall_time_s, cloned_from``. The row for
-    iteration ``i`` holds the alpha the member trained with in iteration ``i``, its evaluation (alpha
-    0) after that training, and in ``cloned_from`` the member whose weights it took in the exploit
-    right after (empty if none); ``env_steps`` counts that member's training steps so far;
-``lineage.csv``
-    one row per exploit: ``repeat, iteration, member, parent, alpha_before, alpha_after``;
-``metrics.csv``
-    training diagnostics, one row per repeat, iteration and member: ``repeat, iteration, member``, then
-    :data:`COMMON_METRICS` and the algorithm's (``PPO_METRICS`` or ``OFFPOLICY_METRICS``);
-``tb/``
-    the same numbers as TensorBoard event files, one run per member (``assistrl.tblog``);
-``checkpoint.pt``
-    everything needed to continue (population state, PBT random stream, rows so far), rewritten
-    atomically after every iteration; ``final_repeat{r}.pt`` holds each finished repeat's population.
+writes a *run folder* (``config.json``, ``results.csv``, ``lineage.csv``, ``metrics.csv``, ``tb/``,
+``checkpoint.pt``, ``final_repeat{r}.pt``): :mod:`assistrl.runfolder` owns that folder, and its docstring
+says what each file holds. This module keeps :data:`COLUMNS` as another name of
+:data:`~assistrl.runfolder.RESULTS_COLUMNS`.
 
 Resume: ``run(..., resume=True)`` (``assistrl train --resume RUN_DIR``) reloads ``checkpoint.pt`` and
 continues. Each iteration is a pure function of the checkpointed state (the running training
@@ -33,10 +17,7 @@ tensors and plain containers and are loaded with ``torch.load(..., weights_only=
 
 from __future__ import annotations
 
-import csv
 import inspect
-import io
-import json
 import math
 import os
 import shutil
@@ -53,16 +34,33 @@ from . import schedules as sched
 from .assist import assisted_env_ids, check_alpha
 from .assist.core import max_alpha_of
 from .pbt import PBT, LogUniform, PBTConfig
+from .runfolder import (
+    CHECKPOINT_FILE,
+    CONFIG_FILE,
+    LOCK_FILE,
+    RESULTS_COLUMNS,
+    RESULTS_FILE,
+    TB_DIR,
+    final_file,
+    load_checkpoint,
+    lock_run_folder,
+    metric_columns,
+    pbt_seed,
+    population_seed,
+    read_results_rows,
+    read_run_config,
+    run_files_in,
+    save_checkpoint,
+    write_run_config,
+    write_tables,
+)
 
-__all__ = ["COLUMNS", "ExperimentConfig", "PBTSection", "load_config", "run"]
+__all__ = ["COLUMNS", "ExperimentConfig", "PBTSection", "check_env", "load_config", "make_population",
+           "merge_overrides", "open_run_folder", "run"]
 
-COLUMNS = ["repeat", "iteration", "member", "alpha", "train_return", "train_success", "eval_return", "eval_success",
-           "env_steps", "wall_time_s", "cloned_from"]
-#: diagnostics every algorithm reports: training episodes finished, their mean length, and the
-#: population's training steps per second of the iteration (a timing column: it differs between an
-#: interrupted-and-resumed run and the same run left alone, like ``wall_time_s``)
-COMMON_METRICS = ("episodes", "episode_length", "steps_per_s")
-TIMING_METRICS = ("steps_per_s",)
+#: the columns of ``results.csv``: another name of :data:`assistrl.runfolder.RESULTS_COLUMNS`, kept for
+#: code written before the run folder had a module of its own
+COLUMNS = RESULTS_COLUMNS
 ALGOS = ("ppo", "ddpg", "td3")
 SCHEDULES = ("none", "constant", "step", "linear", "exponential", "pbt", "pbt-no-assist", "replay", "adaptive")
 
@@ -297,12 +295,12 @@ class ExperimentConfig:
             bad("replay_from", self.replay_from, "the replay schedule needs a finished PBT run folder")
         src = Path(self.replay_from)
         try:
-            rows = [r for r in read_results(src) if int(r["repeat"]) == 0]
+            rows = [r for r in read_results_rows(src) if int(r["repeat"]) == 0]
         except FileNotFoundError:
             bad("replay_from", self.replay_from, "must be a run folder holding results.csv (a finished PBT run)")
-        cfg_path = src / "config.json"
+        cfg_path = src / CONFIG_FILE
         if cfg_path.is_file():
-            schedule = json.loads(cfg_path.read_text()).get("schedule")
+            schedule = read_run_config(cfg_path).get("schedule")
             if schedule not in ("pbt", "pbt-no-assist"):
                 bad("replay_from", self.replay_from, f"must be a PBT run; that folder's schedule is {schedule!r}")
         done = len({int(r["iteration"]) for r in rows})
@@ -332,7 +330,7 @@ class ExperimentConfig:
         return OffPolicyConfig.from_dict({**opts, "algo": self.algo, "steps_per_iteration": self.steps_per_iteration})
 
     def make_pbt(self, repeat: int) -> PBT | None:
-        seed = self.seed + 7919 * repeat + 1
+        seed = pbt_seed(self.seed, repeat)
         if self.schedule == "pbt":
             p = self.pbt
             return PBT({"alpha": LogUniform(p.low, p.high)}, self.pbt_config(),
@@ -357,7 +355,7 @@ class ExperimentConfig:
         if self.schedule == "adaptive":
             return self._make_adaptive()
         if self.schedule == "replay":
-            rows = read_results(Path(self.replay_from))
+            rows = read_results_rows(Path(self.replay_from))
             best = sched.best_final_member(rows, repeat=0)
             return sched.Replay(sched.lineage_trace(rows, best, repeat=0))
         return None
@@ -381,7 +379,7 @@ def _check_pbt_value(key: str, value: Any) -> None:
 def load_config(path: str | os.PathLike, overrides: dict | None = None) -> ExperimentConfig:
     """Read a TOML spec (top-level keys are :class:`ExperimentConfig` fields; ``[pbt]`` and ``[ppo]``
     tables), apply ``overrides`` on top, and validate."""
-    merged = _merge(read_config_file(path), overrides or {})
+    merged = merge_overrides(read_config_file(path), overrides or {})
     return ExperimentConfig.from_dict(merged, source=str(path))
 
 
@@ -400,109 +398,23 @@ def read_config_file(path: str | os.PathLike, what: str = "config file") -> dict
         raise ValueError(f"{path}: not a text file (TOML must be UTF-8 text)") from None
 
 
-def _merge(base: dict, over: dict) -> dict:
+def merge_overrides(base: dict, over: dict) -> dict:
+    """``base`` with ``over`` on top, tables merged key by key (neither is changed).
+
+    >>> merge_overrides({"iterations": 60, "ppo": {"learning_rate": 3e-4, "num_envs": 8}}, {"ppo": {"num_envs": 2}})
+    {'iterations': 60, 'ppo': {'learning_rate': 0.0003, 'num_envs': 2}}
+    """
     out = dict(base)
     for k, v in over.items():
         if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _merge(out[k], v)
+            out[k] = merge_overrides(out[k], v)
         else:
             out[k] = v
     return out
 
 
 # ---------------------------------------------------------------------------------------------------
-# files
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that a reader (or a crash) sees the old file or the new, never half."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)  # a failed write (a full disk, an interrupt) leaves no temporary file
-        raise
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode())
-
-
-def _fmt(v: Any) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, float):
-        return "" if math.isnan(v) else repr(v)
-    return str(v)
-
-
-def rows_to_csv(rows: list[dict], columns: list[str]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(columns)
-    for r in rows:
-        w.writerow([_fmt(r.get(c)) for c in columns])
-    return buf.getvalue()
-
-
-def read_results(run_dir: Path) -> list[dict]:
-    """The rows of ``run_dir/results.csv`` as dicts of strings."""
-    path = Path(run_dir) / "results.csv"
-    if not path.is_file():
-        raise FileNotFoundError(f"{str(path)!r} does not exist: is {str(run_dir)!r} a finished run folder?")
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
-def read_run_config(path: Path) -> dict:
-    """The JSON object of a run folder's ``config.json``; a damaged file is a ValueError naming it."""
-    try:
-        d = json.loads(Path(path).read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc}); the run's spec is lost, so it cannot be resumed") from None
-    if not isinstance(d, dict):
-        raise ValueError(f"{path}: expected a JSON object (the run's spec), got {type(d).__name__}")
-    return d
-
-
-def _save_checkpoint(path: Path, state: dict) -> None:
-    import torch
-
-    buf = io.BytesIO()
-    torch.save(state, buf)
-    atomic_write_bytes(path, buf.getvalue())
-
-
-def _load_checkpoint(path: Path) -> dict:
-    """A checkpoint written by :func:`_save_checkpoint`; a damaged file is a ValueError naming it."""
-    import torch
-
-    try:
-        state = torch.load(path, weights_only=True)
-    except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for a damaged file
-        raise ValueError(f"{path} cannot be read ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'empty'}): "
-                         "the file is damaged (truncated, empty or not a checkpoint), so the iterations it held cannot "
-                         "be recovered; move it away, then resume with --restart to start over") from None
-    if not isinstance(state, dict):
-        raise ValueError(f"{path} is not an assistrl checkpoint (it holds a {type(state).__name__})")
-    return state
-
-
-# ---------------------------------------------------------------------------------------------------
 # the run loop
-
-
-def metric_columns(algo: str) -> list[str]:
-    """The columns of ``metrics.csv`` for ``algo``."""
-    if algo == "ppo":
-        from .trainer.ppo import PPO_METRICS as algo_metrics
-    else:
-        from .trainer.offpolicy import OFFPOLICY_METRICS as algo_metrics
-    return ["repeat", "iteration", "member", *COMMON_METRICS, *algo_metrics]
 
 
 def _metric_rows(repeat: int, i: int, stats, population: int, columns: list[str]) -> list[dict]:
@@ -527,7 +439,10 @@ def _auto_workers(cfg: ExperimentConfig, num_envs: int) -> int:
     return cores if cores > 1 and cfg.population * num_envs >= 8 else 0
 
 
-def _make_population(cfg: ExperimentConfig, seed: int):
+def make_population(cfg: ExperimentConfig, seed: int):
+    """A new population (PPOPopulation, or OffPolicyPopulation for ddpg/td3) of ``cfg`` seeded with
+    ``seed`` (a run uses :func:`~assistrl.runfolder.population_seed`); ``cfg.num_workers`` of None
+    picks the number of environment workers."""
     from .trainer.offpolicy import OffPolicyPopulation
     from .trainer.ppo import PPOPopulation
 
@@ -537,55 +452,19 @@ def _make_population(cfg: ExperimentConfig, seed: int):
                eval_episodes=cfg.eval_episodes, deterministic_eval=cfg.eval_deterministic, env_kwargs=cfg.env_kwargs)
 
 
-LOCK_FILE = ".lock"
-
-
-class RunFolderBusy(RuntimeError):
-    """Another process holds the run folder's lock (it is training or resuming that run)."""
-
-
-def lock_run_folder(out: Path):
-    """Take the run folder's exclusive lock for the life of this process's run, or refuse at once.
-
-    ``fcntl.flock`` on ``out/.lock``: the OS releases it when the process ends however it ends
-    (SIGKILL included), so a lock is never stale. The file keeps the holder's pid for the message.
-    Returns the open lock file (close it to release); creates ``out`` if needed.
-    """
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / LOCK_FILE
-    f = open(path, "a+")
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - not POSIX: no lock
-        return f
-    try:
-        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        f.seek(0)
-        holder = f.read().strip() or "unknown"
-        f.close()
-        raise RunFolderBusy(f"{str(out)!r} is in use by another assistrl process (pid {holder}); wait for it to "
-                            "finish, or stop it and resume with --resume") from None
-    f.seek(0)
-    f.truncate()
-    f.write(f"{os.getpid()}\n")
-    f.flush()
-    return f
-
-
 def open_run_folder(cfg: ExperimentConfig | None, out: Path, resume: bool,
                     caller: str = "run()", restart: bool = False) -> tuple[ExperimentConfig, dict | None]:
     """The spec and the checkpoint to start from: the folder's own when resuming, else ``cfg`` validated
     (refusing a folder that already holds a run). Shared by every backend."""
-    ckpt_path = out / "checkpoint.pt"
+    ckpt_path = out / CHECKPOINT_FILE
     if resume:
-        cfg_path = out / "config.json"
+        cfg_path = out / CONFIG_FILE
         if not cfg_path.is_file():
             raise FileNotFoundError(f"cannot resume: {str(cfg_path)!r} does not exist")
-        cfg = ExperimentConfig.from_dict(read_run_config(cfg_path), source=str(cfg_path))
+        cfg = ExperimentConfig.from_dict(read_run_config(cfg_path, resuming=True), source=str(cfg_path))
         if ckpt_path.is_file():
-            return cfg, _load_checkpoint(ckpt_path)
-        done = len(read_results(out)) if (out / "results.csv").is_file() else 0
+            return cfg, load_checkpoint(ckpt_path)
+        done = len(read_results_rows(out)) if (out / RESULTS_FILE).is_file() else 0
         if done and not restart:
             raise FileNotFoundError(
                 f"cannot resume {str(out)!r}: checkpoint.pt is missing but results.csv holds {done} row(s), so the run "
@@ -596,8 +475,7 @@ def open_run_folder(cfg: ExperimentConfig | None, out: Path, resume: bool,
     if cfg is None:
         raise ValueError(f"{caller} needs a config unless resume=True")
     cfg.validate()
-    held = [n for n in ("results.csv", "checkpoint.pt", "config.json", "backend.json", "lineage.csv", "metrics.csv",
-                        "tb") if (out / n).exists()] + sorted(p.name for p in out.glob("final_repeat*.pt"))
+    held = run_files_in(out)
     if held:
         raise FileExistsError(f"{str(out)!r} already holds a run ({', '.join(held)}); resume it with --resume "
                               f"or choose another --out")
@@ -645,7 +523,7 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
     from before it looks at the folder until it returns, and a second ``run`` on it is refused at once.
     """
     out = Path(out_dir)
-    ckpt_path = out / "checkpoint.pt"
+    ckpt_path = out / CHECKPOINT_FILE
     if not resume:
         if cfg is None:
             raise ValueError("run() needs a config unless resume=True")
@@ -673,7 +551,7 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
 def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path: Path, resume: bool, progress: bool,
                 stop_after: int | None, tensorboard: bool) -> Path:
     if not resume:
-        atomic_write_text(out / "config.json", json.dumps(cfg.to_dict(), indent=2) + "\n")
+        write_run_config(out, cfg.to_dict())
         state = None
     if progress:
         print(f"run folder: {out}", file=sys.stderr)
@@ -692,8 +570,8 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path:
     bar = _progress(cfg, progress, already=len(rows) // cfg.population)
     try:
         for repeat in range(start_repeat, cfg.repeats):
-            seed = cfg.seed + 1000 * repeat
-            pop = _make_population(cfg, seed)
+            seed = population_seed(cfg.seed, repeat)
+            pop = make_population(cfg, seed)
             pbt = cfg.make_pbt(repeat)
             schedule = cfg.make_schedule()  # per repeat: an adaptive schedule starts each repeat afresh
             learns = hasattr(schedule, "observe")
@@ -701,7 +579,7 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path:
                 try:
                     pop.load_state_dict(state["population"])
                 except (KeyError, RuntimeError, IndexError, TypeError) as exc:
-                    raise ValueError(f"{ckpt_path} does not fit {out / 'config.json'} (population {cfg.population}, "
+                    raise ValueError(f"{ckpt_path} does not fit {out / CONFIG_FILE} (population {cfg.population}, "
                                      f"{cfg.algo} on {cfg.env}): {str(exc).splitlines()[0]}; was one of the two files "
                                      "replaced? Restore the pair, or start a new run") from None
                 hparams = [dict(h) for h in state["hparams"]]
@@ -719,7 +597,7 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path:
                 if tensorboard:
                     from .tblog import TensorBoardLog
 
-                    tb = TensorBoardLog(out / "tb", repeat, cfg.population, start_iteration=pop.iteration)
+                    tb = TensorBoardLog(out / TB_DIR, repeat, cfg.population, start_iteration=pop.iteration)
                 while pop.iteration < cfg.iterations:
                     if stop_after is not None and done_iters >= stop_after:
                         return out
@@ -765,23 +643,22 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path:
                                         "alpha_after": float(e.new.get("alpha", 0.0))})
                         if tb is not None:
                             tb.exploit(i, e.member, e.parent, lineage[-1]["alpha_before"], lineage[-1]["alpha_after"])
-                    _save_checkpoint(ckpt_path, {
+                    save_checkpoint(ckpt_path, {
                         "repeat": repeat, "rows": rows, "lineage": lineage, "metrics": metrics,
                         "population": pop.state_dict(),
                         "hparams": hparams, "pbt": pbt.state_dict() if pbt is not None else None,
                         "schedule": schedule.state_dict() if learns else None,
                         "wall_time_s": wall,
                     })
-                    _write_tables(out, rows, lineage, metrics, mcols)
+                    write_tables(out, rows, lineage, metrics, mcols)
                     if tb is not None:
                         tb.flush()
                     done_iters += 1
                     _tick(bar, cfg, repeat, i, ev.mean_return, alphas)
-                _save_checkpoint(out / f"final_repeat{repeat}.pt", {"population": pop.state_dict(),
-                                                                     "config": cfg.to_dict()})
-                _save_checkpoint(ckpt_path, {"repeat": repeat + 1, "rows": rows, "lineage": lineage,
-                                             "metrics": metrics, "population": None, "hparams": None, "pbt": None,
-                                             "wall_time_s": 0.0})
+                save_checkpoint(out / final_file(repeat), {"population": pop.state_dict(), "config": cfg.to_dict()})
+                save_checkpoint(ckpt_path, {"repeat": repeat + 1, "rows": rows, "lineage": lineage,
+                                            "metrics": metrics, "population": None, "hparams": None, "pbt": None,
+                                            "wall_time_s": 0.0})
             finally:
                 pop.close()
                 if tb is not None:
@@ -789,17 +666,8 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path:
     finally:
         if bar is not None:
             bar.close()
-    _write_tables(out, rows, lineage, metrics, mcols)
+    write_tables(out, rows, lineage, metrics, mcols)
     return out
-
-
-def _write_tables(out: Path, rows: list[dict], lineage: list[dict], metrics: list[dict] | None = None,
-                  metric_cols: list[str] | None = None) -> None:
-    atomic_write_text(out / "results.csv", rows_to_csv(rows, COLUMNS))
-    atomic_write_text(out / "lineage.csv", rows_to_csv(
-        lineage, ["repeat", "iteration", "member", "parent", "alpha_before", "alpha_after"]))
-    if metrics is not None and metric_cols is not None:
-        atomic_write_text(out / "metrics.csv", rows_to_csv(metrics, metric_cols))
 
 
 def _progress(cfg: ExperimentConfig, enabled: bool, already: int):
@@ -822,3 +690,14 @@ def _tick(bar, cfg: ExperimentConfig, repeat: int, i: int, scores: np.ndarray, a
         f"alpha med {np.median(a):.2g} [{a.min():.2g}, {a.max():.2g}]"
     )
     bar.update(1)
+
+
+# The old private names (and atomic_write_text), kept only for backends/ray_tune.py, whose imports still
+# use them: that file has another engineer's uncommitted changes. Once it imports make_population from
+# here and the rest from assistrl.runfolder, delete these lines.
+from .runfolder import atomic_write_text  # noqa: F401
+
+_make_population = make_population
+_load_checkpoint = load_checkpoint
+_save_checkpoint = save_checkpoint
+_write_tables = write_tables

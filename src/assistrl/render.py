@@ -8,12 +8,12 @@ with ``alpha = 0`` and the evaluation's deterministic actions.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from .experiment import ExperimentConfig, _load_checkpoint, _make_population, read_results
+from .experiment import ExperimentConfig, make_population
+from .runfolder import CHECKPOINT_FILE, CONFIG_FILE, final_file, load_checkpoint, read_results_rows, read_run_config
 from .schedules import best_final_member
 from .trainer.vec_env import flatten_obs
 
@@ -36,26 +36,26 @@ def render_run(run_dir: str | Path, out: str | Path | None = None, member: int |
             except ImportError:
                 raise ValueError("MP4 output needs ffmpeg for imageio: pip install -e '.[video]' "
                                  "(or write a .gif, which needs nothing extra)") from None
-    cfg_path = run_dir / "config.json"
+    cfg_path = run_dir / CONFIG_FILE
     if not cfg_path.is_file():
         raise FileNotFoundError(f"{str(run_dir)!r} is not a run folder: it has no config.json")
-    cfg = ExperimentConfig.from_dict(json.loads(cfg_path.read_text()))
-    final = run_dir / f"final_repeat{repeat}.pt"
+    cfg = ExperimentConfig.from_dict(read_run_config(cfg_path))
+    final = run_dir / final_file(repeat)
     if final.is_file():
-        state = _load_checkpoint(final)["population"]
-    elif (run_dir / "checkpoint.pt").is_file():
-        ck = _load_checkpoint(run_dir / "checkpoint.pt")
+        state = load_checkpoint(final)["population"]
+    elif (run_dir / CHECKPOINT_FILE).is_file():
+        ck = load_checkpoint(run_dir / CHECKPOINT_FILE)
         if ck.get("population") is None or int(ck["repeat"]) != repeat:
             raise FileNotFoundError(f"no saved population for repeat {repeat} in {run_dir}")
         state = ck["population"]
     else:
         raise FileNotFoundError(f"{run_dir} has no final_repeat{repeat}.pt or checkpoint.pt to load a policy from")
     if member is None:
-        member = best_final_member(read_results(run_dir), repeat=repeat)
+        member = best_final_member(read_results_rows(run_dir), repeat=repeat)
     if not 0 <= member < cfg.population:
         raise ValueError(f"member = {member} is not allowed: must be in [0, {cfg.population})")
     cfg.num_workers = 0
-    pop = _make_population(cfg, cfg.seed)
+    pop = make_population(cfg, cfg.seed)
     try:
         pop.load_state_dict(state)
         env = assistrl.make(cfg.env, alpha=0.0, render_mode="rgb_array", **cfg.env_kwargs)

@@ -29,7 +29,8 @@ import tomllib
 from importlib import resources
 from pathlib import Path
 
-from .experiment import ExperimentConfig, _merge, atomic_write_text, read_config_file, read_results, run
+from .experiment import ExperimentConfig, merge_overrides, read_config_file, run
+from .runfolder import CONFIG_FILE, atomic_write_text, final_file, read_results_rows, read_run_config, write_run_config
 
 __all__ = ["ABLATIONS", "BUDGETS", "FIGURES", "PRESETS", "available_figures", "available_presets", "load_preset",
            "preset_configs", "reproduce"]
@@ -86,10 +87,10 @@ def preset_configs(figure: str, budget: str = "paper", overrides: dict | None = 
     name = preset.get("figure", figure)
     common = preset.get("common", {})
     if budget != "paper":
-        common = _merge(common, preset.get("budget", {}).get(budget, {}))
+        common = merge_overrides(common, preset.get("budget", {}).get(budget, {}))
     out = []
     for variant, spec in preset.get("variants", {}).items():
-        merged = _merge(_merge(common, spec), overrides or {})
+        merged = merge_overrides(merge_overrides(common, spec), overrides or {})
         merged.update(name=variant, figure=name)
         out.append(ExperimentConfig.from_dict(merged, source=f"preset {figure}, variant {variant}"))
     if not out:
@@ -99,22 +100,26 @@ def preset_configs(figure: str, budget: str = "paper", overrides: dict | None = 
 
 def _finished(run_dir: Path, cfg: ExperimentConfig) -> bool:
     try:
-        rows = read_results(run_dir)
+        rows = read_results_rows(run_dir)
     except FileNotFoundError:
         return False
     return len(rows) == cfg.repeats * cfg.iterations * cfg.population and (
-        run_dir / f"final_repeat{cfg.repeats - 1}.pt").is_file()
+        run_dir / final_file(cfg.repeats - 1)).is_file()
 
 
 def _check_same_spec(run_dir: Path, cfg: ExperimentConfig) -> None:
     """Refuse to skip or resume a variant folder that was started from a different spec (an edited
     preset, other overrides): its results would be reported as this preset's."""
-    path = run_dir / "config.json"
+    path = run_dir / CONFIG_FILE
     if not path.is_file():
         return
     try:
-        old = ExperimentConfig.from_dict(json.loads(path.read_text()), source=str(path))
-    except (ValueError, TypeError, json.JSONDecodeError) as exc:
+        spec = read_run_config(path)
+    except ValueError as exc:
+        raise ValueError(f"{exc}; move the folder away to rerun the variant") from None
+    try:
+        old = ExperimentConfig.from_dict(spec, source=str(path))
+    except (ValueError, TypeError) as exc:
         raise ValueError(f"{path} is not a valid run spec ({exc}); move the folder away to rerun the variant") from None
     if _spec_key(old) != _spec_key(cfg):
         a, b = json.loads(_spec_key(old)), json.loads(_spec_key(cfg))
@@ -133,13 +138,13 @@ def _spec_key(cfg: ExperimentConfig) -> str:
 
 def _find_reusable(root: Path, cfg: ExperimentConfig, exclude: Path) -> Path | None:
     key = _spec_key(cfg)
-    for cfg_path in sorted(root.glob("*/*/config.json")):
+    for cfg_path in sorted(root.glob(f"*/*/{CONFIG_FILE}")):
         run_dir = cfg_path.parent
         if run_dir == exclude:
             continue
         try:
-            other = ExperimentConfig.from_dict(json.loads(cfg_path.read_text()))
-        except (ValueError, TypeError, json.JSONDecodeError):
+            other = ExperimentConfig.from_dict(read_run_config(cfg_path))
+        except (ValueError, TypeError):
             continue
         if _spec_key(other) == key and _finished(run_dir, other):
             return run_dir
@@ -184,9 +189,9 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
         source = None if run_dir.exists() else _find_reusable(root, cfg, run_dir)
         if source is not None:
             shutil.copytree(source, run_dir, ignore=shutil.ignore_patterns("*.png", "REPORT.md", "tb"))
-            copied = json.loads((run_dir / "config.json").read_text())
+            copied = read_run_config(run_dir)
             copied.update(name=cfg.name, figure=cfg.figure)
-            atomic_write_text(run_dir / "config.json", json.dumps(copied, indent=2) + "\n")
+            write_run_config(run_dir, copied)
             info["reused_from"] = str(source)
             src_meta = source.parent / "figure.json"
             if src_meta.is_file():
@@ -195,7 +200,7 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
                     info["commits"] = list(src_info["commits"])
         else:
             _note_commit(info)
-            if (run_dir / "config.json").is_file():
+            if (run_dir / CONFIG_FILE).is_file():
                 run(None, run_dir, resume=True, progress=progress, tensorboard=tensorboard)
             else:
                 run(cfg, run_dir, progress=progress, tensorboard=tensorboard)
@@ -250,7 +255,7 @@ def _train_time(run_dir: Path) -> float:
     this the figure to quote for a run that was resumed (time lost after the last checkpoint excluded).
     """
     last: dict[int, float] = {}
-    for row in read_results(run_dir):
+    for row in read_results_rows(run_dir):
         r = int(row["repeat"])
         last[r] = max(last.get(r, 0.0), float(row["wall_time_s"]))
     return round(sum(last.values()), 1)

@@ -19,12 +19,13 @@ import json
 import os
 from pathlib import Path
 
+#: the file in a run folder that names the backend that made it (absent: local); see assistrl.runfolder
+from ..runfolder import BACKEND_FILE
+
 __all__ = ["BACKENDS", "BACKEND_FILE", "BackendUnavailable", "backend_of"]
 
 #: the backends ``assistrl train --backend`` accepts
 BACKENDS = ("local", "ray")
-#: the file in a run folder that names the backend that made it (absent: local)
-BACKEND_FILE = "backend.json"
 
 
 class BackendUnavailable(RuntimeError):
