@@ -1,11 +1,15 @@
 """Read run folders and figure folders written by the trainer.
 
-This module reads *only files*: it never imports the trainer. A **run folder** holds
+This module reads *only files*: it never imports the trainer. It reads them with
+:mod:`assistrl.runfolder`, which owns the run folder (its docstring says what each file holds). Of a
+**run folder** it uses
 
 * ``config.json``: the resolved config (a JSON object; keys used here: ``name``, ``figure``, ``env``,
   ``algo``, ``schedule``, ``population``, ``iterations``, ``steps_per_iteration``, ``eval_episodes``,
   ``repeats``, ``seed``, ``step_until``);
-* ``results.csv``: one row per (repeat, iteration, member) with the columns in :data:`RESULT_COLUMNS`.
+* ``results.csv``: one row per (repeat, iteration, member) with (at least) the columns in
+  :data:`RESULT_COLUMNS`;
+* ``metrics.csv`` (if there): the training diagnostics (:func:`load_metrics`).
 
 A **figure folder** (``assistrl reproduce fig1``) holds one run folder per variant as a subdirectory
 and possibly a ``figure.json`` (``{"figure": "fig1", "wall_time_s": ...}``).
@@ -16,9 +20,7 @@ numeric column as a ``(repeats, iterations, members)`` array (missing rows and e
 
 from __future__ import annotations
 
-import csv
 import json
-import math
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -27,6 +29,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from ..runfolder import (
+    CONFIG_FILE,
+    KEY_COLUMNS,
+    METRICS_FILE,
+    REQUIRED_RESULTS_COLUMNS,
+    RESULTS_FILE,
+    parse_float,
+    read_csv_table,
+    read_results_columns,
+    read_run_config,
+)
 
 __all__ = [
     "CONFIG_FILE",
@@ -47,37 +61,13 @@ __all__ = [
     "METRICS_FILE",
 ]
 
-CONFIG_FILE = "config.json"
-RESULTS_FILE = "results.csv"
+#: the file of a figure folder that describes it (written by ``assistrl reproduce``)
 FIGURE_FILE = "figure.json"
-METRICS_FILE = "metrics.csv"
 
-#: Columns every ``results.csv`` must have.
-RESULT_COLUMNS: tuple[str, ...] = (
-    "repeat",
-    "iteration",
-    "member",
-    "alpha",
-    "train_return",
-    "eval_return",
-    "eval_success",
-    "env_steps",
-    "wall_time_s",
-    "cloned_from",
-)
-_INT_COLUMNS = ("repeat", "iteration", "member")
+#: Columns every ``results.csv`` must have (:data:`assistrl.runfolder.REQUIRED_RESULTS_COLUMNS`).
+RESULT_COLUMNS: tuple[str, ...] = REQUIRED_RESULTS_COLUMNS
 
 PathArg = str | PathLike[str]
-
-
-def _float(text: str | None) -> float:
-    """Parse one CSV cell as a float; empty, ``None``, ``nan`` or ``none`` give NaN."""
-    if text is None:
-        return math.nan
-    s = text.strip()
-    if s == "" or s.lower() in {"nan", "none", "null", "na"}:
-        return math.nan
-    return float(s)
 
 
 @dataclass(frozen=True)
@@ -167,45 +157,6 @@ def is_figure_dir(path: PathArg) -> bool:
     return any(is_run_dir(c) for c in p.iterdir())
 
 
-def _read_config(path: Path) -> dict[str, Any]:
-    cfg_path = path / CONFIG_FILE
-    try:
-        cfg = json.loads(cfg_path.read_text())
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{cfg_path}: not valid JSON ({e})") from e
-    if not isinstance(cfg, dict):
-        raise ValueError(f"{cfg_path}: expected a JSON object, got {type(cfg).__name__}")
-    return cfg
-
-
-def _read_results(path: Path) -> dict[str, np.ndarray]:
-    csv_path = path / RESULTS_FILE
-    with csv_path.open(newline="") as f:
-        reader = csv.DictReader(f)
-        header = [h.strip() for h in (reader.fieldnames or [])]
-        missing = [c for c in RESULT_COLUMNS if c not in header]
-        if missing:
-            raise ValueError(f"{csv_path}: missing column(s) {', '.join(missing)} (has: {', '.join(header) or 'none'})")
-        values: dict[str, list[float]] = {c: [] for c in header}
-        for lineno, row in enumerate(reader, start=2):
-            row = {(k or "").strip(): v for k, v in row.items()}
-            for c in header:
-                try:
-                    values[c].append(_float(row.get(c)))
-                except ValueError:
-                    # non-numeric extra columns are kept as NaN; required ones must parse
-                    if c in RESULT_COLUMNS:
-                        raise ValueError(f"{csv_path}, line {lineno}: column {c!r} is not a number: {row.get(c)!r}") from None
-                    values[c].append(math.nan)
-    cols = {c: np.asarray(v, dtype=float) for c, v in values.items()}
-    if len(cols["repeat"]) == 0:
-        raise ValueError(f"{csv_path}: no data rows")
-    for c in _INT_COLUMNS:
-        if not np.isfinite(cols[c]).all():
-            raise ValueError(f"{csv_path}: column {c!r} has empty cells")
-    return cols
-
-
 def load_run(path: PathArg) -> RunData:
     """Load one run folder.
 
@@ -222,8 +173,8 @@ def load_run(path: PathArg) -> RunData:
     missing = [f for f in (CONFIG_FILE, RESULTS_FILE) if not (p / f).is_file()]
     if missing:
         raise FileNotFoundError(f"{p} is not a run folder: missing {' and '.join(missing)}")
-    config = _read_config(p)
-    cols = _read_results(p)
+    config = read_run_config(p)
+    cols = read_results_columns(p, required=RESULT_COLUMNS)
     return RunData(
         path=p,
         config=config,
@@ -241,16 +192,15 @@ def load_metrics(run: RunData) -> dict[str, np.ndarray]:
     csv_path = run.path / METRICS_FILE
     if not csv_path.is_file():
         return {}
-    with csv_path.open(newline="") as f:
-        reader = csv.DictReader(f)
-        header = [h.strip() for h in (reader.fieldnames or [])]
-        if not set(_INT_COLUMNS) <= set(header):
-            raise ValueError(f"{csv_path}: missing column(s) {', '.join(c for c in _INT_COLUMNS if c not in header)}")
-        rows = list(reader)
-    out = {c: np.full(run.shape, np.nan) for c in header if c not in _INT_COLUMNS}
+    table = read_csv_table(csv_path)
+    header = list(table.columns)
+    if not set(KEY_COLUMNS) <= set(header):
+        raise ValueError(f"{csv_path}: missing column(s) {', '.join(c for c in KEY_COLUMNS if c not in header)}")
+    rows = table.to_dict("records")
+    out = {c: np.full(run.shape, np.nan) for c in header if c not in KEY_COLUMNS}
     for lineno, row in enumerate(rows, start=2):
         try:
-            key = [int(row[c]) for c in _INT_COLUMNS]
+            key = [int(row[c]) for c in KEY_COLUMNS]
         except (TypeError, ValueError):
             raise ValueError(f"{csv_path}, line {lineno}: repeat, iteration and member must be integers") from None
         idx = []
@@ -262,7 +212,7 @@ def load_metrics(run: RunData) -> dict[str, np.ndarray]:
         else:
             for c in out:
                 try:
-                    out[c][tuple(idx)] = _float(row.get(c))
+                    out[c][tuple(idx)] = parse_float(row.get(c))
                 except ValueError:
                     pass  # a non-numeric cell stays NaN
     return out
