@@ -20,6 +20,7 @@ import torch
 
 from assistrl.trainer import OffPolicyConfig, OffPolicyPopulation
 from assistrl.trainer.buffers import ReplayBuffer
+from assistrl.trainer.rng import MemberRNG
 
 
 class Streams:
@@ -145,7 +146,7 @@ def test_future_goals_come_from_the_stored_rest_of_the_same_episode_uniformly():
     repeats = 300
     env, pos = _every_position(buf, repeats)
     relabel = torch.ones_like(env, dtype=torch.bool)
-    batch = buf.her_batch(env, pos, relabel, torch.Generator().manual_seed(0), _same_goal_reward)
+    batch = buf.her_batch(env, pos, relabel, MemberRNG(0, range(buf.P)), _same_goal_reward)
     goal = batch["obs"][..., -2:].long().numpy()
     assert np.array_equal(goal, batch["next_obs"][..., -2:].long().numpy())
     m = torch.arange(buf.P).unsqueeze(1)
@@ -249,8 +250,8 @@ def test_a_checkpointed_buffer_continues_exactly():
         assert torch.equal(a.fields[k], b.fields[k]), k
     env, pos = _every_position(a, 2)
     relabel = torch.ones_like(env, dtype=torch.bool)
-    out_a = a.her_batch(env, pos, relabel, torch.Generator().manual_seed(5), _same_goal_reward)
-    out_b = b.her_batch(env, pos, relabel, torch.Generator().manual_seed(5), _same_goal_reward)
+    out_a = a.her_batch(env, pos, relabel, MemberRNG(5, range(a.P)), _same_goal_reward)
+    out_b = b.her_batch(env, pos, relabel, MemberRNG(5, range(b.P)), _same_goal_reward)
     for k in out_a:
         assert torch.equal(out_a[k], out_b[k]), k
 

@@ -24,6 +24,7 @@ from torch.distributions import Categorical, Normal
 import assistrl
 from assistrl.trainer import PPOConfig, PPOPopulation
 from assistrl.trainer.nets import RunningMeanStd, StackedAdam, StackedMLP, _orthogonal, _Tanh, clip_grad_norm_per_member
+from assistrl.trainer.rng import MemberRNG
 
 F64 = torch.float64
 
@@ -270,7 +271,7 @@ DRAWS = 100_000
 def test_categorical_sampler_chi_square(discrete_pop, monkeypatch):
     probs = torch.tensor([[0.05, 0.15, 0.3, 0.5], [0.7, 0.01, 0.04, 0.25]], dtype=F64)
     head = probs.log().float().unsqueeze(1).expand(2, DRAWS, 4)
-    monkeypatch.setattr(discrete_pop, "generator", torch.Generator().manual_seed(12345))
+    monkeypatch.setattr(discrete_pop, "rng", MemberRNG(12345, [0, 1]))
     a = discrete_pop._sample(head)
     assert a.shape == (2, DRAWS) and a.dtype == torch.long
     assert a.min() >= 0 and a.max() <= 3
@@ -282,7 +283,7 @@ def test_categorical_sampler_chi_square(discrete_pop, monkeypatch):
 
 def test_categorical_sampler_never_picks_an_impossible_action(discrete_pop, monkeypatch):
     logits = torch.tensor([[[0.0, -math.inf, 1.0, 0.5]]]).expand(2, DRAWS, 4)
-    monkeypatch.setattr(discrete_pop, "generator", torch.Generator().manual_seed(7))
+    monkeypatch.setattr(discrete_pop, "rng", MemberRNG(7, [0, 1]))
     a = discrete_pop._sample(logits.log_softmax(-1))
     assert set(a.unique().tolist()) == {0, 2, 3}
 
@@ -301,10 +302,10 @@ def _head_with_short_cdf() -> torch.Tensor:
 def test_categorical_sampler_edges_of_the_uniform_draw(discrete_pop, monkeypatch):
     head = _head_with_short_cdf()
     largest_below_one = torch.tensor(1 - 2**-24, dtype=torch.float32)
-    monkeypatch.setattr(torch, "rand", lambda size, generator=None: largest_below_one.expand(size).clone())
+    monkeypatch.setattr(discrete_pop.rng, "uniform", lambda *shape: largest_below_one.expand(2, *shape).clone())
     assert (discrete_pop._sample(head) != 3).all()
     # and a draw of exactly 0 must not pick an impossible first action
-    monkeypatch.setattr(torch, "rand", lambda size, generator=None: torch.zeros(size))
+    monkeypatch.setattr(discrete_pop.rng, "uniform", lambda *shape: torch.zeros(2, *shape))
     assert (discrete_pop._sample(head.flip(-1)) != 0).all()
 
 
@@ -312,7 +313,7 @@ def test_gaussian_sampler_ks(continuous_pop, monkeypatch):
     gen = torch.Generator().manual_seed(0)
     log_std = torch.tensor([[-1.0, 0.0, 0.7], [0.3, -2.0, 0.0]])
     monkeypatch.setattr(continuous_pop, "log_std", torch.nn.Parameter(log_std))
-    monkeypatch.setattr(continuous_pop, "generator", torch.Generator().manual_seed(54321))
+    monkeypatch.setattr(continuous_pop, "rng", MemberRNG(54321, [0, 1]))
     mean = torch.randn(2, DRAWS, 3, generator=gen)
     with torch.no_grad():
         a = continuous_pop._sample(mean)

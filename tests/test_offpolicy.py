@@ -8,6 +8,7 @@ import torch
 
 from assistrl.trainer import OffPolicyConfig, OffPolicyPopulation
 from assistrl.trainer.buffers import ReplayBuffer
+from assistrl.trainer.rng import MemberRNG
 
 SMALL = dict(steps_per_iteration=40, num_envs=2, learning_starts=20, batch_size=16, hidden_sizes=(32, 32))
 LANDER = {"continuous": True, "max_episode_steps": 60}
@@ -49,7 +50,7 @@ def test_a_member_samples_only_from_its_own_replay_slice():
         member_id = torch.arange(3, dtype=torch.float32).view(3, 1).expand(3, 2)
         buf.add(torch.zeros(3, 2, 2), torch.zeros(3, 2, 2), torch.zeros(3, 2, 1), member_id, torch.zeros(3, 2),
                 torch.zeros(3, 2, dtype=torch.bool))
-    env, pos = buf.sample(500, torch.Generator().manual_seed(0))
+    env, pos = buf.sample(500, MemberRNG(0, range(3)))
     rewards = buf.gather("reward", env, pos)
     for m in range(3):
         assert torch.all(rewards[m] == m)
@@ -63,7 +64,7 @@ def test_her_relabelled_rewards_match_compute_reward_and_future_goals():
     pop.set_alphas([0.0, 5.0])
     pop.train_iteration()  # 2 episodes of 50 steps per environment stream, random actions
     buf = pop.buffer
-    g = torch.Generator().manual_seed(1)
+    g = MemberRNG(1, range(2))
     env, pos = buf.sample(400, g)
     batch = buf.her_batch(env, pos, torch.ones_like(env, dtype=torch.bool), g, pop._compute_reward)
     goal = batch["obs"][..., -3:]

@@ -211,8 +211,8 @@ def test_a_tiny_run_learns_cartpole():
         pop.train_iteration()
     last = pop.evaluate().mean_return
     pop.close()
-    assert first.max() < 60
-    assert last.min() > 150  # measured: both members near 500 after 8 iterations
+    # learns: the untrained policies score up to about 100 (seed-dependent), trained ones near 500
+    assert last.min() > max(150, first.max() + 50)
 
 
 @pytest.mark.parametrize("workers", [0, 2])

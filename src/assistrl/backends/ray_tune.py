@@ -113,6 +113,7 @@ from ..experiment import (
     atomic_write_text,
 )
 from ..trainer.base import seeds_for
+from ..trainer.rng import MemberRNG
 from . import BACKEND_FILE, BackendUnavailable
 
 try:  # the module must import without Ray: the CLI and the tests of the row assembly use it
@@ -305,7 +306,7 @@ def member_trainable(config: dict, spec: _TrialSpec) -> None:
         if origin != member:  # an exploit: the parent's weights, this member's own random streams
             restored_from, restored_iteration = origin, pop.iteration - 1
             pop.seed = own_seed
-            pop.generator.manual_seed(seeds_for(own_seed, pop.iteration, 2, n=1)[0])
+            pop.rng = MemberRNG(seeds_for(own_seed, pop.iteration, 2, n=1)[0], pop.members)
     fingerprint = weight_fingerprint(pop)
     first = True  # the first report of this (re)start of the trial
     while pop.iteration < spec.iterations:
@@ -653,14 +654,16 @@ def merge_member_states(states: list[dict]) -> dict:
             return torch.cat(values, dim=0)
         return first
 
-    out = {k: merge([s[k] for s in states]) for k in states[0] if k not in ("generator", "seed", "envs")}
+    out = {k: merge([s[k] for s in states]) for k in states[0] if k not in ("seed", "envs")}
+    # every trial's one-member population is member 0 of its own seed: the merged streams are the
+    # trials' own, renumbered as members 0..P-1
+    out["rng"]["members"] = torch.arange(len(states), dtype=torch.int64)
     envs = [s.get("envs") for s in states]
     if all(e is not None for e in envs):  # the running training environments: lists of recipes, member-major
         out["envs"] = {k: ([x for e in envs for x in e[k]] if isinstance(envs[0][k], list) else merge([e[k] for e in envs]))
                        for k in envs[0]}
     else:
         out["envs"] = None
-    out["generator"] = states[0]["generator"]
     out["seed"] = states[0]["seed"]
     return out
 

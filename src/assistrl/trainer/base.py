@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from ..assist.core import check_alpha
+from .rng import MemberRNG
 from .vec_env import EnvSpec, EpisodeSummary, PopulationVecEnv
 
 __all__ = ["EvalResult", "IterationStats", "Population"]
@@ -105,10 +106,16 @@ class Population:
     :param num_workers: environment worker processes (0: step in this process)
     :param eval_episodes: default number of evaluation episodes per member
     :param deterministic_eval: evaluate with the mode of the policy instead of sampling
+    :param members: the members' ids in the whole population (default ``range(population)``). Every
+        random number a member uses (initial weights, actions, minibatch orders, replay samples,
+        exploration noise, its training environments' seeds) comes from streams seeded by ``seed`` and
+        its id (:class:`~assistrl.trainer.rng.MemberRNG`), so a shard holding members 4-7 of a run
+        trains them exactly as the whole population in one process would.
     """
 
     def __init__(self, env: str | EnvSpec, population: int, num_envs: int, seed: int = 0, num_workers: int = 0,
-                 eval_episodes: int = 10, deterministic_eval: bool = True, env_kwargs: dict | None = None):
+                 eval_episodes: int = 10, deterministic_eval: bool = True, env_kwargs: dict | None = None,
+                 members: Sequence[int] | None = None):
         if isinstance(env, str):
             env = EnvSpec(env, tuple(sorted((env_kwargs or {}).items())))
         if not isinstance(population, int) or population < 1:
@@ -117,8 +124,13 @@ class Population:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         if not isinstance(eval_episodes, int) or eval_episodes < 1:
             raise ValueError(f"eval_episodes must be an integer >= 1, got {eval_episodes!r}")
+        members = list(range(population)) if members is None else [int(m) for m in members]
+        if len(members) != population or len(set(members)) != population or min(members) < 0:
+            raise ValueError(f"members must be {population} distinct ids >= 0, got {members!r}")
         self.spec = env
         self.P = population
+        #: the members' ids in the whole population (their random streams are keyed by them)
+        self.members = members
         self.N = num_envs
         self.seed = int(seed)
         self.num_workers = num_workers
@@ -139,7 +151,8 @@ class Population:
         self.alphas = np.zeros(population)
         self.iteration = 0
         self.env_steps = np.zeros(population, dtype=np.int64)
-        self.generator = torch.Generator().manual_seed(self.seed)
+        #: every member's own random streams (``rng.py``)
+        self.rng = MemberRNG(self.seed, members)
         #: the algorithm's diagnostics of the last iteration, per member (set by ``_rollout_and_update``)
         self.metrics: dict[str, np.ndarray] = {}
         #: seconds spent per phase (env stepping, policy inference, update, evaluation), for profiling
@@ -159,7 +172,7 @@ class Population:
     def train_iteration(self) -> IterationStats:
         """One iteration: a rollout of ``steps_per_iteration`` steps per member and its updates."""
         if not self._envs_started:
-            self.venv.reset(seeds_for(self.seed, self.iteration, 0, n=self.P * self.N))
+            self.venv.reset([s for m in self.members for s in seeds_for(self.seed, self.iteration, 0, m, n=self.N)])
             self._envs_started = True
         obs = self.venv.bufs["obs"]
         t0, steps0 = time.perf_counter(), int(self.env_steps.sum())
@@ -195,8 +208,10 @@ class Population:
         raise NotImplementedError
 
     # -- acting ------------------------------------------------------------------------------------
-    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """Actions for ``obs`` of shape ``(P, B, obs_dim)``: ``(P, B)`` ints or ``(P, B, act_dim)``."""
+    def act(self, obs: np.ndarray, deterministic: bool = False, rng: MemberRNG | None = None) -> np.ndarray:
+        """Actions for ``obs`` of shape ``(P, B, obs_dim)``: ``(P, B)`` ints or ``(P, B, act_dim)``.
+
+        Sampled actions draw from ``rng`` (default: the members' own training streams)."""
         raise NotImplementedError
 
     # -- evaluation --------------------------------------------------------------------------------
@@ -218,13 +233,17 @@ class Population:
         obs = venv.reset(member_seeds * self.P)
         returns = np.full((self.P, E), np.nan)
         success = np.full((self.P, E), np.nan)
+        # sampled evaluation actions come from streams of their own, keyed by the evaluation: how long the
+        # slowest member's episodes run must not shift what any member draws next (one stream per half of
+        # the environments, since the halves stop independently)
+        rng = None if self.deterministic_eval else [MemberRNG(s, self.members) for s in seeds_for(self.seed, key, 3, n=2)]
         with torch_threads(1 if self.num_workers else None):
-            steps = self._eval_loop(venv, obs, returns, success, E)
+            steps = self._eval_loop(venv, obs, returns, success, E, rng)
         with np.errstate(all="ignore"):
             succ = np.array([np.nan if np.isnan(s).all() else float(np.nanmean(s)) for s in success])
         return EvalResult(returns.mean(1), succ, returns, steps)
 
-    def _eval_loop(self, venv, obs, returns, success, E) -> int:
+    def _eval_loop(self, venv, obs, returns, success, E, rng: list[MemberRNG] | None = None) -> int:
         """Step until every evaluation environment has finished its episode; returns the steps.
 
         As in training, the two halves of each member's environments take turns, so that the
@@ -240,7 +259,8 @@ class Population:
         def start(g: int, sl: slice) -> None:
             nonlocal steps
             t0 = clock()
-            actions = self.act(obs.reshape(P, E, D)[:, sl], deterministic=self.deterministic_eval)
+            actions = self.act(obs.reshape(P, E, D)[:, sl], deterministic=self.deterministic_eval,
+                               rng=None if rng is None else rng[g])
             steps += int((~done.reshape(P, E)[:, sl]).sum())
             self.timings["eval_policy"] += clock() - t0
             venv.step_async(g, actions.reshape(-1, self.act_dim) if not self.discrete else actions.reshape(-1))
@@ -304,7 +324,7 @@ class Population:
             "seed": self.seed,
             "env_steps": torch.as_tensor(self.env_steps),
             "alphas": torch.as_tensor(self.alphas),
-            "generator": self.generator.get_state(),
+            "rng": self.rng.state_dict(),
             "envs": self._env_state(),
         }
 
@@ -344,6 +364,10 @@ class Population:
 
     @torch.no_grad()
     def load_state_dict(self, state: dict) -> None:
+        if "rng" not in state:
+            raise ValueError("this checkpoint was written by an assistrl version whose members shared one random "
+                             "stream (before per-member random streams), so it cannot be continued exactly by this "
+                             "version; finish it with the version that started it, or start the run over")
         for k, t in self._member_tensors().items():
             t.copy_(state["tensors"][k])
         self._load_extra_state(state["extra"])
@@ -351,7 +375,7 @@ class Population:
         self.seed = int(state["seed"])
         self.env_steps = state["env_steps"].numpy().astype(np.int64).copy()
         self.set_alphas(state["alphas"].tolist())
-        self.generator.set_state(state["generator"])
+        self.rng.load_state_dict(state["rng"])
         self._load_env_state(state.get("envs"))
 
     def _extra_state(self) -> dict:

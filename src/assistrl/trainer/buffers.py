@@ -50,6 +50,8 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
+from .rng import MemberRNG
+
 __all__ = ["ReplayBuffer"]
 
 
@@ -144,10 +146,11 @@ class ReplayBuffer:
         """Bytes of all stored fields once completely filled (pages are backed as they fill)."""
         return sum(t.numel() * t.element_size() for t in self.fields.values())
 
-    def sample(self, batch: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-        """``batch`` uniformly drawn (stream, position) indices per member, each ``(P, batch)``."""
-        env = torch.randint(0, self.N, (self.P, batch), generator=generator)
-        pos = torch.randint(0, self.size, (self.P, batch), generator=generator)
+    def sample(self, batch: int, rng: MemberRNG) -> tuple[torch.Tensor, torch.Tensor]:
+        """``batch`` uniformly drawn (stream, position) indices per member, each ``(P, batch)``; member
+        ``i``'s from its own stream of ``rng``."""
+        env = rng.integers(self.N, batch)
+        pos = rng.integers(self.size, batch)
         return env, pos
 
     def gather(self, name: str, env: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
@@ -168,7 +171,7 @@ class ReplayBuffer:
         closed = self.fields["ep_len"][m, env, pos] - 1 - self.fields["ep_t"][m, env, pos]
         return torch.where(running, after, closed)
 
-    def her_batch(self, env: torch.Tensor, pos: torch.Tensor, relabel: torch.Tensor, generator: torch.Generator,
+    def her_batch(self, env: torch.Tensor, pos: torch.Tensor, relabel: torch.Tensor, rng: MemberRNG,
                   compute_reward: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> dict[str, torch.Tensor]:
         """A batch in which the ``relabel`` entries get a "future" goal of the same episode.
 
@@ -179,9 +182,10 @@ class ReplayBuffer:
         obs = self.gather("obs", env, pos).clone()
         next_obs = self.gather("next_obs", env, pos).clone()
         reward = self.gather("reward", env, pos).clone()
+        # drawn whether or not any entry is relabelled: a member's stream must not depend on the others
+        u = rng.uniform(*env.shape[1:])
         if relabel.any():
             k = self.future_steps(env, pos)
-            u = torch.rand(env.shape, generator=generator)
             # 0 <= offset <= k, uniformly (u < 1; the minimum guards float rounding)
             offset = torch.minimum((u * (k + 1).float()).long(), k)
             goal = self.gather("next_ag", env, (pos + offset) % self.C)

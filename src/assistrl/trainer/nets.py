@@ -62,11 +62,12 @@ class StackedMLP(nn.Module):
     :param sizes: layer widths including input and output, e.g. ``(8, 64, 64, 4)``
     :param activation: ``"tanh"`` or ``"relu"`` between hidden layers
     :param out_gain: orthogonal-init gain of the last layer (hidden layers use ``sqrt(2)``)
-    :param generator: torch generator for the initialisation (determinism)
+    :param generator: torch generator for the initialisation (determinism), or one per member (then
+        member ``p``'s weights depend on ``generator[p]`` only, drawn layer by layer)
     """
 
     def __init__(self, population: int, sizes: Sequence[int], activation: str = "tanh", out_gain: float = 1.0,
-                 generator: torch.Generator | None = None):
+                 generator: torch.Generator | Sequence[torch.Generator] | None = None):
         super().__init__()
         if activation not in _ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}")
@@ -76,11 +77,17 @@ class StackedMLP(nn.Module):
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
         n_layers = len(self.sizes) - 1
+        if isinstance(generator, Sequence):
+            if len(generator) != population:
+                raise ValueError(f"need one generator per member ({population}), got {len(generator)}")
+            gens = list(generator)
+        else:
+            gens = [generator] * population
         for l, (i, o) in enumerate(zip(self.sizes[:-1], self.sizes[1:])):
             gain = out_gain if l == n_layers - 1 else math.sqrt(2.0)
             w = torch.empty(population, i, o)
             for p in range(population):
-                w[p] = _orthogonal(i, o, gain, generator)
+                w[p] = _orthogonal(i, o, gain, gens[p])
             self.weights.append(nn.Parameter(w))
             self.biases.append(nn.Parameter(torch.zeros(population, 1, o)))
 
@@ -113,7 +120,12 @@ def clip_grad_norm_per_member(params: Iterable[torch.Tensor], max_norm: float) -
     slices are scaled as ``torch.nn.utils.clip_grad_norm_(slices, max_norm)`` would scale them.
     """
     grads = [p.grad for p in params if p.grad is not None]
-    sq = torch.stack([g.pow(2).flatten(1).sum(1) for g in grads]).sum(0)
+    # the per-parameter sums are added one after another, not reduced as a (params, P) stack: a reduction
+    # over the first dimension rounds differently for different P (the SIMD path depends on the row
+    # width), and a member's numbers must not depend on how many members share its process
+    sq = grads[0].pow(2).flatten(1).sum(1)
+    for g in grads[1:]:
+        sq = sq + g.pow(2).flatten(1).sum(1)
     norms = sq.sqrt()
     coef = (max_norm / (norms + 1e-6)).clamp(max=1.0)
     torch._foreach_mul_(grads, [coef.view(-1, *([1] * (g.dim() - 1))) for g in grads])

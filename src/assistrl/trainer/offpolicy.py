@@ -146,11 +146,12 @@ class OffPolicyPopulation(Population):
 
     def __init__(self, env: str | EnvSpec, population: int, config: OffPolicyConfig | None = None, seed: int = 0,
                  num_workers: int = 0, eval_episodes: int = 10, deterministic_eval: bool = True,
-                 env_kwargs: dict | None = None):
+                 env_kwargs: dict | None = None, members=None):
         self.config = c = config or OffPolicyConfig()
         c.validate()
         super().__init__(env, population, c.num_envs, seed=seed, num_workers=num_workers,
-                         eval_episodes=eval_episodes, deterministic_eval=deterministic_eval, env_kwargs=env_kwargs)
+                         eval_episodes=eval_episodes, deterministic_eval=deterministic_eval, env_kwargs=env_kwargs,
+                         members=members)
         if self.discrete:
             self.close()
             raise ValueError(f"{c.algo} needs continuous actions; {self.spec.env_id} has discrete actions "
@@ -159,7 +160,7 @@ class OffPolicyPopulation(Population):
             self.close()
             raise ValueError(f"her=True needs a goal-based environment (Dict observations); {self.spec.env_id} is not")
         P, hid, D, A = self.P, tuple(c.hidden_sizes), self.obs_dim, self.act_dim
-        g = self.generator
+        g = [self.rng.init_generator(k) for k in range(P)]  # each member's networks from its own generator
         self.actor = StackedMLP(P, (D, *hid, A), c.activation, out_gain=0.01, generator=g)
         n_critics = 2 if c.algo == "td3" else 1
         self.critics = [StackedMLP(P, (D + A, *hid, 1), c.activation, out_gain=1.0, generator=g)
@@ -203,7 +204,7 @@ class OffPolicyPopulation(Population):
         return net(torch.cat([x, (a - self._center) / self._scale], -1)).squeeze(-1)
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+    def act(self, obs: np.ndarray, deterministic: bool = True, rng=None) -> np.ndarray:
         """The actors' actions for ``obs`` ``(P, B, obs_dim)`` (evaluation is always noise-free)."""
         return self._mu(self.actor, self._norm(torch.as_tensor(obs, dtype=torch.float32))).numpy()
 
@@ -211,10 +212,10 @@ class OffPolicyPopulation(Population):
         c = self.config
         a = self._mu(self.actor, x)
         if c.noise == "ou":
-            self._ou += -c.ou_theta * self._ou + c.noise_sigma * torch.randn(self._ou.shape, generator=self.generator)
+            self._ou += -c.ou_theta * self._ou + c.noise_sigma * self.rng.normal(*self._ou.shape[1:])
             noise = self._ou
         else:
-            noise = c.noise_sigma * torch.randn(a.shape, generator=self.generator)
+            noise = c.noise_sigma * self.rng.normal(*a.shape[1:])
         scaled = noise * self._scale
         if self._acc is not None:
             self._acc["noise_sq"] += scaled.pow(2).flatten(1).mean(1).double()
@@ -241,7 +242,7 @@ class OffPolicyPopulation(Population):
             if self.obs_rms is not None:
                 self.obs_rms.update(raw)
             if self.env_steps[0] < c.learning_starts:
-                u = torch.rand((P, N, self.act_dim), generator=self.generator)
+                u = self.rng.uniform(N, self.act_dim)
                 a = self._low + u * (self._high - self._low)
             else:
                 with torch.no_grad():
@@ -291,11 +292,11 @@ class OffPolicyPopulation(Population):
 
     def _sample_batch(self) -> dict[str, torch.Tensor]:
         c = self.config
-        env, pos = self.buffer.sample(c.batch_size, self.generator)
+        env, pos = self.buffer.sample(c.batch_size, self.rng)
         if c.her:
             p = c.n_sampled_goal / (c.n_sampled_goal + 1)
-            relabel = torch.rand(env.shape, generator=self.generator) < p
-            return self.buffer.her_batch(env, pos, relabel, self.generator, self._compute_reward)
+            relabel = self.rng.uniform(c.batch_size) < p
+            return self.buffer.her_batch(env, pos, relabel, self.rng, self._compute_reward)
         return {k: self.buffer.gather(k, env, pos) for k in ("obs", "next_obs", "action", "reward", "terminated")}
 
     def _train_step(self) -> None:
@@ -305,7 +306,7 @@ class OffPolicyPopulation(Population):
         with torch.no_grad():
             a2 = self._mu(self.actor_target, x2)
             if c.algo == "td3":
-                eps = (torch.randn(a2.shape, generator=self.generator) * c.target_policy_noise)
+                eps = self.rng.normal(*a2.shape[1:]) * c.target_policy_noise
                 eps = eps.clamp(-c.target_noise_clip, c.target_noise_clip) * self._scale
                 a2 = torch.maximum(torch.minimum(a2 + eps, self._high), self._low)
             q2 = torch.stack([self._q(q, x2, a2) for q in self.critic_targets]).min(0).values

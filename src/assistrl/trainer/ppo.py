@@ -33,6 +33,7 @@ import torch
 from .base import Population
 from .config import AlgoConfig
 from .nets import RunningMeanStd, StackedAdam, StackedMLP, clip_grad_norm_per_member
+from .rng import MemberRNG
 from .vec_env import EnvSpec, EpisodeSummary
 
 __all__ = ["PPO_METRICS", "PPOConfig", "PPOPopulation", "Rollout"]
@@ -157,15 +158,17 @@ class PPOPopulation(Population):
 
     def __init__(self, env: str | EnvSpec, population: int, config: PPOConfig | None = None, seed: int = 0,
                  num_workers: int = 0, eval_episodes: int = 10, deterministic_eval: bool = True,
-                 env_kwargs: dict | None = None):
+                 env_kwargs: dict | None = None, members=None):
         self.config = config = config or PPOConfig()
         config.validate()
         super().__init__(env, population, config.num_envs, seed=seed, num_workers=num_workers,
-                         eval_episodes=eval_episodes, deterministic_eval=deterministic_eval, env_kwargs=env_kwargs)
+                         eval_episodes=eval_episodes, deterministic_eval=deterministic_eval, env_kwargs=env_kwargs,
+                         members=members)
         P, hid = self.P, tuple(config.hidden_sizes)
         out = int(self.action_space.n) if self.discrete else self.act_dim
-        self.actor = StackedMLP(P, (self.obs_dim, *hid, out), config.activation, out_gain=0.01, generator=self.generator)
-        self.critic = StackedMLP(P, (self.obs_dim, *hid, 1), config.activation, out_gain=1.0, generator=self.generator)
+        gens = [self.rng.init_generator(k) for k in range(P)]  # each member's actor, then its critic
+        self.actor = StackedMLP(P, (self.obs_dim, *hid, out), config.activation, out_gain=0.01, generator=gens)
+        self.critic = StackedMLP(P, (self.obs_dim, *hid, 1), config.activation, out_gain=1.0, generator=gens)
         self.log_std = torch.nn.Parameter(torch.full((P, self.act_dim), float(config.log_std_init)))
         self.params = [*self.actor.parameters(), *self.critic.parameters()]
         if not self.discrete:
@@ -192,14 +195,16 @@ class PPOPopulation(Population):
         out = self.actor(x)
         return out.log_softmax(-1) if self.discrete else out
 
-    def _sample(self, head: torch.Tensor) -> torch.Tensor:
+    def _sample(self, head: torch.Tensor, rng: MemberRNG | None = None) -> torch.Tensor:
+        """An action per row of ``head`` ``(P, B, ...)``, member ``i``'s drawn from its own stream."""
+        rng = self.rng if rng is None else rng
         if self.discrete:
             # inverse CDF; u is scaled to the float32 total (often 1 - 1e-7), so that an action of
             # probability 0 is never drawn, at either end (tests/test_numerics.py)
             cdf = head.exp().cumsum(-1)
-            u = torch.rand((*head.shape[:-1], 1), generator=self.generator) * cdf[..., -1:]
+            u = rng.uniform(*head.shape[1:-1], 1) * cdf[..., -1:]
             return (cdf <= u).sum(-1)
-        noise = torch.randn(head.shape, generator=self.generator)
+        noise = rng.normal(*head.shape[1:])
         return head + self.log_std.exp().unsqueeze(1) * noise
 
     def _logp(self, head: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -215,13 +220,13 @@ class PPOPopulation(Population):
         return (0.5 + _HALF_LOG_2PI + self.log_std).sum(-1).unsqueeze(1).expand(head.shape[:-1])
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+    def act(self, obs: np.ndarray, deterministic: bool = False, rng: MemberRNG | None = None) -> np.ndarray:
         x = self._norm(torch.as_tensor(obs, dtype=torch.float32))
         head = self._logp_all(x)
         if deterministic:
             a = head.argmax(-1) if self.discrete else head
         else:
-            a = self._sample(head)
+            a = self._sample(head, rng)
         return a.numpy() if self.discrete else torch.maximum(torch.minimum(a, self._high), self._low).numpy()
 
     def value(self, obs_normed: torch.Tensor) -> torch.Tensor:
@@ -332,22 +337,25 @@ class PPOPopulation(Population):
             return x.transpose(0, 1).reshape(P, B, *x.shape[3:])
 
         obs, act, logp_old, adv, ret = map(flat, (obs, act, logp_old, adv, ret))
+        rows = torch.arange(P).unsqueeze(1)
         mb = B // c.num_minibatches
         # diagnostics, summed over the minibatch updates each member took (SB3 / CleanRL report means)
         sums = torch.zeros(6, P, dtype=torch.float64)  # policy loss, value loss, entropy, approx_kl, clip frac, grad norm
         updates = torch.zeros(P, dtype=torch.float64)
         active = torch.ones(P, dtype=torch.bool)  # members still updating (target_kl stops them one by one)
         for _ in range(c.update_epochs):
-            perm = torch.randperm(B, generator=self.generator)
+            # each member's own minibatch order: the epoch's data in that order, then contiguous slices
+            perm = self.rng.permutation(B)
+            e_obs, e_act, e_logp, e_adv, e_ret = (t[rows, perm] for t in (obs, act, logp_old, adv, ret))
             for start in range(0, mb * c.num_minibatches, mb):
-                idx = perm[start:start + mb]
-                x = obs[:, idx]
+                idx = slice(start, start + mb)
+                x = e_obs[:, idx]
                 head = self._logp_all(x)
-                logp, entropy = self._logp(head, act[:, idx]), self._entropy(head)
-                a = adv[:, idx]
+                logp, entropy = self._logp(head, e_act[:, idx]), self._entropy(head)
+                a = e_adv[:, idx]
                 if c.norm_adv:
                     a = (a - a.mean(1, keepdim=True)) / (a.std(1, keepdim=True) + 1e-8)
-                log_ratio = logp - logp_old[:, idx]
+                log_ratio = logp - e_logp[:, idx]
                 ratio = log_ratio.exp()
                 if self.diagnostics or c.target_kl is not None:
                     with torch.no_grad():
@@ -358,7 +366,7 @@ class PPOPopulation(Population):
                     if not active.any():
                         break
                 pg = -torch.minimum(ratio * a, ratio.clamp(1 - c.clip_coef, 1 + c.clip_coef) * a).mean(1)
-                v_loss = 0.5 * (self.value(x) - ret[:, idx]).pow(2).mean(1)
+                v_loss = 0.5 * (self.value(x) - e_ret[:, idx]).pow(2).mean(1)
                 ent = entropy.mean(1)
                 loss_per_member = pg + c.vf_coef * v_loss - c.ent_coef * ent
                 self.optimizer.zero_grad()
