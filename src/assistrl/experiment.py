@@ -439,16 +439,24 @@ def _auto_workers(cfg: ExperimentConfig, num_envs: int) -> int:
     return cores if cores > 1 and cfg.population * num_envs >= 8 else 0
 
 
-def make_population(cfg: ExperimentConfig, seed: int):
+def make_population(cfg: ExperimentConfig, seed: int, members: list[int] | None = None,
+                    num_workers: int | None = None):
     """A new population (PPOPopulation, or OffPolicyPopulation for ddpg/td3) of ``cfg`` seeded with
-    ``seed`` (a run uses :func:`~assistrl.runfolder.population_seed`); ``cfg.num_workers`` of None
-    picks the number of environment workers."""
+    ``seed`` (a run uses :func:`~assistrl.runfolder.population_seed`).
+
+    :param members: the ids of the members it holds (default: all of ``cfg.population``); a shard of
+        the Ray executor holds a contiguous part
+    :param num_workers: environment worker processes (default: ``cfg.num_workers``, whose None picks
+        one per core when the population has enough environments)
+    """
     from .trainer.offpolicy import OffPolicyPopulation
     from .trainer.ppo import PPOPopulation
 
     acfg = cfg.algo_config()
     cls = PPOPopulation if cfg.algo == "ppo" else OffPolicyPopulation
-    return cls(cfg.env, cfg.population, acfg, seed=seed, num_workers=_auto_workers(cfg, acfg.num_envs),
+    members = list(range(cfg.population)) if members is None else list(members)
+    workers = _auto_workers(cfg, acfg.num_envs) if num_workers is None else num_workers
+    return cls(cfg.env, len(members), acfg, seed=seed, num_workers=workers, members=members,
                eval_episodes=cfg.eval_episodes, deterministic_eval=cfg.eval_deterministic, env_kwargs=cfg.env_kwargs)
 
 

@@ -1,0 +1,286 @@
+"""The Ray executor: ``K`` Ray actors, each a stacked population of a contiguous shard of the members.
+
+Ray Core only (``ray.remote`` actors and the object store; no Tune). The driver loop in
+``assistrl.experiment`` is the same as for a local run and makes every decision; this executor fans
+each call out to the shards and gathers their answers in member order:
+
+* ``train_iteration`` and ``evaluate`` run on every shard at once; the per-member arrays come back
+  concatenated.
+* an exploit between shards moves the member's state through the driver (fetched from the source
+  shard, sent to the destination shard), so the driver holds what it needs to redo the move;
+* ``state_dict`` gathers the shards' states into the one checkpoint a local run writes
+  (:func:`assistrl.trainer.base.merge_states`), so a checkpoint resumes on either executor.
+
+A member's randomness is keyed by its id (``trainer/rng.py``), not by its position in a shard, so the
+numbers do not depend on ``K``.
+
+Faults. The executor keeps every shard's state from the last ``state_dict`` (the driver takes one per
+iteration for ``checkpoint.pt``) and the calls made to the shard since. When a shard's actor dies (its
+process killed, its machine lost), the executor starts a new actor, loads that state, replays the
+calls, and repeats the call that failed: every call is a pure function of the state, so the run ends
+with the same ``results.csv``. A dead actor's environment workers die with it (``PR_SET_PDEATHSIG``).
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from . import shard_sizes
+
+__all__ = ["RayExecutor", "RayUnavailable", "check_address", "ray_cores"]
+
+#: how often one shard may be restarted within one call before the run gives up
+MAX_RESTARTS = 3
+
+
+class RayUnavailable(RuntimeError):
+    """Ray is not installed (the message has the install command)."""
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise RayUnavailable("--backend ray needs Ray: pip install 'assistrl[ray]' (or pip install 'ray>=2.40')") from None
+    return ray
+
+
+def ray_cores() -> int:
+    """This machine's cores available to this process."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def check_address(address: str | None, timeout: float = 5.0) -> None:
+    """Refuse, within ``timeout`` seconds, a cluster address where nothing listens (``ray.init`` would
+    otherwise retry for minutes). ``None`` and ``"auto"`` pass (a local Ray, or the one ``ray start``
+    left on this machine)."""
+    if address in (None, "", "auto", "local"):
+        return
+    target = address.split("://", 1)[-1]
+    host, sep, port = target.rpartition(":")
+    if not sep or not port.isdigit():
+        raise ValueError(f"--address {address!r} is not allowed: give HOST:PORT of a Ray head node "
+                         "(e.g. 10.0.0.1:6379, as printed by `ray start --head`)")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            pass
+    except OSError as exc:
+        raise ValueError(f"--address {address!r}: nothing answers there ({exc.strerror or exc}); start the head "
+                         "node with `ray start --head` and pass the address it prints") from None
+
+
+class _Shard:
+    """The body of one Ray actor: a stacked population of members ``members`` (a public class so that
+    tests can run it without Ray)."""
+
+    def __init__(self, cfg_dict: dict, seed: int, members: Sequence[int], num_workers: int, threads: int):
+        import torch
+
+        from ..experiment import ExperimentConfig, make_population
+
+        torch.set_num_threads(max(1, int(threads)))
+        cfg = ExperimentConfig.from_dict(cfg_dict, source="ray executor")
+        self.pop = make_population(cfg, seed, members=list(members), num_workers=num_workers)
+
+    def pid(self) -> int:
+        return os.getpid()
+
+    def call(self, method: str, *args):
+        return getattr(self.pop, method)(*args)
+
+    def close(self) -> None:
+        self.pop.close()
+
+
+class RayExecutor:
+    """The members of ``cfg`` on ``actors`` Ray actors (see the module docstring).
+
+    :param cfg: the experiment spec (an :class:`~assistrl.experiment.ExperimentConfig`)
+    :param seed: the population's seed (``runfolder.population_seed(cfg.seed, repeat)``)
+    :param actors: number of actors ``K`` (1 to ``cfg.population``)
+    :param cpus_per_actor: CPUs each actor reserves; its torch threads and, when above 1, its env workers
+    :param address: a Ray cluster to join (``HOST:PORT`` or ``"auto"``); None starts Ray on this machine
+        unless it is already running in this process
+    """
+
+    def __init__(self, cfg, seed: int, actors: int = 1, cpus_per_actor: float | None = None,
+                 address: str | None = None):
+        ray = self.ray = _import_ray()
+        self.P = cfg.population
+        self.iteration = 0
+        self.sizes = shard_sizes(cfg.population, actors)
+        self.K = actors
+        if not ray.is_initialized():
+            check_address(address)
+            kwargs: dict[str, Any] = dict(include_dashboard=False, logging_level="ERROR", log_to_driver=True,
+                                          configure_logging=True)
+            if address:
+                ray.init(address=address, **kwargs)
+            else:
+                ray.init(num_cpus=ray_cores(), **kwargs)
+        total = float(ray.cluster_resources().get("CPU", ray_cores()))
+        #: CPUs each actor reserves (default: the cluster's CPUs shared evenly, possibly a fraction)
+        self.cpus = float(cpus_per_actor) if cpus_per_actor else total / actors
+        whole = max(1, int(self.cpus))
+        # an actor with two or more CPUs steps its environments on worker processes, as a local run does
+        self._workers = whole if whole > 1 and max(self.sizes) * cfg.algo_config().num_envs >= 8 else 0
+        self._threads = whole
+        self._cfg_dict = cfg.to_dict()
+        self._seed = int(seed)
+        bounds = [0]
+        for s in self.sizes:
+            bounds.append(bounds[-1] + s)
+        self._members = [list(range(bounds[k], bounds[k + 1])) for k in range(actors)]
+        self._num_envs = cfg.algo_config().num_envs
+        self._remote = ray.remote(_Shard)
+        self._actors = [self._start(k) for k in range(actors)]
+        #: per shard, its state at the last state_dict()/load_state_dict() (None: as built) and the calls since
+        self._base: list[dict | None] = [None] * actors
+        self._log: list[list[tuple[str, tuple]]] = [[] for _ in range(actors)]
+        self.restarts = 0
+        # fail now, with Ray's message, if an actor cannot be placed or built
+        for k, a in enumerate(self._actors):
+            self._get(k, a.pid.remote(), "pid", ())
+
+    # -- actors ------------------------------------------------------------------------------------
+    def _start(self, k: int):
+        return self._remote.options(num_cpus=self.cpus, max_restarts=0).remote(
+            self._cfg_dict, self._seed, self._members[k], self._workers, self._threads)
+
+    def actor_pids(self) -> list[int]:
+        """The process id of every actor (tests kill one to play a lost machine)."""
+        return [self.ray.get(a.pid.remote()) for a in self._actors]
+
+    def _dead(self, exc: BaseException) -> bool:
+        ex = self.ray.exceptions
+        kinds = tuple(getattr(ex, n) for n in ("RayActorError", "ActorDiedError", "ActorUnavailableError",
+                                               "WorkerCrashedError", "LocalRayletDiedError") if hasattr(ex, n))
+        return isinstance(exc, kinds)
+
+    def _restart(self, k: int) -> None:
+        """A new actor for shard ``k`` in the state the old one had before the failed call."""
+        try:
+            self.ray.kill(self._actors[k], no_restart=True)
+        except Exception:  # noqa: BLE001 - it is already gone
+            pass
+        self.restarts += 1
+        actor = self._start(k)
+        refs = []
+        if self._base[k] is not None:
+            refs.append(actor.call.remote("load_state_dict", self._base[k]))
+        for method, args in self._log[k]:
+            refs.append(actor.call.remote(method, *args))
+        self._actors[k] = actor
+        self.ray.get(refs) if refs else self.ray.get(actor.pid.remote())
+
+    def _get(self, k: int, ref, method: str, args: tuple):
+        """The result of ``ref`` (shard ``k``'s ``method(*args)``), restarting the shard if it died."""
+        for attempt in range(MAX_RESTARTS + 1):
+            try:
+                return self.ray.get(ref)
+            except Exception as exc:  # noqa: BLE001 - Ray wraps the actor's failure
+                if not self._dead(exc) or attempt == MAX_RESTARTS:
+                    raise
+                time.sleep(0.5 * attempt)
+                self._restart(k)
+                ref = self._actors[k].call.remote(method, *args) if method != "pid" else self._actors[k].pid.remote()
+        raise AssertionError("unreachable")
+
+    def _gather(self, calls: list[tuple[int, str, tuple, bool]]) -> list:
+        """Run ``(shard, method, args, logged)`` calls side by side; their results in order."""
+        refs = [self._actors[k].call.remote(m, *a) for k, m, a, _ in calls]
+        out = [self._get(k, r, m, a) for (k, m, a, _), r in zip(calls, refs)]
+        for k, m, a, logged in calls:
+            if logged:
+                self._log[k].append((m, a))
+        return out
+
+    def _locate(self, i: int) -> tuple[int, int]:
+        if not 0 <= int(i) < self.P:
+            raise IndexError(f"member index must be in [0, {self.P}), got {i}")
+        for k, members in enumerate(self._members):
+            if members[0] <= i <= members[-1]:
+                return k, int(i) - members[0]
+        raise AssertionError("unreachable")
+
+    # -- the executor interface --------------------------------------------------------------------
+    def set_alphas(self, alphas) -> None:
+        alphas = [float(a) for a in alphas]
+        if len(alphas) != self.P:
+            raise ValueError(f"need one alpha per member ({self.P}), got {len(alphas)}")
+        self._gather([(k, "set_alphas", ([alphas[i] for i in m],), True) for k, m in enumerate(self._members)])
+
+    def train_iteration(self):
+        from ..trainer.base import merge_iteration_stats
+
+        parts = self._gather([(k, "train_iteration", (), True) for k in range(self.K)])
+        self.iteration += 1
+        return merge_iteration_stats(parts)
+
+    def evaluate(self, episodes: int | None = None, seed_key: int | None = None):
+        from ..trainer.base import merge_eval_results
+
+        key = self.iteration if seed_key is None else seed_key
+        return merge_eval_results(self._gather([(k, "evaluate", (episodes, key), True) for k in range(self.K)]))
+
+    def get_member_state(self, i: int) -> dict:
+        k, j = self._locate(i)
+        return self._gather([(k, "get_member_state", (j,), False)])[0]
+
+    def set_member_state(self, i: int, state: dict) -> None:
+        k, j = self._locate(i)
+        self._gather([(k, "set_member_state", (j, state), True)])
+
+    def copy_member(self, src: int, dst: int) -> None:
+        if src == dst:
+            return
+        ks, js = self._locate(src)
+        kd, jd = self._locate(dst)
+        if ks == kd:
+            self._gather([(ks, "copy_member", (js, jd), True)])
+        else:
+            self.set_member_state(dst, self.get_member_state(src))
+
+    def state_dict(self) -> dict:
+        from ..trainer.base import merge_states
+
+        parts = self._gather([(k, "state_dict", (), False) for k in range(self.K)])
+        self._base = parts
+        self._log = [[] for _ in range(self.K)]
+        return merge_states(parts, self._num_envs)
+
+    def load_state_dict(self, state: dict) -> None:
+        from ..trainer.base import split_state
+
+        parts = split_state(state, self.sizes, self._num_envs)
+        # a state from another grouping of the members (a local run, other K) holds every member's own
+        # random streams under its id; each shard takes its members' part
+        self._gather([(k, "load_state_dict", (parts[k],), False) for k in range(self.K)])
+        self._base = parts
+        self._log = [[] for _ in range(self.K)]
+        self.iteration = int(state["iteration"])
+
+    def close(self) -> None:
+        for a in self._actors:
+            try:
+                self.ray.get(a.close.remote(), timeout=30)
+            except Exception:  # noqa: BLE001 - a dead actor has nothing left to close
+                pass
+            try:
+                self.ray.kill(a, no_restart=True)
+            except Exception:  # noqa: BLE001
+                pass
+        self._actors = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
