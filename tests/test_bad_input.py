@@ -195,10 +195,11 @@ def test_resuming_a_finished_run_changes_no_file(tmp_path, capsys, finished_run)
     assert "already finished" in capsys.readouterr().err
 
 
-def test_resume_refuses_another_backend_and_restart_needs_resume(tmp_path, capsys, finished_run):
+def test_ray_options_without_ray_backend_and_restart_without_resume_are_refused(tmp_path, capsys, finished_run):
+    # (resuming on the other backend is allowed: the results do not depend on it; tests/test_ray_executor.py)
     out = _copy_run(finished_run, tmp_path / "run")
     before = snapshot(out)
-    refused(capsys, ["train", "--resume", str(out), "--backend", "ray"], "--backend", "local")
+    refused(capsys, ["train", "--resume", str(out), "--actors", "2"], "--actors", "--backend ray")
     refused(capsys, ["train", *TINY_FLAGS, "--restart", "--out", str(tmp_path / "new")], "--restart")
     refused(capsys, ["train", "--resume", str(tmp_path / "nothing-here")], "nothing-here")
     assert snapshot(out) == before and not (tmp_path / "new").exists()

@@ -76,7 +76,8 @@ CASES = {
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_a_shard_trains_its_members_exactly_as_the_whole_population(case):
     """Members 1 and 2 of a 4-member population, alone in a population of their own (as a Ray actor
-    holding a shard would have them), take the same actions and end with the same weights, bit for bit."""
+    holding a shard would have them), and member 3 alone, take the same actions and end with the same
+    weights, bit for bit."""
     cls, make_cfg, env, kwargs = CASES[case]
     alphas = [0.0, 0.05, 0.2, 0.01]
 
@@ -95,10 +96,31 @@ def test_a_shard_trains_its_members_exactly_as_the_whole_population(case):
             pop.close()
 
     whole, w_tensors = run([0, 1, 2, 3])
-    shard, s_tensors = run([1, 2])
-    for (a_ret, a_eps, a_ev), (b_ret, b_eps, b_ev) in zip(whole, shard):
-        np.testing.assert_array_equal(a_ret[1:3], b_ret)
-        np.testing.assert_array_equal(a_eps[1:3], b_eps)
-        np.testing.assert_array_equal(a_ev[1:3], b_ev)
-    for k in w_tensors:
-        assert torch.equal(w_tensors[k][1:3], s_tensors[k]), k
+    for shard_members in ([1, 2], [3]):  # a shard of one member too (a Ray actor per member)
+        shard, s_tensors = run(shard_members)
+        sl = slice(shard_members[0], shard_members[-1] + 1)
+        for (a_ret, a_eps, a_ev), (b_ret, b_eps, b_ev) in zip(whole, shard):
+            np.testing.assert_array_equal(a_ret[sl], b_ret)
+            np.testing.assert_array_equal(a_eps[sl], b_eps)
+            np.testing.assert_array_equal(a_ev[sl], b_ev)
+        for k in w_tensors:
+            assert torch.equal(w_tensors[k][sl], s_tensors[k]), (shard_members, k)
+
+
+def test_the_thread_count_of_the_process_does_not_change_a_members_numbers():
+    """A Ray actor with one CPU builds and trains its members with one torch thread, a local run with as
+    many as there are cores: initial weights (QR) and updates must come out the same."""
+    threads = torch.get_num_threads()
+    out = []
+    try:
+        for n in (1, 2):
+            torch.set_num_threads(n)
+            pop = PPOPopulation("LunarLander-v3", 2, CASES["ppo-discrete"][1](), seed=4)
+            pop.set_alphas([0.0, 0.1])
+            pop.train_iteration()
+            out.append({k: t.clone() for k, t in pop._member_tensors().items()})
+            pop.close()
+    finally:
+        torch.set_num_threads(threads)
+    for k in out[0]:
+        assert torch.equal(out[0][k], out[1][k]), k

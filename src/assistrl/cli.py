@@ -84,57 +84,44 @@ def train_config(args: argparse.Namespace):
     return ExperimentConfig.from_dict(merge_overrides({}, _train_overrides(args)), source="command line")
 
 
-def _run_ray(cfg, out: str, args: argparse.Namespace, resume: bool = False):
-    """The Ray backend (raises BackendUnavailable, reported by main, when Ray is not installed)."""
-    from .backends.ray_tune import run_ray
+def _executor(args: argparse.Namespace):
+    """The executor the flags name; its options are validated against the population by ``run``."""
+    from .executors import ExecutorSpec
 
-    return run_ray(cfg, out, address=args.address, scheduler=args.scheduler, synch=not args.asynch,
-                   progress=not args.quiet, resume=resume, cpus_per_trial=args.cpus_per_trial)
+    return ExecutorSpec(backend=args.backend or "local", actors=args.actors, cpus_per_actor=args.cpus_per_actor,
+                        address=args.address)
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from .backends import backend_of
     from .experiment import run
 
-    if args.resume and args.backend and args.backend != backend_of(args.resume)["backend"]:
-        raise ValueError(f"--backend {args.backend}: {args.resume} was started with the "
-                         f"{backend_of(args.resume)['backend']} backend and resumes only with it (leave out --backend)")
     if args.restart and not args.resume:
         raise ValueError("--restart only applies to --resume RUN_DIR (a run whose checkpoint.pt is gone)")
-    backend = args.backend or (backend_of(args.resume)["backend"] if args.resume else "local")
-    if backend != "ray" and (args.address or args.scheduler != "pbt" or args.asynch or args.cpus_per_trial):
-        raise ValueError("--address, --scheduler, --asynch and --cpus-per-trial need --backend ray")
-    if backend == "ray":
-        from .backends.ray_tune import _require_ray
+    executor = _executor(args)
+    if executor.backend != "ray":
+        executor.validate(1)  # --actors, --cpus-per-actor, --address without --backend ray
+    if executor.backend == "ray":
+        from .executors.ray import require_ray
 
-        _require_ray()  # before anything else: a missing Ray is the first thing to hear about
+        require_ray()  # before anything else: a missing Ray is the first thing to hear about
     if args.resume:
         given = sorted(_train_overrides(args)) + (["config"] if args.config else []) + (["out"] if args.out else [])
         if given:
             raise ValueError(f"--resume continues the run exactly as its config.json specifies; it cannot be "
                              f"combined with spec options (given: {', '.join(given)}). Start a new run to change them.")
         _RESUME_HINT.append(f"assistrl train --resume {args.resume}")
-        if backend == "ray":
-            out = _run_ray(None, args.resume, args, resume=True)
-        else:
-            out = run(None, args.resume, resume=True, progress=not args.quiet, tensorboard=not args.no_tensorboard,
-                      restart=args.restart)
+        out = run(None, args.resume, resume=True, progress=not args.quiet, tensorboard=not args.no_tensorboard,
+                  restart=args.restart, executor=executor)
         print(f"run folder: {out}")
         return 0
     cfg = train_config(args)
-    if backend == "ray":
-        from .backends.ray_tune import check_setup
-
-        check_setup(cfg, args.scheduler, not args.asynch)
+    executor.validate(cfg.population)
     from .experiment import check_env
 
     check_env(cfg)  # bad env_kwargs are refused before anything is printed or written
     out = args.out or f"runs/{cfg.name}-{cfg.env}-{time.strftime('%Y%m%d-%H%M%S')}"
     _RESUME_HINT.append(f"assistrl train --resume {out}")
-    if backend == "ray":
-        _run_ray(cfg, out, args)
-    else:
-        run(cfg, out, progress=not args.quiet, tensorboard=not args.no_tensorboard)
+    run(cfg, out, progress=not args.quiet, tensorboard=not args.no_tensorboard, executor=executor)
     print(f"run folder: {out}")
     return 0
 
@@ -235,16 +222,15 @@ def _add_train(sub) -> None:
                    help="any spec field, e.g. --set ppo.update_epochs=4 --set pbt.high=10")
     b = p.add_argument_group("backend")
     b.add_argument("--backend", choices=("local", "ray"),
-                   help="local: the population in this process (default); ray: one Ray Tune trial per member, "
-                        "on this machine or a Ray cluster (pip install 'assistrl[ray]'); with --resume: the "
-                        "backend that made the run folder")
-    b.add_argument("--address", help="Ray cluster to join, HOST:6379 (default: start Ray on this machine)")
-    b.add_argument("--scheduler", choices=("pbt", "pb2"), default="pbt",
-                   help="Ray Tune scheduler of the pbt schedule: pbt (PopulationBasedTraining, default) or pb2")
-    b.add_argument("--asynch", action="store_true", help="Ray Tune's asynchronous PBT (default: synchronous)")
-    b.add_argument("--cpus-per-trial", type=float,
-                   help="CPUs each member's Ray trial reserves (default 1); when all members fit at once, "
-                        "only clones are restarted")
+                   help="local: the stacked population in this process (default); ray: Ray actors, each a "
+                        "stacked shard of the members, on this machine or a Ray cluster (pip install "
+                        "'assistrl[ray]'). The same spec gives the same results on either; a run may be resumed "
+                        "on the other")
+    b.add_argument("--actors", type=int, help="ray: actors, each holding a contiguous shard of the members (default 1)")
+    b.add_argument("--cpus-per-actor", type=float,
+                   help="ray: CPUs each actor reserves (default: the cluster's CPUs shared evenly); with 2 or more "
+                        "an actor steps its environments on that many worker processes")
+    b.add_argument("--address", help="ray: the cluster to join, HOST:6379 or auto (default: start Ray on this machine)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--restart", action="store_true",
                    help="with --resume: start over from iteration 0 a run whose checkpoint.pt is gone")
@@ -310,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     import os
     import signal
 
-    from .backends import BackendUnavailable
+    from .executors.ray import RayUnavailable
     from .runfolder import RunFolderBusy
 
     parser = build_parser()
@@ -325,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
         what = "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted"
         print(f"assistrl {args.command}: {what}; the last finished iteration is kept; continue with {hint}", file=sys.stderr)
         return 143 if isinstance(exc, Terminated) else 130
-    except (ValueError, FileNotFoundError, FileExistsError, BackendUnavailable, RunFolderBusy, OSError,
+    except (ValueError, FileNotFoundError, FileExistsError, RayUnavailable, RunFolderBusy, OSError,
             MemoryError) as exc:
         if debug:
             raise

@@ -33,6 +33,7 @@ import numpy as np
 from . import schedules as sched
 from .assist import assisted_env_ids, check_alpha
 from .assist.core import max_alpha_of
+from .executors import ExecutorSpec, make_executor
 from .pbt import PBT, LogUniform, PBTConfig
 from .runfolder import (
     CHECKPOINT_FILE,
@@ -47,10 +48,12 @@ from .runfolder import (
     metric_columns,
     pbt_seed,
     population_seed,
+    read_backend,
     read_results_rows,
     read_run_config,
     run_files_in,
     save_checkpoint,
+    write_backend,
     write_run_config,
     write_tables,
 )
@@ -515,7 +518,8 @@ def check_env(cfg: ExperimentConfig) -> None:
 
 
 def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False, progress: bool = True,
-        stop_after: int | None = None, tensorboard: bool = True, restart: bool = False) -> Path:
+        stop_after: int | None = None, tensorboard: bool = True, restart: bool = False,
+        executor: ExecutorSpec | None = None) -> Path:
     """Run ``cfg`` and write its run folder ``out_dir``; returns the folder.
 
     :param resume: continue the run in ``out_dir`` from its ``checkpoint.pt`` (its ``config.json``
@@ -526,24 +530,35 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
     :param tensorboard: also write TensorBoard event files under ``out_dir/tb`` (``assistrl.tblog``)
     :param restart: with ``resume``, start over from iteration 0 a run whose ``checkpoint.pt`` is gone
         (without it, such a resume is refused)
+    :param executor: where the members train (:class:`~assistrl.executors.ExecutorSpec`; default local).
+        The results do not depend on it, so a run may be resumed on another executor than it started on
+        (``backend.json`` records each part).
 
     One process at a time writes a run folder: ``run`` holds the folder's lock (:func:`lock_run_folder`)
     from before it looks at the folder until it returns, and a second ``run`` on it is refused at once.
     """
     out = Path(out_dir)
     ckpt_path = out / CHECKPOINT_FILE
+    executor = executor or ExecutorSpec()
     if not resume:
         if cfg is None:
             raise ValueError("run() needs a config unless resume=True")
         cfg.validate()
+        executor.validate(cfg.population)
         check_env(cfg)
+    if executor.backend == "ray":  # Ray installed, and the cluster there, before any file is touched
+        from .executors.ray import check_address, require_ray
+
+        require_ray()
+        check_address(executor.address)
     existed, lock_existed = out.exists(), (out / LOCK_FILE).exists()
     lock = lock_run_folder(out)
     started = False
     try:
         cfg, state = open_run_folder(cfg, out, resume, caller="run()", restart=restart)
+        executor.validate(cfg.population)
         started = True
-        return _run_locked(cfg, state, out, ckpt_path, resume, progress, stop_after, tensorboard)
+        return _run_locked(cfg, state, out, ckpt_path, resume, progress, stop_after, tensorboard, executor)
     except BaseException as exc:
         fresh_failure = (started and not resume and not ckpt_path.exists() and not isinstance(exc, KeyboardInterrupt))
         if not existed and (not started or fresh_failure):
@@ -557,10 +572,12 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
 
 
 def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path: Path, resume: bool, progress: bool,
-                stop_after: int | None, tensorboard: bool) -> Path:
+                stop_after: int | None, tensorboard: bool, executor: ExecutorSpec) -> Path:
     if not resume:
         write_run_config(out, cfg.to_dict())
         state = None
+    if state is None or int(state["repeat"]) < cfg.repeats:
+        _record_backend(out, executor, resume, len(state["rows"]) // cfg.population if state else 0)
     if progress:
         print(f"run folder: {out}", file=sys.stderr)
     if state is not None and int(state["repeat"]) >= cfg.repeats:
@@ -579,7 +596,7 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path:
     try:
         for repeat in range(start_repeat, cfg.repeats):
             seed = population_seed(cfg.seed, repeat)
-            pop = make_population(cfg, seed)
+            pop = make_executor(cfg, seed, executor)
             pbt = cfg.make_pbt(repeat)
             schedule = cfg.make_schedule()  # per repeat: an adaptive schedule starts each repeat afresh
             learns = hasattr(schedule, "observe")
@@ -678,6 +695,20 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path:
     return out
 
 
+def _record_backend(out: Path, executor: ExecutorSpec, resume: bool, done: int) -> None:
+    """``backend.json``: the executor of each part of the run, ``{"backend": <latest>, "parts": [...]}``."""
+    previous = read_backend(out) if resume else None
+    parts = list(previous.get("parts", [])) if previous else []
+    if previous and not parts:  # a folder from before parts were recorded
+        parts = [{k: v for k, v in previous.items() if k != "parts"} | {"iterations_done": 0}]
+    new = executor.to_dict()
+    if previous and previous.get("backend", "local") != executor.backend:
+        print(f"assistrl: {out} was run with the {previous.get('backend', 'local')} backend so far and continues on "
+              f"{executor.backend}; the results do not depend on the backend", file=sys.stderr)
+    parts.append(new | {"iterations_done": done})
+    write_backend(out, {**new, "parts": parts})
+
+
 def _progress(cfg: ExperimentConfig, enabled: bool, already: int):
     if not enabled:
         return None
@@ -698,14 +729,3 @@ def _tick(bar, cfg: ExperimentConfig, repeat: int, i: int, scores: np.ndarray, a
         f"alpha med {np.median(a):.2g} [{a.min():.2g}, {a.max():.2g}]"
     )
     bar.update(1)
-
-
-# The old private names (and atomic_write_text), kept only for backends/ray_tune.py, whose imports still
-# use them: that file has another engineer's uncommitted changes. Once it imports make_population from
-# here and the rest from assistrl.runfolder, delete these lines.
-from .runfolder import atomic_write_text  # noqa: F401
-
-_make_population = make_population
-_load_checkpoint = load_checkpoint
-_save_checkpoint = save_checkpoint
-_write_tables = write_tables

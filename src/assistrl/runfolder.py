@@ -1,7 +1,7 @@
 """The run folder: what one run leaves on disk, and the one module that writes and reads it.
 
-:func:`assistrl.experiment.run` (and the Ray backend, :mod:`assistrl.backends.ray_tune`) writes a
-*run folder*:
+:func:`assistrl.experiment.run` writes a *run folder*, whichever executor trains the members
+(``assistrl.executors``):
 
 ``config.json`` (:data:`CONFIG_FILE`)
     the resolved spec (every default filled in), so the folder says exactly what ran;
@@ -26,7 +26,8 @@
     atomically after every iteration; ``final_repeat{r}.pt`` (:func:`final_file`) holds each finished
     repeat's population;
 ``backend.json`` (:data:`BACKEND_FILE`)
-    only in a Ray backend's folder: which backend and scheduler made it (see :mod:`assistrl.backends`);
+    which executor trained each part of the run (``{"backend": ..., "parts": [...]}``, a part per start
+    or resume; :func:`read_backend`);
 ``.lock`` (:data:`LOCK_FILE`)
     the lock of the process writing the folder (:func:`lock_run_folder`).
 
@@ -40,14 +41,14 @@ Writing: :func:`write_run_config`, :func:`write_tables` (``results.csv``, ``line
 :func:`read_results_columns` (float arrays, validated) are built on it; :func:`read_run_config`,
 :func:`load_checkpoint`.
 
-Why one module owns the folder: the local backend, the Ray backend, resume, the replay schedule (which
+Why one module owns the folder: the driver loop on either executor, resume, the replay schedule (which
 reads another run's ``results.csv``), ``render``, ``reproduce`` and the analysis all meet in these files.
 With each file's name, columns and format defined here, and every write and read going through the
 functions here, a change of format is made in one place, and no reader can drift from the writer
 (``results.csv`` used to have a reader in the experiment and another in the analysis, each with its own
 idea of a header and an empty cell). The seeds a run derives from its
 ``seed`` (:func:`population_seed`, :func:`pbt_seed`) are here too: what ``config.json`` means is
-"this spec with these seeds", so both backends must derive them alike.
+"this spec with these seeds", whatever executor runs it.
 
 This module reads and writes files only; it imports the trainer (for the algorithms' metric names,
 :func:`metric_columns`), torch (checkpoints) and pandas (:func:`read_results_table`) when asked for them.
@@ -70,6 +71,8 @@ if TYPE_CHECKING:
     import pandas as pd
 
 __all__ = [
+    "read_backend",
+    "write_backend",
     "BACKEND_FILE",
     "CHECKPOINT_FILE",
     "COMMON_METRICS",
@@ -253,6 +256,29 @@ def write_run_config(out: Path, config: dict) -> None:
 
 # ---------------------------------------------------------------------------------------------------
 # reading
+
+
+def write_backend(out: Path, info: dict) -> None:
+    """Write ``backend.json``: which executor ran the run (``{"backend": ..., "parts": [...]}``)."""
+    atomic_write_text(Path(out) / BACKEND_FILE, json.dumps(info, indent=2) + "\n")
+
+
+def read_backend(out: str | os.PathLike) -> dict:
+    """The content of run folder ``out``'s ``backend.json``; ``{"backend": "local"}`` when it has none (a
+    run folder from before the file existed, or written by a local run of an older version).
+
+    :raises ValueError: the file is not a JSON object naming a backend
+    """
+    path = Path(out) / BACKEND_FILE
+    if not path.is_file():
+        return {"backend": "local"}
+    try:
+        info = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(info, dict) or not isinstance(info.get("backend"), str):
+        raise ValueError(f"{path}: expected a JSON object with a \"backend\" name")
+    return info
 
 
 def read_run_config(path: str | os.PathLike, resuming: bool = False) -> dict:

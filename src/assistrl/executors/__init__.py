@@ -28,9 +28,11 @@ number of actors, and a checkpoint of one resumes on the other.
 
 from __future__ import annotations
 
+import math
+from dataclasses import asdict, dataclass
 from typing import Any, Protocol
 
-__all__ = ["EXECUTORS", "Executor", "shard_sizes"]
+__all__ = ["EXECUTORS", "Executor", "ExecutorSpec", "make_executor", "shard_sizes"]
 
 #: the executors ``assistrl train --backend`` accepts
 EXECUTORS = ("local", "ray")
@@ -72,3 +74,53 @@ def shard_sizes(population: int, shards: int) -> list[int]:
         raise ValueError(f"cannot cut {population} members into {shards} shards")
     base, extra = divmod(population, shards)
     return [base + (k < extra) for k in range(shards)]
+
+
+@dataclass
+class ExecutorSpec:
+    """Where a run trains (``assistrl train --backend ... --actors ... --cpus-per-actor ... --address ...``).
+
+    :param backend: ``"local"`` or ``"ray"``
+    :param actors: Ray actors, each holding a contiguous shard of the members (default 1); ray only
+    :param cpus_per_actor: CPUs each actor reserves (default: the cluster's CPUs shared evenly); ray only
+    :param address: a Ray cluster to join (``HOST:PORT`` or ``auto``; default: start Ray here); ray only
+    """
+
+    backend: str = "local"
+    actors: int | None = None
+    cpus_per_actor: float | None = None
+    address: str | None = None
+
+    def validate(self, population: int) -> None:
+        """Refuse bad options with one line naming the value (before any run folder is made)."""
+        if self.backend not in EXECUTORS:
+            raise ValueError(f"backend = {self.backend!r} is not allowed: must be one of {', '.join(EXECUTORS)}")
+        if self.backend != "ray":
+            used = [f"--{k.replace('_', '-')}" for k, v in asdict(self).items() if k != "backend" and v is not None]
+            if used:
+                raise ValueError(f"{', '.join(used)} need{'s' if len(used) == 1 else ''} --backend ray")
+            return
+        if self.actors is not None:
+            if isinstance(self.actors, bool) or not isinstance(self.actors, int) or self.actors < 1:
+                raise ValueError(f"--actors {self.actors!r} is not allowed: must be an integer >= 1")
+            if self.actors > population:
+                raise ValueError(f"--actors {self.actors} is not allowed: at most one actor per member "
+                                 f"(this run has {population} members)")
+        c = self.cpus_per_actor
+        if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) or c <= 0):
+            raise ValueError(f"--cpus-per-actor {c!r} is not allowed: must be a number > 0")
+
+    def to_dict(self) -> dict:
+        return {k: v for k, v in asdict(self).items() if v is not None}
+
+
+def make_executor(cfg, seed: int, spec: ExecutorSpec | None = None):
+    """The executor ``spec`` names for the members of ``cfg`` (a population seeded ``seed``)."""
+    spec = spec or ExecutorSpec()
+    if spec.backend == "local":
+        from ..experiment import make_population
+
+        return make_population(cfg, seed)
+    from .ray import RayExecutor
+
+    return RayExecutor(cfg, seed, actors=spec.actors or 1, cpus_per_actor=spec.cpus_per_actor, address=spec.address)

@@ -31,7 +31,7 @@ from typing import Any
 
 from . import shard_sizes
 
-__all__ = ["RayExecutor", "RayUnavailable", "check_address", "ray_cores"]
+__all__ = ["RayExecutor", "RayUnavailable", "check_address", "ray_cores", "require_ray"]
 
 #: how often one shard may be restarted within one call before the run gives up
 MAX_RESTARTS = 3
@@ -41,7 +41,8 @@ class RayUnavailable(RuntimeError):
     """Ray is not installed (the message has the install command)."""
 
 
-def _import_ray():
+def require_ray():
+    """The ``ray`` module, or RayUnavailable with the install command."""
     try:
         import ray
     except ImportError:
@@ -112,7 +113,7 @@ class RayExecutor:
 
     def __init__(self, cfg, seed: int, actors: int = 1, cpus_per_actor: float | None = None,
                  address: str | None = None):
-        ray = self.ray = _import_ray()
+        ray = self.ray = require_ray()
         self.P = cfg.population
         self.iteration = 0
         self.sizes = shard_sizes(cfg.population, actors)

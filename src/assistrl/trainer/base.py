@@ -67,7 +67,10 @@ def torch_threads(n: int | None):
     While worker processes step environments, the main process's idle OpenMP threads spin-wait and
     steal the workers' cores: measured here, 64 LunarLander environments on 2 workers step at 14,400
     steps/s next to 2-thread torch inference and at 26,500 steps/s next to 1-thread inference.
-    Rollouts and evaluation therefore run torch single-threaded (the batches are tiny anyway).
+    Rollouts, updates and evaluation therefore run torch single-threaded (the batches are tiny anyway).
+    There is a second reason: torch splits a reduction differently over 2 threads than over 1, so the
+    same member would round differently in a 2-CPU process than in a 1-CPU Ray actor; with one thread
+    everywhere, the numbers do not depend on where a member runs (``tests/test_ray_executor.py``).
     """
     if n is None:
         yield
@@ -178,7 +181,7 @@ class Population:
         obs = self.venv.bufs["obs"]
         t0, steps0 = time.perf_counter(), int(self.env_steps.sum())
         self.metrics = {}
-        with torch_threads(1 if self.num_workers else None):
+        with torch_threads(1):  # see torch_threads: speed, and numbers independent of the thread count
             episodes = self._rollout_and_update(obs)
         self.iteration += 1
         stats = self._summarise(episodes)
@@ -238,7 +241,7 @@ class Population:
         # slowest member's episodes run must not shift what any member draws next (one stream per half of
         # the environments, since the halves stop independently)
         rng = None if self.deterministic_eval else [MemberRNG(s, self.members) for s in seeds_for(self.seed, key, 3, n=2)]
-        with torch_threads(1 if self.num_workers else None):
+        with torch_threads(1):
             steps = self._eval_loop(venv, obs, returns, success, E, rng)
         with np.errstate(all="ignore"):
             succ = np.array([np.nan if np.isnan(s).all() else float(np.nanmean(s)) for s in success])

@@ -95,16 +95,32 @@ class StackedMLP(nn.Module):
         """``x``: ``(P, B, in)`` -> ``(P, B, out)``."""
         last = len(self.weights) - 1
         for l, (w, b) in enumerate(zip(self.weights, self.biases)):
-            x = torch.baddbmm(b, x, w)
+            if w.shape[-1] == 1:
+                # a one-unit layer (a value head) as a product and a sum over the inputs: torch's batched
+                # matmul takes another kernel for a matrix-vector product when the batch (P) is 1, which
+                # rounds differently, and a member's value must not depend on how many members share
+                # its process (tests/test_rng.py)
+                x = (x * w.transpose(1, 2)).sum(-1, keepdim=True) + b
+            else:
+                x = torch.baddbmm(b, x, w)
             if l != last:
                 x = self.act(x)
         return x
 
 
 def _orthogonal(rows: int, cols: int, gain: float, generator: torch.Generator | None) -> torch.Tensor:
-    """An orthogonal ``(rows, cols)`` matrix scaled by ``gain`` (as ``nn.init.orthogonal_``, seeded)."""
+    """An orthogonal ``(rows, cols)`` matrix scaled by ``gain`` (as ``nn.init.orthogonal_``, seeded).
+
+    The QR decomposition runs on one thread: LAPACK rounds differently on two, and a member's initial
+    weights must not depend on the thread count of the process it is built in (a Ray actor with one
+    CPU, a local run with two)."""
     flat = torch.randn(max(rows, cols), min(rows, cols), generator=generator)
-    q, r = torch.linalg.qr(flat)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        q, r = torch.linalg.qr(flat)
+    finally:
+        torch.set_num_threads(threads)
     q = q * torch.sign(torch.diagonal(r)).unsqueeze(0)
     if rows < cols:
         q = q.T
