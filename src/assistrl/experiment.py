@@ -576,8 +576,8 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path:
     if not resume:
         write_run_config(out, cfg.to_dict())
         state = None
-    if state is None or int(state["repeat"]) < cfg.repeats:
-        _record_backend(out, executor, resume, len(state["rows"]) // cfg.population if state else 0)
+    # backend.json gets this part once the checkpoint has loaded: a refused resume changes no file
+    unrecorded = len(state["rows"]) // cfg.population if state else 0
     if progress:
         print(f"run folder: {out}", file=sys.stderr)
     if state is not None and int(state["repeat"]) >= cfg.repeats:
@@ -616,6 +616,9 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path:
             else:
                 hparams = pbt.initial(cfg.population) if pbt is not None else [{} for _ in range(cfg.population)]
                 wall0 = time.perf_counter()
+            if unrecorded is not None:
+                _record_backend(out, executor, resume, unrecorded)
+                unrecorded = None
             state = None
             tb = None
             try:
