@@ -49,6 +49,8 @@ class _Tanh(torch.autograd.Function):
 
 
 def _fast_tanh(x: torch.Tensor) -> torch.Tensor:
+    if not torch.is_grad_enabled():  # inference: the same arithmetic without autograd.Function's overhead
+        return torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
     return _Tanh.apply(x)
 
 
@@ -90,11 +92,14 @@ class StackedMLP(nn.Module):
                 w[p] = _orthogonal(i, o, gain, gens[p])
             self.weights.append(nn.Parameter(w))
             self.biases.append(nn.Parameter(torch.zeros(population, 1, o)))
+        # the layers as a plain tuple: iterating ParameterLists costs more than the tiny layers themselves
+        # (parameters are only ever changed in place, so the tuple stays valid)
+        self._layers = tuple(zip(self.weights, self.biases))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``x``: ``(P, B, in)`` -> ``(P, B, out)``."""
-        last = len(self.weights) - 1
-        for l, (w, b) in enumerate(zip(self.weights, self.biases)):
+        last = len(self._layers) - 1
+        for l, (w, b) in enumerate(self._layers):
             if w.shape[-1] == 1:
                 # a one-unit layer (a value head) as a product and a sum over the inputs: torch's batched
                 # matmul takes another kernel for a matrix-vector product when the batch (P) is 1, which

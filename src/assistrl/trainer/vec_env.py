@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import pickle
 import sys
 import traceback
 import weakref
@@ -285,17 +286,29 @@ def _worker(spec: EnvSpec, indices: range, shared: dict, conn, record: bool = Fa
     except Exception:  # pragma: no cover - reported to the parent
         conn.send(("error", traceback.format_exc()))
         return
+    groups: list[list[int]] = []
     while True:
         try:
             if poll_parent:
                 while not conn.poll(1.0):
                     if os.getppid() != parent_pid:
                         return
-            cmd, arg = conn.recv()
+            msg = conn.recv_bytes()
         except (EOFError, OSError):
             break
+        if len(msg) <= 2:  # the hot path: step group msg[1] (or all), autoreset msg[0]; no pickling
+            try:
+                done = shard.step(msg[0] == 1, groups[msg[1]] if len(msg) == 2 else None)
+                conn.send_bytes(pickle.dumps(done, protocol=pickle.HIGHEST_PROTOCOL) if done else b"")
+            except Exception:
+                conn.send_bytes(b"E" + traceback.format_exc().encode())
+            continue
+        cmd, arg = pickle.loads(msg)
         try:
-            if cmd == "step":
+            if cmd == "groups":
+                groups = arg
+                conn.send(("ok", None))
+            elif cmd == "step":
                 conn.send(("ok", shard.step(*arg)))
             elif cmd == "reset":
                 shard.reset(arg)
@@ -409,7 +422,7 @@ class PopulationVecEnv:
     def _broadcast(self, cmd: str, per_worker_args: list) -> list:
         try:
             for c, a in zip(self._conns, per_worker_args):
-                c.send((cmd, a))
+                c.send_bytes(pickle.dumps((cmd, a), protocol=pickle.HIGHEST_PROTOCOL))
             return [self._check(c.recv()) for c in self._conns]
         except (EOFError, BrokenPipeError, ConnectionResetError):
             raise RuntimeError(f"an environment worker died while running {cmd!r}") from None
@@ -465,10 +478,24 @@ class PopulationVecEnv:
         self.bufs["actions"][:] = np.asarray(actions).reshape(self.num_envs, self.act_dim)
         if self.num_workers == 0:
             return self._shards[0].step(self.autoreset)
-        out: list[EpisodeSummary] = []
-        for part in self._broadcast("step", [(self.autoreset, None)] * self.num_workers):
-            out.extend(part)
+        try:
+            for c in self._conns:
+                c.send_bytes(bytes([int(self.autoreset)]))
+            out: list[EpisodeSummary] = []
+            for c in self._conns:
+                out.extend(self._episodes(c.recv_bytes()))
+        except (EOFError, BrokenPipeError, ConnectionResetError):
+            raise RuntimeError("an environment worker died while running 'step'") from None
         return out
+
+    @staticmethod
+    def _episodes(reply: bytes) -> list[EpisodeSummary]:
+        """A worker's reply to a step: empty (no episode ended), the pickled episodes, or an error."""
+        if not reply:
+            return []
+        if reply[:1] == b"E":
+            raise RuntimeError(f"environment worker failed:\n{reply[1:].decode()}")
+        return pickle.loads(reply)
 
     # -- split stepping: overlap the policy's work with the workers' ---------------------------------
     def set_groups(self, group_of: Sequence[int]) -> None:
@@ -486,6 +513,9 @@ class PopulationVecEnv:
         self._local = [[[k - r.start for k in idx if r.start <= k < r.stop] for r in ranges] for idx in self.groups]
         self._pending: list[int] = []
         self._inproc_results: dict[int, list[EpisodeSummary]] = {}
+        if self.num_workers:  # each worker keeps its part of every group: a step then names the group only
+            self._broadcast("groups", [[self._local[g][w] for g in range(len(self.groups))]
+                                       for w in range(self.num_workers)])
 
     def step_async(self, group: int, actions: np.ndarray) -> None:
         """Start stepping the environments of ``group`` with ``actions`` (one row per env of the group)."""
@@ -494,9 +524,10 @@ class PopulationVecEnv:
         if self.num_workers == 0:
             self._inproc_results[group] = self._shards[0].step(self.autoreset, self._local[group][0])
             return
+        msg = bytes([int(self.autoreset), group])
         try:
-            for c, local in zip(self._conns, self._local[group]):
-                c.send(("step", (self.autoreset, local)))
+            for c in self._conns:
+                c.send_bytes(msg)
         except (BrokenPipeError, ConnectionResetError):
             raise RuntimeError("an environment worker died while running 'step'") from None
         self._pending.append(group)
@@ -514,7 +545,7 @@ class PopulationVecEnv:
         out: list[EpisodeSummary] = []
         try:
             for c in self._conns:
-                out.extend(self._check(c.recv()))
+                out.extend(self._episodes(c.recv_bytes()))
         except (EOFError, ConnectionResetError):
             raise RuntimeError("an environment worker died while running 'step'") from None
         return out
@@ -527,7 +558,7 @@ class PopulationVecEnv:
             return
         for c in self._conns:
             try:
-                c.send(("close", None))
+                c.send_bytes(pickle.dumps(("close", None)))
                 c.recv()
             except (BrokenPipeError, EOFError, OSError):
                 pass
