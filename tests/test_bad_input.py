@@ -78,6 +78,10 @@ BAD_SPECS = [
     (["--set", "ddpg.batch_size=64"], "ddpg"),  # algo is ppo
     (["--algo", "ddpg", "--set", "env_kwargs.continuous=true", "--set", "ppo.learning_rate=0.001"], "ppo"),
     (["--name", "../../x"], "name"),
+    # resource bounds: refused with the estimate before anything is allocated (issue 11: used to segfault)
+    (["--population", "200000"], "needs about"),
+    (["--steps-per-iteration", "4000000000", "--num-envs", "4"], "needs about"),
+    (["--env", "FetchReach-v4", "--alpha-high", "10", "--population", "20000"], "needs about"),
     (["--name", "a/b"], "name"),
     (["--name", ".hidden"], "name"),
     (["--set", "ppo.learning_rate=.001"], "0.001"),  # a TOML hint

@@ -513,8 +513,73 @@ def check_env(cfg: ExperimentConfig) -> None:
                                                                                        gym.spaces.Dict):
             raise ValueError(f"{cfg.algo}.her = true needs a goal-based environment (Dict observations with "
                              f"achieved_goal and desired_goal); {cfg.env} is not one")
+        from .trainer.vec_env import obs_dim_of
+
+        act = env.action_space
+        act_dim = int(np.prod(act.shape)) if isinstance(act, gym.spaces.Box) else 1
+        goal_dim = int(np.prod(env.observation_space["desired_goal"].shape)) \
+            if isinstance(env.observation_space, gym.spaces.Dict) else 0
+        check_memory(cfg, obs_dim_of(env.observation_space), act_dim, goal_dim)
     finally:
         env.close()
+
+
+#: resident memory of one environment instance, measured here (MB; FetchReach holds a MuJoCo model and
+#: data per instance); environments without an entry are counted at 10 MB
+ENV_MEMORY_MB = {"LunarLander-v3": 0.1, "FetchReach-v4": 9.0, "FetchPush-v4": 9.0}
+#: memory of one environment worker process beyond what it shares with its parent (forked, copy on write)
+WORKER_MEMORY_MB = 150.0
+
+
+def estimate_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim: int = 0) -> dict[str, float]:
+    """Bytes the run of ``cfg`` will hold at its largest, by part: ``rollouts`` (PPO's rollout storage and
+    its update copies), ``replay`` (DDPG/TD3 replay buffers as far as the run fills them), ``networks``
+    (weights, gradients, Adam moments), ``environments`` (training and evaluation instances, and the
+    worker processes). An estimate from the spec alone, used to refuse a spec that cannot fit."""
+    acfg = cfg.algo_config()
+    P, S = cfg.population, cfg.steps_per_iteration
+    N, E = acfg.num_envs, cfg.eval_episodes
+    hidden = list(acfg.hidden_sizes)
+    sizes = [obs_dim, *hidden]
+    params = sum(a * b + b for a, b in zip(sizes, sizes[1:])) + hidden[-1] * (act_dim + 1) + act_dim + 1
+    nets = 2 if cfg.algo == "ppo" else (4 if cfg.algo == "ddpg" else 6)  # actor/critic (+ targets, twin critics)
+    out = {"networks": float(P * params * nets * 4 * 4)}  # weights, gradients, two Adam moments
+    if cfg.algo == "ppo":
+        # the rollout (obs, action, logp, value, reward, done, advantage, return), its flattened copy for
+        # the update and one epoch's permuted copy
+        out["rollouts"] = float(3 * P * S * (obs_dim + act_dim + 6) * 4)
+        out["replay"] = 0.0
+    else:
+        her = bool(getattr(cfg, cfg.algo).get("her"))
+        per_transition = 4 * (2 * obs_dim + act_dim + 2 + (goal_dim if her else 0)) + (16 if her else 0)
+        filled = min(int(acfg.buffer_size), cfg.iterations * S)
+        out["rollouts"] = 0.0
+        out["replay"] = float(P * filled * per_transition)
+    workers = _auto_workers(cfg, N)
+    env_mb = ENV_MEMORY_MB.get(cfg.env, 10.0)
+    out["environments"] = (P * (N + E) * env_mb + 2 * workers * WORKER_MEMORY_MB) * 2**20
+    return out
+
+
+def check_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim: int = 0) -> None:
+    """Refuse, with the numbers, a spec whose estimated memory (:func:`estimate_memory`) exceeds what the
+    machine has available, before anything is allocated."""
+    from .trainer.offpolicy import available_memory_bytes
+
+    avail = available_memory_bytes()
+    if avail is None:
+        return
+    parts = estimate_memory(cfg, obs_dim, act_dim, goal_dim)
+    need = sum(parts.values())
+    if need <= 0.9 * avail:
+        return
+    gib = 2**30
+    detail = ", ".join(f"{k} {v / gib:.1f}" for k, v in parts.items() if v >= 0.05 * gib)
+    knobs = "population, steps_per_iteration" + ("" if cfg.algo == "ppo" else f" or {cfg.algo}.buffer_size") \
+        + " or eval_episodes"
+    raise ValueError(f"this spec needs about {need / gib:.1f} GiB of memory ({detail} GiB; population "
+                     f"{cfg.population}, steps_per_iteration {cfg.steps_per_iteration}), but {avail / gib:.1f} GiB "
+                     f"are available; lower {knobs}")
 
 
 def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False, progress: bool = True,
