@@ -339,3 +339,85 @@ def test_sigterm_and_sigint_keep_the_last_checkpoint_and_say_how_to_resume(tmp_p
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+# ------------------------------------------------------------------------------ non-finite members
+def _register_nan_env():
+    """A test environment: CartPole whose members trained with alpha >= 0.5 get NaN observations and
+    rewards from step 20 of every episode on (below 0.5 it is plain CartPole)."""
+    import gymnasium as gym
+    import numpy as np
+
+    import assistrl
+    from assistrl.assist.core import Assist
+
+    class PoisonAssist(Assist):
+        dim = 0
+
+        def before_step(self, env, action, alpha):
+            env.poisoned = alpha >= 0.5
+            return action
+
+    class NaNAfter(gym.Wrapper):
+        def __init__(self, env):
+            super().__init__(env)
+            self.t = 0
+
+        def reset(self, **kw):
+            self.t = 0
+            return self.env.reset(**kw)
+
+        def step(self, action):
+            obs, r, term, trunc, info = self.env.step(action)
+            self.t += 1
+            if getattr(self.env.unwrapped, "poisoned", False) and self.t >= 20:
+                obs, r = obs * np.nan, float("nan")
+            return obs, r, term, trunc, info
+
+    assistrl.register_assist("PoisonedCartPole-v1", PoisonAssist,
+                             make_env=lambda **kw: NaNAfter(gym.make("CartPole-v1", **kw)), overwrite=True)
+
+
+NAN_SPEC = dict(env="PoisonedCartPole-v1", population=4, iterations=3, steps_per_iteration=64, eval_episodes=2,
+                num_workers=0, ppo={"num_envs": 2, "num_minibatches": 2, "update_epochs": 1}, seed=3)
+
+
+def test_a_member_that_goes_nan_fails_alone_and_its_neighbours_are_untouched(tmp_path):
+    """Member 1 is fed NaN observations and rewards: its eval_return and train_return are empty (never a
+    made-up number), and the other members' rows are exactly those of a run where member 1 is healthy."""
+    import pandas as pd
+
+    from assistrl.experiment import ExperimentConfig, run
+
+    _register_nan_env()
+    tables = {}
+    for name, alpha1 in (("poisoned", 0.9), ("healthy", 0.4)):
+        spec = dict(NAN_SPEC, schedule="constant", alpha=[0.0, alpha1, 0.0, 0.1])
+        out = run(ExperimentConfig.from_dict(spec), tmp_path / name, progress=False, tensorboard=False, stop_after=2)
+        run(None, out, resume=True, progress=False, tensorboard=False)  # the failed mark survives a resume
+        tables[name] = pd.read_csv(out / "results.csv").drop(columns="wall_time_s")
+    bad = tables["poisoned"]
+    assert bad[bad.member == 1].eval_return.isna().all() and bad[bad.member == 1].train_return.isna().all()
+    assert tables["healthy"].eval_return.notna().all()
+    others = [t[t.member != 1].reset_index(drop=True) for t in (bad, tables["healthy"])]
+    pd.testing.assert_frame_equal(others[0].drop(columns="alpha"), others[1].drop(columns="alpha"))
+
+
+def test_pbt_replaces_a_failed_member(tmp_path):
+    import pandas as pd
+
+    from assistrl.experiment import ExperimentConfig, run
+
+    _register_nan_env()
+    # initial alphas log-uniform on [0.3, 1]: some members start poisoned (>= 0.5), some do not
+    spec = dict(NAN_SPEC, schedule="pbt", pbt={"init_low": 0.3, "low": 0.3, "high": 1.0, "quantile_fraction": 0.25,
+                                               "resample_probability": 0.0})
+    out = run(ExperimentConfig.from_dict(spec), tmp_path / "run", progress=False, tensorboard=False)
+    rows = pd.read_csv(out / "results.csv")
+    first = rows[rows.iteration == 0]
+    assert first.eval_return.isna().any() and first.eval_return.notna().any(), "seed 3 must start mixed"
+    lineage = pd.read_csv(out / "lineage.csv")
+    cloned = set(lineage[lineage.iteration == 0].member)
+    # the bottom quarter (1 of 4) is a failed member, ranked below every real score, and it is replaced
+    assert cloned and cloned <= set(first[first.eval_return.isna()].member)
+    assert rows[rows.iteration == 0].cloned_from.notna().sum() == len(cloned)

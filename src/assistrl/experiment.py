@@ -795,5 +795,6 @@ def _tick(bar, cfg: ExperimentConfig, repeat: int, i: int, scores: np.ndarray, a
         f"rep {repeat} it {i} best {finite.max() if finite.size else float('nan'):.1f} "
         f"median {np.median(finite) if finite.size else float('nan'):.1f} "
         f"alpha med {np.median(a):.2g} [{a.min():.2g}, {a.max():.2g}]"
+        + (f" failed {scores.size - finite.size}" if finite.size < scores.size else "")
     )
     bar.update(1)

@@ -155,6 +155,8 @@ class Population:
         self.alphas = np.zeros(population)
         self.iteration = 0
         self.env_steps = np.zeros(population, dtype=np.int64)
+        #: members whose weights, optimiser state or experience became non-finite (see :meth:`_mark_failed`)
+        self.failed = np.zeros(population, dtype=bool)
         #: every member's own random streams (``rng.py``)
         self.rng = MemberRNG(self.seed, members)
         #: the algorithm's diagnostics of the last iteration, per member (set by ``_rollout_and_update``)
@@ -184,7 +186,9 @@ class Population:
         with torch_threads(1):  # see torch_threads: speed, and numbers independent of the thread count
             episodes = self._rollout_and_update(obs)
         self.iteration += 1
+        self._mark_failed(episodes)
         stats = self._summarise(episodes)
+        stats.train_return[self.failed] = np.nan
         elapsed = time.perf_counter() - t0
         stats.metrics = {**self.metrics,
                          "steps_per_s": np.full(self.P, (int(self.env_steps.sum()) - steps0) / max(elapsed, 1e-9))}
@@ -245,6 +249,10 @@ class Population:
             steps = self._eval_loop(venv, obs, returns, success, E, rng)
         with np.errstate(all="ignore"):
             succ = np.array([np.nan if np.isnan(s).all() else float(np.nanmean(s)) for s in success])
+        # a failed member has no score: NaN (an empty cell in results.csv; PBT ranks it last), never the
+        # return of whatever its non-finite weights happened to do
+        returns[self.failed] = np.nan
+        succ[self.failed] = np.nan
         return EvalResult(returns.mean(1), succ, returns, steps)
 
     def _eval_loop(self, venv, obs, returns, success, E, rng: list[MemberRNG] | None = None) -> int:
@@ -299,6 +307,26 @@ class Population:
         return {k: t[i].clone() for k, t in self._member_tensors().items()}
 
     @torch.no_grad()
+    def _finite_members(self) -> np.ndarray:
+        """Which members' tensors (weights, optimiser moments, statistics) are all finite, ``(P,)``."""
+        ok = torch.ones(self.P, dtype=torch.bool)
+        for t in self._member_tensors().values():
+            if t.is_floating_point() and t.dim() >= 1:
+                ok &= torch.isfinite(t.reshape(self.P, -1)).all(1)
+        return ok.numpy()
+
+    def _mark_failed(self, episodes: list[EpisodeSummary]) -> None:
+        """Mark the members that failed this iteration: non-finite tensors after the update, or a training
+        episode whose return is not a number (NaN or infinite rewards from the environment). A failed
+        member stays failed until an exploit overwrites it with a healthy member's state; its numbers
+        stay its own (members are independent in every stacked operation, so NaN does not spread), and
+        its actions are made finite before they reach an environment."""
+        bad = ~self._finite_members()
+        for ep in episodes:
+            if not math.isfinite(ep.ret):
+                bad[ep.env_index // self.N] = True
+        self.failed |= bad
+
     def set_member_state(self, i: int, state: dict[str, torch.Tensor]) -> None:
         """Overwrite member ``i``'s complete state with ``state`` (from :meth:`get_member_state`)."""
         self._check_member(i)
@@ -308,6 +336,7 @@ class Population:
             raise ValueError(f"member state is missing {sorted(missing)}")
         for k, t in tensors.items():
             t[i].copy_(state[k])
+        self.failed[i] = not bool(self._finite_members()[i])
 
     def copy_member(self, src: int, dst: int) -> None:
         """Make member ``dst`` an exact copy of member ``src`` (PBT's exploit), in place."""
@@ -328,6 +357,7 @@ class Population:
             "seed": self.seed,
             "env_steps": torch.as_tensor(self.env_steps),
             "alphas": torch.as_tensor(self.alphas),
+            "failed": torch.as_tensor(self.failed),
             "rng": self.rng.state_dict(),
             "envs": self._env_state(),
         }
@@ -379,6 +409,7 @@ class Population:
         self.seed = int(state["seed"])
         self.env_steps = state["env_steps"].numpy().astype(np.int64).copy()
         self.set_alphas(state["alphas"].tolist())
+        self.failed = state["failed"].numpy().astype(bool).copy() if "failed" in state else ~self._finite_members()
         self.rng.load_state_dict(state["rng"])
         self._load_env_state(state.get("envs"))
 

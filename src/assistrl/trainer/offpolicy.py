@@ -206,7 +206,9 @@ class OffPolicyPopulation(Population):
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = True, rng=None) -> np.ndarray:
         """The actors' actions for ``obs`` ``(P, B, obs_dim)`` (evaluation is always noise-free)."""
-        return self._mu(self.actor, self._norm(torch.as_tensor(obs, dtype=torch.float32))).numpy()
+        a = self._mu(self.actor, self._norm(torch.as_tensor(obs, dtype=torch.float32)))
+        # a failed member's NaN never reaches the environment (Population._mark_failed)
+        return torch.maximum(torch.minimum(torch.nan_to_num(a, nan=0.0), self._high), self._low).numpy()
 
     def _explore(self, x: torch.Tensor) -> torch.Tensor:
         c = self.config
@@ -220,7 +222,8 @@ class OffPolicyPopulation(Population):
         if self._acc is not None:
             self._acc["noise_sq"] += scaled.pow(2).flatten(1).mean(1).double()
             self._acc["noise_n"] += 1
-        return torch.maximum(torch.minimum(a + scaled, self._high), self._low)
+        # nan_to_num: a failed member's NaN never reaches the environment (Population._mark_failed)
+        return torch.maximum(torch.minimum(torch.nan_to_num(a + scaled, nan=0.0), self._high), self._low)
 
     # -- one iteration -----------------------------------------------------------------------------
     def _rollout_and_update(self, obs_np: np.ndarray) -> list[EpisodeSummary]:

@@ -227,7 +227,12 @@ class PPOPopulation(Population):
             a = head.argmax(-1) if self.discrete else head
         else:
             a = self._sample(head, rng)
-        return a.numpy() if self.discrete else torch.maximum(torch.minimum(a, self._high), self._low).numpy()
+        return a.numpy() if self.discrete else self._env_action(a).numpy()
+
+    def _env_action(self, a: torch.Tensor) -> torch.Tensor:
+        """A continuous action as the environment gets it: inside the bounds, and finite (a failed member's
+        NaN becomes 0; see Population._mark_failed)."""
+        return torch.maximum(torch.minimum(torch.nan_to_num(a, nan=0.0), self._high), self._low)
 
     def value(self, obs_normed: torch.Tensor) -> torch.Tensor:
         return self.critic(obs_normed).squeeze(-1)
@@ -271,7 +276,7 @@ class PPOPopulation(Population):
             if self.discrete:
                 env_actions = a.reshape(-1).numpy()
             else:
-                env_actions = torch.maximum(torch.minimum(a, self._high), self._low).reshape(-1, self.act_dim).numpy()
+                env_actions = self._env_action(a).reshape(-1, self.act_dim).numpy()
             venv.step_async(g, env_actions)
 
         def record(t: int, g: int, sl: slice) -> float:
