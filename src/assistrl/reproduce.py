@@ -41,7 +41,7 @@ FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6")
 ABLATIONS = ("fig3-plain", "fig3-impulse", "fig4-plain", "fig4-impulse")
 #: experiments beyond the paper: ``adaptive`` compares the population-free adaptive schedule with
 #: PBT and no assist at equal compute (issue 13)
-EXTENSIONS = ("adaptive",)
+EXTENSIONS = ("adaptive", "adaptive-fetch")
 #: every preset name ``reproduce`` accepts
 PRESETS = FIGURES + ABLATIONS + EXTENSIONS
 BUDGETS = ("quick", "paper")
