@@ -6,7 +6,10 @@
 * ``<fig>_train_return.png``: training return (with the variant's assist) likewise;
 * ``<fig>_eval_success.png``: evaluation success rate, for goal environments (FetchReach);
 * ``<fig>_alpha.png``: the assist schedule of every variant whose schedule is ``pbt`` (median alpha of
-  the top half, log scale);
+  the top half, log scale); in an adaptive-schedule figure (``adaptive``, ``adaptive-<env>``, or any
+  figure with a variant whose schedule is ``adaptive``) it also draws each ``adaptive`` variant's
+  median alpha over all members with a 25-75% band, and alpha 0 is drawn at the axis bottom
+  (:data:`ALPHA_FLOOR`);
 * ``<fig>_<variant>_eval_return_by_alpha.png`` and ``<fig>_<variant>_train_return_by_alpha.png`` for
   variants whose schedule is ``constant`` or ``step`` (Figures 3 and 4): one line per assigned alpha,
   with a vertical line where a step schedule switches assist off;
@@ -42,12 +45,14 @@ from .stats import (
     Band,
     alpha_groups,
     group_band,
+    population_quantiles,
     step_switch_iteration,
     top_half_band,
     top_half_median,
 )
 
-__all__ = ["GROUPED_SCHEDULES", "PAPER_FIGURES", "PlotFile", "plot_figures", "plot_runs"]
+__all__ = ["ALPHA_FLOOR", "EXTENSION_FIGURES", "GROUPED_SCHEDULES", "PAPER_FIGURES", "PlotFile", "is_adaptive_figure",
+           "plot_figures", "plot_runs"]
 
 #: Schedules plotted per assigned alpha instead of per variant.
 GROUPED_SCHEDULES = frozenset({"constant", "step"})
@@ -62,7 +67,17 @@ PAPER_FIGURES: dict[str, str] = {
     "fig6": "Figure 6: DDPG with and without assist, sparse FetchReach",
 }
 
-_VARIANT_COLORS = {"pbt": "C0", "no-assist": "C1", "pbt-no-assist": "C2"}
+#: Experiments beyond the paper (``assistrl reproduce adaptive``), titles as for :data:`PAPER_FIGURES`.
+EXTENSION_FIGURES: dict[str, str] = {
+    "adaptive": "Adaptive (population-free) assist schedule vs PBT at equal compute",
+    "adaptive-fetch": "Adaptive (population-free) assist schedule vs PBT at equal compute, sparse FetchReach",
+}
+
+#: Alpha plot of an adaptive figure: the log axis is clipped below at this value, where alpha 0 is
+#: drawn (tick labelled 0); lowered to a decade below the smallest positive alpha if that is not above it.
+ALPHA_FLOOR = 1e-5
+
+_VARIANT_COLORS = {"pbt": "C0", "no-assist": "C1", "pbt-no-assist": "C2", "adaptive": "C3"}
 _METRIC_LABEL = {
     "eval_return": "Evaluation return (alpha = 0)",
     "train_return": "Training return (with assist)",
@@ -102,7 +117,13 @@ def _slug(text: str) -> str:
 
 
 def _fig_title(fig: str) -> str:
-    return PAPER_FIGURES.get(fig, fig)
+    return PAPER_FIGURES.get(fig) or EXTENSION_FIGURES.get(fig, fig)
+
+
+def is_adaptive_figure(label: str, runs: Iterable[RunData] = ()) -> bool:
+    """True for the adaptive-schedule experiments: label ``adaptive`` or ``adaptive-<...>``, or any of
+    ``runs`` with schedule ``adaptive``."""
+    return label == "adaptive" or label.startswith("adaptive-") or any(r.schedule == "adaptive" for r in runs)
 
 
 def _describe_runs(runs: Sequence[RunData]) -> str:
@@ -206,6 +227,72 @@ def _plot_alpha(fig_label: str, runs: Sequence[RunData], out_dir: Path, n_resamp
         "Thick line: median alpha of the top half of the population (ranked by evaluation return at each iteration), "
         "pooled over repeats; shaded: bootstrapped 95% CI of that median; thin lines: the same median for each repeat. "
         "Alpha at an iteration is the alpha the member trained with during it. Log scale."
+    )
+    return PlotFile(path, fig_label, "alpha", caption)
+
+
+def _alpha_floor(curves: Iterable[np.ndarray]) -> float:
+    """:data:`ALPHA_FLOOR`, or a decade below the smallest positive finite value if that is lower."""
+    pos = [c[np.isfinite(c) & (c > 0)] for c in curves]
+    pos = [p for p in pos if p.size]
+    smallest = min(float(p.min()) for p in pos) if pos else ALPHA_FLOOR
+    if smallest > ALPHA_FLOOR:
+        return ALPHA_FLOOR
+    return 10.0 ** (math.floor(math.log10(smallest)) - 1)
+
+
+def _plot_adaptive_alpha(fig_label: str, runs: Sequence[RunData], out_dir: Path, n_resamples: int,
+                         random_state: int) -> PlotFile | None:
+    """Adaptive figure: median alpha over all members (25-75% band) of each ``adaptive`` variant and
+    the median top-half alpha (bootstrap band) of each ``pbt`` variant, log axis with alpha 0 at the
+    bottom."""
+    drawn = [r for r in runs if r.schedule in ("adaptive", "pbt")]
+    if not drawn:
+        return None
+    curves: list[tuple[RunData, np.ndarray, np.ndarray, np.ndarray, str, str]] = []
+    for i, run in enumerate(runs):
+        if run.schedule not in ("adaptive", "pbt"):
+            continue
+        color = _variant_color(run.name, i)
+        alpha = run.grid("alpha")
+        if run.schedule == "adaptive":
+            q = population_quantiles(alpha)
+            curves.append((run, q[:, 1], q[:, 0], q[:, 2], f"{run.name} (median of all members, 25-75% band)", color))
+        else:
+            b = top_half_band(alpha, run.grid("eval_return"), "median", iterations=run.iterations,
+                              n_resamples=n_resamples, random_state=random_state)
+            curves.append((run, b.center, b.low, b.high, f"{run.name} (median of top half, 95% CI)", color))
+    floor = _alpha_floor(c for _, center, lo, hi, _, _ in curves for c in (center, lo, hi))
+    fig, ax = _new_axes(f"{_fig_title(fig_label)}\n{_describe_runs(drawn)}: assist schedules", _METRIC_LABEL["alpha"])
+    top = floor
+    for run, center, lo, hi, label, color in curves:
+        clip = [np.where(np.isfinite(c), np.maximum(c, floor), np.nan) for c in (center, lo, hi)]
+        top = max([top] + [float(np.nanmax(c)) for c in clip if np.isfinite(c).any()])
+        _draw_band(ax, Band(run.iterations.astype(float), *clip, np.zeros(len(center), dtype=int)), label, color)
+    ax.set_yscale("log")
+    hi_exp = max(math.ceil(math.log10(top)), math.floor(math.log10(floor)) + 1)
+    lo_exp = round(math.log10(floor))
+    ticks = [10.0 ** k for k in range(lo_exp, hi_exp + 1)]
+    ax.set_yticks(ticks, ["0"] + [f"{t:g}" for t in ticks[1:]])
+    ax.minorticks_off()
+    ax.set_ylim(floor / 10 ** 0.15, ticks[-1] * 10 ** 0.15)
+    ax.legend(fontsize=8)
+    path = _save(fig, out_dir / f"{fig_label}_alpha.png")
+    others = ", ".join(f"{r.name} (schedule {r.schedule})" for r in runs if r.schedule not in ("adaptive", "pbt"))
+    parts = []
+    if any(r.schedule == "adaptive" for r in drawn):
+        parts.append("adaptive schedule: thick line the median alpha over all members of all repeats at each "
+                     "iteration (every member follows its own schedule, none is selected), shaded the 25-75% "
+                     "range of those alphas")
+    if any(r.schedule == "pbt" for r in drawn):
+        parts.append("PBT: thick line the median alpha of the top half of the population (ranked by evaluation "
+                     "return at each iteration) pooled over repeats, shaded the bootstrapped 95% CI of that median")
+    what = "; ".join(parts)
+    caption = (
+        f"{_fig_title(fig_label)} — assist schedules ({_describe_runs(drawn)}). {what[0].upper()}{what[1:]}. "
+        "Alpha at an iteration is the alpha the member trained with during it. "
+        f"Log y axis, clipped below at {floor:g}: alpha 0 is drawn at {floor:g}, the axis bottom (tick labelled 0)."
+        + (f" Not drawn: {others}." if others else "")
     )
     return PlotFile(path, fig_label, "alpha", caption)
 
@@ -318,7 +405,8 @@ def plot_figures(
                 pf = _plot_variants(fig_label, plain, col, out, n_resamples, random_state)
                 if pf is not None:
                     files.append(pf)
-            pf = _plot_alpha(fig_label, plain, out, n_resamples, random_state)
+            alpha_plot = _plot_adaptive_alpha if is_adaptive_figure(fig_label, plain) else _plot_alpha
+            pf = alpha_plot(fig_label, plain, out, n_resamples, random_state)
             if pf is not None:
                 files.append(pf)
         for run in grouped:

@@ -57,6 +57,7 @@ __all__ = [
     "assigned_alpha",
     "band",
     "beats",
+    "compare_ci",
     "beats_reason",
     "bootstrap_ci",
     "final_stat",
@@ -65,6 +66,9 @@ __all__ = [
     "group_band",
     "group_final",
     "group_mean",
+    "population_final",
+    "population_mean",
+    "population_quantiles",
     "step_switch_iteration",
     "summarize_variant",
     "threshold_for",
@@ -539,3 +543,62 @@ def step_switch_iteration(run: RunData) -> int | None:
     if last_nonzero + 1 >= len(per_it):
         return None
     return int(run.iterations[last_nonzero + 1])
+
+
+# ------------------------------------------------------------------------ population (all members)
+def population_mean(values: np.ndarray) -> np.ndarray:
+    """Per iteration, the mean of every member's finite value, pooled over repeats (no selection).
+
+    >>> population_mean(np.array([[[1.0, 3.0], [np.nan, 4.0]], [[5.0, 7.0], [2.0, 2.0]]])).tolist()
+    [4.0, 2.6666666666666665]
+    """
+    v = _as_rtm(values)
+    return group_mean(v, np.ones((v.shape[0], v.shape[2]), dtype=bool))
+
+
+def population_quantiles(values: np.ndarray, quantiles: tuple[float, ...] = (0.25, 0.5, 0.75)) -> np.ndarray:
+    """``(iterations, len(quantiles))``: quantiles of every member's finite value pooled over repeats
+    at each iteration (linear interpolation, :func:`numpy.quantile`; NaN where there is none).
+
+    >>> population_quantiles(np.array([[0.0, 1.0, 2.0, 3.0, 4.0]]))[0].tolist()
+    [1.0, 2.0, 3.0]
+    """
+    v = _as_rtm(values)
+    out = np.full((v.shape[1], len(quantiles)), np.nan)
+    for t in range(v.shape[1]):
+        s = v[:, t, :].ravel()
+        s = s[np.isfinite(s)]
+        if s.size:
+            out[t] = np.quantile(s, quantiles)
+    return out
+
+
+def population_final(
+    values: np.ndarray,
+    *,
+    iterations: np.ndarray | None = None,
+    fraction: float = FINAL_FRACTION,
+    n_resamples: int = N_RESAMPLES,
+    random_state: int = RANDOM_STATE,
+) -> FinalStat:
+    """:func:`final_stat` over every member (no top-half selection): the mean of all members' finite
+    values over all repeats and the final window, with its bootstrap 95% CI."""
+    v = _as_rtm(values)
+    return final_stat(v, np.ones(v.shape, dtype=bool), iterations=iterations, fraction=fraction,
+                      n_resamples=n_resamples, random_state=random_state)
+
+
+def compare_ci(a: FinalStat, b: FinalStat) -> str:
+    """``"better"`` iff ``a.low > b.high``, ``"worse"`` iff ``a.high < b.low``, else ``"not distinguishable"``
+    (overlapping intervals, or a NaN bound).
+
+    >>> compare_ci(FinalStat(5.0, 4.0, 6.0), FinalStat(1.0, 0.0, 2.0)), compare_ci(FinalStat(1.0, 0.0, 2.0), FinalStat(5.0, 4.0, 6.0))
+    ('better', 'worse')
+    >>> compare_ci(FinalStat(1.0, 0.0, 2.0), FinalStat(2.0, 1.5, 3.0))
+    'not distinguishable'
+    """
+    if a.low > b.high:
+        return "better"
+    if a.high < b.low:
+        return "worse"
+    return "not distinguishable"
