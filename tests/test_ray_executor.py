@@ -153,6 +153,7 @@ def test_two_nodes_run_a_small_pbt_with_the_local_results(local_runs, tmp_path):
     (["--cpus-per-actor", "-1"], "--cpus-per-actor -1.0 is not allowed: must be a number > 0"),
     (["--address", "127.0.0.1:1"], "--address '127.0.0.1:1': nothing answers there"),
     (["--address", "nonsense"], "--address 'nonsense' is not allowed: give HOST:PORT"),
+    (["--actors", "2", "--cpus-per-actor", "3"], "--actors 2 x --cpus-per-actor 3 = 6 CPUs, but the Ray cluster has"),
 ])
 def test_bad_ray_options_are_one_line_and_leave_no_folder(argv, message, tmp_path, capsys):
     out = tmp_path / "run"

@@ -612,10 +612,11 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
         executor.validate(cfg.population)
         check_env(cfg)
     if executor.backend == "ray":  # Ray installed, and the cluster there, before any file is touched
-        from .executors.ray import check_address, require_ray
+        from .executors.ray import check_address, check_resources, require_ray
 
         require_ray()
         check_address(executor.address)
+        check_resources(executor.actors, executor.cpus_per_actor, executor.address)
     existed, lock_existed = out.exists(), (out / LOCK_FILE).exists()
     lock = lock_run_folder(out)
     started = False

@@ -31,7 +31,7 @@ from typing import Any
 
 from . import shard_sizes
 
-__all__ = ["RayExecutor", "RayUnavailable", "check_address", "ray_cores", "require_ray"]
+__all__ = ["RayExecutor", "RayUnavailable", "check_address", "check_resources", "ray_cores", "require_ray"]
 
 #: how often one shard may be restarted within one call before the run gives up
 MAX_RESTARTS = 3
@@ -75,6 +75,22 @@ def check_address(address: str | None, timeout: float = 5.0) -> None:
     except OSError as exc:
         raise ValueError(f"--address {address!r}: nothing answers there ({exc.strerror or exc}); start the head "
                          "node with `ray start --head` and pass the address it prints") from None
+
+
+def check_resources(actors: int | None, cpus_per_actor: float | None, address: str | None) -> None:
+    """Refuse actors that need more CPUs than the Ray cluster has (Ray would wait for them for ever), for
+    a cluster whose size is known before connecting: Ray in this process, or started here."""
+    if not cpus_per_actor or address not in (None, "", "local"):
+        return
+    ray = require_ray()
+    total = float(ray.cluster_resources().get("CPU", 0)) if ray.is_initialized() else float(ray_cores())
+    _check_fit(actors or 1, float(cpus_per_actor), total)
+
+
+def _check_fit(actors: int, cpus: float, total: float) -> None:
+    if cpus * actors > total + 1e-9:
+        raise ValueError(f"--actors {actors} x --cpus-per-actor {cpus:g} = {cpus * actors:g} CPUs, but the Ray cluster "
+                         f"has {total:g}; lower either, or add machines (ray start --address=...)")
 
 
 class _Shard:
@@ -129,6 +145,7 @@ class RayExecutor:
         total = float(ray.cluster_resources().get("CPU", ray_cores()))
         #: CPUs each actor reserves (default: the cluster's CPUs shared evenly, possibly a fraction)
         self.cpus = float(cpus_per_actor) if cpus_per_actor else total / actors
+        _check_fit(actors, self.cpus, total)  # Ray would wait for ever for CPUs that do not exist
         whole = max(1, int(self.cpus))
         # an actor with two or more CPUs steps its environments on worker processes, as a local run does
         self._workers = whole if whole > 1 and max(self.sizes) * cfg.algo_config().num_envs >= 8 else 0
