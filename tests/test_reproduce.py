@@ -68,6 +68,34 @@ def test_a_variant_already_run_by_another_figure_is_reused(tmp_path):
     assert (tmp_path / "fig2" / "pbt" / "results.csv").read_text() == (tmp_path / "fig1" / "pbt" / "results.csv").read_text()
 
 
+def test_a_result_folder_without_its_checkpoints_is_finished_and_reused(tmp_path):
+    """A fresh clone of the repository has the committed tables but none of the git-ignored ``*.pt``
+    files: its finished variants are reported and reused, never retrained."""
+    overrides = {**TINY, "env_kwargs": {"max_episode_steps": 100}}
+    reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
+    for pt in (tmp_path / "fig1").glob("*/*.pt"):
+        pt.unlink()
+    before = {p: p.read_bytes() for p in (tmp_path / "fig1").glob("*/*.csv")}
+    reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
+    assert {p: p.read_bytes() for p in before} == before
+    reproduce("fig2", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
+    meta = json.loads((tmp_path / "fig2" / "figure.json").read_text())
+    assert meta["variants"]["pbt"]["reused_from"].endswith("fig1/pbt")
+    assert not (tmp_path / "fig2" / "pbt" / "checkpoint.pt").exists()
+
+
+def test_a_run_stopped_before_its_final_checkpoint_is_not_finished(tmp_path):
+    from assistrl.reproduce import _finished
+
+    overrides = {**TINY, "env_kwargs": {"max_episode_steps": 100}}
+    reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False, variants_only=["pbt"])
+    run_dir = tmp_path / "fig1" / "pbt"
+    cfg = {c.name: c for c in preset_configs("fig1", "quick", overrides)}["pbt"]
+    assert _finished(run_dir, cfg)
+    (run_dir / "final_repeat0.pt").rename(run_dir / "checkpoint.pt")
+    assert not _finished(run_dir, cfg)
+
+
 def test_unknown_figure_and_budget_are_refused(capsys):
     assert main(["reproduce", "fig9"]) == 2
     assert "unknown figure 'fig9'" in capsys.readouterr().err

@@ -30,7 +30,7 @@ from importlib import resources
 from pathlib import Path
 
 from .experiment import ExperimentConfig, merge_overrides, read_config_file, run
-from .runfolder import CONFIG_FILE, atomic_write_text, final_file, read_results_rows, read_run_config, write_run_config
+from .runfolder import CHECKPOINT_FILE, CONFIG_FILE, atomic_write_text, final_file, read_results_rows, read_run_config, write_run_config
 
 __all__ = ["ABLATIONS", "BUDGETS", "FIGURES", "PRESETS", "available_figures", "available_presets", "load_preset",
            "preset_configs", "reproduce"]
@@ -99,12 +99,21 @@ def preset_configs(figure: str, budget: str = "paper", overrides: dict | None = 
 
 
 def _finished(run_dir: Path, cfg: ExperimentConfig) -> bool:
+    """Every row of the spec is in ``results.csv``, and nothing is left to write: either the last
+    repeat's final checkpoint exists, or there is no ``checkpoint.pt`` either.
+
+    The second case is a result folder without its (git-ignored) checkpoints, e.g. the committed
+    ``docs/results`` in a fresh clone: its tables are complete and are all there is, so it is reported
+    and reused, never retrained. A folder with ``checkpoint.pt`` but no final checkpoint was stopped
+    between the last row and the final save, and resuming it writes the final checkpoint.
+    """
     try:
         rows = read_results_rows(run_dir)
     except FileNotFoundError:
         return False
-    return len(rows) == cfg.repeats * cfg.iterations * cfg.population and (
-        run_dir / final_file(cfg.repeats - 1)).is_file()
+    if len(rows) != cfg.repeats * cfg.iterations * cfg.population:
+        return False
+    return (run_dir / final_file(cfg.repeats - 1)).is_file() or not (run_dir / CHECKPOINT_FILE).is_file()
 
 
 def _check_same_spec(run_dir: Path, cfg: ExperimentConfig) -> None:
