@@ -107,10 +107,10 @@ def test_replay_applies_the_best_members_lineage(tmp_path):
         ({"pbt": {"quantile_fraction": 0.7}}, "quantile_fraction"),
         ({"schedule": "cosine"}, "schedule = 'cosine'"),
         ({"alpha": [-0.5], "schedule": "constant"}, "alpha"),
-        ({"ppo": {"learnig_rate": 1.0}}, "unknown ppo option"),
+        ({"ppo": {"learnig_rate": 1.0}}, r"unknown key\(s\) in \[ppo\]: \['learnig_rate'\]; allowed: .*learning_rate"),
         ({"populaton": 4}, "unknown key"),
         # wrong types are named, not left to fail deep inside (or, for booleans, silently truthy)
-        ({"ppo": {"learning_rate": "abc"}}, r"ppo.learning_rate = 'abc' is not allowed: must be a finite number"),
+        ({"ppo": {"learning_rate": "abc"}}, r"ppo.learning_rate = 'abc' is not allowed: must be a number"),
         ({"ppo": {"learning_rate": ".001"}}, r"digit before the point: write 0.001"),
         ({"ppo": {"norm_adv": "yes"}}, r"ppo.norm_adv = 'yes' .* true or false"),
         ({"ppo": {"hidden_sizes": "abc"}}, r"ppo.hidden_sizes = 'abc'"),
@@ -122,7 +122,7 @@ def test_replay_applies_the_best_members_lineage(tmp_path):
         ({"pbt": {"quantile_fraction": "a"}}, r"pbt.quantile_fraction = 'a'"),
         # the algorithm sections are type-checked; a section of an algorithm not in use is refused
         ({"algo": "ddpg", "ddpg": {"exploit_copies_buffer": "False"}}, r"ddpg.exploit_copies_buffer = 'False' .* lower case: false"),
-        ({"algo": "td3", "td3": {"bogus": 1}}, r"unknown td3 option\(s\) \['bogus'\]"),
+        ({"algo": "td3", "td3": {"bogus": 1}}, r"unknown key\(s\) in \[td3\]: \['bogus'\]"),
         ({"td3": {"batch_size": 64}}, r"algo is 'ppo', so td3.batch_size would be ignored"),
         ({"schedule": "replay", "replay_from": "/nonexistent/run"}, r"replay_from = '/nonexistent/run'"),
     ],
@@ -146,7 +146,7 @@ def test_toml_file_equals_flags_and_unknown_toml_keys_are_refused(tmp_path, caps
     assert a == b
     spec.write_text("populaton = 4\n")
     assert main(["train", "--config", str(spec), "--out", str(tmp_path / "c")]) == 2
-    assert "unknown key(s) ['populaton']" in capsys.readouterr().err
+    assert "unknown key(s): ['populaton']" in capsys.readouterr().err
     with pytest.raises(ValueError, match="unknown key"):
         load_config(spec)
 

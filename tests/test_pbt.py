@@ -105,15 +105,15 @@ def test_quantile_size_is_capped_at_half_the_population():
         ({}, 1, r"population must be an integer >= 2.*got 1"),
         ({}, 0, r"population must be an integer >= 2"),
         ({}, 2.0, r"population must be an integer >= 2"),
-        ({"quantile_fraction": 0.6}, 16, r"quantile_fraction must be a number in \(0, 0\.5\], got 0\.6"),
-        ({"quantile_fraction": 0.0}, 16, r"quantile_fraction must be a number in \(0, 0\.5\], got 0\.0"),
-        ({"resample_probability": 1.5}, 16, r"resample_probability must be a number in \[0, 1\], got 1\.5"),
-        ({"resample_probability": -0.1}, 16, r"resample_probability"),
-        ({"perturbation_factors": ()}, 16, r"perturbation_factors must be a non-empty"),
-        ({"perturbation_factors": (1.2, -0.8)}, 16, r"perturbation_factors must all be positive finite.*-0\.8"),
-        ({"perturbation_factors": (1.2, math.inf)}, 16, r"perturbation_factors"),
-        ({"perturbation_interval": 0}, 16, r"perturbation_interval must be an integer >= 1, got 0"),
-        ({"perturbation_interval": 1.5}, 16, r"perturbation_interval must be an integer >= 1, got 1\.5"),
+        ({"quantile_fraction": 0.6}, 16, r"pbt\.quantile_fraction = 0\.6 is not allowed: must be <= 0\.5"),
+        ({"quantile_fraction": 0.0}, 16, r"pbt\.quantile_fraction = 0\.0 is not allowed: must be > 0"),
+        ({"resample_probability": 1.5}, 16, r"pbt\.resample_probability = 1\.5 is not allowed: must be <= 1"),
+        ({"resample_probability": -0.1}, 16, r"pbt\.resample_probability = -0\.1"),
+        ({"perturbation_factors": ()}, 16, r"pbt\.perturbation_factors = \(\) is not allowed: must list at least 1"),
+        ({"perturbation_factors": (1.2, -0.8)}, 16, r"pbt\.perturbation_factors\[1\] = -0\.8 is not allowed: must be > 0"),
+        ({"perturbation_factors": (1.2, math.inf)}, 16, r"pbt\.perturbation_factors\[1\] = inf is not allowed: must be a finite"),
+        ({"perturbation_interval": 0}, 16, r"pbt\.perturbation_interval = 0 is not allowed: must be >= 1"),
+        ({"perturbation_interval": 1.5}, 16, r"pbt\.perturbation_interval = 1\.5 is not allowed: must be an integer"),
     ],
 )
 def test_config_validation_names_the_field(kwargs, population, match):
@@ -124,6 +124,10 @@ def test_config_validation_names_the_field(kwargs, population, match):
 def test_bad_config_is_refused_when_building_pbt():
     with pytest.raises(ValueError, match="quantile_fraction"):
         PBT({"alpha": LogUniform(1e-4, 1)}, PBTConfig(quantile_fraction=0.6))
+    cfg = PBTConfig()
+    cfg.quantile_fraction = 0.7  # assignment is not validated: building PBT checks again
+    with pytest.raises(ValueError, match="quantile_fraction = 0.7"):
+        PBT({"alpha": LogUniform(1e-4, 1)}, cfg)
 
 
 def test_step_and_initial_refuse_a_population_of_one():

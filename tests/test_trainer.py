@@ -191,8 +191,12 @@ def test_continuous_actions_and_goal_observations():
 def test_bad_configuration_is_refused_with_the_field_name():
     with pytest.raises(ValueError, match="steps_per_iteration"):
         PPOConfig(steps_per_iteration=10, num_envs=4).validate()
-    with pytest.raises(ValueError, match="unknown ppo option"):
+    with pytest.raises(ValueError, match=r"unknown key\(s\) in \[ppo\]: \['learnig_rate'\]"):
         PPOConfig.from_dict({"learnig_rate": 1e-3})
+    cfg = PPOConfig()
+    cfg.num_envs = 3  # attributes are not validated on assignment: the population checks again
+    with pytest.raises(ValueError, match=r"ppo.steps_per_iteration = 4000 is not allowed: must be a positive multiple"):
+        PPOPopulation("LunarLander-v3", 2, cfg)
     with pytest.raises(ValueError, match="alpha of member 1"):
         pop = PPOPopulation("LunarLander-v3", 2, PPOConfig(steps_per_iteration=8, num_envs=2, num_minibatches=1))
         try:

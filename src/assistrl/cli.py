@@ -11,6 +11,15 @@ from pathlib import Path
 __all__ = ["main"]
 
 
+#: options of the run's algorithm that have a flag of their own (the rest go through --set)
+ALGO_SHORTCUTS = ("learning_rate", "num_envs", "gamma", "ent_coef")
+_SPEC_FLAGS: list = []
+
+
+def _dest(flag) -> str:
+    return "spec__" + "__".join(flag.path)
+
+
 def _parse_value(text: str):
     """A ``--set`` value: TOML syntax (numbers, true/false, [lists], "strings"), else a bare string."""
     try:
@@ -27,25 +36,15 @@ def _train_overrides(args: argparse.Namespace, file_algo: str | None = None) -> 
     else PPO.
     """
     over: dict = {}
-    simple = {
-        "name": args.name, "env": args.env, "algo": args.algo, "schedule": args.schedule, "alpha": args.alpha,
-        "population": args.population, "iterations": args.iterations, "steps_per_iteration": args.steps_per_iteration,
-        "eval_episodes": args.eval_episodes, "seed": args.seed, "repeats": args.repeats, "num_workers": args.num_workers,
-        "step_until": args.step_until, "alpha_end": args.alpha_end, "replay_from": args.replay_from,
-        "decay_iterations": args.decay_iterations,
-    }
-    over.update({k: v for k, v in simple.items() if v is not None})
-    pbt = {
-        "quantile_fraction": args.quantile_fraction, "resample_probability": args.resample_probability,
-        "perturbation_factors": args.perturbation_factors, "perturbation_interval": args.perturbation_interval,
-        "low": args.alpha_low, "high": args.alpha_high, "init_low": args.alpha_init_low,
-    }
-    pbt = {k: v for k, v in pbt.items() if v is not None}
-    if pbt:
-        over["pbt"] = pbt
-    algo = {"learning_rate": args.learning_rate, "num_envs": args.num_envs, "gamma": args.gamma,
-            "ent_coef": args.ent_coef}
-    algo = {k: v for k, v in algo.items() if v is not None}
+    for flag in _SPEC_FLAGS:
+        value = getattr(args, _dest(flag))
+        if value is None:
+            continue
+        target = over
+        for part in flag.path[:-1]:
+            target = target.setdefault(part, {})
+        target[flag.path[-1]] = value
+    algo = {name: getattr(args, name) for name in ALGO_SHORTCUTS if getattr(args, name) is not None}
     for item in args.set or []:
         if "=" not in item:
             raise ValueError(f"--set {item!r}: expected KEY=VALUE, e.g. --set ppo.learning_rate=1e-3")
@@ -188,36 +187,21 @@ def _add_train(sub) -> None:
     p.add_argument("--config", help="a TOML spec; flags given here override it")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
     p.add_argument("--out", help="run folder (default runs/NAME-ENV-TIME)")
-    p.add_argument("--name", help="label of this variant (default: the schedule's name)")
-    p.add_argument("--env", help="environment id with an assist (see `assistrl envs`)")
-    p.add_argument("--algo", help="ppo | ddpg | td3")
-    p.add_argument("--schedule", help="none | constant | step | linear | exponential | pbt | pbt-no-assist | replay | "
-                                      "adaptive (each member learns its own alpha; options: --set adaptive.rule=progress)")
-    p.add_argument("--alpha", type=float, nargs="+", help="alpha value(s) of a fixed schedule, spread over members")
-    p.add_argument("--alpha-end", type=float, help="end value of linear/exponential decay")
-    p.add_argument("--step-until", type=int, help="iteration at which the step schedule switches assist off")
-    p.add_argument("--decay-iterations", type=int, help="iterations of linear/exponential decay")
-    p.add_argument("--replay-from", help="PBT run folder whose best member's alpha trace to replay")
-    p.add_argument("--population", type=int)
-    p.add_argument("--iterations", type=int)
-    p.add_argument("--steps-per-iteration", type=int, help="environment steps per member per iteration")
-    p.add_argument("--eval-episodes", type=int)
-    p.add_argument("--seed", type=int)
-    p.add_argument("--repeats", type=int)
-    p.add_argument("--num-workers", type=int, help="environment worker processes (default: one per core)")
-    g = p.add_argument_group("PBT (Ray Tune's names)")
-    g.add_argument("--quantile-fraction", type=float)
-    g.add_argument("--resample-probability", type=float)
-    g.add_argument("--perturbation-factors", type=float, nargs="+")
-    g.add_argument("--perturbation-interval", type=int)
-    g.add_argument("--alpha-low", type=float, help="lower bound of explored alphas (1e-4)")
-    g.add_argument("--alpha-high", type=float, help="upper bound of alphas (1; 10 for FetchReach)")
-    g.add_argument("--alpha-init-low", type=float, help="lower bound of initial alphas (1e-5)")
-    h = p.add_argument_group("algorithm")
-    h.add_argument("--learning-rate", type=float)
-    h.add_argument("--num-envs", type=int, help="environments per member")
-    h.add_argument("--gamma", type=float)
-    h.add_argument("--ent-coef", type=float)
+    from .spec import spec_flags
+    from .trainer.ppo import PPOConfig
+
+    _SPEC_FLAGS[:] = spec_flags()
+    groups = {"spec": p}
+    for flag in _SPEC_FLAGS:  # one flag per spec field, its help the field's description
+        if flag.group not in groups:
+            groups[flag.group] = p.add_argument_group(flag.group)
+        groups[flag.group].add_argument(flag.flag, dest=_dest(flag), type=flag.type, nargs=flag.nargs, help=flag.help.replace("%", "%%"),
+                                        metavar=flag.flag.lstrip("-").replace("-", "_").upper())
+    h = p.add_argument_group("algorithm (the run's algorithm table; any option: --set ALGO.KEY=VALUE)")
+    for name in ALGO_SHORTCUTS:
+        field = PPOConfig.model_fields[name]
+        h.add_argument("--" + name.replace("_", "-"), dest=name, type=field.annotation if field.annotation in (int, float)
+                       else float, help=(field.description or "").replace("%", "%%"), metavar=name.upper())
     h.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="any spec field, e.g. --set ppo.update_epochs=4 --set pbt.high=10")
     b = p.add_argument_group("backend")

@@ -51,9 +51,12 @@ import math
 import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Union
+from typing import Annotated, Any, ClassVar, Union
 
 import numpy as np
+from pydantic import BeforeValidator, Field, model_validator
+
+from .validation import SpecModel
 
 __all__ = [
     "Exploit",
@@ -183,54 +186,58 @@ def paper_alpha_space(upper: float = 1.0) -> tuple[dict[str, LogUniform], dict[s
     return {"alpha": LogUniform(1e-4, float(upper))}, {"alpha": LogUniform(1e-5, float(upper))}
 
 
-@dataclass(frozen=True)
-class PBTConfig:
-    """The knobs of exploit/explore, named and defaulted as in Ray Tune's ``PopulationBasedTraining``.
+def _factors(value: Any) -> Any:
+    return tuple(value) if isinstance(value, list) else value
+
+
+class PBTConfig(SpecModel):
+    """PBT's settings: the knobs of exploit/explore, named and defaulted as in Ray Tune's
+    ``PopulationBasedTraining``, and the ranges of alpha (paper §4.1). The ``[pbt]`` table of a spec.
 
     >>> PBTConfig().quantile_size(16)
     4
-    >>> PBTConfig(quantile_fraction=0.6).validate(16)
+    >>> PBTConfig(quantile_fraction=0.6)
     Traceback (most recent call last):
     ...
-    ValueError: quantile_fraction must be a number in (0, 0.5], got 0.6
+    assistrl.validation.SpecError: pbt.quantile_fraction = 0.6 is not allowed: must be <= 0.5
 
-    :param quantile_fraction: fraction of the population in the bottom (replaced) and in the top
-        (parent) quantile, in ``(0, 0.5]``
-    :param resample_probability: probability that explore resamples a hyperparameter from the search
-        space instead of perturbing it, in ``[0, 1]``
-    :param perturbation_factors: the factors a perturbed hyperparameter is multiplied by, one drawn
-        uniformly; positive and finite, at least one
-    :param perturbation_interval: exploit/explore happens every this many iterations, an integer
-        ``>= 1``
+    :class:`PBT` uses the four knobs; ``init_low``, ``low`` and ``high`` are the ranges the experiment
+    gives alpha (:meth:`alpha_spaces`).
     """
 
-    quantile_fraction: float = 0.25
-    resample_probability: float = 0.25
-    perturbation_factors: tuple[float, ...] = (1.2, 0.8)
-    perturbation_interval: int = 1
+    _label: ClassVar[str] = "pbt"
 
-    def __post_init__(self) -> None:
-        factors = self.perturbation_factors
-        if isinstance(factors, Sequence) and not isinstance(factors, (str, bytes)):
-            object.__setattr__(self, "perturbation_factors", tuple(factors))
+    quantile_fraction: float = Field(0.25, gt=0, le=0.5, description=(
+        "fraction of the population in the bottom (replaced) and in the top (parent) quantile"))
+    resample_probability: float = Field(0.25, ge=0, le=1, description=(
+        "probability that explore resamples alpha from its range instead of perturbing it"))
+    perturbation_factors: Annotated[tuple[Annotated[float, Field(gt=0)], ...], BeforeValidator(_factors)] = Field(
+        (1.2, 0.8), min_length=1, description="factors a perturbed alpha is multiplied by, one drawn uniformly")
+    perturbation_interval: int = Field(1, ge=1, description="exploit/explore every this many iterations")
+    init_low: float = Field(1e-5, gt=0, description="initial alphas are log-uniform on [init_low, high]",
+                            json_schema_extra={"flag": "--alpha-init-low"})
+    low: float = Field(1e-4, gt=0, description="explore resamples log-uniform on [low, high] and clips "
+                       "perturbations to it", json_schema_extra={"flag": "--alpha-low"})
+    high: float = Field(1.0, gt=0, description="upper bound of alpha (the paper: 1; 10 for FetchReach)",
+                        json_schema_extra={"flag": "--alpha-high"})
 
-    def validate_fields(self) -> None:
-        """Raise ``ValueError`` naming the first field whose value is not allowed."""
-        q = self.quantile_fraction
-        if not _is_real(q) or not (0.0 < float(q) <= 0.5):
-            raise ValueError(f"quantile_fraction must be a number in (0, 0.5], got {q!r}")
-        p = self.resample_probability
-        if not _is_real(p) or not (0.0 <= float(p) <= 1.0):
-            raise ValueError(f"resample_probability must be a number in [0, 1], got {p!r}")
-        factors = self.perturbation_factors
-        if not isinstance(factors, tuple) or len(factors) == 0:
-            raise ValueError(f"perturbation_factors must be a non-empty sequence of positive finite numbers, got {factors!r}")
-        for f in factors:
-            if not _is_real(f) or not math.isfinite(float(f)) or float(f) <= 0:
-                raise ValueError(f"perturbation_factors must all be positive finite numbers, got {f!r} in {factors!r}")
-        n = self.perturbation_interval
-        if not isinstance(n, numbers.Integral) or isinstance(n, bool) or n < 1:
-            raise ValueError(f"perturbation_interval must be an integer >= 1, got {n!r}")
+    @model_validator(mode="after")
+    def _ranges(self) -> PBTConfig:
+        if not self.low < self.high:
+            raise ValueError(f"pbt.low = {self.low!r} is not allowed: must be below pbt.high ({self.high})")
+        if not self.init_low < self.high:
+            raise ValueError(f"pbt.init_low = {self.init_low!r} is not allowed: must be below pbt.high ({self.high})")
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``[pbt]`` table (``perturbation_factors`` as a list)."""
+        d = self.model_dump()
+        d["perturbation_factors"] = list(self.perturbation_factors)
+        return d
+
+    def alpha_spaces(self) -> tuple[dict[str, LogUniform], dict[str, LogUniform]]:
+        """``(search_space, init_space)`` of alpha: log-uniform on ``[low, high]`` and ``[init_low, high]``."""
+        return {"alpha": LogUniform(self.low, self.high)}, {"alpha": LogUniform(self.init_low, self.high)}
 
     def quantile_size(self, population: int) -> int:
         """How many members are in the bottom (and in the top) quantile of ``population``.
@@ -243,13 +250,16 @@ class PBTConfig:
         n = math.ceil(round(population * float(self.quantile_fraction), 9))
         return int(min(n, population // 2))
 
-    def validate(self, population: int) -> None:
-        """Raise ``ValueError`` if a field, or ``population`` with these fields, is not allowed.
+    def validate(self, population: int | None = None) -> None:
+        """Raise ``ValueError`` if a field (changed after construction), or ``population`` with these
+        fields, is not allowed.
 
         :param population: the number of members, an integer ``>= 2`` such that each quantile holds
             at least one member
         """
-        self.validate_fields()
+        super().validate()
+        if population is None:
+            return
         if not isinstance(population, numbers.Integral) or isinstance(population, bool) or population < 2:
             raise ValueError(f"population must be an integer >= 2 (PBT needs a member to replace and one to clone), got {population!r}")
         if self.quantile_size(int(population)) < 1:
@@ -326,7 +336,7 @@ class PBT:
     ) -> None:
         if not isinstance(config, PBTConfig):
             raise TypeError(f"config must be a PBTConfig, got {type(config).__name__}")
-        config.validate_fields()
+        config.validate()
         self.search_space: dict[str, Space] = self._check_space("search_space", search_space)
         self.init_space: dict[str, Space] = (
             dict(self.search_space) if init_space is None else self._check_space("init_space", init_space)

@@ -36,13 +36,15 @@ mainly in tau (0.002) and the noise (OU); both are options here.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from typing import ClassVar, Literal
+
+from pydantic import Field
 
 import numpy as np
 import torch
 
 from .base import Population
-from .config import AlgoConfig
+from .config import AlgoConfig, HiddenSizes
 from .buffers import ReplayBuffer
 from .nets import RunningMeanStd, StackedAdam, StackedMLP
 from .vec_env import EnvSpec, EpisodeSummary
@@ -58,12 +60,19 @@ __all__ = ["OFFPOLICY_METRICS", "OffPolicyConfig", "OffPolicyPopulation"]
 OFFPOLICY_METRICS = ("actor_loss", "critic_loss", "q_mean", "target_q_mean", "noise_std", "replay_fill")
 
 
-@dataclass
 class OffPolicyConfig(AlgoConfig):
-    """DDPG/TD3 hyperparameters (per member). Every field is a documented default."""
+    """DDPG/TD3 hyperparameters (per member). Every field is a documented default; the ``[ddpg]`` or
+    ``[td3]`` table of a spec."""
+
+    _label: ClassVar[str] = "ddpg"
+
+    @classmethod
+    def _prefix_for(cls, data) -> str:
+        algo = data.get("algo", "ddpg") if isinstance(data, dict) else "ddpg"
+        return algo if algo in ("ddpg", "td3") else "ddpg"
 
     #: "ddpg" or "td3"
-    algo: str = "ddpg"
+    algo: Literal["ddpg", "td3"] = "ddpg"
     #: environment steps per member per iteration (RLlib's DDPG reported every 1,000 steps)
     steps_per_iteration: int = 1000
     #: environments per member; ``steps_per_iteration`` must be a multiple of it
@@ -83,10 +92,10 @@ class OffPolicyConfig(AlgoConfig):
     tau: float = 0.005
     actor_lr: float = 1e-3
     critic_lr: float = 1e-3
-    hidden_sizes: tuple[int, ...] = (400, 300)
-    activation: str = "relu"
+    hidden_sizes: HiddenSizes = (400, 300)
+    activation: Literal["tanh", "relu"] = "relu"
     #: exploration noise: "gaussian" or "ou" (Ornstein-Uhlenbeck)
-    noise: str = "gaussian"
+    noise: Literal["gaussian", "ou"] = "gaussian"
     #: noise scale, as a fraction of half the action range
     noise_sigma: float = 0.1
     #: OU mean-reversion rate
@@ -106,10 +115,10 @@ class OffPolicyConfig(AlgoConfig):
     #: PBT exploit: the clone also takes its parent's replay buffer (else it keeps its own)
     exploit_copies_buffer: bool = True
 
-    def _label(self) -> str:
+    def _name(self) -> str:
         return self.algo
 
-    def validate(self) -> None:
+    def _check(self) -> None:
         need = self._need
         need(self.algo in ("ddpg", "td3"), "algo", '"ddpg" or "td3"')
         need(isinstance(self.num_envs, int) and self.num_envs >= 1, "num_envs", "an integer >= 1")

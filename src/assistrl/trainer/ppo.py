@@ -26,12 +26,15 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import ClassVar, Literal
+
+from pydantic import Field
 
 import numpy as np
 import torch
 
 from .base import Population
-from .config import AlgoConfig
+from .config import AlgoConfig, HiddenSizes
 from .nets import RunningMeanStd, StackedAdam, StackedMLP, clip_grad_norm_per_member
 from .rng import MemberRNG
 from .vec_env import EnvSpec, EpisodeSummary
@@ -65,51 +68,41 @@ class Rollout:
     episodes: list[EpisodeSummary]
 
 
-@dataclass
 class PPOConfig(AlgoConfig):
-    """PPO hyperparameters (per member). Every field is a documented default."""
+    """PPO hyperparameters (per member). Every field is a documented default; the ``[ppo]`` table of a spec."""
 
-    #: environment steps per member per iteration (the paper's RLlib PPO used 4,000)
-    steps_per_iteration: int = 4000
-    #: environments per member; ``steps_per_iteration`` must be a multiple of it
-    num_envs: int = 4
-    #: Adam learning rate (SB3: 3e-4)
-    learning_rate: float = 3e-4
-    #: discount factor (0.999 as in SB3-zoo's LunarLander setting: the +100 landing bonus comes late)
-    gamma: float = 0.999
-    #: GAE lambda (SB3-zoo's LunarLander setting)
-    gae_lambda: float = 0.98
-    #: passes over each rollout (SB3: 10)
-    update_epochs: int = 10
-    #: minibatches per pass; minibatch size = steps_per_iteration / num_minibatches (here 125)
-    num_minibatches: int = 32
-    #: surrogate clipping epsilon
-    clip_coef: float = 0.2
-    #: entropy bonus coefficient (SB3: 0.0; 0.01 keeps LunarLander exploring)
-    ent_coef: float = 0.01
-    #: value loss coefficient; the value loss is 0.5 x MSE (CleanRL's convention). SB3's is the MSE
-    #: itself, so the SB3 equivalent of a vf_coef here is half of it (benchmarks/ppo_parity.py)
-    vf_coef: float = 0.5
-    #: gradient-norm clip, per member
-    max_grad_norm: float = 0.5
-    #: normalise advantages per member and minibatch
-    norm_adv: bool = True
-    #: running observation normalisation per member
-    normalize_obs: bool = False
-    #: hidden layer widths of the actor and of the critic (separate networks)
-    hidden_sizes: tuple[int, ...] = (64, 64)
-    #: hidden activation, "tanh" or "relu"
-    activation: str = "tanh"
-    #: initial log standard deviation of the Gaussian policy (continuous actions)
-    log_std_init: float = 0.0
-    #: stop a member's epochs for this iteration once a minibatch's approx_kl exceeds 1.5 x target_kl
-    #: (SB3's rule, per member: the other members go on); None: off
-    target_kl: float | None = None
+    _label: ClassVar[str] = "ppo"
 
-    def _label(self) -> str:
-        return "ppo"
+    steps_per_iteration: int = Field(4000, description=(
+        "environment steps per member per iteration (the paper's RLlib PPO used 4,000)"))
+    num_envs: int = Field(4, description=(
+        "environments per member; ``steps_per_iteration`` must be a multiple of it"))
+    learning_rate: float = Field(3e-4, description="Adam learning rate (SB3: 3e-4)")
+    gamma: float = Field(0.999, description=(
+        "discount factor (0.999 as in SB3-zoo's LunarLander setting: the +100 landing bonus comes late)"))
+    gae_lambda: float = Field(0.98, description="GAE lambda (SB3-zoo's LunarLander setting)")
+    update_epochs: int = Field(10, description="passes over each rollout (SB3: 10)")
+    num_minibatches: int = Field(32, description=(
+        "minibatches per pass; minibatch size = steps_per_iteration / num_minibatches (here 125)"))
+    clip_coef: float = Field(0.2, description="surrogate clipping epsilon")
+    ent_coef: float = Field(0.01, description=(
+        "entropy bonus coefficient (SB3: 0.0; 0.01 keeps LunarLander exploring)"))
+    vf_coef: float = Field(0.5, description=(
+        "value loss coefficient; the value loss is 0.5 x MSE (CleanRL's convention). SB3's is the MSE itself,"
+        " so the SB3 equivalent of a vf_coef here is half of it (benchmarks/ppo_parity.py)"))
+    max_grad_norm: float = Field(0.5, description="gradient-norm clip, per member")
+    norm_adv: bool = Field(True, description="normalise advantages per member and minibatch")
+    normalize_obs: bool = Field(False, description="running observation normalisation per member")
+    hidden_sizes: HiddenSizes = Field((64, 64), description=(
+        "hidden layer widths of the actor and of the critic (separate networks)"))
+    activation: Literal["tanh", "relu"] = Field("tanh", description="hidden activation, \"tanh\" or \"relu\"")
+    log_std_init: float = Field(0.0, description=(
+        "initial log standard deviation of the Gaussian policy (continuous actions)"))
+    target_kl: float | None = Field(None, description=(
+        "stop a member's epochs for this iteration once a minibatch's approx_kl exceeds 1.5 x target_kl "
+        "(SB3's rule, per member: the other members go on); None: off"))
 
-    def validate(self) -> None:
+    def _check(self) -> None:
         need = self._need
         need(isinstance(self.num_envs, int) and self.num_envs >= 1, "num_envs", "an integer >= 1")
         need(isinstance(self.steps_per_iteration, int) and self.steps_per_iteration >= self.num_envs

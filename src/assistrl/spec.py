@@ -1,0 +1,578 @@
+"""The experiment spec: one typed model, validated in one place, before any file is written.
+
+:class:`ExperimentConfig` is the whole spec of an experiment. A TOML file, ``assistrl train``'s flags,
+``--set KEY=VALUE``, a preset, a Python call and a run's ``config.json`` all become one through
+:meth:`ExperimentConfig.from_dict`, and the flags and their help are generated from the same fields
+(:func:`spec_flags`), so a field is declared once.
+
+**Shape.** On disk and on the command line the spec is flat (``schedule = "step"``, ``alpha = [...]``,
+``step_until = 30``, ``[pbt]``, ``[ppo]``). Inside, the schedule and its options are one value of a
+*discriminated union* (:data:`ScheduleOptions`, tagged by ``schedule``): each schedule declares
+exactly the options it uses (:class:`StepOptions` has ``alpha`` and ``step_until``, :class:`PBTOptions`
+has ``pbt``, ...), so an option the chosen schedule would ignore is refused, naming the schedules
+that use it. The algorithm is chosen by ``algo``; its table (``[ppo]``, ``[ddpg]`` or ``[td3]``) is
+validated by that algorithm's config (:class:`~assistrl.trainer.ppo.PPOConfig`,
+:class:`~assistrl.trainer.offpolicy.OffPolicyConfig`) and a table of another algorithm is refused.
+
+**config.json** (:meth:`ExperimentConfig.to_dict`) holds the resolved spec: every top-level field, the
+options of the run's schedule, and the run's algorithm table with every hyperparameter (defaults
+included, as SB3 and CleanRL log them). Reading an older ``config.json``
+(``from_dict(..., recorded=True)``) drops options its schedule did not use: earlier versions wrote
+every option with its default, and one (Figure 5's no-assist arm) recorded PBT's bounds that no-assist
+never read.
+
+**Errors** are one line (:func:`assistrl.validation.explain`): the field as the spec names it, the
+value, and what is allowed.
+
+Why pydantic: ``extra="forbid"``, strict types, field bounds and tagged unions are declarations here
+rather than the hand-written checks that were spread over eight modules; the JSON schema and the
+CLI help come from the same declarations.
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+import tomllib
+import types
+import typing
+from pathlib import Path
+from typing import Annotated, Any, ClassVar, Literal, Union
+
+from contextvars import ContextVar
+
+from pydantic import BeforeValidator, Field, model_validator
+
+from . import schedules as sched
+from .assist import assisted_env_ids
+from .assist.core import max_alpha_of
+from .pbt import PBT, LogUniform, PBTConfig
+from .runfolder import CONFIG_FILE, pbt_seed, read_results_rows, read_run_config
+from .validation import SpecError, SpecModel
+
+__all__ = ["ALGOS", "OPTION_KEYS", "SCHEDULES", "AdaptiveOptions", "ConstantOptions", "ExperimentConfig",
+           "ExponentialOptions", "LinearOptions", "NoAssistOptions", "PBTNoAssistOptions", "PBTOptions",
+           "PBTSection", "ReplayOptions", "ScheduleOptions", "StepOptions", "load_config", "merge_overrides",
+           "read_config_file", "schedules_using", "spec_flags"]
+
+ALGOS = ("ppo", "ddpg", "td3")
+#: set while a run's config.json is read (:meth:`ExperimentConfig.from_dict` with ``recorded=True``);
+#: a context variable because pydantic passes no validation context through a model's ``__init__``
+_RECORDED: ContextVar[bool] = ContextVar("assistrl_spec_recorded", default=False)
+
+#: another name of :class:`~assistrl.pbt.PBTConfig` (the ``[pbt]`` table), kept for code written when
+#: the spec declared PBT's settings a second time
+PBTSection = PBTConfig
+
+
+# ------------------------------------------------------------------------------------------------
+# each schedule and its own options
+
+def _as_list(value: Any) -> Any:
+    """A single alpha is a list of one; a tuple is a list."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return [value]
+    return list(value) if isinstance(value, tuple) else value
+
+
+#: an alpha value: finite and >= 0 (the environment's ``max_alpha`` is checked by ExperimentConfig)
+Alpha = Annotated[float, Field(ge=0)]
+AlphaList = Annotated[list[Alpha], BeforeValidator(_as_list), Field(min_length=1)]
+
+_ALPHA = "alpha value(s), spread over the members (member i gets alpha[i % n]); the start of a decay"
+_ALPHA_END = "end value of a linear/exponential decay"
+_DECAY = "iterations over which a linear/exponential decay runs (default: iterations)"
+
+
+class _Options(SpecModel):
+    """A schedule and its options."""
+
+    def to_dict(self) -> dict[str, Any]:
+        d = self.model_dump()
+        if "pbt" in d:
+            d["pbt"] = self.pbt.to_dict()
+        return d
+
+
+class NoAssistOptions(_Options):
+    """``none``: alpha 0 throughout."""
+
+    schedule: Literal["none"] = "none"
+
+
+class ConstantOptions(_Options):
+    """``constant``: each member keeps its alpha."""
+
+    schedule: Literal["constant"] = "constant"
+    alpha: AlphaList = Field([0.0], description=_ALPHA)
+
+
+class StepOptions(_Options):
+    """``step``: each member's alpha until ``step_until``, then 0 (the paper's naive schedule, Fig. 3)."""
+
+    schedule: Literal["step"] = "step"
+    alpha: AlphaList = Field([0.0], description=_ALPHA)
+    step_until: int | None = Field(None, ge=0, description=(
+        "iteration at which a step schedule switches assist off (default: half of iterations)"))
+
+
+class LinearOptions(_Options):
+    """``linear``: alpha falls linearly from ``alpha`` to ``alpha_end`` over ``decay_iterations``."""
+
+    schedule: Literal["linear"] = "linear"
+    alpha: AlphaList = Field([0.0], description=_ALPHA)
+    alpha_end: Alpha = Field(0.0, description=_ALPHA_END)
+    decay_iterations: int | None = Field(None, ge=1, description=_DECAY)
+
+
+class ExponentialOptions(_Options):
+    """``exponential``: alpha falls geometrically from ``alpha`` to ``alpha_end`` over ``decay_iterations``."""
+
+    schedule: Literal["exponential"] = "exponential"
+    alpha: AlphaList = Field([0.0], description=_ALPHA)
+    alpha_end: Alpha = Field(0.0, description=_ALPHA_END)
+    decay_iterations: int | None = Field(None, ge=1, description=_DECAY)
+
+
+class PBTOptions(_Options):
+    """``pbt``: alpha searched by population based training (the paper's method)."""
+
+    schedule: Literal["pbt"] = "pbt"
+    pbt: PBTConfig = Field(default_factory=PBTConfig)
+
+
+class PBTNoAssistOptions(_Options):
+    """``pbt-no-assist``: PBT's exploit with alpha held at 0 (the paper's ablation, Fig. 2)."""
+
+    schedule: Literal["pbt-no-assist"] = "pbt-no-assist"
+    pbt: PBTConfig = Field(default_factory=PBTConfig)
+
+
+class ReplayOptions(_Options):
+    """``replay``: every member follows the alpha trace of a finished PBT run's best final member."""
+
+    schedule: Literal["replay"] = "replay"
+    replay_from: str = Field(description="a finished PBT run folder whose best final member's alpha trace to replay")
+
+
+class AdaptiveOptions(_Options):
+    """``adaptive``: each member learns its own alpha from its own results (:class:`assistrl.schedules.Adaptive`)."""
+
+    schedule: Literal["adaptive"] = "adaptive"
+    adaptive: dict[str, Any] = Field({}, description="options of assistrl.schedules.Adaptive, e.g. {rule = \"progress\"}")
+
+
+#: the schedule with its options: one of the classes above, chosen by ``schedule``
+ScheduleOptions = Annotated[
+    Union[NoAssistOptions, ConstantOptions, StepOptions, LinearOptions, ExponentialOptions, PBTOptions,
+          PBTNoAssistOptions, ReplayOptions, AdaptiveOptions],
+    Field(discriminator="schedule"),
+]
+_OPTION_CLASSES: dict[str, type[_Options]] = {
+    typing.get_args(c.model_fields["schedule"].annotation)[0]: c for c in typing.get_args(typing.get_args(ScheduleOptions)[0])}
+SCHEDULES = tuple(_OPTION_CLASSES)
+#: every schedule option (the flat keys of the spec that belong to the schedule)
+OPTION_KEYS = tuple(dict.fromkeys(k for c in _OPTION_CLASSES.values() for k in c.model_fields if k != "schedule"))
+#: the value an option has when it is not given (what older config.json files wrote for every option)
+_OPTION_DEFAULTS = {"alpha": [0.0], "alpha_end": 0.0, "step_until": None, "decay_iterations": None,
+                    "replay_from": None, "pbt": PBTConfig().to_dict(), "adaptive": {}}
+
+
+def schedules_using(option: str) -> tuple[str, ...]:
+    """The schedules that take ``option``.
+
+    >>> schedules_using("step_until")
+    ('step',)
+    """
+    return tuple(s for s, c in _OPTION_CLASSES.items() if option in c.model_fields)
+
+
+def _is_default(key: str, value: Any) -> bool:
+    default = _OPTION_DEFAULTS[key]
+    if key == "pbt":
+        if isinstance(value, PBTConfig):
+            return value == PBTConfig()
+        try:
+            return PBTConfig.from_dict(value) == PBTConfig()
+        except ValueError:
+            return False
+    if key == "alpha":
+        return isinstance(value, (list, tuple)) and list(value) == [0] or value == 0
+    return value == default and not isinstance(value, bool)
+
+
+# ------------------------------------------------------------------------------------------------
+# the spec
+
+class ExperimentConfig(SpecModel):
+    """The whole spec of an experiment. Every field has a default; see ``assistrl train --help``.
+
+    Built flat, as a spec file writes it:
+
+    >>> cfg = ExperimentConfig(schedule="step", alpha=[0.0, 0.1], step_until=30, population=4)
+    >>> cfg.schedule, cfg.alpha, cfg.step_until, type(cfg.options).__name__
+    ('step', [0.0, 0.1], 30, 'StepOptions')
+    >>> ExperimentConfig(schedule="constant", step_until=30)
+    Traceback (most recent call last):
+    ...
+    assistrl.validation.SpecError: step_until = 30 is not allowed: is not used by schedule 'constant'; only step uses it (leave it out)
+    """
+
+    name: str | None = Field(None, description="label of this variant in plots and reports (default: the schedule's name)")
+    figure: str | None = Field(None, description="the paper figure this run belongs to, if any (fig1 ... fig6)",
+                               json_schema_extra={"flag": None})
+    env: str = Field("LunarLander-v3", description="environment id with an assist (see `assistrl envs`)")
+    env_kwargs: dict[str, Any] = Field({}, description="keyword arguments of the environment, e.g. {continuous = true}",
+                                       json_schema_extra={"flag": None})
+    algo: Literal["ppo", "ddpg", "td3"] = Field("ppo", description="the learning algorithm")
+    options: ScheduleOptions = Field(default_factory=PBTOptions, description="the schedule of alpha and its options")
+    population: int = Field(16, ge=1, description="members trained side by side")
+    iterations: int = Field(60, ge=1, description="iterations per repeat")
+    steps_per_iteration: int | None = Field(None, ge=1, description=(
+        "environment steps per member per iteration (default: 4000 for ppo, 1000 for ddpg/td3)"))
+    eval_episodes: int = Field(10, ge=1, description="evaluation episodes per member per iteration, without assist")
+    eval_deterministic: bool = Field(True, description="evaluate with the policy's most likely action (false: sample)",
+                                     json_schema_extra={"flag": None})
+    seed: int = Field(0, ge=0, lt=2**32, description="seed of the run (each member's streams derive from it)")
+    repeats: int = Field(1, ge=1, description="independent repeats of the whole run (seeds derived from seed)")
+    num_workers: int | None = Field(None, ge=0, description=(
+        "environment worker processes (default: one per core when the population has enough environments)"))
+    ppo: dict[str, Any] = Field({}, description="PPO hyperparameters (fields of PPOConfig)", json_schema_extra={"flag": None})
+    ddpg: dict[str, Any] = Field({}, description="DDPG hyperparameters (fields of OffPolicyConfig)",
+                                 json_schema_extra={"flag": None})
+    td3: dict[str, Any] = Field({}, description="TD3 hyperparameters (fields of OffPolicyConfig)",
+                                json_schema_extra={"flag": None})
+
+    _algo_config: Any = None
+
+    @classmethod
+    def spec_keys(cls) -> list[str]:
+        """The keys a flat spec may have: the fields, ``schedule`` and every schedule option."""
+        return [k for k in cls.model_fields if k != "options"] + ["schedule", *OPTION_KEYS]
+
+    # -- the flat spec <-> the model ---------------------------------------------------------------
+    @model_validator(mode="before")
+    @classmethod
+    def _nest(cls, data: Any) -> Any:
+        """Gather the flat schedule keys into ``options``; refuse the ones the schedule does not use
+        (or, for a recorded config.json, drop them: they were never used)."""
+        if isinstance(data, ExperimentConfig):
+            return data
+        if not isinstance(data, dict):
+            raise ValueError(f"the spec must be a table of fields, got {type(data).__name__} {data!r}")
+        if "options" in data:
+            return data
+        d = dict(data)
+        schedule = d.pop("schedule", "pbt")
+        opts: dict[str, Any] = {"schedule": schedule}
+        recorded = _RECORDED.get()
+        cls_opts = _OPTION_CLASSES.get(schedule) if isinstance(schedule, str) else None
+        for key in OPTION_KEYS:
+            if key not in d:
+                continue
+            value = d.pop(key)
+            if cls_opts is None or key in cls_opts.model_fields:
+                opts[key] = value
+            elif not (recorded or _is_default(key, value)):
+                users = schedules_using(key)
+                raise ValueError(f"{key} = {value!r} is not allowed: is not used by schedule {schedule!r}; only "
+                                 f"{', '.join(users)} use{'s' if len(users) == 1 else ''} it (leave it out)")
+        d["options"] = opts
+        return d
+
+    def to_dict(self) -> dict[str, Any]:
+        """The flat spec, resolved (what config.json holds): every top-level field, the schedule's own
+        options, and the run's algorithm table with all its hyperparameters."""
+        out: dict[str, Any] = {"name": self.name, "figure": self.figure, "env": self.env,
+                               "env_kwargs": dict(self.env_kwargs), "algo": self.algo}
+        out.update(self.options.to_dict())
+        for key in ("population", "iterations", "steps_per_iteration", "eval_episodes", "eval_deterministic",
+                    "seed", "repeats", "num_workers"):
+            out[key] = getattr(self, key)
+        table = self.algo_config().to_dict()
+        table.pop("steps_per_iteration", None)
+        table.pop("algo", None)
+        out[self.algo] = table
+        return out
+
+    @classmethod
+    def from_dict(cls, d: Any, source: str | None = None, recorded: bool = False) -> ExperimentConfig:
+        """Build and validate a spec from its flat table.
+
+        :param source: what the table came from (a file, a preset), named at the start of an error
+        :param recorded: the table is a run's config.json: options its schedule did not use are
+            dropped instead of refused (older versions wrote every option)
+        """
+        token = _RECORDED.set(recorded)
+        try:
+            return super().from_dict(d, label="")
+        except SpecError as exc:
+            if source and source != "command line":
+                raise SpecError(f"{source}: {exc}") from None
+            raise
+        finally:
+            _RECORDED.reset(token)
+
+    def validate(self) -> None:
+        """Check again a spec changed after construction (attributes are not validated on assignment)."""
+        type(self).from_dict(self.to_dict())
+
+    # -- the schedule's options, read flat -----------------------------------------------------------
+    @property
+    def schedule(self) -> str:
+        """none | constant | step | linear | exponential | pbt | pbt-no-assist | replay | adaptive"""
+        return self.options.schedule
+
+    def _option(self, key: str) -> Any:
+        value = getattr(self.options, key, None)
+        if value is None and key not in type(self.options).model_fields:
+            default = _OPTION_DEFAULTS[key]
+            return PBTConfig() if key == "pbt" else (list(default) if isinstance(default, list) else
+                                                     (dict(default) if isinstance(default, dict) else default))
+        return value
+
+    alpha = property(lambda self: self._option("alpha"), doc=_ALPHA)
+    alpha_end = property(lambda self: self._option("alpha_end"), doc=_ALPHA_END)
+    step_until = property(lambda self: self._option("step_until"), doc="iteration at which a step schedule switches assist off")
+    decay_iterations = property(lambda self: self._option("decay_iterations"), doc=_DECAY)
+    replay_from = property(lambda self: self._option("replay_from"), doc="the replay schedule's source run folder")
+    pbt = property(lambda self: self._option("pbt"), doc="PBT's settings (defaults for a schedule without PBT)")
+    adaptive = property(lambda self: self._option("adaptive"), doc="the adaptive schedule's options")
+
+    # -- rules between fields ------------------------------------------------------------------------
+    @model_validator(mode="after")
+    def _rules(self) -> ExperimentConfig:
+        def bad(fieldname: str, value: Any, allowed: str) -> None:
+            raise ValueError(f"{fieldname} = {value!r} is not allowed: {allowed}")
+
+        if self.name is None:
+            self.name = self.schedule
+        if self.steps_per_iteration is None:
+            self.steps_per_iteration = 4000 if self.algo == "ppo" else 1000
+        if self.env not in assisted_env_ids():
+            bad("env", self.env, f"must be one of {', '.join(assisted_env_ids())} (or register an assist)")
+        if not self.name or "/" in self.name or "\\" in self.name or self.name.startswith("."):
+            bad("name", self.name, "must be a plain name: no path separators, not starting with '.'")
+        top = max_alpha_of(self.env)
+        opts = self.options
+        if isinstance(opts, (ConstantOptions, StepOptions, LinearOptions, ExponentialOptions)):
+            if max(opts.alpha) > top:
+                bad("alpha", opts.alpha, f"every value must be a finite number in [0, {top:g}] ({self.env}'s max_alpha)")
+            if len(opts.alpha) > self.population:
+                bad("alpha", opts.alpha, f"lists {len(opts.alpha)} values for {self.population} members; the values "
+                                         "are spread over the members (member i gets alpha[i % n]), so at most one "
+                                         "per member")
+        if isinstance(opts, (LinearOptions, ExponentialOptions)) and opts.alpha_end > top:
+            bad("alpha_end", opts.alpha_end, f"must be a finite number in [0, {top:g}]")
+        if isinstance(opts, StepOptions) and opts.step_until is not None and opts.step_until >= self.iterations:
+            bad("step_until", opts.step_until, f"must be below iterations ({self.iterations}): the assist is switched "
+                                               f"off at that iteration, and the run's last iteration is "
+                                               f"{self.iterations - 1}")
+        if isinstance(opts, (PBTOptions, PBTNoAssistOptions)):
+            if opts.pbt.high > top:
+                bad("pbt.high", opts.pbt.high, f"must be at most {top:g}, {self.env}'s max_alpha")
+            try:
+                opts.pbt.validate(self.population)
+            except ValueError as exc:
+                raise ValueError(f"pbt: {exc}") from None
+        if isinstance(opts, ReplayOptions):
+            self._check_replay_source(bad)
+        if isinstance(opts, AdaptiveOptions):
+            self._make_adaptive()
+        self._algo_config = self._build_algo_config()
+        for algo in ALGOS:
+            section = getattr(self, algo)
+            if algo != self.algo and section:
+                keys = ", ".join(f"{algo}.{k}" for k in sorted(section))
+                bad(algo, section, f"this run's algo is {self.algo!r}, so {keys} would be ignored "
+                                   f"(set algo = {algo!r}, or move the options to [{self.algo}])")
+        return self
+
+    def _build_algo_config(self):
+        from .trainer.offpolicy import OffPolicyConfig
+        from .trainer.ppo import PPOConfig
+
+        table = dict(getattr(self, self.algo))
+        for key in ("steps_per_iteration", "algo"):
+            if key in table:
+                if key == "algo" and table[key] == self.algo:
+                    table.pop(key)
+                    continue
+                raise ValueError(f"{self.algo}.{key}: set {key} at the top level instead")
+        if self.algo == "ppo":
+            return PPOConfig.from_dict({**table, "steps_per_iteration": self.steps_per_iteration}, label="ppo")
+        return OffPolicyConfig.from_dict({**table, "algo": self.algo, "steps_per_iteration": self.steps_per_iteration},
+                                         label=self.algo)
+
+    def _make_adaptive(self) -> sched.Adaptive:
+        opts = dict(self.adaptive)
+        known = [p for p in inspect.signature(sched.Adaptive.__init__).parameters if p != "self"]
+        unknown = sorted(set(opts) - set(known))
+        if unknown:
+            raise ValueError(f"unknown key(s) in [adaptive]: {unknown}; allowed: {', '.join(known)}")
+        if "grid" in opts and isinstance(opts["grid"], list):
+            top = max_alpha_of(self.env)
+            if any(isinstance(a, (int, float)) and not isinstance(a, bool) and a > top for a in opts["grid"]):
+                raise ValueError(f"adaptive.grid = {opts['grid']!r} is not allowed: values must be at most {top:g} "
+                                 f"({self.env}'s max_alpha)")
+        return sched.Adaptive(**opts)
+
+    def _check_replay_source(self, bad) -> None:
+        """The replay source must be a PBT run whose repeat 0 covers this run's iterations."""
+        src = Path(self.replay_from)
+        try:
+            rows = [r for r in read_results_rows(src) if int(r["repeat"]) == 0]
+        except FileNotFoundError:
+            bad("replay_from", self.replay_from, "must be a run folder holding results.csv (a finished PBT run)")
+        cfg_path = src / CONFIG_FILE
+        if cfg_path.is_file():
+            schedule = read_run_config(cfg_path).get("schedule")
+            if schedule not in ("pbt", "pbt-no-assist"):
+                bad("replay_from", self.replay_from, f"must be a PBT run; that folder's schedule is {schedule!r}")
+        done = len({int(r["iteration"]) for r in rows})
+        if done < self.iterations:
+            bad("replay_from", self.replay_from, f"its repeat 0 has {done} iteration(s) of alpha schedule; "
+                f"this run needs {self.iterations} (lower iterations or finish the source run)")
+
+    # -- derived objects ---------------------------------------------------------------------------
+    def pbt_config(self) -> PBTConfig:
+        """PBT's settings (the ``[pbt]`` table)."""
+        return self.pbt
+
+    def algo_config(self):
+        """The algorithm's config (PPOConfig or OffPolicyConfig), validated."""
+        if self._algo_config is None:
+            self._algo_config = self._build_algo_config()
+        return self._algo_config
+
+    def make_pbt(self, repeat: int) -> PBT | None:
+        seed = pbt_seed(self.seed, repeat)
+        if self.schedule == "pbt":
+            search, init = self.pbt.alpha_spaces()
+            return PBT(search, self.pbt, init_space=init, seed=seed)
+        if self.schedule == "pbt-no-assist":
+            return PBT({}, self.pbt, seed=seed, hold={"alpha": 0.0})
+        return None
+
+    def make_schedule(self) -> sched.Schedule | None:
+        alphas = [float(a) for a in self.alpha]
+        decay = self.decay_iterations or self.iterations
+        if self.schedule == "none":
+            return sched.NoAssist()
+        if self.schedule == "constant":
+            return sched.Constant(alphas)
+        if self.schedule == "step":
+            return sched.Step(alphas, self.iterations // 2 if self.step_until is None else self.step_until)
+        if self.schedule == "linear":
+            return sched.Linear(alphas, self.alpha_end, decay)
+        if self.schedule == "exponential":
+            return sched.Exponential(alphas, self.alpha_end, decay)
+        if self.schedule == "adaptive":
+            return self._make_adaptive()
+        if self.schedule == "replay":
+            rows = read_results_rows(Path(self.replay_from))
+            best = sched.best_final_member(rows, repeat=0)
+            return sched.Replay(sched.lineage_trace(rows, best, repeat=0))
+        return None
+
+
+# ------------------------------------------------------------------------------------------------
+# files and overrides
+
+def load_config(path: str | os.PathLike, overrides: dict | None = None) -> ExperimentConfig:
+    """Read a TOML spec (top-level keys are :class:`ExperimentConfig` fields and schedule options;
+    ``[pbt]`` and ``[ppo]`` tables), apply ``overrides`` on top, and validate."""
+    merged = merge_overrides(read_config_file(path), overrides or {})
+    return ExperimentConfig.from_dict(merged, source=str(path))
+
+
+def read_config_file(path: str | os.PathLike, what: str = "config file") -> dict:
+    """The raw table of a TOML spec file (not validated); ``what`` names the file in errors."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{what} {str(path)!r} is a folder, not a TOML file")
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} {str(path)!r} does not exist")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text file (TOML must be UTF-8 text)") from None
+
+
+def merge_overrides(base: dict, over: dict) -> dict:
+    """``base`` with ``over`` on top, tables merged key by key (neither is changed).
+
+    >>> merge_overrides({"iterations": 60, "ppo": {"learning_rate": 3e-4, "num_envs": 8}}, {"ppo": {"num_envs": 2}})
+    {'iterations': 60, 'ppo': {'learning_rate': 0.0003, 'num_envs': 2}}
+    """
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = merge_overrides(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+# command-line flags, from the fields
+
+class Flag(typing.NamedTuple):
+    """One ``assistrl train`` flag generated from a spec field."""
+
+    flag: str
+    path: tuple[str, ...]
+    type: Any
+    nargs: str | None
+    help: str
+    group: str
+
+
+def _flag_type(annotation: Any) -> tuple[Any, str | None]:
+    args = [a for a in typing.get_args(annotation) if a is not type(None)]
+    origin = typing.get_origin(annotation)
+    if origin is typing.Annotated:
+        return _flag_type(args[0])
+    if origin in (typing.Union, types.UnionType) and len(args) == 1:
+        return _flag_type(args[0])
+    if origin in (list, tuple):
+        inner = _flag_type(args[0])[0] if args else str
+        return inner, "+"
+    if origin is Literal:
+        return str, None
+    return (annotation if annotation in (int, float, str) else str), None
+
+
+def spec_flags() -> list[Flag]:
+    """The flags of ``assistrl train``, one per spec field (a field whose ``flag`` is None has none:
+    tables and rarely set fields go through ``--set``), with the field's description as help."""
+    out: list[Flag] = []
+
+    def add(name: str, field: Any, path: tuple[str, ...], group: str, extra: str = "") -> None:
+        meta = field.json_schema_extra or {}
+        if "flag" in meta and meta["flag"] is None:
+            return
+        flag = meta.get("flag") or "--" + name.replace("_", "-")
+        typ, nargs = _flag_type(field.annotation)
+        choices = typing.get_args(field.annotation) if typing.get_origin(field.annotation) is Literal else ()
+        text = (field.description or "") + (f": {' | '.join(choices)}" if choices else "") + extra
+        out.append(Flag(flag, path, typ, nargs, text, group))
+
+    for name, field in ExperimentConfig.model_fields.items():
+        if name == "options":
+            out.append(Flag("--schedule", ("schedule",), str, None,
+                            " | ".join(SCHEDULES) + " (default pbt; each takes only its own options below)", "spec"))
+            seen: set[str] = set()
+            for cls in _OPTION_CLASSES.values():
+                for key, f in cls.model_fields.items():
+                    if key in ("schedule", "pbt", "adaptive") or key in seen:
+                        continue
+                    seen.add(key)
+                    add(key, f, (key,), "spec", f" [{', '.join(schedules_using(key))}]")
+            continue
+        add(name, field, (name,), "spec")
+    for name, field in PBTConfig.model_fields.items():
+        add(name, field, ("pbt", name), "PBT (Ray Tune's names)")
+    return out

@@ -1,0 +1,209 @@
+"""The typed base of every part of the experiment spec, and the one-line messages of its errors.
+
+Every part of a spec (:class:`~assistrl.spec.ExperimentConfig`, each schedule's options,
+:class:`~assistrl.pbt.PBTConfig`, :class:`~assistrl.trainer.ppo.PPOConfig`,
+:class:`~assistrl.trainer.offpolicy.OffPolicyConfig`) is a :class:`SpecModel`: a pydantic model
+that refuses unknown keys and values of the wrong type (``strict``: the string ``"False"`` is not a
+boolean, ``1.5`` is not an integer, but an integer is a fine float), and non-finite floats.
+pydantic's own error text is written for developers; :func:`explain` turns the first error into
+the line a user of the CLI or of a TOML file sees::
+
+    ppo.learning_rate = -1 is not allowed: must be > 0
+    unknown key(s) in [pbt]: ['hgih']; allowed: high, init_low, low, ...
+
+This module sits below everything that declares a spec part (it imports nothing of assistrl), so
+``pbt.py`` and ``trainer/`` can use it without knowing about experiments.
+"""
+
+from __future__ import annotations
+
+import types
+import typing
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+__all__ = ["SpecError", "SpecModel", "explain", "toml_hint"]
+
+
+class SpecError(ValueError):
+    """A spec value that is not allowed; the message is one line naming the field and what is allowed."""
+
+
+class SpecModel(BaseModel):
+    """A part of the spec: unknown keys refused, types strict, floats finite.
+
+    Building one with keywords raises :class:`SpecError` (a ``ValueError``) with a one-line message;
+    :meth:`from_dict` does the same for a table read from a file, with the table's name as prefix.
+    """
+
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, arbitrary_types_allowed=False)
+
+    #: the name of this part in messages (``ppo``, ``pbt``); empty for the top level
+    _label: typing.ClassVar[str] = ""
+
+    def __init__(self, **data: Any) -> None:
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:
+            raise SpecError(explain(exc, type(self), self._prefix_for(data))) from None
+
+    @classmethod
+    def _prefix_for(cls, data: Any) -> str:
+        return cls._label
+
+    @classmethod
+    def from_dict(cls, d: Any, label: str | None = None):
+        """Build from a table (a spec file's, or config.json's); a bad value raises :class:`SpecError`
+        naming it as ``part.field`` (``ppo.learning_rate``).
+
+        :param label: the table's name in the message when ``d`` is not a table at all
+        """
+        if not isinstance(d, dict):
+            name = label if label is not None else cls._label
+            raise SpecError(f"{name or 'the spec'} = {d!r} is not allowed: must be a table of fields")
+        return cls(**d)  # pydantic validates through __init__, which words the errors
+
+    def validate(self) -> None:  # noqa: D401 - the name predates the pydantic model
+        """Check again a value changed after construction (attributes are not validated on assignment)."""
+        type(self).from_dict(self.model_dump())
+
+
+# ------------------------------------------------------------------------------------------------
+# messages
+
+_WANT = {
+    "int_type": "must be an integer", "int_parsing": "must be an integer", "int_from_float": "must be an integer",
+    "float_type": "must be a number", "float_parsing": "must be a number", "finite_number": "must be a finite number",
+    "bool_type": "must be true or false", "bool_parsing": "must be true or false",
+    "string_type": "must be a string", "list_type": "must be a list", "tuple_type": "must be a list",
+    "dict_type": "must be a table", "model_type": "must be a table", "model_attributes_type": "must be a table",
+    "none_required": "must be left out",
+}
+
+
+def _want(err: dict) -> str:
+    kind, ctx = err["type"], err.get("ctx") or {}
+    if kind in _WANT:
+        return _WANT[kind]
+    if kind == "greater_than":
+        return f"must be > {ctx['gt']}"
+    if kind == "greater_than_equal":
+        return f"must be >= {ctx['ge']}"
+    if kind == "less_than":
+        return f"must be < {ctx['lt']}"
+    if kind == "less_than_equal":
+        return f"must be <= {ctx['le']}"
+    if kind == "literal_error":
+        return f"must be one of {ctx['expected']}"
+    if kind == "too_short":
+        return f"must list at least {ctx['min_length']} value(s)"
+    if kind == "too_long":
+        return f"must list at most {ctx['max_length']} value(s)"
+    return err["msg"][0].lower() + err["msg"][1:]
+
+
+def toml_hint(value: Any) -> str:
+    """What to type instead, when a ``--set`` value was left a string because it is not TOML."""
+    if not isinstance(value, str):
+        return ""
+    if value in ("True", "False", "TRUE", "FALSE"):
+        return f" (TOML writes booleans in lower case: {value.lower()})"
+    try:
+        number = float(value)
+    except ValueError:
+        return ""
+    return f" (TOML numbers need a digit before the point: write {number!r})"
+
+
+def _model_class(annotation: Any) -> Any:
+    """The one BaseModel class an annotation stands for (through Optional and Annotated), else it."""
+    args = [a for a in typing.get_args(annotation) if a is not type(None)]
+    if typing.get_origin(annotation) is typing.Annotated:
+        return _model_class(args[0])
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType) and len(args) == 1:
+        return _model_class(args[0])
+    return annotation
+
+
+def _dotted(parts: list) -> str:
+    out = ""
+    for p in parts:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out
+
+
+def _walk(model: Any, loc: list) -> tuple[list, Any]:
+    """The names of ``loc`` as the spec spells them (the ``options`` field and the schedule union's tag
+    left out: a schedule's options are flat in the spec), and the model owning the last part."""
+    names: list = []
+    cls, owner = model, None
+    i = 0
+    while i < len(loc):
+        part = loc[i]
+        owner = cls
+        if part != "options":
+            names.append(part)
+        if isinstance(cls, type) and issubclass(cls, BaseModel) and part in cls.model_fields:
+            ann = cls.model_fields[part].annotation
+            members = _union_members(ann)
+            if members and i + 1 < len(loc):
+                cls = members.get(loc[i + 1])
+                i += 2
+                continue
+            cls = _model_class(ann)
+        else:
+            cls = None
+        i += 1
+    return names, owner
+
+
+def explain(exc: ValidationError, model: type | None = None, prefix: str = "") -> str:
+    """The first error of ``exc`` as one line: ``name = value is not allowed: what is allowed``.
+
+    :param model: the model that was validated (to name fields as the spec does, and to list the
+        allowed keys when one is unknown)
+    :param prefix: the name of the validated table in the spec (``ppo``), prepended to field names
+    """
+    err = exc.errors(include_url=False)[0]
+    ctx = err.get("ctx") or {}
+    if err["type"] == "value_error":  # raised by a validator, with the whole message
+        return str(ctx.get("error") or err["msg"].removeprefix("Value error, "))
+    names, owner = _walk(model, list(err["loc"]))
+    head = [prefix] if prefix else []
+    if err["type"] == "union_tag_invalid":
+        return (f"{_dotted(head + names + ['schedule'])} = {ctx.get('tag')!r} is not allowed: "
+                f"must be one of {ctx.get('expected_tags')}")
+    name = _dotted(head + names)
+    if err["type"] == "extra_forbidden":
+        table = _dotted(head + names[:-1])
+        allowed = ""
+        if isinstance(owner, type) and issubclass(owner, BaseModel):
+            keys = owner.spec_keys() if hasattr(owner, "spec_keys") else list(owner.model_fields)
+            allowed = f"; allowed: {', '.join(sorted(keys))}"
+        return f"unknown key(s){f' in [{table}]' if table else ''}: [{names[-1]!r}]{allowed}"
+    if err["type"] == "missing":
+        field = owner.model_fields.get(names[-1]) if isinstance(owner, type) and issubclass(owner, BaseModel) \
+            and names else None
+        what = f" ({field.description})" if field is not None and field.description else ""
+        return f"{name} is required{what}"
+    value = err.get("input")
+    hint = toml_hint(value) if err["type"] in ("bool_type", "int_type", "float_type", "bool_parsing") else ""
+    return f"{name} = {value!r} is not allowed: {_want(err)}{hint}"
+
+
+def _union_members(annotation: Any) -> dict:
+    """``{tag: class}`` of a discriminated union of models on ``schedule`` (the schedule options), else ``{}``."""
+    if typing.get_origin(annotation) is typing.Annotated:
+        annotation = typing.get_args(annotation)[0]
+    args = typing.get_args(annotation)
+    if typing.get_origin(annotation) is not typing.Union or not all(
+            isinstance(a, type) and issubclass(a, BaseModel) for a in args):
+        return {}
+    out = {}
+    for a in args:
+        field = a.model_fields.get("schedule")
+        if field is not None:
+            for tag in typing.get_args(field.annotation):
+                out[tag] = a
+    return out

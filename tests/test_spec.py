@@ -1,0 +1,133 @@
+"""The experiment spec as one model: each schedule takes exactly its own options, config.json round
+trips, recorded runs stay loadable, and the CLI's flags come from the fields."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from assistrl.cli import build_parser, main
+from assistrl.pbt import PBTConfig
+from assistrl.reproduce import _spec_key, preset_configs
+from assistrl.runfolder import read_run_config
+from assistrl.spec import OPTION_KEYS, SCHEDULES, ExperimentConfig, schedules_using, spec_flags
+
+REPO = Path(__file__).resolve().parents[1]
+
+#: a valid non-default value of every schedule option
+NON_DEFAULT = {"alpha": [0.1], "alpha_end": 0.01, "step_until": 2, "decay_iterations": 3,
+               "replay_from": "runs/somewhere", "pbt": {"high": 0.5}, "adaptive": {"rule": "progress"}}
+USES = {
+    "none": set(), "constant": {"alpha"}, "step": {"alpha", "step_until"},
+    "linear": {"alpha", "alpha_end", "decay_iterations"}, "exponential": {"alpha", "alpha_end", "decay_iterations"},
+    "pbt": {"pbt"}, "pbt-no-assist": {"pbt"}, "replay": {"replay_from"}, "adaptive": {"adaptive"},
+}
+
+
+def test_the_schedules_and_their_options_are_the_documented_ones():
+    assert set(SCHEDULES) == set(USES) and set(OPTION_KEYS) == set(NON_DEFAULT)
+    for option in OPTION_KEYS:
+        assert set(schedules_using(option)) == {s for s, used in USES.items() if option in used}
+
+
+@pytest.mark.parametrize("schedule", sorted(USES))
+@pytest.mark.parametrize("option", sorted(NON_DEFAULT))
+def test_each_schedule_refuses_the_options_it_would_ignore(schedule, option):
+    spec = {"schedule": schedule, "population": 4, "iterations": 4, option: NON_DEFAULT[option]}
+    if option in USES[schedule]:
+        if option == "replay_from":
+            with pytest.raises(ValueError, match="replay_from = 'runs/somewhere'.*results.csv"):
+                ExperimentConfig.from_dict(spec)
+            return
+        cfg = ExperimentConfig.from_dict(spec)
+        value = getattr(cfg, option)
+        assert (value.to_dict() if isinstance(value, PBTConfig) else value) == (
+            PBTConfig.from_dict(NON_DEFAULT[option]).to_dict() if option == "pbt" else NON_DEFAULT[option])
+    else:
+        with pytest.raises(ValueError) as info:
+            ExperimentConfig.from_dict({**spec, **({"replay_from": "x"} if schedule == "replay" else {})})
+        msg = str(info.value)
+        assert msg.startswith(f"{option} = ") and f"not used by schedule {schedule!r}" in msg
+        assert all(s in msg for s in schedules_using(option))
+
+
+def test_an_option_left_at_its_default_is_not_an_error():
+    """What older config.json files and ``to_dict`` of other tools write for every option."""
+    cfg = ExperimentConfig.from_dict({"schedule": "none", "alpha": [0.0], "alpha_end": 0.0, "step_until": None,
+                                      "pbt": PBTConfig().to_dict(), "adaptive": {}})
+    assert cfg.schedule == "none" and "alpha" not in cfg.to_dict() and "pbt" not in cfg.to_dict()
+
+
+def test_config_json_round_trips_and_holds_the_resolved_algorithm_table():
+    cfg = ExperimentConfig.from_dict({"schedule": "step", "alpha": [0.0, 0.1], "step_until": 3, "population": 4,
+                                      "iterations": 6, "ppo": {"learning_rate": 1e-3}})
+    d = cfg.to_dict()
+    assert d["schedule"] == "step" and d["alpha"] == [0.0, 0.1] and d["step_until"] == 3
+    assert not {"alpha_end", "decay_iterations", "replay_from", "pbt", "adaptive", "ddpg", "td3"} & set(d)
+    assert d["ppo"]["learning_rate"] == 1e-3 and d["ppo"]["num_minibatches"] == 32  # defaults recorded too
+    again = ExperimentConfig.from_dict(json.loads(json.dumps(d)))
+    assert again.to_dict() == d and again.algo_config() == cfg.algo_config()
+
+
+def test_a_recorded_config_drops_options_its_schedule_never_used():
+    """Figure 5's no-assist run recorded PBT's bounds, which no-assist never reads."""
+    recorded = {"schedule": "none", "population": 4, "pbt": {**PBTConfig().to_dict(), "high": 10.0}}
+    with pytest.raises(ValueError, match="pbt = .* not used by schedule 'none'"):
+        ExperimentConfig.from_dict(recorded)
+    cfg = ExperimentConfig.from_dict(recorded, recorded=True)
+    assert "pbt" not in cfg.to_dict() and cfg.pbt == PBTConfig()
+
+
+def test_every_committed_result_loads_and_matches_its_preset():
+    """``reproduce`` skips and reuses committed runs only if their config.json still equals the preset."""
+    found = sorted((REPO / "docs" / "results").glob("*/*/config.json"))
+    if not found:
+        pytest.skip("no committed results in this checkout")
+    for path in found:
+        figure, variant = path.parts[-3], path.parts[-2]
+        recorded = ExperimentConfig.from_dict(read_run_config(path), source=str(path), recorded=True)
+        preset = {c.name: c for c in preset_configs(figure, "paper")}
+        assert _spec_key(recorded) == _spec_key(preset[variant]), path
+
+
+def test_every_field_has_a_flag_or_goes_through_set():
+    flags = {f.flag: f for f in spec_flags()}
+    options = {a for action in build_parser()._subparsers._group_actions[0].choices["train"]._actions
+               for a in action.option_strings}
+    assert set(flags) <= options
+    paths = {f.path for f in flags.values()}
+    for name in ExperimentConfig.spec_keys():
+        settable_by_set = name in ("figure", "env_kwargs", "eval_deterministic", "ppo", "ddpg", "td3", "pbt", "adaptive")
+        assert (name,) in paths or settable_by_set, name
+    for name in PBTConfig.model_fields:
+        assert ("pbt", name) in paths
+    assert flags["--alpha-high"].path == ("pbt", "high") and flags["--alpha"].nargs == "+"
+    assert all(f.help for f in flags.values())
+
+
+def test_flags_toml_and_set_give_one_spec(tmp_path):
+    from assistrl.cli import train_config
+
+    parser = build_parser()
+    spec = tmp_path / "spec.toml"
+    spec.write_text('schedule = "pbt"\npopulation = 8\n[pbt]\nhigh = 0.5\n[ppo]\nnum_envs = 2\n')
+    a = train_config(parser.parse_args(["train", "--config", str(spec)]))
+    b = train_config(parser.parse_args(["train", "--schedule", "pbt", "--population", "8", "--alpha-high", "0.5",
+                                        "--num-envs", "2"]))
+    c = train_config(parser.parse_args(["train", "--set", "population=8", "--set", "pbt.high=0.5",
+                                        "--set", "ppo.num_envs=2"]))
+    assert a.to_dict() == b.to_dict() == c.to_dict()
+
+
+def test_a_flag_the_schedule_ignores_is_one_line_naming_it(capsys, tmp_path):
+    assert main(["train", "--schedule", "linear", "--alpha", "0.1", "--step-until", "3", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "step_until = 3" in err and "only step uses it" in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_the_spec_has_a_json_schema():
+    schema = ExperimentConfig.model_json_schema()
+    assert "options" in schema["properties"] and "population" in schema["properties"]
