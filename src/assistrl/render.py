@@ -39,7 +39,7 @@ def render_run(run_dir: str | Path, out: str | Path | None = None, member: int |
     cfg_path = run_dir / CONFIG_FILE
     if not cfg_path.is_file():
         raise FileNotFoundError(f"{str(run_dir)!r} is not a run folder: it has no config.json")
-    cfg = ExperimentConfig.from_dict(read_run_config(cfg_path))
+    cfg = ExperimentConfig.from_dict(read_run_config(cfg_path), source=str(cfg_path), recorded=True)
     final = run_dir / final_file(repeat)
     if final.is_file():
         state = load_checkpoint(final)["population"]

@@ -127,7 +127,7 @@ def _check_same_spec(run_dir: Path, cfg: ExperimentConfig) -> None:
     except ValueError as exc:
         raise ValueError(f"{exc}; move the folder away to rerun the variant") from None
     try:
-        old = ExperimentConfig.from_dict(spec, source=str(path))
+        old = ExperimentConfig.from_dict(spec, source=str(path), recorded=True)
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{path} is not a valid run spec ({exc}); move the folder away to rerun the variant") from None
     if _spec_key(old) != _spec_key(cfg):
@@ -152,7 +152,7 @@ def _find_reusable(root: Path, cfg: ExperimentConfig, exclude: Path) -> Path | N
         if run_dir == exclude:
             continue
         try:
-            other = ExperimentConfig.from_dict(read_run_config(cfg_path))
+            other = ExperimentConfig.from_dict(read_run_config(cfg_path), recorded=True)
         except (ValueError, TypeError):
             continue
         if _spec_key(other) == key and _finished(run_dir, other):

@@ -287,7 +287,7 @@ def load_population(checkpoint: Any, num_workers: int = 0):
     else:
         path = Path(checkpoint)
         saved = _read_state(path / STATE_FILE if path.is_dir() else path)
-    cfg = ExperimentConfig.from_dict(saved["spec"], source="the checkpoint's spec")
+    cfg = ExperimentConfig.from_dict(saved["spec"], source="the checkpoint's spec", recorded=True)
     pop = make_population(cfg, population_seed(cfg.seed, 0), members=[int(saved["streams"])],
                           num_workers=num_workers)
     try:
