@@ -131,6 +131,31 @@ def test_a_resumed_variant_reports_its_checkpointed_training_time(tmp_path):
     assert meta["train_time_s"] == pytest.approx(sum(v["train_time_s"] for v in meta["variants"].values()), abs=0.2)
 
 
+def test_an_interrupted_reproduce_records_the_commit_that_trained_its_iterations(tmp_path, monkeypatch):
+    """A session that ends with SIGTERM mid-variant must not lose which code made the rows it left."""
+    import assistrl.experiment as experiment
+    import assistrl.reproduce as rep
+
+    overrides = {**TINY, "iterations": 3, "env_kwargs": {"max_episode_steps": 100}}
+    real_run = experiment.run
+
+    def stopped_run(cfg, out, **kw):
+        real_run(cfg, out, stop_after=1, **kw)
+        raise KeyboardInterrupt  # what SIGTERM becomes in the CLI
+
+    monkeypatch.setattr(rep, "run", stopped_run)
+    monkeypatch.setattr(rep, "code_version", lambda: "commit-a")
+    with pytest.raises(KeyboardInterrupt):
+        reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False, variants_only=["pbt"])
+    meta = json.loads((tmp_path / "fig1" / "figure.json").read_text())
+    assert meta["variants"]["pbt"]["commits"] == ["commit-a"]
+    monkeypatch.setattr(rep, "run", real_run)
+    monkeypatch.setattr(rep, "code_version", lambda: "commit-b")
+    reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False, variants_only=["pbt"])
+    meta = json.loads((tmp_path / "fig1" / "figure.json").read_text())
+    assert meta["variants"]["pbt"]["commits"] == ["commit-a", "commit-b"]
+
+
 def test_a_variant_folder_of_another_spec_is_not_skipped_or_resumed(tmp_path):
     overrides = {**TINY, "env_kwargs": {"max_episode_steps": 100}}
     reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False)

@@ -30,7 +30,7 @@ from importlib import resources
 from pathlib import Path
 
 from .experiment import ExperimentConfig, merge_overrides, read_config_file, run
-from .runfolder import CHECKPOINT_FILE, CONFIG_FILE, atomic_write_text, final_file, read_results_rows, read_run_config, write_run_config
+from .runfolder import CHECKPOINT_FILE, CONFIG_FILE, RESULTS_FILE, atomic_write_text, final_file, read_results_rows, read_run_config, write_run_config
 
 __all__ = ["ABLATIONS", "BUDGETS", "FIGURES", "PRESETS", "available_figures", "available_presets", "load_preset",
            "preset_configs", "reproduce"]
@@ -209,10 +209,19 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
                     info["commits"] = list(src_info["commits"])
         else:
             _note_commit(info)
-            if (run_dir / CONFIG_FILE).is_file():
-                run(None, run_dir, resume=True, progress=progress, tensorboard=tensorboard)
-            else:
-                run(cfg, run_dir, progress=progress, tensorboard=tensorboard)
+            try:
+                if (run_dir / CONFIG_FILE).is_file():
+                    run(None, run_dir, resume=True, progress=progress, tensorboard=tensorboard)
+                else:
+                    run(cfg, run_dir, progress=progress, tensorboard=tensorboard)
+            except BaseException:
+                # stopped (SIGTERM at a session's end, Ctrl-C) or failed after some iterations: figure.json
+                # still records the commit that trained them, and the time spent
+                if (run_dir / RESULTS_FILE).is_file():
+                    info["wall_time_s"] = round(float(info.get("wall_time_s", 0.0)) + time.perf_counter() - t0, 1)
+                    info["train_time_s"] = _train_time(run_dir)
+                    _update_meta(meta_path, configs[0].figure, budget, cfg.name, info)
+                raise
         info["wall_time_s"] = round(float(info.get("wall_time_s", 0.0)) + time.perf_counter() - t0, 1)
         info["train_time_s"] = _train_time(run_dir)
         variants = _update_meta(meta_path, configs[0].figure, budget, cfg.name, info)
