@@ -21,7 +21,7 @@ def _pop(algo="ddpg", P=2, seed=0, **kw):
 
 @pytest.mark.parametrize("algo", ["ddpg", "td3"])
 def test_target_networks_move_by_exactly_tau(algo):
-    pop = _pop(algo, tau=0.1, policy_delay=1)
+    pop = _pop(algo, tau=0.1, **({"policy_delay": 1} if algo == "td3" else {}))
     pop.set_alphas([0.0, 0.0])
     pop.train_iteration()  # fills the buffer past learning_starts
     old_targets = [p.detach().clone() for p in pop.actor_target.parameters()]

@@ -131,3 +131,41 @@ def test_a_flag_the_schedule_ignores_is_one_line_naming_it(capsys, tmp_path):
 def test_the_spec_has_a_json_schema():
     schema = ExperimentConfig.model_json_schema()
     assert "options" in schema["properties"] and "population" in schema["properties"]
+
+
+def test_a_field_changed_after_construction_is_what_trains_and_what_config_json_records():
+    cfg = ExperimentConfig(population=2, steps_per_iteration=32, ppo={"num_envs": 2, "num_minibatches": 2})
+    cfg.steps_per_iteration = 64
+    cfg.ppo = {"num_envs": 4, "num_minibatches": 4, "learning_rate": 1e-2}
+    cfg.validate()
+    assert cfg.algo_config().steps_per_iteration == 64 and cfg.algo_config().num_envs == 4
+    d = cfg.to_dict()
+    assert d["steps_per_iteration"] == 64 and d["ppo"]["num_envs"] == 4 and d["ppo"]["learning_rate"] == 1e-2
+    cfg.ppo = {"num_envs": 0}
+    with pytest.raises(ValueError, match="ppo.num_envs = 0"):
+        cfg.validate()
+    step = ExperimentConfig(schedule="step", alpha=[0.1], population=2, iterations=4)
+    step.step_until = 2
+    assert step.to_dict()["step_until"] == 2
+    with pytest.raises(AttributeError, match="schedule 'step' has no option 'alpha_end'"):
+        step.alpha_end = 0.5
+
+
+@pytest.mark.parametrize("spec, message", [
+    ({"options": {"schedule": "none"}}, r"unknown key\(s\): \['options'\]"),
+    ({"env_kwargs": {"continuous": "False"}}, r"env_kwargs.continuous = 'False' .* write false without quotes"),
+    ({"iterations": "30"}, r"iterations = '30' is not allowed: must be an integer \(a number, written without quotes: 30\)"),
+    ({"ppo": {"learning_rate": ".001"}}, r"digit before the point: write 0.001"),
+    ({"steps_per_iteration": 30}, r"^steps_per_iteration = 30 is not allowed: must be a positive multiple of num_envs"),
+    ({"schedule": 3}, r"^schedule = 3 is not allowed"),
+    ({"name": "a\nb"}, r"name = 'a\\nb' is not allowed"),
+    ({"algo": "ddpg", "env_kwargs": {"continuous": True}, "ddpg": {"policy_delay": 1}},
+     r"ddpg.policy_delay = 1 is not allowed: it is used with td3 only"),
+    ({"algo": "td3", "env_kwargs": {"continuous": True}, "td3": {"ou_theta": 0.3}},
+     r"td3.ou_theta = 0.3 is not allowed: it is used with noise = \"ou\" only"),
+    ({"algo": "td3", "env_kwargs": {"continuous": True}, "td3": {"target_policy_noise": -0.1}},
+     r"td3.target_policy_noise = -0.1 is not allowed: must be >= 0"),
+])
+def test_more_bad_values_are_named(spec, message):
+    with pytest.raises(ValueError, match=message):
+        ExperimentConfig.from_dict(spec)

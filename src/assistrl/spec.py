@@ -69,7 +69,9 @@ PBTSection = PBTConfig
 # each schedule and its own options
 
 def _as_list(value: Any) -> Any:
-    """A single alpha is a list of one; a tuple is a list."""
+    """A single alpha is a list of one; a tuple or a numpy array is a list."""
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):
+        value = value.tolist()
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         return [value]
     return list(value) if isinstance(value, tuple) else value
@@ -196,9 +198,15 @@ def _is_default(key: str, value: Any) -> bool:
             return PBTConfig.from_dict(value) == PBTConfig()
         except ValueError:
             return False
+    value = _as_list(value) if key == "alpha" else value
     if key == "alpha":
-        return isinstance(value, (list, tuple)) and list(value) == [0] or value == 0
-    return value == default and not isinstance(value, bool)
+        return isinstance(value, list) and value == [0]
+    return type(value) in (type(default), int, float) and value == default and not isinstance(value, bool)
+
+
+def _flat_option(key: str, doc: str) -> property:
+    """A schedule option read and set as a flat attribute of the spec (``cfg.alpha``)."""
+    return property(lambda self: self._option(key), lambda self, v: self._set_option(key, v), doc=doc)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -243,8 +251,6 @@ class ExperimentConfig(SpecModel):
     td3: dict[str, Any] = Field({}, description="TD3 hyperparameters (fields of OffPolicyConfig)",
                                 json_schema_extra={"flag": None})
 
-    _algo_config: Any = None
-
     @classmethod
     def spec_keys(cls) -> list[str]:
         """The keys a flat spec may have: the fields, ``schedule`` and every schedule option."""
@@ -260,8 +266,8 @@ class ExperimentConfig(SpecModel):
             return data
         if not isinstance(data, dict):
             raise ValueError(f"the spec must be a table of fields, got {type(data).__name__} {data!r}")
-        if "options" in data:
-            return data
+        if "options" in data:  # the model's own field, not a key of the flat spec
+            raise ValueError(f"unknown key(s): ['options']; allowed: {', '.join(sorted(cls.spec_keys()))}")
         d = dict(data)
         schedule = d.pop("schedule", "pbt")
         opts: dict[str, Any] = {"schedule": schedule}
@@ -331,13 +337,19 @@ class ExperimentConfig(SpecModel):
                                                      (dict(default) if isinstance(default, dict) else default))
         return value
 
-    alpha = property(lambda self: self._option("alpha"), doc=_ALPHA)
-    alpha_end = property(lambda self: self._option("alpha_end"), doc=_ALPHA_END)
-    step_until = property(lambda self: self._option("step_until"), doc="iteration at which a step schedule switches assist off")
-    decay_iterations = property(lambda self: self._option("decay_iterations"), doc=_DECAY)
-    replay_from = property(lambda self: self._option("replay_from"), doc="the replay schedule's source run folder")
-    pbt = property(lambda self: self._option("pbt"), doc="PBT's settings (defaults for a schedule without PBT)")
-    adaptive = property(lambda self: self._option("adaptive"), doc="the adaptive schedule's options")
+    def _set_option(self, key: str, value: Any) -> None:
+        if key not in type(self.options).model_fields:
+            users = ", ".join(schedules_using(key))
+            raise AttributeError(f"schedule {self.schedule!r} has no option {key!r} (used by {users})")
+        setattr(self.options, key, value)
+
+    alpha = _flat_option("alpha", _ALPHA)
+    alpha_end = _flat_option("alpha_end", _ALPHA_END)
+    step_until = _flat_option("step_until", "iteration at which a step schedule switches assist off")
+    decay_iterations = _flat_option("decay_iterations", _DECAY)
+    replay_from = _flat_option("replay_from", "the replay schedule's source run folder")
+    pbt = _flat_option("pbt", "PBT's settings (defaults for a schedule without PBT)")
+    adaptive = _flat_option("adaptive", "the adaptive schedule's options")
 
     # -- rules between fields ------------------------------------------------------------------------
     @model_validator(mode="after")
@@ -351,8 +363,11 @@ class ExperimentConfig(SpecModel):
             self.steps_per_iteration = 4000 if self.algo == "ppo" else 1000
         if self.env not in assisted_env_ids():
             bad("env", self.env, f"must be one of {', '.join(assisted_env_ids())} (or register an assist)")
-        if not self.name or "/" in self.name or "\\" in self.name or self.name.startswith("."):
-            bad("name", self.name, "must be a plain name: no path separators, not starting with '.'")
+        if not self.name or "/" in self.name or "\\" in self.name or self.name.startswith(".") \
+                or not self.name.isprintable():
+            bad("name", self.name, "must be a plain name: no path separators or control characters, not "
+                                   "starting with '.'")
+        _check_env_kwargs(self.env_kwargs)
         top = max_alpha_of(self.env)
         opts = self.options
         if isinstance(opts, (ConstantOptions, StepOptions, LinearOptions, ExponentialOptions)):
@@ -379,7 +394,7 @@ class ExperimentConfig(SpecModel):
             self._check_replay_source(bad)
         if isinstance(opts, AdaptiveOptions):
             self._make_adaptive()
-        self._algo_config = self._build_algo_config()
+        self._build_algo_config()  # refuses a bad table now; algo_config() builds it again from the fields
         for algo in ALGOS:
             section = getattr(self, algo)
             if algo != self.algo and section:
@@ -399,10 +414,16 @@ class ExperimentConfig(SpecModel):
                     table.pop(key)
                     continue
                 raise ValueError(f"{self.algo}.{key}: set {key} at the top level instead")
-        if self.algo == "ppo":
-            return PPOConfig.from_dict({**table, "steps_per_iteration": self.steps_per_iteration}, label="ppo")
-        return OffPolicyConfig.from_dict({**table, "algo": self.algo, "steps_per_iteration": self.steps_per_iteration},
-                                         label=self.algo)
+        try:
+            if self.algo == "ppo":
+                return PPOConfig.from_dict({**table, "steps_per_iteration": self.steps_per_iteration}, label="ppo")
+            return OffPolicyConfig.from_dict({**table, "algo": self.algo,
+                                              "steps_per_iteration": self.steps_per_iteration}, label=self.algo)
+        except SpecError as exc:  # steps_per_iteration is set at the top level: name it so
+            text = str(exc)
+            if text.startswith(f"{self.algo}.steps_per_iteration = "):
+                raise SpecError(text.removeprefix(f"{self.algo}.")) from None
+            raise
 
     def _make_adaptive(self) -> sched.Adaptive:
         opts = dict(self.adaptive)
@@ -424,6 +445,9 @@ class ExperimentConfig(SpecModel):
             rows = [r for r in read_results_rows(src) if int(r["repeat"]) == 0]
         except FileNotFoundError:
             bad("replay_from", self.replay_from, "must be a run folder holding results.csv (a finished PBT run)")
+        except (KeyError, ValueError, TypeError):
+            bad("replay_from", self.replay_from, "its results.csv is not a run's results table (repeat, iteration, "
+                                                 "member, alpha, ... columns)")
         cfg_path = src / CONFIG_FILE
         if cfg_path.is_file():
             schedule = read_run_config(cfg_path).get("schedule")
@@ -440,10 +464,9 @@ class ExperimentConfig(SpecModel):
         return self.pbt
 
     def algo_config(self):
-        """The algorithm's config (PPOConfig or OffPolicyConfig), validated."""
-        if self._algo_config is None:
-            self._algo_config = self._build_algo_config()
-        return self._algo_config
+        """The algorithm's config (PPOConfig or OffPolicyConfig), validated, built from the current
+        fields (so a field changed after construction is used, or refused, here)."""
+        return self._build_algo_config()
 
     def make_pbt(self, repeat: int) -> PBT | None:
         seed = pbt_seed(self.seed, repeat)
@@ -474,6 +497,21 @@ class ExperimentConfig(SpecModel):
             best = sched.best_final_member(rows, repeat=0)
             return sched.Replay(sched.lineage_trace(rows, best, repeat=0))
         return None
+
+
+def _check_env_kwargs(kwargs: dict, where: str = "env_kwargs") -> None:
+    """Values a spec file can hold (so config.json can record them), and no boolean written as a string."""
+    for key, value in kwargs.items():
+        name = f"{where}.{key}"
+        if isinstance(value, dict):
+            _check_env_kwargs(value, name)
+        elif isinstance(value, str) and value in ("True", "False", "TRUE", "FALSE", "true", "false"):
+            raise ValueError(f"{name} = {value!r} is not allowed: a string, not a boolean; write {value.lower()} "
+                             "without quotes")
+        elif not (value is None or type(value) in (bool, int, float, str)
+                  or (type(value) is list and all(type(v) in (bool, int, float, str) for v in value))):
+            raise ValueError(f"{name} = {value!r} is not allowed: must be a number, a boolean, a string or a list of "
+                             f"them (got {type(value).__name__})")
 
 
 # ------------------------------------------------------------------------------------------------

@@ -103,8 +103,9 @@ def _want(err: dict) -> str:
     return err["msg"][0].lower() + err["msg"][1:]
 
 
-def toml_hint(value: Any) -> str:
-    """What to type instead, when a ``--set`` value was left a string because it is not TOML."""
+def toml_hint(value: Any, integer: bool = False) -> str:
+    """What to type instead, when a ``--set`` or TOML value is a string that was meant as a number or a
+    boolean (``integer``: the field wants an integer)."""
     if not isinstance(value, str):
         return ""
     if value in ("True", "False", "TRUE", "FALSE"):
@@ -113,7 +114,11 @@ def toml_hint(value: Any) -> str:
         number = float(value)
     except ValueError:
         return ""
-    return f" (TOML numbers need a digit before the point: write {number!r})"
+    if value.strip().lstrip("+-").startswith("."):
+        return f" (TOML numbers need a digit before the point: write {number!r})"
+    if integer and number.is_integer():
+        return f" (a number, written without quotes: {int(number)})"
+    return f" (a number, written without quotes: {number!r})"
 
 
 def _model_class(annotation: Any) -> Any:
@@ -172,7 +177,9 @@ def explain(exc: ValidationError, model: type | None = None, prefix: str = "") -
     names, owner = _walk(model, list(err["loc"]))
     head = [prefix] if prefix else []
     if err["type"] == "union_tag_invalid":
-        return (f"{_dotted(head + names + ['schedule'])} = {ctx.get('tag')!r} is not allowed: "
+        given = err.get("input")
+        tag = given.get("schedule", ctx.get("tag")) if isinstance(given, dict) else ctx.get("tag")
+        return (f"{_dotted(head + names + ['schedule'])} = {tag!r} is not allowed: "
                 f"must be one of {ctx.get('expected_tags')}")
     name = _dotted(head + names)
     if err["type"] == "extra_forbidden":
@@ -188,7 +195,8 @@ def explain(exc: ValidationError, model: type | None = None, prefix: str = "") -
         what = f" ({field.description})" if field is not None and field.description else ""
         return f"{name} is required{what}"
     value = err.get("input")
-    hint = toml_hint(value) if err["type"] in ("bool_type", "int_type", "float_type", "bool_parsing") else ""
+    hint = toml_hint(value, integer=err["type"] == "int_type") \
+        if err["type"] in ("bool_type", "int_type", "float_type", "bool_parsing") else ""
     return f"{name} = {value!r} is not allowed: {_want(err)}{hint}"
 
 

@@ -140,6 +140,22 @@ class OffPolicyConfig(AlgoConfig):
         need(isinstance(self.policy_delay, int) and self.policy_delay >= 1, "policy_delay", "an integer >= 1")
         need(isinstance(self.n_sampled_goal, int) and self.n_sampled_goal >= 1, "n_sampled_goal", "an integer >= 1")
         need(self.activation in ("tanh", "relu"), "activation", '"tanh" or "relu"')
+        need(self.ou_theta >= 0, "ou_theta", ">= 0")
+        need(self.target_policy_noise >= 0, "target_policy_noise", ">= 0")
+        need(self.target_noise_clip >= 0, "target_noise_clip", ">= 0")
+        # an option the run would ignore is refused, so that config.json never records it as used
+        fields = type(self).model_fields
+        unused = []
+        if self.algo == "ddpg":
+            unused += [(k, "td3 only") for k in ("policy_delay", "target_policy_noise", "target_noise_clip")]
+        if self.noise != "ou":
+            unused.append(("ou_theta", 'noise = "ou" only'))
+        if not self.her:
+            unused.append(("n_sampled_goal", "her = true only"))
+        for k, users in unused:
+            if getattr(self, k) != fields[k].default:
+                raise ValueError(f"{self._name()}.{k} = {getattr(self, k)!r} is not allowed: it is used with {users} "
+                                 "(leave it out)")
 
 
 class OffPolicyPopulation(Population):
