@@ -82,24 +82,23 @@ _WANT = {
 }
 
 
+#: error types whose wording takes a value from the error's context: (template, context key)
+_WANT_CTX = {
+    "greater_than": ("must be > {}", "gt"), "greater_than_equal": ("must be >= {}", "ge"),
+    "less_than": ("must be < {}", "lt"), "less_than_equal": ("must be <= {}", "le"),
+    "literal_error": ("must be one of {}", "expected"),
+    "too_short": ("must list at least {} value(s)", "min_length"),
+    "too_long": ("must list at most {} value(s)", "max_length"),
+}
+
+
 def _want(err: dict) -> str:
     kind, ctx = err["type"], err.get("ctx") or {}
     if kind in _WANT:
         return _WANT[kind]
-    if kind == "greater_than":
-        return f"must be > {ctx['gt']}"
-    if kind == "greater_than_equal":
-        return f"must be >= {ctx['ge']}"
-    if kind == "less_than":
-        return f"must be < {ctx['lt']}"
-    if kind == "less_than_equal":
-        return f"must be <= {ctx['le']}"
-    if kind == "literal_error":
-        return f"must be one of {ctx['expected']}"
-    if kind == "too_short":
-        return f"must list at least {ctx['min_length']} value(s)"
-    if kind == "too_long":
-        return f"must list at most {ctx['max_length']} value(s)"
+    if kind in _WANT_CTX:
+        template, key = _WANT_CTX[kind]
+        return template.format(ctx[key])
     return err["msg"][0].lower() + err["msg"][1:]
 
 
