@@ -176,8 +176,11 @@ def test_ablation_presets_are_their_figure_with_another_reading_of_the_assist():
             ours, theirs = preset_configs(name, budget), preset_configs(base, budget)
             assert [c.figure for c in ours] == [name] * len(ours)
             assert [c.env_kwargs for c in ours] == [ABLATION_ENV_KWARGS[reading]] * len(ours)
-            # fig3.toml's [budget.quick] step_until is overridden by its variant's; the ablations' is not
-            skip = ("figure", "env_kwargs") + (("step_until",) if budget == "quick" else ())
+            # fig3.toml's [budget.quick] step_until is overridden by its variant's; the ablations' is not.
+            # Each ablation runs 1 repeat (issue 14); fig4 runs 3, whose first repeat has the ablations' seeds.
+            assert [c.repeats for c in ours] == [1] * len(ours)
+            assert all(c.seed == t.seed for c, t in zip(ours, theirs))
+            skip = ("figure", "env_kwargs", "repeats") + (("step_until",) if budget == "quick" else ())
             a = [{k: v for k, v in c.to_dict().items() if k not in skip} for c in ours]
             b = [{k: v for k, v in c.to_dict().items() if k not in skip} for c in theirs]
             assert a == b

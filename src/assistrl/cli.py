@@ -229,8 +229,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_train(sub)
     r = sub.add_parser("reproduce", help="run a paper figure's preset experiment, then plot and report it",
-                       description="Reproduce a figure of the paper (fig1 ... fig6, or all) from its shipped preset.")
-    r.add_argument("figure", help="fig1 ... fig6, an ablation (fig3-plain, fig3-impulse, fig4-plain, fig4-impulse), adaptive, all, "
+                       description="Reproduce a figure of the paper (fig1 ... fig6, or all), an ablation or an extension "
+                                   "from its shipped preset.")
+    r.add_argument("figure", help="fig1 ... fig6, an ablation (fig3-plain, fig3-impulse, fig4-plain, fig4-impulse), an extension "
+                                    "(adaptive, adaptive-fetch), all, "
                                     "or a preset .toml file")
     r.add_argument("--budget", default="quick", help="quick (minutes, a smoke test) or paper (the paper's budget)")
     r.add_argument("--out", default="runs", help="root folder; the figure goes to OUT/figN (default: runs)")
