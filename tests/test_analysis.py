@@ -31,6 +31,7 @@ from assistrl.analysis import (
     write_report,
 )
 from assistrl.analysis.report import (
+    READINGS_SECTION,
     GroupFinal,
     StepGroup,
     claim_1,
@@ -41,7 +42,9 @@ from assistrl.analysis.report import (
     claim_6,
     claim_7,
     claim_8,
+    readings_section,
 )
+from assistrl.analysis.io import group_by_figure
 from assistrl.analysis.stats import final_window, first_reach, summarize_variant
 
 NR = 100  # bootstrap resamples in tests (speed)
@@ -373,6 +376,57 @@ def test_claim_5_verdicts() -> None:
     assert claim_5({**groups, 0.1: StepGroup(0.1, 200, 180, 190)}, 30).verdict == NOT_HELD
     assert claim_5({**groups, 1e-3: StepGroup(1e-3, 60, 55, -100)}, 30).verdict == NOT_HELD
     assert claim_5({0.0: groups[0.0]}, 30).verdict == NOT_RUN
+
+
+def test_claim_4_and_5_parts_carry_their_own_verdicts() -> None:
+    good = {0.0: gf(0, 100, 100), 1e-4: gf(1e-4, 120, 120), 0.1: gf(0.1, -50, 200), 1.0: gf(1.0, -100, 250)}
+    c = claim_4(good)
+    assert [(p.name, p.verdict) for p in c.parts] == [("(a)", HELD), ("(b)", NOT_HELD), ("(c)", HELD)]
+    assert "alpha 1 250.0 [245.0, 255.0] vs alpha 0.1 200.0 [195.0, 205.0]" in c.parts[1].numbers
+    groups = {0.0: StepGroup(0.0, 50, 50, 60), 0.1: StepGroup(0.1, 200, 180, 190)}  # 0.1 does not collapse
+    c5 = claim_5(groups, 30)
+    assert c5.verdict == NOT_HELD and [(p.name, p.verdict) for p in c5.parts] == [("(i)", NOT_HELD), ("(ii)", HELD)]
+
+
+def test_select_repeats_keeps_only_those_repeats(tmp_path: Path) -> None:
+    run = load_run(fig4_folder(tmp_path) / "constant")  # 2 repeats
+    one = run.select_repeats([1])
+    assert one.shape == (1, run.shape[1], run.shape[2]) and one.config["repeats"] == 1
+    np.testing.assert_array_equal(one.grid("eval_return")[0], run.grid("eval_return")[1])
+    with pytest.raises(ValueError, match=r"repeat\(s\) \[5\] not in the run \(it has \[0, 1\]\)"):
+        run.select_repeats([0, 5])
+
+
+def test_readings_section_puts_each_reading_in_a_column(tmp_path: Path) -> None:
+    fig4_folder(tmp_path)  # 2 repeats, seed 0: alpha 1 trains worse than 0.1, (b) held
+    assert readings_section(group_by_figure(load_runs(tmp_path / "fig4"))) == []  # no ablation, no section
+
+    def ev(t: int, m: int, r: int) -> float:
+        return -150.0 if constant_alpha(t, m, r) >= 0.1 else -200 + 15.0 * t
+
+    def tr(t: int, m: int, r: int) -> float:  # this reading: alpha 1 trains best, (b) not held
+        return {0.1: 100.0, 1.0: 250.0}.get(constant_alpha(t, m, r), ev(t, m, r))
+
+    write_run(tmp_path / "fig4-impulse" / "constant", name="constant", figure="fig4-impulse", schedule="constant",
+              eval_fn=ev, train_fn=tr, alpha_fn=constant_alpha, members=10, repeats=1)
+    runs = load_runs([tmp_path / "fig4", tmp_path / "fig4-impulse"])
+    lines = readings_section(group_by_figure(runs), n_resamples=NR)
+    assert lines[0] == f"## {READINGS_SECTION}"
+    header = next(line for line in lines if line.startswith("| part |"))
+    assert header == ("| part | transient (default): fig4, 2 repeats | transient (default): fig4, repeat 0 only "
+                      "(the ablations' seeds) | impulse: fig4-impulse, 1 repeat |")
+    row_b = next(line for line in lines if line.startswith("| (b)"))
+    assert [c.split(":")[0].strip() for c in row_b.split(" | ")[1:]] == ["**held**", "**held**", "**not held**"]
+    last = next(line for line in lines if line.startswith("| claim 4 |"))
+    assert "**not held** (2 of 3 parts held)" in last and last.count("**held** (3 of 3 parts held)") == 2
+    # the same cells as the claims table's rows
+    claims = [c for c in evaluate_claims(runs, n_resamples=NR) if c.number == 4]
+    assert [c.figures for c in claims] == ["fig4", "fig4-impulse"] and claims[1].verdict == NOT_HELD
+    # a different seed: no paired column
+    cfg = tmp_path / "fig4-impulse" / "constant" / "config.json"
+    cfg.write_text(json.dumps({**json.loads(cfg.read_text()), "seed": 7}))
+    lines = readings_section(group_by_figure(load_runs([tmp_path / "fig4", tmp_path / "fig4-impulse"])), n_resamples=NR)
+    assert "only (the ablations' seeds)" not in "\n".join(lines)
 
 
 def test_claim_6_7_8_verdicts() -> None:

@@ -128,6 +128,25 @@ class RunData:
         """``(repeats, iterations, members)`` of :meth:`grid`."""
         return (len(self.repeats), len(self.iterations), len(self.members))
 
+    def select_repeats(self, repeats: Iterable[int]) -> RunData:
+        """This run restricted to the given repeat indices (rows of other repeats dropped;
+        ``config["repeats"]`` becomes their number), e.g. to compare a 3-repeat figure's first repeat
+        with a 1-repeat run that has the same seed.
+
+        Raises:
+            ValueError: a requested repeat is not in the run.
+        """
+        want = sorted({int(r) for r in repeats})
+        have = set(self.repeats.astype(int).tolist())
+        missing = [r for r in want if r not in have]
+        if missing or not want:
+            raise ValueError(f"{self.path}: repeat(s) {missing or want} not in the run (it has {sorted(have)})")
+        keep = np.isin(self.columns["repeat"], want)
+        cols = {k: v[keep] for k, v in self.columns.items()}
+        return RunData(path=self.path, config={**self.config, "repeats": len(want)}, columns=cols,
+                       repeats=np.unique(cols["repeat"]), iterations=np.unique(cols["iteration"]),
+                       members=np.unique(cols["member"]))
+
     def grid(self, column: str) -> np.ndarray:
         """Return ``column`` as a float array of shape :attr:`shape`; missing rows are NaN.
 

@@ -11,6 +11,11 @@ When the inputs hold an adaptive-schedule figure (``assistrl reproduce adaptive`
 :data:`ADAPTIVE_VARIANTS` the speed and final value of the top half and of the population mean, and
 sentences comparing ``adaptive``'s final CIs with ``pbt``'s and ``no-assist``'s (:func:`adaptive_figure`,
 :func:`adaptive_sentences`). It is not a claim and changes no verdict.
+
+When the inputs hold an ablation of fig3 or fig4 (another reading of the assist, docs/assist.md), a
+section :data:`READINGS_SECTION` puts the claim's sub-parts side by side, one column per reading
+(:func:`readings_section`), including the paper figure restricted to the ablations' repeats when it has
+more of them; every cell uses the claims table's rule.
 """
 
 from __future__ import annotations
@@ -64,8 +69,13 @@ __all__ = [
     "NOT_HELD",
     "NOT_RUN",
     "RETURN_MARGIN",
+    "CLAIM_4_PARTS",
+    "CLAIM_5_PARTS",
+    "ClaimPart",
     "ClaimResult",
     "GroupFinal",
+    "READINGS",
+    "READINGS_SECTION",
     "StepGroup",
     "adaptive_figure",
     "adaptive_metric",
@@ -79,7 +89,10 @@ __all__ = [
     "claim_6",
     "claim_7",
     "claim_8",
+    "check_claim_4",
+    "check_claim_5",
     "evaluate_claims",
+    "readings_section",
     "write_report",
 ]
 
@@ -164,6 +177,7 @@ class ClaimResult:
         verdict: ``held``, ``not held`` or ``not run``.
         measured: the numbers the verdict follows from (one line).
         details: extra lines (sub-parts, reasons).
+        parts: the claim's sub-parts with their own verdicts (claims 4 and 5; empty for the others).
     """
 
     number: int
@@ -172,6 +186,22 @@ class ClaimResult:
     verdict: str
     measured: str
     details: tuple[str, ...] = ()
+    parts: tuple[ClaimPart, ...] = ()
+
+
+@dataclass(frozen=True)
+class ClaimPart:
+    """One sub-part of a claim that has several (claim 4: (a), (b), (c); claim 5: (i), (ii)).
+
+    Attributes:
+        name: ``"(a)"``, ...; statement: what the part asserts; verdict: its own verdict;
+        numbers: the numbers it follows from, short enough for a table cell.
+    """
+
+    name: str
+    statement: str
+    verdict: str
+    numbers: str
 
 
 @dataclass(frozen=True)
@@ -193,9 +223,10 @@ class StepGroup:
     eval_after: float
 
 
-def _result(n: int, verdict: str, measured: str, details: Iterable[str] = (), figure: str | None = None) -> ClaimResult:
+def _result(n: int, verdict: str, measured: str, details: Iterable[str] = (), figure: str | None = None,
+            parts: Iterable[ClaimPart] = ()) -> ClaimResult:
     fig, text = CLAIMS[n]
-    return ClaimResult(n, text, figure or fig, verdict, measured, tuple(details))
+    return ClaimResult(n, text, figure or fig, verdict, measured, tuple(details), tuple(parts))
 
 
 def _f(x: float | None, digits: int = 1) -> str:
@@ -304,13 +335,25 @@ def _find(groups: Mapping[float, object], alpha: float) -> object | None:
     return None
 
 
-def _combine(parts: Sequence[tuple[str, str, str]]) -> str:
-    verdicts = [v for _, v, _ in parts]
+def _combine(verdicts: Sequence[str]) -> str:
     if NOT_HELD in verdicts:
         return NOT_HELD
     if NOT_RUN in verdicts:
         return NOT_RUN
     return HELD
+
+
+#: Claim 4's sub-parts, as :class:`ClaimPart` statements.
+CLAIM_4_PARTS = {
+    "(a)": "alpha >= 0.1 trains well and transfers badly",
+    "(b)": "alpha 1 trains worse than alpha 0.1",
+    "(c)": "alpha 1e-4 evaluates above alpha 0",
+}
+#: Claim 5's sub-parts.
+CLAIM_5_PARTS = {
+    "(i)": "alpha >= 0.1 collapses when the assist is switched off",
+    "(ii)": "alpha <= 1e-3 carries on",
+}
 
 
 def claim_4(groups: Mapping[float, GroupFinal] | None, margin: float = RETURN_MARGIN, figure: str = "fig4") -> ClaimResult:
@@ -324,13 +367,16 @@ def claim_4(groups: Mapping[float, GroupFinal] | None, margin: float = RETURN_MA
     if not groups:
         return _result(4, NOT_RUN, f"{figure} (schedule constant) absent", figure=figure)
     g0 = _find(groups, 0.0)
-    parts: list[tuple[str, str, str]] = []
+    parts: list[ClaimPart] = []
+    texts: list[str] = []
     high = [g for a, g in sorted(groups.items()) if a >= 0.1 - 1e-12]
     if not high or g0 is None:
-        parts.append(("(a)", NOT_RUN, "needs alpha 0 and at least one alpha >= 0.1 group"))
+        why = "needs alpha 0 and at least one alpha >= 0.1 group"
+        parts.append(ClaimPart("(a)", CLAIM_4_PARTS["(a)"], NOT_RUN, why))
+        texts.append(why)
     else:
         assert isinstance(g0, GroupFinal)
-        bits, ok = [], True
+        bits, short, ok = [], [], True
         for g in high:
             gap = g.train_final.mean - g.eval_final.mean
             good = gap > margin and g.eval_final.mean < g0.eval_final.mean
@@ -339,25 +385,35 @@ def claim_4(groups: Mapping[float, GroupFinal] | None, margin: float = RETURN_MA
                 f"alpha {g.alpha:g}: train {_f(g.train_final.mean)} - eval {_f(g.eval_final.mean)} = {_f(gap)} "
                 f"(> {margin:g}? {gap > margin}), eval < alpha-0 eval {_f(g0.eval_final.mean)}? {g.eval_final.mean < g0.eval_final.mean}"
             )
-        parts.append(("(a)", HELD if ok else NOT_HELD, "; ".join(bits)))
+            short.append(f"alpha {g.alpha:g} trains {_f(g.train_final.mean)}, evaluates {_f(g.eval_final.mean)}")
+        parts.append(ClaimPart("(a)", CLAIM_4_PARTS["(a)"], HELD if ok else NOT_HELD,
+                               "; ".join(short) + f" (alpha 0 evaluates {_f(g0.eval_final.mean)})"))
+        texts.append("; ".join(bits))
     g1, g01 = _find(groups, 1.0), _find(groups, 0.1)
     if isinstance(g1, GroupFinal) and isinstance(g01, GroupFinal):
         ok = g1.train_final.mean < g01.train_final.mean
-        parts.append(("(b)", HELD if ok else NOT_HELD, f"train final alpha 1 {_ci(g1.train_final)} vs alpha 0.1 {_ci(g01.train_final)}"))
+        text = f"train final alpha 1 {_ci(g1.train_final)} vs alpha 0.1 {_ci(g01.train_final)}"
+        parts.append(ClaimPart("(b)", CLAIM_4_PARTS["(b)"], HELD if ok else NOT_HELD, text.replace("train final ", "trains: ")))
     else:
-        parts.append(("(b)", NOT_RUN, "needs alpha 1 and alpha 0.1 groups"))
+        text = "needs alpha 1 and alpha 0.1 groups"
+        parts.append(ClaimPart("(b)", CLAIM_4_PARTS["(b)"], NOT_RUN, text))
+    texts.append(text)
     g4 = _find(groups, 1e-4)
     if isinstance(g4, GroupFinal) and isinstance(g0, GroupFinal):
         ok = g4.eval_final.mean > g0.eval_final.mean
-        parts.append(("(c)", HELD if ok else NOT_HELD, f"eval final alpha 1e-4 {_ci(g4.eval_final)} vs alpha 0 {_ci(g0.eval_final)}"))
+        text = f"eval final alpha 1e-4 {_ci(g4.eval_final)} vs alpha 0 {_ci(g0.eval_final)}"
+        parts.append(ClaimPart("(c)", CLAIM_4_PARTS["(c)"], HELD if ok else NOT_HELD, text.replace("eval final ", "evaluates: ")))
     else:
-        parts.append(("(c)", NOT_RUN, "needs alpha 1e-4 and alpha 0 groups"))
-    verdict = _combine(parts)
-    failed = [name for name, v, _ in parts if v == NOT_HELD]
-    measured = "; ".join(f"{name} {v}" for name, v, _ in parts)
+        text = "needs alpha 1e-4 and alpha 0 groups"
+        parts.append(ClaimPart("(c)", CLAIM_4_PARTS["(c)"], NOT_RUN, text))
+    texts.append(text)
+    verdict = _combine([p.verdict for p in parts])
+    failed = [p.name for p in parts if p.verdict == NOT_HELD]
+    measured = "; ".join(f"{p.name} {p.verdict}" for p in parts)
     if failed:
         measured += f" (failed: {', '.join(failed)})"
-    return _result(4, verdict, measured, [f"{name} {v}: {text}" for name, v, text in parts], figure=figure)
+    return _result(4, verdict, measured, [f"{p.name} {p.verdict}: {t}" for p, t in zip(parts, texts)], figure=figure,
+                   parts=parts)
 
 
 def claim_5(groups: Mapping[float, StepGroup] | None, step_until: int | None = None, margin: float = RETURN_MARGIN,
@@ -376,16 +432,22 @@ def claim_5(groups: Mapping[float, StepGroup] | None, step_until: int | None = N
     where = f"switch at iteration {step_until}" if step_until is not None else "switch iteration unknown"
     if not high or not small:
         return _result(5, NOT_RUN, f"{where}; needs at least one alpha >= 0.1 and one alpha <= 1e-3 group", figure=figure)
-    details, ok = [], True
+    details: list[str] = []
+    ok_high, ok_small, short_high, short_small = True, True, [], []
     for g in high:
         c = g.eval_after < g.train_before - margin
-        ok &= c
+        ok_high &= c
         details.append(f"alpha {g.alpha:g}: train before {_f(g.train_before)}, eval after {_f(g.eval_after)}: collapses {c}")
+        short_high.append(f"alpha {g.alpha:g} trains {_f(g.train_before)} before, evaluates {_f(g.eval_after)} after")
     for g in small:
         c = g.eval_after >= g.eval_before - margin
-        ok &= c
+        ok_small &= c
         details.append(f"alpha {g.alpha:g}: eval before {_f(g.eval_before)}, eval after {_f(g.eval_after)}: carries on {c}")
-    return _result(5, HELD if ok else NOT_HELD, f"{where}; " + "; ".join(details), details, figure=figure)
+        short_small.append(f"alpha {g.alpha:g} evaluates {_f(g.eval_before)} before, {_f(g.eval_after)} after")
+    parts = [ClaimPart("(i)", CLAIM_5_PARTS["(i)"], HELD if ok_high else NOT_HELD, "; ".join(short_high)),
+             ClaimPart("(ii)", CLAIM_5_PARTS["(ii)"], HELD if ok_small else NOT_HELD, "; ".join(short_small))]
+    return _result(5, HELD if ok_high and ok_small else NOT_HELD, f"{where}; " + "; ".join(details), details,
+                   figure=figure, parts=parts)
 
 
 def claim_6(pbt: VariantSummary | None, no_assist: VariantSummary | None, within: int = FETCH_WITHIN) -> ClaimResult:
@@ -467,6 +529,56 @@ def _by_schedule(figs: Mapping[str, Mapping[str, RunData]], fig: str, schedule: 
     return None
 
 
+def _ablations(figs: Mapping[str, Mapping[str, RunData]], of: str) -> list[str]:
+    """The ablations of figure ``of`` among ``figs`` (``fig4-impulse``, ... for ``fig4``), in order."""
+    return [f for f in figs if f != of and base_figure(f) == of]
+
+
+def check_claim_4(const: RunData | None, figure: str = "fig4", *, margin: float = RETURN_MARGIN,
+                  n_resamples: int = N_RESAMPLES, random_state: int = RANDOM_STATE) -> ClaimResult:
+    """:func:`claim_4` on a constant-schedule run (``None``: not run), its groups by assigned alpha."""
+    groups: dict[float, GroupFinal] | None = None
+    if const is not None:
+        ev, tr = const.grid("eval_return"), const.grid("train_return")
+        groups = {
+            a: GroupFinal(
+                a,
+                group_final(ev, m, iterations=const.iterations, n_resamples=n_resamples, random_state=random_state),
+                group_final(tr, m, iterations=const.iterations, n_resamples=n_resamples, random_state=random_state),
+            )
+            for a, m in alpha_groups(const).items()
+        }
+    return claim_4(groups, margin, figure=figure)
+
+
+def check_claim_5(step: RunData | None, figure: str = "fig3", *, margin: float = RETURN_MARGIN,
+                  n_resamples: int = N_RESAMPLES, random_state: int = RANDOM_STATE) -> ClaimResult:
+    """:func:`claim_5` on a step-schedule run (``None``: not run): each assigned-alpha group's mean
+    training and evaluation return over the :data:`SWITCH_WINDOW` iterations before and after the
+    switch. (``n_resamples`` and ``random_state`` are accepted for symmetry with
+    :func:`check_claim_4`; claim 5 uses no interval.)"""
+    groups: dict[float, StepGroup] | None = None
+    s: int | None = None
+    if step is not None:
+        s = step_switch_iteration(step)
+        if s is not None:
+            its = step.iterations
+            before = (its >= s - SWITCH_WINDOW) & (its < s)
+            after = (its >= s) & (its < s + SWITCH_WINDOW)
+            ev, tr = step.grid("eval_return"), step.grid("train_return")
+
+            def wmean(c: np.ndarray, sel: np.ndarray) -> float:
+                v = c[sel]
+                v = v[np.isfinite(v)]
+                return float(v.mean()) if v.size else math.nan
+
+            groups = {}
+            for a, m in alpha_groups(step).items():
+                ce, ct = group_mean(ev, m), group_mean(tr, m)
+                groups[a] = StepGroup(a, wmean(ct, before), wmean(ce, before), wmean(ce, after))
+    return claim_5(groups, s, margin, figure=figure)
+
+
 def evaluate_claims(
     runs: Sequence[RunData],
     *,
@@ -502,52 +614,10 @@ def evaluate_claims(
         )
     )
 
-    def check_4(fig: str) -> ClaimResult:
-        const = _by_schedule(figs, fig, "constant")
-        groups4: dict[float, GroupFinal] | None = None
-        if const is not None:
-            ev, tr = const.grid("eval_return"), const.grid("train_return")
-            groups4 = {
-                a: GroupFinal(
-                    a,
-                    group_final(ev, m, iterations=const.iterations, n_resamples=n_resamples, random_state=random_state),
-                    group_final(tr, m, iterations=const.iterations, n_resamples=n_resamples, random_state=random_state),
-                )
-                for a, m in alpha_groups(const).items()
-            }
-        return claim_4(groups4, margin, figure=fig)
-
-    def check_5(fig: str) -> ClaimResult:
-        step = _by_schedule(figs, fig, "step")
-        groups5: dict[float, StepGroup] | None = None
-        s: int | None = None
-        if step is not None:
-            s = step_switch_iteration(step)
-            if s is not None:
-                its = step.iterations
-                before = (its >= s - SWITCH_WINDOW) & (its < s)
-                after = (its >= s) & (its < s + SWITCH_WINDOW)
-                ev, tr = step.grid("eval_return"), step.grid("train_return")
-
-                def wmean(c: np.ndarray, sel: np.ndarray) -> float:
-                    v = c[sel]
-                    v = v[np.isfinite(v)]
-                    return float(v.mean()) if v.size else math.nan
-
-                groups5 = {}
-                for a, m in alpha_groups(step).items():
-                    ce, ct = group_mean(ev, m), group_mean(tr, m)
-                    groups5[a] = StepGroup(a, wmean(ct, before), wmean(ce, before), wmean(ce, after))
-        return claim_5(groups5, s, margin, figure=fig)
-
     # the ablations of a figure (fig4-impulse, ...) get that figure's claim, in rows of their own
-    def ablations(of: str) -> list[str]:
-        return [f for f in figs if f != of and base_figure(f) == of]
-
-    out.append(check_4("fig4"))
-    out.extend(check_4(f) for f in ablations("fig4"))
-    out.append(check_5("fig3"))
-    out.extend(check_5(f) for f in ablations("fig3"))
+    boot = {"margin": margin, "n_resamples": n_resamples, "random_state": random_state}
+    for base, check, schedule in (("fig4", check_claim_4, "constant"), ("fig3", check_claim_5, "step")):
+        out.extend(check(_by_schedule(figs, f, schedule), f, **boot) for f in (base, *_ablations(figs, base)))
 
     fig5_pbt = _variant(figs, "pbt", "fig5")
     out.append(claim_6(summary(fig5_pbt), summary(_variant(figs, "no-assist", "fig5"))))
@@ -567,6 +637,90 @@ def evaluate_claims(
     out.extend(check_8("fig5", required=True))
     out.extend(check_8("fig6", required=False))
     return out
+
+
+# ------------------------------------------------------- claims 4 and 5 by reading of the assist
+#: Title of the REPORT.md section that puts a figure and its ablations side by side.
+READINGS_SECTION = "Claims 4 and 5 by reading of the assist"
+#: The reading of Eq. 4-5 each figure label's suffix stands for (docs/assist.md); no suffix: the default.
+READINGS = {
+    "": "transient (default)",
+    "plain": "transient without clamp compensation (plain)",
+    "impulse": "impulse",
+}
+
+
+def _reading(figure: str) -> str:
+    suffix = figure.partition("-")[2]
+    return READINGS.get(suffix, suffix)
+
+
+def _repeats_text(run: RunData) -> str:
+    n = len(run.repeats)
+    return f"{n} repeat{'s' if n != 1 else ''}"
+
+
+def readings_section(
+    figs: Mapping[str, Mapping[str, RunData]],
+    *,
+    margin: float = RETURN_MARGIN,
+    n_resamples: int = N_RESAMPLES,
+    random_state: int = RANDOM_STATE,
+) -> list[str]:
+    """The :data:`READINGS_SECTION` lines (``[]`` when no ablation of fig3 or fig4 is among ``figs``).
+
+    One table per paper figure that has ablations (fig4: claim 4, fig3: claim 5), one row per
+    sub-part of the claim and a last row for the whole claim, one column per reading: the paper
+    figure (the default reading), then each ablation. When the paper figure has more repeats than its
+    ablations and the same seed, a column of the paper figure restricted to the ablations' repeats
+    follows it, so that the readings are also compared on the same seeds (a paired comparison).
+    Every cell is the verdict of the same rule as the claims table; no verdict is changed here.
+    """
+    boot = {"margin": margin, "n_resamples": n_resamples, "random_state": random_state}
+    lines: list[str] = []
+    for base, check, schedule, number in (("fig4", check_claim_4, "constant", 4), ("fig3", check_claim_5, "step", 5)):
+        ablations = [f for f in _ablations(figs, base) if _by_schedule(figs, f, schedule) is not None]
+        if not ablations:
+            continue
+        columns: list[tuple[str, ClaimResult]] = []
+        base_run = _by_schedule(figs, base, schedule)
+        abl_runs = [_by_schedule(figs, f, schedule) for f in ablations]
+        if base_run is not None:
+            columns.append((f"{_reading(base)}: {base}, {_repeats_text(base_run)}", check(base_run, base, **boot)))
+            shared = sorted(set.intersection(*(set(r.repeats.astype(int).tolist()) for r in abl_runs if r is not None)))
+            same_seed = all(r is not None and r.config.get("seed") == base_run.config.get("seed") for r in abl_runs)
+            if same_seed and shared and len(shared) < len(base_run.repeats) and set(shared) <= set(base_run.repeats.astype(int).tolist()):
+                sub = base_run.select_repeats(shared)
+                which = ", ".join(str(r) for r in shared)
+                columns.append((f"{_reading(base)}: {base}, repeat{'s' if len(shared) > 1 else ''} {which} only "
+                                f"(the ablations' seeds)", check(sub, base, **boot)))
+        else:
+            columns.append((f"{_reading(base)}: {base}", check(None, base, **boot)))
+        for f, r in zip(ablations, abl_runs):
+            assert r is not None
+            columns.append((f"{_reading(f)}: {f}, {_repeats_text(r)}", check(r, f, **boot)))
+        statements = CLAIM_4_PARTS if number == 4 else CLAIM_5_PARTS
+        if not lines:
+            lines += [f"## {READINGS_SECTION}", "",
+                      "Each column is one reading of the assist (docs/assist.md); each cell is the verdict of the "
+                      "claims table's rule on that reading's run, with the numbers it follows from. Final values "
+                      "are group means over the final window with their 95% intervals, as above.", ""]
+        lines += [f"### Claim {number} ({base} and its ablations)", "",
+                  "| part | " + " | ".join(_cell(h) for h, _ in columns) + " |",
+                  "| --- |" + " --- |" * len(columns)]
+        for name, statement in statements.items():
+            cells = []
+            for _, res in columns:
+                part = next((p for p in res.parts if p.name == name), None)
+                cells.append(f"**{NOT_RUN}**" if part is None else f"**{part.verdict}**: {_cell(part.numbers)}")
+            lines.append(f"| {name} {statement} | " + " | ".join(cells) + " |")
+        totals = []
+        for _, res in columns:
+            held = sum(p.verdict == HELD for p in res.parts)
+            totals.append(f"**{res.verdict}** ({held} of {len(statements)} parts held)")
+        lines.append(f"| claim {number} | " + " | ".join(totals) + " |")
+        lines.append("")
+    return lines
 
 
 def _population_mean(values: np.ndarray) -> np.ndarray:
@@ -969,6 +1123,7 @@ def write_report(
             lines += [f"  - {d}" for d in c.details]
         lines.append("")
 
+    lines += readings_section(figs, margin=margin, n_resamples=n_resamples, random_state=random_state)
     lines += adaptive_section(figs, thresholds=thresholds, n_resamples=n_resamples, random_state=random_state,
                               plots=plots, base=out.parent)
 
