@@ -415,9 +415,9 @@ def test_readings_section_puts_each_reading_in_a_column(tmp_path: Path) -> None:
     header = next(line for line in lines if line.startswith("| part |"))
     assert header == ("| part | transient (default): fig4, 2 repeats | transient (default): fig4, repeat 0 only "
                       "(the ablations' seeds) | impulse: fig4-impulse, 1 repeat |")
-    row_b = next(line for line in lines if line.startswith("| (b)"))
+    row_b = next(line for line in lines if line.startswith("| 4 (b)"))
     assert [c.split(":")[0].strip() for c in row_b.split(" | ")[1:]] == ["**held**", "**held**", "**not held**"]
-    last = next(line for line in lines if line.startswith("| claim 4 |"))
+    last = next(line for line in lines if line.startswith("| claim 4:"))
     assert "**not held** (2 of 3 parts held)" in last and last.count("**held** (3 of 3 parts held)") == 2
     # the same cells as the claims table's rows
     claims = [c for c in evaluate_claims(runs, n_resamples=NR) if c.number == 4]
@@ -427,6 +427,26 @@ def test_readings_section_puts_each_reading_in_a_column(tmp_path: Path) -> None:
     cfg.write_text(json.dumps({**json.loads(cfg.read_text()), "seed": 7}))
     lines = readings_section(group_by_figure(load_runs([tmp_path / "fig4", tmp_path / "fig4-impulse"])), n_resamples=NR)
     assert "only (the ablations' seeds)" not in "\n".join(lines)
+
+
+def test_fig1_ablation_gets_claims_1_and_2_in_rows_and_a_column_of_its_own(tmp_path: Path) -> None:
+    fig1_folder(tmp_path)  # 2 repeats, claim 1 held
+    abl = tmp_path / "fig1-plain"
+    write_run(abl / "pbt", name="pbt", figure="fig1-plain", eval_fn=learner(5.0), alpha_fn=pbt_alpha, iterations=30,
+              repeats=1)
+    write_run(abl / "no-assist", name="no-assist", figure="fig1-plain", eval_fn=learner(5.0), schedule="none",
+              iterations=30, repeats=1, seed=1)
+    runs = load_runs([tmp_path / "fig1", abl])
+    claims = evaluate_claims(runs, n_resamples=NR)
+    assert [(c.number, c.figures) for c in claims[:4]] == [(1, "fig1"), (1, "fig1-plain"), (2, "fig1"), (2, "fig1-plain")]
+    assert claims[0].verdict == HELD and claims[1].verdict == NOT_HELD  # pbt learns no faster under this reading
+    lines = readings_section(group_by_figure(runs), n_resamples=NR)
+    header = next(line for line in lines if line.startswith("| part |"))
+    # fig1's two arms have different seeds (0 and 1), so there is no paired column
+    assert header == "| part | transient (default): fig1, 2 repeats | transient without clamp compensation (plain): fig1-plain, 1 repeat |"
+    row1 = next(line for line in lines if line.startswith("| claim 1:"))
+    assert [c.split(":")[0].strip() for c in row1.split(" | ")[1:]] == ["**held**", "**not held**"]
+    assert any(line.startswith("| claim 2:") for line in lines)
 
 
 def test_claim_6_7_8_verdicts() -> None:

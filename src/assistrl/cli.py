@@ -231,7 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="run a paper figure's preset experiment, then plot and report it",
                        description="Reproduce a figure of the paper (fig1 ... fig6, or all), an ablation or an extension "
                                    "from its shipped preset.")
-    r.add_argument("figure", help="fig1 ... fig6, an ablation (fig3-plain, fig3-impulse, fig4-plain, fig4-impulse), an extension "
+    r.add_argument("figure", help="fig1 ... fig6, an ablation (fig1-, fig3-, fig4-plain or -impulse), an extension "
                                     "(adaptive, adaptive-fetch), all, "
                                     "or a preset .toml file")
     r.add_argument("--budget", default="quick", help="quick (minutes, a smoke test) or paper (the paper's budget)")

@@ -1,9 +1,9 @@
 """The paper's figures as preset experiments: ``assistrl reproduce fig1 ... fig6 | all``.
 
 Besides the paper's six figures there are the *ablation* presets of :data:`ABLATIONS`, named
-``figN-<reading>``: Figure N's experiment with another reading of the assist (``fig3-plain``,
-``fig4-plain``: the LunarLander assist without its clamp compensation; ``fig3-impulse``,
-``fig4-impulse``: ``mode = "impulse"``; see ``docs/assist.md``). The report checks Figure N's claims
+``figN-<reading>``: Figure N's experiment with another reading of the assist (``fig1-plain``,
+``fig3-plain``, ``fig4-plain``: the LunarLander assist without its clamp compensation;
+``fig1-impulse``, ``fig3-impulse``, ``fig4-impulse``: ``mode = "impulse"``; see ``docs/assist.md``). The report checks Figure N's claims
 on them too, in rows of their own. ``all`` runs the paper's figures only; run an ablation by its name.
 
 A preset is a TOML file shipped in ``assistrl/presets/`` (copy one and edit it to make your own):
@@ -38,7 +38,7 @@ __all__ = ["ABLATIONS", "BUDGETS", "FIGURES", "PRESETS", "available_figures", "a
 #: the paper's figures (``assistrl reproduce all`` runs those that have a preset)
 FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6")
 #: ablations of the paper's figures, ``figN-<reading>``: the report checks Figure N's claims on them
-ABLATIONS = ("fig3-plain", "fig3-impulse", "fig4-plain", "fig4-impulse")
+ABLATIONS = ("fig1-plain", "fig1-impulse", "fig3-plain", "fig3-impulse", "fig4-plain", "fig4-impulse")
 #: experiments beyond the paper: ``adaptive`` compares the population-free adaptive schedule with
 #: PBT and no assist at equal compute (issue 13)
 EXTENSIONS = ("adaptive", "adaptive-fetch")

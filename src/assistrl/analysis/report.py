@@ -12,7 +12,7 @@ When the inputs hold an adaptive-schedule figure (``assistrl reproduce adaptive`
 sentences comparing ``adaptive``'s final CIs with ``pbt``'s and ``no-assist``'s (:func:`adaptive_figure`,
 :func:`adaptive_sentences`). It is not a claim and changes no verdict.
 
-When the inputs hold an ablation of fig3 or fig4 (another reading of the assist, docs/assist.md), a
+When the inputs hold an ablation of fig1, fig3 or fig4 (another reading of the assist, docs/assist.md), a
 section :data:`READINGS_SECTION` puts the claim's sub-parts side by side, one column per reading
 (:func:`readings_section`), including the paper figure restricted to the ablations' repeats when it has
 more of them; every cell uses the claims table's rule.
@@ -89,6 +89,7 @@ __all__ = [
     "claim_6",
     "claim_7",
     "claim_8",
+    "check_claims_1_2",
     "check_claim_4",
     "check_claim_5",
     "evaluate_claims",
@@ -109,6 +110,8 @@ FETCH_WITHIN = 60
 SUCCESS_ONSET = 0.1
 #: Claim 5: iterations averaged just before / just after the switch.
 SWITCH_WINDOW = 3
+#: Title of the REPORT.md section that puts a figure and its ablations side by side.
+READINGS_SECTION = "Claims by reading of the assist"
 
 #: The paper's claims: number -> (figure(s), statement).
 CLAIMS: dict[int, tuple[str, str]] = {
@@ -158,10 +161,11 @@ CLAIM_DEFINITIONS = f"""\
     reaches {SUCCESS_ONSET:g}. Ranking cannot lift a mean over all members, so an onset under v2 means that
     the population as a whole has started to succeed. The population mean of the same variant at
     iteration 0 (untrained policies) is reported beside it.
-* **Ablations** (`fig4-<reading>`, `fig3-<reading>`, e.g. `fig4-impulse`: the figure's experiment with
-  another reading of the assist, docs/assist.md): claim 4 is checked on every `fig4-*` figure and claim 5
-  on every `fig3-*` figure with the definitions above, each in a row of its own (its figure column names
-  the ablation) right after the claim's row for the paper's figure.
+* **Ablations** (`fig1-<reading>`, `fig4-<reading>`, `fig3-<reading>`, e.g. `fig4-impulse`: the figure's
+  experiment with another reading of the assist, docs/assist.md): claims 1 and 2 are checked on every
+  `fig1-*` figure, claim 4 on every `fig4-*` figure and claim 5 on every `fig3-*` figure with the
+  definitions above, each in a row of its own (its figure column names the ablation) right after the
+  claim's row for the paper's figure; the section "{READINGS_SECTION}" puts them side by side.
 * Margins are in return units: {RETURN_MARGIN:g} for LunarLander, a quarter of the 200 points at which LunarLander counts as solved.
 """
 
@@ -260,13 +264,15 @@ def _beats_text(a: VariantSummary, b: VariantSummary, min_lead: int) -> tuple[bo
 
 
 # ------------------------------------------------------------------------------- pure verdicts
-def claim_1(pbt: VariantSummary | None, no_assist: VariantSummary | None, min_lead: int = MIN_LEAD) -> ClaimResult:
-    """Claim 1: held iff ``pbt`` beats ``no_assist``; ``not run`` if either is missing."""
+def claim_1(pbt: VariantSummary | None, no_assist: VariantSummary | None, min_lead: int = MIN_LEAD,
+            figure: str = "fig1") -> ClaimResult:
+    """Claim 1: held iff ``pbt`` beats ``no_assist``; ``not run`` if either is missing.
+    ``figure``: the figure the variants come from, ``fig1`` or an ablation of it (``fig1-impulse``)."""
     if pbt is None or no_assist is None:
         missing = [n for n, v in (("pbt", pbt), ("no-assist", no_assist)) if v is None]
-        return _result(1, NOT_RUN, f"fig1 variant(s) absent: {', '.join(missing)}")
+        return _result(1, NOT_RUN, f"{figure} variant(s) absent: {', '.join(missing)}", figure=figure)
     ok, text = _beats_text(pbt, no_assist, min_lead)
-    return _result(1, HELD if ok else NOT_HELD, f"{_summary_text(pbt)}; {_summary_text(no_assist)}; {text}")
+    return _result(1, HELD if ok else NOT_HELD, f"{_summary_text(pbt)}; {_summary_text(no_assist)}; {text}", figure=figure)
 
 
 def _window_mean(curve: np.ndarray, its: np.ndarray, lo: float, hi: float) -> tuple[float, float]:
@@ -284,19 +290,21 @@ def claim_2(
     early: tuple[int, int] = (0, 4),
     rise: tuple[int, int] = (10, 20),
     fraction: float = FINAL_FRACTION,
+    figure: str = "fig1",
 ) -> ClaimResult:
     """Claim 2 on the median top-half alpha curve: ``rise mean > early mean`` and ``late mean < rise max``.
 
     Windows are inclusive iteration ranges; ``late`` is the final window. ``not run`` if there is no
-    curve or the final window does not start after ``rise``.
+    curve or the final window does not start after ``rise``. ``figure``: as for :func:`claim_1`.
     """
     if alpha_curve is None:
-        return _result(2, NOT_RUN, "fig1 variant pbt absent")
+        return _result(2, NOT_RUN, f"{figure} variant pbt absent", figure=figure)
     c = np.asarray(alpha_curve, dtype=float)
     its = np.arange(c.size) if iterations is None else np.asarray(iterations, dtype=float)
     w = final_window(c.size, fraction)
     if c.size == 0 or its[w][0] <= rise[1]:
-        return _result(2, NOT_RUN, f"run has {c.size} iterations; the final window must start after iteration {rise[1]}")
+        return _result(2, NOT_RUN, f"run has {c.size} iterations; the final window must start after iteration {rise[1]}",
+                       figure=figure)
     e_mean, _ = _window_mean(c, its, *early)
     r_mean, r_max = _window_mean(c, its, *rise)
     late = float(np.nanmean(c[w])) if np.isfinite(c[w]).any() else math.nan
@@ -306,7 +314,7 @@ def claim_2(
         f"max {_f(r_max, 4)}; last {w.stop - w.start} iterations mean {_f(late, 4)}"
     )
     details = [f"rises (window mean > early mean): {rises}", f"falls (late mean < window max): {falls}"]
-    return _result(2, HELD if rises and falls else NOT_HELD, measured, details)
+    return _result(2, HELD if rises and falls else NOT_HELD, measured, details, figure=figure)
 
 
 def claim_3(
@@ -534,6 +542,19 @@ def _ablations(figs: Mapping[str, Mapping[str, RunData]], of: str) -> list[str]:
     return [f for f in figs if f != of and base_figure(f) == of]
 
 
+def check_claims_1_2(pbt: RunData | None, no_assist: RunData | None, figure: str = "fig1", *,
+                     thresholds: Mapping[str, tuple[str, float]] | None = None, n_resamples: int = N_RESAMPLES,
+                     random_state: int = RANDOM_STATE) -> list[ClaimResult]:
+    """:func:`claim_1` and :func:`claim_2` on a figure's ``pbt`` and ``no-assist`` runs (``None``: not run)."""
+    def summary(run: RunData | None) -> VariantSummary | None:
+        return None if run is None else summarize_variant(run, thresholds=thresholds, n_resamples=n_resamples,
+                                                            random_state=random_state)
+
+    curve = None if pbt is None else top_half_median(pbt.grid("alpha"), pbt.grid("eval_return"))
+    return [claim_1(summary(pbt), summary(no_assist), figure=figure),
+            claim_2(curve, None if pbt is None else pbt.iterations, figure=figure)]
+
+
 def check_claim_4(const: RunData | None, figure: str = "fig4", *, margin: float = RETURN_MARGIN,
                   n_resamples: int = N_RESAMPLES, random_state: int = RANDOM_STATE) -> ClaimResult:
     """:func:`claim_4` on a constant-schedule run (``None``: not run), its groups by assigned alpha."""
@@ -588,8 +609,9 @@ def evaluate_claims(
     random_state: int = RANDOM_STATE,
 ) -> list[ClaimResult]:
     """Extract each claim's numbers from loaded runs and return the eight verdicts, in claim order,
-    plus one row of claim 4 per ablation of fig4 and one of claim 5 per ablation of fig3 present in
-    ``runs`` (right after the claim's own row; see :func:`~assistrl.analysis.io.base_figure`)."""
+    plus one row of claims 1 and 2 per ablation of fig1, of claim 4 per ablation of fig4 and of claim 5
+    per ablation of fig3 present in ``runs`` (right after the claim's own row; see
+    :func:`~assistrl.analysis.io.base_figure`)."""
     figs = group_by_figure(runs)
     cache: dict[Path, VariantSummary] = {}
 
@@ -603,9 +625,11 @@ def evaluate_claims(
     def alpha_curve(run: RunData | None) -> np.ndarray | None:
         return None if run is None else top_half_median(run.grid("alpha"), run.grid("eval_return"))
 
-    fig1_pbt, fig1_none = _variant(figs, "pbt", "fig1"), _variant(figs, "no-assist", "fig1")
-    out = [claim_1(summary(fig1_pbt), summary(fig1_none))]
-    out.append(claim_2(alpha_curve(fig1_pbt), None if fig1_pbt is None else fig1_pbt.iterations))
+    out: list[ClaimResult] = []
+    for fig in ("fig1", *_ablations(figs, "fig1")):  # an ablation's claims 1-2 right after fig1's
+        out += check_claims_1_2(_variant(figs, "pbt", fig), _variant(figs, "no-assist", fig), fig,
+                                thresholds=thresholds, n_resamples=n_resamples, random_state=random_state)
+    out.sort(key=lambda c: c.number)
     out.append(
         claim_3(
             summary(_variant(figs, "pbt-no-assist", "fig2")),
@@ -640,8 +664,6 @@ def evaluate_claims(
 
 
 # ------------------------------------------------------- claims 4 and 5 by reading of the assist
-#: Title of the REPORT.md section that puts a figure and its ablations side by side.
-READINGS_SECTION = "Claims 4 and 5 by reading of the assist"
 #: The reading of Eq. 4-5 each figure label's suffix stands for (docs/assist.md); no suffix: the default.
 READINGS = {
     "": "transient (default)",
@@ -655,70 +677,102 @@ def _reading(figure: str) -> str:
     return READINGS.get(suffix, suffix)
 
 
-def _repeats_text(run: RunData) -> str:
-    n = len(run.repeats)
+def _repeats_text(n: int) -> str:
     return f"{n} repeat{'s' if n != 1 else ''}"
+
+
+def _claim_runs(figs: Mapping[str, Mapping[str, RunData]], fig: str) -> list[RunData | None]:
+    """The runs the claims of a paper figure or its ablation ``fig`` are decided on (fig1: its ``pbt``
+    and ``no-assist``; fig4: its constant-schedule run; fig3: its step-schedule run)."""
+    base = base_figure(fig)
+    if base == "fig1":
+        return [_variant(figs, "pbt", fig), _variant(figs, "no-assist", fig)]
+    if base in ("fig3", "fig4"):
+        return [_by_schedule(figs, fig, "constant" if base == "fig4" else "step")]
+    return []
+
+
+def _figure_claims(figs: Mapping[str, Mapping[str, RunData]], fig: str, repeats: Sequence[int] | None = None, *,
+                   margin: float, thresholds: Mapping[str, tuple[str, float]] | None, n_resamples: int,
+                   random_state: int) -> list[ClaimResult]:
+    """The claims ``fig`` decides (fig1: 1 and 2, fig4: 4, fig3: 5) on :func:`_claim_runs`, restricted
+    to ``repeats`` if given."""
+    runs = [r if r is None or repeats is None else r.select_repeats(repeats) for r in _claim_runs(figs, fig)]
+    boot = {"n_resamples": n_resamples, "random_state": random_state}
+    if base_figure(fig) == "fig1":
+        return check_claims_1_2(runs[0], runs[1], fig, thresholds=thresholds, **boot)
+    check = check_claim_4 if base_figure(fig) == "fig4" else check_claim_5
+    return [check(runs[0], fig, margin=margin, **boot)]
 
 
 def readings_section(
     figs: Mapping[str, Mapping[str, RunData]],
     *,
     margin: float = RETURN_MARGIN,
+    thresholds: Mapping[str, tuple[str, float]] | None = None,
     n_resamples: int = N_RESAMPLES,
     random_state: int = RANDOM_STATE,
 ) -> list[str]:
-    """The :data:`READINGS_SECTION` lines (``[]`` when no ablation of fig3 or fig4 is among ``figs``).
+    """The :data:`READINGS_SECTION` lines (``[]`` when no ablation of fig1, fig3 or fig4 is among ``figs``).
 
-    One table per paper figure that has ablations (fig4: claim 4, fig3: claim 5), one row per
-    sub-part of the claim and a last row for the whole claim, one column per reading: the paper
-    figure (the default reading), then each ablation. When the paper figure has more repeats than its
-    ablations and the same seed, a column of the paper figure restricted to the ablations' repeats
-    follows it, so that the readings are also compared on the same seeds (a paired comparison).
-    Every cell is the verdict of the same rule as the claims table; no verdict is changed here.
+    One table per paper figure that has ablations (fig1: claims 1 and 2, fig4: claim 4, fig3: claim 5),
+    one row per sub-part of a claim that has them and a row for each whole claim, one column per
+    reading: the paper figure (the default reading), then each ablation. When the paper figure has
+    more repeats than its ablations and the same seed, a column of the paper figure restricted to the
+    ablations' repeats follows it, so that the readings are also compared on the same seeds (a paired
+    comparison). Every cell is the verdict of the same rule as the claims table; no verdict changes.
     """
-    boot = {"margin": margin, "n_resamples": n_resamples, "random_state": random_state}
+    boot = {"margin": margin, "thresholds": thresholds, "n_resamples": n_resamples, "random_state": random_state}
     lines: list[str] = []
-    for base, check, schedule, number in (("fig4", check_claim_4, "constant", 4), ("fig3", check_claim_5, "step", 5)):
-        ablations = [f for f in _ablations(figs, base) if _by_schedule(figs, f, schedule) is not None]
+    for base in ("fig1", "fig4", "fig3"):
+        ablations = [f for f in _ablations(figs, base) if any(r is not None for r in _claim_runs(figs, f))]
         if not ablations:
             continue
-        columns: list[tuple[str, ClaimResult]] = []
-        base_run = _by_schedule(figs, base, schedule)
-        abl_runs = [_by_schedule(figs, f, schedule) for f in ablations]
-        if base_run is not None:
-            columns.append((f"{_reading(base)}: {base}, {_repeats_text(base_run)}", check(base_run, base, **boot)))
-            shared = sorted(set.intersection(*(set(r.repeats.astype(int).tolist()) for r in abl_runs if r is not None)))
-            same_seed = all(r is not None and r.config.get("seed") == base_run.config.get("seed") for r in abl_runs)
-            if same_seed and shared and len(shared) < len(base_run.repeats) and set(shared) <= set(base_run.repeats.astype(int).tolist()):
-                sub = base_run.select_repeats(shared)
+        columns: list[tuple[str, list[ClaimResult]]] = []
+        base_runs = [r for r in _claim_runs(figs, base) if r is not None]
+        abl_runs = [r for f in ablations for r in _claim_runs(figs, f) if r is not None]
+        if base_runs:
+            n_base = max(len(r.repeats) for r in base_runs)
+            columns.append((f"{_reading(base)}: {base}, {_repeats_text(n_base)}", _figure_claims(figs, base, **boot)))
+            shared = sorted(set.intersection(*(set(r.repeats.astype(int).tolist()) for r in [*abl_runs, *base_runs])))
+            seeds = {r.config.get("seed") for r in [*abl_runs, *base_runs]}
+            if len(seeds) == 1 and shared and len(shared) < n_base:
                 which = ", ".join(str(r) for r in shared)
                 columns.append((f"{_reading(base)}: {base}, repeat{'s' if len(shared) > 1 else ''} {which} only "
-                                f"(the ablations' seeds)", check(sub, base, **boot)))
+                                f"(the ablations' seeds)", _figure_claims(figs, base, shared, **boot)))
         else:
-            columns.append((f"{_reading(base)}: {base}", check(None, base, **boot)))
-        for f, r in zip(ablations, abl_runs):
-            assert r is not None
-            columns.append((f"{_reading(f)}: {f}, {_repeats_text(r)}", check(r, f, **boot)))
-        statements = CLAIM_4_PARTS if number == 4 else CLAIM_5_PARTS
+            columns.append((f"{_reading(base)}: {base} (not run)", []))
+        for f in ablations:
+            n = max(len(r.repeats) for r in _claim_runs(figs, f) if r is not None)
+            columns.append((f"{_reading(f)}: {f}, {_repeats_text(n)}", _figure_claims(figs, f, **boot)))
+        numbers = sorted({c.number for _, claims in columns for c in claims})
         if not lines:
             lines += [f"## {READINGS_SECTION}", "",
                       "Each column is one reading of the assist (docs/assist.md); each cell is the verdict of the "
-                      "claims table's rule on that reading's run, with the numbers it follows from. Final values "
-                      "are group means over the final window with their 95% intervals, as above.", ""]
-        lines += [f"### Claim {number} ({base} and its ablations)", "",
+                      "claims table's rule on that reading's runs, with the numbers it follows from (final values: "
+                      "means over the final window with their 95% intervals, as above).", ""]
+        lines += [f"### Claim{'s' if len(numbers) > 1 else ''} {' and '.join(map(str, numbers))} ({base} and its ablations)", "",
                   "| part | " + " | ".join(_cell(h) for h, _ in columns) + " |",
                   "| --- |" + " --- |" * len(columns)]
-        for name, statement in statements.items():
+        for number in numbers:
+            statements = {4: CLAIM_4_PARTS, 5: CLAIM_5_PARTS}.get(number, {})
+            results = [next((c for c in claims if c.number == number), None) for _, claims in columns]
+            for name, statement in statements.items():
+                cells = []
+                for res in results:
+                    part = None if res is None else next((p for p in res.parts if p.name == name), None)
+                    cells.append(f"**{NOT_RUN}**" if part is None else f"**{part.verdict}**: {_cell(part.numbers)}")
+                lines.append(f"| {number} {name} {statement} | " + " | ".join(cells) + " |")
             cells = []
-            for _, res in columns:
-                part = next((p for p in res.parts if p.name == name), None)
-                cells.append(f"**{NOT_RUN}**" if part is None else f"**{part.verdict}**: {_cell(part.numbers)}")
-            lines.append(f"| {name} {statement} | " + " | ".join(cells) + " |")
-        totals = []
-        for _, res in columns:
-            held = sum(p.verdict == HELD for p in res.parts)
-            totals.append(f"**{res.verdict}** ({held} of {len(statements)} parts held)")
-        lines.append(f"| claim {number} | " + " | ".join(totals) + " |")
+            for res in results:
+                if res is None:
+                    cells.append(f"**{NOT_RUN}**")
+                elif statements:
+                    held = sum(p.verdict == HELD for p in res.parts)
+                    cells.append(f"**{res.verdict}** ({held} of {len(statements)} parts held)")
+                else:
+                    cells.append(f"**{res.verdict}**: {_cell(res.measured)}")
+            lines.append(f"| claim {number}: {_cell(CLAIMS[number][1])} | " + " | ".join(cells) + " |")
         lines.append("")
     return lines
 
@@ -1123,7 +1177,7 @@ def write_report(
             lines += [f"  - {d}" for d in c.details]
         lines.append("")
 
-    lines += readings_section(figs, margin=margin, n_resamples=n_resamples, random_state=random_state)
+    lines += readings_section(figs, margin=margin, thresholds=thresholds, n_resamples=n_resamples, random_state=random_state)
     lines += adaptive_section(figs, thresholds=thresholds, n_resamples=n_resamples, random_state=random_state,
                               plots=plots, base=out.parent)
 
