@@ -663,7 +663,7 @@ def evaluate_claims(
     return out
 
 
-# ------------------------------------------------------- claims 4 and 5 by reading of the assist
+# ------------------------------------------------ claims 1, 2, 4 and 5 by reading of the assist
 #: The reading of Eq. 4-5 each figure label's suffix stands for (docs/assist.md); no suffix: the default.
 READINGS = {
     "": "transient (default)",
