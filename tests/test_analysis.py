@@ -447,6 +447,12 @@ def test_fig1_ablation_gets_claims_1_and_2_in_rows_and_a_column_of_its_own(tmp_p
     row1 = next(line for line in lines if line.startswith("| claim 1:"))
     assert [c.split(":")[0].strip() for c in row1.split(" | ")[1:]] == ["**held**", "**not held**"]
     assert any(line.startswith("| claim 2:") for line in lines)
+    # the report's tally counts the paper's rows and the ablation rows apart
+    text = write_report([tmp_path / "fig1", abl], tmp_path / "REPORT.md", make_plots=False, n_resamples=NR).read_text()
+    abl_rows = [c for c in claims if c.figures == "fig1-plain"]
+    held = sum(c.verdict == HELD for c in abl_rows)
+    assert f"Ablation rows (another reading of the assist): {held} held, {len(abl_rows) - held} not held, 0 not run." in text
+    assert f"{sum(c.verdict == HELD for c in claims if c.figures != 'fig1-plain')} held, " in text.split("## Claims")[1][:40]
 
 
 def test_claim_6_7_8_verdicts() -> None:

@@ -1162,8 +1162,18 @@ def write_report(
         lines += ["", "Commands:", *cmds]
     lines.append("")
 
-    counts = {v: sum(c.verdict == v for c in claims) for v in (HELD, NOT_HELD, NOT_RUN)}
-    lines += ["## Claims", "", f"{counts[HELD]} held, {counts[NOT_HELD]} not held, {counts[NOT_RUN]} not run.", ""]
+    def is_ablation(c: ClaimResult) -> bool:
+        return base_figure(c.figures) not in (None, c.figures)
+
+    def tally(rows: Sequence[ClaimResult]) -> str:
+        counts = {v: sum(c.verdict == v for c in rows) for v in (HELD, NOT_HELD, NOT_RUN)}
+        return f"{counts[HELD]} held, {counts[NOT_HELD]} not held, {counts[NOT_RUN]} not run"
+
+    paper_rows = [c for c in claims if not is_ablation(c)]
+    tallies = f"{tally(paper_rows)}."
+    if len(paper_rows) < len(claims):
+        tallies += f" Ablation rows (another reading of the assist): {tally([c for c in claims if is_ablation(c)])}."
+    lines += ["## Claims", "", tallies + " (One row per figure and rule a claim is checked on.)", ""]
     lines += ["| # | claim (paper) | figure | measured | verdict |", "| --- | --- | --- | --- | --- |"]
     for c in claims:
         lines.append(f"| {c.number} | {_cell(c.claim)} | {c.figures} | {_cell(c.measured)} | **{c.verdict}** |")
