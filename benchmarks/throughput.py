@@ -1,9 +1,11 @@
 """Throughput of the population trainer against the machine's raw environment speed and SB3.
 
-    python benchmarks/throughput.py [--iterations 3] [--population 16] [--workers 1 2]
+    python benchmarks/throughput.py [--env FetchReach-v4] [--iterations 3] [--population 16] [--workers 1 2]
 
 Prints, measured side by side in one run:
-  (a) raw LunarLander-v3 throughput with random actions, one process per core, all cores at once;
+  (a) raw throughput of the environment (``--env``: LunarLander-v3, the default, or FetchReach-v4)
+      with random actions, one process per core, all cores at once: ``gymnasium.make(env)`` alone,
+      without the assist wrapper;
   (b) the population trainer, P PPO members (4,000 steps per member per iteration, the paper's
       setting), counting every environment step: training rollouts and evaluation episodes; its wall
       time includes the updates and the evaluation; once per ``--workers`` count (environment worker
@@ -15,7 +17,8 @@ Prints, measured side by side in one run:
       members and several cores would run);
   (c'') as (c') but doing the paper's work per iteration: 4,000 training steps, then 10 evaluation
       episodes without assist (deterministic actions), every environment step counted as in (b);
-and the ratios b/a, b/c, b/c', b/c'', then where (b)'s time goes.
+and the ratios b/a, b/c, b/c', b/c'', then where (b)'s time goes. The SB3 rows (c) run on
+LunarLander-v3 only (on FetchReach SB3 would need its dict-observation policy, a different model).
 """
 
 from __future__ import annotations
@@ -28,25 +31,37 @@ import time
 import numpy as np
 
 
-def _raw_worker(steps: int, seed: int, q) -> None:
+#: the environments this benchmark knows (the trainer runs any registered assist; these two are the paper's)
+ENVS = ("LunarLander-v3", "FetchReach-v4")
+
+
+def _gym_env(env_id: str):
     import gymnasium as gym
 
-    env = gym.make("LunarLander-v3")
+    if env_id.startswith("Fetch"):
+        from assistrl.assist import make_robotics_env
+
+        return make_robotics_env(env_id)
+    return gym.make(env_id)
+
+
+def _raw_worker(env_id: str, steps: int, seed: int, q) -> None:
+    env = _gym_env(env_id)
     env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    actions = rng.integers(0, 4, steps)
+    env.action_space.seed(seed)
+    actions = [env.action_space.sample() for _ in range(steps)]
     t = time.perf_counter()
     for a in actions:
-        _, _, term, trunc, _ = env.step(int(a))
+        _, _, term, trunc, _ = env.step(a)
         if term or trunc:
             env.reset()
     q.put((steps, time.perf_counter() - t))
 
 
-def raw(cores: int, steps: int) -> float:
+def raw(cores: int, steps: int, env_id: str = "LunarLander-v3") -> float:
     ctx = mp.get_context("fork")
     q = ctx.Queue()
-    procs = [ctx.Process(target=_raw_worker, args=(steps, i, q)) for i in range(cores)]
+    procs = [ctx.Process(target=_raw_worker, args=(env_id, steps, i, q)) for i in range(cores)]
     t = time.perf_counter()
     for p in procs:
         p.start()
@@ -64,11 +79,12 @@ def _own_cpu() -> float:
     return own.ru_utime + own.ru_stime
 
 
-def population(P: int, iterations: int, alpha: float, workers: int) -> tuple[float, dict, int, float]:
+def population(P: int, iterations: int, alpha: float, workers: int,
+               env_id: str = "LunarLander-v3") -> tuple[float, dict, int, float]:
     """(steps/s, share of wall time per phase, steps, CPU seconds of this process and its workers)."""
     from assistrl.trainer import PPOConfig, PPOPopulation
 
-    pop = PPOPopulation("LunarLander-v3", P, PPOConfig(), seed=0, num_workers=workers, eval_episodes=10)
+    pop = PPOPopulation(env_id, P, PPOConfig(), seed=0, num_workers=workers, eval_episodes=10)
     pop.set_alphas([alpha] * P)
     pop.train_iteration()  # warm-up (worker start, first allocation), not timed
     pop.evaluate()
@@ -165,6 +181,7 @@ def sb3_per_core(cores: int, steps: int, evaluate: bool) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--env", default="LunarLander-v3", help=f"one of {', '.join(ENVS)}")
     ap.add_argument("--iterations", type=int, default=3)
     ap.add_argument("--population", type=int, default=16)
     ap.add_argument("--alpha", type=float, default=0.0, help="assist level of every member during training")
@@ -173,19 +190,28 @@ def main() -> None:
                     help="environment worker counts to measure (b) with (default: one per core)")
     ap.add_argument("--no-sb3", action="store_true", help="skip (c), (c') and (c'')")
     args = ap.parse_args()
+    if args.env not in ENVS:
+        ap.error(f"--env {args.env!r}: must be one of {', '.join(ENVS)}")
+    for name in ("iterations", "population", "sb3_steps"):
+        if getattr(args, name) < 1:
+            ap.error(f"--{name.replace('_', '-')} {getattr(args, name)}: must be an integer >= 1")
+    if args.workers is not None and min(args.workers) < 0:
+        ap.error(f"--workers {' '.join(map(str, args.workers))}: every count must be >= 0 (0: step in this process)")
     cores = len(os.sched_getaffinity(0))
-    a = raw(cores, 100_000)
+    a = raw(cores, 100_000 if args.env == "LunarLander-v3" else 20_000, args.env)
     print(f"machine: {cores} cores")
-    print(f"(a) raw LunarLander-v3, random actions, {cores} processes: {a:10.0f} steps/s")
+    print(f"(a) raw {args.env}, random actions, {cores} processes: {a:10.0f} steps/s")
     best = 0.0
     for w in args.workers or [cores]:
-        b, parts, steps, util = population(args.population, args.iterations, args.alpha, w)
+        b, parts, steps, util = population(args.population, args.iterations, args.alpha, w, args.env)
         best = max(best, b)
         print(f"(b) assistrl population, P={args.population} PPO, alpha={args.alpha}, train+update+eval, {w} env "
               f"worker(s) ({steps} steps): {b:10.0f} steps/s   b/a = {b / a:.2f}   CPU {util / cores:.0%} of {cores} cores")
         print("    where its wall time goes: " + ", ".join(f"{k} {v:.0%}" for k, v in parts.items())
               + f", other {1 - sum(parts.values()):.0%}")
-    if args.no_sb3:
+    if args.no_sb3 or args.env != "LunarLander-v3":
+        if not args.no_sb3:
+            print(f"(c) skipped: the SB3 comparison runs on LunarLander-v3 only, not {args.env}")
         return
     c = sb3(args.sb3_steps)
     c1 = sb3_per_core(cores, args.sb3_steps, evaluate=False)

@@ -4,7 +4,8 @@
 
 LunarLander-v3: mean return (and landings) of a do-nothing policy and of Gymnasium's built-in
 heuristic pilot over 10 seeds, for each reading of Eq. 4-5 in READINGS (the assist's ``mode`` and
-``clamp_compensation``). FetchReach-v4 (sparse): success rate of random actions over 20 episodes
+``clamp_compensation``), then how many of those steps left LunarLander's declared observation space
+(what Gymnasium's environment checker warns about). FetchReach-v4 (sparse): success rate of random actions over 20 episodes
 (success at the episode's last step, and at any step).
 """
 
@@ -26,7 +27,10 @@ READINGS = [
 ]
 
 
-def lander(alpha: float, mode: str, pilot: str, seeds=range(10), clamp_compensation: bool = True) -> tuple[float, int, float]:
+def lander(alpha: float, mode: str, pilot: str, seeds=range(10), clamp_compensation: bool = True,
+           outside: list | None = None) -> tuple[float, int, float]:
+    """(mean return, landings, mean episode length); appends to ``outside`` the observations that left
+    the observation space."""
     rets, landed, lengths = [], 0, []
     for seed in seeds:
         env = assistrl.make("LunarLander-v3", alpha=alpha, mode=mode, clamp_compensation=clamp_compensation)
@@ -35,6 +39,8 @@ def lander(alpha: float, mode: str, pilot: str, seeds=range(10), clamp_compensat
         while True:
             action = 0 if pilot == "do-nothing" else heuristic(env.unwrapped, obs)
             obs, r, term, trunc, _ = env.step(action)
+            if outside is not None and not env.observation_space.contains(obs):
+                outside.append(obs)
             total += r
             t += 1
             if term or trunc:
@@ -60,16 +66,39 @@ def fetch(alpha: float, episodes: int = 20) -> tuple[float, float]:
     return final / episodes, anytime / episodes
 
 
+def _outside_cell(obs: list, steps: float) -> str:
+    """``k of n`` steps, and the observation entry that overshot its bound most (by the bound's width)."""
+    if not obs:
+        return "0"
+    space = assistrl.make("LunarLander-v3").observation_space
+    over = [np.maximum(space.low - o, o - space.high) / (space.high - space.low) for o in obs]
+    j = int(np.argmax([x.max() for x in over]))
+    k = int(np.argmax(over[j]))
+    side = space.high[k] if obs[j][k] > space.high[k] else space.low[k]
+    return f"{len(obs)} of {steps:.0f} (obs[{k}] = {obs[j][k]:.1f}, bound {side:g})"
+
+
 def main() -> None:
     print("| reading | pilot | " + " | ".join(f"alpha {a:g}" for a in ALPHAS) + " |")
     print("| --- | --- | " + " | ".join("---" for _ in ALPHAS) + " |")
+    outside_rows = []
     for label, mode, compensation in READINGS:
         for pilot in ("do-nothing", "heuristic"):
-            cells = []
+            cells, outside_cells = [], []
             for a in ALPHAS:
-                ret, landed, length = lander(a, mode, pilot, clamp_compensation=compensation)
+                outside: list = []
+                ret, landed, length = lander(a, mode, pilot, clamp_compensation=compensation, outside=outside)
                 cells.append(f"{ret:.0f} ({landed}/10 landed, {length:.0f} steps)")
+                outside_cells.append(_outside_cell(outside, 10 * length))
             print(f"| {label} | {pilot} | " + " | ".join(cells) + " |")
+            outside_rows.append(f"| {label} | {pilot} | " + " | ".join(outside_cells) + " |")
+    print()
+    print("Steps whose observation left LunarLander-v3's observation space (the same episodes; the largest"
+          " excess, relative to its bound):")
+    print()
+    print("| reading | pilot | " + " | ".join(f"alpha {a:g}" for a in ALPHAS) + " |")
+    print("| --- | --- | " + " | ".join("---" for _ in ALPHAS) + " |")
+    print("\n".join(outside_rows))
     print()
     print("| FetchReach-v4, random actions | " + " | ".join(f"alpha {a:g}" for a in (0, 1, 3, 10, 30)) + " |")
     print("| --- | " + " | ".join("---" for _ in range(5)) + " |")
