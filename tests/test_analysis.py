@@ -42,7 +42,10 @@ from assistrl.analysis.report import (
     claim_6,
     claim_7,
     claim_8,
+    ReadingTally,
+    reading_rule,
     readings_section,
+    rule_conclusion,
 )
 from assistrl.analysis.io import group_by_figure
 from assistrl.analysis.stats import final_window, first_reach, summarize_variant
@@ -124,7 +127,7 @@ def constant_alpha(t: int, m: int, r: int) -> float:
     return ALPHAS[m % len(ALPHAS)]
 
 
-def fig4_folder(root: Path, tiny_helps: bool = True) -> Path:
+def fig4_folder(root: Path, tiny_helps: bool = True, figure: str = "fig4", repeats: int = 2) -> Path:
     """Constant schedule: alpha >= 0.1 trains well but evaluates badly; alpha 1 trains worse than 0.1."""
     def ev(t: int, m: int, r: int) -> float:
         a = constant_alpha(t, m, r)
@@ -137,29 +140,30 @@ def fig4_folder(root: Path, tiny_helps: bool = True) -> Path:
         a = constant_alpha(t, m, r)
         return {0.1: 200.0, 1.0: 100.0}.get(a, ev(t, m, r))
 
-    write_run(root / "fig4" / "constant", name="constant", figure="fig4", schedule="constant", eval_fn=ev, train_fn=tr,
-              alpha_fn=constant_alpha, members=10)
-    return root / "fig4"
+    write_run(root / figure / "constant", name="constant", figure=figure, schedule="constant", eval_fn=ev, train_fn=tr,
+              alpha_fn=constant_alpha, members=10, repeats=repeats)
+    return root / figure
 
 
-def fig3_folder(root: Path, s: int = 10) -> Path:
-    """Step schedule: assigned alpha until s, then 0; high-assist groups collapse after the switch."""
+def fig3_folder(root: Path, s: int = 10, figure: str = "fig3", collapse: bool = True) -> Path:
+    """Step schedule: assigned alpha until s, then 0; high-assist groups collapse after the switch
+    (``collapse=False``: every group learns alike, the assist giving the high groups nothing to lose)."""
     def alpha(t: int, m: int, r: int) -> float:
         return constant_alpha(t, m, r) if t < s else 0.0
 
     def ev(t: int, m: int, r: int) -> float:
         a = constant_alpha(t, m, r)
-        if a >= 0.1:
+        if a >= 0.1 and collapse:
             return -150.0 if t < s + 3 else -150.0 + 10 * (t - s - 3)
         return -200 + 15.0 * t
 
     def tr(t: int, m: int, r: int) -> float:
         a = constant_alpha(t, m, r)
-        return 200.0 if (a >= 0.1 and t < s) else ev(t, m, r)
+        return 200.0 if (a >= 0.1 and t < s and collapse) else ev(t, m, r)
 
-    write_run(root / "fig3" / "step", name="step", figure="fig3", schedule="step", eval_fn=ev, train_fn=tr,
+    write_run(root / figure / "step", name="step", figure=figure, schedule="step", eval_fn=ev, train_fn=tr,
               alpha_fn=alpha, members=10, step_until=s)
-    return root / "fig3"
+    return root / figure
 
 
 def fetch_folder(root: Path, fig: str = "fig5", algo: str = "ppo") -> Path:
@@ -427,6 +431,46 @@ def test_readings_section_puts_each_reading_in_a_column(tmp_path: Path) -> None:
     cfg.write_text(json.dumps({**json.loads(cfg.read_text()), "seed": 7}))
     lines = readings_section(group_by_figure(load_runs([tmp_path / "fig4", tmp_path / "fig4-impulse"])), n_resamples=NR)
     assert "only (the ablations' seeds)" not in "\n".join(lines)
+
+
+def test_reading_rule_counts_five_sub_parts_with_the_default_on_the_ablations_seeds(tmp_path: Path) -> None:
+    fig4_folder(tmp_path, tiny_helps=False)  # default: (c) fails on both repeats -> 2 of 3
+    fig3_folder(tmp_path)  # claim 5 held: 2 of 2
+    fig4_folder(tmp_path, figure="fig4-plain", repeats=1)  # 3 of 3
+    fig3_folder(tmp_path, figure="fig3-plain")  # 2 of 2
+    fig4_folder(tmp_path, figure="fig4-impulse", tiny_helps=False, repeats=1)  # 2 of 3
+    fig3_folder(tmp_path, figure="fig3-impulse", collapse=False)  # alpha >= 0.1 does not collapse: 1 of 2
+    runs = group_by_figure(load_runs([tmp_path / f for f in ("fig4", "fig3", "fig4-plain", "fig3-plain",
+                                                              "fig4-impulse", "fig3-impulse")]))
+    tallies = {t.reading: t for t in reading_rule(runs, n_resamples=NR)}
+    assert list(tallies)[0] == "" and set(tallies) == {"", "plain", "impulse"}
+    assert (tallies[""].claim4, tallies[""].claim5, tallies[""].better) == (2, 2, False)
+    assert (tallies["plain"].total, tallies["plain"].better) == (5, True)
+    assert (tallies["impulse"].total, tallies["impulse"].better) == (3, False)
+    conclusion = rule_conclusion(list(tallies.values()))
+    assert conclusion.startswith("step 3 is due") and "`assistrl reproduce fig1-plain --budget paper`" in conclusion
+    assert "fig1-impulse" not in conclusion
+    lines = readings_section(runs, n_resamples=NR)
+    assert "| transient without clamp compensation (plain) | 3 of 3 | 2 of 2 | 5 of 5 | yes | not run |" in lines
+    # without fig3-impulse the rule cannot decide, and says which run is missing
+    runs.pop("fig3-impulse")
+    assert rule_conclusion(reading_rule(runs, n_resamples=NR)).endswith("not among the inputs: fig3-impulse")
+    assert reading_rule(group_by_figure(load_runs(tmp_path / "fig4")), n_resamples=NR) == []  # no ablation: no rule
+
+
+def test_rule_conclusion_follows_the_fixed_rule() -> None:
+    default = ReadingTally("", "transient (default)", 2, 2, False)
+    tie = ReadingTally("plain", "plain", 2, 2, False)
+    assert rule_conclusion([default, tie]).startswith("the default reading stays: no other reading holds more than its 4")
+    better = ReadingTally("impulse", "impulse", 3, 2, True)
+    assert rule_conclusion([default, tie, better]).startswith("step 3 is due: impulse holds 5")
+    failed = ReadingTally("impulse", "impulse", 3, 2, True, fig1=False, fig1_pbt_final=250.0)
+    assert rule_conclusion([default, failed]).startswith("the default reading stays: impulse held more sub-parts")
+    a = ReadingTally("plain", "plain", 3, 2, True, fig1=True, fig1_pbt_final=200.0)
+    b = ReadingTally("impulse", "impulse", 3, 2, True, fig1=True, fig1_pbt_final=250.0)
+    assert rule_conclusion([default, a, b]).startswith("the default should change to impulse")  # tie-break: PBT final
+    c = ReadingTally("impulse", "impulse", 2, 2, True, fig1=True, fig1_pbt_final=300.0)
+    assert rule_conclusion([ReadingTally("", "d", 1, 2, False), a, c]).startswith("the default should change to plain")
 
 
 def test_fig1_ablation_gets_claims_1_and_2_in_rows_and_a_column_of_its_own(tmp_path: Path) -> None:
