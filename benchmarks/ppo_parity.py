@@ -45,8 +45,8 @@ def sb3(seeds: int, steps: int, eval_episodes: int) -> tuple[np.ndarray, float]:
     from assistrl.trainer import PPOConfig
 
     # one torch thread, as our trainer's rollouts and updates use: with torch's default of one thread per
-    # core, SB3's idle OpenMP threads spin against anything else on the machine (session 7: a run next
-    # to an experiment had not finished its three seeds after 100 minutes)
+    # core, SB3's idle OpenMP threads spin against anything else on the machine (on the 2-core machine,
+    # 2026-12-16: a run beside an experiment had not finished its three seeds after 100 minutes)
     torch.set_num_threads(1)
     c = PPOConfig()
     # Our value loss is 0.5 * MSE (CleanRL's convention), SB3's is MSE: SB3's vf_coef must be half of

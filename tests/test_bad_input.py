@@ -78,7 +78,7 @@ BAD_SPECS = [
     (["--set", "ddpg.batch_size=64"], "ddpg"),  # algo is ppo
     (["--algo", "ddpg", "--set", "env_kwargs.continuous=true", "--set", "ppo.learning_rate=0.001"], "ppo"),
     (["--name", "../../x"], "name"),
-    # resource bounds: refused with the estimate before anything is allocated (issue 11: used to segfault)
+    # resource bounds: refused with the estimate before anything is allocated (allocating them would crash)
     (["--population", "200000"], "needs about"),
     (["--steps-per-iteration", "4000000000", "--num-envs", "4"], "needs about"),
     (["--env", "FetchReach-v4", "--alpha-high", "10", "--population", "20000"], "needs about"),

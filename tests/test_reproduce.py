@@ -132,7 +132,7 @@ def test_a_resumed_variant_reports_its_checkpointed_training_time(tmp_path):
 
 
 def test_an_interrupted_reproduce_records_the_commit_that_trained_its_iterations(tmp_path, monkeypatch):
-    """A session that ends with SIGTERM mid-variant must not lose which code made the rows it left."""
+    """A reproduce stopped by SIGTERM mid-variant keeps in figure.json which code made the rows it left."""
     import assistrl.experiment as experiment
     import assistrl.reproduce as rep
 
@@ -177,7 +177,7 @@ def test_ablation_presets_are_their_figure_with_another_reading_of_the_assist():
             assert [c.figure for c in ours] == [name] * len(ours)
             assert [c.env_kwargs for c in ours] == [ABLATION_ENV_KWARGS[reading]] * len(ours)
             # fig3.toml's [budget.quick] step_until is overridden by its variant's; the ablations' is not.
-            # Each ablation runs 1 repeat (issue 14); fig4 runs 3, whose first repeat has the ablations' seeds.
+            # Each ablation runs 1 repeat; fig4 runs 3, whose first repeat has the ablations' seeds.
             assert [c.repeats for c in ours] == [1] * len(ours)
             assert all(c.seed == t.seed for c, t in zip(ours, theirs))
             skip = ("figure", "env_kwargs", "repeats") + (("step_until",) if budget == "quick" else ())

@@ -53,8 +53,8 @@ from .spec import ALGOS, SCHEDULES, ExperimentConfig, PBTSection, load_config, m
 __all__ = ["COLUMNS", "ExperimentConfig", "PBTSection", "check_env", "load_config", "make_population",
            "merge_overrides", "open_run_folder", "read_config_file", "run", "ALGOS", "SCHEDULES"]
 
-#: the columns of ``results.csv``: another name of :data:`assistrl.runfolder.RESULTS_COLUMNS`, kept for
-#: code written before the run folder had a module of its own
+#: the columns of ``results.csv``: another name of :data:`assistrl.runfolder.RESULTS_COLUMNS`, which is
+#: the definition
 COLUMNS = RESULTS_COLUMNS
 
 
@@ -178,7 +178,7 @@ def estimate_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim:
     """Bytes the run of ``cfg`` will hold at its largest, by part: ``rollouts`` (PPO's rollout storage and
     its update copies), ``replay`` (DDPG/TD3 replay buffers as far as the run fills them), ``networks``
     (weights, gradients, Adam moments), ``environments`` (training and evaluation instances, and the
-    worker processes). An estimate from the spec alone, used to refuse a spec that cannot fit."""
+    worker processes). An estimate from the spec alone, by which a spec that cannot fit is refused."""
     acfg = cfg.algo_config()
     P, S = cfg.population, cfg.steps_per_iteration
     N, E = acfg.num_envs, cfg.eval_episodes

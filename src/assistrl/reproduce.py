@@ -40,7 +40,7 @@ FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6")
 #: ablations of the paper's figures, ``figN-<reading>``: the report checks Figure N's claims on them
 ABLATIONS = ("fig1-plain", "fig1-impulse", "fig3-plain", "fig3-impulse", "fig4-plain", "fig4-impulse")
 #: experiments beyond the paper: ``adaptive`` compares the population-free adaptive schedule with
-#: PBT and no assist at equal compute (issue 13)
+#: PBT and no assist at equal compute
 EXTENSIONS = ("adaptive", "adaptive-fetch")
 #: every preset name ``reproduce`` accepts
 PRESETS = FIGURES + ABLATIONS + EXTENSIONS
@@ -215,7 +215,7 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
                 else:
                     run(cfg, run_dir, progress=progress, tensorboard=tensorboard)
             except BaseException:
-                # stopped (SIGTERM at a session's end, Ctrl-C) or failed after some iterations: figure.json
+                # stopped (SIGTERM, Ctrl-C) or failed after some iterations: figure.json
                 # still records the commit that trained them, and the time spent
                 if (run_dir / RESULTS_FILE).is_file():
                     info["wall_time_s"] = round(float(info.get("wall_time_s", 0.0)) + time.perf_counter() - t0, 1)

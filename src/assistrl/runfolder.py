@@ -44,9 +44,8 @@ Writing: :func:`write_run_config`, :func:`write_tables` (``results.csv``, ``line
 Why one module owns the folder: the driver loop on either executor, resume, the replay schedule (which
 reads another run's ``results.csv``), ``render``, ``reproduce`` and the analysis all meet in these files.
 With each file's name, columns and format defined here, and every write and read going through the
-functions here, a change of format is made in one place, and no reader can drift from the writer
-(``results.csv`` used to have a reader in the experiment and another in the analysis, each with its own
-idea of a header and an empty cell). The seeds a run derives from its
+functions here, a change of format is made in one place, and no reader can drift from the writer (two
+readers of ``results.csv``, each with its own idea of a header and an empty cell, would). The seeds a run derives from its
 ``seed`` (:func:`population_seed`, :func:`pbt_seed`) are here too: what ``config.json`` means is
 "this spec with these seeds", whatever executor runs it.
 

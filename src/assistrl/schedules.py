@@ -14,7 +14,7 @@ paper's baselines and ablations:
 Everywhere a value may be a sequence, member ``i`` gets ``values[i % len(values)]``.
 
 The two remaining names of :data:`SCHEDULE_NAMES`, ``pbt`` and ``pbt-no-assist``, are learned by
-population based training (:mod:`assistrl.pbt`) rather than fixed in advance, so
+population based training (:mod:`assistrl.pbt`) rather than set in advance, so
 :func:`make_schedule` refuses them.
 
 :func:`lineage_trace` recovers, from a PBT results table, the alpha schedule that a final member's

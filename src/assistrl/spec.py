@@ -16,17 +16,16 @@ validated by that algorithm's config (:class:`~assistrl.trainer.ppo.PPOConfig`,
 
 **config.json** (:meth:`ExperimentConfig.to_dict`) holds the resolved spec: every top-level field, the
 options of the run's schedule, and the run's algorithm table with every hyperparameter (defaults
-included, as SB3 and CleanRL log them). Reading an older ``config.json``
-(``from_dict(..., recorded=True)``) drops options its schedule did not use: earlier versions wrote
-every option with its default, and one (Figure 5's no-assist arm) recorded PBT's bounds that no-assist
-never read.
+included, as SB3 and CleanRL log them). A recorded ``config.json`` may also hold options its schedule
+does not use, each with its default (Figure 5's no-assist arm records PBT's bounds, which no-assist
+never reads); reading it with ``from_dict(..., recorded=True)`` drops them.
 
 **Errors** are one line (:func:`assistrl.validation.explain`): the field as the spec names it, the
 value, and what is allowed.
 
-Why pydantic: ``extra="forbid"``, strict types, field bounds and tagged unions are declarations here
-rather than the hand-written checks that were spread over eight modules; the JSON schema and the
-CLI help come from the same declarations.
+Why pydantic: ``extra="forbid"``, strict types, field bounds and tagged unions are declarations in one
+place rather than hand-written checks in every module that reads a spec; the JSON schema and the CLI
+help come from the same declarations.
 """
 
 from __future__ import annotations
@@ -60,8 +59,8 @@ ALGOS = ("ppo", "ddpg", "td3")
 #: a context variable because pydantic passes no validation context through a model's ``__init__``
 _RECORDED: ContextVar[bool] = ContextVar("assistrl_spec_recorded", default=False)
 
-#: another name of :class:`~assistrl.pbt.PBTConfig` (the ``[pbt]`` table), kept for code written when
-#: the spec declared PBT's settings a second time
+#: another name of :class:`~assistrl.pbt.PBTConfig` (the ``[pbt]`` table); both names import the same
+#: class
 PBTSection = PBTConfig
 
 

@@ -10,9 +10,9 @@ One *iteration* is ``steps_per_iteration`` environment steps per member plus the
 The training environments run on across iterations, as in SB3 and CleanRL: an episode still running
 when an iteration ends continues in the next one (with the alpha that the next iteration sets), the
 rollout boundary is bootstrapped by the value function, and the episode's return is counted once,
-whole, in the iteration where it ends. (Until this version every iteration started from freshly reset
-environments; that cut episodes at the boundary, and ``train_return``, the mean over episodes that
-finished inside an iteration, leaned toward short episodes.) The environments are saved in every
+whole, in the iteration where it ends. (Resetting the environments at every iteration instead would cut
+episodes at the boundary, and ``train_return``, the mean over episodes that finished inside an iteration,
+would lean toward short episodes.) The environments are saved in every
 checkpoint as the seed and actions that rebuild them (``vec_env.py``), so a run resumed from a
 checkpoint repeats, bit for bit, what the uninterrupted run would have done.
 """

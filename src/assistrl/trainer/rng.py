@@ -1,8 +1,8 @@
 """Every member's randomness is its own: one set of random streams per member, drawn in one call.
 
-A population used to draw all its random numbers (initial weights, sampled actions, minibatch orders,
-replay indices, exploration noise) from one generator, so member ``i``'s numbers depended on how many
-members came before it in the same process. With :class:`MemberRNG` they depend only on the run seed
+With one generator for a whole population, member ``i``'s random numbers (initial weights, sampled
+actions, minibatch orders, replay indices, exploration noise) would depend on how many members come
+before it in the same process. With :class:`MemberRNG` they depend only on the run seed
 and the member's *id* (its index in the whole population), so a member trains the same whether it
 sits in a population of 16 in one process or in a shard of 4 on another machine (the Ray executor),
 and results do not depend on how members are grouped.
