@@ -18,7 +18,8 @@ import pytest
 
 from assistrl.cli import main
 from assistrl.executors import ExecutorSpec
-from assistrl.experiment import ExperimentConfig, make_population, run
+from assistrl.executors.local import make_population
+from assistrl.experiment import ExperimentConfig, run
 
 ray = pytest.importorskip("ray", reason="Ray is not installed: pip install 'assistrl[ray]' (the test extra has it)")
 

@@ -126,9 +126,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_envs(args: argparse.Namespace) -> int:
-    import assistrl
+    from .assist import assisted_env_ids
 
-    for env_id in assistrl.assisted_env_ids():
+    for env_id in assisted_env_ids():
         print(env_id)
     return 0
 

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .executors import ExecutorSpec, make_executor
+from .executors.local import auto_workers
 from .runfolder import (
     CHECKPOINT_FILE,
     CONFIG_FILE,
@@ -50,8 +51,8 @@ from .runfolder import (
 )
 from .spec import ALGOS, SCHEDULES, ExperimentConfig, PBTSection, load_config, merge_overrides, read_config_file
 
-__all__ = ["COLUMNS", "ExperimentConfig", "PBTSection", "check_env", "load_config", "make_population",
-           "merge_overrides", "open_run_folder", "read_config_file", "run", "ALGOS", "SCHEDULES"]
+__all__ = ["COLUMNS", "ExperimentConfig", "PBTSection", "check_env", "load_config", "merge_overrides",
+           "open_run_folder", "read_config_file", "run", "ALGOS", "SCHEDULES"]
 
 #: the columns of ``results.csv``: another name of :data:`assistrl.runfolder.RESULTS_COLUMNS`, which is
 #: the definition
@@ -72,37 +73,6 @@ def _metric_rows(repeat: int, i: int, stats, population: int, columns: list[str]
             row[c] = None if v is None else (int(v[m]) if c == "episodes" else float(v[m]))
         rows.append(row)
     return rows
-
-
-def _auto_workers(cfg: ExperimentConfig, num_envs: int) -> int:
-    if cfg.num_workers is not None:
-        return cfg.num_workers
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        cores = os.cpu_count() or 1
-    return cores if cores > 1 and cfg.population * num_envs >= 8 else 0
-
-
-def make_population(cfg: ExperimentConfig, seed: int, members: list[int] | None = None,
-                    num_workers: int | None = None):
-    """A new population (PPOPopulation, or OffPolicyPopulation for ddpg/td3) of ``cfg`` seeded with
-    ``seed`` (a run uses :func:`~assistrl.runfolder.population_seed`).
-
-    :param members: the ids of the members it holds (default: all of ``cfg.population``); a shard of
-        the Ray executor holds a contiguous part
-    :param num_workers: environment worker processes (default: ``cfg.num_workers``, whose None picks
-        one per core when the population has enough environments)
-    """
-    from .trainer.offpolicy import OffPolicyPopulation
-    from .trainer.ppo import PPOPopulation
-
-    acfg = cfg.algo_config()
-    cls = PPOPopulation if cfg.algo == "ppo" else OffPolicyPopulation
-    members = list(range(cfg.population)) if members is None else list(members)
-    workers = _auto_workers(cfg, acfg.num_envs) if num_workers is None else num_workers
-    return cls(cfg.env, len(members), acfg, seed=seed, num_workers=workers, members=members,
-               eval_episodes=cfg.eval_episodes, deterministic_eval=cfg.eval_deterministic, env_kwargs=cfg.env_kwargs)
 
 
 def open_run_folder(cfg: ExperimentConfig | None, out: Path, resume: bool,
@@ -198,7 +168,7 @@ def estimate_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim:
         filled = min(int(acfg.buffer_size), cfg.iterations * S)
         out["rollouts"] = 0.0
         out["replay"] = float(P * filled * per_transition)
-    workers = _auto_workers(cfg, N)
+    workers = auto_workers(cfg, N)
     env_mb = ENV_MEMORY_MB.get(cfg.env, 10.0)
     out["environments"] = (P * (N + E) * env_mb + 2 * workers * WORKER_MEMORY_MB) * 2**20
     return out

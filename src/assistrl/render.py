@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .experiment import ExperimentConfig, make_population
+from .executors.local import make_population
+from .experiment import ExperimentConfig
 from .runfolder import CHECKPOINT_FILE, CONFIG_FILE, final_file, load_checkpoint, read_results_rows, read_run_config
 from .schedules import best_final_member
 from .trainer.vec_env import flatten_obs
@@ -23,7 +24,7 @@ __all__ = ["render_run"]
 def render_run(run_dir: str | Path, out: str | Path | None = None, member: int | None = None, repeat: int = 0,
                seed: int = 0, fps: int = 30, max_steps: int = 1000) -> tuple[Path, float]:
     """Render one episode of ``member`` (default: the best final one); returns the file and its return."""
-    import assistrl
+    from .assist import make
 
     run_dir = Path(run_dir)
     if out is not None:
@@ -58,7 +59,7 @@ def render_run(run_dir: str | Path, out: str | Path | None = None, member: int |
     pop = make_population(cfg, cfg.seed)
     try:
         pop.load_state_dict(state)
-        env = assistrl.make(cfg.env, alpha=0.0, render_mode="rgb_array", **cfg.env_kwargs)
+        env = make(cfg.env, alpha=0.0, render_mode="rgb_array", **cfg.env_kwargs)
         obs, _ = env.reset(seed=seed)
         frames = [env.render()]
         total = 0.0

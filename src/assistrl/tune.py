@@ -92,7 +92,8 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from .experiment import ExperimentConfig, check_env, make_population
+from .executors.local import make_population
+from .experiment import ExperimentConfig, check_env
 from .runfolder import population_seed
 
 __all__ = ["METRICS", "STATE_FILE", "base_spec", "clip_alpha", "load_population", "make_trainable", "member_of_trial",

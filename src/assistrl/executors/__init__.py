@@ -32,6 +32,9 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any, Protocol
 
+from ..spec import ExperimentConfig
+from .ray import shard_sizes
+
 __all__ = ["EXECUTORS", "Executor", "ExecutorSpec", "make_executor", "shard_sizes"]
 
 #: the executors ``assistrl train --backend`` accepts
@@ -61,19 +64,6 @@ class Executor(Protocol):
     def load_state_dict(self, state: dict) -> None: ...
 
     def close(self) -> None: ...
-
-
-def shard_sizes(population: int, shards: int) -> list[int]:
-    """Members per shard when ``population`` members are cut into ``shards`` contiguous parts whose
-    sizes differ by at most one (the first ones larger).
-
-    >>> shard_sizes(16, 3)
-    [6, 5, 5]
-    """
-    if not 1 <= shards <= population:
-        raise ValueError(f"cannot cut {population} members into {shards} shards")
-    base, extra = divmod(population, shards)
-    return [base + (k < extra) for k in range(shards)]
 
 
 @dataclass
@@ -114,11 +104,11 @@ class ExecutorSpec:
         return {k: v for k, v in asdict(self).items() if v is not None}
 
 
-def make_executor(cfg, seed: int, spec: ExecutorSpec | None = None):
+def make_executor(cfg: ExperimentConfig, seed: int, spec: ExecutorSpec | None = None) -> Executor:
     """The executor ``spec`` names for the members of ``cfg`` (a population seeded ``seed``)."""
     spec = spec or ExecutorSpec()
     if spec.backend == "local":
-        from ..experiment import make_population
+        from .local import make_population
 
         return make_population(cfg, seed)
     from .ray import RayExecutor

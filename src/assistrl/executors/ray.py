@@ -29,12 +29,26 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from . import shard_sizes
+from ..spec import ExperimentConfig
 
-__all__ = ["RayExecutor", "RayUnavailable", "check_address", "check_resources", "ray_cores", "require_ray"]
+__all__ = ["RayExecutor", "RayUnavailable", "ShardActor", "check_address", "check_resources", "ray_cores", "require_ray",
+           "shard_sizes"]
 
 #: how often one shard may be restarted within one call before the run gives up
 MAX_RESTARTS = 3
+
+
+def shard_sizes(population: int, shards: int) -> list[int]:
+    """Members per shard when ``population`` members are cut into ``shards`` contiguous parts whose
+    sizes differ by at most one (the first ones larger).
+
+    >>> shard_sizes(16, 3)
+    [6, 5, 5]
+    """
+    if not 1 <= shards <= population:
+        raise ValueError(f"cannot cut {population} members into {shards} shards")
+    base, extra = divmod(population, shards)
+    return [base + (k < extra) for k in range(shards)]
 
 
 class RayUnavailable(RuntimeError):
@@ -93,14 +107,14 @@ def _check_fit(actors: int, cpus: float, total: float) -> None:
                          f"has {total:g}; lower either, or add machines (ray start --address=...)")
 
 
-class _Shard:
+class ShardActor:
     """The body of one Ray actor: a stacked population of members ``members`` (a public class so that
     tests can run it without Ray)."""
 
     def __init__(self, cfg_dict: dict, seed: int, members: Sequence[int], num_workers: int, threads: int):
         import torch
 
-        from ..experiment import ExperimentConfig, make_population
+        from .local import make_population
 
         torch.set_num_threads(max(1, int(threads)))
         cfg = ExperimentConfig.from_dict(cfg_dict, source="ray executor")
@@ -119,7 +133,7 @@ class _Shard:
 class RayExecutor:
     """The members of ``cfg`` on ``actors`` Ray actors (see the module docstring).
 
-    :param cfg: the experiment spec (an :class:`~assistrl.experiment.ExperimentConfig`)
+    :param cfg: the experiment spec (an :class:`~assistrl.spec.ExperimentConfig`)
     :param seed: the population's seed (``runfolder.population_seed(cfg.seed, repeat)``)
     :param actors: number of actors ``K`` (1 to ``cfg.population``)
     :param cpus_per_actor: CPUs each actor reserves; its torch threads and, when above 1, its env workers
@@ -127,7 +141,7 @@ class RayExecutor:
         unless it is already running in this process
     """
 
-    def __init__(self, cfg, seed: int, actors: int = 1, cpus_per_actor: float | None = None,
+    def __init__(self, cfg: ExperimentConfig, seed: int, actors: int = 1, cpus_per_actor: float | None = None,
                  address: str | None = None):
         ray = self.ray = require_ray()
         self.P = cfg.population
@@ -157,7 +171,7 @@ class RayExecutor:
             bounds.append(bounds[-1] + s)
         self._members = [list(range(bounds[k], bounds[k + 1])) for k in range(actors)]
         self._num_envs = cfg.algo_config().num_envs
-        self._remote = ray.remote(_Shard)
+        self._remote = ray.remote(ShardActor)
         self._actors = [self._start(k) for k in range(actors)]
         #: per shard, its state at the last state_dict()/load_state_dict() (None: as built) and the calls since
         self._base: list[dict | None] = [None] * actors

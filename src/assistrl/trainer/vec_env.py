@@ -64,9 +64,9 @@ class EnvSpec:
 
         for name in self.imports:
             importlib.import_module(name)
-        import assistrl
+        from ..assist import make
 
-        return assistrl.make(self.env_id, alpha=0.0, **dict(self.kwargs))
+        return make(self.env_id, alpha=0.0, **dict(self.kwargs))
 
 
 @dataclass
@@ -103,7 +103,7 @@ def episode_seed(base: int, n: int) -> int:
     return int(np.random.SeedSequence([int(base), int(n)]).generate_state(1, dtype=np.uint32)[0] % (2**31 - 1))
 
 
-class _Shard:
+class _WorkerEnvs:
     """The environments of one worker (or of the in-process mode) and the logic to step them."""
 
     def __init__(self, spec: EnvSpec, indices: range, bufs: dict[str, np.ndarray], record: bool = False):
@@ -281,7 +281,7 @@ def _worker(spec: EnvSpec, indices: range, shared: dict, conn, record: bool = Fa
     poll_parent = parent_pid is not None and not sys.platform.startswith("linux")
     try:
         bufs = {name: np.frombuffer(raw, dtype=dtype).reshape(shape) for name, (raw, dtype, shape) in shared.items()}
-        shard = _Shard(spec, indices, bufs, record=record)
+        shard = _WorkerEnvs(spec, indices, bufs, record=record)
         conn.send(("ok", None))
     except Exception:  # pragma: no cover - reported to the parent
         conn.send(("error", traceback.format_exc()))
@@ -376,7 +376,7 @@ class PopulationVecEnv:
         self._conns: list = []
         if self.num_workers == 0:
             self.bufs = {k: np.zeros(shape, dtype=dt) for k, (dt, shape) in layout.items()}
-            self._shards = [_Shard(spec, range(num_envs), self.bufs, record=record)]
+            self._shards = [_WorkerEnvs(spec, range(num_envs), self.bufs, record=record)]
         else:
             # fork (Linux) starts workers in milliseconds and needs no __main__ guard in user scripts;
             # the workers never use torch, so forking after torch has started threads is safe here.

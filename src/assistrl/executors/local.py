@@ -1,0 +1,49 @@
+"""The local executor: the population itself, every member stacked in this process.
+
+:func:`make_population` builds it (a :class:`~assistrl.trainer.ppo.PPOPopulation`, or an
+:class:`~assistrl.trainer.offpolicy.OffPolicyPopulation` for ddpg/td3), with its environments stepped on
+worker processes when the machine has the cores for them. The Ray executor builds one of these, for a
+shard of the members, inside each of its actors.
+"""
+
+from __future__ import annotations
+
+import os
+
+from ..spec import ExperimentConfig
+
+__all__ = ["auto_workers", "make_population"]
+
+
+def auto_workers(cfg: ExperimentConfig, num_envs: int) -> int:
+    """Environment worker processes for a population of ``cfg`` with ``num_envs`` environments per
+    member: ``cfg.num_workers`` when set, else one per core when the population has at least 8
+    environments in all and the machine more than one core (0: step them in this process)."""
+    if cfg.num_workers is not None:
+        return cfg.num_workers
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    return cores if cores > 1 and cfg.population * num_envs >= 8 else 0
+
+
+def make_population(cfg: ExperimentConfig, seed: int, members: list[int] | None = None,
+                    num_workers: int | None = None):
+    """A new population (PPOPopulation, or OffPolicyPopulation for ddpg/td3) of ``cfg`` seeded with
+    ``seed`` (a run uses :func:`~assistrl.runfolder.population_seed`).
+
+    :param members: the ids of the members it holds (default: all of ``cfg.population``); a shard of
+        the Ray executor holds a contiguous part
+    :param num_workers: environment worker processes (default: ``cfg.num_workers``, whose None picks
+        one per core when the population has enough environments)
+    """
+    from ..trainer.offpolicy import OffPolicyPopulation
+    from ..trainer.ppo import PPOPopulation
+
+    acfg = cfg.algo_config()
+    cls = PPOPopulation if cfg.algo == "ppo" else OffPolicyPopulation
+    members = list(range(cfg.population)) if members is None else list(members)
+    workers = auto_workers(cfg, acfg.num_envs) if num_workers is None else num_workers
+    return cls(cfg.env, len(members), acfg, seed=seed, num_workers=workers, members=members,
+               eval_episodes=cfg.eval_episodes, deterministic_eval=cfg.eval_deterministic, env_kwargs=cfg.env_kwargs)
