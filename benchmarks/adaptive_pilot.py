@@ -1,5 +1,5 @@
-"""The pilot that chose the adaptive schedule's rule and defaults (docs/adaptive.md), as it was fixed
-before any run.
+"""The pilot that chose the adaptive schedule's rule and defaults, run exactly as docs/adaptive.md plans
+it (a plan written down before any run).
 
     python benchmarks/adaptive_pilot.py [--out runs/adaptive-pilot] [--iterations 20]
 
