@@ -223,6 +223,7 @@ def test_stop_and_resume_gives_the_same_results(tmp_path):
     assert _without_wall_time(_rows(tmp_path / "cut")) == _without_wall_time(ref)
 
 
+@pytest.mark.slow
 def test_sigkill_mid_iteration_then_resume_matches_uninterrupted_run(tmp_path):
     args = ["--population", "4", "--iterations", "6", "--steps-per-iteration", "256", "--eval-episodes", "2",
             "--num-workers", "2", "--num-envs", "2", "--set", "ppo.num_minibatches=2",

@@ -16,6 +16,7 @@ from __future__ import annotations
 import copy
 
 import numpy as np
+import pytest
 import torch
 
 from assistrl.trainer import OffPolicyConfig, OffPolicyPopulation
@@ -284,6 +285,7 @@ def test_trainer_stored_episodes_follow_the_environment_trajectories():
     pop.close()
 
 
+@pytest.mark.slow
 def test_her_training_resumed_from_a_checkpoint_mid_episode_repeats_the_uninterrupted_run():
     # 30 steps per environment stream per iteration, 50-step episodes: the checkpoint falls mid-episode
     cfg = OffPolicyConfig(algo="ddpg", steps_per_iteration=60, num_envs=2, learning_starts=60, her=True,

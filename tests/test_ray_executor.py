@@ -23,6 +23,9 @@ from assistrl.experiment import ExperimentConfig, run
 
 ray = pytest.importorskip("ray", reason="Ray is not installed: pip install 'assistrl[ray]' (the test extra has it)")
 
+#: every test here runs experiments on Ray actors (3-17 s each on 2 cores): the slow tier
+pytestmark = pytest.mark.slow
+
 PPO = dict(population=4, iterations=3, steps_per_iteration=64, eval_episodes=1, num_workers=0,
            env_kwargs={"max_episode_steps": 60}, ppo={"num_envs": 2, "num_minibatches": 2, "update_epochs": 1},
            pbt={"resample_probability": 0.25})

@@ -14,6 +14,9 @@ from assistrl.reproduce import ABLATIONS, FIGURES, available_figures, available_
 # below the quick budget: the smallest run that still exercises every variant's code path
 TINY = {"iterations": 3, "steps_per_iteration": 64, "eval_episodes": 1, "num_workers": 0, "repeats": 1,
         "ppo": {"num_envs": 2, "num_minibatches": 2, "update_epochs": 1}}
+#: presets whose tiny run takes over about 5 s on 2 cores (FetchReach, DDPG, two arms): the slow tier
+SLOW_PRESETS = {"adaptive", "adaptive-fetch", "fig1", "fig1-impulse", "fig1-plain", "fig2", "fig3-impulse",
+                "fig3-plain", "fig4", "fig5", "fig6"}
 
 
 @pytest.mark.parametrize("figure", available_presets())
@@ -36,7 +39,8 @@ def test_paper_budget_matches_the_paper():
     assert fig5["pbt"].pbt.high == 10.0 and fig5["pbt"].env == "FetchReach-v4"
 
 
-@pytest.mark.parametrize("figure", available_presets())
+@pytest.mark.parametrize("figure", [pytest.param(f, marks=pytest.mark.slow) if f in SLOW_PRESETS else f
+                                    for f in available_presets()])
 def test_every_preset_runs_at_a_tiny_budget(figure, tmp_path):
     overrides = dict(TINY)
     algo = preset_configs(figure, "quick")[0].algo
@@ -103,6 +107,7 @@ def test_unknown_figure_and_budget_are_refused(capsys):
         preset_configs("fig1", "huge")
 
 
+@pytest.mark.slow
 def test_render_writes_a_gif_of_the_best_member(tmp_path):
     from assistrl.experiment import ExperimentConfig, run
     from assistrl.render import render_run
@@ -250,6 +255,7 @@ def test_an_unknown_preset_name_lists_the_available_ones(capsys):
     assert "unknown figure 'fig3-impulsive'" in err and all(n in err for n in names)
 
 
+@pytest.mark.slow
 def test_variants_run_in_separate_calls_and_the_report_waits_for_all(tmp_path):
     overrides = {**TINY, "env_kwargs": {"max_episode_steps": 100}}
     folder = reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, variants_only=["pbt"])

@@ -73,7 +73,8 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.slow) if c in ("ddpg-her", "td3") else c
+                                  for c in sorted(CASES)])
 def test_a_shard_trains_its_members_exactly_as_the_whole_population(case):
     """Members 1 and 2 of a 4-member population, alone in a population of their own (as a Ray actor
     holding a shard would have them), and member 3 alone, take the same actions and end with the same

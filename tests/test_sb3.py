@@ -24,6 +24,7 @@ class _Recorder(AlphaScheduleCallback):
         self.seen.append(list(self.alphas))
 
 
+@pytest.mark.slow
 def test_callback_sets_alpha_per_rollout_through_monitor_wrapper():
     env = make_vec_env(lambda: assistrl.make("LunarLander-v3"), n_envs=2, seed=0)
     model = PPO("MlpPolicy", env, n_steps=32, batch_size=32, n_epochs=1, device="cpu", seed=0)

@@ -21,6 +21,9 @@ from ray import tune  # noqa: E402
 
 import assistrl.tune as at  # noqa: E402
 
+#: every test here starts Ray and trains through Tune (20-30 s each on 2 cores): the slow tier
+pytestmark = pytest.mark.slow
+
 P, T = 4, 3
 LOW, HIGH = 1e-4, 1.0
 TINY = dict(iterations=T, steps_per_iteration=64, eval_episodes=1, num_workers=0, env_kwargs={"max_episode_steps": 60},
