@@ -6,10 +6,16 @@ LunarLander-v3: mean return (and landings) of a do-nothing policy and of Gymnasi
 heuristic pilot over 10 seeds, for each reading of Eq. 4-5 in READINGS (the assist's ``mode`` and
 ``clamp_compensation``), then how many of those steps left LunarLander's declared observation space
 (what Gymnasium's environment checker warns about). FetchReach-v4 (sparse): success rate of random actions over 20 episodes
-(success at the episode's last step, and at any step).
+(success at the episode's last step, and at any step). FetchPush-v4 (sparse), each reading: success of
+a zero policy over 20 seeds and the stage the waypoint assist ended in. MountainCar-v0 and
+MountainCarContinuous-v0: how often a car that never pushes reaches the flag, over 20 seeds.
+
+    python docs/measure_assist.py --only push mountaincar     # just those tables
 """
 
 from __future__ import annotations
+
+import argparse
 
 import numpy as np
 from gymnasium.envs.box2d.lunar_lander import heuristic
@@ -66,6 +72,64 @@ def fetch(alpha: float, episodes: int = 20) -> tuple[float, float]:
     return final / episodes, anytime / episodes
 
 
+PUSH_ALPHAS = [0.0, 1.0, 3.0, 5.0, 10.0, 15.0, 20.0]
+CAR_ALPHAS = [0.0, 0.01, 0.1, 0.2, 0.25, 0.3, 0.5, 1.0]
+
+
+def push(alpha: float, mode: str, seeds=range(20)) -> tuple[float, np.ndarray]:
+    """Success rate of a zero policy on FetchPush-v4 at the end of its 50 steps, and the count of
+    episodes that ended in each waypoint stage."""
+    success, stages = 0, np.zeros(4, int)
+    for seed in seeds:
+        env = assistrl.make("FetchPush-v4", alpha=alpha, mode=mode)
+        env.reset(seed=seed)
+        zero = np.zeros(env.action_space.shape, env.action_space.dtype)
+        while True:
+            _, _, term, trunc, info = env.step(zero)
+            if term or trunc:
+                break
+        success += info["is_success"] > 0
+        stages[info["stage"]] += 1
+    return success / len(seeds), stages
+
+
+def mountain_car(alpha: float, env_id: str, seeds=range(20)) -> tuple[float, float]:
+    """How often a car that never pushes reaches the flag, and the mean episode length."""
+    reached, lengths = 0, []
+    for seed in seeds:
+        env = assistrl.make(env_id, alpha=alpha)
+        env.reset(seed=seed)
+        idle = 1 if env_id == "MountainCar-v0" else np.zeros(1, np.float32)
+        t = 0
+        while True:
+            _, _, term, trunc, _ = env.step(idle)
+            t += 1
+            if term or trunc:
+                break
+        reached += bool(term)
+        lengths.append(t)
+    return reached / len(seeds), float(np.mean(lengths))
+
+
+def push_tables() -> None:
+    print("| FetchPush-v4, zero policy, 20 seeds | " + " | ".join(f"alpha {a:g}" for a in PUSH_ALPHAS) + " |")
+    print("| --- | " + " | ".join("---" for _ in PUSH_ALPHAS) + " |")
+    for mode in ("waypoint", "force"):
+        res = [push(a, mode) for a in PUSH_ALPHAS]
+        print(f"| `mode=\"{mode}\"`: success | " + " | ".join(f"{f:.2f}" for f, _ in res) + " |")
+        if mode == "waypoint":
+            print("| final stage (lift/over/down/push) | " + " | ".join("/".join(map(str, st)) for _, st in res) + " |")
+
+
+def car_tables() -> None:
+    print("| car that never pushes, 20 seeds | " + " | ".join(f"alpha {a:g}" for a in CAR_ALPHAS) + " |")
+    print("| --- | " + " | ".join("---" for _ in CAR_ALPHAS) + " |")
+    for env_id in ("MountainCar-v0", "MountainCarContinuous-v0"):
+        res = [mountain_car(a, env_id) for a in CAR_ALPHAS]
+        print(f"| {env_id}: reached the flag (mean steps) | "
+              + " | ".join(f"{f:.2f} ({n:.0f})" for f, n in res) + " |")
+
+
 def _outside_cell(obs: list, steps: float) -> str:
     """``k of n`` steps, and the observation entry that overshot its bound most (by the bound's width)."""
     if not obs:
@@ -79,6 +143,23 @@ def _outside_cell(obs: list, steps: float) -> str:
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", nargs="+", choices=["lander", "reach", "push", "mountaincar"],
+                        default=["lander", "reach", "push", "mountaincar"], help="the tables to measure")
+    only = parser.parse_args().only
+    if "lander" in only:
+        lander_tables()
+    if "reach" in only:
+        reach_table()
+    if "push" in only:
+        print()
+        push_tables()
+    if "mountaincar" in only:
+        print()
+        car_tables()
+
+
+def lander_tables() -> None:
     print("| reading | pilot | " + " | ".join(f"alpha {a:g}" for a in ALPHAS) + " |")
     print("| --- | --- | " + " | ".join("---" for _ in ALPHAS) + " |")
     outside_rows = []
@@ -99,6 +180,9 @@ def main() -> None:
     print("| reading | pilot | " + " | ".join(f"alpha {a:g}" for a in ALPHAS) + " |")
     print("| --- | --- | " + " | ".join("---" for _ in ALPHAS) + " |")
     print("\n".join(outside_rows))
+
+
+def reach_table() -> None:
     print()
     print("| FetchReach-v4, random actions | " + " | ".join(f"alpha {a:g}" for a in (0, 1, 3, 10, 30)) + " |")
     print("| --- | " + " | ".join("---" for _ in range(5)) + " |")

@@ -9,14 +9,18 @@ from functools import partial
 
 from .core import ActionAssist, Assist, AssistWrapper, assisted_env_ids, check_alpha, make, register_assist
 from .fetch import FetchReachAssist, make_robotics_env
+from .fetch_push import FetchPushAssist
 from .lunar_lander import LunarLanderAssist
+from .mountain_car import MountainCarAssist
 
 __all__ = [
     "ActionAssist",
     "Assist",
     "AssistWrapper",
+    "FetchPushAssist",
     "FetchReachAssist",
     "LunarLanderAssist",
+    "MountainCarAssist",
     "assisted_env_ids",
     "check_alpha",
     "make",
@@ -29,6 +33,10 @@ def _register_builtins() -> None:
     register_assist("LunarLander-v3", LunarLanderAssist, overwrite=True)
     for env_id in ("FetchReach-v4", "FetchReachDense-v4"):
         register_assist(env_id, FetchReachAssist, partial(make_robotics_env, env_id), overwrite=True)
+    for env_id in ("FetchPush-v4", "FetchPushDense-v4"):
+        register_assist(env_id, FetchPushAssist, partial(make_robotics_env, env_id), overwrite=True)
+    for env_id in ("MountainCar-v0", "MountainCarContinuous-v0"):
+        register_assist(env_id, MountainCarAssist, overwrite=True)
 
 
 _register_builtins()

@@ -101,6 +101,10 @@ class Assist:
     def after_step(self, env: gym.Env, obs: Any, info: dict) -> None:
         """Called after every step with the observation the environment returned."""
 
+    def info(self) -> dict:
+        """Extra ``info`` entries of the assist after a reset or step (e.g. FetchPush's ``"stage"``)."""
+        return {}
+
 
 class ActionAssist(Assist):
     """An assist that adds ``alpha * (goal - position)`` to some dimensions of the action.
@@ -203,6 +207,7 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _annotate(self, info: dict) -> dict:
         info["alpha"] = self._alpha
         info["assist"] = np.array(self.assist.applied, dtype=np.float64)
+        info.update(self.assist.info())
         return info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
