@@ -39,9 +39,10 @@ __all__ = ["ABLATIONS", "BUDGETS", "FIGURES", "PRESETS", "available_figures", "a
 FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6")
 #: ablations of the paper's figures, ``figN-<reading>``: the report checks Figure N's claims on them
 ABLATIONS = ("fig1-plain", "fig1-impulse", "fig3-plain", "fig3-impulse", "fig4-plain", "fig4-impulse")
-#: experiments beyond the paper: ``adaptive`` compares the population-free adaptive schedule with
-#: PBT and no assist at equal compute
-EXTENSIONS = ("adaptive", "adaptive-fetch")
+#: experiments beyond the paper: ``adaptive`` and ``adaptive-fetch`` compare the population-free adaptive
+#: schedule with PBT and no assist at equal compute; ``push``, ``her-reach``, ``mountaincar`` and
+#: ``her-push`` test assist where plain RL fails (claims B1-B3, docs/results/README.md)
+EXTENSIONS = ("adaptive", "adaptive-fetch", "push", "her-reach", "mountaincar", "her-push")
 #: every preset name ``reproduce`` accepts
 PRESETS = FIGURES + ABLATIONS + EXTENSIONS
 BUDGETS = ("quick", "paper")

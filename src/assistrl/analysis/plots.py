@@ -71,6 +71,10 @@ PAPER_FIGURES: dict[str, str] = {
 EXTENSION_FIGURES: dict[str, str] = {
     "adaptive": "Adaptive (population-free) assist schedule vs PBT at equal compute",
     "adaptive-fetch": "Adaptive (population-free) assist schedule vs PBT at equal compute, sparse FetchReach",
+    "push": "PPO with and without assist (PBT), sparse FetchPush",
+    "her-reach": "DDPG + HER with and without assist (PBT), sparse FetchReach",
+    "mountaincar": "PPO with and without assist (PBT), MountainCarContinuous",
+    "her-push": "TD3 + HER with and without assist (PBT), sparse FetchPush",
 }
 
 #: Alpha plot of an adaptive figure: the log axis is clipped below at this value, where alpha 0 is
