@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from assistrl.analysis import write_report
-from assistrl.analysis.report import ADAPTIVE_SECTION, adaptive_section
+from assistrl.analysis.adaptive_report import ADAPTIVE_SECTION, adaptive_section
 from assistrl.analysis.stats import bootstrap_ci
 
 NR = 100  # bootstrap resamples (speed)

@@ -30,7 +30,7 @@ from assistrl.analysis import (
     top_half_median,
     write_report,
 )
-from assistrl.analysis.report import (
+from assistrl.analysis.claims import (
     READINGS_SECTION,
     GroupFinal,
     StepGroup,
@@ -42,11 +42,8 @@ from assistrl.analysis.report import (
     claim_6,
     claim_7,
     claim_8,
-    ReadingTally,
-    reading_rule,
-    readings_section,
-    rule_conclusion,
 )
+from assistrl.analysis.readings import ReadingTally, reading_rule, readings_section, rule_conclusion
 from assistrl.analysis.io import group_by_figure
 from assistrl.analysis.stats import final_window, first_reach, summarize_variant
 

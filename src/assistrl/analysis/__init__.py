@@ -12,7 +12,9 @@ from __future__ import annotations
 
 from .io import RunData, expand_run_dirs, group_by_figure, is_figure_dir, is_run_dir, load_run, load_runs
 from .plots import PlotFile, plot_figures, plot_runs
-from .report import HELD, NOT_HELD, NOT_RUN, ClaimResult, evaluate_claims, write_report
+from .claims import HELD, NOT_HELD, NOT_RUN, ClaimResult
+from .evidence import evaluate_claims
+from .report import write_report
 from .stats import (
     STATISTIC_DEFINITIONS,
     Band,

@@ -1,0 +1,257 @@
+"""The numbers each claim is decided on, taken from run folders, and the verdicts they give.
+
+:func:`evaluate_claims` runs every check of :data:`CHECKS` in claim order; a check finds the runs its
+claim needs among the loaded figures (``{figure: {variant: RunData}}``), computes the numbers and
+calls the claim's pure rule in :mod:`assistrl.analysis.claims`. A claim whose runs are absent comes
+back ``not run``. To add a claim, append its check to :data:`CHECKS` (see
+:mod:`assistrl.analysis.claims` for the whole recipe).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .claims import (
+    RETURN_MARGIN,
+    SWITCH_WINDOW,
+    ClaimResult,
+    GroupFinal,
+    StepGroup,
+    claim_1,
+    claim_2,
+    claim_3,
+    claim_4,
+    claim_5,
+    claim_6,
+    claim_7,
+    claim_8,
+)
+from .io import RunData, base_figure, group_by_figure
+from .stats import (
+    N_RESAMPLES,
+    RANDOM_STATE,
+    VariantSummary,
+    alpha_groups,
+    group_final,
+    group_mean,
+    step_switch_iteration,
+    summarize_variant,
+    top_half_mean,
+    top_half_median,
+)
+
+__all__ = ["CHECKS", "ClaimInputs", "ablations_of", "check_claim_4", "check_claim_5", "check_claims_1_2",
+           "evaluate_claims", "find_by_schedule", "find_variant"]
+
+#: the loaded runs, ``{figure: {variant: RunData}}`` (:func:`~assistrl.analysis.io.group_by_figure`)
+Figures = Mapping[str, Mapping[str, RunData]]
+
+
+def find_variant(figs: Figures, name: str, *where: str) -> RunData | None:
+    """The run of variant ``name`` in the first of the figures ``where`` that has one (``None``: none has)."""
+    for fig in where:
+        run = figs.get(fig, {}).get(name)
+        if run is not None:
+            return run
+    return None
+
+
+def find_by_schedule(figs: Figures, fig: str, schedule: str) -> RunData | None:
+    """The first run of figure ``fig`` whose schedule is ``schedule`` (``None``: none is)."""
+    for run in figs.get(fig, {}).values():
+        if run.schedule == schedule:
+            return run
+    return None
+
+
+def ablations_of(figs: Figures, of: str) -> list[str]:
+    """The ablations of figure ``of`` among ``figs`` (``fig4-impulse``, ... for ``fig4``), in order."""
+    return [f for f in figs if f != of and base_figure(f) == of]
+
+
+def check_claims_1_2(pbt: RunData | None, no_assist: RunData | None, figure: str = "fig1", *,
+                     thresholds: Mapping[str, tuple[str, float]] | None = None, n_resamples: int = N_RESAMPLES,
+                     random_state: int = RANDOM_STATE) -> list[ClaimResult]:
+    """:func:`claim_1` and :func:`claim_2` on a figure's ``pbt`` and ``no-assist`` runs (``None``: not run)."""
+    def summary(run: RunData | None) -> VariantSummary | None:
+        return None if run is None else summarize_variant(run, thresholds=thresholds, n_resamples=n_resamples,
+                                                            random_state=random_state)
+
+    curve = None if pbt is None else top_half_median(pbt.grid("alpha"), pbt.grid("eval_return"))
+    return [claim_1(summary(pbt), summary(no_assist), figure=figure),
+            claim_2(curve, None if pbt is None else pbt.iterations, figure=figure)]
+
+
+def check_claim_4(const: RunData | None, figure: str = "fig4", *, margin: float = RETURN_MARGIN,
+                  n_resamples: int = N_RESAMPLES, random_state: int = RANDOM_STATE) -> ClaimResult:
+    """:func:`claim_4` on a constant-schedule run (``None``: not run), its groups by assigned alpha."""
+    groups: dict[float, GroupFinal] | None = None
+    if const is not None:
+        ev, tr = const.grid("eval_return"), const.grid("train_return")
+        groups = {
+            a: GroupFinal(
+                a,
+                group_final(ev, m, iterations=const.iterations, n_resamples=n_resamples, random_state=random_state),
+                group_final(tr, m, iterations=const.iterations, n_resamples=n_resamples, random_state=random_state),
+            )
+            for a, m in alpha_groups(const).items()
+        }
+    return claim_4(groups, margin, figure=figure)
+
+
+def check_claim_5(step: RunData | None, figure: str = "fig3", *, margin: float = RETURN_MARGIN,
+                  n_resamples: int = N_RESAMPLES, random_state: int = RANDOM_STATE) -> ClaimResult:
+    """:func:`claim_5` on a step-schedule run (``None``: not run): each assigned-alpha group's mean
+    training and evaluation return over the :data:`SWITCH_WINDOW` iterations before and after the
+    switch. (``n_resamples`` and ``random_state`` are accepted for symmetry with
+    :func:`check_claim_4`; claim 5 uses no interval.)"""
+    groups: dict[float, StepGroup] | None = None
+    s: int | None = None
+    if step is not None:
+        s = step_switch_iteration(step)
+        if s is not None:
+            its = step.iterations
+            before = (its >= s - SWITCH_WINDOW) & (its < s)
+            after = (its >= s) & (its < s + SWITCH_WINDOW)
+            ev, tr = step.grid("eval_return"), step.grid("train_return")
+
+            def wmean(c: np.ndarray, sel: np.ndarray) -> float:
+                v = c[sel]
+                v = v[np.isfinite(v)]
+                return float(v.mean()) if v.size else math.nan
+
+            groups = {}
+            for a, m in alpha_groups(step).items():
+                ce, ct = group_mean(ev, m), group_mean(tr, m)
+                groups[a] = StepGroup(a, wmean(ct, before), wmean(ce, before), wmean(ce, after))
+    return claim_5(groups, s, margin, figure=figure)
+
+
+@dataclass
+class ClaimInputs:
+    """What every check of :data:`CHECKS` gets: the loaded figures and the report's settings.
+
+    :param figs: ``{figure: {variant: RunData}}``
+    :param thresholds: per-env speed thresholds (:func:`~assistrl.analysis.stats.threshold_for`)
+    :param margin: the return margin of claims 4 and 5
+    :param n_resamples: bootstrap resamples
+    :param random_state: bootstrap seed
+    """
+
+    figs: Figures
+    thresholds: Mapping[str, tuple[str, float]] | None = None
+    margin: float = RETURN_MARGIN
+    n_resamples: int = N_RESAMPLES
+    random_state: int = RANDOM_STATE
+    _cache: dict[Path, VariantSummary] = field(default_factory=dict, repr=False)
+
+    def summary(self, run: RunData | None) -> VariantSummary | None:
+        """The variant summary of ``run`` (computed once per run folder; ``None`` for ``None``)."""
+        if run is None:
+            return None
+        if run.path not in self._cache:
+            self._cache[run.path] = summarize_variant(run, thresholds=self.thresholds, n_resamples=self.n_resamples,
+                                                      random_state=self.random_state)
+        return self._cache[run.path]
+
+    def variant(self, name: str, *where: str) -> RunData | None:
+        """:func:`find_variant` among these figures."""
+        return find_variant(self.figs, name, *where)
+
+
+def _alpha_curve(run: RunData | None) -> np.ndarray | None:
+    return None if run is None else top_half_median(run.grid("alpha"), run.grid("eval_return"))
+
+
+def _population_mean(values: np.ndarray) -> np.ndarray:
+    """Per iteration, the mean of every member's finite value, pooled over repeats."""
+    v = np.asarray(values, dtype=float)
+    v = v[None] if v.ndim == 2 else v
+    flat = v.transpose(1, 0, 2).reshape(v.shape[1], -1)
+    out = np.full(flat.shape[0], np.nan)
+    for t, row in enumerate(flat):
+        row = row[np.isfinite(row)]
+        if row.size:
+            out[t] = float(row.mean())
+    return out
+
+
+def _checks_1_2(c: ClaimInputs) -> list[ClaimResult]:
+    """Claims 1 and 2 on fig1, then on each of its ablations (all claim 1 rows, then all claim 2 rows)."""
+    out: list[ClaimResult] = []
+    for fig in ("fig1", *ablations_of(c.figs, "fig1")):
+        out += check_claims_1_2(c.variant("pbt", fig), c.variant("no-assist", fig), fig, thresholds=c.thresholds,
+                                n_resamples=c.n_resamples, random_state=c.random_state)
+    out.sort(key=lambda r: r.number)
+    return out
+
+
+def _check_3(c: ClaimInputs) -> list[ClaimResult]:
+    return [claim_3(c.summary(c.variant("pbt-no-assist", "fig2")), c.summary(c.variant("no-assist", "fig2", "fig1")),
+                    c.summary(c.variant("pbt", "fig2", "fig1")))]
+
+
+def _check_4(c: ClaimInputs) -> list[ClaimResult]:
+    """Claim 4 on fig4 and on each of its ablations, in rows of their own."""
+    return [check_claim_4(find_by_schedule(c.figs, f, "constant"), f, margin=c.margin, n_resamples=c.n_resamples,
+                          random_state=c.random_state) for f in ("fig4", *ablations_of(c.figs, "fig4"))]
+
+
+def _check_5(c: ClaimInputs) -> list[ClaimResult]:
+    """Claim 5 on fig3 and on each of its ablations, in rows of their own."""
+    return [check_claim_5(find_by_schedule(c.figs, f, "step"), f, margin=c.margin, n_resamples=c.n_resamples,
+                          random_state=c.random_state) for f in ("fig3", *ablations_of(c.figs, "fig3"))]
+
+
+def _check_6(c: ClaimInputs) -> list[ClaimResult]:
+    return [claim_6(c.summary(c.variant("pbt", "fig5")), c.summary(c.variant("no-assist", "fig5")))]
+
+
+def _check_7(c: ClaimInputs) -> list[ClaimResult]:
+    return [claim_7(c.summary(c.variant("pbt", "fig6")), c.summary(c.variant("no-assist", "fig6")))]
+
+
+def _claim_8_on(c: ClaimInputs, fig: str, required: bool) -> list[ClaimResult]:
+    """Claim 8 under both onset rules on ``fig``'s ``pbt`` (``[]`` if absent and not ``required``)."""
+    pbt = c.variant("pbt", fig)
+    if pbt is None and not required:
+        return []
+    if pbt is None:
+        return [claim_8(None, None, rule=r, figure=fig) for r in ("v1", "v2")]
+    succ = pbt.grid("eval_success")
+    top = top_half_mean(succ, pbt.grid("eval_return"))
+    pop = _population_mean(succ)
+    return [claim_8(_alpha_curve(pbt), top, pbt.iterations, rule="v1", figure=fig),
+            claim_8(_alpha_curve(pbt), pop, pbt.iterations, rule="v2", figure=fig, baseline=float(pop[0]))]
+
+
+def _check_8(c: ClaimInputs) -> list[ClaimResult]:
+    """Claim 8 on fig5 (always a row) and on fig6 (when it ran)."""
+    return _claim_8_on(c, "fig5", required=True) + _claim_8_on(c, "fig6", required=False)
+
+
+#: The claims table's checks, in the order of its rows: each takes the inputs and returns its rows.
+CHECKS: tuple[Callable[[ClaimInputs], list[ClaimResult]], ...] = (
+    _checks_1_2, _check_3, _check_4, _check_5, _check_6, _check_7, _check_8,
+)
+
+
+def evaluate_claims(
+    runs: Sequence[RunData],
+    *,
+    thresholds: Mapping[str, tuple[str, float]] | None = None,
+    margin: float = RETURN_MARGIN,
+    n_resamples: int = N_RESAMPLES,
+    random_state: int = RANDOM_STATE,
+) -> list[ClaimResult]:
+    """Extract each claim's numbers from loaded runs and return the eight verdicts, in claim order,
+    plus one row of claims 1 and 2 per ablation of fig1, of claim 4 per ablation of fig4 and of claim 5
+    per ablation of fig3 present in ``runs`` (right after the claim's own row; see
+    :func:`~assistrl.analysis.io.base_figure`)."""
+    inputs = ClaimInputs(group_by_figure(runs), thresholds, margin, n_resamples, random_state)
+    return [row for check in CHECKS for row in check(inputs)]
