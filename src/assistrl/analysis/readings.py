@@ -161,7 +161,8 @@ def _reading_columns(figs: Figures, base: str, boot: dict) -> list[_Column]:
 
 
 # ------------------------------------------------ which reading reproduces Figures 3-4 (the fixed rule)
-#: The rule, fixed in session 6 before any ablation ran (docs/results/README.md), as the report applies it.
+#: The rule, written down before any ablation ran (commit 39ead78, 2026-12-16; docs/results/README.md), as the
+#: report applies it.
 READING_RULE = (
     "(1) count, per reading, the sub-parts held among claim 4 (a), (b), (c) and claim 5 (i), (ii), the "
     "default reading on the ablations' seeds; (2) a reading reproduces Figures 3-4 better than the default "
