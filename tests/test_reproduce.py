@@ -16,7 +16,9 @@ TINY = {"iterations": 3, "steps_per_iteration": 64, "eval_episodes": 1, "num_wor
         "ppo": {"num_envs": 2, "num_minibatches": 2, "update_epochs": 1}}
 #: presets whose tiny run takes over about 5 s on 2 cores (FetchReach, DDPG, two arms): the slow tier
 SLOW_PRESETS = {"adaptive", "adaptive-fetch", "fig1", "fig1-impulse", "fig1-plain", "fig2", "fig3-impulse",
-                "fig3-plain", "fig4", "fig5", "fig6"}
+                "fig3-plain", "fig4", "fig5", "fig6", "push", "her-reach", "her-push"}
+#: presets whose paper budget is not 60 iterations: her-reach is 20 iterations of 1,000 steps
+PAPER_ITERATIONS = {"her-reach": 20}
 
 
 @pytest.mark.parametrize("figure", available_presets())
@@ -25,7 +27,8 @@ def test_every_preset_resolves(figure, budget):
     configs = preset_configs(figure, budget)
     assert configs and all(c.figure == figure for c in configs)
     if budget == "paper":
-        assert all(c.population == 16 and c.iterations == 60 and c.eval_episodes == 10 for c in configs)
+        iterations = PAPER_ITERATIONS.get(figure, 60)
+        assert all(c.population == 16 and c.iterations == iterations and c.eval_episodes == 10 for c in configs)
 
 
 def test_paper_budget_matches_the_paper():
@@ -47,7 +50,7 @@ def test_every_preset_runs_at_a_tiny_budget(figure, tmp_path):
     if algo != "ppo":
         overrides.pop("ppo")
         overrides[algo] = {"num_envs": 2, "learning_starts": 32, "batch_size": 16, "hidden_sizes": [16]}
-    if any(c.env.startswith("LunarLander") for c in preset_configs(figure, "quick")):
+    if any(c.env.startswith(("LunarLander", "MountainCar")) for c in preset_configs(figure, "quick")):
         overrides["env_kwargs"] = {"max_episode_steps": 100}
     folder = reproduce(figure, "quick", tmp_path, progress=False, overrides=overrides)
     meta = json.loads((folder / "figure.json").read_text())

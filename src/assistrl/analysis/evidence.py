@@ -30,6 +30,11 @@ from .claims import (
     claim_6,
     claim_7,
     claim_8,
+    claim_b1,
+    claim_b2,
+    claim_b3,
+    B2_SUCCESS,
+    B_FINAL_ITERATIONS,
 )
 from .io import RunData, base_figure, group_by_figure
 from .stats import (
@@ -37,6 +42,7 @@ from .stats import (
     RANDOM_STATE,
     VariantSummary,
     alpha_groups,
+    first_reach,
     group_final,
     group_mean,
     step_switch_iteration,
@@ -235,9 +241,52 @@ def _check_8(c: ClaimInputs) -> list[ClaimResult]:
     return _claim_8_on(c, "fig5", required=True) + _claim_8_on(c, "fig6", required=False)
 
 
+def _last_mean(curve: np.ndarray, n: int = B_FINAL_ITERATIONS) -> float:
+    """The mean of the finite values among the last ``n`` entries of ``curve`` (NaN if none)."""
+    tail = np.asarray(curve, dtype=float)[-n:]
+    tail = tail[np.isfinite(tail)]
+    return float(tail.mean()) if tail.size else math.nan
+
+
+def _check_b1(c: ClaimInputs) -> list[ClaimResult]:
+    """Claim B1 on the push figure (a row only when it ran)."""
+    if "push" not in c.figs:
+        return []
+
+    def final(run: RunData | None) -> float | None:
+        return None if run is None else _last_mean(top_half_mean(run.grid("eval_success"), run.grid("eval_return")))
+
+    return [claim_b1(final(c.variant("pbt", "push")), final(c.variant("no-assist", "push")))]
+
+
+def _check_b2(c: ClaimInputs) -> list[ClaimResult]:
+    """Claim B2 on the her-reach figure (a row only when it ran)."""
+    if "her-reach" not in c.figs:
+        return []
+    pbt, plain = c.variant("pbt", "her-reach"), c.variant("no-assist", "her-reach")
+    curves = [None if r is None else (_population_mean(r.grid("eval_success")), r.iterations) for r in (pbt, plain)]
+    reach = [None if cv is None else first_reach(cv[0], B2_SUCCESS, cv[1]) for cv in curves]
+    finals = [None if cv is None else _last_mean(cv[0]) for cv in curves]
+    return [claim_b2(reach[0], reach[1], finals[0], finals[1])]
+
+
+def _check_b3(c: ClaimInputs) -> list[ClaimResult]:
+    """Claim B3 on the mountaincar figure (a row only when it ran): one final per repeat."""
+    if "mountaincar" not in c.figs:
+        return []
+
+    def finals(run: RunData | None) -> list[float] | None:
+        if run is None:
+            return None
+        ev = run.grid("eval_return")
+        return [_last_mean(top_half_mean(ev[r])) for r in range(ev.shape[0])]
+
+    return [claim_b3(finals(c.variant("pbt", "mountaincar")), finals(c.variant("no-assist", "mountaincar")))]
+
+
 #: The claims table's checks, in the order of its rows: each takes the inputs and returns its rows.
 CHECKS: tuple[Callable[[ClaimInputs], list[ClaimResult]], ...] = (
-    _checks_1_2, _check_3, _check_4, _check_5, _check_6, _check_7, _check_8,
+    _checks_1_2, _check_3, _check_4, _check_5, _check_6, _check_7, _check_8, _check_b1, _check_b2, _check_b3,
 )
 
 

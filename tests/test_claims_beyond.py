@@ -1,0 +1,39 @@
+"""Claims B1-B3 (beyond the paper): the rules on synthetic numbers, and their rows from run folders."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from assistrl.analysis.claims import HELD, NOT_HELD, NOT_RUN, claim_b1, claim_b2, claim_b3
+from assistrl.analysis.evidence import _last_mean
+
+
+def test_b1_needs_the_assisted_arm_to_push_and_the_plain_arm_not_to():
+    assert claim_b1(0.5, 0.1).verdict == HELD
+    assert claim_b1(0.49, 0.0).verdict == NOT_HELD
+    assert claim_b1(0.9, 0.11).verdict == NOT_HELD
+    assert claim_b1(None, 0.0).verdict == NOT_RUN and "pbt" in claim_b1(None, 0.0).measured
+
+
+def test_b2_needs_an_earlier_reach_and_no_lower_end():
+    assert claim_b2(5, 9, 0.97, 0.99).verdict == HELD  # earlier, and within 0.05 below
+    assert claim_b2(5, None, 0.95, 0.2).verdict == HELD  # no-assist never reaches
+    assert claim_b2(9, 9, 1.0, 1.0).verdict == NOT_HELD  # not earlier
+    assert claim_b2(None, None, 0.5, 0.5).verdict == NOT_HELD  # pbt never reaches
+    assert claim_b2(3, 9, 0.90, 0.96).verdict == NOT_HELD  # ends more than 0.05 lower
+    assert claim_b2(None, None, None, 0.5).verdict == NOT_RUN
+
+
+def test_b3_counts_repeats():
+    assert claim_b3([95, 91, 10], [-5, 60, 0]).verdict == HELD
+    assert claim_b3([95, 89, 10], [-5, 0, 0]).verdict == NOT_HELD  # only 1 of 3 assisted repeats >= 90
+    assert claim_b3([95, 95, 95], [50, 60, 0]).verdict == NOT_HELD  # 50 is not below 50
+    assert claim_b3(None, [0, 0, 0]).verdict == NOT_RUN
+
+
+def test_final_is_the_mean_of_the_last_six_finite_iterations():
+    curve = np.r_[np.zeros(10), [1, 1, 1, math.nan, 1, 1, 4]]
+    assert _last_mean(curve) == (1 + 1 + 1 + 1 + 4) / 5
+    assert math.isnan(_last_mean(np.full(4, math.nan)))
