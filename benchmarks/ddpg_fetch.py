@@ -29,7 +29,7 @@ def main() -> None:
         pop = OffPolicyPopulation("FetchReach-v4", 4, cfg, seed=7, num_workers=args.workers, eval_episodes=10)
         pop.set_alphas([0.0, 0.0, args.alpha, args.alpha])
         pops[her] = pop
-    print(f"FetchReach-v4 (sparse), DDPG, eval success without assist (mean of 2 members x 10 episodes)")
+    print("FetchReach-v4 (sparse), DDPG, eval success without assist (mean of 2 members x 10 episodes)")
     print(f"{'iter':>4} {'alpha 0':>9} {f'alpha {args.alpha:g}':>10} {'HER a 0':>9} {f'HER a {args.alpha:g}':>10}")
     for i in range(args.iterations):
         cells = []

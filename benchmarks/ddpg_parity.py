@@ -67,7 +67,8 @@ def main() -> None:
     ap.add_argument("--eval-episodes", type=int, default=10)
     ap.add_argument("--algos", nargs="+", default=["ddpg", "td3"])
     args = ap.parse_args()
-    print(f"Pendulum-v1, {args.steps} steps per run, {args.seeds} seeds, eval {args.eval_episodes} deterministic episodes")
+    print(f"Pendulum-v1, {args.steps} steps per run, {args.seeds} seeds, "
+          f"eval {args.eval_episodes} deterministic episodes")
     for algo in args.algos:
         a, wa = ours(algo, args.seeds, args.steps, args.eval_episodes)
         b, wb = sb3(algo, args.seeds, args.steps, args.eval_episodes)

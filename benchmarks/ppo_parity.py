@@ -79,7 +79,8 @@ def main() -> None:
     args = ap.parse_args()
     a, wa = ours(args.seeds, args.steps, args.eval_episodes)
     b, wb = sb3(args.seeds, args.steps, args.eval_episodes)
-    print(f"LunarLander-v3, {args.steps} steps per run, {args.seeds} seeds, eval {args.eval_episodes} deterministic episodes")
+    print(f"LunarLander-v3, {args.steps} steps per run, {args.seeds} seeds, "
+          f"eval {args.eval_episodes} deterministic episodes")
     print(f"{'':10} {'per-seed mean eval return':>50}  {'mean':>8} {'std':>7} {'wall s':>7}")
     for name, r, w in (("assistrl", a, wa), ("SB3", b, wb)):
         print(f"{name:10} {' '.join(f'{x:8.1f}' for x in r):>50}  {r.mean():8.1f} {r.std(ddof=1):7.1f} {w:7.1f}")

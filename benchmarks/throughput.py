@@ -28,9 +28,6 @@ import multiprocessing as mp
 import os
 import time
 
-import numpy as np
-
-
 #: the environments this benchmark knows (the trainer runs any registered assist; these two are the paper's)
 ENVS = ("LunarLander-v3", "FetchReach-v4")
 
@@ -206,7 +203,8 @@ def main() -> None:
         b, parts, steps, util = population(args.population, args.iterations, args.alpha, w, args.env)
         best = max(best, b)
         print(f"(b) assistrl population, P={args.population} PPO, alpha={args.alpha}, train+update+eval, {w} env "
-              f"worker(s) ({steps} steps): {b:10.0f} steps/s   b/a = {b / a:.2f}   CPU {util / cores:.0%} of {cores} cores")
+              f"worker(s) ({steps} steps): {b:10.0f} steps/s   b/a = {b / a:.2f}   "
+              f"CPU {util / cores:.0%} of {cores} cores")
         print("    where its wall time goes: " + ", ".join(f"{k} {v:.0%}" for k, v in parts.items())
               + f", other {1 - sum(parts.values()):.0%}")
     if args.no_sb3 or args.env != "LunarLander-v3":

@@ -5,9 +5,9 @@
 LunarLander-v3: mean return (and landings) of a do-nothing policy and of Gymnasium's built-in
 heuristic pilot over 10 seeds, for each reading of Eq. 4-5 in READINGS (the assist's ``mode`` and
 ``clamp_compensation``), then how many of those steps left LunarLander's declared observation space
-(what Gymnasium's environment checker warns about). FetchReach-v4 (sparse): success rate of random actions over 20 episodes
-(success at the episode's last step, and at any step). FetchPush-v4 (sparse), each reading: success of
-a zero policy over 20 seeds and the stage the waypoint assist ended in. MountainCar-v0 and
+(what Gymnasium's environment checker warns about). FetchReach-v4 (sparse): success rate of random
+actions over 20 episodes (success at the episode's last step, and at any step). FetchPush-v4 (sparse),
+each reading: success of a zero policy over 20 seeds and the stage the waypoint assist ended in. MountainCar-v0 and
 MountainCarContinuous-v0: how often a car that never pushes reaches the flag, over 20 seeds.
 
     python docs/measure_assist.py --only push mountaincar     # just those tables

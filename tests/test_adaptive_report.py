@@ -96,8 +96,10 @@ def test_adaptive_section_table_sentences_and_plot(tmp_path: Path) -> None:
     sec = section(text)
     assert "### adaptive (LunarLander-v3, PPO)" in sec
     assert "| variant | schedule | top half: first iteration with eval return >= 100 |" in sec
-    assert "eval return >= 100 (\"never\" if it does not). Final: the mean eval return over iteration 9 (the last 10%" in sec
-    assert "Equal compute: every variant present ran 4 members x 10 iterations x 4000 steps per iteration, 2 repeat(s)." in sec
+    assert ("eval return >= 100 (\"never\" if it does not). Final: the mean eval return over iteration 9 "
+            "(the last 10%") in sec
+    assert ("Equal compute: every variant present ran 4 members x 10 iterations x 4000 steps per iteration, "
+            "2 repeat(s).") in sec
 
     rows = table_rows(text)
     assert list(rows) == ["no-assist", "adaptive", "pbt-no-assist", "pbt"]
@@ -110,13 +112,15 @@ def test_adaptive_section_table_sentences_and_plot(tmp_path: Path) -> None:
     pop = {"adaptive": ci_text([195, 195, 165, 165] * 2), "pbt": ci_text([295, 295, 65, 65] * 2),
            "no-assist": ci_text([105, 105, 75, 75] * 2)}
     lines = [ln[2:] for ln in sec.splitlines() if ln.startswith("- ")]
-    assert lines[0] == ("Top half, final eval return: adaptive 195.0 [195.0, 195.0] is worse than pbt 295.0 [295.0, 295.0]: "
+    assert lines[0] == ("Top half, final eval return: adaptive 195.0 [195.0, 195.0] is worse than "
+                        "pbt 295.0 [295.0, 295.0]: "
                         "its upper bound 195.0 is below pbt's lower bound 295.0.")
     assert lines[1] == ("Top half, final eval return: adaptive 195.0 [195.0, 195.0] is better than no-assist "
                         "105.0 [105.0, 105.0]: its lower bound 195.0 is above no-assist's upper bound 105.0.")
     assert lines[2] == (f"Population mean, final eval return: adaptive {pop['adaptive']} and pbt {pop['pbt']} are not "
                         "distinguishable: their 95% intervals overlap.")
-    assert lines[3].startswith(f"Population mean, final eval return: adaptive {pop['adaptive']} is better than no-assist "
+    assert lines[3].startswith(f"Population mean, final eval return: adaptive {pop['adaptive']} "
+                               "is better than no-assist "
                                f"{pop['no-assist']}: its lower bound ")
     assert len(lines) == 4
 
@@ -134,7 +138,8 @@ def test_adaptive_section_table_sentences_and_plot(tmp_path: Path) -> None:
 def test_missing_variants_and_fetch_metric(tmp_path: Path) -> None:
     """FetchReach: eval_success >= 0.5; pbt and pbt-no-assist absent give "not run" rows, no error."""
     fig = tmp_path / "adaptive-fetch"
-    # success = 0.1 t for members 0-1, 0 for members 2-3: top half 0.1 t (reaches 0.5 at t = 5), population 0.05 t (t = 10: never)
+    # success = 0.1 t for members 0-1, 0 for members 2-3: top half 0.1 t (reaches 0.5 at t = 5),
+    # population 0.05 t (t = 10: never)
     succ: Fn = lambda t, m: 0.1 * t if m < 2 else 0.0  # noqa: E731
     write_run(fig / "no-assist", name="no-assist", figure="adaptive-fetch", schedule="none", env="FetchReach-v4",
               eval_fn=lambda t, m: -50.0 + (5 * t if m < 2 else 0), success_fn=lambda t, m: 0.0)

@@ -43,12 +43,13 @@ from assistrl.analysis.claims import (
     claim_7,
     claim_8,
 )
-from assistrl.analysis.readings import ReadingTally, reading_rule, readings_section, rule_conclusion
 from assistrl.analysis.io import group_by_figure
+from assistrl.analysis.readings import ReadingTally, reading_rule, readings_section, rule_conclusion
 from assistrl.analysis.stats import final_window, first_reach, summarize_variant
 
 NR = 100  # bootstrap resamples in tests (speed)
-COLUMNS = ["repeat", "iteration", "member", "alpha", "train_return", "eval_return", "eval_success", "env_steps", "wall_time_s", "cloned_from"]
+COLUMNS = ["repeat", "iteration", "member", "alpha", "train_return", "eval_return", "eval_success", "env_steps",
+           "wall_time_s", "cloned_from"]
 Fn = Callable[[int, int, int], float]
 
 
@@ -92,7 +93,8 @@ def write_run(
                     alpha = alpha_fn(t, m, r) if alpha_fn else 0.0
                     succ = "" if success_fn is None else f"{success_fn(t, m, r):.3f}"
                     train_cell = "" if (t == 0 and m == 0) else f"{tr:.3f}"  # one empty cell: no finished episode
-                    w.writerow([r, t, m, f"{alpha:.6g}", train_cell, f"{ev:.3f}", succ, (t + 1) * 1000, 2.0 * (t + 1), m - 1 if m % 4 == 3 else ""])
+                    w.writerow([r, t, m, f"{alpha:.6g}", train_cell, f"{ev:.3f}", succ, (t + 1) * 1000, 2.0 * (t + 1),
+                                m - 1 if m % 4 == 3 else ""])
     return path
 
 
@@ -170,14 +172,16 @@ def fetch_folder(root: Path, fig: str = "fig5", algo: str = "ppo") -> Path:
     def alpha(t: int, m: int, r: int) -> float:
         return (0.01 if t < 5 else (1.0 if t < 12 else 0.05)) * (1 + 0.05 * m)
 
-    write_run(root / fig / "pbt", name="pbt", figure=fig, env="FetchReach-v4", algo=algo, eval_fn=lambda t, m, r: -50 * (1 - succ_pbt(t, m, r)),
+    write_run(root / fig / "pbt", name="pbt", figure=fig, env="FetchReach-v4", algo=algo,
+              eval_fn=lambda t, m, r: -50 * (1 - succ_pbt(t, m, r)),
               success_fn=succ_pbt, alpha_fn=alpha, noise=0.5)
     write_run(root / fig / "no-assist", name="no-assist", figure=fig, env="FetchReach-v4", algo=algo, schedule="none",
               eval_fn=lambda t, m, r: -50.0, success_fn=lambda t, m, r: 0.0, noise=0.5)
     return root / fig
 
 
-def vs(name: str, mean: float, lo: float, hi: float, reach: int | None, metric: str = "eval_return", thr: float = 100.0) -> VariantSummary:
+def vs(name: str, mean: float, lo: float, hi: float, reach: int | None, metric: str = "eval_return",
+       thr: float = 100.0) -> VariantSummary:
     return VariantSummary(name, FinalStat(mean, lo, hi, 10, 18, 19), reach, metric, thr, 20)
 
 
@@ -318,7 +322,8 @@ def test_evaluate_claims_from_run_folders(tmp_path: Path) -> None:
     slow = load_runs(fig1_folder(tmp_path / "b", pbt_rate=5.0, none_rate=40.0))
     assert {c.number: c for c in evaluate_claims(slow, n_resamples=NR)}[1].verdict == NOT_HELD
     # fig4 where the tiny alpha does not help -> claim 4 not held, sub-part (c) named
-    c4 = {c.number: c for c in evaluate_claims(load_runs(fig4_folder(tmp_path / "c", tiny_helps=False)), n_resamples=NR)}[4]
+    runs = load_runs(fig4_folder(tmp_path / "c", tiny_helps=False))
+    c4 = {c.number: c for c in evaluate_claims(runs, n_resamples=NR)}[4]
     assert c4.verdict == NOT_HELD and "failed: (c)" in c4.measured
 
 
@@ -458,7 +463,8 @@ def test_reading_rule_counts_five_sub_parts_with_the_default_on_the_ablations_se
 def test_rule_conclusion_follows_the_fixed_rule() -> None:
     default = ReadingTally("", "transient (default)", 2, 2, False)
     tie = ReadingTally("plain", "plain", 2, 2, False)
-    assert rule_conclusion([default, tie]).startswith("the default reading stays: no other reading holds more than its 4")
+    assert rule_conclusion([default, tie]).startswith(
+        "the default reading stays: no other reading holds more than its 4")
     better = ReadingTally("impulse", "impulse", 3, 2, True)
     assert rule_conclusion([default, tie, better]).startswith("step 3 is due: impulse holds 5")
     failed = ReadingTally("impulse", "impulse", 3, 2, True, fig1=False, fig1_pbt_final=250.0)
@@ -479,12 +485,14 @@ def test_fig1_ablation_gets_claims_1_and_2_in_rows_and_a_column_of_its_own(tmp_p
               iterations=30, repeats=1, seed=1)
     runs = load_runs([tmp_path / "fig1", abl])
     claims = evaluate_claims(runs, n_resamples=NR)
-    assert [(c.number, c.figures) for c in claims[:4]] == [(1, "fig1"), (1, "fig1-plain"), (2, "fig1"), (2, "fig1-plain")]
+    assert [(c.number, c.figures) for c in claims[:4]] == [(1, "fig1"), (1, "fig1-plain"), (2, "fig1"),
+                                                           (2, "fig1-plain")]
     assert claims[0].verdict == HELD and claims[1].verdict == NOT_HELD  # pbt learns no faster under this reading
     lines = readings_section(group_by_figure(runs), n_resamples=NR)
     header = next(line for line in lines if line.startswith("| part |"))
     # fig1's two arms have different seeds (0 and 1), so there is no paired column
-    assert header == "| part | transient (default): fig1, 2 repeats | transient without clamp compensation (plain): fig1-plain, 1 repeat |"
+    assert header == ("| part | transient (default): fig1, 2 repeats | "
+                      "transient without clamp compensation (plain): fig1-plain, 1 repeat |")
     row1 = next(line for line in lines if line.startswith("| claim 1:"))
     assert [c.split(":")[0].strip() for c in row1.split(" | ")[1:]] == ["**held**", "**not held**"]
     assert any(line.startswith("| claim 2:") for line in lines)
@@ -492,8 +500,10 @@ def test_fig1_ablation_gets_claims_1_and_2_in_rows_and_a_column_of_its_own(tmp_p
     text = write_report([tmp_path / "fig1", abl], tmp_path / "REPORT.md", make_plots=False, n_resamples=NR).read_text()
     abl_rows = [c for c in claims if c.figures == "fig1-plain"]
     held = sum(c.verdict == HELD for c in abl_rows)
-    assert f"Ablation rows (another reading of the assist): {held} held, {len(abl_rows) - held} not held, 0 not run." in text
-    assert f"{sum(c.verdict == HELD for c in claims if c.figures != 'fig1-plain')} held, " in text.split("## Claims")[1][:40]
+    assert (f"Ablation rows (another reading of the assist): {held} held, {len(abl_rows) - held} not held, "
+            "0 not run.") in text
+    paper_held = sum(c.verdict == HELD for c in claims if c.figures != "fig1-plain")
+    assert f"{paper_held} held, " in text.split("## Claims")[1][:40]
 
 
 def test_claim_6_7_8_verdicts() -> None:
@@ -501,9 +511,11 @@ def test_claim_6_7_8_verdicts() -> None:
     none = vs("no-assist", -50, -50, -50, None, "eval_success", 0.5)
     assert claim_6(pbt, none).verdict == HELD
     assert claim_6(vs("pbt", -10, -12, -8, 70, "eval_success", 0.5), none).verdict == NOT_HELD  # too slow
-    assert claim_6(pbt, vs("no-assist", -10, -12, -8, 40, "eval_success", 0.5)).verdict == NOT_HELD  # baseline learns too
+    # the baseline learns too
+    assert claim_6(pbt, vs("no-assist", -10, -12, -8, 40, "eval_success", 0.5)).verdict == NOT_HELD
     assert claim_6(None, none).verdict == NOT_RUN
-    assert claim_7(pbt, None).verdict == HELD and claim_7(none, pbt).verdict == NOT_HELD and claim_7(None, none).verdict == NOT_RUN
+    assert claim_7(pbt, None).verdict == HELD and claim_7(none, pbt).verdict == NOT_HELD
+    assert claim_7(None, none).verdict == NOT_RUN
     its = np.arange(30)
     success = np.clip((its - 10) / 10, 0, 1)
     alpha = np.where(its < 5, 0.01, np.where(its < 16, 1.0, 0.05))

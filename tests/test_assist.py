@@ -320,7 +320,8 @@ def test_gymnasium_make_and_vector_set_attr():
 
 @pytest.mark.parametrize(
     "env_id,kwargs",
-    [("LunarLander-v3", {}), ("LunarLander-v3", {"continuous": True}), ("FetchReach-v4", {}), ("FetchReachDense-v4", {})],
+    [("LunarLander-v3", {}), ("LunarLander-v3", {"continuous": True}), ("FetchReach-v4", {}),
+     ("FetchReachDense-v4", {})],
 )
 def test_gymnasium_env_checker(env_id, kwargs):
     check_env(assistrl.make(env_id, alpha=0.1, **kwargs).unwrapped, skip_render_check=True)

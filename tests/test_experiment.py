@@ -121,7 +121,8 @@ def test_replay_applies_the_best_members_lineage(tmp_path):
         ({"pbt": {"perturbation_factors": 3}}, r"pbt.perturbation_factors = 3"),
         ({"pbt": {"quantile_fraction": "a"}}, r"pbt.quantile_fraction = 'a'"),
         # the algorithm sections are type-checked; a section of an algorithm not in use is refused
-        ({"algo": "ddpg", "ddpg": {"exploit_copies_buffer": "False"}}, r"ddpg.exploit_copies_buffer = 'False' .* lower case: false"),
+        ({"algo": "ddpg", "ddpg": {"exploit_copies_buffer": "False"}},
+         r"ddpg.exploit_copies_buffer = 'False' .* lower case: false"),
         ({"algo": "td3", "td3": {"bogus": 1}}, r"unknown key\(s\) in \[td3\]: \['bogus'\]"),
         ({"td3": {"batch_size": 64}}, r"algo is 'ppo', so td3.batch_size would be ignored"),
         ({"schedule": "replay", "replay_from": "/nonexistent/run"}, r"replay_from = '/nonexistent/run'"),

@@ -186,9 +186,9 @@ def test_stacked_mlp_equals_per_member_networks(activation, reference):
         ws = [w.detach()[i].clone().requires_grad_() for w in net.weights]
         bs = [b.detach()[i].clone().requires_grad_() for b in net.biases]
         h = x[i]
-        for l, (w, b) in enumerate(zip(ws, bs)):
+        for layer, (w, b) in enumerate(zip(ws, bs)):
             h = h @ w + b
-            if l < len(ws) - 1:
+            if layer < len(ws) - 1:
                 h = reference(h)
         exact(out[i], h)
         h.pow(2).sum().backward()

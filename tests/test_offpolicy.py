@@ -46,7 +46,7 @@ def test_td3_delays_the_actor_and_targets():
 
 def test_a_member_samples_only_from_its_own_replay_slice():
     buf = ReplayBuffer(3, 2, 100, obs_dim=2, act_dim=1)
-    for step in range(30):
+    for _ in range(30):
         member_id = torch.arange(3, dtype=torch.float32).view(3, 1).expand(3, 2)
         buf.add(torch.zeros(3, 2, 2), torch.zeros(3, 2, 2), torch.zeros(3, 2, 1), member_id, torch.zeros(3, 2),
                 torch.zeros(3, 2, dtype=torch.bool))

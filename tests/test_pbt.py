@@ -110,8 +110,10 @@ def test_quantile_size_is_capped_at_half_the_population():
         ({"resample_probability": 1.5}, 16, r"pbt\.resample_probability = 1\.5 is not allowed: must be <= 1"),
         ({"resample_probability": -0.1}, 16, r"pbt\.resample_probability = -0\.1"),
         ({"perturbation_factors": ()}, 16, r"pbt\.perturbation_factors = \(\) is not allowed: must list at least 1"),
-        ({"perturbation_factors": (1.2, -0.8)}, 16, r"pbt\.perturbation_factors\[1\] = -0\.8 is not allowed: must be > 0"),
-        ({"perturbation_factors": (1.2, math.inf)}, 16, r"pbt\.perturbation_factors\[1\] = inf is not allowed: must be a finite"),
+        ({"perturbation_factors": (1.2, -0.8)}, 16,
+         r"pbt\.perturbation_factors\[1\] = -0\.8 is not allowed: must be > 0"),
+        ({"perturbation_factors": (1.2, math.inf)}, 16,
+         r"pbt\.perturbation_factors\[1\] = inf is not allowed: must be a finite"),
         ({"perturbation_interval": 0}, 16, r"pbt\.perturbation_interval = 0 is not allowed: must be >= 1"),
         ({"perturbation_interval": 1.5}, 16, r"pbt\.perturbation_interval = 1\.5 is not allowed: must be an integer"),
     ],
@@ -297,7 +299,8 @@ def test_bounds_are_respected_after_explore(space):
     rng = np.random.default_rng(0)
     for _ in range(300):
         # parents sit at, near and beyond the bounds (e.g. an init space wider than the search space)
-        hps = [{"x": float(v)} for v in rng.choice([space.low, space.high, space.low * 0.5, space.high * 1.1, 0.95 * space.high], 16)]
+        values = [space.low, space.high, space.low * 0.5, space.high * 1.1, 0.95 * space.high]
+        hps = [{"x": float(v)} for v in rng.choice(values, 16)]
         for e in pbt.step(SCORES, hps):
             assert space.low <= e.new["x"] <= space.high
 

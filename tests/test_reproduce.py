@@ -9,7 +9,15 @@ import shutil
 import pytest
 
 from assistrl.cli import main
-from assistrl.reproduce import ABLATIONS, FIGURES, available_figures, available_presets, load_preset, preset_configs, reproduce
+from assistrl.reproduce import (
+    ABLATIONS,
+    FIGURES,
+    available_figures,
+    available_presets,
+    load_preset,
+    preset_configs,
+    reproduce,
+)
 
 # below the quick budget: the smallest run that still exercises every variant's code path
 TINY = {"iterations": 3, "steps_per_iteration": 64, "eval_episodes": 1, "num_workers": 0, "repeats": 1,
@@ -72,7 +80,8 @@ def test_a_variant_already_run_by_another_figure_is_reused(tmp_path):
     assert meta["variants"]["pbt"]["reused_from"].endswith("fig1/pbt")
     fig1 = json.loads((tmp_path / "fig1" / "figure.json").read_text())
     assert meta["variants"]["pbt"]["commits"] == fig1["variants"]["pbt"]["commits"]
-    assert (tmp_path / "fig2" / "pbt" / "results.csv").read_text() == (tmp_path / "fig1" / "pbt" / "results.csv").read_text()
+    fig1_rows = (tmp_path / "fig1" / "pbt" / "results.csv").read_text()
+    assert (tmp_path / "fig2" / "pbt" / "results.csv").read_text() == fig1_rows
 
 
 def test_a_result_folder_without_its_checkpoints_is_finished_and_reused(tmp_path):
@@ -213,7 +222,8 @@ def test_an_ablation_gets_the_claim_of_its_figure_in_the_report(tmp_path):
     claims = evaluate_claims(load_runs([tmp_path / "fig3-impulse", tmp_path / "fig4-plain"]), n_resamples=50)
     assert [(c.number, c.figures) for c in claims] == [
         (1, "fig1"), (2, "fig1"), (3, "fig2 (+fig1)"), (4, "fig4"), (4, "fig4-plain"), (5, "fig3"),
-        (5, "fig3-impulse"), (6, "fig5"), (7, "fig6"), (8, "fig5 (rule v1: top-half onset)"), (8, "fig5 (rule v2: population-mean onset)")]
+        (5, "fig3-impulse"), (6, "fig5"), (7, "fig6"), (8, "fig5 (rule v1: top-half onset)"),
+        (8, "fig5 (rule v2: population-mean onset)")]
     by_fig = {c.figures: c for c in claims}
     assert by_fig["fig4"].verdict == "not run" and by_fig["fig3"].verdict == "not run"
     # the ablation rows are computed from the ablation's runs, with claim 4's sub-parts and claim 5's switch
@@ -243,7 +253,8 @@ def test_an_ablation_folder_holding_another_reading_is_refused(tmp_path):
     # fig3-impulse/step holds an interrupted run of the fig3-plain spec (e.g. a folder renamed by hand)
     run(plain, tmp_path / "fig3-impulse" / "step", progress=False, stop_after=1)
     rows = read_results_rows(tmp_path / "fig3-impulse" / "step")
-    with pytest.raises(ValueError, match=r"fig3-impulse/step holds a run of a different spec \(differs in: env_kwargs\)"):
+    with pytest.raises(ValueError,
+                       match=r"fig3-impulse/step holds a run of a different spec \(differs in: env_kwargs\)"):
         reproduce("fig3-impulse", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
     assert read_results_rows(tmp_path / "fig3-impulse" / "step") == rows  # not resumed
 

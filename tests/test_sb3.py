@@ -6,12 +6,12 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from stable_baselines3 import PPO  # noqa: E402
-from stable_baselines3.common.env_util import make_vec_env  # noqa: E402
+from stable_baselines3 import PPO
+from stable_baselines3.common.env_util import make_vec_env
 
-import assistrl  # noqa: E402
-from assistrl.sb3 import AlphaScheduleCallback  # noqa: E402
-from assistrl.schedules import Constant, Step  # noqa: E402
+import assistrl
+from assistrl.sb3 import AlphaScheduleCallback
+from assistrl.schedules import Constant, Step
 
 
 class _Recorder(AlphaScheduleCallback):

@@ -112,7 +112,8 @@ def test_bad_parameters_are_refused(build, match):
         build()
 
 
-@pytest.mark.parametrize("iteration, member, match", [(-1, 0, "iteration"), (1.5, 0, "iteration"), (0, -2, "member"), (True, 0, "iteration")])
+@pytest.mark.parametrize("iteration, member, match",
+                         [(-1, 0, "iteration"), (1.5, 0, "iteration"), (0, -2, "member"), (True, 0, "iteration")])
 def test_bad_call_arguments_are_refused(iteration, member, match):
     with pytest.raises(ValueError, match=match):
         Constant(0.1)(iteration, member)
@@ -144,7 +145,8 @@ def test_make_schedule(name, params, cls, at):
 
 
 def test_make_schedule_refuses_unknown_names():
-    with pytest.raises(ValueError, match=r"unknown schedule 'cosine'; allowed: none, constant, step, linear, exponential, replay"):
+    with pytest.raises(ValueError,
+                       match=r"unknown schedule 'cosine'; allowed: none, constant, step, linear, exponential, replay"):
         make_schedule("cosine")
 
 
@@ -158,7 +160,8 @@ def test_make_schedule_refuses_pbt(name):
     "name, params, match",
     [
         ("constant", {}, r"bad parameters \[\] for schedule 'constant'.*accepts: alphas"),
-        ("step", {"alphas": 0.1, "util": 30}, r"bad parameters \['alphas', 'util'\] for schedule 'step'.*accepts: alphas, until"),
+        ("step", {"alphas": 0.1, "util": 30},
+         r"bad parameters \['alphas', 'util'\] for schedule 'step'.*accepts: alphas, until"),
         ("none", {"alpha": 0.1}, r"schedule 'none'.*no parameters"),
         ("linear", {"start": 0.1, "end": 0.0, "iterations": -3}, r"iterations must be an integer >= 1"),
     ],
@@ -211,7 +214,8 @@ def _as_csv(rows):
 #   member 1: 31; (2,1) none -> 21; (1,1) from 2 -> 12; (0,2) none -> 2
 #   member 2: 32; (2,2) none -> 22; (1,2) none -> 12; (0,2) none -> 2
 #   member 3: 33; (2,3) none -> 23; (1,3) none -> 13; (0,3) from 1 -> 1
-EXPECTED = {0: [1.0, 13.0, 23.0, 30.0], 1: [2.0, 12.0, 21.0, 31.0], 2: [2.0, 12.0, 22.0, 32.0], 3: [1.0, 13.0, 23.0, 33.0]}
+EXPECTED = {0: [1.0, 13.0, 23.0, 30.0], 1: [2.0, 12.0, 21.0, 31.0], 2: [2.0, 12.0, 22.0, 32.0],
+            3: [1.0, 13.0, 23.0, 33.0]}
 
 
 @pytest.mark.parametrize("member", range(4))

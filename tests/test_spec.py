@@ -99,7 +99,8 @@ def test_every_field_has_a_flag_or_goes_through_set():
     assert set(flags) <= options
     paths = {f.path for f in flags.values()}
     for name in ExperimentConfig.spec_keys():
-        settable_by_set = name in ("figure", "env_kwargs", "eval_deterministic", "ppo", "ddpg", "td3", "pbt", "adaptive")
+        settable_by_set = name in ("figure", "env_kwargs", "eval_deterministic", "ppo", "ddpg", "td3", "pbt",
+                                   "adaptive")
         assert (name,) in paths or settable_by_set, name
     for name in PBTConfig.model_fields:
         assert ("pbt", name) in paths
@@ -122,7 +123,8 @@ def test_flags_toml_and_set_give_one_spec(tmp_path):
 
 
 def test_a_flag_the_schedule_ignores_is_one_line_naming_it(capsys, tmp_path):
-    assert main(["train", "--schedule", "linear", "--alpha", "0.1", "--step-until", "3", "--out", str(tmp_path / "r")]) == 2
+    argv = ["train", "--schedule", "linear", "--alpha", "0.1", "--step-until", "3", "--out", str(tmp_path / "r")]
+    assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "step_until = 3" in err and "only step uses it" in err
     assert not (tmp_path / "r").exists()
@@ -154,7 +156,8 @@ def test_a_field_changed_after_construction_is_what_trains_and_what_config_json_
 @pytest.mark.parametrize("spec, message", [
     ({"options": {"schedule": "none"}}, r"unknown key\(s\): \['options'\]"),
     ({"env_kwargs": {"continuous": "False"}}, r"env_kwargs.continuous = 'False' .* write false without quotes"),
-    ({"iterations": "30"}, r"iterations = '30' is not allowed: must be an integer \(a number, written without quotes: 30\)"),
+    ({"iterations": "30"},
+     r"iterations = '30' is not allowed: must be an integer \(a number, written without quotes: 30\)"),
     ({"ppo": {"learning_rate": ".001"}}, r"digit before the point: write 0.001"),
     ({"steps_per_iteration": 30}, r"^steps_per_iteration = 30 is not allowed: must be a positive multiple of num_envs"),
     ({"schedule": 3}, r"^schedule = 3 is not allowed"),

@@ -16,9 +16,9 @@ def test_batched_forward_equals_separate_forward_passes():
     out = net(x)
     for i in range(5):
         h = x[i]
-        for l, (w, b) in enumerate(zip(net.weights, net.biases)):
+        for layer, (w, b) in enumerate(zip(net.weights, net.biases)):
             h = torch.nn.functional.linear(h, w[i].T, b[i, 0])
-            if l < 2:
+            if layer < 2:
                 h = torch.tanh(h)
         torch.testing.assert_close(out[i], h, rtol=1e-5, atol=1e-6)
 
