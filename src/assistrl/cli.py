@@ -267,7 +267,18 @@ class Terminated(KeyboardInterrupt):
 
 
 def _on_sigterm(signum, frame):  # pragma: no cover - exercised through a subprocess in the tests
+    """SIGTERM, handled once: the run unwinds (closing its workers, keeping the last checkpoint); a second
+    SIGTERM while it does (a scheduler's repeated signal) is ignored."""
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    # Ray's blocking calls turn any KeyboardInterrupt raised inside them into a plain one: remember
+    _TERMINATED.append(signum)
     raise Terminated()
+
+
+#: set by :func:`_on_sigterm`: the interrupt that ends the command is SIGTERM, whatever exception reports it
+_TERMINATED: list[int] = []
 
 
 #: what to tell a user whose command was interrupted: set by the commands once their folder is known
@@ -290,13 +301,15 @@ def main(argv: list[str] | None = None) -> int:
     debug = getattr(args, "debug", False) or os.environ.get("ASSISTRL_DEBUG", "") not in ("", "0")
     old_term = signal.signal(signal.SIGTERM, _on_sigterm) if argv is None else None
     _RESUME_HINT.clear()
+    _TERMINATED.clear()
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt as exc:
         hint = _RESUME_HINT[-1] if _RESUME_HINT else "the same command"
-        what = "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted"
+        term = isinstance(exc, Terminated) or bool(_TERMINATED)
+        what = "terminated (SIGTERM)" if term else "interrupted"
         print(f"assistrl {args.command}: {what}; the last finished iteration is kept; continue with {hint}", file=sys.stderr)
-        return 143 if isinstance(exc, Terminated) else 130
+        return 143 if term else 130
     except (ValueError, FileNotFoundError, FileExistsError, RayUnavailable, RunFolderBusy, OSError,
             MemoryError) as exc:
         if debug:
@@ -304,6 +317,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"assistrl {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     finally:
+        if "assistrl.executors.ray" in sys.modules:  # a Ray this command started stops with it
+            sys.modules["assistrl.executors.ray"].shutdown()
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
 

@@ -23,8 +23,11 @@ with the same ``results.csv``. A dead actor's environment workers die with it (`
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import socket
+import threading
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -32,7 +35,7 @@ from typing import Any
 from ..spec import ExperimentConfig
 
 __all__ = ["RayExecutor", "RayUnavailable", "ShardActor", "check_address", "check_resources", "ray_cores", "require_ray",
-           "shard_sizes"]
+           "shard_sizes", "shutdown"]
 
 #: how often one shard may be restarted within one call before the run gives up
 MAX_RESTARTS = 3
@@ -107,6 +110,58 @@ def _check_fit(actors: int, cpus: float, total: float) -> None:
                          f"has {total:g}; lower either, or add machines (ray start --address=...)")
 
 
+#: whether :class:`RayExecutor` called ``ray.init`` in this process (then :func:`shutdown` ends that Ray)
+_STARTED_RAY = False
+
+
+@contextlib.contextmanager
+def _keep_sigterm_handler():
+    """Keep this process's Python SIGTERM handler through ``ray.init``.
+
+    ``ray.init`` replaces it twice: with a Python handler, and with the C++ core's failure handler,
+    which prints a stack dump and aborts the driver (exit 134) with nothing kept and nothing said. A
+    handler of the caller's (``assistrl train`` installs one: the run unwinds, keeps its last
+    checkpoint, stops the actors and prints the resume command) is installed again afterwards; a process
+    without one keeps Ray's.
+    """
+    before = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
+    try:
+        yield
+    finally:
+        if callable(before):
+            signal.signal(signal.SIGTERM, before)
+
+
+def shutdown() -> None:
+    """``ray.shutdown()`` if :class:`RayExecutor` started Ray in this process (its raylet, object store and
+    workers then stop); a Ray the caller started or joined is left running."""
+    global _STARTED_RAY
+    if not _STARTED_RAY:
+        return
+    _STARTED_RAY = False
+    import ray
+
+    if ray.is_initialized():
+        ray.shutdown()
+
+
+def _quiet_sigterm(signum, frame) -> None:  # pragma: no cover - runs inside a Ray actor
+    """An actor's SIGTERM (its raylet stopping, or the whole process group signalled): end at once and
+    quietly. The actor holds nothing to save (the driver writes every checkpoint), and its environment
+    workers die with it (``PR_SET_PDEATHSIG``); Ray's own handler would print a traceback per actor."""
+    os._exit(143)
+
+
+def _in_ray_actor() -> bool:
+    """Whether this code runs inside a Ray actor (not in a test that builds :class:`ShardActor` directly)."""
+    try:
+        import ray
+
+        return ray.is_initialized() and ray.get_runtime_context().get_actor_id() is not None
+    except Exception:  # noqa: BLE001 - no Ray, or no runtime context: not an actor
+        return False
+
+
 class ShardActor:
     """The body of one Ray actor: a stacked population of members ``members`` (a public class so that
     tests can run it without Ray)."""
@@ -116,6 +171,8 @@ class ShardActor:
 
         from .local import make_population
 
+        if _in_ray_actor() and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, _quiet_sigterm)
         torch.set_num_threads(max(1, int(threads)))
         cfg = ExperimentConfig.from_dict(cfg_dict, source="ray executor")
         self.pop = make_population(cfg, seed, members=list(members), num_workers=num_workers)
@@ -152,10 +209,13 @@ class RayExecutor:
             check_address(address)
             kwargs: dict[str, Any] = dict(include_dashboard=False, logging_level="ERROR", log_to_driver=True,
                                           configure_logging=True)
-            if address:
-                ray.init(address=address, **kwargs)
-            else:
-                ray.init(num_cpus=ray_cores(), **kwargs)
+            with _keep_sigterm_handler():
+                if address:
+                    ray.init(address=address, **kwargs)
+                else:
+                    ray.init(num_cpus=ray_cores(), **kwargs)
+            global _STARTED_RAY
+            _STARTED_RAY = True
         total = float(ray.cluster_resources().get("CPU", ray_cores()))
         #: CPUs each actor reserves (default: the cluster's CPUs shared evenly, possibly a fraction)
         self.cpus = float(cpus_per_actor) if cpus_per_actor else total / actors

@@ -37,6 +37,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import pickle
+import signal
 import sys
 import traceback
 import weakref
@@ -240,6 +241,21 @@ class _WorkerEnvs:
             env.close()
 
 
+#: the signals that stop a run: the parent handles them, a worker ignores them (:func:`_die_with_parent`)
+_RUN_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def _block(signals: Sequence[int]) -> set | None:
+    """Block ``signals`` in this thread; the previous mask (None where signal masks do not exist)."""
+    return signal.pthread_sigmask(signal.SIG_BLOCK, signals) if hasattr(signal, "pthread_sigmask") else None
+
+
+def _unblock(mask, only: bool = False) -> None:
+    """Restore the mask :func:`_block` returned, or (``only``) unblock the signals ``mask`` lists."""
+    if mask is not None and hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK if only else signal.SIG_SETMASK, mask)
+
+
 #: this process's ends of every worker pipe (of every PopulationVecEnv): a forked worker closes them all
 _PARENT_ENDS: weakref.WeakSet = weakref.WeakSet()
 
@@ -249,12 +265,18 @@ def _die_with_parent(parent_pid: int, inherited_fds: Sequence[int]) -> None:
 
     On Linux the kernel sends SIGKILL when the parent dies (``prctl(PR_SET_PDEATHSIG)``); elsewhere the
     command loop polls the parent's pid. The worker also closes the parent's ends of the pipes that a
-    fork copied into it, so a dead parent is end-of-file on its pipe rather than a silent hang. Ctrl-C
-    goes to the parent alone: the parent stops the workers (no traceback per worker).
-    """
-    import signal
+    fork copied into it, so a dead parent is end-of-file on its pipe rather than a silent hang.
 
+    Signals meant for the run go to the parent alone: a worker ignores SIGINT (Ctrl-C) and SIGTERM
+    (what ``timeout``, ``docker stop``, Slurm and ``kill -- -PGID`` send to the whole process group),
+    so the parent handles them once, stops the workers and says how to resume, with no traceback per
+    worker. A forked worker would otherwise run the parent's Python handlers.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    # the parent blocks both while it starts a worker (see PopulationVecEnv), so that a signal arriving
+    # between the fork and the two lines above waits, and is now discarded
+    _unblock(_RUN_SIGNALS, only=True)
     for fd in inherited_fds:
         try:
             os.close(fd)
@@ -399,7 +421,12 @@ class PopulationVecEnv:
                 inherited = [c.fileno() for c in list(_PARENT_ENDS) if not c.closed] if start_method == "fork" else []
                 p = ctx.Process(target=_worker, args=(spec, r, shared, child, record, os.getpid(), inherited),
                                 daemon=True)
-                p.start()
+                # SIGINT and SIGTERM wait while the worker starts: it must not run this process's handlers
+                blocked = _block(_RUN_SIGNALS)
+                try:
+                    p.start()
+                finally:
+                    _unblock(blocked)
                 child.close()
                 self._procs.append(p)
                 self._conns.append(parent)
@@ -565,7 +592,8 @@ class PopulationVecEnv:
         for p in self._procs:
             p.join(timeout=5)
             if p.is_alive():
-                p.terminate()
+                p.kill()  # a worker ignores SIGTERM (see _die_with_parent)
+                p.join(timeout=5)
         for c in self._conns:
             c.close()
         self._procs, self._conns = [], []

@@ -1,0 +1,120 @@
+"""SIGTERM the way schedulers send it: ``timeout``, ``docker stop``, Slurm and ``kill -- -PGID`` signal the
+whole process group. The environment workers ignore it, the parent handles it once (one line, exit 143,
+the resume command), and ``--resume`` then ends with the results of the run left alone; on the Ray backend
+too, whose own handler would abort the driver."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from assistrl.cli import main
+
+# two environment workers (the processes that must not print tracebacks), a few quick iterations
+FLAGS = ["--population", "2", "--iterations", "5", "--steps-per-iteration", "32", "--eval-episodes", "1",
+         "--num-workers", "2", "--schedule", "constant", "--alpha", "0", "0.1",
+         "--set", "env_kwargs.max_episode_steps=50", "--set", "ppo.num_envs=2", "--set", "ppo.num_minibatches=2",
+         "--set", "ppo.update_epochs=1", "--quiet", "--no-tensorboard"]
+ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
+
+
+def table(out: Path, name: str = "results.csv") -> list[dict]:
+    """A run table without its wall-clock column (the one thing a resume changes)."""
+    with open(out / name, newline="") as f:
+        return [{k: v for k, v in r.items() if k not in ("wall_time_s", "steps_per_s")} for r in csv.DictReader(f)]
+
+
+def terminate_group_mid_run(out: Path, extra: list[str], timeout: float = 180) -> tuple[int, str]:
+    """Start ``assistrl train`` in a session of its own, SIGTERM its process group once the first checkpoint
+    is on disk, and return its exit status and stderr."""
+    cmd = [sys.executable, "-m", "assistrl.cli", "train", *FLAGS, *extra, "--out", str(out)]
+    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=ENV, start_new_session=True)
+    try:
+        deadline = time.monotonic() + timeout
+        while not (out / "checkpoint.pt").exists() and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert p.poll() is None, p.communicate()[1]
+        os.killpg(p.pid, signal.SIGTERM)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    return p.returncode, err
+
+
+def _one_resume_line(err: str, out: Path) -> None:
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err and "Terminated" not in lines[0].split(":")[0]
+    assert f"assistrl train --resume {out}" in lines[0] and "SIGTERM" in lines[0]
+
+
+def test_sigterm_to_the_process_group_is_one_line_and_resume_finishes_the_run(tmp_path):
+    ref = tmp_path / "ref"
+    assert main(["train", *FLAGS, "--out", str(ref)]) == 0
+    out = tmp_path / "cut"
+    status, err = terminate_group_mid_run(out, [])
+    assert status == 143, err
+    _one_resume_line(err, out)
+    from assistrl.runfolder import load_checkpoint
+
+    done = len(load_checkpoint(out / "checkpoint.pt")["rows"]) // 2
+    assert 1 <= done < 5, f"the signal should land mid-run, {done} iterations were done"
+    assert main(["train", "--resume", str(out), "--quiet", "--no-tensorboard"]) == 0
+    for name in ("results.csv", "lineage.csv", "metrics.csv"):
+        assert table(out, name) == table(ref, name), name
+
+
+def _session_processes(sid: int) -> list[int]:
+    """The live processes of session ``sid`` (the CLI's, started with ``start_new_session``)."""
+    pids = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+        if fields[0] != "Z" and int(fields[3]) == sid:
+            pids.append(int(d))
+    return pids
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_sigterm_on_the_ray_backend_keeps_the_checkpoint_stops_ray_and_resumes(tmp_path):
+    pytest.importorskip("ray", reason="Ray is not installed: pip install 'assistrl[ray]'")
+    ref = tmp_path / "ref"
+    assert main(["train", *FLAGS, "--out", str(ref)]) == 0  # local: the results do not depend on the backend
+    out = tmp_path / "cut"
+    cmd = [sys.executable, "-m", "assistrl.cli", "train", *FLAGS, "--backend", "ray", "--out", str(out)]
+    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=ENV, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240
+        while not (out / "checkpoint.pt").exists() and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert p.poll() is None, p.communicate()[1]
+        os.killpg(p.pid, signal.SIGTERM)
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 143, err
+        _one_resume_line(err, out)
+        deadline = time.monotonic() + 30
+        while _session_processes(p.pid) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not _session_processes(p.pid), "Ray's processes outlived the run"
+    finally:
+        left = _session_processes(p.pid)
+        for pid in left:
+            os.kill(pid, signal.SIGKILL)
+    assert main(["train", "--resume", str(out), "--quiet", "--no-tensorboard"]) == 0
+    for name in ("results.csv", "lineage.csv", "metrics.csv"):
+        assert table(out, name) == table(ref, name), name
