@@ -32,8 +32,8 @@ def table(out: Path, name: str = "results.csv") -> list[dict]:
 
 
 def terminate_group_mid_run(out: Path, extra: list[str], timeout: float = 180) -> tuple[int, str]:
-    """Start ``assistrl train`` in a session of its own, SIGTERM its process group once the first checkpoint
-    is on disk, and return its exit status and stderr."""
+    """Start ``assistrl train`` as the leader of a process group of its own (setsid), SIGTERM that group
+    once the first checkpoint is on disk, and return the exit status and stderr."""
     cmd = [sys.executable, "-m", "assistrl.cli", "train", *FLAGS, *extra, "--out", str(out)]
     p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=ENV, start_new_session=True)
     try:
@@ -74,7 +74,8 @@ def test_sigterm_to_the_process_group_is_one_line_and_resume_finishes_the_run(tm
 
 
 def _session_processes(sid: int) -> list[int]:
-    """The live processes of session ``sid`` (the CLI's, started with ``start_new_session``)."""
+    """The live processes whose SID (field 6 of ``/proc/PID/stat``) is ``sid``: every process the CLI
+    started with ``start_new_session`` started in turn, Ray's included."""
     pids = []
     for d in os.listdir("/proc"):
         if not d.isdigit():
