@@ -29,13 +29,14 @@ import signal
 import socket
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from types import FrameType
 from typing import Any
 
 from ..spec import ExperimentConfig
 
-__all__ = ["RayExecutor", "RayUnavailable", "ShardActor", "check_address", "check_resources", "ray_cores", "require_ray",
-           "shard_sizes", "shutdown"]
+__all__ = ["RayExecutor", "RayUnavailable", "ShardActor", "check_address", "check_resources", "ray_cores",
+           "require_ray", "shard_sizes", "shutdown"]
 
 #: how often one shard may be restarted within one call before the run gives up
 MAX_RESTARTS = 3
@@ -115,7 +116,7 @@ _STARTED_RAY = False
 
 
 @contextlib.contextmanager
-def _keep_sigterm_handler():
+def _keep_sigterm_handler() -> Iterator[None]:
     """Keep this process's Python SIGTERM handler through ``ray.init``.
 
     ``ray.init`` replaces it twice: with a Python handler, and with the C++ core's failure handler,
@@ -145,7 +146,7 @@ def shutdown() -> None:
         ray.shutdown()
 
 
-def _quiet_sigterm(signum, frame) -> None:  # pragma: no cover - runs inside a Ray actor
+def _quiet_sigterm(signum: int, frame: FrameType | None) -> None:  # pragma: no cover - runs inside a Ray actor
     """An actor's SIGTERM (its raylet stopping, or the whole process group signalled): end at once and
     quietly. The actor holds nothing to save (the driver writes every checkpoint), and its environment
     workers die with it (``PR_SET_PDEATHSIG``); Ray's own handler would print a traceback per actor."""
@@ -158,7 +159,7 @@ def _in_ray_actor() -> bool:
         import ray
 
         return ray.is_initialized() and ray.get_runtime_context().get_actor_id() is not None
-    except Exception:  # noqa: BLE001 - no Ray, or no runtime context: not an actor
+    except Exception:  # no Ray, or no runtime context: not an actor
         return False
 
 
