@@ -87,7 +87,7 @@ def _executor(args: argparse.Namespace):
     """The executor the flags name; its options are validated against the population by ``run``."""
     from .executors import ExecutorSpec
 
-    return ExecutorSpec(backend=args.backend or "local", actors=args.actors, cpus_per_actor=args.cpus_per_actor,
+    return ExecutorSpec(backend=args.backend or "local", shards=args.shards, actors=args.actors, cpus_per_actor=args.cpus_per_actor,
                         address=args.address)
 
 
@@ -98,7 +98,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         raise ValueError("--restart only applies to --resume RUN_DIR (a run whose checkpoint.pt is gone)")
     executor = _executor(args)
     if executor.backend != "ray":
-        executor.validate(1)  # --actors, --cpus-per-actor, --address without --backend ray
+        executor.validate()  # --actors, --cpus-per-actor, --address without --backend ray; --shards
     if executor.backend == "ray":
         from .executors.ray import require_ray
 
@@ -210,6 +210,10 @@ def _add_train(sub) -> None:
                         "stacked shard of the members, on this machine or a Ray cluster (pip install "
                         "'assistrl[ray]'). The same spec gives the same results on either; a run may be resumed "
                         "on the other")
+    b.add_argument("--shards", type=int,
+                   help="local: processes on this machine, each holding a contiguous shard of the members and "
+                        "running their environments, inference and updates (default 1: one process, its "
+                        "environments on worker processes). The numbers do not depend on it")
     b.add_argument("--actors", type=int, help="ray: actors, each holding a contiguous shard of the members (default 1)")
     b.add_argument("--cpus-per-actor", type=float,
                    help="ray: CPUs each actor reserves (default: the cluster's CPUs shared evenly); with 2 or more "

@@ -17,23 +17,27 @@ executor only does what it is told, for all members at once:
 ``local``
     the population itself (:class:`assistrl.trainer.PPOPopulation` or ``OffPolicyPopulation``): every
     member stacked in this process, one forward pass for all, environments on worker processes.
+``local`` with ``shards = K > 1``
+    :class:`assistrl.executors.process.ProcessExecutor`: ``K`` processes of this machine, each a stacked
+    population of a contiguous shard of the members, stepping its environments itself.
 ``ray``
     :class:`assistrl.executors.ray.RayExecutor`: ``K`` Ray actors, each holding a stacked population of
     a contiguous shard of the members, on this machine or on a Ray cluster.
 
-A member's random numbers are its own (``trainer/rng.py``), so both give the same numbers: the same
-spec writes the same ``results.csv`` (except ``wall_time_s``) with ``local`` and with ``ray`` at any
-number of actors, and a checkpoint of one resumes on the other.
+A member's random numbers are its own (``trainer/rng.py``), so all give the same numbers: the same
+spec writes the same ``results.csv`` (except ``wall_time_s``) with ``local`` at any number of shards and
+with ``ray`` at any number of actors, and a checkpoint of one resumes on another.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import asdict, dataclass
 from typing import Any, Protocol
 
 from ..spec import ExperimentConfig
-from .ray import shard_sizes
+from .shards import shard_sizes
 
 __all__ = ["EXECUTORS", "Executor", "ExecutorSpec", "make_executor", "shard_sizes"]
 
@@ -68,34 +72,40 @@ class Executor(Protocol):
 
 @dataclass
 class ExecutorSpec:
-    """Where a run trains (``assistrl train --backend ... --actors ... --cpus-per-actor ... --address ...``).
+    """Where a run trains (``assistrl train --backend ... --shards ... --actors ... --cpus-per-actor ...``).
 
     :param backend: ``"local"`` or ``"ray"``
+    :param shards: local only: processes on this machine, each holding a contiguous shard of the members
+        and running their environments, inference and updates (default 1: the whole population in this
+        process, its environments on worker processes); the numbers do not depend on it
     :param actors: Ray actors, each holding a contiguous shard of the members (default 1); ray only
     :param cpus_per_actor: CPUs each actor reserves (default: the cluster's CPUs shared evenly); ray only
     :param address: a Ray cluster to join (``HOST:PORT`` or ``auto``; default: start Ray here); ray only
     """
 
     backend: str = "local"
+    shards: int | None = None
     actors: int | None = None
     cpus_per_actor: float | None = None
     address: str | None = None
 
-    def validate(self, population: int) -> None:
-        """Refuse bad options with one line naming the value (before any run folder is made)."""
+    def validate(self, population: int | None = None) -> None:
+        """Refuse bad options with one line naming the value (before any run folder is made); the counts
+        are checked against ``population`` when it is given."""
         if self.backend not in EXECUTORS:
             raise ValueError(f"backend = {self.backend!r} is not allowed: must be one of {', '.join(EXECUTORS)}")
         if self.backend != "ray":
-            used = [f"--{k.replace('_', '-')}" for k, v in asdict(self).items() if k != "backend" and v is not None]
+            used = [f"--{k.replace('_', '-')}" for k, v in asdict(self).items()
+                    if k not in ("backend", "shards") and v is not None]
             if used:
                 raise ValueError(f"{', '.join(used)} need{'s' if len(used) == 1 else ''} --backend ray")
+            if self.shards is not None:
+                _check_count("--shards", self.shards, population, "shard")
             return
+        if self.shards is not None:
+            raise ValueError("--shards needs --backend local (with --backend ray, --actors shards the members)")
         if self.actors is not None:
-            if isinstance(self.actors, bool) or not isinstance(self.actors, int) or self.actors < 1:
-                raise ValueError(f"--actors {self.actors!r} is not allowed: must be an integer >= 1")
-            if self.actors > population:
-                raise ValueError(f"--actors {self.actors} is not allowed: at most one actor per member "
-                                 f"(this run has {population} members)")
+            _check_count("--actors", self.actors, population, "actor")
         c = self.cpus_per_actor
         if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) or c <= 0):
             raise ValueError(f"--cpus-per-actor {c!r} is not allowed: must be a number > 0")
@@ -104,10 +114,23 @@ class ExecutorSpec:
         return {k: v for k, v in asdict(self).items() if v is not None}
 
 
+def _check_count(flag: str, value: Any, population: int | None, what: str) -> None:
+    """Refuse a shard count that is not an integer in [1, population]."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"{flag} {value!r} is not allowed: must be an integer >= 1")
+    if population is not None and value > population:
+        raise ValueError(f"{flag} {value} is not allowed: at most one {what} per member "
+                         f"(this run has {population} members)")
+
+
 def make_executor(cfg: ExperimentConfig, seed: int, spec: ExecutorSpec | None = None) -> Executor:
     """The executor ``spec`` names for the members of ``cfg`` (a population seeded ``seed``)."""
     spec = spec or ExecutorSpec()
     if spec.backend == "local":
+        if spec.shards and spec.shards > 1:
+            from .process import ProcessExecutor
+
+            return ProcessExecutor(cfg, seed, shards=int(spec.shards))
         from .local import make_population
 
         return make_population(cfg, seed)

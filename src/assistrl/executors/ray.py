@@ -33,6 +33,8 @@ from collections.abc import Iterator, Sequence
 from types import FrameType
 from typing import Any
 
+from .shards import ShardedExecutor, shard_sizes
+
 from ..spec import ExperimentConfig
 
 __all__ = ["RayExecutor", "RayUnavailable", "ShardActor", "check_address", "check_resources", "ray_cores",
@@ -40,19 +42,6 @@ __all__ = ["RayExecutor", "RayUnavailable", "ShardActor", "check_address", "chec
 
 #: how often one shard may be restarted within one call before the run gives up
 MAX_RESTARTS = 3
-
-
-def shard_sizes(population: int, shards: int) -> list[int]:
-    """Members per shard when ``population`` members are cut into ``shards`` contiguous parts whose
-    sizes differ by at most one (the first ones larger).
-
-    >>> shard_sizes(16, 3)
-    [6, 5, 5]
-    """
-    if not 1 <= shards <= population:
-        raise ValueError(f"cannot cut {population} members into {shards} shards")
-    base, extra = divmod(population, shards)
-    return [base + (k < extra) for k in range(shards)]
 
 
 class RayUnavailable(RuntimeError):
@@ -188,7 +177,7 @@ class ShardActor:
         self.pop.close()
 
 
-class RayExecutor:
+class RayExecutor(ShardedExecutor):
     """The members of ``cfg`` on ``actors`` Ray actors (see the module docstring).
 
     :param cfg: the experiment spec (an :class:`~assistrl.spec.ExperimentConfig`)
@@ -202,10 +191,7 @@ class RayExecutor:
     def __init__(self, cfg: ExperimentConfig, seed: int, actors: int = 1, cpus_per_actor: float | None = None,
                  address: str | None = None):
         ray = self.ray = require_ray()
-        self.P = cfg.population
-        self.iteration = 0
-        self.sizes = shard_sizes(cfg.population, actors)
-        self.K = actors
+        super().__init__(cfg.population, actors, cfg.algo_config().num_envs)
         if not ray.is_initialized():
             check_address(address)
             kwargs: dict[str, Any] = dict(include_dashboard=False, logging_level="ERROR", log_to_driver=True,
@@ -227,11 +213,6 @@ class RayExecutor:
         self._threads = whole
         self._cfg_dict = cfg.to_dict()
         self._seed = int(seed)
-        bounds = [0]
-        for s in self.sizes:
-            bounds.append(bounds[-1] + s)
-        self._members = [list(range(bounds[k], bounds[k + 1])) for k in range(actors)]
-        self._num_envs = cfg.algo_config().num_envs
         self._remote = ray.remote(ShardActor)
         self._actors = [self._start(k) for k in range(actors)]
         #: per shard, its state at the last state_dict()/load_state_dict() (None: as built) and the calls since
@@ -295,70 +276,10 @@ class RayExecutor:
                 self._log[k].append((m, a))
         return out
 
-    def _locate(self, i: int) -> tuple[int, int]:
-        if not 0 <= int(i) < self.P:
-            raise IndexError(f"member index must be in [0, {self.P}), got {i}")
-        for k, members in enumerate(self._members):
-            if members[0] <= i <= members[-1]:
-                return k, int(i) - members[0]
-        raise AssertionError("unreachable")
-
-    # -- the executor interface --------------------------------------------------------------------
-    def set_alphas(self, alphas) -> None:
-        alphas = [float(a) for a in alphas]
-        if len(alphas) != self.P:
-            raise ValueError(f"need one alpha per member ({self.P}), got {len(alphas)}")
-        self._gather([(k, "set_alphas", ([alphas[i] for i in m],), True) for k, m in enumerate(self._members)])
-
-    def train_iteration(self):
-        from ..trainer.base import merge_iteration_stats
-
-        parts = self._gather([(k, "train_iteration", (), True) for k in range(self.K)])
-        self.iteration += 1
-        return merge_iteration_stats(parts)
-
-    def evaluate(self, episodes: int | None = None, seed_key: int | None = None):
-        from ..trainer.base import merge_eval_results
-
-        key = self.iteration if seed_key is None else seed_key
-        return merge_eval_results(self._gather([(k, "evaluate", (episodes, key), True) for k in range(self.K)]))
-
-    def get_member_state(self, i: int) -> dict:
-        k, j = self._locate(i)
-        return self._gather([(k, "get_member_state", (j,), False)])[0]
-
-    def set_member_state(self, i: int, state: dict) -> None:
-        k, j = self._locate(i)
-        self._gather([(k, "set_member_state", (j, state), True)])
-
-    def copy_member(self, src: int, dst: int) -> None:
-        if src == dst:
-            return
-        ks, js = self._locate(src)
-        kd, jd = self._locate(dst)
-        if ks == kd:
-            self._gather([(ks, "copy_member", (js, jd), True)])
-        else:
-            self.set_member_state(dst, self.get_member_state(src))
-
-    def state_dict(self) -> dict:
-        from ..trainer.base import merge_states
-
-        parts = self._gather([(k, "state_dict", (), False) for k in range(self.K)])
-        self._base = parts
+    def _saved(self, parts: list[dict]) -> None:
+        # the state a restarted actor starts from; the calls since are replayed after it
+        self._base = list(parts)
         self._log = [[] for _ in range(self.K)]
-        return merge_states(parts, self._num_envs)
-
-    def load_state_dict(self, state: dict) -> None:
-        from ..trainer.base import split_state
-
-        parts = split_state(state, self.sizes, self._num_envs)
-        # a state from another grouping of the members (a local run, other K) holds every member's own
-        # random streams under its id; each shard takes its members' part
-        self._gather([(k, "load_state_dict", (parts[k],), False) for k in range(self.K)])
-        self._base = parts
-        self._log = [[] for _ in range(self.K)]
-        self.iteration = int(state["iteration"])
 
     def close(self) -> None:
         for a in self._actors:
@@ -371,9 +292,3 @@ class RayExecutor:
             except Exception:  # noqa: BLE001
                 pass
         self._actors = []
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()

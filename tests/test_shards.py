@@ -1,0 +1,113 @@
+"""The local sharded executor (`assistrl train --shards K`): the same numbers as one population, whatever
+K, across a resume with another K, and one line when a shard dies or --shards is bad."""
+
+from __future__ import annotations
+
+import os
+import signal
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from assistrl.cli import main
+from assistrl.executors import ExecutorSpec, make_executor
+from assistrl.executors.process import ProcessExecutor, ShardDied
+from assistrl.experiment import ExperimentConfig, run
+from assistrl.runfolder import load_checkpoint
+
+PPO = dict(population=4, iterations=3, steps_per_iteration=64, eval_episodes=1, num_workers=0,
+           env_kwargs={"max_episode_steps": 60}, ppo={"num_envs": 2, "num_minibatches": 2, "update_epochs": 1},
+           pbt={"resample_probability": 0.25})
+DDPG = dict(population=4, iterations=3, algo="ddpg", env="FetchReach-v4", steps_per_iteration=50, eval_episodes=1,
+            num_workers=0, ddpg={"num_envs": 1, "learning_starts": 25, "batch_size": 16, "buffer_size": 400,
+                                 "her": True, "hidden_sizes": [32]}, pbt={"high": 10.0})
+
+
+def _table(out: Path) -> pd.DataFrame:
+    return pd.read_csv(out / "results.csv").drop(columns="wall_time_s")
+
+
+def _same_run(a: Path, b: Path) -> None:
+    pd.testing.assert_frame_equal(_table(a), _table(b))
+    assert (a / "lineage.csv").read_text() == (b / "lineage.csv").read_text()
+    x, y = load_checkpoint(a / "final_repeat0.pt"), load_checkpoint(b / "final_repeat0.pt")
+    for k, t in x["population"]["tensors"].items():
+        assert t.equal(y["population"]["tensors"][k]), k
+
+
+@pytest.fixture(scope="module")
+def one_process(tmp_path_factory) -> dict[str, Path]:
+    base = tmp_path_factory.mktemp("one")
+    return {name: run(ExperimentConfig.from_dict(spec), base / name, progress=False, tensorboard=False)
+            for name, spec in (("ppo", PPO), ("ddpg", DDPG))}
+
+
+@pytest.mark.parametrize("algo,shards", [("ppo", 2), pytest.param("ppo", 3, marks=pytest.mark.slow), ("ddpg", 2)])
+def test_shards_give_the_numbers_of_one_population(algo, shards, one_process, tmp_path):
+    spec = PPO if algo == "ppo" else DDPG
+    out = run(ExperimentConfig.from_dict(spec), tmp_path / "sharded", progress=False, tensorboard=False,
+              executor=ExecutorSpec(shards=shards))
+    _same_run(out, one_process[algo])
+    assert len(pd.read_csv(out / "lineage.csv")) > 0  # PBT did exploit, across shards too
+
+
+def test_a_checkpoint_continues_the_same_with_another_number_of_shards():
+    cfg = ExperimentConfig.from_dict(PPO)
+    alphas = [0.0, 0.1, 0.01, 0.3]
+
+    def step(ex) -> tuple:
+        ex.set_alphas(alphas)
+        stats = ex.train_iteration()
+        ev = ex.evaluate(seed_key=ex.iteration)
+        return stats.train_return.tolist(), ev.returns.tolist()
+
+    two = make_executor(cfg, 0, ExecutorSpec(shards=2))
+    try:
+        step(two)
+        state = two.state_dict()
+        expected = step(two)
+    finally:
+        two.close()
+    for spec in (ExecutorSpec(shards=3), ExecutorSpec()):
+        ex = make_executor(cfg, 0, spec)
+        try:
+            ex.load_state_dict(state)
+            assert step(ex) == expected, spec
+        finally:
+            ex.close()
+
+
+def test_a_shard_that_dies_ends_the_call_with_one_line(tmp_path):
+    ex = ProcessExecutor(ExperimentConfig.from_dict(PPO), 0, shards=2)
+    try:
+        os.kill(ex.pids[1], signal.SIGKILL)
+        with pytest.raises(ShardDied, match=r"members 2-3 ended unexpectedly .*--resume"):
+            ex.train_iteration()
+    finally:
+        ex.close()
+    assert all(not p.is_alive() for p in ex._procs) if ex._procs else True
+
+
+def test_an_error_in_a_shard_is_raised_in_the_driver_as_itself():
+    ex = ProcessExecutor(ExperimentConfig.from_dict(PPO), 0, shards=2)
+    try:
+        with pytest.raises(ValueError, match="alpha of member 0"):
+            ex.set_alphas([-1.0, 0.0, 0.0, 0.0])
+        ex.set_alphas([0.0, 0.1, 0.0, 0.1])  # the pipes are still in step
+        assert ex.train_iteration().train_return.shape == (4,)
+    finally:
+        ex.close()
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--shards", "0"], "--shards 0 is not allowed: must be an integer >= 1"),
+    (["--shards", "5"], "--shards 5 is not allowed: at most one shard per member (this run has 4 members)"),
+    (["--shards", "2", "--backend", "ray"], "--shards needs --backend local"),
+])
+def test_bad_shards_are_refused_in_one_line_before_any_folder(argv, message, tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main(["train", "--population", "4", "--iterations", "1", "--out", str(out), *argv])
+    err = capsys.readouterr().err
+    assert code != 0 and message in err and "Traceback" not in err
+    assert not out.exists()
