@@ -10,10 +10,10 @@ it never imports the trainer.
 
 from __future__ import annotations
 
-from .io import RunData, expand_run_dirs, group_by_figure, is_figure_dir, is_run_dir, load_run, load_runs
-from .plots import PlotFile, plot_figures, plot_runs
 from .claims import HELD, NOT_HELD, NOT_RUN, ClaimResult
 from .evidence import evaluate_claims
+from .io import RunData, expand_run_dirs, group_by_figure, is_figure_dir, is_run_dir, load_run, load_runs
+from .plots import PlotFile, plot_figures, plot_runs
 from .report import write_report
 from .stats import (
     STATISTIC_DEFINITIONS,

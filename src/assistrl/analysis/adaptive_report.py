@@ -264,7 +264,8 @@ def adaptive_section(
              "schedule (`adaptive`: each member learns its own alpha from its own alpha-0 evaluations; no selection, "
              "no exploit) against PBT with and without assist and plain training without assist.", ""]
     for label in labels:
-        fig = adaptive_figure(label, figs[label], thresholds=thresholds, n_resamples=n_resamples, random_state=random_state)
+        fig = adaptive_figure(label, figs[label], thresholds=thresholds, n_resamples=n_resamples,
+                              random_state=random_state)
         what = _metric_name(fig.metric)
         env = ", ".join(x for x in (fig.env, fig.algo.upper()) if x) or "env unknown"
         lines += [f"### {label} ({env})", ""]
@@ -277,9 +278,9 @@ def adaptive_section(
             "member, so no variant is credited for PBT's selection."
         )
         lines += ["", _compute_text(figs[label]), "", *_adaptive_table(fig), ""]
-        lines.append("Comparisons of the final values' 95% CIs (worse: adaptive's upper bound is below the other's lower "
-                     "bound; better: adaptive's lower bound is above the other's upper bound; otherwise not "
-                     "distinguishable):")
+        lines.append("Comparisons of the final values' 95% CIs (worse: adaptive's upper bound is below the "
+                     "other's lower bound; better: adaptive's lower bound is above the other's upper bound; "
+                     "otherwise not distinguishable):")
         lines += ["", *(f"- {t}" for t in adaptive_sentences(fig)), ""]
         alpha = [p for p in plots if p.figure == label and p.kind == "alpha"]
         if alpha and base is not None:

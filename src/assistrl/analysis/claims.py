@@ -66,16 +66,31 @@ READINGS_SECTION = "Claims by reading of the assist"
 #: The paper's claims: number -> (figure(s), statement).
 CLAIMS: dict[ClaimId, tuple[str, str]] = {
     1: ("fig1", "PBT with assist (pbt) learns LunarLander faster and ends higher than PPO without assist (no-assist)."),
-    2: ("fig1", "The learned schedule starts with a small alpha, rises around iterations 10-20, then falls near the end."),
-    3: ("fig2 (+fig1)", "PBT without assist (pbt-no-assist) already beats plain PPO (no-assist), and PBT with assist (pbt) still beats pbt-no-assist."),
-    4: ("fig4", "Constant alpha >= 0.1 gives high training return but transfers badly to alpha 0; alpha 1 does worse than 0.1 even with assist on; a tiny constant alpha 1e-4 modestly helps."),
-    5: ("fig3", "With assist switched off halfway, high-assist policies (alpha >= 0.1) collapse, while small-assist ones (alpha <= 1e-3) carry on."),
-    6: ("fig5", "On sparse FetchReach, PPO with assist (pbt) learns to reach within 60 iterations; without assist (no-assist) it fails."),
+    2: ("fig1",
+        "The learned schedule starts with a small alpha, rises around iterations 10-20, then falls near the end."),
+    3: ("fig2 (+fig1)",
+        "PBT without assist (pbt-no-assist) already beats plain PPO (no-assist), and PBT with assist (pbt) still "
+        "beats pbt-no-assist."),
+    4: ("fig4",
+        "Constant alpha >= 0.1 gives high training return but transfers badly to alpha 0; alpha 1 does worse than "
+        "0.1 even with assist on; a tiny constant alpha 1e-4 modestly helps."),
+    5: ("fig3",
+        "With assist switched off halfway, high-assist policies (alpha >= 0.1) collapse, while small-assist ones "
+        "(alpha <= 1e-3) carry on."),
+    6: ("fig5",
+        "On sparse FetchReach, PPO with assist (pbt) learns to reach within 60 iterations; without assist "
+        "(no-assist) it fails."),
     7: ("fig6", "DDPG with assist (pbt) learns sparse FetchReach (compared with no-assist)."),
     8: ("fig5", "The FetchReach schedule starts small, rises as the agent starts to succeed, then falls."),
-    "B1": ("push", "Beyond the paper: on sparse FetchPush, PPO with PBT assist (pbt) learns to push (top-half success >= 0.5); without assist (no-assist) it does not (<= 0.1)."),
-    "B2": ("her-reach", "Beyond the paper: with HER on sparse FetchReach, PBT assist (pbt) reaches a population-mean success of 0.9 earlier than no assist, and ends no lower (within 0.05)."),
-    "B3": ("mountaincar", "Beyond the paper: on MountainCarContinuous, PPO with PBT assist (pbt) ends with a top-half return >= 90; without assist (no-assist) it ends below 50 (each in at least 2 of 3 repeats)."),
+    "B1": ("push",
+           "Beyond the paper: on sparse FetchPush, PPO with PBT assist (pbt) learns to push (top-half success "
+           ">= 0.5); without assist (no-assist) it does not (<= 0.1)."),
+    "B2": ("her-reach",
+           "Beyond the paper: with HER on sparse FetchReach, PBT assist (pbt) reaches a population-mean success "
+           "of 0.9 earlier than no assist, and ends no lower (within 0.05)."),
+    "B3": ("mountaincar",
+           "Beyond the paper: on MountainCarContinuous, PPO with PBT assist (pbt) ends with a top-half return "
+           ">= 90; without assist (no-assist) it ends below 50 (each in at least 2 of 3 repeats)."),
 }
 
 #: How each claim is decided, as the report prints it (Markdown; one entry per claim of :data:`CLAIMS`).
@@ -157,7 +172,8 @@ _COMMON_RULES = f"""\
   `fig1-*` figure, claim 4 on every `fig4-*` figure and claim 5 on every `fig3-*` figure with the
   definitions above, each in a row of its own (its figure column names the ablation) right after the
   claim's row for the paper's figure; the section "{READINGS_SECTION}" puts them side by side.
-* Margins are in return units: {RETURN_MARGIN:g} for LunarLander, a quarter of the 200 points at which LunarLander counts as solved.
+* Margins are in return units: {RETURN_MARGIN:g} for LunarLander, a quarter of the 200 points at which \
+LunarLander counts as solved.
 """
 
 #: The definitions section of REPORT.md: every claim's rule, then the common notes.
@@ -257,7 +273,8 @@ def claim_1(pbt: VariantSummary | None, no_assist: VariantSummary | None, min_le
         missing = [n for n, v in (("pbt", pbt), ("no-assist", no_assist)) if v is None]
         return claim_result(1, NOT_RUN, f"{figure} variant(s) absent: {', '.join(missing)}", figure=figure)
     ok, text = _beats_text(pbt, no_assist, min_lead)
-    return claim_result(1, HELD if ok else NOT_HELD, f"{_summary_text(pbt)}; {_summary_text(no_assist)}; {text}", figure=figure)
+    return claim_result(1, HELD if ok else NOT_HELD, f"{_summary_text(pbt)}; {_summary_text(no_assist)}; {text}",
+                        figure=figure)
 
 
 def _window_mean(curve: np.ndarray, its: np.ndarray, lo: float, hi: float) -> tuple[float, float]:
@@ -288,14 +305,16 @@ def claim_2(
     its = np.arange(c.size) if iterations is None else np.asarray(iterations, dtype=float)
     w = final_window(c.size, fraction)
     if c.size == 0 or its[w][0] <= rise[1]:
-        return claim_result(2, NOT_RUN, f"run has {c.size} iterations; the final window must start after iteration {rise[1]}",
+        return claim_result(2, NOT_RUN,
+                            f"run has {c.size} iterations; the final window must start after iteration {rise[1]}",
                        figure=figure)
     e_mean, _ = _window_mean(c, its, *early)
     r_mean, r_max = _window_mean(c, its, *rise)
     late = float(np.nanmean(c[w])) if np.isfinite(c[w]).any() else math.nan
     rises, falls = r_mean > e_mean, late < r_max
     measured = (
-        f"median top-half alpha: iterations {early[0]}-{early[1]} mean {fmt_num(e_mean, 4)}; {rise[0]}-{rise[1]} mean {fmt_num(r_mean, 4)}, "
+        f"median top-half alpha: iterations {early[0]}-{early[1]} mean {fmt_num(e_mean, 4)}; "
+        f"{rise[0]}-{rise[1]} mean {fmt_num(r_mean, 4)}, "
         f"max {fmt_num(r_max, 4)}; last {w.stop - w.start} iterations mean {fmt_num(late, 4)}"
     )
     details = [f"rises (window mean > early mean): {rises}", f"falls (late mean < window max): {falls}"]
@@ -310,7 +329,8 @@ def claim_3(
 ) -> ClaimResult:
     """Claim 3: held iff ``pbt_no_assist`` beats ``no_assist`` and ``pbt`` beats ``pbt_no_assist``."""
     if pbt_no_assist is None or no_assist is None:
-        missing = [n for n, v in (("pbt-no-assist (fig2)", pbt_no_assist), ("no-assist (fig2 or fig1)", no_assist)) if v is None]
+        needed = (("pbt-no-assist (fig2)", pbt_no_assist), ("no-assist (fig2 or fig1)", no_assist))
+        missing = [n for n, v in needed if v is None]
         return claim_result(3, NOT_RUN, f"absent: {', '.join(missing)}")
     ok1, t1 = _beats_text(pbt_no_assist, no_assist, min_lead)
     parts = [_summary_text(pbt_no_assist), _summary_text(no_assist), t1]
@@ -318,7 +338,8 @@ def claim_3(
         return claim_result(3, NOT_HELD if not ok1 else NOT_RUN, "; ".join(parts + ["pbt absent"]))
     ok2, t2 = _beats_text(pbt, pbt_no_assist, min_lead)
     parts[2:2] = [_summary_text(pbt)]
-    return claim_result(3, HELD if ok1 and ok2 else NOT_HELD, "; ".join(parts + [t2]), [f"part 1: {t1}", f"part 2: {t2}"])
+    return claim_result(3, HELD if ok1 and ok2 else NOT_HELD, "; ".join(parts + [t2]),
+                        [f"part 1: {t1}", f"part 2: {t2}"])
 
 
 def _find(groups: Mapping[float, object], alpha: float) -> object | None:
@@ -350,7 +371,8 @@ CLAIM_5_PARTS = {
 }
 
 
-def claim_4(groups: Mapping[float, GroupFinal] | None, margin: float = RETURN_MARGIN, figure: str = "fig4") -> ClaimResult:
+def claim_4(groups: Mapping[float, GroupFinal] | None, margin: float = RETURN_MARGIN,
+            figure: str = "fig4") -> ClaimResult:
     """Claim 4 (constant assist) from each assigned-alpha group's final eval and train returns.
 
     Sub-parts: (a) alpha >= 0.1 groups: ``train - eval > margin`` and ``eval < eval(alpha 0)``;
@@ -376,10 +398,12 @@ def claim_4(groups: Mapping[float, GroupFinal] | None, margin: float = RETURN_MA
             good = gap > margin and g.eval_final.mean < g0.eval_final.mean
             ok &= good
             bits.append(
-                f"alpha {g.alpha:g}: train {fmt_num(g.train_final.mean)} - eval {fmt_num(g.eval_final.mean)} = {fmt_num(gap)} "
-                f"(> {margin:g}? {gap > margin}), eval < alpha-0 eval {fmt_num(g0.eval_final.mean)}? {g.eval_final.mean < g0.eval_final.mean}"
+                f"alpha {g.alpha:g}: train {fmt_num(g.train_final.mean)} - eval {fmt_num(g.eval_final.mean)} "
+                f"= {fmt_num(gap)} (> {margin:g}? {gap > margin}), eval < alpha-0 eval "
+                f"{fmt_num(g0.eval_final.mean)}? {g.eval_final.mean < g0.eval_final.mean}"
             )
-            short.append(f"alpha {g.alpha:g} trains {fmt_num(g.train_final.mean)}, evaluates {fmt_num(g.eval_final.mean)}")
+            short.append(f"alpha {g.alpha:g} trains {fmt_num(g.train_final.mean)}, "
+                         f"evaluates {fmt_num(g.eval_final.mean)}")
         parts.append(ClaimPart("(a)", CLAIM_4_PARTS["(a)"], HELD if ok else NOT_HELD,
                                "; ".join(short) + f" (alpha 0 evaluates {fmt_num(g0.eval_final.mean)})"))
         texts.append("; ".join(bits))
@@ -387,7 +411,8 @@ def claim_4(groups: Mapping[float, GroupFinal] | None, margin: float = RETURN_MA
     if isinstance(g1, GroupFinal) and isinstance(g01, GroupFinal):
         ok = g1.train_final.mean < g01.train_final.mean
         text = f"train final alpha 1 {fmt_ci(g1.train_final)} vs alpha 0.1 {fmt_ci(g01.train_final)}"
-        parts.append(ClaimPart("(b)", CLAIM_4_PARTS["(b)"], HELD if ok else NOT_HELD, text.replace("train final ", "trains: ")))
+        parts.append(ClaimPart("(b)", CLAIM_4_PARTS["(b)"], HELD if ok else NOT_HELD,
+                               text.replace("train final ", "trains: ")))
     else:
         text = "needs alpha 1 and alpha 0.1 groups"
         parts.append(ClaimPart("(b)", CLAIM_4_PARTS["(b)"], NOT_RUN, text))
@@ -396,7 +421,8 @@ def claim_4(groups: Mapping[float, GroupFinal] | None, margin: float = RETURN_MA
     if isinstance(g4, GroupFinal) and isinstance(g0, GroupFinal):
         ok = g4.eval_final.mean > g0.eval_final.mean
         text = f"eval final alpha 1e-4 {fmt_ci(g4.eval_final)} vs alpha 0 {fmt_ci(g0.eval_final)}"
-        parts.append(ClaimPart("(c)", CLAIM_4_PARTS["(c)"], HELD if ok else NOT_HELD, text.replace("eval final ", "evaluates: ")))
+        parts.append(ClaimPart("(c)", CLAIM_4_PARTS["(c)"], HELD if ok else NOT_HELD,
+                               text.replace("eval final ", "evaluates: ")))
     else:
         text = "needs alpha 1e-4 and alpha 0 groups"
         parts.append(ClaimPart("(c)", CLAIM_4_PARTS["(c)"], NOT_RUN, text))
@@ -406,7 +432,8 @@ def claim_4(groups: Mapping[float, GroupFinal] | None, margin: float = RETURN_MA
     measured = "; ".join(f"{p.name} {p.verdict}" for p in parts)
     if failed:
         measured += f" (failed: {', '.join(failed)})"
-    return claim_result(4, verdict, measured, [f"{p.name} {p.verdict}: {t}" for p, t in zip(parts, texts)], figure=figure,
+    return claim_result(4, verdict, measured, [f"{p.name} {p.verdict}: {t}" for p, t in zip(parts, texts)],
+                        figure=figure,
                    parts=parts)
 
 
@@ -425,19 +452,24 @@ def claim_5(groups: Mapping[float, StepGroup] | None, step_until: int | None = N
     small = [g for a, g in sorted(groups.items()) if a <= 1e-3 + 1e-12]
     where = f"switch at iteration {step_until}" if step_until is not None else "switch iteration unknown"
     if not high or not small:
-        return claim_result(5, NOT_RUN, f"{where}; needs at least one alpha >= 0.1 and one alpha <= 1e-3 group", figure=figure)
+        return claim_result(5, NOT_RUN, f"{where}; needs at least one alpha >= 0.1 and one alpha <= 1e-3 group",
+                            figure=figure)
     details: list[str] = []
     ok_high, ok_small, short_high, short_small = True, True, [], []
     for g in high:
         c = g.eval_after < g.train_before - margin
         ok_high &= c
-        details.append(f"alpha {g.alpha:g}: train before {fmt_num(g.train_before)}, eval after {fmt_num(g.eval_after)}: collapses {c}")
-        short_high.append(f"alpha {g.alpha:g} trains {fmt_num(g.train_before)} before, evaluates {fmt_num(g.eval_after)} after")
+        details.append(f"alpha {g.alpha:g}: train before {fmt_num(g.train_before)}, "
+                       f"eval after {fmt_num(g.eval_after)}: collapses {c}")
+        short_high.append(f"alpha {g.alpha:g} trains {fmt_num(g.train_before)} before, "
+                          f"evaluates {fmt_num(g.eval_after)} after")
     for g in small:
         c = g.eval_after >= g.eval_before - margin
         ok_small &= c
-        details.append(f"alpha {g.alpha:g}: eval before {fmt_num(g.eval_before)}, eval after {fmt_num(g.eval_after)}: carries on {c}")
-        short_small.append(f"alpha {g.alpha:g} evaluates {fmt_num(g.eval_before)} before, {fmt_num(g.eval_after)} after")
+        details.append(f"alpha {g.alpha:g}: eval before {fmt_num(g.eval_before)}, "
+                       f"eval after {fmt_num(g.eval_after)}: carries on {c}")
+        short_small.append(f"alpha {g.alpha:g} evaluates {fmt_num(g.eval_before)} before, "
+                           f"{fmt_num(g.eval_after)} after")
     parts = [ClaimPart("(i)", CLAIM_5_PARTS["(i)"], HELD if ok_high else NOT_HELD, "; ".join(short_high)),
              ClaimPart("(ii)", CLAIM_5_PARTS["(ii)"], HELD if ok_small else NOT_HELD, "; ".join(short_small))]
     return claim_result(5, HELD if ok_high and ok_small else NOT_HELD, f"{where}; " + "; ".join(details), details,
@@ -445,14 +477,16 @@ def claim_5(groups: Mapping[float, StepGroup] | None, step_until: int | None = N
 
 
 def claim_6(pbt: VariantSummary | None, no_assist: VariantSummary | None, within: int = FETCH_WITHIN) -> ClaimResult:
-    """Claim 6: held iff ``pbt`` reaches the success threshold at an iteration ``< within`` and ``no_assist`` never does."""
+    """Claim 6: held iff ``pbt`` reaches the success threshold at an iteration ``< within`` and ``no_assist``
+    never does."""
     if pbt is None or no_assist is None:
         missing = [n for n, v in (("pbt", pbt), ("no-assist", no_assist)) if v is None]
         return claim_result(6, NOT_RUN, f"fig5 variant(s) absent: {', '.join(missing)}")
     learns = pbt.reach is not None and pbt.reach < within
     fails = no_assist.reach is None
     details = [f"pbt reaches within {within} iterations: {learns}", f"no-assist never reaches: {fails}"]
-    return claim_result(6, HELD if learns and fails else NOT_HELD, f"{_summary_text(pbt)}; {_summary_text(no_assist)}", details)
+    return claim_result(6, HELD if learns and fails else NOT_HELD, f"{_summary_text(pbt)}; {_summary_text(no_assist)}",
+                        details)
 
 
 def claim_7(pbt: VariantSummary | None, no_assist: VariantSummary | None) -> ClaimResult:
@@ -491,7 +525,8 @@ def claim_8(
     t_on = first_reach(s, onset, its)
     base = "" if baseline is None else f" (iteration 0: {fmt_num(baseline, 2)})"
     if t_on is None:
-        return claim_result(8, NOT_HELD, f"{what} success never reaches {onset:g}{base}, so the schedule cannot rise with it",
+        return claim_result(8, NOT_HELD,
+                            f"{what} success never reaches {onset:g}{base}, so the schedule cannot rise with it",
                        figure=label)
     e_mean, _ = _window_mean(a, its, *early)
     lo, hi = max(early[1] + 1, t_on - half_width), t_on + half_width
@@ -501,7 +536,8 @@ def claim_8(
     rises, falls = peak > e_mean, late < peak
     measured = (
         f"{what} success onset (>= {onset:g}) at iteration {t_on}{base}; median top-half alpha: early mean "
-        f"{fmt_num(e_mean, 4)}, max over iterations {lo}-{hi} {fmt_num(peak, 4)}, last {w.stop - w.start} iterations mean {fmt_num(late, 4)}"
+        f"{fmt_num(e_mean, 4)}, max over iterations {lo}-{hi} {fmt_num(peak, 4)}, "
+        f"last {w.stop - w.start} iterations mean {fmt_num(late, 4)}"
     )
     return claim_result(8, HELD if rises and falls else NOT_HELD, measured, [f"rises: {rises}", f"falls: {falls}"],
                    figure=label)
@@ -533,10 +569,12 @@ def claim_b2(pbt_reach: int | None, plain_reach: int | None, pbt_final: float | 
     earlier = pbt_reach is not None and (plain_reach is None or pbt_reach < plain_reach)
     level = pbt_final >= plain_final - B2_SLACK
     measured = (f"population-mean success >= {B2_SUCCESS:g}: pbt {_fmt_reach(pbt_reach)}, no-assist "
-                f"{_fmt_reach(plain_reach)}; final (last {B_FINAL_ITERATIONS} iterations): pbt {fmt_num(pbt_final, 2)}, "
+                f"{_fmt_reach(plain_reach)}; final (last {B_FINAL_ITERATIONS} iterations): "
+                f"pbt {fmt_num(pbt_final, 2)}, "
                 f"no-assist {fmt_num(plain_final, 2)}")
     return claim_result("B2", HELD if earlier and level else NOT_HELD, measured,
-                        [f"pbt reaches earlier: {earlier}", f"pbt ends no lower than no-assist - {B2_SLACK:g}: {level}"])
+                        [f"pbt reaches earlier: {earlier}",
+                         f"pbt ends no lower than no-assist - {B2_SLACK:g}: {level}"])
 
 
 def claim_b3(pbt_finals: Sequence[float] | None, plain_finals: Sequence[float] | None) -> ClaimResult:
@@ -549,6 +587,7 @@ def claim_b3(pbt_finals: Sequence[float] | None, plain_finals: Sequence[float] |
     learns, fails = high >= B3_REPEATS, low >= B3_REPEATS
     measured = (f"top-half final return per repeat (last {B_FINAL_ITERATIONS} iterations): pbt "
                 f"{', '.join(fmt_num(f) for f in pbt_finals)} ({high} of {len(pbt_finals)} >= {B3_ASSISTED:g}); "
-                f"no-assist {', '.join(fmt_num(f) for f in plain_finals)} ({low} of {len(plain_finals)} < {B3_PLAIN:g})")
+                f"no-assist {', '.join(fmt_num(f) for f in plain_finals)} "
+                f"({low} of {len(plain_finals)} < {B3_PLAIN:g})")
     return claim_result("B3", HELD if learns and fails else NOT_HELD, measured,
                         [f"pbt in >= {B3_REPEATS} repeats: {learns}", f"no-assist in >= {B3_REPEATS} repeats: {fails}"])

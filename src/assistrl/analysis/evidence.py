@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from .claims import (
+    B2_SUCCESS,
+    B_FINAL_ITERATIONS,
     RETURN_MARGIN,
     SWITCH_WINDOW,
     ClaimResult,
@@ -33,8 +35,6 @@ from .claims import (
     claim_b1,
     claim_b2,
     claim_b3,
-    B2_SUCCESS,
-    B_FINAL_ITERATIONS,
 )
 from .io import RunData, base_figure, group_by_figure
 from .stats import (

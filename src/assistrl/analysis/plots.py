@@ -144,7 +144,8 @@ def _draw_band(ax: Axes, b: Band, label: str, color: str | tuple[float, ...]) ->
     ok = np.isfinite(b.center)
     ax.plot(b.iterations[ok], b.center[ok], color=color, lw=2.0, label=label)
     okb = ok & np.isfinite(b.low) & np.isfinite(b.high)
-    ax.fill_between(b.iterations, np.where(okb, b.low, np.nan), np.where(okb, b.high, np.nan), color=color, alpha=0.25, lw=0)
+    ax.fill_between(b.iterations, np.where(okb, b.low, np.nan), np.where(okb, b.high, np.nan), color=color, alpha=0.25,
+                    lw=0)
 
 
 def _new_axes(title: str, ylabel: str) -> tuple[Figure, Axes]:
@@ -180,13 +181,15 @@ def _plot_variants(
     fig_label: str, runs: Sequence[RunData], column: str, out_dir: Path, n_resamples: int, random_state: int
 ) -> PlotFile | None:
     """Top-half mean of ``column`` per variant (ranked by eval_return), with bootstrap bands."""
-    fig, ax = _new_axes(f"{_fig_title(fig_label)}\n{_describe_runs(runs)}: {_METRIC_TITLE[column]}", _METRIC_LABEL[column])
+    fig, ax = _new_axes(f"{_fig_title(fig_label)}\n{_describe_runs(runs)}: {_METRIC_TITLE[column]}",
+                        _METRIC_LABEL[column])
     drawn = 0
     for i, run in enumerate(runs):
         values = run.grid(column)
         if not np.isfinite(values).any():
             continue
-        b = top_half_band(values, run.grid("eval_return"), "mean", iterations=run.iterations, n_resamples=n_resamples, random_state=random_state)
+        b = top_half_band(values, run.grid("eval_return"), "mean", iterations=run.iterations, n_resamples=n_resamples,
+                          random_state=random_state)
         _draw_band(ax, b, run.name, _variant_color(run.name, i))
         drawn += 1
     if not drawn:
@@ -199,24 +202,28 @@ def _plot_variants(
         f"{_fig_title(fig_label)} — {_METRIC_LABEL[column].lower()} vs iteration ({_describe_runs(runs)}). "
         f"Thick line: mean of the top half of the population (ranked by evaluation return at each iteration); "
         f"shaded: bootstrapped 95% CI pooled over repeats ({_population_text(runs)}). "
-        + ("Evaluation is always without assist. " if column.startswith("eval") else "Training returns are with the variant's assist on. ")
+        + ("Evaluation is always without assist. " if column.startswith("eval")
+           else "Training returns are with the variant's assist on. ")
     )
     return PlotFile(path, fig_label, column, caption)
 
 
-def _plot_alpha(fig_label: str, runs: Sequence[RunData], out_dir: Path, n_resamples: int, random_state: int) -> PlotFile | None:
+def _plot_alpha(fig_label: str, runs: Sequence[RunData], out_dir: Path, n_resamples: int,
+                random_state: int) -> PlotFile | None:
     """Median alpha of the top half for the PBT variants, log scale."""
     pbt = [r for r in runs if r.schedule == "pbt"]
     if not pbt:
         return None
-    fig, ax = _new_axes(f"{_fig_title(fig_label)}\n{_describe_runs(pbt)}: {_METRIC_TITLE['alpha']}", _METRIC_LABEL["alpha"])
+    fig, ax = _new_axes(f"{_fig_title(fig_label)}\n{_describe_runs(pbt)}: {_METRIC_TITLE['alpha']}",
+                        _METRIC_LABEL["alpha"])
     positive = False
     for i, run in enumerate(runs):
         if run.schedule != "pbt":
             continue
         alpha, ev = run.grid("alpha"), run.grid("eval_return")
         color = _variant_color(run.name, i)
-        b = top_half_band(alpha, ev, "median", iterations=run.iterations, n_resamples=n_resamples, random_state=random_state)
+        b = top_half_band(alpha, ev, "median", iterations=run.iterations, n_resamples=n_resamples,
+                          random_state=random_state)
         _draw_band(ax, b, f"{run.name} (median of top half, all repeats)", color)
         if alpha.shape[0] > 1:
             for r in range(alpha.shape[0]):
@@ -311,7 +318,8 @@ def _plot_by_alpha(
         return None
     switch = step_switch_iteration(run) if run.schedule == "step" else None
     what = "assist switched off" if run.schedule == "step" else "constant assist"
-    fig, ax = _new_axes(f"{_fig_title(fig_label)}\n{_describe_runs([run])}, {run.name}: {_METRIC_TITLE[column]}", _METRIC_LABEL[column])
+    fig, ax = _new_axes(f"{_fig_title(fig_label)}\n{_describe_runs([run])}, {run.name}: {_METRIC_TITLE[column]}",
+                        _METRIC_LABEL[column])
     keys = list(groups)
     pos = [k for k in keys if k > 0]
     norm = Normalize(vmin=math.log10(min(pos)) - 1, vmax=math.log10(max(pos))) if pos else None
@@ -321,15 +329,18 @@ def _plot_by_alpha(
     for k in keys:
         mask = groups[k]
         color = "black" if k == 0 or norm is None else cmap(0.85 * float(norm(math.log10(k))))
-        b = group_band(values, mask, "mean", iterations=run.iterations, n_resamples=n_resamples, random_state=random_state)
+        b = group_band(values, mask, "mean", iterations=run.iterations, n_resamples=n_resamples,
+                       random_state=random_state)
         _draw_band(ax, b, f"alpha = {_format_alpha(k)} (n={int(mask.sum())})", color)
     if switch is not None:
         ax.axvline(switch, color="tab:blue", ls="--", lw=1.5, label=f"assist off (iteration {switch})")
     ax.legend(fontsize=7, ncol=2)
     path = _save(fig, out_dir / f"{fig_label}_{_slug(run.name)}_{column}_by_alpha.png")
     caption = (
-        f"{_fig_title(fig_label)} — {_METRIC_LABEL[column].lower()} vs iteration, {what} ({_describe_runs([run])}, variant {run.name}). "
-        "One line per assigned alpha (the member's alpha at the first iteration): mean over all members of the group pooled over "
+        f"{_fig_title(fig_label)} — {_METRIC_LABEL[column].lower()} vs iteration, {what} "
+        f"({_describe_runs([run])}, variant {run.name}). "
+        "One line per assigned alpha (the member's alpha at the first iteration): mean over all members of the group "
+        "pooled over "
         f"{run.shape[0]} repeat(s); shaded: bootstrapped 95% CI."
         + (f" Dashed vertical line: iteration {switch}, where assist is switched off." if switch is not None else "")
     )
@@ -341,7 +352,8 @@ _DIAGNOSTICS = {"ppo": (("approx_kl", "approx KL"), ("entropy", "policy entropy"
                 "offpolicy": (("critic_loss", "critic loss"), ("q_mean", "mean Q(s, a)"), ("actor_loss", "actor loss"))}
 
 
-def _plot_diagnostics(fig_label: str, run: RunData, out_dir: Path, n_resamples: int, random_state: int) -> PlotFile | None:
+def _plot_diagnostics(fig_label: str, run: RunData, out_dir: Path, n_resamples: int,
+                      random_state: int) -> PlotFile | None:
     """Three training diagnostics (top-half mean, band) and every member's alpha with exploits marked."""
     metrics = load_metrics(run)
     panels = _DIAGNOSTICS["ppo" if run.algo in ("ppo", "") else "offpolicy"]
@@ -381,9 +393,10 @@ def _plot_diagnostics(fig_label: str, run: RunData, out_dir: Path, n_resamples: 
         ax.set_yscale("log", nonpositive="mask")
     path = _save(fig, out_dir / f"{fig_label}_{_slug(run.name)}_diagnostics.png")
     names = ", ".join(t for _, t in panels)
-    caption = (f"{_fig_title(fig_label)}: training diagnostics of variant {run.name} ({_describe_runs([run])}): {names}, "
-               "each the mean over the top half of the population (ranked by evaluation return) with a bootstrapped 95% CI, "
-               "from metrics.csv; bottom right: every member's alpha in repeat 0, dots where a PBT exploit gave it a new alpha.")
+    caption = (f"{_fig_title(fig_label)}: training diagnostics of variant {run.name} ({_describe_runs([run])}): "
+               f"{names}, each the mean over the top half of the population (ranked by evaluation return) with a "
+               "bootstrapped 95% CI, from metrics.csv; bottom right: every member's alpha in repeat 0, dots where a "
+               "PBT exploit gave it a new alpha.")
     return PlotFile(path, fig_label, "diagnostics", caption, run.name)
 
 
@@ -440,4 +453,5 @@ def plot_runs(
         n_resamples: bootstrap resamples per band (lower it for speed in tests).
         random_state: bootstrap seed.
     """
-    return [p.path for p in plot_figures(load_runs(run_dirs), out_dir, n_resamples=n_resamples, random_state=random_state)]
+    return [p.path for p in plot_figures(load_runs(run_dirs), out_dir, n_resamples=n_resamples,
+                                         random_state=random_state)]

@@ -13,8 +13,26 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from .claims import CLAIM_4_PARTS, CLAIM_5_PARTS, CLAIMS, HELD, NOT_HELD, NOT_RUN, READINGS_SECTION, RETURN_MARGIN, ClaimResult
-from .evidence import Figures, ablations_of, check_claim_4, check_claim_5, check_claims_1_2, find_by_schedule, find_variant
+from .claims import (
+    CLAIM_4_PARTS,
+    CLAIM_5_PARTS,
+    CLAIMS,
+    HELD,
+    NOT_HELD,
+    NOT_RUN,
+    READINGS_SECTION,
+    RETURN_MARGIN,
+    ClaimResult,
+)
+from .evidence import (
+    Figures,
+    ablations_of,
+    check_claim_4,
+    check_claim_5,
+    check_claims_1_2,
+    find_by_schedule,
+    find_variant,
+)
 from .fmt import md_cell
 from .io import RunData, base_figure
 from .stats import N_RESAMPLES, RANDOM_STATE, summarize_variant
@@ -93,7 +111,8 @@ def readings_section(
                       "Each column is one reading of the assist (docs/assist.md); each cell is the verdict of the "
                       "claims table's rule on that reading's runs, with the numbers it follows from (final values: "
                       "means over the final window with their 95% intervals, as above).", ""]
-        lines += [f"### Claim{'s' if len(numbers) > 1 else ''} {' and '.join(map(str, numbers))} ({base} and its ablations)", "",
+        title = f"Claim{'s' if len(numbers) > 1 else ''} {' and '.join(map(str, numbers))}"
+        lines += [f"### {title} ({base} and its ablations)", "",
                   "| part | " + " | ".join(md_cell(h) for h, _ in columns) + " |",
                   "| --- |" + " --- |" * len(columns)]
         for number in numbers:
@@ -222,7 +241,7 @@ def reading_rule(figs: Figures, *, margin: float = RETURN_MARGIN,
         return []
     readings = list(dict.fromkeys(["", *(c.reading for c in [*c4, *c5] if c.reading)]))
     counts = {r: (_parts_held(c4, r, 4), _parts_held(c5, r, 5)) for r in readings}
-    for k, (base, number, cols) in enumerate((("fig4", 4, c4), ("fig3", 5, c5))):
+    for k, (base, _number, cols) in enumerate((("fig4", 4, c4), ("fig3", 5, c5))):
         if not cols and base in figs:  # no ablation of this figure: the default's own column, all repeats
             res = _figure_claims(figs, base, **boot)[0]
             if res.verdict != NOT_RUN:

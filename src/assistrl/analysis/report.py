@@ -45,14 +45,16 @@ def _max_finite(a: np.ndarray) -> float | None:
 
 def _runs_table(figs: Figures) -> list[str]:
     lines = [
-        "| figure | variant | env | algo | schedule | population | iterations | steps/iteration | eval episodes | repeats | seed | max env_steps | max wall_time_s |",
+        "| figure | variant | env | algo | schedule | population | iterations | steps/iteration | eval episodes "
+        "| repeats | seed | max env_steps | max wall_time_s |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for fig, variants in figs.items():
         for run in variants.values():
             c = run.config
             n_rep, n_it, n_mem = run.shape
-            extra = f" (step_until {c.get('step_until')})" if run.schedule == "step" and c.get("step_until") is not None else ""
+            step_until = c.get("step_until") if run.schedule == "step" else None
+            extra = f" (step_until {step_until})" if step_until is not None else ""
             env_steps, wall = _max_finite(run.columns["env_steps"]), _max_finite(run.columns["wall_time_s"])
             cells = [
                 fig,
@@ -132,16 +134,20 @@ def write_report(
     out.parent.mkdir(parents=True, exist_ok=True)
     runs = load_runs(run_dirs)
     figs = group_by_figure(runs)
-    plots: list[PlotFile] = plot_figures(runs, out.parent, n_resamples=n_resamples, random_state=random_state) if make_plots else []
-    claims = evaluate_claims(runs, thresholds=thresholds, margin=margin, n_resamples=n_resamples, random_state=random_state)
+    plots: list[PlotFile] = (plot_figures(runs, out.parent, n_resamples=n_resamples, random_state=random_state)
+                             if make_plots else [])
+    claims = evaluate_claims(runs, thresholds=thresholds, margin=margin, n_resamples=n_resamples,
+                             random_state=random_state)
 
     lines = ["# Reproduction report: Automated Dynamics Curriculums for Deep RL", ""]
     lines += ["## What was run", ""]
-    lines.append(f"Figures: {', '.join(figs) or 'none'}. Variants: " + "; ".join(f"{f}: {', '.join(v)}" for f, v in figs.items()) + ".")
+    variants = "; ".join(f"{f}: {', '.join(v)}" for f, v in figs.items())
+    lines.append(f"Figures: {', '.join(figs) or 'none'}. Variants: {variants}.")
     lines.append("")
     lines += _runs_table(figs)
     lines.append("")
-    lines.append("`max env_steps` and `max wall_time_s` are the largest values of those columns in the run's results.csv.")
+    lines.append("`max env_steps` and `max wall_time_s` are the largest values of those columns in the run's "
+                 "results.csv.")
     walls = _figure_wall_times(figs)
     if walls:
         lines += ["", "Wall time per figure:", *walls]
@@ -175,7 +181,8 @@ def write_report(
             lines += [f"  - {d}" for d in c.details]
         lines.append("")
 
-    lines += readings_section(figs, margin=margin, thresholds=thresholds, n_resamples=n_resamples, random_state=random_state)
+    lines += readings_section(figs, margin=margin, thresholds=thresholds, n_resamples=n_resamples,
+                              random_state=random_state)
     lines += adaptive_section(figs, thresholds=thresholds, n_resamples=n_resamples, random_state=random_state,
                               plots=plots, base=out.parent)
 
@@ -190,6 +197,8 @@ def write_report(
                 rel = Path(os.path.relpath(p.path, out.parent)).as_posix()
                 lines += [f"![{p.figure} {p.kind}]({rel})", "", f"*{p.caption.strip()}*", ""]
 
-    lines += ["## How the numbers are computed", "", _rst_to_md(STATISTIC_DEFINITIONS).replace("1000 resamples", f"{n_resamples} resamples").replace("fixed seed 0", f"fixed seed {random_state}"), "", CLAIM_DEFINITIONS]
+    definitions = (_rst_to_md(STATISTIC_DEFINITIONS).replace("1000 resamples", f"{n_resamples} resamples")
+                   .replace("fixed seed 0", f"fixed seed {random_state}"))
+    lines += ["## How the numbers are computed", "", definitions, "", CLAIM_DEFINITIONS]
     out.write_text("\n".join(lines) + "\n")
     return out

@@ -96,7 +96,8 @@ DEFAULT_THRESHOLDS: dict[str, tuple[str, float]] = {
     "FetchReach": ("eval_success", 0.5),
 }
 
-STATISTIC_DEFINITIONS = __doc__.split("Definitions (quoted by the report, :data:`STATISTIC_DEFINITIONS`):", 1)[1].strip()
+_DEFINITIONS_HEADING = "Definitions (quoted by the report, :data:`STATISTIC_DEFINITIONS`):"
+STATISTIC_DEFINITIONS = __doc__.split(_DEFINITIONS_HEADING, 1)[1].strip()
 
 Statistic = Literal["mean", "median"]
 _STATS: dict[str, Callable[..., np.ndarray]] = {"mean": np.mean, "median": np.median}
@@ -136,7 +137,8 @@ def _as_rtm(a: np.ndarray) -> np.ndarray:
     if a.ndim == 2:
         return a[None]
     if a.ndim != 3:
-        raise ValueError(f"expected an array of shape (iterations, members) or (repeats, iterations, members), got {a.shape}")
+        raise ValueError("expected an array of shape (iterations, members) or (repeats, iterations, members), "
+                         f"got {a.shape}")
     return a
 
 
@@ -274,7 +276,8 @@ def band(
         n[t] = s.size
         if s.size:
             center[t] = float(fn(s))
-            low[t], high[t] = bootstrap_ci(s, statistic, n_resamples=n_resamples, random_state=random_state, confidence=confidence)
+            low[t], high[t] = bootstrap_ci(s, statistic, n_resamples=n_resamples, random_state=random_state,
+                                           confidence=confidence)
     return Band(iterations=its, center=center, low=low, high=high, n=n.astype(int))
 
 
@@ -288,7 +291,8 @@ def top_half_band(
     random_state: int = RANDOM_STATE,
 ) -> Band:
     """:func:`band` over the top half of members ranked by ``rank_by`` (normally ``eval_return``)."""
-    return band(values, top_half_mask(_as_rtm(rank_by)), statistic, iterations=iterations, n_resamples=n_resamples, random_state=random_state)
+    return band(values, top_half_mask(_as_rtm(rank_by)), statistic, iterations=iterations, n_resamples=n_resamples,
+                random_state=random_state)
 
 
 def group_band(
@@ -374,7 +378,8 @@ def top_half_final(
     random_state: int = RANDOM_STATE,
 ) -> FinalStat:
     """:func:`final_stat` over the top half by ``rank_by`` at each iteration of the window."""
-    return final_stat(values, top_half_mask(_as_rtm(rank_by)), iterations=iterations, fraction=fraction, n_resamples=n_resamples, random_state=random_state)
+    return final_stat(values, top_half_mask(_as_rtm(rank_by)), iterations=iterations, fraction=fraction,
+                      n_resamples=n_resamples, random_state=random_state)
 
 
 def _group_mask(values: np.ndarray, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -407,7 +412,8 @@ def group_final(
 ) -> FinalStat:
     """:func:`final_stat` over a fixed ``(repeats, members)`` group mask."""
     v, mask = _group_mask(values, members)
-    return final_stat(v, mask, iterations=iterations, fraction=fraction, n_resamples=n_resamples, random_state=random_state)
+    return final_stat(v, mask, iterations=iterations, fraction=fraction, n_resamples=n_resamples,
+                      random_state=random_state)
 
 
 def first_reach(curve: np.ndarray, threshold: float | None, iterations: np.ndarray | None = None) -> int | None:
@@ -498,11 +504,13 @@ def summarize_variant(
     ev = run.grid("eval_return")
     its = run.iterations
     metric, thr = threshold_for(run.env, thresholds)
-    final = top_half_final(ev, ev, iterations=its, fraction=fraction, n_resamples=n_resamples, random_state=random_state)
+    final = top_half_final(ev, ev, iterations=its, fraction=fraction, n_resamples=n_resamples,
+                           random_state=random_state)
     reach = first_reach(top_half_mean(run.grid(metric), ev), thr, its)
     succ = None
     if run.is_goal_env:
-        succ = top_half_final(run.grid("eval_success"), ev, iterations=its, fraction=fraction, n_resamples=n_resamples, random_state=random_state)
+        succ = top_half_final(run.grid("eval_success"), ev, iterations=its, fraction=fraction, n_resamples=n_resamples,
+                              random_state=random_state)
     return VariantSummary(run.name, final, reach, metric, thr, len(its), succ)
 
 
@@ -592,7 +600,8 @@ def compare_ci(a: FinalStat, b: FinalStat) -> str:
     """``"better"`` iff ``a.low > b.high``, ``"worse"`` iff ``a.high < b.low``, else ``"not distinguishable"``
     (overlapping intervals, or a NaN bound).
 
-    >>> compare_ci(FinalStat(5.0, 4.0, 6.0), FinalStat(1.0, 0.0, 2.0)), compare_ci(FinalStat(1.0, 0.0, 2.0), FinalStat(5.0, 4.0, 6.0))
+    >>> hi, lo = FinalStat(5.0, 4.0, 6.0), FinalStat(1.0, 0.0, 2.0)
+    >>> compare_ci(hi, lo), compare_ci(lo, hi)
     ('better', 'worse')
     >>> compare_ci(FinalStat(1.0, 0.0, 2.0), FinalStat(2.0, 1.5, 3.0))
     'not distinguishable'
