@@ -63,7 +63,8 @@ def _train_overrides(args: argparse.Namespace, file_algo: str | None = None) -> 
         if section != "ppo":
             for k in ("learning_rate", "ent_coef"):
                 if k in algo:
-                    raise ValueError(f"--{k.replace('_', '-')} is a PPO option; for {section} use --set {section}.KEY=VALUE")
+                    raise ValueError(f"--{k.replace('_', '-')} is a PPO option; "
+                                     f"for {section} use --set {section}.KEY=VALUE")
         over.setdefault(section, {}).update(algo)
     return over
 
@@ -87,7 +88,8 @@ def _executor(args: argparse.Namespace):
     """The executor the flags name; its options are validated against the population by ``run``."""
     from .executors import ExecutorSpec
 
-    return ExecutorSpec(backend=args.backend or "local", shards=args.shards, actors=args.actors, cpus_per_actor=args.cpus_per_actor,
+    return ExecutorSpec(backend=args.backend or "local", shards=args.shards, actors=args.actors,
+                        cpus_per_actor=args.cpus_per_actor,
                         address=args.address)
 
 
@@ -195,12 +197,14 @@ def _add_train(sub) -> None:
     for flag in _SPEC_FLAGS:  # one flag per spec field, its help the field's description
         if flag.group not in groups:
             groups[flag.group] = p.add_argument_group(flag.group)
-        groups[flag.group].add_argument(flag.flag, dest=_dest(flag), type=flag.type, nargs=flag.nargs, help=flag.help.replace("%", "%%"),
+        groups[flag.group].add_argument(flag.flag, dest=_dest(flag), type=flag.type, nargs=flag.nargs,
+                                        help=flag.help.replace("%", "%%"),
                                         metavar=flag.flag.lstrip("-").replace("-", "_").upper())
     h = p.add_argument_group("algorithm (the run's algorithm table; any option: --set ALGO.KEY=VALUE)")
     for name in ALGO_SHORTCUTS:
         field = PPOConfig.model_fields[name]
-        h.add_argument("--" + name.replace("_", "-"), dest=name, type=field.annotation if field.annotation in (int, float)
+        h.add_argument("--" + name.replace("_", "-"), dest=name, type=field.annotation if field.annotation in (int,
+                                                                                                               float)
                        else float, help=(field.description or "").replace("%", "%%"), metavar=name.upper())
     h.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="any spec field, e.g. --set ppo.update_epochs=4 --set pbt.high=10")
@@ -233,7 +237,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_train(sub)
     r = sub.add_parser("reproduce", help="run a paper figure's preset experiment, then plot and report it",
-                       description="Reproduce a figure of the paper (fig1 ... fig6, or all), an ablation or an extension "
+                       description="Reproduce a figure of the paper (fig1 ... fig6, or all), an ablation or an "
+                                   "extension "
                                    "from its shipped preset.")
     r.add_argument("figure", help="fig1 ... fig6, an ablation (fig1-, fig3-, fig4-plain or -impulse), an extension "
                                     "(adaptive, adaptive-fetch, push, her-reach, mountaincar, her-push), all, "
@@ -312,7 +317,8 @@ def main(argv: list[str] | None = None) -> int:
         hint = _RESUME_HINT[-1] if _RESUME_HINT else "the same command"
         term = isinstance(exc, Terminated) or bool(_TERMINATED)
         what = "terminated (SIGTERM)" if term else "interrupted"
-        print(f"assistrl {args.command}: {what}; the last finished iteration is kept; continue with {hint}", file=sys.stderr)
+        print(f"assistrl {args.command}: {what}; the last finished iteration is kept; continue with {hint}",
+              file=sys.stderr)
         return 143 if term else 130
     except (ValueError, FileNotFoundError, FileExistsError, RayUnavailable, RunFolderBusy, OSError,
             MemoryError) as exc:
@@ -332,7 +338,8 @@ def _one_line(exc: BaseException) -> str:
     import errno
 
     if isinstance(exc, MemoryError):
-        return "out of memory (" + (str(exc) or "an allocation failed") + "); lower the population, steps or buffer size"
+        return ("out of memory (" + (str(exc) or "an allocation failed")
+                + "); lower the population, steps or buffer size")
     if isinstance(exc, OSError) and exc.strerror:  # raised by the OS (errno set), not by assistrl's own checks
         where = f" ({exc.filename})" if exc.filename else ""
         if exc.errno == errno.ENOSPC:

@@ -38,7 +38,6 @@ from .runfolder import (
     load_checkpoint,
     lock_run_folder,
     metric_columns,
-    pbt_seed,
     population_seed,
     read_backend,
     read_results_rows,
@@ -250,8 +249,10 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
         lock.close()
 
 
-def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path: Path, resume: bool, progress: bool,
-                stop_after: int | None, tensorboard: bool, executor: ExecutorSpec) -> Path:
+# C901: the driver loop (repeats, iterations, schedule or PBT decisions, checkpoint, rows) in one place
+def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path: Path,  # noqa: C901
+                resume: bool, progress: bool, stop_after: int | None, tensorboard: bool,
+                executor: ExecutorSpec) -> Path:
     if not resume:
         write_run_config(out, cfg.to_dict())
         state = None
@@ -328,7 +329,8 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path:
                     for m in range(cfg.population):
                         rows.append({
                             "repeat": repeat, "iteration": i, "member": m, "alpha": float(alphas[m]),
-                            "train_return": float(stats.train_return[m]), "train_success": float(stats.train_success[m]),
+                            "train_return": float(stats.train_return[m]),
+                            "train_success": float(stats.train_success[m]),
                             "eval_return": float(ev.mean_return[m]), "eval_success": float(ev.success[m]),
                             "env_steps": int(stats.env_steps[m]), "wall_time_s": round(wall, 3),
                             "cloned_from": parent_of.get(m),

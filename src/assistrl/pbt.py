@@ -51,7 +51,7 @@ import math
 import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Annotated, Any, ClassVar, Union
+from typing import Annotated, Any, ClassVar
 
 import numpy as np
 from pydantic import BeforeValidator, Field, model_validator
@@ -166,7 +166,7 @@ class Uniform(_Bounded):
 
 
 #: a searchable range for one hyperparameter
-Space = Union[LogUniform, Uniform]
+Space = LogUniform | Uniform
 
 
 def paper_alpha_space(upper: float = 1.0) -> tuple[dict[str, LogUniform], dict[str, LogUniform]]:
@@ -261,7 +261,8 @@ class PBTConfig(SpecModel):
         if population is None:
             return
         if not isinstance(population, numbers.Integral) or isinstance(population, bool) or population < 2:
-            raise ValueError(f"population must be an integer >= 2 (PBT needs a member to replace and one to clone), got {population!r}")
+            raise ValueError("population must be an integer >= 2 (PBT needs a member to replace and one to clone), "
+                             f"got {population!r}")
         if self.quantile_size(int(population)) < 1:
             raise ValueError(
                 f"population={population} with quantile_fraction={self.quantile_fraction} gives an empty quantile; "
@@ -318,7 +319,7 @@ class PBT:
 
     :param search_space: the hyperparameters explore may change, each with its range (a
         :class:`LogUniform` or :class:`Uniform`); may be empty (exploit only)
-    :param config: the exploit/explore knobs (:class:`PBTConfig`)
+    :param config: the exploit/explore knobs (:class:`PBTConfig`; default: Ray Tune's defaults)
     :param init_space: the ranges :meth:`initial` samples from; defaults to ``search_space`` and must
         have the same keys
     :param seed: seed of the random stream behind every decision
@@ -329,11 +330,13 @@ class PBT:
     def __init__(
         self,
         search_space: Mapping[str, Space],
-        config: PBTConfig = PBTConfig(),
+        config: PBTConfig | None = None,
         init_space: Mapping[str, Space] | None = None,
         seed: int = 0,
         hold: Mapping[str, float] | None = None,
     ) -> None:
+        if config is None:
+            config = PBTConfig()
         if not isinstance(config, PBTConfig):
             raise TypeError(f"config must be a PBTConfig, got {type(config).__name__}")
         config.validate()
@@ -426,7 +429,8 @@ class PBT:
         """
         n = len(scores)
         if len(hparams) != n:
-            raise ValueError(f"scores and hparams must have one entry per member, got {n} scores and {len(hparams)} hparams")
+            raise ValueError(f"scores and hparams must have one entry per member, got {n} scores and "
+                             f"{len(hparams)} hparams")
         self.config.validate(n)
         for i, hp in enumerate(hparams):
             if not isinstance(hp, Mapping):

@@ -1,10 +1,10 @@
 """The paper's figures as preset experiments: ``assistrl reproduce fig1 ... fig6 | all``.
 
 Besides the paper's six figures there are the *ablation* presets of :data:`ABLATIONS`, named
-``figN-<reading>``: Figure N's experiment with another reading of the assist (``fig1-plain``,
-``fig3-plain``, ``fig4-plain``: the LunarLander assist without its clamp compensation;
-``fig1-impulse``, ``fig3-impulse``, ``fig4-impulse``: ``mode = "impulse"``; see ``docs/assist.md``). The report checks Figure N's claims
-on them too, in rows of their own. ``all`` runs the paper's figures only; run an ablation by its name.
+``figN-<reading>``: Figure N's experiment with another reading of the assist (``fig1-plain``, ``fig3-plain``,
+``fig4-plain``: the LunarLander assist without its clamp compensation; ``fig1-impulse``, ``fig3-impulse``,
+``fig4-impulse``: ``mode = "impulse"``; see ``docs/assist.md``). The report checks Figure N's claims on them
+too, in rows of their own. ``all`` runs the paper's figures only; run an ablation by its name.
 
 A preset is a TOML file shipped in ``assistrl/presets/`` (copy one and edit it to make your own):
 ``[common]`` holds the spec every variant shares, ``[variants.NAME]`` what differs per curve of the
@@ -12,10 +12,10 @@ figure, and ``[budget.quick]`` the overrides of the smoke-test budget. ``--budge
 paper's budget as written in ``[common]``.
 
 ``reproduce`` writes a *figure folder* ``OUT/figN/`` with one run folder per variant, a ``figure.json``
-(budget, wall time of this command and the runs' checkpointed training time, command, machine), the plots and ``REPORT.md``. It is resumable: a finished variant
-is skipped, an interrupted one is resumed from its checkpoint. A variant whose resolved spec equals a
-finished run of another figure under ``OUT`` (e.g. Figure 2's PBT arm, which is Figure 1's) is copied
-rather than trained again.
+(budget, wall time of this command and the runs' checkpointed training time, command, machine), the plots and
+``REPORT.md``. It is resumable: a finished variant is skipped, an interrupted one is resumed from its
+checkpoint. A variant whose resolved spec equals a finished run of another figure under ``OUT`` (e.g. Figure
+2's PBT arm, which is Figure 1's) is copied rather than trained again.
 """
 
 from __future__ import annotations
@@ -30,7 +30,16 @@ from importlib import resources
 from pathlib import Path
 
 from .experiment import ExperimentConfig, merge_overrides, read_config_file, run
-from .runfolder import CHECKPOINT_FILE, CONFIG_FILE, RESULTS_FILE, atomic_write_text, final_file, read_results_rows, read_run_config, write_run_config
+from .runfolder import (
+    CHECKPOINT_FILE,
+    CONFIG_FILE,
+    RESULTS_FILE,
+    atomic_write_text,
+    final_file,
+    read_results_rows,
+    read_run_config,
+    write_run_config,
+)
 
 __all__ = ["ABLATIONS", "BUDGETS", "FIGURES", "PRESETS", "available_figures", "available_presets", "load_preset",
            "preset_configs", "reproduce"]
@@ -73,7 +82,8 @@ def load_preset(figure: str) -> dict:
                          "or a preset .toml file")
     res = resources.files("assistrl.presets").joinpath(f"{figure}.toml")
     if not res.is_file():
-        raise ValueError(f"figure {figure!r} has no preset in this version; available: {', '.join(available_presets())}")
+        raise ValueError(f"figure {figure!r} has no preset in this version; "
+                         f"available: {', '.join(available_presets())}")
     return tomllib.loads(res.read_text())
 
 

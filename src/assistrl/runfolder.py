@@ -45,8 +45,8 @@ Why one module owns the folder: the driver loop on either executor, resume, the 
 reads another run's ``results.csv``), ``render``, ``reproduce`` and the analysis all meet in these files.
 With each file's name, columns and format defined here, and every write and read going through the
 functions here, a change of format is made in one place, and no reader can drift from the writer (two
-readers of ``results.csv``, each with its own idea of a header and an empty cell, would). The seeds a run derives from its
-``seed`` (:func:`population_seed`, :func:`pbt_seed`) are here too: what ``config.json`` means is
+readers of ``results.csv``, each with its own idea of a header and an empty cell, would). The seeds a
+run derives from its ``seed`` (:func:`population_seed`, :func:`pbt_seed`) are here too: what ``config.json`` means is
 "this spec with these seeds", whatever executor runs it.
 
 This module reads and writes files only; it imports the trainer (for the algorithms' metric names,
@@ -426,7 +426,8 @@ def load_checkpoint(path: Path) -> dict:
     try:
         state = torch.load(path, weights_only=True)
     except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for a damaged file
-        raise ValueError(f"{path} cannot be read ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'empty'}): "
+        first_line = str(exc).splitlines()[0] if str(exc) else "empty"
+        raise ValueError(f"{path} cannot be read ({type(exc).__name__}: {first_line}): "
                          "the file is damaged (truncated, empty or not a checkpoint), so the iterations it held cannot "
                          "be recovered; move it away, then resume with --restart to start over") from None
     if not isinstance(state, dict):

@@ -12,8 +12,8 @@
 Any schedule of :mod:`assistrl.schedules` works (``Constant``, ``Step``, ``Linear``, ``Exponential``,
 ``Replay`` of a trace learned by a PBT run, and ``Adaptive``, which learns the agent's own schedule:
 give the callback an ``eval_env`` and it evaluates the model without assist after every rollout and
-tells the schedule, as ``assistrl train --schedule adaptive`` does for each member). The *iteration* is SB3's rollout (one
-``collect_rollouts``, ``n_steps * n_envs`` steps for PPO) by default, or every
+tells the schedule, as ``assistrl train --schedule adaptive`` does for each member). The *iteration* is
+SB3's rollout (one ``collect_rollouts``, ``n_steps * n_envs`` steps for PPO) by default, or every
 ``steps_per_iteration`` environment steps. Alpha is set through ``env_method("set_wrapper_attr")``, so
 it reaches the :class:`~assistrl.AssistWrapper` beneath SB3's ``Monitor`` in Dummy and Subproc vector
 environments alike, and it is logged as ``assist/alpha``.

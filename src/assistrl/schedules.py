@@ -48,7 +48,8 @@ __all__ = [
 
 
 def _alpha(value: Any, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(float(value)) or float(value) < 0:
+    if isinstance(value, bool) or not isinstance(value,
+                                                 numbers.Real) or not math.isfinite(float(value)) or float(value) < 0:
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
     return float(value)
 
@@ -60,7 +61,8 @@ def _alphas(value: Any, name: str) -> tuple[float, ...]:
     if isinstance(value, Sequence) or (hasattr(value, "__len__") and hasattr(value, "__getitem__")):
         values = list(value)
         if not values:
-            raise ValueError(f"{name} must be a finite number >= 0 or a non-empty sequence of them, got an empty sequence")
+            raise ValueError(f"{name} must be a finite number >= 0 or a non-empty sequence of them, "
+                             "got an empty sequence")
         return tuple(_alpha(v, f"{name}[{i}]") for i, v in enumerate(values))
     return (_alpha(value, name),)
 
@@ -243,7 +245,8 @@ class Exponential(Schedule):
                 raise ValueError(f"{name} must be a finite number > 0 for an exponential schedule, got {a!r}")
         self.end = _alphas(end, "end")
         self.iterations = _count(iterations, "iterations", 1)
-        if isinstance(zero_ratio, bool) or not isinstance(zero_ratio, numbers.Real) or not (0.0 < float(zero_ratio) < 1.0):
+        if isinstance(zero_ratio, bool) or not isinstance(zero_ratio,
+                                                          numbers.Real) or not (0.0 < float(zero_ratio) < 1.0):
             raise ValueError(f"zero_ratio must be a number in (0, 1), got {zero_ratio!r}")
         self.zero_ratio = float(zero_ratio)
 
@@ -290,13 +293,13 @@ class Adaptive(Schedule):
     Every iteration the member trains with an alpha from ``grid``, is evaluated *without* assist, and
     the schedule is told the result (:meth:`observe`). Two rules (``rule``):
 
-    * ``"bandit"`` (default): a discounted-UCB bandit (Garivier and Moulines, 2011) over ``grid``,
-      rewarded by the *learning progress* the arm produced: the change of the member's alpha-0
-      evaluation return over the iteration trained with it, divided by the mean absolute change per
-      iteration of the member's evaluation return so far (so rewards are about +-1 on any task). An arm's index is its discounted mean reward plus
-      ``exploration * sqrt(log(total) / count)``, with counts and rewards discounted by ``discount``
-      per iteration, so an alpha that helped early can be dropped when it stops helping. Untried arms
-      are tried first, smallest alpha first.
+    * ``"bandit"`` (default): a discounted-UCB bandit (Garivier and Moulines, 2011) over ``grid``, rewarded by
+      the *learning progress* the arm produced: the change of the member's alpha-0 evaluation return over the
+      iteration trained with it, divided by the mean absolute change per iteration of the member's evaluation
+      return so far (so rewards are about +-1 on any task). An arm's index is its discounted mean reward plus
+      ``exploration * sqrt(log(total) / count)``, with counts and rewards discounted by ``discount`` per
+      iteration, so an alpha that helped early can be dropped when it stops helping. Untried arms are tried
+      first, smallest alpha first.
     * ``"progress"``: a multiplicative controller: alpha is multiplied by ``up`` when the evaluation
       return has not set a new best for ``patience`` iterations (the member is stuck: more help), and
       by ``down`` when it sets a new best (it is learning: less help); it starts at ``start`` and stays
@@ -339,7 +342,8 @@ class Adaptive(Schedule):
             raise ValueError(f"adaptive rule must be one of {', '.join(self.RULES)}, got {rule!r}")
 
         def number(name: str, v: Any, ok, want: str) -> float:
-            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(float(v)) or not ok(float(v)):
+            if isinstance(v, bool) or not isinstance(v,
+                                                     numbers.Real) or not math.isfinite(float(v)) or not ok(float(v)):
                 raise ValueError(f"adaptive {name} must be {want}, got {v!r}")
             return float(v)
 
@@ -474,10 +478,10 @@ def make_schedule(name: str, **params: Any) -> Schedule:
 
     >>> make_schedule("step", alphas=0.1, until=30)
     Step(0.1, until=30)
-    >>> make_schedule("pbt")
+    >>> make_schedule("pbt")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    ValueError: schedule 'pbt' is learned by population based training (assistrl.pbt.PBT), not a fixed Schedule; make_schedule accepts: none, constant, step, linear, exponential, replay, adaptive
+    ValueError: schedule 'pbt' is learned by population based training (assistrl.pbt.PBT), not a fixed ...
 
     :param name: one of ``none, constant, step, linear, exponential, replay, adaptive`` (case-insensitive)
     :param params: the schedule's parameters (see each class)
@@ -490,7 +494,8 @@ def make_schedule(name: str, **params: Any) -> Schedule:
             f"make_schedule accepts: {allowed}"
         )
     if key not in _SCHEDULES:
-        raise ValueError(f"unknown schedule {name!r}; allowed: {allowed} (and pbt, pbt-no-assist, driven by assistrl.pbt)")
+        raise ValueError(f"unknown schedule {name!r}; allowed: {allowed} "
+                         "(and pbt, pbt-no-assist, driven by assistrl.pbt)")
     cls = _SCHEDULES[key]
     sig = inspect.signature(cls.__init__)
     accepted = [p for p in sig.parameters if p != "self"]

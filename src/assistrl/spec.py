@@ -35,17 +35,16 @@ import os
 import tomllib
 import types
 import typing
-from pathlib import Path
-from typing import Annotated, Any, ClassVar, Literal, Union
-
 from contextvars import ContextVar
+from pathlib import Path
+from typing import Annotated, Any, Literal, NoReturn
 
 from pydantic import BeforeValidator, Field, model_validator
 
 from . import schedules as sched
 from .assist import assisted_env_ids
 from .assist.core import max_alpha_of
-from .pbt import PBT, LogUniform, PBTConfig
+from .pbt import PBT, PBTConfig
 from .runfolder import CONFIG_FILE, pbt_seed, read_results_rows, read_run_config
 from .validation import SpecError, SpecModel
 
@@ -160,17 +159,19 @@ class AdaptiveOptions(_Options):
     """``adaptive``: each member learns its own alpha from its own results (:class:`assistrl.schedules.Adaptive`)."""
 
     schedule: Literal["adaptive"] = "adaptive"
-    adaptive: dict[str, Any] = Field({}, description="options of assistrl.schedules.Adaptive, e.g. {rule = \"progress\"}")
+    adaptive: dict[str, Any] = Field({},
+                                     description="options of assistrl.schedules.Adaptive, e.g. {rule = \"progress\"}")
 
 
 #: the schedule with its options: one of the classes above, chosen by ``schedule``
 ScheduleOptions = Annotated[
-    Union[NoAssistOptions, ConstantOptions, StepOptions, LinearOptions, ExponentialOptions, PBTOptions,
-          PBTNoAssistOptions, ReplayOptions, AdaptiveOptions],
+    NoAssistOptions | ConstantOptions | StepOptions | LinearOptions | ExponentialOptions | PBTOptions
+    | PBTNoAssistOptions | ReplayOptions | AdaptiveOptions,
     Field(discriminator="schedule"),
 ]
 _OPTION_CLASSES: dict[str, type[_Options]] = {
-    typing.get_args(c.model_fields["schedule"].annotation)[0]: c for c in typing.get_args(typing.get_args(ScheduleOptions)[0])}
+    typing.get_args(c.model_fields["schedule"].annotation)[0]: c
+    for c in typing.get_args(typing.get_args(ScheduleOptions)[0])}
 SCHEDULES = tuple(_OPTION_CLASSES)
 #: every schedule option (the flat keys of the spec that belong to the schedule)
 OPTION_KEYS = tuple(dict.fromkeys(k for c in _OPTION_CLASSES.values() for k in c.model_fields if k != "schedule"))
@@ -211,6 +212,12 @@ def _flat_option(key: str, doc: str) -> property:
 # ------------------------------------------------------------------------------------------------
 # the spec
 
+
+def _refuse(fieldname: str, value: Any, allowed: str) -> NoReturn:
+    """Refuse a spec: ``fieldname = value is not allowed: allowed`` (pydantic wraps it in one error line)."""
+    raise ValueError(f"{fieldname} = {value!r} is not allowed: {allowed}")
+
+
 class ExperimentConfig(SpecModel):
     """The whole spec of an experiment. Every field has a default; see ``assistrl train --help``.
 
@@ -219,13 +226,14 @@ class ExperimentConfig(SpecModel):
     >>> cfg = ExperimentConfig(schedule="step", alpha=[0.0, 0.1], step_until=30, population=4)
     >>> cfg.schedule, cfg.alpha, cfg.step_until, type(cfg.options).__name__
     ('step', [0.0, 0.1], 30, 'StepOptions')
-    >>> ExperimentConfig(schedule="constant", step_until=30)
+    >>> ExperimentConfig(schedule="constant", step_until=30)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    assistrl.validation.SpecError: step_until = 30 is not allowed: is not used by schedule 'constant'; only step uses it (leave it out)
+    assistrl.validation.SpecError: step_until = 30 is not allowed: is not used by schedule 'constant'; only step ...
     """
 
-    name: str | None = Field(None, description="label of this variant in plots and reports (default: the schedule's name)")
+    name: str | None = Field(None,
+                             description="label of this variant in plots and reports (default: the schedule's name)")
     figure: str | None = Field(None, description="the paper figure this run belongs to, if any (fig1 ... fig6)",
                                json_schema_extra={"flag": None})
     env: str = Field("LunarLander-v3", description="environment id with an assist (see `assistrl envs`)")
@@ -244,7 +252,8 @@ class ExperimentConfig(SpecModel):
     repeats: int = Field(1, ge=1, description="independent repeats of the whole run (seeds derived from seed)")
     num_workers: int | None = Field(None, ge=0, description=(
         "environment worker processes (default: one per core when the population has enough environments)"))
-    ppo: dict[str, Any] = Field({}, description="PPO hyperparameters (fields of PPOConfig)", json_schema_extra={"flag": None})
+    ppo: dict[str, Any] = Field({}, description="PPO hyperparameters (fields of PPOConfig)",
+                                json_schema_extra={"flag": None})
     ddpg: dict[str, Any] = Field({}, description="DDPG hyperparameters (fields of OffPolicyConfig)",
                                  json_schema_extra={"flag": None})
     td3: dict[str, Any] = Field({}, description="TD3 hyperparameters (fields of OffPolicyConfig)",
@@ -353,54 +362,60 @@ class ExperimentConfig(SpecModel):
     # -- rules between fields ------------------------------------------------------------------------
     @model_validator(mode="after")
     def _rules(self) -> ExperimentConfig:
-        def bad(fieldname: str, value: Any, allowed: str) -> None:
-            raise ValueError(f"{fieldname} = {value!r} is not allowed: {allowed}")
-
         if self.name is None:
             self.name = self.schedule
         if self.steps_per_iteration is None:
             self.steps_per_iteration = 4000 if self.algo == "ppo" else 1000
-        if self.env not in assisted_env_ids():
-            bad("env", self.env, f"must be one of {', '.join(assisted_env_ids())} (or register an assist)")
-        if not self.name or "/" in self.name or "\\" in self.name or self.name.startswith(".") \
-                or not self.name.isprintable():
-            bad("name", self.name, "must be a plain name: no path separators or control characters, not "
-                                   "starting with '.'")
-        _check_env_kwargs(self.env_kwargs)
-        top = max_alpha_of(self.env)
-        opts = self.options
-        if isinstance(opts, (ConstantOptions, StepOptions, LinearOptions, ExponentialOptions)):
-            if max(opts.alpha) > top:
-                bad("alpha", opts.alpha, f"every value must be a finite number in [0, {top:g}] ({self.env}'s max_alpha)")
-            if len(opts.alpha) > self.population:
-                bad("alpha", opts.alpha, f"lists {len(opts.alpha)} values for {self.population} members; the values "
-                                         "are spread over the members (member i gets alpha[i % n]), so at most one "
-                                         "per member")
-        if isinstance(opts, (LinearOptions, ExponentialOptions)) and opts.alpha_end > top:
-            bad("alpha_end", opts.alpha_end, f"must be a finite number in [0, {top:g}]")
-        if isinstance(opts, StepOptions) and opts.step_until is not None and opts.step_until >= self.iterations:
-            bad("step_until", opts.step_until, f"must be below iterations ({self.iterations}): the assist is switched "
-                                               f"off at that iteration, and the run's last iteration is "
-                                               f"{self.iterations - 1}")
-        if isinstance(opts, (PBTOptions, PBTNoAssistOptions)):
-            if opts.pbt.high > top:
-                bad("pbt.high", opts.pbt.high, f"must be at most {top:g}, {self.env}'s max_alpha")
-            try:
-                opts.pbt.validate(self.population)
-            except ValueError as exc:
-                raise ValueError(f"pbt: {exc}") from None
-        if isinstance(opts, ReplayOptions):
-            self._check_replay_source(bad)
-        if isinstance(opts, AdaptiveOptions):
-            self._make_adaptive()
+        self._check_env_and_name()
+        self._check_schedule_options()
         self._build_algo_config()  # refuses a bad table now; algo_config() builds it again from the fields
         for algo in ALGOS:
             section = getattr(self, algo)
             if algo != self.algo and section:
                 keys = ", ".join(f"{algo}.{k}" for k in sorted(section))
-                bad(algo, section, f"this run's algo is {self.algo!r}, so {keys} would be ignored "
-                                   f"(set algo = {algo!r}, or move the options to [{self.algo}])")
+                _refuse(algo, section, f"this run's algo is {self.algo!r}, so {keys} would be ignored "
+                                       f"(set algo = {algo!r}, or move the options to [{self.algo}])")
         return self
+
+    def _check_env_and_name(self) -> None:
+        """The environment has an assist, the name is a plain folder name, ``env_kwargs`` are plain values."""
+        if self.env not in assisted_env_ids():
+            _refuse("env", self.env, f"must be one of {', '.join(assisted_env_ids())} (or register an assist)")
+        if not self.name or "/" in self.name or "\\" in self.name or self.name.startswith(".") \
+                or not self.name.isprintable():
+            _refuse("name", self.name, "must be a plain name: no path separators or control characters, not "
+                                       "starting with '.'")
+        _check_env_kwargs(self.env_kwargs)
+
+    def _check_schedule_options(self) -> None:
+        """The schedule's options fit the environment's ``max_alpha``, the population and the run's length."""
+        top = max_alpha_of(self.env)
+        opts = self.options
+        if isinstance(opts, (ConstantOptions, StepOptions, LinearOptions, ExponentialOptions)):
+            if max(opts.alpha) > top:
+                _refuse("alpha", opts.alpha,
+                        f"every value must be a finite number in [0, {top:g}] ({self.env}'s max_alpha)")
+            if len(opts.alpha) > self.population:
+                _refuse("alpha", opts.alpha, f"lists {len(opts.alpha)} values for {self.population} members; the "
+                                             "values are spread over the members (member i gets alpha[i % n]), so "
+                                             "at most one per member")
+        if isinstance(opts, (LinearOptions, ExponentialOptions)) and opts.alpha_end > top:
+            _refuse("alpha_end", opts.alpha_end, f"must be a finite number in [0, {top:g}]")
+        if isinstance(opts, StepOptions) and opts.step_until is not None and opts.step_until >= self.iterations:
+            _refuse("step_until", opts.step_until, f"must be below iterations ({self.iterations}): the assist is "
+                                                   f"switched off at that iteration, and the run's last iteration "
+                                                   f"is {self.iterations - 1}")
+        if isinstance(opts, (PBTOptions, PBTNoAssistOptions)):
+            if opts.pbt.high > top:
+                _refuse("pbt.high", opts.pbt.high, f"must be at most {top:g}, {self.env}'s max_alpha")
+            try:
+                opts.pbt.validate(self.population)
+            except ValueError as exc:
+                raise ValueError(f"pbt: {exc}") from None
+        if isinstance(opts, ReplayOptions):
+            self._check_replay_source(_refuse)
+        if isinstance(opts, AdaptiveOptions):
+            self._make_adaptive()
 
     def _build_algo_config(self):
         from .trainer.offpolicy import OffPolicyConfig

@@ -64,7 +64,7 @@ class SpecModel(BaseModel):
             raise SpecError(f"{name or 'the spec'} = {d!r} is not allowed: must be a table of fields")
         return cls(**d)  # pydantic validates through __init__, which words the errors
 
-    def validate(self) -> None:  # noqa: D401 - the name predates the pydantic model
+    def validate(self) -> None:
         """Check again a value changed after construction (attributes are not validated on assignment)."""
         type(self).from_dict(self.model_dump())
 

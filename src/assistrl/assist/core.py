@@ -57,7 +57,8 @@ def check_alpha(value: Any, name: str = "alpha", maximum: float | None = None) -
     if not math.isfinite(f) or f < 0:
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
     if maximum is not None and f > maximum:
-        raise ValueError(f"{name} must be at most {maximum:g} for this environment (its assist's max_alpha), got {value!r}")
+        raise ValueError(f"{name} must be at most {maximum:g} for this environment (its assist's max_alpha), "
+                         f"got {value!r}")
     return f
 
 
@@ -152,7 +153,8 @@ class ActionAssist(Assist):
         if alpha == 0.0:
             self.applied = np.zeros(self.dim, dtype=np.float64)
             return action
-        nudge = alpha * (np.asarray(self.goal(env, self._obs), np.float64) - np.asarray(self.position(env, self._obs), np.float64))
+        nudge = alpha * (np.asarray(self.goal(env, self._obs), np.float64) - np.asarray(self.position(env, self._obs),
+                                                                                        np.float64))
         out = np.array(action, dtype=np.float64, copy=True)
         out[list(self.action_dims)] += nudge
         self.applied = nudge
@@ -310,6 +312,7 @@ def make(env_id: str, alpha: float = 0.0, **env_kwargs: Any) -> AssistWrapper:
     try:
         assist = assist_factory(**assist_kwargs)
     except TypeError as exc:
-        raise ValueError(f"the assist for {env_id!r} does not take the options {sorted(assist_kwargs)}: {exc}") from None
+        raise ValueError(f"the assist for {env_id!r} does not take the options {sorted(assist_kwargs)}: "
+                         f"{exc}") from None
     env = make_env(**env_kwargs)
     return AssistWrapper(env, assist, alpha=alpha)

@@ -185,7 +185,8 @@ class FetchPushAssist(Assist):
             self._dof = int(model.jnt_dofadr[jnt])
         vel = np.asarray(data.qvel[self._dof:self._dof + 2], np.float64)
         force = np.zeros(3)
-        force[:2] = alpha * mass * g * (goal[:2] - block[:2]) / FORCE_LENGTH - 2.0 * mass * np.sqrt(alpha * g / FORCE_LENGTH) * vel
+        force[:2] = (alpha * mass * g * (goal[:2] - block[:2]) / FORCE_LENGTH
+                     - 2.0 * mass * np.sqrt(alpha * g / FORCE_LENGTH) * vel)
         data.xfrc_applied[self._body, :3] = force
         self.block_force = force
 

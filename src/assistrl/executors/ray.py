@@ -33,9 +33,8 @@ from collections.abc import Iterator, Sequence
 from types import FrameType
 from typing import Any
 
-from .shards import ShardedExecutor, shard_sizes
-
 from ..spec import ExperimentConfig
+from .shards import ShardedExecutor, shard_sizes
 
 __all__ = ["RayExecutor", "RayUnavailable", "ShardActor", "check_address", "check_resources", "ray_cores",
            "require_ray", "shard_sizes", "shutdown"]
@@ -53,7 +52,8 @@ def require_ray():
     try:
         import ray
     except ImportError:
-        raise RayUnavailable("--backend ray needs Ray: pip install 'assistrl[ray]' (or pip install 'ray>=2.40')") from None
+        raise RayUnavailable("--backend ray needs Ray: pip install 'assistrl[ray]' "
+                             "(or pip install 'ray>=2.40')") from None
     return ray
 
 
@@ -242,7 +242,7 @@ class RayExecutor(ShardedExecutor):
         """A new actor for shard ``k`` in the state the old one had before the failed call."""
         try:
             self.ray.kill(self._actors[k], no_restart=True)
-        except Exception:  # noqa: BLE001 - it is already gone
+        except Exception:
             pass
         self.restarts += 1
         actor = self._start(k)
@@ -259,7 +259,7 @@ class RayExecutor(ShardedExecutor):
         for attempt in range(MAX_RESTARTS + 1):
             try:
                 return self.ray.get(ref)
-            except Exception as exc:  # noqa: BLE001 - Ray wraps the actor's failure
+            except Exception as exc:
                 if not self._dead(exc) or attempt == MAX_RESTARTS:
                     raise
                 time.sleep(0.5 * attempt)
@@ -285,10 +285,10 @@ class RayExecutor(ShardedExecutor):
         for a in self._actors:
             try:
                 self.ray.get(a.close.remote(), timeout=30)
-            except Exception:  # noqa: BLE001 - a dead actor has nothing left to close
+            except Exception:
                 pass
             try:
                 self.ray.kill(a, no_restart=True)
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
         self._actors = []

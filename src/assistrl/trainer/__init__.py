@@ -5,4 +5,5 @@ from .offpolicy import OffPolicyConfig, OffPolicyPopulation
 from .ppo import PPOConfig, PPOPopulation
 from .vec_env import EnvSpec, PopulationVecEnv
 
-__all__ = ["EnvSpec", "EvalResult", "IterationStats", "OffPolicyConfig", "OffPolicyPopulation", "PPOConfig", "PPOPopulation", "Population", "PopulationVecEnv"]
+__all__ = ["EnvSpec", "EvalResult", "IterationStats", "OffPolicyConfig", "OffPolicyPopulation", "PPOConfig",
+           "PPOPopulation", "Population", "PopulationVecEnv"]

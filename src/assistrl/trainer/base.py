@@ -244,7 +244,8 @@ class Population:
         # sampled evaluation actions come from streams of their own, keyed by the evaluation: how long the
         # slowest member's episodes run must not shift what any member draws next (one stream per half of
         # the environments, since the halves stop independently)
-        rng = None if self.deterministic_eval else [MemberRNG(s, self.members) for s in seeds_for(self.seed, key, 3, n=2)]
+        rng = None if self.deterministic_eval else [MemberRNG(s, self.members) for s in seeds_for(self.seed, key, 3,
+                                                                                                  n=2)]
         with torch_threads(1):
             steps = self._eval_loop(venv, obs, returns, success, E, rng)
         with np.errstate(all="ignore"):

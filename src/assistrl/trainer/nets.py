@@ -85,8 +85,8 @@ class StackedMLP(nn.Module):
             gens = list(generator)
         else:
             gens = [generator] * population
-        for l, (i, o) in enumerate(zip(self.sizes[:-1], self.sizes[1:])):
-            gain = out_gain if l == n_layers - 1 else math.sqrt(2.0)
+        for layer, (i, o) in enumerate(zip(self.sizes[:-1], self.sizes[1:])):
+            gain = out_gain if layer == n_layers - 1 else math.sqrt(2.0)
             w = torch.empty(population, i, o)
             for p in range(population):
                 w[p] = _orthogonal(i, o, gain, gens[p])
@@ -99,7 +99,7 @@ class StackedMLP(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``x``: ``(P, B, in)`` -> ``(P, B, out)``."""
         last = len(self._layers) - 1
-        for l, (w, b) in enumerate(self._layers):
+        for layer, (w, b) in enumerate(self._layers):
             if w.shape[-1] == 1:
                 # a one-unit layer (a value head) as a product and a sum over the inputs: torch's batched
                 # matmul takes another kernel for a matrix-vector product when the batch (P) is 1, which
@@ -108,7 +108,7 @@ class StackedMLP(nn.Module):
                 x = (x * w.transpose(1, 2)).sum(-1, keepdim=True) + b
             else:
                 x = torch.baddbmm(b, x, w)
-            if l != last:
+            if layer != last:
                 x = self.act(x)
         return x
 
@@ -279,7 +279,8 @@ class RunningMeanStd:
         delta = b_mean - self.mean
         tot = self.count + b_count
         self.mean = self.mean + delta * (b_count / tot).unsqueeze(1)
-        m2 = self.var * self.count.unsqueeze(1) + b_var * b_count + delta.pow(2) * (self.count * b_count / tot).unsqueeze(1)
+        m2 = (self.var * self.count.unsqueeze(1) + b_var * b_count
+              + delta.pow(2) * (self.count * b_count / tot).unsqueeze(1))
         self.var = m2 / tot.unsqueeze(1)
         self.count = tot
 

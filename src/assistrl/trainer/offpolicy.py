@@ -38,14 +38,12 @@ from __future__ import annotations
 import time
 from typing import ClassVar, Literal
 
-from pydantic import Field
-
 import numpy as np
 import torch
 
 from .base import Population
-from .config import AlgoConfig, HiddenSizes
 from .buffers import ReplayBuffer
+from .config import AlgoConfig, HiddenSizes
 from .nets import RunningMeanStd, StackedAdam, StackedMLP
 from .vec_env import EnvSpec, EpisodeSummary
 
@@ -199,7 +197,8 @@ class OffPolicyPopulation(Population):
                     pd.requires_grad_(False)
         self.actor_params = list(self.actor.parameters())
         self.critic_params = [p for q in self.critics for p in q.parameters()]
-        self.actor_opt = StackedAdam(self.actor_params, torch.full((P,), float(c.actor_lr), dtype=torch.float64), eps=1e-8)
+        self.actor_opt = StackedAdam(self.actor_params, torch.full((P,), float(c.actor_lr), dtype=torch.float64),
+                                     eps=1e-8)
         self.critic_opt = StackedAdam(self.critic_params, torch.full((P,), float(c.critic_lr), dtype=torch.float64),
                                       eps=1e-8)
         self._acc: dict | None = None

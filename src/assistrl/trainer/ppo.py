@@ -28,10 +28,9 @@ import time
 from dataclasses import dataclass
 from typing import ClassVar, Literal
 
-from pydantic import Field
-
 import numpy as np
 import torch
+from pydantic import Field
 
 from .base import Population
 from .config import AlgoConfig, HiddenSizes
@@ -121,7 +120,8 @@ class PPOConfig(AlgoConfig):
         need(len(self.hidden_sizes) >= 1 and all(int(h) >= 1 for h in self.hidden_sizes), "hidden_sizes",
              "one or more positive widths")
         need(self.activation in ("tanh", "relu"), "activation", '"tanh" or "relu"')
-        need(self.target_kl is None or (not isinstance(self.target_kl, bool) and isinstance(self.target_kl, (int, float))
+        need(self.target_kl is None or (not isinstance(self.target_kl, bool) and isinstance(self.target_kl, (int,
+                                                                                                             float))
                                         and math.isfinite(self.target_kl) and self.target_kl > 0),
              "target_kl", "a finite number > 0, or absent (off)")
 
@@ -320,7 +320,8 @@ class PPOPopulation(Population):
         Leaves the iteration's diagnostics per member in :attr:`metrics` (see :data:`PPO_METRICS`).
         """
         with torch.no_grad():  # how much of the return's variance the critic explained before the update
-            v, ret = rollout.values.transpose(0, 1).reshape(self.P, -1), rollout.returns.transpose(0, 1).reshape(self.P, -1)
+            v, ret = rollout.values.transpose(0, 1).reshape(self.P, -1), rollout.returns.transpose(0, 1).reshape(self.P,
+                                                                                                                 -1)
             var = ret.var(1)
             ev = torch.where(var > 0, 1 - (ret - v).var(1) / var, torch.full_like(var, float("nan")))
         self._update(rollout.obs, rollout.actions, rollout.logp, rollout.advantages, rollout.returns)
@@ -338,7 +339,8 @@ class PPOPopulation(Population):
         rows = torch.arange(P).unsqueeze(1)
         mb = B // c.num_minibatches
         # diagnostics, summed over the minibatch updates each member took (SB3 / CleanRL report means)
-        sums = torch.zeros(6, P, dtype=torch.float64)  # policy loss, value loss, entropy, approx_kl, clip frac, grad norm
+        sums = torch.zeros(6, P,
+                           dtype=torch.float64)  # policy loss, value loss, entropy, approx_kl, clip frac, grad norm
         updates = torch.zeros(P, dtype=torch.float64)
         active = torch.ones(P, dtype=torch.bool)  # members still updating (target_kl stops them one by one)
         for _ in range(c.update_epochs):

@@ -151,7 +151,7 @@ class _WorkerEnvs:
         if not self.record:
             raise RuntimeError("these environments do not record their episodes (record=False)")
         out = []
-        for j, env in enumerate(self.envs):
+        for j in range(len(self.envs)):
             acts = self.log_actions[j]
             if self.discrete:
                 actions = np.asarray(acts, dtype=np.int64).reshape(len(acts))
@@ -295,8 +295,10 @@ def _die_with_parent(parent_pid: int, inherited_fds: Sequence[int]) -> None:
         os._exit(0)
 
 
-def _worker(spec: EnvSpec, indices: range, shared: dict, conn, record: bool = False, parent_pid: int | None = None,
-            inherited_fds: Sequence[int] = ()) -> None:
+# C901: one flat loop with one branch per message kind, kept in one function so that the hot path (step a
+# group, reply) is read top to bottom
+def _worker(spec: EnvSpec, indices: range, shared: dict, conn, record: bool = False,  # noqa: C901
+            parent_pid: int | None = None, inherited_fds: Sequence[int] = ()) -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     if parent_pid is not None:
         _die_with_parent(parent_pid, inherited_fds)
@@ -435,7 +437,8 @@ class PopulationVecEnv:
                     self._check(c.recv())
                 except EOFError:
                     self.close()
-                    raise RuntimeError("an environment worker exited during start-up (see its traceback above)") from None
+                    raise RuntimeError("an environment worker exited during start-up "
+                                       "(see its traceback above)") from None
             self._shards = []
 
     # -- plumbing ----------------------------------------------------------------------------------
