@@ -1,6 +1,7 @@
 """Throughput of the population trainer against the machine's raw environment speed and SB3.
 
-    python benchmarks/throughput.py [--env FetchReach-v4] [--iterations 3] [--population 16] [--workers 1 2]
+    python benchmarks/throughput.py [--env FetchReach-v4] [--algo ppo|ddpg|td3] [--iterations 3]
+                                    [--population 16] [--workers 1 2] [--shards 1 2]
 
 Prints, measured side by side in one run:
   (a) raw throughput of the environment (``--env``: LunarLander-v3, the default, or FetchReach-v4)
@@ -19,6 +20,14 @@ Prints, measured side by side in one run:
       episodes without assist (deterministic actions), every environment step counted as in (b);
 and the ratios b/a, b/c, b/c', b/c'', then where (b)'s time goes. The SB3 rows (c) run on
 LunarLander-v3 only (on FetchReach SB3 would need its dict-observation policy, a different model).
+
+(b) runs once per ``--workers`` count (one process, its environments on that many workers) and once per
+``--shards`` count above 1 (``assistrl train --shards K``: K processes, each stepping its own members'
+environments). With ``--algo ddpg`` or ``td3`` (FetchReach-v4, Figure 6's setting: 1,000 steps per member
+per iteration) it is the off-policy population. Every (b) row also gives the achieved GFLOP/s of the
+update: the FLOPs of the update's matrix products (counted from the layer shapes: forward 2 x in x out
+per sample and layer, backward twice that) over the update's wall time; and (m) measures the ceiling, a
+plain batched matrix product of the same shapes on every core.
 """
 
 from __future__ import annotations
@@ -76,43 +85,133 @@ def _own_cpu() -> float:
     return own.ru_utime + own.ru_stime
 
 
-def population(P: int, iterations: int, alpha: float, workers: int,
-               env_id: str = "LunarLander-v3") -> tuple[float, dict, int, float]:
-    """(steps/s, share of wall time per phase, steps, CPU seconds of this process and its workers)."""
-    from assistrl.trainer import PPOConfig, PPOPopulation
+def experiment(env_id: str, algo: str, P: int, workers: int):
+    """The spec of the measured population: the paper's settings for ``algo`` (PPO: 4,000 steps per member
+    per iteration; DDPG/TD3: Figure 6's 1,000), 10 evaluation episodes."""
+    from assistrl.spec import ExperimentConfig
 
-    pop = PPOPopulation(env_id, P, PPOConfig(), seed=0, num_workers=workers, eval_episodes=10)
-    pop.set_alphas([alpha] * P)
-    pop.train_iteration()  # warm-up (worker start, first allocation), not timed
-    pop.evaluate()
-    for k in pop.timings:
-        pop.timings[k] = 0.0
+    return ExperimentConfig.from_dict({"env": env_id, "algo": algo, "population": P, "eval_episodes": 10,
+                                       "steps_per_iteration": 4000 if algo == "ppo" else 1000,
+                                       "num_workers": workers, "schedule": "none"})
+
+
+def _mlp_macs(sizes: list[int]) -> int:
+    return sum(a * b for a, b in zip(sizes[:-1], sizes[1:]))
+
+
+def update_flops(cfg, obs_dim: int, act_dim: int, discrete: bool) -> float:
+    """FLOPs of one iteration's updates for the whole population, counted from the layer shapes."""
+    c = cfg.algo_config()
+    hidden = list(c.hidden_sizes)
+    if cfg.algo == "ppo":
+        actor = _mlp_macs([obs_dim, *hidden, act_dim])
+        critic = _mlp_macs([obs_dim, *hidden, 1])
+        return 6.0 * (actor + critic) * c.steps_per_iteration * c.update_epochs * cfg.population
+    actor = _mlp_macs([obs_dim, *hidden, act_dim])
+    critic = _mlp_macs([obs_dim + act_dim, *hidden, 1])
+    critics = 2 if cfg.algo == "td3" else 1
+    actor_share = 1.0 / c.policy_delay if cfg.algo == "td3" else 1.0
+    per_sample = 2.0 * (actor + critics * 4 * critic) + actor_share * 2.0 * 3 * (actor + critic)
+    updates = c.steps_per_iteration // c.num_envs // c.train_freq * c.gradient_steps
+    return per_sample * c.batch_size * updates * cfg.population
+
+
+def _dims(env_id: str) -> tuple[int, int, bool]:
+    from assistrl.trainer.vec_env import EnvSpec, PopulationVecEnv
+
+    v = PopulationVecEnv(EnvSpec(env_id), 1, num_workers=0)
+    dims = (v.obs_dim, v.act_dim if not v.discrete else int(v.action_space.n), v.discrete)
+    v.close()
+    return dims
+
+
+def population(cfg, iterations: int, alpha: float, shards: int = 1) -> tuple[float, dict, int, float, float]:
+    """(steps/s, share of wall time per phase, steps, CPU seconds of this process tree over wall time,
+    achieved GFLOP/s of the update)."""
+    from assistrl.executors import ExecutorSpec, make_executor
+
+    P = cfg.population
+    ex = make_executor(cfg, 0, ExecutorSpec(shards=shards if shards > 1 else None))
+    ex.set_alphas([alpha] * P)
+    ex.train_iteration()  # warm-up (worker start, first allocation, replay warm-up), not timed
+    ex.evaluate()
+    before = dict(ex.timings)
     steps = 0
-    cpu0 = _own_cpu() + _worker_cpu(pop)
+    cpu0 = _tree_cpu()
     t = time.perf_counter()
     for _ in range(iterations):
-        pop.train_iteration()
-        steps += P * pop.config.steps_per_iteration
-        steps += pop.evaluate().env_steps
+        ex.train_iteration()
+        steps += P * cfg.steps_per_iteration
+        steps += ex.evaluate().env_steps
     wall = time.perf_counter() - t
-    timings = dict(pop.timings)
-    cpu = _own_cpu() + _worker_cpu(pop) - cpu0  # the workers are read from /proc while they still run
-    pop.close()
-    return steps / wall, {k: v / wall for k, v in timings.items()}, steps, cpu / wall
+    cpu = _tree_cpu() - cpu0  # the workers are read from /proc while they still run
+    timings = {k: v - before[k] for k, v in ex.timings.items()}
+    ex.close()
+    flops = update_flops(cfg, *_dims(cfg.env)) * iterations
+    gflops = flops / max(timings["update"], 1e-9) / 1e9
+    return steps / wall, {k: v / wall for k, v in timings.items()}, steps, cpu / wall, gflops
 
 
-def _worker_cpu(pop) -> float:
-    """CPU seconds of the population's live worker processes (training and evaluation envs)."""
-    total = 0.0
-    for venv in (pop.venv, pop._eval_venv):
-        for proc in getattr(venv, "_procs", []) if venv is not None else []:
+def _tree_cpu() -> float:
+    """CPU seconds (user + system) of this process and every live process below it, from /proc."""
+    children: dict[int, list[int]] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
             try:
-                with open(f"/proc/{proc.pid}/stat") as f:
+                with open(f"/proc/{d}/stat") as f:
                     fields = f.read().rsplit(")", 1)[1].split()
-                total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+                children.setdefault(int(fields[1]), []).append(int(d))
             except (OSError, IndexError, ValueError):
                 pass
+    total, todo = _own_cpu(), list(children.get(os.getpid(), []))
+    while todo:
+        pid = todo.pop()
+        todo += children.get(pid, [])
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        except (OSError, IndexError, ValueError):
+            pass
     return total
+
+
+def _bmm_worker(shapes: list[tuple[int, int, int, int]], seconds: float, q) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    xs = [(torch.randn(p, m, k), torch.randn(p, k, n)) for p, m, k, n in shapes]
+    flops = sum(2.0 * p * m * k * n for p, m, k, n in shapes)
+    for a, b in xs:  # warm-up
+        torch.bmm(a, b)
+    done, t = 0, time.perf_counter()
+    while time.perf_counter() - t < seconds:
+        for a, b in xs:
+            torch.bmm(a, b)
+        done += 1
+    q.put(done * flops / (time.perf_counter() - t))
+
+
+def matmul_ceiling(cfg, cores: int, seconds: float = 3.0) -> float:
+    """GFLOP/s of plain batched matrix products of the update's layer shapes (forward only), one
+    single-threaded process per core, all at once: the ceiling the update is measured against."""
+    obs_dim, act_dim, _ = _dims(cfg.env)
+    c = cfg.algo_config()
+    hidden = list(c.hidden_sizes)
+    batch = c.batch_size if cfg.algo != "ppo" else c.steps_per_iteration // c.num_minibatches
+    ins = obs_dim + (act_dim if cfg.algo != "ppo" else 0)
+    sizes = [ins, *hidden, 1]
+    per = max(1, cfg.population // cores)
+    shapes = [(per, batch, a, b) for a, b in zip(sizes[:-1], sizes[1:])]
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    procs = [ctx.Process(target=_bmm_worker, args=(shapes, seconds, q)) for _ in range(cores)]
+    for p in procs:
+        p.start()
+    total = sum(q.get() for _ in procs)
+    for p in procs:
+        p.join()
+    return total / 1e9
 
 
 def _sb3_model(seed: int):
@@ -178,7 +277,11 @@ def sb3_per_core(cores: int, steps: int, evaluate: bool) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--env", default="LunarLander-v3", help=f"one of {', '.join(ENVS)}")
+    ap.add_argument("--env", default=None, help=f"one of {', '.join(ENVS)} (default: LunarLander-v3 for ppo, "
+                                                "FetchReach-v4 for ddpg and td3)")
+    ap.add_argument("--algo", default="ppo", choices=("ppo", "ddpg", "td3"))
+    ap.add_argument("--shards", type=int, nargs="+", default=[],
+                    help="also measure (b) with these numbers of shard processes (assistrl train --shards K)")
     ap.add_argument("--iterations", type=int, default=3)
     ap.add_argument("--population", type=int, default=16)
     ap.add_argument("--alpha", type=float, default=0.0, help="assist level of every member during training")
@@ -187,6 +290,9 @@ def main() -> None:
                     help="environment worker counts to measure (b) with (default: one per core)")
     ap.add_argument("--no-sb3", action="store_true", help="skip (c), (c') and (c'')")
     args = ap.parse_args()
+    args.env = args.env or ("LunarLander-v3" if args.algo == "ppo" else "FetchReach-v4")
+    if args.algo != "ppo" and not args.env.startswith("Fetch"):
+        ap.error(f"--algo {args.algo} runs on FetchReach-v4 (LunarLander-v3 is discrete), not {args.env}")
     if args.env not in ENVS:
         ap.error(f"--env {args.env!r}: must be one of {', '.join(ENVS)}")
     for name in ("iterations", "population", "sb3_steps"):
@@ -199,15 +305,20 @@ def main() -> None:
     print(f"machine: {cores} cores")
     print(f"(a) raw {args.env}, random actions, {cores} processes: {a:10.0f} steps/s")
     best = 0.0
-    for w in args.workers or [cores]:
-        b, parts, steps, util = population(args.population, args.iterations, args.alpha, w, args.env)
+    arms = [(w, 1) for w in (args.workers or [cores])] + [(0, k) for k in args.shards if k > 1]
+    for w, k in arms:
+        cfg = experiment(args.env, args.algo, args.population, w)
+        b, parts, steps, util, gflops = population(cfg, args.iterations, args.alpha, shards=k)
         best = max(best, b)
-        print(f"(b) assistrl population, P={args.population} PPO, alpha={args.alpha}, train+update+eval, {w} env "
-              f"worker(s) ({steps} steps): {b:10.0f} steps/s   b/a = {b / a:.2f}   "
-              f"CPU {util / cores:.0%} of {cores} cores")
+        where = f"{k} shard processes" if k > 1 else f"1 process, {w} env worker(s)"
+        print(f"(b) assistrl population, P={args.population} {args.algo.upper()}, alpha={args.alpha}, train+update+eval, "
+              f"{where} ({steps} steps): {b:10.0f} steps/s   b/a = {b / a:.2f}   CPU {util / cores:.0%} of {cores} cores"
+              f"   update {gflops:.1f} GFLOP/s")
         print("    where its wall time goes: " + ", ".join(f"{k} {v:.0%}" for k, v in parts.items())
               + f", other {1 - sum(parts.values()):.0%}")
-    if args.no_sb3 or args.env != "LunarLander-v3":
+    ceiling = matmul_ceiling(experiment(args.env, args.algo, args.population, 0), cores)
+    print(f"(m) batched matrix products of the update's shapes, {cores} single-threaded processes: {ceiling:.1f} GFLOP/s")
+    if args.no_sb3 or args.env != "LunarLander-v3" or args.algo != "ppo":
         if not args.no_sb3:
             print(f"(c) skipped: the SB3 comparison runs on LunarLander-v3 only, not {args.env}")
         return
