@@ -203,9 +203,9 @@ def _add_train(sub) -> None:
     h = p.add_argument_group("algorithm (the run's algorithm table; any option: --set ALGO.KEY=VALUE)")
     for name in ALGO_SHORTCUTS:
         field = PPOConfig.model_fields[name]
-        h.add_argument("--" + name.replace("_", "-"), dest=name, type=field.annotation if field.annotation in (int,
-                                                                                                               float)
-                       else float, help=(field.description or "").replace("%", "%%"), metavar=name.upper())
+        kind = field.annotation if field.annotation in (int, float) else float
+        h.add_argument("--" + name.replace("_", "-"), dest=name, type=kind,
+                       help=(field.description or "").replace("%", "%%"), metavar=name.upper())
     h.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="any spec field, e.g. --set ppo.update_epochs=4 --set pbt.high=10")
     b = p.add_argument_group("backend")

@@ -250,7 +250,7 @@ class PBTConfig(SpecModel):
         n = math.ceil(round(population * float(self.quantile_fraction), 9))
         return int(min(n, population // 2))
 
-    def validate(self, population: int | None = None) -> None:
+    def validate(self, population: int | None = None) -> None:  # type: ignore[override]
         """Raise ``ValueError`` if a field (changed after construction), or ``population`` with these
         fields, is not allowed.
 
@@ -359,10 +359,10 @@ class PBT:
         self.hold: dict[str, float] = held
         if not isinstance(seed, numbers.Integral) or isinstance(seed, bool) or seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-        self.config = config
-        self.seed = int(seed)
-        self.steps = 0
-        self._rng = np.random.default_rng(self.seed)
+        self.config: PBTConfig = config
+        self.seed: int = int(seed)
+        self.steps: int = 0
+        self._rng: np.random.Generator = np.random.default_rng(self.seed)
 
     @staticmethod
     def _check_space(name: str, space: Mapping[str, Space]) -> dict[str, Space]:

@@ -48,8 +48,8 @@ __all__ = [
 
 
 def _alpha(value: Any, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value,
-                                                 numbers.Real) or not math.isfinite(float(value)) or float(value) < 0:
+    if (isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(float(value))
+            or float(value) < 0):
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
     return float(value)
 
@@ -245,8 +245,8 @@ class Exponential(Schedule):
                 raise ValueError(f"{name} must be a finite number > 0 for an exponential schedule, got {a!r}")
         self.end = _alphas(end, "end")
         self.iterations = _count(iterations, "iterations", 1)
-        if isinstance(zero_ratio, bool) or not isinstance(zero_ratio,
-                                                          numbers.Real) or not (0.0 < float(zero_ratio) < 1.0):
+        if (isinstance(zero_ratio, bool) or not isinstance(zero_ratio, numbers.Real)
+                or not (0.0 < float(zero_ratio) < 1.0)):
             raise ValueError(f"zero_ratio must be a number in (0, 1), got {zero_ratio!r}")
         self.zero_ratio = float(zero_ratio)
 
@@ -342,8 +342,8 @@ class Adaptive(Schedule):
             raise ValueError(f"adaptive rule must be one of {', '.join(self.RULES)}, got {rule!r}")
 
         def number(name: str, v: Any, ok, want: str) -> float:
-            if isinstance(v, bool) or not isinstance(v,
-                                                     numbers.Real) or not math.isfinite(float(v)) or not ok(float(v)):
+            if (isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(float(v))
+                    or not ok(float(v))):
                 raise ValueError(f"adaptive {name} must be {want}, got {v!r}")
             return float(v)
 

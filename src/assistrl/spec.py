@@ -159,8 +159,8 @@ class AdaptiveOptions(_Options):
     """``adaptive``: each member learns its own alpha from its own results (:class:`assistrl.schedules.Adaptive`)."""
 
     schedule: Literal["adaptive"] = "adaptive"
-    adaptive: dict[str, Any] = Field({},
-                                     description="options of assistrl.schedules.Adaptive, e.g. {rule = \"progress\"}")
+    adaptive: dict[str, Any] = Field(
+        {}, description="options of assistrl.schedules.Adaptive, e.g. {rule = \"progress\"}")
 
 
 #: the schedule with its options: one of the classes above, chosen by ``schedule``

@@ -336,6 +336,6 @@ def _trial_member(config: Mapping) -> int:
 
     try:
         trial_id = tune.get_context().get_trial_id()
-    except Exception:
+    except Exception:  # outside a Tune trial there is no id
         trial_id = None
     return member_of_trial(trial_id) if trial_id else 0

@@ -64,7 +64,8 @@ class SpecModel(BaseModel):
             raise SpecError(f"{name or 'the spec'} = {d!r} is not allowed: must be a table of fields")
         return cls(**d)  # pydantic validates through __init__, which words the errors
 
-    def validate(self) -> None:
+    # pydantic's BaseModel.validate is a deprecated classmethod; this one checks an instance again
+    def validate(self) -> None:  # type: ignore[override]
         """Check again a value changed after construction (attributes are not validated on assignment)."""
         type(self).from_dict(self.model_dump())
 

@@ -153,8 +153,8 @@ class ActionAssist(Assist):
         if alpha == 0.0:
             self.applied = np.zeros(self.dim, dtype=np.float64)
             return action
-        nudge = alpha * (np.asarray(self.goal(env, self._obs), np.float64) - np.asarray(self.position(env, self._obs),
-                                                                                        np.float64))
+        goal = np.asarray(self.goal(env, self._obs), np.float64)
+        nudge = alpha * (goal - np.asarray(self.position(env, self._obs), np.float64))
         out = np.array(action, dtype=np.float64, copy=True)
         out[list(self.action_dims)] += nudge
         self.applied = nudge

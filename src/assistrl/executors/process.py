@@ -75,7 +75,7 @@ def _serve(conn: Any, cfg_dict: dict, seed: int, members: list[int], num_workers
         torch.set_num_threads(1)
         cfg = ExperimentConfig.from_dict(cfg_dict, source="process executor")
         pop = make_population(cfg, seed, members=members, num_workers=num_workers)
-    except BaseException as exc:
+    except BaseException as exc:  # reported to the driver, which raises it
         conn.send(("error", _portable(exc), traceback.format_exc()))
         return
     conn.send(("ok", os.getpid(), ""))
@@ -91,7 +91,7 @@ def _serve(conn: Any, cfg_dict: dict, seed: int, members: list[int], num_workers
         try:
             attr = getattr(pop, method)
             conn.send(("ok", attr(*args) if callable(attr) else attr, ""))
-        except BaseException as exc:
+        except BaseException as exc:  # reported to the driver, which raises it
             conn.send(("error", _portable(exc), traceback.format_exc()))
 
 
@@ -102,7 +102,7 @@ def _portable(exc: BaseException) -> BaseException:
     try:
         pickle.loads(pickle.dumps(exc))
         return exc
-    except Exception:
+    except Exception:  # any exception that does not round-trip
         return RuntimeError(f"{type(exc).__name__}: {exc}")
 
 
@@ -170,7 +170,7 @@ class ProcessExecutor(ShardedExecutor):
                 out.append(self._receive(k))
             except ShardDied:
                 raise
-            except BaseException as exc:
+            except BaseException as exc:  # raised once all shards have answered
                 error = error or exc
                 out.append(None)
         if error is not None:

@@ -242,7 +242,7 @@ class RayExecutor(ShardedExecutor):
         """A new actor for shard ``k`` in the state the old one had before the failed call."""
         try:
             self.ray.kill(self._actors[k], no_restart=True)
-        except Exception:
+        except Exception:  # it is already gone
             pass
         self.restarts += 1
         actor = self._start(k)
@@ -259,7 +259,7 @@ class RayExecutor(ShardedExecutor):
         for attempt in range(MAX_RESTARTS + 1):
             try:
                 return self.ray.get(ref)
-            except Exception as exc:
+            except Exception as exc:  # Ray wraps the actor's failure
                 if not self._dead(exc) or attempt == MAX_RESTARTS:
                     raise
                 time.sleep(0.5 * attempt)
@@ -285,7 +285,7 @@ class RayExecutor(ShardedExecutor):
         for a in self._actors:
             try:
                 self.ray.get(a.close.remote(), timeout=30)
-            except Exception:
+            except Exception:  # a dead actor has nothing left to close
                 pass
             try:
                 self.ray.kill(a, no_restart=True)
