@@ -311,13 +311,14 @@ def main() -> None:
         b, parts, steps, util, gflops = population(cfg, args.iterations, args.alpha, shards=k)
         best = max(best, b)
         where = f"{k} shard processes" if k > 1 else f"1 process, {w} env worker(s)"
-        print(f"(b) assistrl population, P={args.population} {args.algo.upper()}, alpha={args.alpha}, train+update+eval, "
-              f"{where} ({steps} steps): {b:10.0f} steps/s   b/a = {b / a:.2f}   CPU {util / cores:.0%} of {cores} cores"
-              f"   update {gflops:.1f} GFLOP/s")
+        print(f"(b) assistrl population, P={args.population} {args.algo.upper()}, alpha={args.alpha}, "
+              f"train+update+eval, {where} ({steps} steps): {b:10.0f} steps/s   b/a = {b / a:.2f}   "
+              f"CPU {util / cores:.0%} of {cores} cores   update {gflops:.1f} GFLOP/s")
         print("    where its wall time goes: " + ", ".join(f"{k} {v:.0%}" for k, v in parts.items())
               + f", other {1 - sum(parts.values()):.0%}")
     ceiling = matmul_ceiling(experiment(args.env, args.algo, args.population, 0), cores)
-    print(f"(m) batched matrix products of the update's shapes, {cores} single-threaded processes: {ceiling:.1f} GFLOP/s")
+    print(f"(m) batched matrix products of the update's shapes, {cores} single-threaded processes: "
+          f"{ceiling:.1f} GFLOP/s")
     if args.no_sb3 or args.env != "LunarLander-v3" or args.algo != "ppo":
         if not args.no_sb3:
             print(f"(c) skipped: the SB3 comparison runs on LunarLander-v3 only, not {args.env}")
