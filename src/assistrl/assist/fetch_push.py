@@ -172,7 +172,7 @@ class FetchPushAssist(Assist):
             self._push_block(env, alpha, block, goal)
         return out.astype(env.action_space.dtype)
 
-    def _push_block(self, env: gym.Env, alpha: float, block: np.ndarray, goal: np.ndarray) -> None:
+    def _push_block(self, env: Any, alpha: float, block: np.ndarray, goal: np.ndarray) -> None:
         import mujoco
 
         model, data = env.model, env.data
@@ -190,13 +190,13 @@ class FetchPushAssist(Assist):
         data.xfrc_applied[self._body, :3] = force
         self.block_force = force
 
-    def after_step(self, env: gym.Env, obs: Any, info: dict) -> None:
+    def after_step(self, env: Any, obs: Any, info: dict[str, Any]) -> None:
         if self.mode == "force" and self._body is not None:
             env.data.xfrc_applied[self._body, :] = 0.0
         self._obs = obs
 
-    def info(self) -> dict:
-        extra: dict = {"stage": int(self.stage)}
+    def info(self) -> dict[str, Any]:
+        extra: dict[str, Any] = {"stage": int(self.stage)}
         if self.mode == "force":
             extra["block_force"] = np.array(self.block_force)
         return extra

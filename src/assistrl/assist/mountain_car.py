@@ -30,7 +30,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 from .core import Assist
@@ -55,7 +54,7 @@ class MountainCarAssist(Assist):
     #: alpha = 1 moves the car onto the hilltop in one step; beyond it the shift overshoots the track
     max_alpha = 1.0
 
-    def before_step(self, env: gym.Env, action: Any, alpha: float) -> Any:
+    def before_step(self, env: Any, action: Any, alpha: float) -> Any:
         if alpha == 0.0:
             self.applied = np.zeros(1, dtype=np.float64)
             return action

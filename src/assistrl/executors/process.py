@@ -27,7 +27,7 @@ import traceback
 from collections.abc import Sequence
 from typing import Any
 
-from .shards import ShardedExecutor
+from .shards import Call, ShardedExecutor
 
 __all__ = ["ProcessExecutor", "ShardDied", "cores_available"]
 
@@ -57,7 +57,7 @@ def _arm_death_signal(parent_pid: int) -> None:
         os._exit(0)
 
 
-def _serve(conn: Any, cfg_dict: dict, seed: int, members: list[int], num_workers: int, parent_pid: int,
+def _serve(conn: Any, cfg_dict: dict[str, Any], seed: int, members: list[int], num_workers: int, parent_pid: int,
            inherited: Sequence[Any]) -> None:
     """The body of one shard process: build the shard, then answer ``(method, args)`` requests."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -127,7 +127,7 @@ class ProcessExecutor(ShardedExecutor):
         self.num_workers = int(num_workers)
         if start_method is None:
             start_method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-        ctx = mp.get_context(start_method)
+        ctx: Any = mp.get_context(start_method)
         cfg_dict = cfg.to_dict()
         self._conns: list[Any] = []
         self._procs: list[Any] = []
@@ -161,10 +161,11 @@ class ProcessExecutor(ShardedExecutor):
             raise value
         return value
 
-    def _gather(self, calls: Sequence[tuple[int, str, tuple, bool]]) -> list:
+    def _gather(self, calls: Sequence[Call]) -> list[Any]:
         for k, method, args, _ in calls:
             self._conns[k].send((method, args))
-        out, error = [], None
+        out: list[Any] = []
+        error: BaseException | None = None
         for k, *_ in calls:  # every answer is read, so that the pipes stay in step after an error
             try:
                 out.append(self._receive(k))

@@ -276,7 +276,7 @@ class RayExecutor(ShardedExecutor):
                 self._log[k].append((m, a))
         return out
 
-    def _saved(self, parts: list[dict]) -> None:
+    def _saved(self, parts: list[dict[str, Any]]) -> None:
         # the state a restarted actor starts from; the calls since are replayed after it
         self._base = list(parts)
         self._log = [[] for _ in range(self.K)]

@@ -16,6 +16,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+#: one call of a shard's population: (shard, method, args, whether it changes the shard's state)
+Call = tuple[int, str, tuple[Any, ...], bool]
+
 __all__ = ["ShardedExecutor", "shard_bounds", "shard_sizes"]
 
 
@@ -61,7 +64,7 @@ class ShardedExecutor:
         self._members = shard_bounds(self.P, self.K)
         self._num_envs = int(num_envs)
 
-    def _gather(self, calls: Sequence[tuple[int, str, tuple, bool]]) -> list:
+    def _gather(self, calls: Sequence[Call]) -> list[Any]:
         """Run ``(shard, method, args, logged)`` calls side by side; their results in order. ``logged``
         marks the calls that change a shard's state (a transport that replays calls after a fault uses it)."""
         raise NotImplementedError
@@ -95,11 +98,12 @@ class ShardedExecutor:
         key = self.iteration if seed_key is None else seed_key
         return merge_eval_results(self._gather([(k, "evaluate", (episodes, key), True) for k in range(self.K)]))
 
-    def get_member_state(self, i: int) -> dict:
+    def get_member_state(self, i: int) -> dict[str, Any]:
         k, j = self._locate(i)
-        return self._gather([(k, "get_member_state", (j,), False)])[0]
+        state: dict[str, Any] = self._gather([(k, "get_member_state", (j,), False)])[0]
+        return state
 
-    def set_member_state(self, i: int, state: dict) -> None:
+    def set_member_state(self, i: int, state: dict[str, Any]) -> None:
         k, j = self._locate(i)
         self._gather([(k, "set_member_state", (j, state), True)])
 
@@ -113,14 +117,15 @@ class ShardedExecutor:
         else:
             self.set_member_state(dst, self.get_member_state(src))
 
-    def state_dict(self) -> dict:
+    def state_dict(self) -> dict[str, Any]:
         from ..trainer.base import merge_states
 
         parts = self._gather([(k, "state_dict", (), False) for k in range(self.K)])
         self._saved(parts)
-        return merge_states(parts, self._num_envs)
+        merged: dict[str, Any] = merge_states(parts, self._num_envs)
+        return merged
 
-    def load_state_dict(self, state: dict) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         from ..trainer.base import split_state
 
         parts = split_state(state, self.sizes, self._num_envs)
@@ -130,7 +135,7 @@ class ShardedExecutor:
         self._saved(parts)
         self.iteration = int(state["iteration"])
 
-    def _saved(self, parts: list[dict]) -> None:
+    def _saved(self, parts: list[dict[str, Any]]) -> None:
         """Called with every shard's state after ``state_dict`` and ``load_state_dict``."""
 
     def close(self) -> None:
