@@ -143,9 +143,13 @@ TIMING_METRICS = ("steps_per_s",)
 def metric_columns(algo: str) -> list[str]:
     """The columns of ``metrics.csv`` for ``algo`` (``ppo``, ``ddpg`` or ``td3``)."""
     if algo == "ppo":
-        from .trainer.ppo import PPO_METRICS as algo_metrics
+        from .trainer.ppo import PPO_METRICS
+
+        algo_metrics: tuple[str, ...] = PPO_METRICS
     else:
-        from .trainer.offpolicy import OFFPOLICY_METRICS as algo_metrics
+        from .trainer.offpolicy import OFFPOLICY_METRICS
+
+        algo_metrics = OFFPOLICY_METRICS
     return [*KEY_COLUMNS, *COMMON_METRICS, *algo_metrics]
 
 
@@ -220,7 +224,7 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def rows_to_csv(rows: list[dict], columns: list[str]) -> str:
+def rows_to_csv(rows: list[dict[str, Any]], columns: list[str]) -> str:
     """``rows`` as CSV text with a header of ``columns``: ``None`` and NaN are empty cells, floats are
     written in full (``repr``), a key a row lacks is an empty cell.
 
@@ -237,7 +241,8 @@ def rows_to_csv(rows: list[dict], columns: list[str]) -> str:
     return buf.getvalue()
 
 
-def write_tables(out: Path, rows: list[dict], lineage: list[dict], metrics: list[dict] | None = None,
+def write_tables(out: Path, rows: list[dict[str, Any]], lineage: list[dict[str, Any]],
+                 metrics: list[dict[str, Any]] | None = None,
                  metric_cols: list[str] | None = None) -> None:
     """Write ``results.csv`` and ``lineage.csv`` of run folder ``out``, and ``metrics.csv`` when
     ``metrics`` and its columns (:func:`metric_columns`) are given."""
@@ -248,7 +253,7 @@ def write_tables(out: Path, rows: list[dict], lineage: list[dict], metrics: list
         atomic_write_text(out / METRICS_FILE, rows_to_csv(metrics, metric_cols))
 
 
-def write_run_config(out: Path, config: dict) -> None:
+def write_run_config(out: Path, config: dict[str, Any]) -> None:
     """Write ``config`` (a resolved spec, ``ExperimentConfig.to_dict()``) as run folder ``out``'s ``config.json``."""
     atomic_write_text(Path(out) / CONFIG_FILE, json.dumps(config, indent=2) + "\n")
 
@@ -257,12 +262,12 @@ def write_run_config(out: Path, config: dict) -> None:
 # reading
 
 
-def write_backend(out: Path, info: dict) -> None:
+def write_backend(out: Path, info: dict[str, Any]) -> None:
     """Write ``backend.json``: which executor ran the run (``{"backend": ..., "parts": [...]}``)."""
     atomic_write_text(Path(out) / BACKEND_FILE, json.dumps(info, indent=2) + "\n")
 
 
-def read_backend(out: str | os.PathLike) -> dict:
+def read_backend(out: str | os.PathLike[str]) -> dict[str, Any]:
     """The content of run folder ``out``'s ``backend.json``; ``{"backend": "local"}`` when it has none (a
     run folder from before the file existed, or written by a local run of an older version).
 
@@ -280,7 +285,7 @@ def read_backend(out: str | os.PathLike) -> dict:
     return info
 
 
-def read_run_config(path: str | os.PathLike, resuming: bool = False) -> dict:
+def read_run_config(path: str | os.PathLike[str], resuming: bool = False) -> dict[str, Any]:
     """The JSON object of a run folder's ``config.json``; ``path`` is the file or the run folder.
 
     A damaged file is a ValueError naming it; with ``resuming`` the message adds that the run cannot be
@@ -299,7 +304,7 @@ def read_run_config(path: str | os.PathLike, resuming: bool = False) -> dict:
     return d
 
 
-def read_csv_table(path: str | os.PathLike) -> pd.DataFrame:
+def read_csv_table(path: str | os.PathLike[str]) -> pd.DataFrame:
     """One CSV table of a run folder, every cell as the text written (``""`` for an empty cell and for a
     cell missing from a short row; cells beyond the header are dropped), header names stripped of spaces.
 
@@ -323,7 +328,7 @@ def read_csv_table(path: str | os.PathLike) -> pd.DataFrame:
     return table.fillna("")  # (pandas versions differ on the cells missing from a short row)
 
 
-def read_results_table(run_dir: str | os.PathLike) -> pd.DataFrame:
+def read_results_table(run_dir: str | os.PathLike[str]) -> pd.DataFrame:
     """The one reader of ``run_dir/results.csv``: the table, every cell as the text written (see
     :func:`read_csv_table`); :func:`read_results_rows` and :func:`read_results_columns` are built on it.
 
@@ -335,11 +340,12 @@ def read_results_table(run_dir: str | os.PathLike) -> pd.DataFrame:
     return read_csv_table(path)
 
 
-def read_results_rows(run_dir: str | os.PathLike) -> list[dict[str, str]]:
+def read_results_rows(run_dir: str | os.PathLike[str]) -> list[dict[str, str]]:
     """The rows of ``run_dir/results.csv`` as dicts of strings (as :class:`csv.DictReader` gives them),
     in file order: what :func:`assistrl.schedules.lineage_trace` and
     :func:`~assistrl.schedules.best_final_member` take."""
-    return read_results_table(run_dir).to_dict("records")
+    rows: list[dict[str, str]] = read_results_table(run_dir).to_dict("records")
+    return rows
 
 
 def parse_float(text: str | None) -> float:
@@ -372,7 +378,7 @@ def _parse_column(cells: list[str]) -> tuple[np.ndarray, int | None]:
     return out, bad
 
 
-def read_results_columns(run_dir: str | os.PathLike,
+def read_results_columns(run_dir: str | os.PathLike[str],
                          required: tuple[str, ...] = REQUIRED_RESULTS_COLUMNS) -> dict[str, np.ndarray]:
     """Each column of ``run_dir/results.csv`` as a 1-D float array, one entry per row in file order
     (empty cells are NaN, and so are the cells of a column outside ``required`` that are not numbers).
@@ -409,7 +415,7 @@ def read_results_columns(run_dir: str | os.PathLike,
 # checkpoints
 
 
-def save_checkpoint(path: Path, state: dict) -> None:
+def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
     """Write ``state`` (tensors and plain containers) to ``path`` with ``torch.save``, atomically."""
     import torch
 
@@ -418,7 +424,7 @@ def save_checkpoint(path: Path, state: dict) -> None:
     atomic_write_bytes(Path(path), buf.getvalue())
 
 
-def load_checkpoint(path: Path) -> dict:
+def load_checkpoint(path: Path) -> dict[str, Any]:
     """A checkpoint written by :func:`save_checkpoint` (``torch.load(..., weights_only=True)``); a
     damaged file is a ValueError naming it."""
     import torch

@@ -35,9 +35,10 @@ import os
 import tomllib
 import types
 import typing
+from collections.abc import Callable
 from contextvars import ContextVar
 from pathlib import Path
-from typing import Annotated, Any, Literal, NoReturn
+from typing import TYPE_CHECKING, Annotated, Any, Literal, NoReturn, cast
 
 from pydantic import BeforeValidator, Field, model_validator
 
@@ -47,6 +48,10 @@ from .assist.core import max_alpha_of
 from .pbt import PBT, PBTConfig
 from .runfolder import CONFIG_FILE, pbt_seed, read_results_rows, read_run_config
 from .validation import SpecError, SpecModel
+
+if TYPE_CHECKING:
+    from .trainer.offpolicy import OffPolicyConfig
+    from .trainer.ppo import PPOConfig
 
 __all__ = ["ALGOS", "OPTION_KEYS", "SCHEDULES", "AdaptiveOptions", "ConstantOptions", "ExperimentConfig",
            "ExponentialOptions", "LinearOptions", "NoAssistOptions", "PBTNoAssistOptions", "PBTOptions",
@@ -90,7 +95,8 @@ class _Options(SpecModel):
     def to_dict(self) -> dict[str, Any]:
         d = self.model_dump()
         if "pbt" in d:
-            d["pbt"] = self.pbt.to_dict()
+            pbt: PBTConfig = getattr(self, "pbt")  # noqa: B009 - a field of the PBT schedules' options only
+            d["pbt"] = pbt.to_dict()
         return d
 
 
@@ -195,7 +201,7 @@ def _is_default(key: str, value: Any) -> bool:
         if isinstance(value, PBTConfig):
             return value == PBTConfig()
         try:
-            return PBTConfig.from_dict(value) == PBTConfig()
+            return bool(PBTConfig.from_dict(value) == PBTConfig())
         except ValueError:
             return False
     value = _as_list(value) if key == "alpha" else value
@@ -327,7 +333,7 @@ class ExperimentConfig(SpecModel):
         finally:
             _RECORDED.reset(token)
 
-    def validate(self) -> None:
+    def validate(self) -> None:  # type: ignore[override]  # see SpecModel.validate
         """Check again a spec changed after construction (attributes are not validated on assignment)."""
         type(self).from_dict(self.to_dict())
 
@@ -351,13 +357,15 @@ class ExperimentConfig(SpecModel):
             raise AttributeError(f"schedule {self.schedule!r} has no option {key!r} (used by {users})")
         setattr(self.options, key, value)
 
-    alpha = _flat_option("alpha", _ALPHA)
-    alpha_end = _flat_option("alpha_end", _ALPHA_END)
-    step_until = _flat_option("step_until", "iteration at which a step schedule switches assist off")
-    decay_iterations = _flat_option("decay_iterations", _DECAY)
-    replay_from = _flat_option("replay_from", "the replay schedule's source run folder")
-    pbt = _flat_option("pbt", "PBT's settings (defaults for a schedule without PBT)")
-    adaptive = _flat_option("adaptive", "the adaptive schedule's options")
+    # the schedule's options as flat attributes: properties, not fields of the model (hence the ignores:
+    # pydantic's mypy plugin takes every unannotated class attribute for a field)
+    alpha = _flat_option("alpha", _ALPHA)  # type: ignore[pydantic-field]
+    alpha_end = _flat_option("alpha_end", _ALPHA_END)  # type: ignore[pydantic-field]
+    step_until = _flat_option("step_until", "iteration at which a step schedule switches assist off")  # type: ignore[pydantic-field]
+    decay_iterations = _flat_option("decay_iterations", _DECAY)  # type: ignore[pydantic-field]
+    replay_from = _flat_option("replay_from", "the replay schedule's source run folder")  # type: ignore[pydantic-field]
+    pbt = _flat_option("pbt", "PBT's settings (defaults for a schedule without PBT)")  # type: ignore[pydantic-field]
+    adaptive = _flat_option("adaptive", "the adaptive schedule's options")  # type: ignore[pydantic-field]
 
     # -- rules between fields ------------------------------------------------------------------------
     @model_validator(mode="after")
@@ -417,7 +425,7 @@ class ExperimentConfig(SpecModel):
         if isinstance(opts, AdaptiveOptions):
             self._make_adaptive()
 
-    def _build_algo_config(self):
+    def _build_algo_config(self) -> PPOConfig | OffPolicyConfig:
         from .trainer.offpolicy import OffPolicyConfig
         from .trainer.ppo import PPOConfig
 
@@ -452,7 +460,7 @@ class ExperimentConfig(SpecModel):
                                  f"({self.env}'s max_alpha)")
         return sched.Adaptive(**opts)
 
-    def _check_replay_source(self, bad) -> None:
+    def _check_replay_source(self, bad: Callable[[str, Any, str], NoReturn]) -> None:
         """The replay source must be a PBT run whose repeat 0 covers this run's iterations."""
         src = Path(self.replay_from)
         try:
@@ -475,9 +483,9 @@ class ExperimentConfig(SpecModel):
     # -- derived objects ---------------------------------------------------------------------------
     def pbt_config(self) -> PBTConfig:
         """PBT's settings (the ``[pbt]`` table)."""
-        return self.pbt
+        return cast(PBTConfig, self.pbt)
 
-    def algo_config(self):
+    def algo_config(self) -> PPOConfig | OffPolicyConfig:
         """The algorithm's config (PPOConfig or OffPolicyConfig), validated, built from the current
         fields (so a field changed after construction is used, or refused, here)."""
         return self._build_algo_config()
@@ -513,7 +521,7 @@ class ExperimentConfig(SpecModel):
         return None
 
 
-def _check_env_kwargs(kwargs: dict, where: str = "env_kwargs") -> None:
+def _check_env_kwargs(kwargs: dict[str, Any], where: str = "env_kwargs") -> None:
     """Values a spec file can hold (so config.json can record them), and no boolean written as a string."""
     for key, value in kwargs.items():
         name = f"{where}.{key}"
@@ -531,14 +539,14 @@ def _check_env_kwargs(kwargs: dict, where: str = "env_kwargs") -> None:
 # ------------------------------------------------------------------------------------------------
 # files and overrides
 
-def load_config(path: str | os.PathLike, overrides: dict | None = None) -> ExperimentConfig:
+def load_config(path: str | os.PathLike[str], overrides: dict[str, Any] | None = None) -> ExperimentConfig:
     """Read a TOML spec (top-level keys are :class:`ExperimentConfig` fields and schedule options;
     ``[pbt]`` and ``[ppo]`` tables), apply ``overrides`` on top, and validate."""
     merged = merge_overrides(read_config_file(path), overrides or {})
     return ExperimentConfig.from_dict(merged, source=str(path))
 
 
-def read_config_file(path: str | os.PathLike, what: str = "config file") -> dict:
+def read_config_file(path: str | os.PathLike[str], what: str = "config file") -> dict[str, Any]:
     """The raw table of a TOML spec file (not validated); ``what`` names the file in errors."""
     path = Path(path)
     if path.is_dir():
@@ -553,7 +561,7 @@ def read_config_file(path: str | os.PathLike, what: str = "config file") -> dict
         raise ValueError(f"{path}: not a text file (TOML must be UTF-8 text)") from None
 
 
-def merge_overrides(base: dict, over: dict) -> dict:
+def merge_overrides(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     """``base`` with ``over`` on top, tables merged key by key (neither is changed).
 
     >>> merge_overrides({"iterations": 60, "ppo": {"learning_rate": 3e-4, "num_envs": 8}}, {"ppo": {"num_envs": 2}})

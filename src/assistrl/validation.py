@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import types
 import typing
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, Self
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
@@ -53,7 +54,7 @@ class SpecModel(BaseModel):
         return cls._label
 
     @classmethod
-    def from_dict(cls, d: Any, label: str | None = None):
+    def from_dict(cls, d: Any, label: str | None = None) -> Self:
         """Build from a table (a spec file's, or config.json's); a bad value raises :class:`SpecError`
         naming it as ``part.field`` (``ppo.learning_rate``).
 
@@ -93,7 +94,7 @@ _WANT_CTX = {
 }
 
 
-def _want(err: dict) -> str:
+def _want(err: Mapping[str, Any]) -> str:
     kind, ctx = err["type"], err.get("ctx") or {}
     if kind in _WANT:
         return _WANT[kind]
