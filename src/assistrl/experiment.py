@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .executors import ExecutorSpec, make_executor
+from .executors import Executor, ExecutorSpec, load_executor_state, make_executor
 from .executors.local import auto_workers
 from .runfolder import (
     CHECKPOINT_FILE,
@@ -33,21 +33,17 @@ from .runfolder import (
     LOCK_FILE,
     RESULTS_COLUMNS,
     RESULTS_FILE,
-    TB_DIR,
-    final_file,
     load_checkpoint,
     lock_run_folder,
-    metric_columns,
     population_seed,
     read_backend,
     read_results_rows,
     read_run_config,
     run_files_in,
-    save_checkpoint,
     write_backend,
     write_run_config,
-    write_tables,
 )
+from .runlog import RunLog
 from .spec import ALGOS, SCHEDULES, ExperimentConfig, PBTSection, load_config, merge_overrides, read_config_file
 
 __all__ = ["COLUMNS", "ExperimentConfig", "PBTSection", "check_env", "load_config", "merge_overrides",
@@ -56,22 +52,6 @@ __all__ = ["COLUMNS", "ExperimentConfig", "PBTSection", "check_env", "load_confi
 #: the columns of ``results.csv``: another name of :data:`assistrl.runfolder.RESULTS_COLUMNS`, which is
 #: the definition
 COLUMNS = RESULTS_COLUMNS
-
-
-# ---------------------------------------------------------------------------------------------------
-# the run loop
-
-
-def _metric_rows(repeat: int, i: int, stats, population: int, columns: list[str]) -> list[dict]:
-    values = {"episodes": stats.episodes, "episode_length": stats.episode_length, **(stats.metrics or {})}
-    rows = []
-    for m in range(population):
-        row: dict = {"repeat": repeat, "iteration": i, "member": m}
-        for c in columns[3:]:
-            v = values.get(c)
-            row[c] = None if v is None else (int(v[m]) if c == "episodes" else float(v[m]))
-        rows.append(row)
-    return rows
 
 
 def open_run_folder(cfg: ExperimentConfig | None, out: Path, resume: bool,
@@ -215,7 +195,6 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
     from before it looks at the folder until it returns, and a second ``run`` on it is refused at once.
     """
     out = Path(out_dir)
-    ckpt_path = out / CHECKPOINT_FILE
     executor = executor or ExecutorSpec()
     if not resume:
         if cfg is None:
@@ -236,9 +215,10 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
         cfg, state = open_run_folder(cfg, out, resume, caller="run()", restart=restart)
         executor.validate(cfg.population)
         started = True
-        return _run_locked(cfg, state, out, ckpt_path, resume, progress, stop_after, tensorboard, executor)
+        return _run_locked(cfg, state, out, resume, progress, stop_after, tensorboard, executor)
     except BaseException as exc:
-        fresh_failure = (started and not resume and not ckpt_path.exists() and not isinstance(exc, KeyboardInterrupt))
+        fresh_failure = (started and not resume and not (out / CHECKPOINT_FILE).exists()
+                         and not isinstance(exc, KeyboardInterrupt))
         if not existed and (not started or fresh_failure):
             # a refused spec, or a new run that failed before its first checkpoint: no folder is left behind
             shutil.rmtree(out, ignore_errors=True)
@@ -249,134 +229,152 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
         lock.close()
 
 
-# C901: the driver loop (repeats, iterations, schedule or PBT decisions, checkpoint, rows) in one place
-def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, ckpt_path: Path,  # noqa: C901
-                resume: bool, progress: bool, stop_after: int | None, tensorboard: bool,
-                executor: ExecutorSpec) -> Path:
+def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, resume: bool, progress: bool,
+                stop_after: int | None, tensorboard: bool, executor: ExecutorSpec) -> Path:
+    """The run, once the folder is locked and ``state`` (the checkpoint to continue from) is read."""
     if not resume:
         write_run_config(out, cfg.to_dict())
         state = None
-    # backend.json gets this part once the checkpoint has loaded: a refused resume changes no file
-    unrecorded = len(state["rows"]) // cfg.population if state else 0
     if progress:
         print(f"run folder: {out}", file=sys.stderr)
     if state is not None and int(state["repeat"]) >= cfg.repeats:
         print(f"assistrl: {out} is already finished ({cfg.repeats} repeat(s) x {cfg.iterations} iterations); "
               "nothing to do", file=sys.stderr)
         return out
-
-    rows: list[dict] = list(state["rows"]) if state else []
-    lineage: list[dict] = list(state["lineage"]) if state else []
-    # a checkpoint written before metrics.csv existed has none: the table then starts at the resume
-    metrics: list[dict] = list(state.get("metrics", [])) if state else []
-    mcols = metric_columns(cfg.algo)
-    start_repeat = int(state["repeat"]) if state else 0
-    done_iters = 0
-    bar = _progress(cfg, progress, already=len(rows) // cfg.population)
+    log = RunLog(out, cfg.algo, cfg.population, state, tensorboard)
+    driver = _Driver(cfg, out, log, executor, resume, stop_after, _progress(cfg, progress, already=log.iterations_done))
     try:
-        for repeat in range(start_repeat, cfg.repeats):
-            seed = population_seed(cfg.seed, repeat)
-            pop = make_executor(cfg, seed, executor)
-            pbt = cfg.make_pbt(repeat)
-            schedule = cfg.make_schedule()  # per repeat: an adaptive schedule starts each repeat afresh
-            learns = hasattr(schedule, "observe")
-            if state is not None and int(state["repeat"]) == repeat and state.get("population") is not None:
-                try:
-                    pop.load_state_dict(state["population"])
-                except (KeyError, RuntimeError, IndexError, TypeError) as exc:
-                    raise ValueError(f"{ckpt_path} does not fit {out / CONFIG_FILE} (population {cfg.population}, "
-                                     f"{cfg.algo} on {cfg.env}): {str(exc).splitlines()[0]}; was one of the two files "
-                                     "replaced? Restore the pair, or start a new run") from None
-                hparams = [dict(h) for h in state["hparams"]]
-                if pbt is not None:
-                    pbt.load_state_dict(state["pbt"])
-                if learns and state.get("schedule") is not None:
-                    schedule.load_state_dict(state["schedule"])
-                wall0 = time.perf_counter() - float(state["wall_time_s"])
-            else:
-                hparams = pbt.initial(cfg.population) if pbt is not None else [{} for _ in range(cfg.population)]
-                wall0 = time.perf_counter()
-            if unrecorded is not None:
-                _record_backend(out, executor, resume, unrecorded)
-                unrecorded = None
+        for repeat in range(int(state["repeat"]) if state else 0, cfg.repeats):
+            if not driver.run_repeat(repeat, state):
+                return out
             state = None
-            tb = None
-            try:
-                if tensorboard:
-                    from .tblog import TensorBoardLog
-
-                    tb = TensorBoardLog(out / TB_DIR, repeat, cfg.population, start_iteration=pop.iteration)
-                while pop.iteration < cfg.iterations:
-                    if stop_after is not None and done_iters >= stop_after:
-                        return out
-                    i = pop.iteration
-                    if pbt is None:
-                        alphas = [schedule(i, m) for m in range(cfg.population)]
-                        hparams = [{"alpha": a} for a in alphas]
-                    else:
-                        alphas = [h["alpha"] for h in hparams]
-                    pop.set_alphas(alphas)
-                    stats = pop.train_iteration()
-                    ev = pop.evaluate(seed_key=i)
-                    wall = time.perf_counter() - wall0
-                    exploits = []
-                    # no exploit after the last iteration: the final checkpoint then holds, for every
-                    # member, the weights whose evaluation the last row records (what render shows)
-                    if pbt is not None and pbt.ready(i) and i < cfg.iterations - 1:
-                        exploits = pbt.step(list(ev.mean_return), hparams)
-                    parent_of = {e.member: e.parent for e in exploits}
-                    first_row = len(rows)
-                    for m in range(cfg.population):
-                        rows.append({
-                            "repeat": repeat, "iteration": i, "member": m, "alpha": float(alphas[m]),
-                            "train_return": float(stats.train_return[m]),
-                            "train_success": float(stats.train_success[m]),
-                            "eval_return": float(ev.mean_return[m]), "eval_success": float(ev.success[m]),
-                            "env_steps": int(stats.env_steps[m]), "wall_time_s": round(wall, 3),
-                            "cloned_from": parent_of.get(m),
-                        })
-                    if learns:  # the adaptive schedule learns from each member's own results only
-                        for m in range(cfg.population):
-                            schedule.observe(i, m, alpha=float(alphas[m]), eval_return=float(ev.mean_return[m]),
-                                             train_return=float(stats.train_return[m]),
-                                             eval_success=float(ev.success[m]))
-                    new_metrics = _metric_rows(repeat, i, stats, cfg.population, mcols)
-                    metrics.extend(new_metrics)
-                    if tb is not None:
-                        tb.log(i, rows[first_row:], new_metrics)
-                    for e in exploits:
-                        pop.copy_member(e.parent, e.member)
-                        hparams[e.member] = dict(e.new)
-                        lineage.append({"repeat": repeat, "iteration": i, "member": e.member, "parent": e.parent,
-                                        "alpha_before": float(e.old.get("alpha", 0.0)),
-                                        "alpha_after": float(e.new.get("alpha", 0.0))})
-                        if tb is not None:
-                            tb.exploit(i, e.member, e.parent, lineage[-1]["alpha_before"], lineage[-1]["alpha_after"])
-                    save_checkpoint(ckpt_path, {
-                        "repeat": repeat, "rows": rows, "lineage": lineage, "metrics": metrics,
-                        "population": pop.state_dict(),
-                        "hparams": hparams, "pbt": pbt.state_dict() if pbt is not None else None,
-                        "schedule": schedule.state_dict() if learns else None,
-                        "wall_time_s": wall,
-                    })
-                    write_tables(out, rows, lineage, metrics, mcols)
-                    if tb is not None:
-                        tb.flush()
-                    done_iters += 1
-                    _tick(bar, cfg, repeat, i, ev.mean_return, alphas)
-                save_checkpoint(out / final_file(repeat), {"population": pop.state_dict(), "config": cfg.to_dict()})
-                save_checkpoint(ckpt_path, {"repeat": repeat + 1, "rows": rows, "lineage": lineage,
-                                            "metrics": metrics, "population": None, "hparams": None, "pbt": None,
-                                            "wall_time_s": 0.0})
-            finally:
-                pop.close()
-                if tb is not None:
-                    tb.close()
     finally:
-        if bar is not None:
-            bar.close()
-    write_tables(out, rows, lineage, metrics, mcols)
+        if driver.bar is not None:
+            driver.bar.close()
+    log.write_tables()
     return out
+
+
+class _Curriculum:
+    """Who sets each member's alpha in one repeat: the spec's schedule, or PBT with the hyperparameters
+    (``hparams``, one dict per member) it searches."""
+
+    def __init__(self, cfg: ExperimentConfig, repeat: int):
+        self.population, self.last = cfg.population, cfg.iterations - 1
+        self.pbt = cfg.make_pbt(repeat)
+        self.schedule = cfg.make_schedule()  # per repeat: an adaptive schedule starts each repeat afresh
+        self.learns = hasattr(self.schedule, "observe")
+        self.hparams: list[dict] = []
+
+    def start(self) -> None:
+        """A new repeat: PBT draws each member's initial hyperparameters."""
+        self.hparams = self.pbt.initial(self.population) if self.pbt is not None else [{} for _ in range(self.population)]
+
+    def alphas(self, i: int) -> list[float]:
+        """Each member's alpha for iteration ``i``: the schedule's, or the one PBT gave it."""
+        if self.pbt is not None:
+            return [h["alpha"] for h in self.hparams]
+        alphas = [self.schedule(i, m) for m in range(self.population)]
+        self.hparams = [{"alpha": a} for a in alphas]
+        return alphas
+
+    def exploits(self, i: int, scores: np.ndarray) -> list:
+        """PBT's exploits after iteration ``i`` (``[]`` between its perturbation intervals). None after
+        the last iteration: the final checkpoint then holds, for every member, the weights whose
+        evaluation the last row records (what render shows)."""
+        if self.pbt is not None and self.pbt.ready(i) and i < self.last:
+            return self.pbt.step(list(scores), self.hparams)
+        return []
+
+    def observe(self, i: int, alphas: list[float], stats, ev) -> None:
+        """Let an adaptive schedule learn from each member's own results of iteration ``i``."""
+        if not self.learns:
+            return
+        for m in range(self.population):
+            self.schedule.observe(i, m, alpha=float(alphas[m]), eval_return=float(ev.mean_return[m]),
+                                  train_return=float(stats.train_return[m]), eval_success=float(ev.success[m]))
+
+    def adopt(self, exploit) -> None:
+        """The exploited member takes the explored hyperparameters."""
+        self.hparams[exploit.member] = dict(exploit.new)
+
+    def state_dict(self) -> dict:
+        return {"hparams": self.hparams, "pbt": self.pbt.state_dict() if self.pbt is not None else None,
+                "schedule": self.schedule.state_dict() if self.learns else None}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.hparams = [dict(h) for h in state["hparams"]]
+        if self.pbt is not None:
+            self.pbt.load_state_dict(state["pbt"])
+        if self.learns and state.get("schedule") is not None:
+            self.schedule.load_state_dict(state["schedule"])
+
+
+class _Driver:
+    """The driver loop: for each repeat an executor, a curriculum and the run log; for each iteration
+    alphas, training, evaluation, PBT's exploits and a checkpoint."""
+
+    def __init__(self, cfg: ExperimentConfig, out: Path, log: RunLog, executor: ExecutorSpec, resume: bool,
+                 stop_after: int | None, bar):
+        self.cfg, self.out, self.log, self.executor, self.resume = cfg, out, log, executor, resume
+        self.stop_after, self.bar = stop_after, bar
+        self.done = 0  # iterations trained in this call
+        # backend.json gets this part once the checkpoint has loaded: a refused resume changes no file
+        self.unrecorded: int | None = log.iterations_done
+
+    def run_repeat(self, repeat: int, state: dict | None) -> bool:
+        """Train repeat ``repeat`` to its last iteration, from ``state`` if it holds this repeat;
+        False if ``stop_after`` ends the call first."""
+        cfg = self.cfg
+        pop = make_executor(cfg, population_seed(cfg.seed, repeat), self.executor)
+        try:
+            plan = _Curriculum(cfg, repeat)
+            wall0 = self._start(pop, plan, state, repeat)
+            if self.unrecorded is not None:
+                _record_backend(self.out, self.executor, self.resume, self.unrecorded)
+                self.unrecorded = None
+            self.log.open_repeat(repeat, pop.iteration)
+            while pop.iteration < cfg.iterations:
+                if self.stop_after is not None and self.done >= self.stop_after:
+                    return False
+                self._iteration(repeat, pop, plan, wall0)
+            self.log.finish_repeat(repeat, pop.state_dict(), cfg.to_dict())
+            return True
+        finally:
+            pop.close()
+            self.log.close_repeat()
+
+    def _start(self, pop: Executor, plan: _Curriculum, state: dict | None, repeat: int) -> float:
+        """Restore ``pop`` and ``plan`` from ``state`` if it holds this repeat, else start them afresh;
+        the ``perf_counter`` the repeat's wall time counts from."""
+        if state is None or int(state["repeat"]) != repeat or state.get("population") is None:
+            plan.start()
+            return time.perf_counter()
+        cfg = self.cfg
+        load_executor_state(pop, state["population"],
+                            f"{self.out / CHECKPOINT_FILE} does not fit {self.out / CONFIG_FILE} (population "
+                            f"{cfg.population}, {cfg.algo} on {cfg.env})",
+                            "; was one of the two files replaced? Restore the pair, or start a new run")
+        plan.load_state_dict(state)
+        return time.perf_counter() - float(state["wall_time_s"])
+
+    def _iteration(self, repeat: int, pop: Executor, plan: _Curriculum, wall0: float) -> None:
+        i = pop.iteration
+        alphas = plan.alphas(i)
+        pop.set_alphas(alphas)
+        stats = pop.train_iteration()
+        ev = pop.evaluate(seed_key=i)
+        wall = time.perf_counter() - wall0
+        exploits = plan.exploits(i, ev.mean_return)
+        self.log.record(repeat, i, alphas, stats, ev, wall, {e.member: e.parent for e in exploits})
+        plan.observe(i, alphas, stats, ev)
+        for e in exploits:
+            pop.copy_member(e.parent, e.member)
+            plan.adopt(e)
+            self.log.exploit(repeat, i, e)
+        self.log.checkpoint(repeat, pop.state_dict(), plan.state_dict(), wall)
+        self.done += 1
+        _tick(self.bar, self.cfg, repeat, i, ev.mean_return, alphas)
 
 
 def _record_backend(out: Path, executor: ExecutorSpec, resume: bool, done: int) -> None:

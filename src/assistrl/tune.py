@@ -92,9 +92,11 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from .executors import load_executor_state
 from .executors.local import make_population
 from .experiment import ExperimentConfig, check_env
 from .runfolder import population_seed
+from .runlog import member_numbers
 
 __all__ = ["METRICS", "STATE_FILE", "base_spec", "clip_alpha", "load_population", "make_trainable", "member_of_trial",
            "train_member", "trial_alpha", "tune_search_space"]
@@ -196,12 +198,9 @@ def train_member(config: Mapping, base: ExperimentConfig | Mapping) -> None:
             pop.set_alphas([alpha])  # after a restore too: the trial's (explored) alpha, not the saved one
             stats = pop.train_iteration()
             ev = pop.evaluate(seed_key=i)
-            metrics = {
-                "eval_return": float(ev.mean_return[0]), "eval_success": float(ev.success[0]),
-                "train_return": float(stats.train_return[0]), "train_success": float(stats.train_success[0]),
-                "episodes": int(stats.episodes[0]), "alpha": alpha, "iteration": i,
-                "env_steps": int(stats.env_steps[0]), "member": member, "restored_from": restored_from,
-            }
+            values = {**member_numbers(stats, ev, 0), "episodes": int(stats.episodes[0]), "alpha": alpha,
+                      "iteration": i, "member": member, "restored_from": restored_from}
+            metrics = {k: values[k] for k in METRICS}
             with tempfile.TemporaryDirectory(prefix="assistrl-tune-") as folder:
                 state = {"population": pop.state_dict(), "member": member, "streams": streams, "spec": cfg.to_dict()}
                 torch.save(state, os.path.join(folder, STATE_FILE))
@@ -308,11 +307,7 @@ def _read_state(path: Path) -> dict:
 
 
 def _load_into(pop, saved: dict, cfg: ExperimentConfig, where: str) -> None:
-    try:
-        pop.load_state_dict(saved["population"])
-    except (KeyError, RuntimeError, IndexError, TypeError) as exc:
-        raise ValueError(f"{where} does not fit the base spec ({cfg.algo} on {cfg.env}): "
-                         f"{str(exc).splitlines()[0]}") from None
+    load_executor_state(pop, saved["population"], f"{where} does not fit the base spec ({cfg.algo} on {cfg.env})")
 
 
 def member_of_trial(trial_id: str) -> int:

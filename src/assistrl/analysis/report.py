@@ -105,6 +105,74 @@ def _commands(figs: Figures, command: str | None) -> list[str]:
     return out
 
 
+def _what_was_run(figs: Figures, command: str | None) -> list[str]:
+    """The report's title and its section on what was run: figures, runs, wall times, commands."""
+    lines = ["# Reproduction report: Automated Dynamics Curriculums for Deep RL", ""]
+    lines += ["## What was run", ""]
+    variants = "; ".join(f"{f}: {', '.join(v)}" for f, v in figs.items())
+    lines.append(f"Figures: {', '.join(figs) or 'none'}. Variants: {variants}.")
+    lines.append("")
+    lines += _runs_table(figs)
+    lines.append("")
+    lines.append("`max env_steps` and `max wall_time_s` are the largest values of those columns in the run's "
+                 "results.csv.")
+    walls = _figure_wall_times(figs)
+    if walls:
+        lines += ["", "Wall time per figure:", *walls]
+    cmds = _commands(figs, command)
+    if cmds:
+        lines += ["", "Commands:", *cmds]
+    lines.append("")
+    return lines
+
+
+def _is_ablation(c: ClaimResult) -> bool:
+    return base_figure(c.figures) not in (None, c.figures)
+
+
+def _tally(rows: Sequence[ClaimResult]) -> str:
+    counts = {v: sum(c.verdict == v for c in rows) for v in (HELD, NOT_HELD, NOT_RUN)}
+    return f"{counts[HELD]} held, {counts[NOT_HELD]} not held, {counts[NOT_RUN]} not run"
+
+
+def _claims_lines(claims: Sequence[ClaimResult]) -> list[str]:
+    """The claims section: the verdicts' tally, the claims table and each claim's details."""
+    paper_rows = [c for c in claims if not _is_ablation(c)]
+    tallies = f"{_tally(paper_rows)}."
+    if len(paper_rows) < len(claims):
+        tallies += f" Ablation rows (another reading of the assist): {_tally([c for c in claims if _is_ablation(c)])}."
+    lines = ["## Claims", "", tallies + " (One row per figure and rule a claim is checked on.)", ""]
+    lines += ["| # | claim (paper) | figure | measured | verdict |", "| --- | --- | --- | --- | --- |"]
+    for c in claims:
+        lines.append(f"| {c.number} | {md_cell(c.claim)} | {c.figures} | {md_cell(c.measured)} | **{c.verdict}** |")
+    lines.append("")
+    detailed = [c for c in claims if c.details]
+    if detailed:
+        lines += ["### Claim details", ""]
+        for c in detailed:
+            on = f" on {c.figures}" if c.figures != CLAIMS[c.number][0] else ""
+            lines.append(f"- Claim {c.number}{on} ({c.verdict}):")
+            lines += [f"  - {d}" for d in c.details]
+        lines.append("")
+    return lines
+
+
+def _figures_lines(figs: Figures, plots: Sequence[PlotFile], base: Path) -> list[str]:
+    """The figures section: each figure's plots, embedded by their path relative to ``base``."""
+    if not plots:
+        return []
+    lines = ["## Figures", ""]
+    for fig in figs:
+        mine = [p for p in plots if p.figure == fig]
+        if not mine:
+            continue
+        lines += [f"### {fig}", ""]
+        for p in mine:
+            rel = Path(os.path.relpath(p.path, base)).as_posix()
+            lines += [f"![{p.figure} {p.kind}]({rel})", "", f"*{p.caption.strip()}*", ""]
+    return lines
+
+
 def write_report(
     run_dirs: PathArg | Iterable[PathArg],
     out_path: PathArg,
@@ -139,64 +207,13 @@ def write_report(
     claims = evaluate_claims(runs, thresholds=thresholds, margin=margin, n_resamples=n_resamples,
                              random_state=random_state)
 
-    lines = ["# Reproduction report: Automated Dynamics Curriculums for Deep RL", ""]
-    lines += ["## What was run", ""]
-    variants = "; ".join(f"{f}: {', '.join(v)}" for f, v in figs.items())
-    lines.append(f"Figures: {', '.join(figs) or 'none'}. Variants: {variants}.")
-    lines.append("")
-    lines += _runs_table(figs)
-    lines.append("")
-    lines.append("`max env_steps` and `max wall_time_s` are the largest values of those columns in the run's "
-                 "results.csv.")
-    walls = _figure_wall_times(figs)
-    if walls:
-        lines += ["", "Wall time per figure:", *walls]
-    cmds = _commands(figs, command)
-    if cmds:
-        lines += ["", "Commands:", *cmds]
-    lines.append("")
-
-    def is_ablation(c: ClaimResult) -> bool:
-        return base_figure(c.figures) not in (None, c.figures)
-
-    def tally(rows: Sequence[ClaimResult]) -> str:
-        counts = {v: sum(c.verdict == v for c in rows) for v in (HELD, NOT_HELD, NOT_RUN)}
-        return f"{counts[HELD]} held, {counts[NOT_HELD]} not held, {counts[NOT_RUN]} not run"
-
-    paper_rows = [c for c in claims if not is_ablation(c)]
-    tallies = f"{tally(paper_rows)}."
-    if len(paper_rows) < len(claims):
-        tallies += f" Ablation rows (another reading of the assist): {tally([c for c in claims if is_ablation(c)])}."
-    lines += ["## Claims", "", tallies + " (One row per figure and rule a claim is checked on.)", ""]
-    lines += ["| # | claim (paper) | figure | measured | verdict |", "| --- | --- | --- | --- | --- |"]
-    for c in claims:
-        lines.append(f"| {c.number} | {md_cell(c.claim)} | {c.figures} | {md_cell(c.measured)} | **{c.verdict}** |")
-    lines.append("")
-    detailed = [c for c in claims if c.details]
-    if detailed:
-        lines += ["### Claim details", ""]
-        for c in detailed:
-            on = f" on {c.figures}" if c.figures != CLAIMS[c.number][0] else ""
-            lines.append(f"- Claim {c.number}{on} ({c.verdict}):")
-            lines += [f"  - {d}" for d in c.details]
-        lines.append("")
-
+    lines = _what_was_run(figs, command)
+    lines += _claims_lines(claims)
     lines += readings_section(figs, margin=margin, thresholds=thresholds, n_resamples=n_resamples,
                               random_state=random_state)
     lines += adaptive_section(figs, thresholds=thresholds, n_resamples=n_resamples, random_state=random_state,
                               plots=plots, base=out.parent)
-
-    if plots:
-        lines += ["## Figures", ""]
-        for fig in figs:
-            mine = [p for p in plots if p.figure == fig]
-            if not mine:
-                continue
-            lines += [f"### {fig}", ""]
-            for p in mine:
-                rel = Path(os.path.relpath(p.path, out.parent)).as_posix()
-                lines += [f"![{p.figure} {p.kind}]({rel})", "", f"*{p.caption.strip()}*", ""]
-
+    lines += _figures_lines(figs, plots, out.parent)
     definitions = (_rst_to_md(STATISTIC_DEFINITIONS).replace("1000 resamples", f"{n_resamples} resamples")
                    .replace("fixed seed 0", f"fixed seed {random_state}"))
     lines += ["## How the numbers are computed", "", definitions, "", CLAIM_DEFINITIONS]

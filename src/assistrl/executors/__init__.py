@@ -39,7 +39,7 @@ from typing import Any, Protocol
 from ..spec import ExperimentConfig
 from .shards import shard_sizes
 
-__all__ = ["EXECUTORS", "Executor", "ExecutorSpec", "make_executor", "shard_sizes"]
+__all__ = ["EXECUTORS", "Executor", "ExecutorSpec", "load_executor_state", "make_executor", "shard_sizes"]
 
 #: the executors ``assistrl train --backend`` accepts
 EXECUTORS = ("local", "ray")
@@ -137,3 +137,13 @@ def make_executor(cfg: ExperimentConfig, seed: int, spec: ExecutorSpec | None = 
     from .ray import RayExecutor
 
     return RayExecutor(cfg, seed, actors=spec.actors or 1, cpus_per_actor=spec.cpus_per_actor, address=spec.address)
+
+
+def load_executor_state(executor: Executor, state: dict, refusal: str, hint: str = "") -> None:
+    """Load a checkpoint's ``state`` into ``executor``. A state that does not fit it (another
+    population size, algorithm or environment) is refused with one line: ``ValueError`` of
+    ``f"{refusal}: <the first line of the cause>{hint}"``."""
+    try:
+        executor.load_state_dict(state)
+    except (KeyError, RuntimeError, IndexError, TypeError) as exc:
+        raise ValueError(f"{refusal}: {str(exc).splitlines()[0]}{hint}") from None

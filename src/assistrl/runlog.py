@@ -1,0 +1,120 @@
+"""What a run records as it goes: its table rows, its TensorBoard events and its checkpoints.
+
+:class:`RunLog` holds the rows of ``results.csv``, ``lineage.csv`` and ``metrics.csv`` (those of a
+resumed run's checkpoint first), writes each iteration's rows to TensorBoard, and after every
+iteration saves ``checkpoint.pt`` and rewrites the tables (:mod:`assistrl.runfolder` owns the files).
+:func:`member_numbers` is one member's results of one iteration, the part of a ``results.csv`` row
+that ``assistrl.tune`` reports to Tune as well.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from .runfolder import CHECKPOINT_FILE, TB_DIR, final_file, metric_columns, save_checkpoint, write_tables
+
+__all__ = ["RunLog", "member_numbers"]
+
+
+def member_numbers(stats: Any, ev: Any, m: int) -> dict[str, float | int]:
+    """Member ``m``'s results of one iteration: ``train_return``, ``train_success``, ``eval_return``,
+    ``eval_success`` (floats) and ``env_steps`` (int), from the executor's ``IterationStats`` and
+    ``EvalResult``, in the order of ``results.csv``'s columns."""
+    return {"train_return": float(stats.train_return[m]), "train_success": float(stats.train_success[m]),
+            "eval_return": float(ev.mean_return[m]), "eval_success": float(ev.success[m]),
+            "env_steps": int(stats.env_steps[m])}
+
+
+def metric_rows(repeat: int, i: int, stats: Any, population: int, columns: list[str]) -> list[dict]:
+    """The ``metrics.csv`` rows of iteration ``i``, one per member (``None`` where a metric is missing)."""
+    values = {"episodes": stats.episodes, "episode_length": stats.episode_length, **(stats.metrics or {})}
+    rows = []
+    for m in range(population):
+        row: dict = {"repeat": repeat, "iteration": i, "member": m}
+        for c in columns[3:]:
+            v = values.get(c)
+            row[c] = None if v is None else (int(v[m]) if c == "episodes" else float(v[m]))
+        rows.append(row)
+    return rows
+
+
+class RunLog:
+    """The records of a run in folder ``out``, continued from checkpoint ``state`` (None: a new run).
+
+    :param out: the run folder
+    :param algo: the run's algorithm (it chooses the columns of ``metrics.csv``)
+    :param population: number of members
+    :param state: the checkpoint the run continues from, or None
+    :param tensorboard: also write TensorBoard events under ``out/tb``
+    """
+
+    def __init__(self, out: Path, algo: str, population: int, state: dict | None, tensorboard: bool):
+        self.out, self.population, self.tensorboard = out, population, tensorboard
+        self.rows: list[dict] = list(state["rows"]) if state else []
+        self.lineage: list[dict] = list(state["lineage"]) if state else []
+        # a checkpoint written before metrics.csv existed has none: the table then starts at the resume
+        self.metrics: list[dict] = list(state.get("metrics", [])) if state else []
+        self.metric_cols = metric_columns(algo)
+        self.tb: Any = None
+
+    @property
+    def iterations_done(self) -> int:
+        """Iterations recorded so far, over all repeats."""
+        return len(self.rows) // self.population
+
+    def open_repeat(self, repeat: int, start_iteration: int) -> None:
+        """Start TensorBoard writers for ``repeat`` from ``start_iteration`` (later events replace older ones)."""
+        if self.tensorboard:
+            from .tblog import TensorBoardLog
+
+            self.tb = TensorBoardLog(self.out / TB_DIR, repeat, self.population, start_iteration=start_iteration)
+
+    def close_repeat(self) -> None:
+        if self.tb is not None:
+            self.tb.close()
+            self.tb = None
+
+    def record(self, repeat: int, i: int, alphas: list[float], stats: Any, ev: Any, wall: float,
+               parent_of: dict[int, int]) -> None:
+        """Iteration ``i``'s ``results.csv`` and ``metrics.csv`` rows (``parent_of``: the members PBT
+        overwrites after it, and with whom), and their TensorBoard scalars."""
+        first = len(self.rows)
+        for m in range(self.population):
+            self.rows.append({"repeat": repeat, "iteration": i, "member": m, "alpha": float(alphas[m]),
+                              **member_numbers(stats, ev, m), "wall_time_s": round(wall, 3),
+                              "cloned_from": parent_of.get(m)})
+        new_metrics = metric_rows(repeat, i, stats, self.population, self.metric_cols)
+        self.metrics.extend(new_metrics)
+        if self.tb is not None:
+            self.tb.log(i, self.rows[first:], new_metrics)
+
+    def exploit(self, repeat: int, i: int, e: Any) -> None:
+        """A ``lineage.csv`` row (and a TensorBoard text event) for PBT's exploit ``e`` after iteration ``i``."""
+        row = {"repeat": repeat, "iteration": i, "member": e.member, "parent": e.parent,
+               "alpha_before": float(e.old.get("alpha", 0.0)), "alpha_after": float(e.new.get("alpha", 0.0))}
+        self.lineage.append(row)
+        if self.tb is not None:
+            self.tb.exploit(i, e.member, e.parent, row["alpha_before"], row["alpha_after"])
+
+    def checkpoint(self, repeat: int, population: dict, plan: dict, wall: float) -> None:
+        """Save ``checkpoint.pt`` (the rows so far, the population's state and the curriculum's
+        ``plan``: hparams, PBT and schedule state), then rewrite the tables and flush TensorBoard."""
+        save_checkpoint(self.out / CHECKPOINT_FILE, {
+            "repeat": repeat, "rows": self.rows, "lineage": self.lineage, "metrics": self.metrics,
+            "population": population, **plan, "wall_time_s": wall,
+        })
+        self.write_tables()
+        if self.tb is not None:
+            self.tb.flush()
+
+    def finish_repeat(self, repeat: int, population: dict, config: dict) -> None:
+        """Save repeat ``repeat``'s final population, and a checkpoint that starts the next repeat."""
+        save_checkpoint(self.out / final_file(repeat), {"population": population, "config": config})
+        save_checkpoint(self.out / CHECKPOINT_FILE, {"repeat": repeat + 1, "rows": self.rows, "lineage": self.lineage,
+                                                     "metrics": self.metrics, "population": None, "hparams": None,
+                                                     "pbt": None, "wall_time_s": 0.0})
+
+    def write_tables(self) -> None:
+        """Rewrite ``results.csv``, ``lineage.csv`` and ``metrics.csv`` from the rows so far."""
+        write_tables(self.out, self.rows, self.lineage, self.metrics, self.metric_cols)
