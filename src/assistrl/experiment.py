@@ -268,7 +268,8 @@ class _Curriculum:
 
     def start(self) -> None:
         """A new repeat: PBT draws each member's initial hyperparameters."""
-        self.hparams = self.pbt.initial(self.population) if self.pbt is not None else [{} for _ in range(self.population)]
+        P = self.population
+        self.hparams = self.pbt.initial(P) if self.pbt is not None else [{} for _ in range(P)]
 
     def alphas(self, i: int) -> list[float]:
         """Each member's alpha for iteration ``i``: the schedule's, or the one PBT gave it."""
