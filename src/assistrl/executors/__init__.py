@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any, Protocol
 
@@ -51,21 +52,21 @@ class Executor(Protocol):
     P: int
     iteration: int
 
-    def set_alphas(self, alphas) -> None: ...
+    def set_alphas(self, alphas: Sequence[float]) -> None: ...
 
     def train_iteration(self) -> Any: ...
 
     def evaluate(self, episodes: int | None = None, seed_key: int | None = None) -> Any: ...
 
-    def get_member_state(self, i: int) -> dict: ...
+    def get_member_state(self, i: int) -> dict[str, Any]: ...
 
-    def set_member_state(self, i: int, state: dict) -> None: ...
+    def set_member_state(self, i: int, state: dict[str, Any]) -> None: ...
 
     def copy_member(self, src: int, dst: int) -> None: ...
 
-    def state_dict(self) -> dict: ...
+    def state_dict(self) -> dict[str, Any]: ...
 
-    def load_state_dict(self, state: dict) -> None: ...
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
 
     def close(self) -> None: ...
 
@@ -110,15 +111,15 @@ class ExecutorSpec:
         if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) or c <= 0):
             raise ValueError(f"--cpus-per-actor {c!r} is not allowed: must be a number > 0")
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {k: v for k, v in asdict(self).items() if v is not None}
 
 
 def _check_count(flag: str, value: Any, population: int | None, what: str) -> None:
     """Refuse a shard count that is not an integer in [1, population]."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or int(value) < 1:
         raise ValueError(f"{flag} {value!r} is not allowed: must be an integer >= 1")
-    if population is not None and value > population:
+    if population is not None and int(value) > population:
         raise ValueError(f"{flag} {value} is not allowed: at most one {what} per member "
                          f"(this run has {population} members)")
 

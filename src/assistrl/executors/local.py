@@ -9,8 +9,12 @@ shard of the members, inside each of its actors.
 from __future__ import annotations
 
 import os
+from typing import TYPE_CHECKING, Any
 
 from ..spec import ExperimentConfig
+
+if TYPE_CHECKING:
+    from ..trainer.base import Population
 
 __all__ = ["auto_workers", "make_population"]
 
@@ -29,7 +33,7 @@ def auto_workers(cfg: ExperimentConfig, num_envs: int) -> int:
 
 
 def make_population(cfg: ExperimentConfig, seed: int, members: list[int] | None = None,
-                    num_workers: int | None = None):
+                    num_workers: int | None = None) -> Population:
     """A new population (PPOPopulation, or OffPolicyPopulation for ddpg/td3) of ``cfg`` seeded with
     ``seed`` (a run uses :func:`~assistrl.runfolder.population_seed`).
 
@@ -39,11 +43,13 @@ def make_population(cfg: ExperimentConfig, seed: int, members: list[int] | None 
         one per core when the population has enough environments)
     """
     from ..trainer.offpolicy import OffPolicyPopulation
-    from ..trainer.ppo import PPOPopulation
+    from ..trainer.ppo import PPOConfig, PPOPopulation
 
     acfg = cfg.algo_config()
-    cls = PPOPopulation if cfg.algo == "ppo" else OffPolicyPopulation
     members = list(range(cfg.population)) if members is None else list(members)
     workers = auto_workers(cfg, acfg.num_envs) if num_workers is None else num_workers
-    return cls(cfg.env, len(members), acfg, seed=seed, num_workers=workers, members=members,
-               eval_episodes=cfg.eval_episodes, deterministic_eval=cfg.eval_deterministic, env_kwargs=cfg.env_kwargs)
+    common: dict[str, Any] = dict(seed=seed, num_workers=workers, members=members, eval_episodes=cfg.eval_episodes,
+                                  deterministic_eval=cfg.eval_deterministic, env_kwargs=cfg.env_kwargs)
+    if isinstance(acfg, PPOConfig):
+        return PPOPopulation(cfg.env, len(members), acfg, **common)
+    return OffPolicyPopulation(cfg.env, len(members), acfg, **common)

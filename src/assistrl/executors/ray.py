@@ -34,7 +34,7 @@ from types import FrameType
 from typing import Any
 
 from ..spec import ExperimentConfig
-from .shards import ShardedExecutor, shard_sizes
+from .shards import Call, ShardedExecutor, shard_sizes
 
 __all__ = ["RayExecutor", "RayUnavailable", "ShardActor", "check_address", "check_resources", "ray_cores",
            "require_ray", "shard_sizes", "shutdown"]
@@ -47,7 +47,7 @@ class RayUnavailable(RuntimeError):
     """Ray is not installed (the message has the install command)."""
 
 
-def require_ray():
+def require_ray() -> Any:
     """The ``ray`` module, or RayUnavailable with the install command."""
     try:
         import ray
@@ -156,7 +156,8 @@ class ShardActor:
     """The body of one Ray actor: a stacked population of members ``members`` (a public class so that
     tests can run it without Ray)."""
 
-    def __init__(self, cfg_dict: dict, seed: int, members: Sequence[int], num_workers: int, threads: int):
+    def __init__(self, cfg_dict: dict[str, Any], seed: int, members: Sequence[int], num_workers: int,
+                 threads: int) -> None:
         import torch
 
         from .local import make_population
@@ -170,7 +171,7 @@ class ShardActor:
     def pid(self) -> int:
         return os.getpid()
 
-    def call(self, method: str, *args):
+    def call(self, method: str, *args: Any) -> Any:
         return getattr(self.pop, method)(*args)
 
     def close(self) -> None:
@@ -189,7 +190,7 @@ class RayExecutor(ShardedExecutor):
     """
 
     def __init__(self, cfg: ExperimentConfig, seed: int, actors: int = 1, cpus_per_actor: float | None = None,
-                 address: str | None = None):
+                 address: str | None = None) -> None:
         ray = self.ray = require_ray()
         super().__init__(cfg.population, actors, cfg.algo_config().num_envs)
         if not ray.is_initialized():
@@ -216,15 +217,15 @@ class RayExecutor(ShardedExecutor):
         self._remote = ray.remote(ShardActor)
         self._actors = [self._start(k) for k in range(actors)]
         #: per shard, its state at the last state_dict()/load_state_dict() (None: as built) and the calls since
-        self._base: list[dict | None] = [None] * actors
-        self._log: list[list[tuple[str, tuple]]] = [[] for _ in range(actors)]
+        self._base: list[dict[str, Any] | None] = [None] * actors
+        self._log: list[list[tuple[str, tuple[Any, ...]]]] = [[] for _ in range(actors)]
         self.restarts = 0
         # fail now, with Ray's message, if an actor cannot be placed or built
         for k, a in enumerate(self._actors):
             self._get(k, a.pid.remote(), "pid", ())
 
     # -- actors ------------------------------------------------------------------------------------
-    def _start(self, k: int):
+    def _start(self, k: int) -> Any:
         return self._remote.options(num_cpus=self.cpus, max_restarts=0).remote(
             self._cfg_dict, self._seed, self._members[k], self._workers, self._threads)
 
@@ -254,7 +255,7 @@ class RayExecutor(ShardedExecutor):
         self._actors[k] = actor
         self.ray.get(refs) if refs else self.ray.get(actor.pid.remote())
 
-    def _get(self, k: int, ref, method: str, args: tuple):
+    def _get(self, k: int, ref: Any, method: str, args: tuple[Any, ...]) -> Any:
         """The result of ``ref`` (shard ``k``'s ``method(*args)``), restarting the shard if it died."""
         for attempt in range(MAX_RESTARTS + 1):
             try:
@@ -267,7 +268,7 @@ class RayExecutor(ShardedExecutor):
                 ref = self._actors[k].call.remote(method, *args) if method != "pid" else self._actors[k].pid.remote()
         raise AssertionError("unreachable")
 
-    def _gather(self, calls: list[tuple[int, str, tuple, bool]]) -> list:
+    def _gather(self, calls: Sequence[Call]) -> list[Any]:
         """Run ``(shard, method, args, logged)`` calls side by side; their results in order."""
         refs = [self._actors[k].call.remote(m, *a) for k, m, a, _ in calls]
         out = [self._get(k, r, m, a) for (k, m, a, _), r in zip(calls, refs)]
