@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import sys
 import time
 import tomllib
@@ -111,6 +112,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             raise ValueError(f"--resume continues the run exactly as its config.json specifies; it cannot be "
                              f"combined with spec options (given: {', '.join(given)}). Start a new run to change them.")
         _RESUME_HINT.append(f"assistrl train --resume {args.resume}")
+        _RUN_DIR.append(Path(args.resume))
         out = run(None, args.resume, resume=True, progress=not args.quiet, tensorboard=not args.no_tensorboard,
                   restart=args.restart, executor=executor)
         print(f"run folder: {out}")
@@ -122,6 +124,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     check_env(cfg)  # bad env_kwargs are refused before anything is printed or written
     out = args.out or f"runs/{cfg.name}-{cfg.env}-{time.strftime('%Y%m%d-%H%M%S')}"
     _RESUME_HINT.append(f"assistrl train --resume {out}")
+    _RUN_DIR.append(Path(out))
     run(cfg, out, progress=not args.quiet, tensorboard=not args.no_tensorboard, executor=executor)
     print(f"run folder: {out}")
     return 0
@@ -292,6 +295,8 @@ _TERMINATED: list[int] = []
 
 #: what to tell a user whose command was interrupted: set by the commands once their folder is known
 _RESUME_HINT: list[str] = []
+#: the run folder ``assistrl train`` writes (named by a write error's message)
+_RUN_DIR: list[Path] = []
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -310,6 +315,7 @@ def main(argv: list[str] | None = None) -> int:
     debug = getattr(args, "debug", False) or os.environ.get("ASSISTRL_DEBUG", "") not in ("", "0")
     old_term = signal.signal(signal.SIGTERM, _on_sigterm) if argv is None else None
     _RESUME_HINT.clear()
+    _RUN_DIR.clear()
     _TERMINATED.clear()
     try:
         return int(args.func(args) or 0)
@@ -324,7 +330,9 @@ def main(argv: list[str] | None = None) -> int:
             MemoryError) as exc:
         if debug:
             raise
-        print(f"assistrl {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        hint = _RESUME_HINT[-1] if _RESUME_HINT else None
+        print(f"assistrl {args.command}: error: {_one_line(exc, _RUN_DIR[-1] if _RUN_DIR else None, hint)}",
+              file=sys.stderr)
         return 2
     finally:
         if "assistrl.executors.ray" in sys.modules:  # a Ray this command started stops with it
@@ -333,17 +341,56 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, old_term)
 
 
-def _one_line(exc: BaseException) -> str:
-    """The message of ``exc`` on one line, with what an OSError is about (the file, a full disk)."""
-    import errno
+#: the errors of a write that the OS reports (a full disk or quota, a read-only, unwritable or vanished
+#: folder, a failing disk)
+_WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.ENOENT, errno.EIO}
+
+
+def _run_folder_of(path: Path) -> Path | None:
+    """The run folder holding ``path`` (itself or up to four levels up: ``tb/repeat0/member00/...``)."""
+    from .runfolder import CHECKPOINT_FILE, CONFIG_FILE
+
+    for folder in [path, *path.parents][:5]:
+        if (folder / CHECKPOINT_FILE).is_file() or (folder / CONFIG_FILE).is_file():
+            return folder
+    return None
+
+
+def _one_line(exc: BaseException, run_dir: Path | None = None, hint: str | None = None) -> str:
+    """The message of ``exc`` on one line, with what an OSError is about (the file, a full disk).
+
+    :param run_dir: the run folder the command writes, if any: a write error there says that the folder
+        keeps its last checkpoint and how to continue once it is writable again (``hint``, the resume
+        command), not to choose another folder
+    """
+    import os
+
+    from .runfolder import CHECKPOINT_FILE
 
     if isinstance(exc, MemoryError):
         return ("out of memory (" + (str(exc) or "an allocation failed")
                 + "); lower the population, steps or buffer size")
     if isinstance(exc, OSError) and exc.strerror:  # raised by the OS (errno set), not by assistrl's own checks
-        where = f" ({exc.filename})" if exc.filename else ""
-        if exc.errno == errno.ENOSPC:
-            return f"the disk is full{where}: free space, then resume with --resume (the last checkpoint is intact)"
+        name = os.fsdecode(exc.filename) if exc.filename is not None else None  # (TensorBoard's are bytes)
+        where = f" ({name})" if name else ""
+        full = exc.errno in (errno.ENOSPC, errno.EDQUOT)
+        if exc.errno in _WRITE_ERRNOS and name is not None:
+            folder = run_dir if run_dir is not None else _run_folder_of(Path(name))
+            if folder is not None and (folder / CHECKPOINT_FILE).is_file():
+                what = f"the disk is full (writing {name})" if full else f"cannot write {name}: {exc.strerror}"
+                again = "there is space again" if full else "the folder is writable again"
+                return (f"{what}; the run folder {folder} keeps its last checkpoint: once {again}, continue with "
+                        f"{hint or 'assistrl train --resume ' + str(folder)}")
+            if exc.errno == errno.ENOENT and folder is not None and not folder.exists() \
+                    and Path(name).is_relative_to(folder):
+                return (f"cannot write {name}: {exc.strerror}: the run folder {folder} is gone (removed, or its "
+                        f"disk unmounted); if it comes back, continue with "
+                        f"{hint or 'assistrl train --resume ' + str(folder)}")
+        if full and run_dir is not None:
+            return (f"the disk is full{where}: no iteration had finished, so no run folder is kept; free space and "
+                    "start the run again")
+        if full:
+            return f"the disk is full{where}: free space and run the command again"
         if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
             return f"cannot write{where}: {exc.strerror}; choose an --out you can write to"
         return f"{exc.strerror}{where}"

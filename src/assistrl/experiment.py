@@ -39,6 +39,7 @@ from .runfolder import (
     read_backend,
     read_results_rows,
     read_run_config,
+    remove_stale_temporaries,
     run_files_in,
     write_backend,
     write_run_config,
@@ -215,6 +216,7 @@ def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False,
         cfg, state = open_run_folder(cfg, out, resume, caller="run()", restart=restart)
         executor.validate(cfg.population)
         started = True
+        remove_stale_temporaries(out)  # a write cut short by SIGKILL; the lock says no one else writes here
         return _run_locked(cfg, state, out, resume, progress, stop_after, tensorboard, executor)
     except BaseException as exc:
         fresh_failure = (started and not resume and not (out / CHECKPOINT_FILE).exists()

@@ -102,9 +102,11 @@ __all__ = [
     "read_results_rows",
     "read_results_table",
     "read_run_config",
+    "remove_stale_temporaries",
     "rows_to_csv",
     "run_files_in",
     "save_checkpoint",
+    "temporary_name",
     "write_run_config",
     "write_tables",
 ]
@@ -196,19 +198,55 @@ def pbt_seed(seed: int, repeat: int) -> int:
 # writing
 
 
+def temporary_name(path: Path, pid: int | None = None) -> Path:
+    """The temporary file :func:`atomic_write_bytes` writes ``path``'s new content to in process ``pid``
+    (default: this process) before renaming it into place.
+
+    >>> temporary_name(Path("run/checkpoint.pt"), 42).as_posix()
+    'run/.checkpoint.pt.tmp42'
+    """
+    return Path(path).with_name(f".{Path(path).name}.tmp{os.getpid() if pid is None else pid}")
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that a reader (or a crash) sees the old file or the new, never half."""
+    """Write ``data`` to ``path`` so that a reader (or a crash) sees the old file or the new, never half.
+
+    :raises OSError: the write failed (a full disk, a read-only or vanished folder); its ``filename`` is
+        ``path`` as text, whatever step failed, and ``path`` holds its old content (if it had one)
+    """
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp = temporary_name(path)
     try:
         with open(tmp, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)  # a failed write (a full disk, an interrupt) leaves no temporary file
+    except BaseException as exc:
+        try:
+            tmp.unlink(missing_ok=True)  # a failed write (a full disk, an interrupt) leaves no temporary file
+        except OSError:
+            pass  # the folder is gone or read-only: no temporary file was made, or none can be removed
+        if isinstance(exc, OSError) and exc.errno is not None:
+            raise OSError(exc.errno, exc.strerror or os.strerror(exc.errno), str(path)) from None
         raise
+
+
+def remove_stale_temporaries(out: Path) -> list[str]:
+    """Remove the temporary files (:func:`temporary_name`) of run folder ``out`` that a process killed in
+    the middle of a write left behind; the names removed.
+
+    Call it holding the folder's lock (:func:`lock_run_folder`): no other process writes the folder then,
+    so every temporary file in it is stale, whichever process wrote it.
+    """
+    out = Path(out)
+    removed = []
+    for p in out.glob(".*.tmp*"):
+        stem, sep, pid = p.name[1:].rpartition(".tmp")
+        if sep and pid.isdigit() and (stem in RUN_FILES or stem.startswith("final_repeat")) and p.is_file():
+            p.unlink(missing_ok=True)
+            removed.append(p.name)
+    return sorted(removed)
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -474,8 +512,12 @@ def lock_run_folder(out: Path) -> IO[str]:
         f.close()
         raise RunFolderBusy(f"{str(out)!r} is in use by another assistrl process (pid {holder}); wait for it to "
                             "finish, or stop it and resume with --resume") from None
-    f.seek(0)
-    f.truncate()
-    f.write(f"{os.getpid()}\n")
-    f.flush()
+    try:
+        f.seek(0)
+        f.truncate()
+        f.write(f"{os.getpid()}\n")
+        f.flush()
+    except OSError as exc:  # a full disk: the lock is held, but the pid cannot be written
+        f.close()
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
     return f
