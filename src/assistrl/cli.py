@@ -122,11 +122,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from .experiment import check_env
 
     check_env(cfg)  # bad env_kwargs are refused before anything is printed or written
-    out = args.out or f"runs/{cfg.name}-{cfg.env}-{time.strftime('%Y%m%d-%H%M%S')}"
-    _RESUME_HINT.append(f"assistrl train --resume {out}")
-    _RUN_DIR.append(Path(out))
-    run(cfg, out, progress=not args.quiet, tensorboard=not args.no_tensorboard, executor=executor)
-    print(f"run folder: {out}")
+    folder = args.out or f"runs/{cfg.name}-{cfg.env}-{time.strftime('%Y%m%d-%H%M%S')}"
+    _RESUME_HINT.append(f"assistrl train --resume {folder}")
+    _RUN_DIR.append(Path(folder))
+    run(cfg, folder, progress=not args.quiet, tensorboard=not args.no_tensorboard, executor=executor)
+    print(f"run folder: {folder}")
     return 0
 
 

@@ -175,7 +175,7 @@ def check_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim: in
                      f"are available; lower {knobs}")
 
 
-def run(cfg: ExperimentConfig, out_dir: str | os.PathLike, resume: bool = False, progress: bool = True,
+def run(cfg: ExperimentConfig | None, out_dir: str | os.PathLike[str], resume: bool = False, progress: bool = True,
         stop_after: int | None = None, tensorboard: bool = True, restart: bool = False,
         executor: ExecutorSpec | None = None) -> Path:
     """Run ``cfg`` and write its run folder ``out_dir``; returns the folder.

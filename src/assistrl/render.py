@@ -9,6 +9,7 @@ with ``alpha = 0`` and the evaluation's deterministic actions.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -61,7 +62,7 @@ def render_run(run_dir: str | Path, out: str | Path | None = None, member: int |
         pop.load_state_dict(state)
         env = make(cfg.env, alpha=0.0, render_mode="rgb_array", **cfg.env_kwargs)
         obs, _ = env.reset(seed=seed)
-        frames = [env.render()]
+        frames: list[Any] = [env.render()]
         total = 0.0
         for _ in range(max_steps):
             x = np.zeros((pop.P, 1, pop.obs_dim), dtype=np.float32)

@@ -21,6 +21,8 @@ environments alike, and it is logged as ``assist/alpha``.
 
 from __future__ import annotations
 
+from typing import cast
+
 try:
     from stable_baselines3.common.callbacks import BaseCallback
 except ImportError as exc:  # pragma: no cover - exercised only without SB3
@@ -93,8 +95,9 @@ class AlphaScheduleCallback(BaseCallback):
             from stable_baselines3.common.evaluation import evaluate_policy
 
             _set_alpha(self.eval_env, 0.0)
-            mean, _ = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.eval_episodes,
-                                      deterministic=self.deterministic)
+            result, _ = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.eval_episodes,
+                                        deterministic=self.deterministic)
+            mean = cast(float, result)  # a float: return_episode_rewards is False
             alpha = self.alphas[0] if self.alphas else 0.0
             self.schedule.observe(self.rollouts, 0, alpha=alpha, eval_return=float(mean))
             self.evaluations.append((self.rollouts, alpha, float(mean)))

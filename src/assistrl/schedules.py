@@ -248,7 +248,7 @@ class Exponential(Schedule):
         if (isinstance(zero_ratio, bool) or not isinstance(zero_ratio, numbers.Real)
                 or not (0.0 < float(zero_ratio) < 1.0)):
             raise ValueError(f"zero_ratio must be a number in (0, 1), got {zero_ratio!r}")
-        self.zero_ratio = float(zero_ratio)
+        self.zero_ratio: float = float(zero_ratio)
 
     def value(self, iteration: int, member: int) -> float:
         a, b = _spread(self.start, member), _spread(self.end, member)

@@ -14,6 +14,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from .claims import NOT_RUN
 from .fmt import fmt_ci, fmt_num, md_cell
@@ -143,7 +144,8 @@ def adaptive_figure(
             rows.append(AdaptiveRow(name, False))
             continue
         values, ev, its = run.grid(metric), run.grid("eval_return"), run.iterations
-        kw = dict(iterations=its, fraction=fraction, n_resamples=n_resamples, random_state=random_state)
+        kw: dict[str, Any] = dict(iterations=its, fraction=fraction, n_resamples=n_resamples,
+                                  random_state=random_state)
         rows.append(AdaptiveRow(
             name, True, run.schedule,
             top_reach=first_reach(top_half_mean(values, ev), thr, its),

@@ -279,7 +279,8 @@ def _plot_adaptive_alpha(fig_label: str, runs: Sequence[RunData], out_dir: Path,
     for run, center, lo, hi, label, color in curves:
         clip = [np.where(np.isfinite(c), np.maximum(c, floor), np.nan) for c in (center, lo, hi)]
         top = max([top] + [float(np.nanmax(c)) for c in clip if np.isfinite(c).any()])
-        _draw_band(ax, Band(run.iterations.astype(float), *clip, np.zeros(len(center), dtype=int)), label, color)
+        band = Band(run.iterations.astype(float), clip[0], clip[1], clip[2], np.zeros(len(center), dtype=int))
+        _draw_band(ax, band, label, color)
     ax.set_yscale("log")
     hi_exp = max(math.ceil(math.log10(top)), math.floor(math.log10(floor)) + 1)
     lo_exp = round(math.log10(floor))

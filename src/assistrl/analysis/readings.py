@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from .claims import (
     CLAIM_4_PARTS,
@@ -98,7 +99,8 @@ def readings_section(
     ablations' repeats follows it, so that the readings are also compared on the same seeds (a paired
     comparison). Every cell is the verdict of the same rule as the claims table; no verdict changes.
     """
-    boot = {"margin": margin, "thresholds": thresholds, "n_resamples": n_resamples, "random_state": random_state}
+    boot: dict[str, Any] = {"margin": margin, "thresholds": thresholds, "n_resamples": n_resamples,
+                            "random_state": random_state}
     lines: list[str] = []
     for base in ("fig1", "fig4", "fig3"):
         cols = _reading_columns(figs, base, boot)
@@ -116,7 +118,8 @@ def readings_section(
                   "| part | " + " | ".join(md_cell(h) for h, _ in columns) + " |",
                   "| --- |" + " --- |" * len(columns)]
         for number in numbers:
-            statements = {4: CLAIM_4_PARTS, 5: CLAIM_5_PARTS}.get(number, {})
+            parts_of: dict[int | str, dict[str, str]] = {4: CLAIM_4_PARTS, 5: CLAIM_5_PARTS}
+            statements = parts_of.get(number, {})
             results = [next((c for c in claims if c.number == number), None) for _, claims in columns]
             for name, statement in statements.items():
                 cells = []
@@ -235,7 +238,8 @@ def reading_rule(figs: Figures, *, margin: float = RETURN_MARGIN,
                  random_state: int = RANDOM_STATE) -> list[ReadingTally]:
     """:data:`READING_RULE` applied to ``figs``: one tally per reading, the default first (``[]`` when
     no ablation of fig3 or fig4 is among ``figs``)."""
-    boot = {"margin": margin, "thresholds": thresholds, "n_resamples": n_resamples, "random_state": random_state}
+    boot: dict[str, Any] = {"margin": margin, "thresholds": thresholds, "n_resamples": n_resamples,
+                            "random_state": random_state}
     c4, c5 = _reading_columns(figs, "fig4", boot), _reading_columns(figs, "fig3", boot)
     if not c4 and not c5:
         return []
@@ -249,7 +253,7 @@ def reading_rule(figs: Figures, *, margin: float = RETURN_MARGIN,
                 held[k] = sum(p.verdict == HELD for p in res.parts)
                 counts[""] = (held[0], held[1])
     default = counts[""]
-    default_total = None if None in default else sum(default)
+    default_total = None if default[0] is None or default[1] is None else default[0] + default[1]
     out: list[ReadingTally] = []
     for r in readings:
         n4, n5 = counts[r]

@@ -93,9 +93,10 @@ class LunarLanderAssist(Assist):
     def reset(self, env: gym.Env, obs: Any, info: dict) -> None:
         super().reset(env, obs, info)
         self._env = env
-        self._bodies = (env.lander, *env.legs)
+        lander: Any = env  # LunarLander itself: its Box2D bodies and world
+        self._bodies = (lander.lander, *lander.legs)
         self._goal = self.goal(env)
-        world = env.world  # a new Box2D world is created on every reset
+        world = lander.world  # a new Box2D world is created on every reset
         real_step = world.Step
 
         def assisted_step(time_step: float, vel_iters: int, pos_iters: int) -> None:
@@ -117,7 +118,8 @@ class LunarLanderAssist(Assist):
         """The hull position (Box2D units) at which the observation's x and y are 0."""
         from gymnasium.envs.box2d.lunar_lander import LEG_DOWN, SCALE, VIEWPORT_W
 
-        return VIEWPORT_W / SCALE / 2, env.helipad_y + LEG_DOWN / SCALE
+        lander: Any = env
+        return VIEWPORT_W / SCALE / 2, lander.helipad_y + LEG_DOWN / SCALE
 
     def _step(self, real_step, dt: float, vel_iters: int, pos_iters: int) -> None:
         bodies = self._bodies
