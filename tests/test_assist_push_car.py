@@ -152,3 +152,13 @@ def test_bad_readings_and_alphas_are_refused_in_one_line():
         assistrl.make("FetchPush-v4").alpha = 25.0
     with pytest.raises(ValueError, match="at most 1"):
         assistrl.make("MountainCar-v0").alpha = 1.5
+
+
+def test_only_an_assist_with_stages_adds_the_stage_column_to_metrics():
+    from assistrl.runfolder import metric_columns
+
+    assert metric_columns("ppo", "FetchPush-v4")[-1] == "assist_stage"
+    assert "assist_stage" in metric_columns("td3", "FetchPushDense-v4")
+    assert "assist_stage" not in metric_columns("ppo", "LunarLander-v3")
+    assert "assist_stage" not in metric_columns("ddpg", "FetchReach-v4")
+    assert metric_columns("ppo") == metric_columns("ppo", "MountainCar-v0")

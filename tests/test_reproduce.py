@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import shutil
 
+import pandas as pd
 import pytest
 
 from assistrl.cli import main
@@ -67,6 +68,10 @@ def test_every_preset_runs_at_a_tiny_budget(figure, tmp_path):
     assert all(v["commits"] and v["commits"][0] for v in meta["variants"].values())
     assert (folder / "REPORT.md").is_file()
     assert list(folder.glob("*.png"))
+    if figure in ("push", "her-push"):  # the waypoint assist's stage at the episodes' ends, and its plot
+        stage = pd.read_csv(folder / "pbt" / "metrics.csv")["assist_stage"]
+        assert stage.notna().any() and stage.dropna().between(0, 3).all()
+        assert (folder / f"{figure}_assist_stage.png").is_file()
     # a second call finds everything finished and only redraws
     again = reproduce(figure, "quick", tmp_path, progress=False, overrides=overrides)
     assert json.loads((again / "figure.json").read_text())["variants"] == meta["variants"]

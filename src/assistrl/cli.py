@@ -159,14 +159,19 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .reproduce import available_figures, reproduce
 
     over = {"num_workers": args.num_workers} if args.num_workers is not None else None
+    from .executors import ExecutorSpec
+
+    executor = ExecutorSpec(shards=args.shards)
+    executor.validate()
     figures = available_figures() if args.figure == "all" else [args.figure]
     done = []
     for fig in figures:
         only = "".join(f" --variant {v}" for v in args.variant or [])
+        only += f" --shards {args.shards}" if args.shards else ""
         _RESUME_HINT.append(f"assistrl reproduce {args.figure} --budget {args.budget} --out {args.out}{only}")
         t = time.perf_counter()
         folder = reproduce(fig, args.budget, args.out, progress=not args.quiet, overrides=over,
-                           tensorboard=not args.no_tensorboard, variants_only=args.variant)
+                           tensorboard=not args.no_tensorboard, variants_only=args.variant, executor=executor)
         print(f"{fig}: {folder} ({time.perf_counter() - t:.0f} s)")
         done.append(folder)
     if len(done) > 1:
@@ -249,6 +254,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--budget", default="quick", help="quick (minutes, a smoke test) or paper (the paper's budget)")
     r.add_argument("--out", default="runs", help="root folder; the figure goes to OUT/figN (default: runs)")
     r.add_argument("--num-workers", type=int, help="environment worker processes (default: one per core)")
+    r.add_argument("--shards", type=int, help="processes, each holding a contiguous shard of the members and stepping "
+                                              "its environments (default 1); the numbers do not depend on it")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard event files")
     r.add_argument("--variant", action="append", metavar="NAME",

@@ -29,6 +29,7 @@ import tomllib
 from importlib import resources
 from pathlib import Path
 
+from .executors import ExecutorSpec
 from .experiment import ExperimentConfig, merge_overrides, read_config_file, run
 from .runfolder import (
     CHECKPOINT_FILE,
@@ -173,8 +174,11 @@ def _find_reusable(root: Path, cfg: ExperimentConfig, exclude: Path) -> Path | N
 
 def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", progress: bool = True,
               overrides: dict | None = None, plots: bool = True, tensorboard: bool = True,
-              variants_only: list[str] | None = None) -> Path:
+              variants_only: list[str] | None = None, executor: ExecutorSpec | None = None) -> Path:
     """Run every variant of ``figure`` (skipping finished ones), then plot and report; returns the folder.
+
+    :param executor: where the variants train (e.g. ``ExecutorSpec(shards=2)``); the numbers do not depend
+        on it, so it is not part of the preset
 
     :param variants_only: run only these variants (``--variant``), e.g. to train two variants in two
         processes side by side; the plots and the report are written once every variant is finished.
@@ -222,9 +226,9 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
             _note_commit(info)
             try:
                 if (run_dir / CONFIG_FILE).is_file():
-                    run(None, run_dir, resume=True, progress=progress, tensorboard=tensorboard)
+                    run(None, run_dir, resume=True, progress=progress, tensorboard=tensorboard, executor=executor)
                 else:
-                    run(cfg, run_dir, progress=progress, tensorboard=tensorboard)
+                    run(cfg, run_dir, progress=progress, tensorboard=tensorboard, executor=executor)
             except BaseException:
                 # stopped (SIGTERM, Ctrl-C) or failed after some iterations: figure.json
                 # still records the commit that trained them, and the time spent

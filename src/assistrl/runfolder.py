@@ -139,11 +139,15 @@ KEY_COLUMNS = ("repeat", "iteration", "member")
 #: population's training steps per second of the iteration (a timing column: it differs between an
 #: interrupted-and-resumed run and the same run left alone, like ``wall_time_s``)
 COMMON_METRICS = ("episodes", "episode_length", "steps_per_s")
+#: the column of an assist with stages: the mean ``info["stage"]`` at the end of the iteration's training
+#: episodes (NaN where none ended)
+STAGE_METRIC = "assist_stage"
 TIMING_METRICS = ("steps_per_s",)
 
 
-def metric_columns(algo: str) -> list[str]:
-    """The columns of ``metrics.csv`` for ``algo`` (``ppo``, ``ddpg`` or ``td3``)."""
+def metric_columns(algo: str, env: str | None = None) -> list[str]:
+    """The columns of ``metrics.csv`` for ``algo`` (``ppo``, ``ddpg`` or ``td3``) on ``env``: an assist
+    with stages (FetchPush) adds ``assist_stage``, the mean stage at the end of the training episodes."""
     if algo == "ppo":
         from .trainer.ppo import PPO_METRICS
 
@@ -152,7 +156,10 @@ def metric_columns(algo: str) -> list[str]:
         from .trainer.offpolicy import OFFPOLICY_METRICS
 
         algo_metrics = OFFPOLICY_METRICS
-    return [*KEY_COLUMNS, *COMMON_METRICS, *algo_metrics]
+    from .assist.core import stages_of
+
+    staged = (STAGE_METRIC,) if env is not None and stages_of(env) else ()
+    return [*KEY_COLUMNS, *COMMON_METRICS, *algo_metrics, *staged]
 
 
 def final_file(repeat: int) -> str:

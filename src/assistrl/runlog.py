@@ -44,18 +44,20 @@ class RunLog:
 
     :param out: the run folder
     :param algo: the run's algorithm (it chooses the columns of ``metrics.csv``)
+    :param env: the run's environment (an assist with stages adds ``assist_stage`` to them)
     :param population: number of members
     :param state: the checkpoint the run continues from, or None
     :param tensorboard: also write TensorBoard events under ``out/tb``
     """
 
-    def __init__(self, out: Path, algo: str, population: int, state: dict | None, tensorboard: bool):
+    def __init__(self, out: Path, algo: str, population: int, state: dict | None, tensorboard: bool,
+                 env: str | None = None):
         self.out, self.population, self.tensorboard = out, population, tensorboard
         self.rows: list[dict] = list(state["rows"]) if state else []
         self.lineage: list[dict] = list(state["lineage"]) if state else []
         # a checkpoint written before metrics.csv existed has none: the table then starts at the resume
         self.metrics: list[dict] = list(state.get("metrics", [])) if state else []
-        self.metric_cols = metric_columns(algo)
+        self.metric_cols = metric_columns(algo, env)
         self.tb: Any = None
 
     @property

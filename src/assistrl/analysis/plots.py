@@ -13,6 +13,8 @@
 * ``<fig>_<variant>_eval_return_by_alpha.png`` and ``<fig>_<variant>_train_return_by_alpha.png`` for
   variants whose schedule is ``constant`` or ``step`` (Figures 3 and 4): one line per assigned alpha,
   with a vertical line where a step schedule switches assist off;
+* ``<fig>_assist_stage.png`` for a figure whose runs record ``assist_stage`` (FetchPush): the assist's
+  stage at the end of the training episodes, per variant;
 * ``<fig>_<variant>_diagnostics.png`` for every variant whose run folder has ``metrics.csv``: the
   training diagnostics (PPO: approx_kl, entropy, explained variance; DDPG/TD3: critic loss, mean Q,
   actor loss) as top-half mean with band, and every member's alpha over iterations (repeat 0) with
@@ -104,7 +106,7 @@ class PlotFile:
         path: where it was written.
         figure: the figure label (``"fig1"``, ...).
         kind: ``eval_return``, ``train_return``, ``eval_success``, ``alpha``,
-            ``eval_return_by_alpha``, ``train_return_by_alpha`` or ``diagnostics``.
+            ``eval_return_by_alpha``, ``train_return_by_alpha``, ``diagnostics`` or ``assist_stage``.
         caption: a caption describing exactly what is drawn.
         variant: the variant of a by-alpha plot, else ``None``.
     """
@@ -401,6 +403,37 @@ def _plot_diagnostics(fig_label: str, run: RunData, out_dir: Path, n_resamples: 
     return PlotFile(path, fig_label, "diagnostics", caption, run.name)
 
 
+def _plot_stage(fig_label: str, variants: list[RunData], out_dir: Path, n_resamples: int,
+                random_state: int) -> PlotFile | None:
+    """The assist's stage at the end of the training episodes (FetchPush: 0 lift ... 3 push), per variant:
+    the mean over the top half of the population (ranked by evaluation return), with its band."""
+    stages = [(r, load_metrics(r).get("assist_stage")) for r in variants]
+    stages = [(r, m) for r, m in stages if m is not None and np.isfinite(m).any()]
+    if not stages:
+        return None
+    fig = Figure(figsize=(7.5, 4.5), dpi=100, layout="constrained")
+    ax = fig.subplots()
+    ax.set_title(f"{_fig_title(fig_label)}: assist stage at the end of the training episodes\n"
+                 f"{_describe_runs([r for r, _ in stages])}", fontsize=9)
+    for k, (run, m) in enumerate(stages):
+        b = top_half_band(m, run.grid("eval_return"), "mean", iterations=run.iterations, n_resamples=n_resamples,
+                          random_state=random_state)
+        _draw_band(ax, b, run.name, _variant_color(run.name, k))
+    ax.set_xlabel("Iteration")
+    ax.set_ylabel("stage (0 lift, 1 over, 2 down, 3 push)")
+    ax.set_ylim(-0.1, 3.1)
+    ax.grid(True, alpha=0.3)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.legend(fontsize=8)
+    path = _save(fig, out_dir / f"{fig_label}_assist_stage.png")
+    caption = (f"{_fig_title(fig_label)}: the stage of the waypoint assist (0 lift, 1 over the pre-push point, 2 "
+               "down behind the block, 3 pushing) at the end of the training episodes, from metrics.csv "
+               "(assist_stage); mean over the top half of the population (ranked by evaluation return) with a "
+               "bootstrapped 95% CI. In the no-assist arm it shows how far the agent's own gripper went along "
+               "the assist's path.")
+    return PlotFile(path, fig_label, "assist_stage", caption, None)
+
+
 def plot_figures(
     runs: Iterable[RunData],
     out_dir: PathArg,
@@ -425,6 +458,9 @@ def plot_figures(
                     files.append(pf)
             alpha_plot = _plot_adaptive_alpha if is_adaptive_figure(fig_label, plain) else _plot_alpha
             pf = alpha_plot(fig_label, plain, out, n_resamples, random_state)
+            if pf is not None:
+                files.append(pf)
+            pf = _plot_stage(fig_label, plain, out, n_resamples, random_state)
             if pf is not None:
                 files.append(pf)
         for run in grouped:

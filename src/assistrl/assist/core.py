@@ -33,6 +33,7 @@ __all__ = [
     "assisted_env_ids",
     "check_alpha",
     "max_alpha_of",
+    "stages_of",
     "make",
     "register_assist",
 ]
@@ -71,6 +72,22 @@ def max_alpha_of(env_id: str) -> float:
     return float(getattr(_REGISTRY[env_id][0], "max_alpha", Assist.max_alpha))
 
 
+def stages_of(env_id: str) -> tuple[str, ...]:
+    """The names of the stages the assist registered for ``env_id`` reports in ``info["stage"]``
+    (:attr:`Assist.stages`; empty for an assist without stages or an id without an assist).
+
+    >>> stages_of("FetchPush-v4")
+    ('lift', 'over', 'down', 'push')
+    >>> stages_of("LunarLander-v3")
+    ()
+    """
+    if env_id.startswith("assistrl/"):
+        env_id = env_id[len("assistrl/"):]
+    if env_id not in _REGISTRY:
+        return ()
+    return tuple(getattr(_REGISTRY[env_id][0], "stages", ()))
+
+
 class Assist:
     """What ``alpha`` does to one environment: the interface an environment family implements.
 
@@ -84,6 +101,9 @@ class Assist:
 
     #: length of the assist vector reported in ``info["assist"]``
     dim: int = 0
+    #: the names of the stages an assist moves through, when it has some (``info["stage"]`` is the index;
+    #: the trainer reports the mean stage at the end of the training episodes, ``assist_stage``)
+    stages: tuple[str, ...] = ()
     #: the largest alpha accepted: beyond it an assist no longer simplifies the task but breaks the
     #: simulation (e.g. alpha = 1e308 makes LunarLander's physics NaN); subclasses set their own
     max_alpha: float = 1000.0

@@ -87,6 +87,7 @@ class FetchPushAssist(Assist):
     """
 
     dim = 3
+    stages = STAGES
     #: at alpha = 20 the waypoint nudge closes the whole gap in one step (0.05 m per unit action);
     #: beyond it, it overshoots
     max_alpha = 20.0

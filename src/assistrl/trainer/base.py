@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..assist.core import check_alpha
+from ..assist.core import check_alpha, stages_of
 from .rng import MemberRNG
 from .vec_env import EnvSpec, EpisodeSummary, PopulationVecEnv
 
@@ -190,7 +190,7 @@ class Population:
         stats = self._summarise(episodes)
         stats.train_return[self.failed] = np.nan
         elapsed = time.perf_counter() - t0
-        stats.metrics = {**self.metrics,
+        stats.metrics = {**self.metrics, **self._stage_metric(episodes),
                          "steps_per_s": np.full(self.P, (int(self.env_steps.sum()) - steps0) / max(elapsed, 1e-9))}
         return stats
 
@@ -211,6 +211,17 @@ class Population:
             env_steps=self.env_steps.copy(),
             episode_length=np.array([float(np.mean(x)) if x else float("nan") for x in lens]),
         )
+
+    def _stage_metric(self, episodes: list[EpisodeSummary]) -> dict[str, np.ndarray]:
+        """``assist_stage``, each member's mean assist stage at the end of its episodes, for an assist with
+        stages (``Assist.stages``); nothing for the others."""
+        if not stages_of(self.spec.env_id):
+            return {}
+        stages: list[list[float]] = [[] for _ in range(self.P)]
+        for ep in episodes:
+            if math.isfinite(ep.stage):
+                stages[ep.env_index // self.N].append(ep.stage)
+        return {"assist_stage": np.array([float(np.mean(s)) if s else float("nan") for s in stages])}
 
     def _rollout_and_update(self, obs: np.ndarray) -> list[EpisodeSummary]:
         raise NotImplementedError

@@ -76,6 +76,8 @@ class EpisodeSummary:
     ret: float
     length: int
     success: float  # NaN where the environment reports no success
+    #: the assist's stage at the episode's end (``info["stage"]``, FetchPush); NaN where it reports none
+    stage: float = float("nan")
 
 
 def obs_dim_of(space: gym.Space) -> int:
@@ -94,6 +96,11 @@ def flatten_obs(obs: Any) -> np.ndarray:
 
 def _success(info: dict) -> float:
     s = info.get("is_success")
+    return float(s) if s is not None else float("nan")
+
+
+def _stage(info: dict) -> float:
+    s = info.get("stage")
     return float(s) if s is not None else float("nan")
 
 
@@ -216,7 +223,7 @@ class _WorkerEnvs:
             b["trunc"][k] = trunc
             flat = flatten_obs(obs)
             if term or trunc:
-                finished.append(EpisodeSummary(k, float(self.ret[j]), int(self.len[j]), _success(info)))
+                finished.append(EpisodeSummary(k, float(self.ret[j]), int(self.len[j]), _success(info), _stage(info)))
                 self.ret[j] = 0.0
                 self.len[j] = 0
                 b["final_obs"][k] = flat
