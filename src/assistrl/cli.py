@@ -233,7 +233,8 @@ def _add_train(sub) -> None:
     b.add_argument("--address", help="ray: the cluster to join, HOST:6379 or auto (default: start Ray on this machine)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--restart", action="store_true",
-                   help="with --resume: start over from iteration 0 a run whose checkpoint.pt is gone")
+                   help="with --resume: start over from iteration 0 a run whose checkpoint.pt is gone (refused "
+                        "when checkpoint.pt is there: a plain --resume continues that run, and nothing is discarded)")
     p.add_argument("--no-tensorboard", action="store_true",
                    help="do not write TensorBoard event files (default: RUN_DIR/tb; tensorboard --logdir RUN_DIR/tb)")
     p.set_defaults(func=_cmd_train)

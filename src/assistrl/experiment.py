@@ -33,6 +33,7 @@ from .runfolder import (
     LOCK_FILE,
     RESULTS_COLUMNS,
     RESULTS_FILE,
+    check_tables,
     load_checkpoint,
     lock_run_folder,
     population_seed,
@@ -43,6 +44,7 @@ from .runfolder import (
     run_files_in,
     write_backend,
     write_run_config,
+    write_tables,
 )
 from .runlog import RunLog
 from .spec import ALGOS, SCHEDULES, ExperimentConfig, PBTSection, load_config, merge_overrides, read_config_file
@@ -67,9 +69,23 @@ def open_run_folder(cfg: ExperimentConfig | None, out: Path, resume: bool,
         cfg = ExperimentConfig.from_dict(read_run_config(cfg_path, resuming=True), source=str(cfg_path),
                                          recorded=True)
         if ckpt_path.is_file():
-            return cfg, load_checkpoint(ckpt_path)
-        done = len(read_results_rows(out)) if (out / RESULTS_FILE).is_file() else 0
-        if done and not restart:
+            state = load_checkpoint(ckpt_path)
+            if restart:
+                done = len(state.get("rows", [])) // cfg.population
+                raise ValueError(f"--restart starts over a run whose checkpoint.pt is gone, but {out} has one "
+                                 f"({done} of {cfg.repeats * cfg.iterations} iterations done): leave out --restart "
+                                 "to continue the run, or move the folder away and start a new run")
+            return cfg, state
+        if restart:
+            done = 0
+        else:
+            try:
+                done = len(read_results_rows(out)) if (out / RESULTS_FILE).is_file() else 0
+            except ValueError as exc:  # a damaged results.csv, and no checkpoint to restore it from
+                raise ValueError(f"{exc}; cannot resume {str(out)!r}: checkpoint.pt is missing too; pass --restart "
+                                 "to start the run over from iteration 0 (rewriting its tables), or move the folder "
+                                 "away") from None
+        if done:
             raise FileNotFoundError(
                 f"cannot resume {str(out)!r}: checkpoint.pt is missing but results.csv holds {done} row(s), so the run "
                 "cannot continue where it stopped; pass --restart to start it over from iteration 0 (rewriting its "
@@ -239,6 +255,8 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, resume: bo
         state = None
     if progress:
         print(f"run folder: {out}", file=sys.stderr)
+    if state is not None:
+        _restore_damaged_tables(out, cfg, state)
     if state is not None and int(state["repeat"]) >= cfg.repeats:
         print(f"assistrl: {out} is already finished ({cfg.repeats} repeat(s) x {cfg.iterations} iterations); "
               "nothing to do", file=sys.stderr)
@@ -255,6 +273,21 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, resume: bo
             driver.bar.close()
     log.write_tables()
     return out
+
+
+def _restore_damaged_tables(out: Path, cfg: ExperimentConfig, state: dict) -> None:
+    """Rewrite ``results.csv``, ``lineage.csv`` and ``metrics.csv`` from the checkpoint (which holds every
+    row so far) when one of them is damaged, saying so in one line; intact tables are left as they are."""
+    damage = check_tables(out)
+    if damage is None:
+        return
+    print(f"assistrl: {damage}; {CHECKPOINT_FILE} holds every row so far: the tables are rewritten from it",
+          file=sys.stderr)
+    log = RunLog(out, cfg.algo, cfg.population, state, tensorboard=False)
+    if "metrics" in state:
+        log.write_tables()
+    else:  # a checkpoint without metrics rows: metrics.csv is not rewritten
+        write_tables(out, log.rows, log.lineage)
 
 
 class _Curriculum:

@@ -38,8 +38,14 @@ are loaded with ``torch.load(..., weights_only=True)``.
 Writing: :func:`write_run_config`, :func:`write_tables` (``results.csv``, ``lineage.csv``,
 ``metrics.csv``), :func:`save_checkpoint`. Reading: :func:`read_results_table` is the one reader of
 ``results.csv`` (every cell as the text written); :func:`read_results_rows` (dicts of strings) and
-:func:`read_results_columns` (float arrays, validated) are built on it; :func:`read_run_config`,
-:func:`load_checkpoint`.
+:func:`read_results_columns` (float arrays) are built on it; :func:`read_lineage_table`,
+:func:`read_metrics_table`, :func:`read_run_config`, :func:`load_checkpoint`.
+
+Every table is checked when read (:func:`read_csv_table`): the columns it must have, as many cells in
+every row as in the header, a last row that ends, and in each cell what its column holds
+(:data:`RESULTS_KINDS`, :data:`LINEAGE_KINDS`; ``metrics.csv``: integers in the key columns, numbers
+elsewhere). A damaged table is refused in one line naming the file and the line, e.g.
+``run/results.csv, line 7: 4 cell(s) where the header has 11: the row is cut or has extra cells``.
 
 Why one module owns the folder: the driver loop on either executor, resume, the replay schedule (which
 reads another run's ``results.csv``), ``render``, ``reproduce`` and the analysis all meet in these files.
@@ -60,7 +66,7 @@ import io
 import json
 import math
 import os
-import warnings
+from collections.abc import Iterable
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
@@ -79,17 +85,20 @@ __all__ = [
     "KEY_COLUMNS",
     "LINEAGE_COLUMNS",
     "LINEAGE_FILE",
+    "LINEAGE_KINDS",
     "LOCK_FILE",
     "METRICS_FILE",
     "REQUIRED_RESULTS_COLUMNS",
     "RESULTS_COLUMNS",
     "RESULTS_FILE",
+    "RESULTS_KINDS",
     "RUN_FILES",
     "TB_DIR",
     "TIMING_METRICS",
     "RunFolderBusy",
     "atomic_write_bytes",
     "atomic_write_text",
+    "check_tables",
     "final_file",
     "load_checkpoint",
     "lock_run_folder",
@@ -98,6 +107,8 @@ __all__ = [
     "pbt_seed",
     "population_seed",
     "read_csv_table",
+    "read_lineage_table",
+    "read_metrics_table",
     "read_results_columns",
     "read_results_rows",
     "read_results_table",
@@ -349,45 +360,153 @@ def read_run_config(path: str | os.PathLike[str], resuming: bool = False) -> dic
     return d
 
 
-def read_csv_table(path: str | os.PathLike[str]) -> pd.DataFrame:
-    """One CSV table of a run folder, every cell as the text written (``""`` for an empty cell and for a
-    cell missing from a short row; cells beyond the header are dropped), header names stripped of spaces.
+#: what a cell of a column must hold (:func:`read_csv_table`): ``key`` an integer, never empty;
+#: ``integer`` an integer; ``integer?`` an integer or empty; ``number`` a number or empty (NaN)
+CellKind = str
+#: the kind of every column of ``results.csv`` (a column a table lacks is not checked, see
+#: :data:`REQUIRED_RESULTS_COLUMNS`)
+RESULTS_KINDS: dict[str, CellKind] = {
+    "repeat": "key", "iteration": "key", "member": "key", "alpha": "number", "train_return": "number",
+    "train_success": "number", "eval_return": "number", "eval_success": "number", "env_steps": "integer",
+    "wall_time_s": "number", "cloned_from": "integer?"}
+#: the kind of every column of ``lineage.csv``
+LINEAGE_KINDS: dict[str, CellKind] = {"repeat": "key", "iteration": "key", "member": "key", "parent": "integer",
+                                      "alpha_before": "number", "alpha_after": "number"}
+_WANT_CELL = {"key": "an integer", "integer": "an integer", "integer?": "an integer or empty",
+              "number": "a number or empty"}
 
-    An empty file is a table without columns. The file must exist; a file that is not CSV text is a
-    ValueError naming it.
+
+def _cell_ok(cell: str, kind: CellKind) -> bool:
+    s = cell.strip()
+    if kind == "number":
+        try:
+            parse_float(s)
+        except ValueError:
+            return False
+        return True
+    if s == "" and kind == "integer?":
+        return True
+    try:
+        int(s)
+    except ValueError:
+        return False
+    return True
+
+
+def read_csv_table(path: str | os.PathLike[str], kinds: dict[str, CellKind] | None = None,
+                   required: Iterable[str] = (), other: CellKind | None = None) -> pd.DataFrame:
+    """One CSV table of a run folder, checked, every cell as the text written (``""`` for an empty cell),
+    header names stripped of spaces; blank lines are skipped. An empty file is a table without columns.
+
+    :param kinds: what the cells of a column must hold (:data:`CellKind`), for the columns the table has
+    :param required: the columns the table must have
+    :param other: the kind of every column ``kinds`` does not name (None: not checked)
+    :raises FileNotFoundError: there is no file at ``path``
+    :raises ValueError: the table is damaged, in one line naming the file and the line: not UTF-8 text, a
+        column named twice or missing, a row with more or fewer cells than the header (a row cut in the
+        middle), a file that ends inside its last row, or a cell that is not what its column holds
     """
     import pandas as pd
 
     path = Path(path)
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", pd.errors.ParserWarning)  # a row longer than the header
-            table = pd.read_csv(path, dtype=str, keep_default_na=False, index_col=False)
-    except pd.errors.EmptyDataError:
-        return pd.DataFrame()
+        text = path.read_bytes().decode("utf-8")
     except UnicodeDecodeError:
         raise ValueError(f"{path}: not a text file (expected a CSV table)") from None
-    except pd.errors.ParserError as exc:
-        raise ValueError(f"{path}: not a readable CSV table ({str(exc).strip()})") from None
-    table.columns = [str(c).strip() for c in table.columns]
-    return table.fillna("")  # (pandas versions differ on the cells missing from a short row)
+    reader = csv.reader(io.StringIO(text, newline=""))
+    header: list[str] | None = None
+    rows: list[list[str]] = []
+    lines: list[int] = []
+    try:
+        for cells in reader:
+            if not cells or (len(cells) == 1 and not cells[0].strip()):
+                continue  # a blank line
+            if header is None:
+                header = [c.strip() for c in cells]
+                continue
+            if len(cells) != len(header):
+                raise ValueError(f"{path}, line {reader.line_num}: {len(cells)} cell(s) where the header has "
+                                 f"{len(header)}: the row is cut or has extra cells")
+            rows.append(cells)
+            lines.append(reader.line_num)
+    except csv.Error as exc:
+        raise ValueError(f"{path}, line {reader.line_num}: not a readable CSV row ({exc})") from None
+    if header is None:
+        return pd.DataFrame()
+    twice = sorted({c for c in header if header.count(c) > 1})
+    if twice:
+        raise ValueError(f"{path}, line 1: column(s) {', '.join(map(repr, twice))} named twice")
+    missing = [c for c in required if c not in header]
+    if missing:
+        raise ValueError(f"{path}: missing column(s) {', '.join(missing)} (has: {', '.join(header) or 'none'})")
+    if rows and not text.endswith(("\n", "\r")):
+        raise ValueError(f"{path}, line {lines[-1]}: the file ends inside this row (the row is cut)")
+    checks = [(j, c, (kinds or {}).get(c, other)) for j, c in enumerate(header)]
+    checks = [(j, c, k) for j, c, k in checks if k is not None]
+    for cells, line in zip(rows, lines):
+        for j, c, kind in checks:
+            if not _cell_ok(cells[j], kind):
+                raise ValueError(f"{path}, line {line}: column {c!r} must hold {_WANT_CELL[kind]}, got {cells[j]!r}")
+    return pd.DataFrame(rows, columns=header, dtype=object) if rows else pd.DataFrame(columns=header, dtype=object)
 
 
 def read_results_table(run_dir: str | os.PathLike[str]) -> pd.DataFrame:
-    """The one reader of ``run_dir/results.csv``: the table, every cell as the text written (see
-    :func:`read_csv_table`); :func:`read_results_rows` and :func:`read_results_columns` are built on it.
+    """The one reader of ``run_dir/results.csv``: the table, checked (:func:`read_csv_table` with
+    :data:`RESULTS_KINDS` and :data:`REQUIRED_RESULTS_COLUMNS`), every cell as the text written;
+    :func:`read_results_rows` and :func:`read_results_columns` are built on it.
 
     :raises FileNotFoundError: the folder has no ``results.csv``
+    :raises ValueError: the table is damaged (the message names the file and the line)
     """
     path = Path(run_dir) / RESULTS_FILE
     if not path.is_file():
         raise FileNotFoundError(f"{str(path)!r} does not exist: is {str(run_dir)!r} a finished run folder?")
-    return read_csv_table(path)
+    return read_csv_table(path, RESULTS_KINDS, REQUIRED_RESULTS_COLUMNS)
+
+
+def read_lineage_table(run_dir: str | os.PathLike[str]) -> pd.DataFrame:
+    """``run_dir/lineage.csv``, checked (:data:`LINEAGE_KINDS`, every column required), every cell as the
+    text written; a folder without the file gives an empty table with the columns.
+
+    :raises ValueError: the table is damaged (the message names the file and the line)
+    """
+    import pandas as pd
+
+    path = Path(run_dir) / LINEAGE_FILE
+    if not path.is_file():
+        return pd.DataFrame(columns=LINEAGE_COLUMNS, dtype=object)
+    return read_csv_table(path, LINEAGE_KINDS, LINEAGE_COLUMNS)
+
+
+def read_metrics_table(run_dir: str | os.PathLike[str]) -> pd.DataFrame | None:
+    """``run_dir/metrics.csv``, checked (the :data:`KEY_COLUMNS` integers, every other column numbers),
+    every cell as the text written; None when the folder has no ``metrics.csv``.
+
+    :raises ValueError: the table is damaged (the message names the file and the line)
+    """
+    path = Path(run_dir) / METRICS_FILE
+    if not path.is_file():
+        return None
+    return read_csv_table(path, {c: "key" for c in KEY_COLUMNS}, KEY_COLUMNS, other="number")
+
+
+def check_tables(run_dir: str | os.PathLike[str]) -> str | None:
+    """The first damage found in ``run_dir``'s ``results.csv``, ``lineage.csv`` and ``metrics.csv`` (the
+    reader's one-line message), or None when every table there reads (a table not written yet is fine)."""
+    out = Path(run_dir)
+    try:
+        if (out / RESULTS_FILE).is_file():
+            read_results_table(out)
+        read_lineage_table(out)
+        read_metrics_table(out)
+    except ValueError as exc:
+        return str(exc)
+    return None
 
 
 def read_results_rows(run_dir: str | os.PathLike[str]) -> list[dict[str, str]]:
     """The rows of ``run_dir/results.csv`` as dicts of strings (as :class:`csv.DictReader` gives them),
-    in file order: what :func:`assistrl.schedules.lineage_trace` and
+    in file order, checked by :func:`read_results_table`: what :func:`assistrl.schedules.lineage_trace` and
     :func:`~assistrl.schedules.best_final_member` take."""
     rows: list[dict[str, str]] = read_results_table(run_dir).to_dict("records")
     return rows
@@ -426,11 +545,12 @@ def _parse_column(cells: list[str]) -> tuple[np.ndarray, int | None]:
 def read_results_columns(run_dir: str | os.PathLike[str],
                          required: tuple[str, ...] = REQUIRED_RESULTS_COLUMNS) -> dict[str, np.ndarray]:
     """Each column of ``run_dir/results.csv`` as a 1-D float array, one entry per row in file order
-    (empty cells are NaN, and so are the cells of a column outside ``required`` that are not numbers).
+    (empty cells are NaN, and so are the cells of a column outside :data:`RESULTS_KINDS` that are not
+    numbers), read by :func:`read_results_table`.
 
     :raises FileNotFoundError: the folder has no ``results.csv``
-    :raises ValueError: a column of ``required`` is missing or holds a cell that is not a number (the
-        message names the line), the table has no rows, or a :data:`KEY_COLUMNS` column has empty cells
+    :raises ValueError: the table is damaged (:func:`read_csv_table`), a column of ``required`` is
+        missing, or the table has no rows
     """
     path = Path(run_dir) / RESULTS_FILE
     table = read_results_table(run_dir)
@@ -438,22 +558,9 @@ def read_results_columns(run_dir: str | os.PathLike[str],
     missing = [c for c in required if c not in header]
     if missing:
         raise ValueError(f"{path}: missing column(s) {', '.join(missing)} (has: {', '.join(header) or 'none'})")
-    cols: dict[str, np.ndarray] = {}
-    first_bad: tuple[int, int, str] | None = None  # (row, column position, column) of the first bad cell
-    for pos, c in enumerate(header):
-        cols[c], bad = _parse_column(table[c].tolist())
-        if bad is not None and c in required and (first_bad is None or (bad, pos) < first_bad[:2]):
-            first_bad = (bad, pos, c)
-    if first_bad is not None:
-        row, _, c = first_bad
-        # line 1 is the header (blank lines, which are skipped, are not counted)
-        raise ValueError(f"{path}, line {row + 2}: column {c!r} is not a number: {table[c].iloc[row]!r}")
     if len(table) == 0:
         raise ValueError(f"{path}: no data rows")
-    for c in KEY_COLUMNS:
-        if c in cols and not np.isfinite(cols[c]).all():
-            raise ValueError(f"{path}: column {c!r} has empty cells")
-    return cols
+    return {c: _parse_column(table[c].tolist())[0] for c in header}
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -467,9 +467,8 @@ class ExperimentConfig(SpecModel):
             rows = [r for r in read_results_rows(src) if int(r["repeat"]) == 0]
         except FileNotFoundError:
             bad("replay_from", self.replay_from, "must be a run folder holding results.csv (a finished PBT run)")
-        except (KeyError, ValueError, TypeError):
-            bad("replay_from", self.replay_from, "its results.csv is not a run's results table (repeat, iteration, "
-                                                 "member, alpha, ... columns)")
+        except ValueError as exc:  # the reader's one line: the file, the line and what is wrong
+            bad("replay_from", self.replay_from, f"its results.csv cannot be read: {exc}")
         cfg_path = src / CONFIG_FILE
         if cfg_path.is_file():
             schedule = read_run_config(cfg_path).get("schedule")

@@ -37,7 +37,8 @@ from ..runfolder import (
     REQUIRED_RESULTS_COLUMNS,
     RESULTS_FILE,
     parse_float,
-    read_csv_table,
+    read_lineage_table,
+    read_metrics_table,
     read_results_columns,
     read_run_config,
 )
@@ -182,7 +183,8 @@ def load_run(path: PathArg) -> RunData:
     Raises:
         FileNotFoundError: ``path`` does not exist, or lacks ``config.json`` or ``results.csv``
             (the message names the path and the missing file(s)).
-        ValueError: a file is malformed (not JSON, missing CSV columns, no rows).
+        ValueError: a file is malformed (not JSON; a damaged ``results.csv``, ``lineage.csv`` or
+            ``metrics.csv``, named with its line; no rows).
     """
     p = Path(path)
     if not p.exists():
@@ -194,6 +196,9 @@ def load_run(path: PathArg) -> RunData:
         raise FileNotFoundError(f"{p} is not a run folder: missing {' and '.join(missing)}")
     config = read_run_config(p)
     cols = read_results_columns(p, required=RESULT_COLUMNS)
+    # the other tables are checked now too, so that a damaged one is refused before anything is drawn
+    read_lineage_table(p)
+    read_metrics_table(p)
     return RunData(
         path=p,
         config=config,
@@ -208,32 +213,23 @@ def load_metrics(run: RunData) -> dict[str, np.ndarray]:
     """The training diagnostics of ``run`` (its ``metrics.csv``), each metric a ``(repeats, iterations,
     members)`` array on the axes of :meth:`RunData.grid` (rows it lacks are NaN); ``{}`` when the run
     folder has no ``metrics.csv`` (runs written before it existed)."""
-    csv_path = run.path / METRICS_FILE
-    if not csv_path.is_file():
+    table = read_metrics_table(run.path)
+    if table is None:
         return {}
-    table = read_csv_table(csv_path)
     header = list(table.columns)
-    if not set(KEY_COLUMNS) <= set(header):
-        raise ValueError(f"{csv_path}: missing column(s) {', '.join(c for c in KEY_COLUMNS if c not in header)}")
-    rows = table.to_dict("records")
     out = {c: np.full(run.shape, np.nan) for c in header if c not in KEY_COLUMNS}
-    for lineno, row in enumerate(rows, start=2):
-        try:
-            key = [int(row[c]) for c in KEY_COLUMNS]
-        except (TypeError, ValueError):
-            raise ValueError(f"{csv_path}, line {lineno}: repeat, iteration and member must be integers") from None
+    keys = np.array([[int(x) for x in table[c]] for c in KEY_COLUMNS]).reshape(len(KEY_COLUMNS), -1)
+    values = {c: np.array([parse_float(x) for x in table[c]], dtype=float) for c in out}
+    for n in range(len(table)):
         idx = []
-        for axis, k in zip((run.repeats, run.iterations, run.members), key):
+        for axis, k in zip((run.repeats, run.iterations, run.members), keys[:, n]):
             pos = int(np.searchsorted(axis, k))
             if pos >= len(axis) or axis[pos] != k:
                 break
             idx.append(pos)
         else:
             for c in out:
-                try:
-                    out[c][tuple(idx)] = parse_float(row.get(c))
-                except ValueError:
-                    pass  # a non-numeric cell stays NaN
+                out[c][tuple(idx)] = values[c][n]
     return out
 
 
