@@ -140,7 +140,7 @@ def make_executor(cfg: ExperimentConfig, seed: int, spec: ExecutorSpec | None = 
     return RayExecutor(cfg, seed, actors=spec.actors or 1, cpus_per_actor=spec.cpus_per_actor, address=spec.address)
 
 
-def load_executor_state(executor: Executor, state: dict, refusal: str, hint: str = "") -> None:
+def load_executor_state(executor: Executor, state: dict[str, Any], refusal: str, hint: str = "") -> None:
     """Load a checkpoint's ``state`` into ``executor``. A state that does not fit it (another
     population size, algorithm or environment) is refused with one line: ``ValueError`` of
     ``f"{refusal}: <the first line of the cause>{hint}"``."""
