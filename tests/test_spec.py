@@ -172,3 +172,28 @@ def test_a_field_changed_after_construction_is_what_trains_and_what_config_json_
 def test_more_bad_values_are_named(spec, message):
     with pytest.raises(ValueError, match=message):
         ExperimentConfig.from_dict(spec)
+
+
+def test_each_schedule_builds_the_schedule_of_its_name(tmp_path):
+    """One registry: every schedule a spec takes is built by its options model, and a fixed one is the
+    :class:`assistrl.schedules.Schedule` registered under the same name."""
+    from assistrl import schedules
+    from assistrl.pbt import PBT
+    from assistrl.runfolder import RESULTS_COLUMNS
+
+    assert set(SCHEDULES) == set(schedules.SCHEDULE_NAMES)
+    source = tmp_path / "pbt-run"
+    source.mkdir()
+    rows = [",".join(map(str, [0, i, m, 0.1 * (m + 1), 1.0, "", 2.0 * m, "", 64, 0.1, ""])) for i in range(3)
+            for m in range(2)]
+    (source / "results.csv").write_text(",".join(RESULTS_COLUMNS) + "\n" + "\n".join(rows) + "\n")
+    for name in SCHEDULES:
+        extra = {"replay": {"replay_from": str(source)}, "exponential": {"alpha": [0.1]}}.get(name, {})
+        cfg = ExperimentConfig(schedule=name, population=2, iterations=3, **extra)
+        built, pbt = cfg.make_schedule(), cfg.make_pbt(0)
+        if name.startswith("pbt"):
+            assert built is None and isinstance(pbt, PBT), name
+        else:
+            assert type(built) is schedules.fixed_schedules()[name] and pbt is None, name
+    assert ExperimentConfig(schedule="replay", population=2, iterations=3,
+                            replay_from=str(source)).make_schedule().trace(3) == [0.2, 0.2, 0.2]

@@ -28,7 +28,7 @@ import inspect
 import math
 import numbers
 from collections.abc import Iterable, Mapping, Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 __all__ = [
     "Adaptive",
@@ -41,6 +41,7 @@ __all__ = [
     "Schedule",
     "Step",
     "best_final_member",
+    "fixed_schedules",
     "lineage_members",
     "lineage_trace",
     "make_schedule",
@@ -84,8 +85,13 @@ def _show(values: tuple[float, ...]) -> str:
 class Schedule:
     """Base class: ``schedule(iteration, member=0) -> alpha``.
 
-    Subclasses implement :meth:`value`; :meth:`__call__` validates the arguments first.
+    Subclasses implement :meth:`value`; :meth:`__call__` validates the arguments first. A subclass
+    that sets :attr:`name` is a schedule of that name for :func:`make_schedule` (and a spec's
+    ``schedule = "<name>"`` needs an options model in :mod:`assistrl.spec` that builds it).
     """
+
+    #: the schedule's name in a spec and in :func:`make_schedule` (set by each named schedule)
+    name: ClassVar[str]
 
     def __call__(self, iteration: int, member: int = 0) -> float:
         """The alpha ``member`` trains with during (0-based) ``iteration``.
@@ -118,6 +124,8 @@ class NoAssist(Schedule):
     0.0
     """
 
+    name = "none"
+
     def __init__(self) -> None:
         pass
 
@@ -141,6 +149,8 @@ class Constant(Schedule):
         ``alphas[i % len(alphas)]``)
     """
 
+    name = "constant"
+
     def __init__(self, alphas: float | Sequence[float]) -> None:
         self.alphas = _alphas(alphas, "alphas")
 
@@ -161,6 +171,8 @@ class Step(Schedule):
     :param alphas: a finite alpha ``>= 0`` or a non-empty sequence of them, spread over members
     :param until: the first iteration without assist, an integer ``>= 0``
     """
+
+    name = "step"
 
     def __init__(self, alphas: float | Sequence[float], until: int) -> None:
         self.alphas = _alphas(alphas, "alphas")
@@ -187,6 +199,8 @@ class Linear(Schedule):
     :param end: alpha from iteration ``iterations`` on: same form as ``start``
     :param iterations: length of the ramp, an integer ``>= 1``
     """
+
+    name = "linear"
 
     def __init__(self, start: float | Sequence[float], end: float | Sequence[float], iterations: int) -> None:
         self.start = _alphas(start, "start")
@@ -229,6 +243,8 @@ class Exponential(Schedule):
     :param iterations: length of the decay, an integer ``>= 1``
     :param zero_ratio: when ``end == 0``, the ratio reached just before switching to 0, in ``(0, 1)``
     """
+
+    name = "exponential"
 
     def __init__(
         self,
@@ -274,6 +290,8 @@ class Replay(Schedule):
 
     :param trace: a non-empty sequence of finite alphas ``>= 0``
     """
+
+    name = "replay"
 
     def __init__(self, trace: Sequence[float]) -> None:
         if isinstance(trace, numbers.Real):
@@ -325,6 +343,8 @@ class Adaptive(Schedule):
     :param down: the progress rule's factor after a new best, in (0, 1)
     :param patience: iterations without a new best before the progress rule raises alpha, >= 1
     """
+
+    name = "adaptive"
 
     RULES = ("bandit", "progress")
 
@@ -457,20 +477,27 @@ class Adaptive(Schedule):
                 f"exploration={self.exploration:g})")
 
 
-_SCHEDULES: dict[str, type[Schedule]] = {
-    "none": NoAssist,
-    "constant": Constant,
-    "step": Step,
-    "linear": Linear,
-    "exponential": Exponential,
-    "replay": Replay,
-    "adaptive": Adaptive,
-}
+def fixed_schedules() -> dict[str, type[Schedule]]:
+    """Every named schedule (a subclass of :class:`Schedule` that sets :attr:`~Schedule.name`), by name,
+    in the order they are defined.
+
+    >>> list(fixed_schedules())
+    ['none', 'constant', 'step', 'linear', 'exponential', 'replay', 'adaptive']
+    """
+    out: dict[str, type[Schedule]] = {}
+    todo = list(Schedule.__subclasses__())
+    while todo:
+        cls = todo.pop(0)
+        if "name" in cls.__dict__:
+            out.setdefault(cls.name, cls)
+        todo.extend(cls.__subclasses__())
+    return out
+
 
 #: every schedule a run can use: the fixed schedules of :func:`make_schedule`, plus ``pbt`` (alpha
 #: learned by PBT) and ``pbt-no-assist`` (PBT's exploit with alpha held at 0), driven by
 #: :mod:`assistrl.pbt`
-SCHEDULE_NAMES: tuple[str, ...] = (*_SCHEDULES, "pbt", "pbt-no-assist")
+SCHEDULE_NAMES: tuple[str, ...] = (*fixed_schedules(), "pbt", "pbt-no-assist")
 
 
 def make_schedule(name: str, **params: Any) -> Schedule:
@@ -486,17 +513,18 @@ def make_schedule(name: str, **params: Any) -> Schedule:
     :param name: one of ``none, constant, step, linear, exponential, replay, adaptive`` (case-insensitive)
     :param params: the schedule's parameters (see each class)
     """
-    allowed = ", ".join(_SCHEDULES)
+    schedules = fixed_schedules()
+    allowed = ", ".join(schedules)
     key = name.strip().lower() if isinstance(name, str) else name
     if key in ("pbt", "pbt-no-assist"):
         raise ValueError(
             f"schedule {key!r} is learned by population based training (assistrl.pbt.PBT), not a fixed Schedule; "
             f"make_schedule accepts: {allowed}"
         )
-    if key not in _SCHEDULES:
+    if key not in schedules:
         raise ValueError(f"unknown schedule {name!r}; allowed: {allowed} "
                          "(and pbt, pbt-no-assist, driven by assistrl.pbt)")
-    cls = _SCHEDULES[key]
+    cls = schedules[key]
     sig = inspect.signature(cls.__init__)
     accepted = [p for p in sig.parameters if p != "self"]
     try:

@@ -35,7 +35,6 @@ import os
 import tomllib
 import types
 import typing
-from collections.abc import Callable
 from contextvars import ContextVar
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal, NoReturn, cast
@@ -90,7 +89,26 @@ _DECAY = "iterations over which a linear/exponential decay runs (default: iterat
 
 
 class _Options(SpecModel):
-    """A schedule and its options."""
+    """A schedule and its options. Each schedule's options model checks its options against the rest of
+    the spec (:meth:`check`) and builds what sets alpha in a run: a :class:`~assistrl.schedules.Schedule`
+    (:meth:`build`) or, for the PBT schedules, a :class:`~assistrl.pbt.PBT` (:meth:`build_pbt`).
+
+    To add a schedule: a :class:`~assistrl.schedules.Schedule` subclass with a ``name`` in
+    :mod:`assistrl.schedules`, an options model here whose ``schedule`` is that name, and the model in
+    :data:`ScheduleOptions`.
+    """
+
+    def check(self, cfg: ExperimentConfig) -> None:
+        """Refuse options that do not fit the rest of ``cfg`` (the environment's ``max_alpha``, the
+        population, the run's length), with one line naming the option."""
+
+    def build(self, cfg: ExperimentConfig) -> sched.Schedule | None:
+        """The schedule of alpha of a run of ``cfg`` (None: PBT sets alpha, see :meth:`build_pbt`)."""
+        raise NotImplementedError
+
+    def build_pbt(self, cfg: ExperimentConfig, repeat: int) -> PBT | None:
+        """PBT for repeat ``repeat`` of a run of ``cfg`` (None: the schedule sets alpha alone)."""
+        return None
 
     def to_dict(self) -> dict[str, Any]:
         d = self.model_dump()
@@ -105,12 +123,37 @@ class NoAssistOptions(_Options):
 
     schedule: Literal["none"] = "none"
 
+    def build(self, cfg: ExperimentConfig) -> sched.Schedule:
+        return sched.NoAssist()
+
+
+def _check_alphas(cfg: ExperimentConfig, alpha: list[float]) -> None:
+    """The ``alpha`` option: within the environment's ``max_alpha``, at most one value per member."""
+    top = max_alpha_of(cfg.env)
+    if max(alpha) > top:
+        _refuse("alpha", alpha, f"every value must be a finite number in [0, {top:g}] ({cfg.env}'s max_alpha)")
+    if len(alpha) > cfg.population:
+        _refuse("alpha", alpha, f"lists {len(alpha)} values for {cfg.population} members; the values are spread "
+                                "over the members (member i gets alpha[i % n]), so at most one per member")
+
+
+def _check_alpha_end(cfg: ExperimentConfig, alpha_end: float) -> None:
+    top = max_alpha_of(cfg.env)
+    if alpha_end > top:
+        _refuse("alpha_end", alpha_end, f"must be a finite number in [0, {top:g}]")
+
 
 class ConstantOptions(_Options):
     """``constant``: each member keeps its alpha."""
 
     schedule: Literal["constant"] = "constant"
     alpha: AlphaList = Field([0.0], description=_ALPHA)
+
+    def check(self, cfg: ExperimentConfig) -> None:
+        _check_alphas(cfg, self.alpha)
+
+    def build(self, cfg: ExperimentConfig) -> sched.Schedule:
+        return sched.Constant([float(a) for a in self.alpha])
 
 
 class StepOptions(_Options):
@@ -121,6 +164,17 @@ class StepOptions(_Options):
     step_until: int | None = Field(None, ge=0, description=(
         "iteration at which a step schedule switches assist off (default: half of iterations)"))
 
+    def check(self, cfg: ExperimentConfig) -> None:
+        _check_alphas(cfg, self.alpha)
+        if self.step_until is not None and self.step_until >= cfg.iterations:
+            _refuse("step_until", self.step_until, f"must be below iterations ({cfg.iterations}): the assist is "
+                                                   f"switched off at that iteration, and the run's last iteration "
+                                                   f"is {cfg.iterations - 1}")
+
+    def build(self, cfg: ExperimentConfig) -> sched.Schedule:
+        until = cfg.iterations // 2 if self.step_until is None else self.step_until
+        return sched.Step([float(a) for a in self.alpha], until)
+
 
 class LinearOptions(_Options):
     """``linear``: alpha falls linearly from ``alpha`` to ``alpha_end`` over ``decay_iterations``."""
@@ -129,6 +183,13 @@ class LinearOptions(_Options):
     alpha: AlphaList = Field([0.0], description=_ALPHA)
     alpha_end: Alpha = Field(0.0, description=_ALPHA_END)
     decay_iterations: int | None = Field(None, ge=1, description=_DECAY)
+
+    def check(self, cfg: ExperimentConfig) -> None:
+        _check_alphas(cfg, self.alpha)
+        _check_alpha_end(cfg, self.alpha_end)
+
+    def build(self, cfg: ExperimentConfig) -> sched.Schedule:
+        return sched.Linear([float(a) for a in self.alpha], self.alpha_end, self.decay_iterations or cfg.iterations)
 
 
 class ExponentialOptions(_Options):
@@ -139,12 +200,41 @@ class ExponentialOptions(_Options):
     alpha_end: Alpha = Field(0.0, description=_ALPHA_END)
     decay_iterations: int | None = Field(None, ge=1, description=_DECAY)
 
+    def check(self, cfg: ExperimentConfig) -> None:
+        _check_alphas(cfg, self.alpha)
+        _check_alpha_end(cfg, self.alpha_end)
+
+    def build(self, cfg: ExperimentConfig) -> sched.Schedule:
+        alphas = [float(a) for a in self.alpha]
+        return sched.Exponential(alphas, self.alpha_end, self.decay_iterations or cfg.iterations)
+
+
+def _check_pbt(cfg: ExperimentConfig, pbt: PBTConfig) -> None:
+    """The ``[pbt]`` table: its alphas within the environment's ``max_alpha``, its quantiles within the population."""
+    top = max_alpha_of(cfg.env)
+    if pbt.high > top:
+        _refuse("pbt.high", pbt.high, f"must be at most {top:g}, {cfg.env}'s max_alpha")
+    try:
+        pbt.validate(cfg.population)
+    except ValueError as exc:
+        raise ValueError(f"pbt: {exc}") from None
+
 
 class PBTOptions(_Options):
     """``pbt``: alpha searched by population based training (the paper's method)."""
 
     schedule: Literal["pbt"] = "pbt"
     pbt: PBTConfig = Field(default_factory=PBTConfig)
+
+    def check(self, cfg: ExperimentConfig) -> None:
+        _check_pbt(cfg, self.pbt)
+
+    def build(self, cfg: ExperimentConfig) -> None:
+        return None
+
+    def build_pbt(self, cfg: ExperimentConfig, repeat: int) -> PBT:
+        search, init = self.pbt.alpha_spaces()
+        return PBT(search, self.pbt, init_space=init, seed=pbt_seed(cfg.seed, repeat))
 
 
 class PBTNoAssistOptions(_Options):
@@ -153,12 +243,45 @@ class PBTNoAssistOptions(_Options):
     schedule: Literal["pbt-no-assist"] = "pbt-no-assist"
     pbt: PBTConfig = Field(default_factory=PBTConfig)
 
+    def check(self, cfg: ExperimentConfig) -> None:
+        _check_pbt(cfg, self.pbt)
+
+    def build(self, cfg: ExperimentConfig) -> None:
+        return None
+
+    def build_pbt(self, cfg: ExperimentConfig, repeat: int) -> PBT:
+        return PBT({}, self.pbt, seed=pbt_seed(cfg.seed, repeat), hold={"alpha": 0.0})
+
 
 class ReplayOptions(_Options):
     """``replay``: every member follows the alpha trace of a finished PBT run's best final member."""
 
     schedule: Literal["replay"] = "replay"
     replay_from: str = Field(description="a finished PBT run folder whose best final member's alpha trace to replay")
+
+    def check(self, cfg: ExperimentConfig) -> None:
+        """The source must be a PBT run whose repeat 0 covers the run's iterations."""
+        src = Path(self.replay_from)
+        try:
+            rows = [r for r in read_results_rows(src) if int(r["repeat"]) == 0]
+        except FileNotFoundError:
+            _refuse("replay_from", self.replay_from, "must be a run folder holding results.csv (a finished PBT run)")
+        except ValueError as exc:  # the reader's one line: the file, the line and what is wrong
+            _refuse("replay_from", self.replay_from, f"its results.csv cannot be read: {exc}")
+        cfg_path = src / CONFIG_FILE
+        if cfg_path.is_file():
+            schedule = read_run_config(cfg_path).get("schedule")
+            if schedule not in ("pbt", "pbt-no-assist"):
+                _refuse("replay_from", self.replay_from, f"must be a PBT run; that folder's schedule is {schedule!r}")
+        done = len({int(r["iteration"]) for r in rows})
+        if done < cfg.iterations:
+            _refuse("replay_from", self.replay_from, f"its repeat 0 has {done} iteration(s) of alpha schedule; "
+                    f"this run needs {cfg.iterations} (lower iterations or finish the source run)")
+
+    def build(self, cfg: ExperimentConfig) -> sched.Schedule:
+        rows = read_results_rows(Path(self.replay_from))
+        best = sched.best_final_member(rows, repeat=0)
+        return sched.Replay(sched.lineage_trace(rows, best, repeat=0))
 
 
 class AdaptiveOptions(_Options):
@@ -167,6 +290,22 @@ class AdaptiveOptions(_Options):
     schedule: Literal["adaptive"] = "adaptive"
     adaptive: dict[str, Any] = Field(
         {}, description="options of assistrl.schedules.Adaptive, e.g. {rule = \"progress\"}")
+
+    def check(self, cfg: ExperimentConfig) -> None:
+        self.build(cfg)
+
+    def build(self, cfg: ExperimentConfig) -> sched.Adaptive:
+        opts = dict(self.adaptive)
+        known = [p for p in inspect.signature(sched.Adaptive.__init__).parameters if p != "self"]
+        unknown = sorted(set(opts) - set(known))
+        if unknown:
+            raise ValueError(f"unknown key(s) in [adaptive]: {unknown}; allowed: {', '.join(known)}")
+        if "grid" in opts and isinstance(opts["grid"], list):
+            top = max_alpha_of(cfg.env)
+            if any(isinstance(a, (int, float)) and not isinstance(a, bool) and a > top for a in opts["grid"]):
+                raise ValueError(f"adaptive.grid = {opts['grid']!r} is not allowed: values must be at most {top:g} "
+                                 f"({cfg.env}'s max_alpha)")
+        return sched.Adaptive(**opts)
 
 
 #: the schedule with its options: one of the classes above, chosen by ``schedule``
@@ -181,9 +320,23 @@ _OPTION_CLASSES: dict[str, type[_Options]] = {
 SCHEDULES = tuple(_OPTION_CLASSES)
 #: every schedule option (the flat keys of the spec that belong to the schedule)
 OPTION_KEYS = tuple(dict.fromkeys(k for c in _OPTION_CLASSES.values() for k in c.model_fields if k != "schedule"))
-#: the value an option has when it is not given (what older config.json files wrote for every option)
-_OPTION_DEFAULTS = {"alpha": [0.0], "alpha_end": 0.0, "step_until": None, "decay_iterations": None,
-                    "replay_from": None, "pbt": PBTConfig().to_dict(), "adaptive": {}}
+
+
+def _option_defaults() -> dict[str, Any]:
+    """Each option's default in the first schedule that takes it (None for a required one), as a spec
+    file writes it: the value of an option that a schedule does not take."""
+    out: dict[str, Any] = {}
+    for c in _OPTION_CLASSES.values():
+        for key, f in c.model_fields.items():
+            if key == "schedule" or key in out:
+                continue
+            default = None if f.is_required() else f.get_default(call_default_factory=True)
+            out[key] = default.to_dict() if isinstance(default, PBTConfig) else default
+    return out
+
+
+#: the value an option has when it is not given
+_OPTION_DEFAULTS = _option_defaults()
 
 
 def schedules_using(option: str) -> tuple[str, ...]:
@@ -397,33 +550,7 @@ class ExperimentConfig(SpecModel):
 
     def _check_schedule_options(self) -> None:
         """The schedule's options fit the environment's ``max_alpha``, the population and the run's length."""
-        top = max_alpha_of(self.env)
-        opts = self.options
-        if isinstance(opts, (ConstantOptions, StepOptions, LinearOptions, ExponentialOptions)):
-            if max(opts.alpha) > top:
-                _refuse("alpha", opts.alpha,
-                        f"every value must be a finite number in [0, {top:g}] ({self.env}'s max_alpha)")
-            if len(opts.alpha) > self.population:
-                _refuse("alpha", opts.alpha, f"lists {len(opts.alpha)} values for {self.population} members; the "
-                                             "values are spread over the members (member i gets alpha[i % n]), so "
-                                             "at most one per member")
-        if isinstance(opts, (LinearOptions, ExponentialOptions)) and opts.alpha_end > top:
-            _refuse("alpha_end", opts.alpha_end, f"must be a finite number in [0, {top:g}]")
-        if isinstance(opts, StepOptions) and opts.step_until is not None and opts.step_until >= self.iterations:
-            _refuse("step_until", opts.step_until, f"must be below iterations ({self.iterations}): the assist is "
-                                                   f"switched off at that iteration, and the run's last iteration "
-                                                   f"is {self.iterations - 1}")
-        if isinstance(opts, (PBTOptions, PBTNoAssistOptions)):
-            if opts.pbt.high > top:
-                _refuse("pbt.high", opts.pbt.high, f"must be at most {top:g}, {self.env}'s max_alpha")
-            try:
-                opts.pbt.validate(self.population)
-            except ValueError as exc:
-                raise ValueError(f"pbt: {exc}") from None
-        if isinstance(opts, ReplayOptions):
-            self._check_replay_source(_refuse)
-        if isinstance(opts, AdaptiveOptions):
-            self._make_adaptive()
+        self.options.check(self)
 
     def _build_algo_config(self) -> PPOConfig | OffPolicyConfig:
         from .trainer.offpolicy import OffPolicyConfig
@@ -447,38 +574,6 @@ class ExperimentConfig(SpecModel):
                 raise SpecError(text.removeprefix(f"{self.algo}.")) from None
             raise
 
-    def _make_adaptive(self) -> sched.Adaptive:
-        opts = dict(self.adaptive)
-        known = [p for p in inspect.signature(sched.Adaptive.__init__).parameters if p != "self"]
-        unknown = sorted(set(opts) - set(known))
-        if unknown:
-            raise ValueError(f"unknown key(s) in [adaptive]: {unknown}; allowed: {', '.join(known)}")
-        if "grid" in opts and isinstance(opts["grid"], list):
-            top = max_alpha_of(self.env)
-            if any(isinstance(a, (int, float)) and not isinstance(a, bool) and a > top for a in opts["grid"]):
-                raise ValueError(f"adaptive.grid = {opts['grid']!r} is not allowed: values must be at most {top:g} "
-                                 f"({self.env}'s max_alpha)")
-        return sched.Adaptive(**opts)
-
-    def _check_replay_source(self, bad: Callable[[str, Any, str], NoReturn]) -> None:
-        """The replay source must be a PBT run whose repeat 0 covers this run's iterations."""
-        src = Path(self.replay_from)
-        try:
-            rows = [r for r in read_results_rows(src) if int(r["repeat"]) == 0]
-        except FileNotFoundError:
-            bad("replay_from", self.replay_from, "must be a run folder holding results.csv (a finished PBT run)")
-        except ValueError as exc:  # the reader's one line: the file, the line and what is wrong
-            bad("replay_from", self.replay_from, f"its results.csv cannot be read: {exc}")
-        cfg_path = src / CONFIG_FILE
-        if cfg_path.is_file():
-            schedule = read_run_config(cfg_path).get("schedule")
-            if schedule not in ("pbt", "pbt-no-assist"):
-                bad("replay_from", self.replay_from, f"must be a PBT run; that folder's schedule is {schedule!r}")
-        done = len({int(r["iteration"]) for r in rows})
-        if done < self.iterations:
-            bad("replay_from", self.replay_from, f"its repeat 0 has {done} iteration(s) of alpha schedule; "
-                f"this run needs {self.iterations} (lower iterations or finish the source run)")
-
     # -- derived objects ---------------------------------------------------------------------------
     def pbt_config(self) -> PBTConfig:
         """PBT's settings (the ``[pbt]`` table)."""
@@ -490,34 +585,12 @@ class ExperimentConfig(SpecModel):
         return self._build_algo_config()
 
     def make_pbt(self, repeat: int) -> PBT | None:
-        seed = pbt_seed(self.seed, repeat)
-        if self.schedule == "pbt":
-            search, init = self.pbt.alpha_spaces()
-            return PBT(search, self.pbt, init_space=init, seed=seed)
-        if self.schedule == "pbt-no-assist":
-            return PBT({}, self.pbt, seed=seed, hold={"alpha": 0.0})
-        return None
+        """PBT for repeat ``repeat`` (its seed derived from the run's), or None for a schedule without PBT."""
+        return self.options.build_pbt(self, repeat)
 
     def make_schedule(self) -> sched.Schedule | None:
-        alphas = [float(a) for a in self.alpha]
-        decay = self.decay_iterations or self.iterations
-        if self.schedule == "none":
-            return sched.NoAssist()
-        if self.schedule == "constant":
-            return sched.Constant(alphas)
-        if self.schedule == "step":
-            return sched.Step(alphas, self.iterations // 2 if self.step_until is None else self.step_until)
-        if self.schedule == "linear":
-            return sched.Linear(alphas, self.alpha_end, decay)
-        if self.schedule == "exponential":
-            return sched.Exponential(alphas, self.alpha_end, decay)
-        if self.schedule == "adaptive":
-            return self._make_adaptive()
-        if self.schedule == "replay":
-            rows = read_results_rows(Path(self.replay_from))
-            best = sched.best_final_member(rows, repeat=0)
-            return sched.Replay(sched.lineage_trace(rows, best, repeat=0))
-        return None
+        """A new schedule of alpha for one repeat, or None for the schedules PBT drives."""
+        return self.options.build(self)
 
 
 def _check_env_kwargs(kwargs: dict[str, Any], where: str = "env_kwargs") -> None:
