@@ -22,6 +22,7 @@ import shutil
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -298,7 +299,8 @@ class _Curriculum:
         self.population, self.last = cfg.population, cfg.iterations - 1
         self.pbt = cfg.make_pbt(repeat)
         self.schedule = cfg.make_schedule()  # per repeat: an adaptive schedule starts each repeat afresh
-        self.learns = hasattr(self.schedule, "observe")
+        #: the schedule when it learns from results (``observe``, e.g. assistrl.schedules.Adaptive), else None
+        self.learner: Any = self.schedule if hasattr(self.schedule, "observe") else None
         self.hparams: list[dict] = []
 
     def start(self) -> None:
@@ -310,7 +312,9 @@ class _Curriculum:
         """Each member's alpha for iteration ``i``: the schedule's, or the one PBT gave it."""
         if self.pbt is not None:
             return [h["alpha"] for h in self.hparams]
-        alphas = [self.schedule(i, m) for m in range(self.population)]
+        schedule = self.schedule
+        assert schedule is not None  # only the PBT schedules build none
+        alphas = [schedule(i, m) for m in range(self.population)]
         self.hparams = [{"alpha": a} for a in alphas]
         return alphas
 
@@ -324,10 +328,10 @@ class _Curriculum:
 
     def observe(self, i: int, alphas: list[float], stats, ev) -> None:
         """Let an adaptive schedule learn from each member's own results of iteration ``i``."""
-        if not self.learns:
+        if self.learner is None:
             return
         for m in range(self.population):
-            self.schedule.observe(i, m, alpha=float(alphas[m]), eval_return=float(ev.mean_return[m]),
+            self.learner.observe(i, m, alpha=float(alphas[m]), eval_return=float(ev.mean_return[m]),
                                   train_return=float(stats.train_return[m]), eval_success=float(ev.success[m]))
 
     def adopt(self, exploit) -> None:
@@ -336,14 +340,14 @@ class _Curriculum:
 
     def state_dict(self) -> dict:
         return {"hparams": self.hparams, "pbt": self.pbt.state_dict() if self.pbt is not None else None,
-                "schedule": self.schedule.state_dict() if self.learns else None}
+                "schedule": self.learner.state_dict() if self.learner is not None else None}
 
     def load_state_dict(self, state: dict) -> None:
         self.hparams = [dict(h) for h in state["hparams"]]
         if self.pbt is not None:
             self.pbt.load_state_dict(state["pbt"])
-        if self.learns and state.get("schedule") is not None:
-            self.schedule.load_state_dict(state["schedule"])
+        if self.learner is not None and state.get("schedule") is not None:
+            self.learner.load_state_dict(state["schedule"])
 
 
 class _Driver:
