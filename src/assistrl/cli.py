@@ -338,8 +338,8 @@ def main(argv: list[str] | None = None) -> int:
             MemoryError) as exc:
         if debug:
             raise
-        hint = _RESUME_HINT[-1] if _RESUME_HINT else None
-        print(f"assistrl {args.command}: error: {_one_line(exc, _RUN_DIR[-1] if _RUN_DIR else None, hint)}",
+        resume_hint = _RESUME_HINT[-1] if _RESUME_HINT else None
+        print(f"assistrl {args.command}: error: {_one_line(exc, _RUN_DIR[-1] if _RUN_DIR else None, resume_hint)}",
               file=sys.stderr)
         return 2
     finally:

@@ -22,7 +22,7 @@ import shutil
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -125,10 +125,11 @@ def check_env(cfg: ExperimentConfig) -> None:
                              f"achieved_goal and desired_goal); {cfg.env} is not one")
         from .trainer.vec_env import obs_dim_of
 
-        act = env.action_space
+        act: Any = env.action_space  # gymnasium types a space's shape as optional
         act_dim = int(np.prod(act.shape)) if isinstance(act, gym.spaces.Box) else 1
-        goal_dim = int(np.prod(env.observation_space["desired_goal"].shape)) \
-            if isinstance(env.observation_space, gym.spaces.Dict) else 0
+        obs_space: Any = env.observation_space
+        is_dict = isinstance(obs_space, gym.spaces.Dict)
+        goal_dim = int(np.prod(obs_space["desired_goal"].shape)) if is_dict else 0
         check_memory(cfg, obs_dim_of(env.observation_space), act_dim, goal_dim)
     finally:
         env.close()
@@ -147,7 +148,7 @@ def estimate_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim:
     (weights, gradients, Adam moments), ``environments`` (training and evaluation instances, and the
     worker processes). An estimate from the spec alone, by which a spec that cannot fit is refused."""
     acfg = cfg.algo_config()
-    P, S = cfg.population, cfg.steps_per_iteration
+    P, S = cfg.population, int(cast(int, cfg.steps_per_iteration))  # set by the spec's validation
     N, E = acfg.num_envs, cfg.eval_episodes
     hidden = list(acfg.hidden_sizes)
     sizes = [obs_dim, *hidden]
@@ -162,7 +163,7 @@ def estimate_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim:
     else:
         her = bool(getattr(cfg, cfg.algo).get("her"))
         per_transition = 4 * (2 * obs_dim + act_dim + 2 + (goal_dim if her else 0)) + (16 if her else 0)
-        filled = min(int(acfg.buffer_size), cfg.iterations * S)
+        filled = min(int(acfg.buffer_size), cfg.iterations * S)  # type: ignore[union-attr]  # an OffPolicyConfig
         out["rollouts"] = 0.0
         out["replay"] = float(P * filled * per_transition)
     workers = auto_workers(cfg, N)

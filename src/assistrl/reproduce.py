@@ -28,6 +28,7 @@ import time
 import tomllib
 from importlib import resources
 from pathlib import Path
+from typing import cast
 
 from .executors import ExecutorSpec
 from .experiment import ExperimentConfig, merge_overrides, read_config_file, run
@@ -186,13 +187,14 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
         own, so such processes never write over each other.
     """
     configs = preset_configs(figure, budget, overrides)
+    fig_name = cast(str, configs[0].figure)  # every preset names its figure
     if variants_only:
-        names = [c.name for c in configs]
+        names = [cast(str, c.name) for c in configs]
         unknown = [v for v in variants_only if v not in names]
         if unknown:
             raise ValueError(f"--variant {', '.join(unknown)}: {figure} has the variants {', '.join(names)}")
     root = Path(out)
-    fig_dir = root / configs[0].figure
+    fig_dir = root / fig_name
     fig_dir.mkdir(parents=True, exist_ok=True)
     meta_path = fig_dir / "figure.json"
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
@@ -200,14 +202,15 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
         raise ValueError(f"{fig_dir} holds a {meta['budget']!r}-budget run; use another --out for budget {budget!r}")
     variants = meta.get("variants", {})
     for cfg in configs:
-        run_dir = fig_dir / cfg.name
+        name = cast(str, cfg.name)  # set by the spec's validation
+        run_dir = fig_dir / name
         _check_same_spec(run_dir, cfg)
-        info = variants.get(cfg.name, {"wall_time_s": 0.0})
+        info = variants.get(name, {"wall_time_s": 0.0})
         if _finished(run_dir, cfg):
             info.setdefault("train_time_s", _train_time(run_dir))
-            variants = _update_meta(meta_path, configs[0].figure, budget, cfg.name, info)
+            variants = _update_meta(meta_path, fig_name, budget, name, info)
             continue
-        if variants_only and cfg.name not in variants_only:
+        if variants_only and name not in variants_only:
             continue
         t0 = time.perf_counter()
         source = None if run_dir.exists() else _find_reusable(root, cfg, run_dir)
@@ -235,13 +238,13 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
                 if (run_dir / RESULTS_FILE).is_file():
                     info["wall_time_s"] = round(float(info.get("wall_time_s", 0.0)) + time.perf_counter() - t0, 1)
                     info["train_time_s"] = _train_time(run_dir)
-                    _update_meta(meta_path, configs[0].figure, budget, cfg.name, info)
+                    _update_meta(meta_path, fig_name, budget, name, info)
                 raise
         info["wall_time_s"] = round(float(info.get("wall_time_s", 0.0)) + time.perf_counter() - t0, 1)
         info["train_time_s"] = _train_time(run_dir)
-        variants = _update_meta(meta_path, configs[0].figure, budget, cfg.name, info)
-    variants = _update_meta(meta_path, configs[0].figure, budget)
-    pending = [c.name for c in configs if not _finished(fig_dir / c.name, c)]
+        variants = _update_meta(meta_path, fig_name, budget, name, info)
+    variants = _update_meta(meta_path, fig_name, budget)
+    pending = [cast(str, c.name) for c in configs if not _finished(fig_dir / cast(str, c.name), c)]
     if pending:
         print(f"{fig_dir}: variant(s) {', '.join(pending)} not finished yet; the plots and REPORT.md are written "
               "when every variant is", file=sys.stderr)

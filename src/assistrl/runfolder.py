@@ -441,8 +441,8 @@ def read_csv_table(path: str | os.PathLike[str], kinds: dict[str, CellKind] | No
         raise ValueError(f"{path}: missing column(s) {', '.join(missing)} (has: {', '.join(header) or 'none'})")
     if rows and not text.endswith(("\n", "\r")):
         raise ValueError(f"{path}, line {lines[-1]}: the file ends inside this row (the row is cut)")
-    checks = [(j, c, (kinds or {}).get(c, other)) for j, c in enumerate(header)]
-    checks = [(j, c, k) for j, c, k in checks if k is not None]
+    wanted = [(j, c, (kinds or {}).get(c, other)) for j, c in enumerate(header)]
+    checks = [(j, c, k) for j, c, k in wanted if k is not None]
     for cells, line in zip(rows, lines):
         for j, c, kind in checks:
             if not _cell_ok(cells[j], kind):

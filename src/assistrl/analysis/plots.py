@@ -407,8 +407,8 @@ def _plot_stage(fig_label: str, variants: list[RunData], out_dir: Path, n_resamp
                 random_state: int) -> PlotFile | None:
     """The assist's stage at the end of the training episodes (FetchPush: 0 lift ... 3 push), per variant:
     the mean over the top half of the population (ranked by evaluation return), with its band."""
-    stages = [(r, load_metrics(r).get("assist_stage")) for r in variants]
-    stages = [(r, m) for r, m in stages if m is not None and np.isfinite(m).any()]
+    logged = [(r, load_metrics(r).get("assist_stage")) for r in variants]
+    stages = [(r, m) for r, m in logged if m is not None and np.isfinite(m).any()]
     if not stages:
         return None
     fig = Figure(figsize=(7.5, 4.5), dpi=100, layout="constrained")

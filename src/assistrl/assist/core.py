@@ -289,7 +289,8 @@ def register_assist(
     gym_id = f"assistrl/{env_id}"
     if gym_id in gym.registry:
         del gym.registry[gym_id]
-    gym.register(id=gym_id, entry_point=_make_from_gymnasium, kwargs={"env_id": env_id},
+    # entry_point: gymnasium's EnvCreator protocol takes keywords only; env_id comes in kwargs
+    gym.register(id=gym_id, entry_point=_make_from_gymnasium, kwargs={"env_id": env_id},  # type: ignore[arg-type]
                  disable_env_checker=True, order_enforce=False)
 
 

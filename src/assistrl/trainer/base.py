@@ -24,6 +24,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -195,9 +196,9 @@ class Population:
         return stats
 
     def _summarise(self, episodes: list[EpisodeSummary]) -> IterationStats:
-        rets = [[] for _ in range(self.P)]
-        succ = [[] for _ in range(self.P)]
-        lens = [[] for _ in range(self.P)]
+        rets: list[list[float]] = [[] for _ in range(self.P)]
+        succ: list[list[float]] = [[] for _ in range(self.P)]
+        lens: list[list[int]] = [[] for _ in range(self.P)]
         for ep in episodes:
             m = ep.env_index // self.N
             rets[m].append(ep.ret)
@@ -530,13 +531,16 @@ def _equal(a, b) -> bool:
 def merge_iteration_stats(parts: Sequence[IterationStats]) -> IterationStats:
     """One :class:`IterationStats` from those of consecutive shards (member order). ``steps_per_s``
     becomes the shards' sum (they train side by side)."""
-    cat = lambda xs: np.concatenate(xs) if xs[0] is not None else None  # noqa: E731
-    metrics = None
+    def cat(xs: list[Any]) -> Any:
+        return np.concatenate(xs) if xs[0] is not None else None
+
+    metrics: dict[str, np.ndarray] | None = None
     if parts[0].metrics is not None:
-        metrics = {k: np.concatenate([p.metrics[k] for p in parts]) for k in parts[0].metrics}
+        part_metrics = [cast(dict[str, np.ndarray], p.metrics) for p in parts]
+        metrics = {k: np.concatenate([m[k] for m in part_metrics]) for k in parts[0].metrics}
         if "steps_per_s" in metrics:
             metrics["steps_per_s"] = np.full(len(metrics["steps_per_s"]),
-                                             float(sum(p.metrics["steps_per_s"][0] for p in parts)))
+                                             float(sum(m["steps_per_s"][0] for m in part_metrics)))
     return IterationStats(train_return=cat([p.train_return for p in parts]),
                           train_success=cat([p.train_success for p in parts]),
                           episodes=cat([p.episodes for p in parts]), env_steps=cat([p.env_steps for p in parts]),

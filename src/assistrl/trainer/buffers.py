@@ -46,6 +46,7 @@ it fills (60 iterations x 1,000 steps is 6% of it).
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -172,7 +173,7 @@ class ReplayBuffer:
         return torch.where(running, after, closed)
 
     def her_batch(self, env: torch.Tensor, pos: torch.Tensor, relabel: torch.Tensor, rng: MemberRNG,
-                  compute_reward: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> dict[str, torch.Tensor]:
+                  compute_reward: Callable[[np.ndarray, np.ndarray, Any], np.ndarray]) -> dict[str, torch.Tensor]:
         """A batch in which the ``relabel`` entries get a "future" goal of the same episode.
 
         The new goal is the next achieved goal of a step drawn uniformly from this step to the last
@@ -222,7 +223,7 @@ class ReplayBuffer:
             self._close(member)
 
     def state_dict(self) -> dict:
-        out = {k: t[:, :, : self.size].clone() for k, t in self.fields.items()}
+        out: dict[str, Any] = {k: t[:, :, : self.size].clone() for k, t in self.fields.items()}
         out["ptr"], out["size"] = self.ptr, self.size
         if self.goal_dim:
             out["run_len"] = self.run_len.clone()

@@ -42,6 +42,6 @@ class AlgoConfig(SpecModel):
 
     def to_dict(self) -> dict[str, Any]:
         d = self.model_dump()
-        d["hidden_sizes"] = list(self.hidden_sizes)
+        d["hidden_sizes"] = list(self.hidden_sizes)  # type: ignore[attr-defined]  # a field of every algorithm's config
         return d
 

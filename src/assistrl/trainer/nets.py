@@ -82,7 +82,7 @@ class StackedMLP(nn.Module):
         if isinstance(generator, Sequence):
             if len(generator) != population:
                 raise ValueError(f"need one generator per member ({population}), got {len(generator)}")
-            gens = list(generator)
+            gens: list[torch.Generator | None] = list(generator)
         else:
             gens = [generator] * population
         for layer, (i, o) in enumerate(zip(self.sizes[:-1], self.sizes[1:])):

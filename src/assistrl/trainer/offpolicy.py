@@ -36,7 +36,7 @@ mainly in tau (0.002) and the noise (OU); both are options here.
 from __future__ import annotations
 
 import time
-from typing import ClassVar, Literal
+from typing import Any, ClassVar, Literal, cast
 
 import numpy as np
 import torch
@@ -211,7 +211,7 @@ class OffPolicyPopulation(Population):
         self._scale, self._center = (high - low) / 2, (high + low) / 2
         self._ou = torch.zeros(P, self.N, A)
         self.updates = 0
-        self._reward_env = None
+        self._reward_env: Any = None
         if c.her:
             self._reward_env = self.spec.build()
             self._compute_reward = self._reward_env.unwrapped.compute_reward
@@ -339,7 +339,7 @@ class OffPolicyPopulation(Population):
             q2 = torch.stack([self._q(q, x2, a2) for q in self.critic_targets]).min(0).values
             target = b["reward"] + c.gamma * (1.0 - b["terminated"]) * q2
         qs = [self._q(q, x, b["action"]) for q in self.critics]
-        critic_loss = sum(((qv - target) ** 2).mean(1) for qv in qs)
+        critic_loss = cast(torch.Tensor, sum(((qv - target) ** 2).mean(1) for qv in qs))
         self.critic_opt.zero_grad()
         critic_loss.sum().backward()
         self.critic_opt.step()
@@ -366,7 +366,8 @@ class OffPolicyPopulation(Population):
     def _polyak(self) -> None:
         tau = self.config.tau
         for dst, src in zip([self.actor_target, *self.critic_targets], [self.actor, *self.critics]):
-            dparams, sparams = list(dst.parameters()), list(src.parameters())
+            dparams: list[torch.Tensor] = list(dst.parameters())
+            sparams: list[torch.Tensor] = list(src.parameters())
             torch._foreach_mul_(dparams, 1.0 - tau)
             torch._foreach_add_(dparams, sparams, alpha=tau)
 
@@ -417,8 +418,9 @@ class OffPolicyPopulation(Population):
 
     def close(self) -> None:
         super().close()
-        if getattr(self, "_reward_env", None) is not None:
-            self._reward_env.close()
+        reward_env = getattr(self, "_reward_env", None)
+        if reward_env is not None:
+            reward_env.close()
             self._reward_env = None
 
 

@@ -37,6 +37,7 @@ True
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 import torch
@@ -86,7 +87,7 @@ class _Stream:
             if self.pos == self.chunk or self.buf is None:
                 self._refill()
             k = min(need, self.chunk - self.pos)
-            parts.append(self.buf[:, self.pos:self.pos + k])
+            parts.append(cast(torch.Tensor, self.buf)[:, self.pos:self.pos + k])  # _refill set it
             self.pos += k
             need -= k
         return torch.cat(parts, 1) if len(parts) > 1 else parts[0]

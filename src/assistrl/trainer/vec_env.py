@@ -82,9 +82,10 @@ class EpisodeSummary:
 
 def obs_dim_of(space: gym.Space) -> int:
     """Length of the flattened observation."""
+    s: Any = space  # gymnasium types a space's shape as optional
     if isinstance(space, gym.spaces.Dict):
-        return int(np.prod(space["observation"].shape) + np.prod(space["desired_goal"].shape))
-    return int(np.prod(space.shape))
+        return int(np.prod(s["observation"].shape) + np.prod(s["desired_goal"].shape))
+    return int(np.prod(s.shape))
 
 
 def flatten_obs(obs: Any) -> np.ndarray:
@@ -115,7 +116,8 @@ class _WorkerEnvs:
     """The environments of one worker (or of the in-process mode) and the logic to step them."""
 
     def __init__(self, spec: EnvSpec, indices: range, bufs: dict[str, np.ndarray], record: bool = False):
-        self.envs = [spec.build() for _ in indices]
+        #: the environments (AssistWrapper: ``alpha`` is an attribute of each)
+        self.envs: list[Any] = [spec.build() for _ in indices]
         #: keep each running episode's recipe (seed, actions, alphas) so that it can be saved
         self.record = record
         n = len(indices)
@@ -131,8 +133,8 @@ class _WorkerEnvs:
         self.done = np.zeros(len(indices), dtype=bool)
         self.discrete = isinstance(self.envs[0].action_space, gym.spaces.Discrete)
         space = self.envs[0].action_space
-        self.low = None if self.discrete else space.low.astype(np.float64)
-        self.high = None if self.discrete else space.high.astype(np.float64)
+        self.low: Any = None if self.discrete else space.low.astype(np.float64)
+        self.high: Any = None if self.discrete else space.high.astype(np.float64)
 
     def set_alpha(self, alphas: Sequence[float]) -> None:
         for env, a in zip(self.envs, alphas):
@@ -160,6 +162,7 @@ class _WorkerEnvs:
         out = []
         for j in range(len(self.envs)):
             acts = self.log_actions[j]
+            actions: np.ndarray
             if self.discrete:
                 actions = np.asarray(acts, dtype=np.int64).reshape(len(acts))
             else:  # (steps, act_dim), also for an episode that has just been reset (0 steps)
@@ -380,14 +383,16 @@ class PopulationVecEnv:
         self.autoreset = autoreset
         self.record = record
         probe = spec.build()
-        self.observation_space = probe.observation_space
-        self.action_space = probe.action_space
+        obs_space: Any = probe.observation_space  # gymnasium types a space's shape as optional
+        act_space: Any = probe.action_space
+        self.observation_space = obs_space
+        self.action_space = act_space
         self.goal_based = isinstance(probe.observation_space, gym.spaces.Dict)
         self._compute_reward = getattr(probe.unwrapped, "compute_reward", None)
         probe.close()
         self.obs_dim = obs_dim_of(self.observation_space)
         self.discrete = isinstance(self.action_space, gym.spaces.Discrete)
-        self.act_dim = 1 if self.discrete else int(np.prod(self.action_space.shape))
+        self.act_dim = 1 if self.discrete else int(np.prod(act_space.shape))
         layout = {
             "obs": (np.float32, (num_envs, self.obs_dim)),
             "final_obs": (np.float32, (num_envs, self.obs_dim)),
@@ -397,7 +402,7 @@ class PopulationVecEnv:
             "trunc": (np.bool_, (num_envs,)),
         }
         if self.goal_based:
-            self.goal_dim = int(np.prod(self.observation_space["desired_goal"].shape))
+            self.goal_dim = int(np.prod(obs_space["desired_goal"].shape))
             layout["ag"] = (np.float32, (num_envs, self.goal_dim))
             layout["final_ag"] = (np.float32, (num_envs, self.goal_dim))
         else:
@@ -413,7 +418,7 @@ class PopulationVecEnv:
             # the workers never use torch, so forking after torch has started threads is safe here.
             if start_method is None:
                 start_method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-            ctx = mp.get_context(start_method)
+            ctx: Any = mp.get_context(start_method)
             shared = {}
             self.bufs = {}
             for k, (dt, shape) in layout.items():
@@ -496,7 +501,7 @@ class PopulationVecEnv:
             self._broadcast("set_state", [list(states[r.start:r.stop]) for r in self._ranges])
         return self.bufs["obs"]
 
-    def set_alphas(self, alphas: Sequence[float]) -> None:
+    def set_alphas(self, alphas: Sequence[float] | np.ndarray) -> None:
         """Set each environment's alpha (validated by the assist wrapper)."""
         alphas = [float(a) for a in alphas]
         if len(alphas) != self.num_envs:
@@ -542,12 +547,13 @@ class PopulationVecEnv:
         (:meth:`step_async` / :meth:`step_wait`), so neither the cores nor the policy wait. Each group
         should have environments on every worker (e.g. half of each member's environments).
         """
-        group_of = np.asarray(group_of, dtype=np.int64)
-        if group_of.shape != (self.num_envs,):
+        groups = np.asarray(group_of, dtype=np.int64)
+        if groups.shape != (self.num_envs,):
             raise ValueError(f"need a group for each of the {self.num_envs} environments")
-        self.groups = [np.flatnonzero(group_of == g) for g in range(int(group_of.max()) + 1)]
+        self.groups = [np.flatnonzero(groups == g) for g in range(int(groups.max()) + 1)]
         ranges = self._ranges if self.num_workers else [range(self.num_envs)]
-        self._local = [[[k - r.start for k in idx if r.start <= k < r.stop] for r in ranges] for idx in self.groups]
+        self._local: list[list[list[Any]]] = [[[k - r.start for k in idx if r.start <= k < r.stop] for r in ranges]
+                                              for idx in self.groups]
         self._pending: list[int] = []
         self._inproc_results: dict[int, list[EpisodeSummary]] = {}
         if self.num_workers:  # each worker keeps its part of every group: a step then names the group only
