@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import errno
 import sys
 import time
 import tomllib
@@ -117,15 +116,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
                   restart=args.restart, executor=executor)
         print(f"run folder: {out}")
         return 0
-    cfg = train_config(args)
-    executor.validate(cfg.population)
-    from .experiment import check_env
+    from .api import default_out, train
 
-    check_env(cfg)  # bad env_kwargs are refused before anything is printed or written
-    folder = args.out or f"runs/{cfg.name}-{cfg.env}-{time.strftime('%Y%m%d-%H%M%S')}"
+    cfg = train_config(args)
+    folder = args.out or str(default_out(cfg))
     _RESUME_HINT.append(f"assistrl train --resume {folder}")
     _RUN_DIR.append(Path(folder))
-    run(cfg, folder, progress=not args.quiet, tensorboard=not args.no_tensorboard, executor=executor)
+    train(cfg, folder, progress=not args.quiet, tensorboard=not args.no_tensorboard, executor=executor)
     print(f"run folder: {folder}")
     return 0
 
@@ -315,8 +312,7 @@ def main(argv: list[str] | None = None) -> int:
     import os
     import signal
 
-    from .executors.ray import RayUnavailable
-    from .runfolder import RunFolderBusy
+    from .errors import one_line, user_errors
 
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -334,12 +330,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"assistrl {args.command}: {what}; the last finished iteration is kept; continue with {hint}",
               file=sys.stderr)
         return 143 if term else 130
-    except (ValueError, FileNotFoundError, FileExistsError, RayUnavailable, RunFolderBusy, OSError,
-            MemoryError) as exc:
+    except user_errors() as exc:
         if debug:
             raise
         resume_hint = _RESUME_HINT[-1] if _RESUME_HINT else None
-        print(f"assistrl {args.command}: error: {_one_line(exc, _RUN_DIR[-1] if _RUN_DIR else None, resume_hint)}",
+        print(f"assistrl {args.command}: error: {one_line(exc, _RUN_DIR[-1] if _RUN_DIR else None, resume_hint)}",
               file=sys.stderr)
         return 2
     finally:
@@ -347,63 +342,6 @@ def main(argv: list[str] | None = None) -> int:
             sys.modules["assistrl.executors.ray"].shutdown()
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
-
-
-#: the errors of a write that the OS reports (a full disk or quota, a read-only, unwritable or vanished
-#: folder, a failing disk)
-_WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.ENOENT, errno.EIO}
-
-
-def _run_folder_of(path: Path) -> Path | None:
-    """The run folder holding ``path`` (itself or up to four levels up: ``tb/repeat0/member00/...``)."""
-    from .runfolder import CHECKPOINT_FILE, CONFIG_FILE
-
-    for folder in [path, *path.parents][:5]:
-        if (folder / CHECKPOINT_FILE).is_file() or (folder / CONFIG_FILE).is_file():
-            return folder
-    return None
-
-
-def _one_line(exc: BaseException, run_dir: Path | None = None, hint: str | None = None) -> str:
-    """The message of ``exc`` on one line, with what an OSError is about (the file, a full disk).
-
-    :param run_dir: the run folder the command writes, if any: a write error there says that the folder
-        keeps its last checkpoint and how to continue once it is writable again (``hint``, the resume
-        command), not to choose another folder
-    """
-    import os
-
-    from .runfolder import CHECKPOINT_FILE
-
-    if isinstance(exc, MemoryError):
-        return ("out of memory (" + (str(exc) or "an allocation failed")
-                + "); lower the population, steps or buffer size")
-    if isinstance(exc, OSError) and exc.strerror:  # raised by the OS (errno set), not by assistrl's own checks
-        name = os.fsdecode(exc.filename) if exc.filename is not None else None  # (TensorBoard's are bytes)
-        where = f" ({name})" if name else ""
-        full = exc.errno in (errno.ENOSPC, errno.EDQUOT)
-        if exc.errno in _WRITE_ERRNOS and name is not None:
-            folder = run_dir if run_dir is not None else _run_folder_of(Path(name))
-            if folder is not None and (folder / CHECKPOINT_FILE).is_file():
-                what = f"the disk is full (writing {name})" if full else f"cannot write {name}: {exc.strerror}"
-                again = "there is space again" if full else "the folder is writable again"
-                return (f"{what}; the run folder {folder} keeps its last checkpoint: once {again}, continue with "
-                        f"{hint or 'assistrl train --resume ' + str(folder)}")
-            if exc.errno == errno.ENOENT and folder is not None and not folder.exists() \
-                    and Path(name).is_relative_to(folder):
-                return (f"cannot write {name}: {exc.strerror}: the run folder {folder} is gone (removed, or its "
-                        f"disk unmounted); if it comes back, continue with "
-                        f"{hint or 'assistrl train --resume ' + str(folder)}")
-        if full and run_dir is not None:
-            return (f"the disk is full{where}: no iteration had finished, so no run folder is kept; free space and "
-                    "start the run again")
-        if full:
-            return f"the disk is full{where}: free space and run the command again"
-        if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
-            return f"cannot write{where}: {exc.strerror}; choose an --out you can write to"
-        return f"{exc.strerror}{where}"
-    text = str(exc).strip() or type(exc).__name__
-    return " ".join(text.split("\n"))
 
 
 if __name__ == "__main__":
