@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import math
 
+import numpy as np
 import pytest
 
 from assistrl.experiment import ExperimentConfig, run
@@ -47,11 +48,14 @@ def test_progress_rule_raises_alpha_when_stuck_and_lowers_it_on_a_new_best():
     assert s(12, 0) == 0.0  # below the smallest positive alpha of the grid: switched off
 
 
-def test_a_failed_evaluation_counts_as_the_worst_and_state_round_trips():
+def test_a_non_finite_evaluation_is_refused_and_state_round_trips():
     s = Adaptive(grid=(0.0, 0.1))
     s.observe(0, 0, alpha=s(0, 0), eval_return=-10.0)
-    s.observe(1, 0, alpha=s(1, 0), eval_return=float("nan"))
-    assert s.history[0][1][2] < -10.0 and math.isfinite(s.history[0][1][2])
+    for bad in (float("nan"), float("inf"), "-5", True):
+        with pytest.raises(ValueError, match="eval_return = .* is not allowed: must be a finite number"):
+            s.observe(1, 0, alpha=s(1, 0), eval_return=bad)
+    s.observe(1, 0, alpha=s(1, 0), eval_return=np.float32(-8.0))  # a numpy number is a number
+    assert s.history[0][1][2] == -8.0 and len(s.history[0]) == 2
     t = Adaptive(grid=(0.0, 0.1))
     t.load_state_dict(s.state_dict())
     assert t(2, 0) == s(2, 0) and t.history == s.history

@@ -189,9 +189,9 @@ def test_fetch_random_actions_succeed_far_more_with_assist():
 @pytest.mark.parametrize("bad", [-0.1, float("nan"), float("inf"), "0.1", None, True, [0.1]])
 def test_bad_alpha_is_refused_with_a_clear_message(bad):
     env = assistrl.make("LunarLander-v3")
-    with pytest.raises(ValueError, match="alpha must be a finite number >= 0"):
+    with pytest.raises(ValueError, match=r"alpha = .* is not allowed: must be a finite number >= 0"):
         env.alpha = bad
-    with pytest.raises(ValueError, match="alpha must be a finite number >= 0"):
+    with pytest.raises(ValueError, match=r"alpha = .* is not allowed: must be a finite number >= 0"):
         assistrl.make("LunarLander-v3", alpha=bad)
     assert env.alpha == 0.0
 

@@ -61,3 +61,15 @@ def test_adaptive_schedule_learns_in_an_sb3_loop_from_evaluations_without_assist
     assert [round(r[2], 6) for r in sched.history[0]] == [round(e[2], 6) for e in cb.evaluations]
     with pytest.raises(ValueError, match="eval_env"):
         AlphaScheduleCallback(Adaptive())
+
+
+def test_the_callback_refuses_an_environment_without_assist():
+    import gymnasium as gym
+
+    env = make_vec_env(lambda: gym.make("CartPole-v1"), n_envs=1, seed=0)
+    model = PPO("MlpPolicy", env, n_steps=16, batch_size=16, n_epochs=1, device="cpu", seed=0)
+    with pytest.raises(ValueError, match="the training environment has no assist .*assistrl.make"):
+        model.learn(16, callback=AlphaScheduleCallback(Constant(0.1)))
+    assert not env.env_method("has_wrapper_attr", "alpha")[0]  # no alpha was set on it
+    with pytest.raises(ValueError, match="eval_episodes = True is not allowed"):
+        AlphaScheduleCallback(Constant(0.1), eval_episodes=True)

@@ -21,6 +21,7 @@ import os
 import shutil
 import sys
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, cast
 
@@ -193,11 +194,13 @@ def check_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim: in
                      f"are available; lower {knobs}")
 
 
-def run(cfg: ExperimentConfig | None, out_dir: str | os.PathLike[str], resume: bool = False, progress: bool = True,
-        stop_after: int | None = None, tensorboard: bool = True, restart: bool = False,
+def run(cfg: ExperimentConfig | Mapping[str, Any] | None, out_dir: str | os.PathLike[str], resume: bool = False,
+        progress: bool = True, stop_after: int | None = None, tensorboard: bool = True, restart: bool = False,
         executor: ExecutorSpec | None = None) -> Path:
     """Run ``cfg`` and write its run folder ``out_dir``; returns the folder.
 
+    :param cfg: the spec: an :class:`ExperimentConfig`, or a dict of its fields (validated into one, as a
+        TOML file's table is)
     :param resume: continue the run in ``out_dir`` from its ``checkpoint.pt`` (its ``config.json``
         is used; ``cfg`` may be None)
     :param progress: show a progress bar on stderr
@@ -213,8 +216,15 @@ def run(cfg: ExperimentConfig | None, out_dir: str | os.PathLike[str], resume: b
     One process at a time writes a run folder: ``run`` holds the folder's lock (:func:`lock_run_folder`)
     from before it looks at the folder until it returns, and a second ``run`` on it is refused at once.
     """
+    if not isinstance(out_dir, (str, os.PathLike)) or not str(out_dir).strip():
+        raise ValueError(f"out = {out_dir!r} is not allowed: must be the path of the run folder (an empty path "
+                         "would name the current folder)")
     out = Path(out_dir)
     executor = executor or ExecutorSpec()
+    if isinstance(cfg, Mapping):
+        cfg = ExperimentConfig.from_dict(dict(cfg))
+    elif cfg is not None and not isinstance(cfg, ExperimentConfig):
+        raise ValueError(f"run() takes an ExperimentConfig or a dict of its fields, got {type(cfg).__name__}")
     if not resume:
         if cfg is None:
             raise ValueError("run() needs a config unless resume=True")
@@ -328,10 +338,14 @@ class _Curriculum:
         return []
 
     def observe(self, i: int, alphas: list[float], stats, ev) -> None:
-        """Let an adaptive schedule learn from each member's own results of iteration ``i``."""
+        """Let an adaptive schedule learn from each member's own results of iteration ``i``. A member
+        without a finite evaluation return (a failed member: its weights are not finite, and nothing
+        overwrites them under this schedule) has nothing to teach; its iteration is left out."""
         if self.learner is None:
             return
         for m in range(self.population):
+            if not np.isfinite(ev.mean_return[m]):
+                continue
             self.learner.observe(i, m, alpha=float(alphas[m]), eval_return=float(ev.mean_return[m]),
                                   train_return=float(stats.train_return[m]), eval_success=float(ev.success[m]))
 

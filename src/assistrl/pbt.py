@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import copy
 import math
-import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Annotated, Any, ClassVar
@@ -56,7 +55,7 @@ from typing import Annotated, Any, ClassVar
 import numpy as np
 from pydantic import BeforeValidator, Field, model_validator
 
-from .validation import SpecModel
+from .validation import SpecModel, is_int, is_real
 
 __all__ = [
     "Exploit",
@@ -72,12 +71,8 @@ __all__ = [
 _STATE_FORMAT = "assistrl.pbt/1"
 
 
-def _is_real(value: Any) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
-
-
 def _check_bounds(cls_name: str, low: Any, high: Any, positive: bool) -> tuple[float, float]:
-    if not (_is_real(low) and _is_real(high)):
+    if not (is_real(low) and is_real(high)):
         raise ValueError(f"{cls_name} bounds must be real numbers, got low={low!r}, high={high!r}")
     lo, hi = float(low), float(high)
     if not (math.isfinite(lo) and math.isfinite(hi)):
@@ -98,7 +93,7 @@ class _Bounded:
 
         :param x: a real number (``inf`` is clipped to a bound; NaN raises ``ValueError``)
         """
-        if not _is_real(x) or math.isnan(float(x)):
+        if not is_real(x) or math.isnan(float(x)):
             raise ValueError(f"cannot clip {x!r}: a real, non-NaN number is required")
         return float(min(max(float(x), self.low), self.high))
 
@@ -181,7 +176,7 @@ def paper_alpha_space(upper: float = 1.0) -> tuple[dict[str, LogUniform], dict[s
 
     :param upper: the largest alpha, finite and ``> 1e-4``
     """
-    if not _is_real(upper) or not math.isfinite(float(upper)) or float(upper) <= 1e-4:
+    if not is_real(upper) or not math.isfinite(float(upper)) or float(upper) <= 1e-4:
         raise ValueError(f"upper must be a finite number > 1e-4 (the smallest resampled alpha), got {upper!r}")
     return {"alpha": LogUniform(1e-4, float(upper))}, {"alpha": LogUniform(1e-5, float(upper))}
 
@@ -260,7 +255,7 @@ class PBTConfig(SpecModel):
         super().validate()
         if population is None:
             return
-        if not isinstance(population, numbers.Integral) or isinstance(population, bool) or population < 2:
+        if not is_int(population) or population < 2:
             raise ValueError("population must be an integer >= 2 (PBT needs a member to replace and one to clone), "
                              f"got {population!r}")
         if self.quantile_size(int(population)) < 1:
@@ -290,12 +285,9 @@ def _score_key(score: Any, index: int) -> float:
     """A score as a float where NaN, ``None`` and ``-inf`` become ``-inf``."""
     if score is None:
         return -math.inf
-    if isinstance(score, bool):
+    if not is_real(score):
         raise ValueError(f"score of member {index} must be a number or None, got {score!r}")
-    try:
-        f = float(score)
-    except (TypeError, ValueError):
-        raise ValueError(f"score of member {index} must be a number or None, got {score!r}") from None
+    f = float(score)
     return -math.inf if math.isnan(f) else f
 
 
@@ -351,13 +343,13 @@ class PBT:
             )
         held: dict[str, float] = {}
         for key, value in (hold or {}).items():
-            if not _is_real(value) or not math.isfinite(float(value)):
+            if not is_real(value) or not math.isfinite(float(value)):
                 raise ValueError(f"hold[{key!r}] must be a finite number, got {value!r}")
             if key in self.search_space:
                 raise ValueError(f"hold[{key!r}]: a hyperparameter cannot be both held and in search_space")
             held[str(key)] = float(value)
         self.hold: dict[str, float] = held
-        if not isinstance(seed, numbers.Integral) or isinstance(seed, bool) or seed < 0:
+        if not is_int(seed) or seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
         self.config: PBTConfig = config
         self.seed: int = int(seed)
@@ -396,7 +388,7 @@ class PBT:
 
         :param iteration: the iteration just finished, an integer ``>= 0``
         """
-        if not isinstance(iteration, numbers.Integral) or isinstance(iteration, bool) or iteration < 0:
+        if not is_int(iteration) or iteration < 0:
             raise ValueError(f"iteration must be an integer >= 0, got {iteration!r}")
         return (int(iteration) + 1) % int(self.config.perturbation_interval) == 0
 
@@ -439,7 +431,7 @@ class PBT:
                 if key not in hp:
                     raise ValueError(f"hparams[{i}] has no {key!r}, a key of search_space")
                 value = hp[key]
-                if not _is_real(value) or not math.isfinite(float(value)):
+                if not is_real(value) or not math.isfinite(float(value)):
                     raise ValueError(f"hparams[{i}][{key!r}] must be a finite number, got {value!r}")
         order = rank_members(scores)
         q = self.config.quantile_size(n)

@@ -18,15 +18,25 @@ from .experiment import ExperimentConfig
 from .runfolder import CHECKPOINT_FILE, CONFIG_FILE, final_file, load_checkpoint, read_results_rows, read_run_config
 from .schedules import best_final_member
 from .trainer.vec_env import flatten_obs
+from .validation import check_int
 
 __all__ = ["render_run"]
 
 
 def render_run(run_dir: str | Path, out: str | Path | None = None, member: int | None = None, repeat: int = 0,
                seed: int = 0, fps: int = 30, max_steps: int = 1000) -> tuple[Path, float]:
-    """Render one episode of ``member`` (default: the best final one); returns the file and its return."""
+    """Render one episode of ``member`` (default: the best final one); returns the file and its return.
+
+    :param seed: the episode's seed, an integer in ``[0, 2**32)`` (what Gymnasium's ``reset`` takes)
+    :raises ValueError: a value that is not allowed, in one line naming it
+    """
     from .assist import make
 
+    seed = check_int("seed", seed, minimum=0, maximum=2**32 - 1)
+    repeat = check_int("repeat", repeat, minimum=0)
+    member = None if member is None else check_int("member", member, minimum=0)
+    fps = check_int("fps", fps, minimum=1)
+    max_steps = check_int("max_steps", max_steps, minimum=1)
     run_dir = Path(run_dir)
     if out is not None:
         suffix = Path(out).suffix.lower()

@@ -29,6 +29,7 @@ except ImportError as exc:  # pragma: no cover - exercised only without SB3
     raise ImportError("assistrl.sb3 needs Stable-Baselines3: pip install 'assistrl[sb3]'") from exc
 
 from .schedules import Schedule
+from .validation import check_int
 
 __all__ = ["AlphaScheduleCallback"]
 
@@ -53,10 +54,9 @@ class AlphaScheduleCallback(BaseCallback):
         super().__init__(verbose)
         if not callable(schedule):
             raise TypeError(f"schedule must be an assistrl Schedule, got {type(schedule).__name__}")
-        if steps_per_iteration is not None and (not isinstance(steps_per_iteration, int) or steps_per_iteration < 1):
-            raise ValueError(f"steps_per_iteration must be an integer >= 1, got {steps_per_iteration!r}")
-        if isinstance(eval_episodes, bool) or not isinstance(eval_episodes, int) or eval_episodes < 1:
-            raise ValueError(f"eval_episodes must be an integer >= 1, got {eval_episodes!r}")
+        if steps_per_iteration is not None:
+            steps_per_iteration = check_int("steps_per_iteration", steps_per_iteration, minimum=1)
+        eval_episodes = check_int("eval_episodes", eval_episodes, minimum=1)
         learns = hasattr(schedule, "observe")
         if learns and eval_env is None:
             raise ValueError(f"{type(schedule).__name__} learns from evaluations without assist: pass eval_env= "
@@ -73,6 +73,13 @@ class AlphaScheduleCallback(BaseCallback):
         self.alphas: list[float] = []
         #: with a learning schedule: ``(rollout, alpha, mean evaluation return)`` after each rollout
         self.evaluations: list[tuple[int, float, float]] = []
+
+    def _init_callback(self) -> None:
+        """Refuse, before the first rollout, environments that have no assist: setting ``alpha`` on them
+        would set an attribute nothing reads, and ``assist/alpha`` would log an assist that is not there."""
+        _require_assist(self.training_env, "the training environment")
+        if self.eval_env is not None:
+            _require_assist(self.eval_env, "eval_env")
 
     def _iteration(self) -> int:
         if self.steps_per_iteration is not None:
@@ -106,6 +113,20 @@ class AlphaScheduleCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         return True
+
+
+def _require_assist(env, what: str) -> None:
+    """Raise ValueError unless every environment of ``env`` (a Gymnasium env or an SB3 VecEnv) has an
+    assist (an ``alpha`` through its wrappers)."""
+    if hasattr(env, "env_method"):
+        has = all(env.env_method("has_wrapper_attr", "alpha"))
+    elif hasattr(env, "has_wrapper_attr"):
+        has = bool(env.has_wrapper_attr("alpha"))
+    else:
+        has = hasattr(env, "alpha")
+    if not has:
+        raise ValueError(f"AlphaScheduleCallback: {what} has no assist (no alpha to set); build it with "
+                         "assistrl.make(env_id), e.g. make_vec_env(lambda: assistrl.make('LunarLander-v3'))")
 
 
 def _set_alpha(env, alpha: float) -> None:

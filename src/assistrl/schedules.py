@@ -26,9 +26,10 @@ from __future__ import annotations
 
 import inspect
 import math
-import numbers
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, ClassVar
+
+from .validation import check_alpha, check_int, check_real, is_real
 
 __all__ = [
     "Adaptive",
@@ -48,30 +49,22 @@ __all__ = [
 ]
 
 
-def _alpha(value: Any, name: str) -> float:
-    if (isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(float(value))
-            or float(value) < 0):
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    return float(value)
-
-
 def _alphas(value: Any, name: str) -> tuple[float, ...]:
     """A scalar or a non-empty sequence of alphas as a tuple."""
     if isinstance(value, (str, bytes)):
-        raise ValueError(f"{name} must be a finite number >= 0 or a non-empty sequence of them, got {value!r}")
+        raise ValueError(f"{name} = {value!r} is not allowed: must be a finite number >= 0 or a non-empty "
+                         "sequence of them")
     if isinstance(value, Sequence) or (hasattr(value, "__len__") and hasattr(value, "__getitem__")):
         values = list(value)
         if not values:
-            raise ValueError(f"{name} must be a finite number >= 0 or a non-empty sequence of them, "
-                             "got an empty sequence")
-        return tuple(_alpha(v, f"{name}[{i}]") for i, v in enumerate(values))
-    return (_alpha(value, name),)
+            raise ValueError(f"{name} = {value!r} is not allowed: must be a finite number >= 0 or a non-empty "
+                             "sequence of them")
+        return tuple(check_alpha(v, f"{name}[{i}]") for i, v in enumerate(values))
+    return (check_alpha(value, name),)
 
 
 def _count(value: Any, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
+    return check_int(name, value, minimum=minimum)
 
 
 def _spread(values: tuple[float, ...], member: int) -> float:
@@ -258,13 +251,11 @@ class Exponential(Schedule):
         for i, a in enumerate(self.start):
             if a <= 0:
                 name = "start" if len(self.start) == 1 else f"start[{i}]"
-                raise ValueError(f"{name} must be a finite number > 0 for an exponential schedule, got {a!r}")
+                raise ValueError(f"{name} = {a!r} is not allowed: must be a finite number > 0 for an exponential "
+                                 "schedule")
         self.end = _alphas(end, "end")
         self.iterations = _count(iterations, "iterations", 1)
-        if (isinstance(zero_ratio, bool) or not isinstance(zero_ratio, numbers.Real)
-                or not (0.0 < float(zero_ratio) < 1.0)):
-            raise ValueError(f"zero_ratio must be a number in (0, 1), got {zero_ratio!r}")
-        self.zero_ratio: float = float(zero_ratio)
+        self.zero_ratio: float = check_real("zero_ratio", zero_ratio, 0, 1, low_open=True, high_open=True)
 
     def value(self, iteration: int, member: int) -> float:
         a, b = _spread(self.start, member), _spread(self.end, member)
@@ -294,8 +285,8 @@ class Replay(Schedule):
     name = "replay"
 
     def __init__(self, trace: Sequence[float]) -> None:
-        if isinstance(trace, numbers.Real):
-            raise ValueError(f"trace must be a non-empty sequence of finite numbers >= 0, got the number {trace!r}")
+        if is_real(trace):
+            raise ValueError(f"trace = {trace!r} is not allowed: must be a non-empty sequence of finite numbers >= 0")
         self.trace_values = _alphas(trace, "trace")
 
     def value(self, iteration: int, member: int) -> float:
@@ -353,7 +344,7 @@ class Adaptive(Schedule):
                  down: float = 0.5, patience: int = 3) -> None:
         if isinstance(grid, (str, bytes)) or not isinstance(grid, Iterable):
             raise ValueError(f"adaptive grid must be a non-empty list of alphas, got {grid!r}")
-        values = sorted(_alpha(a, "adaptive grid value") for a in grid)
+        values = sorted(check_alpha(a, "adaptive.grid value") for a in grid)
         if not values:
             raise ValueError("adaptive grid must list at least one alpha, got an empty list")
         if len(set(values)) != len(values):
@@ -361,23 +352,17 @@ class Adaptive(Schedule):
         if rule not in self.RULES:
             raise ValueError(f"adaptive rule must be one of {', '.join(self.RULES)}, got {rule!r}")
 
-        def number(name: str, v: Any, ok, want: str) -> float:
-            if (isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(float(v))
-                    or not ok(float(v))):
-                raise ValueError(f"adaptive {name} must be {want}, got {v!r}")
-            return float(v)
-
         self.grid = tuple(values)
         self.rule = rule
-        self.discount = number("discount", discount, lambda v: 0 < v <= 1, "in (0, 1]")
-        self.exploration = number("exploration", exploration, lambda v: v >= 0, ">= 0")
-        self.up = number("up", up, lambda v: v > 1, "> 1")
-        self.down = number("down", down, lambda v: 0 < v < 1, "in (0, 1)")
-        self.patience = _count(patience, "adaptive patience", 1)
+        self.discount = check_real("adaptive.discount", discount, 0, 1, low_open=True)
+        self.exploration = check_real("adaptive.exploration", exploration, minimum=0)
+        self.up = check_real("adaptive.up", up, minimum=1, low_open=True)
+        self.down = check_real("adaptive.down", down, 0, 1, low_open=True, high_open=True)
+        self.patience = _count(patience, "adaptive.patience", 1)
         positive = [a for a in self.grid if a > 0]
         if start is None:
             start = math.sqrt(positive[0] * positive[-1]) if positive else 0.0
-        self.start = number("start", start, lambda v: v >= 0, "a finite number >= 0")
+        self.start = check_real("adaptive.start", start, minimum=0)
         #: per member: the rows it observed, ``(iteration, alpha, eval_return, train_return, eval_success)``
         self.history: dict[int, list[tuple]] = {}
         self._next: dict[int, float] = {}
@@ -449,14 +434,14 @@ class Adaptive(Schedule):
     def observe(self, iteration: int, member: int, alpha: float, eval_return: float, train_return: float | None = None,
                 eval_success: float | None = None) -> None:
         """Tell the schedule how ``member``'s iteration went: the alpha it trained with and its
-        evaluation return without assist afterwards (training return and success are recorded)."""
+        evaluation return without assist afterwards (training return and success are recorded).
+
+        :raises ValueError: a value that is not a finite number (a NaN evaluation has nothing to learn
+            from: the caller leaves a failed member's iteration out, as ``assistrl train`` does)
+        """
         iteration, member = _count(iteration, "iteration", 0), _count(member, "member", 0)
-        alpha = _alpha(alpha, "alpha")
-        if isinstance(eval_return, bool) or not isinstance(eval_return, numbers.Real):
-            raise ValueError(f"eval_return must be a number, got {eval_return!r}")
-        ev = float(eval_return)
-        if not math.isfinite(ev):  # a failed evaluation counts as below the member's worst so far
-            ev = min((r[2] for r in self.history.get(member, [])), default=0.0) - 1.0
+        alpha = check_alpha(alpha, "alpha")
+        ev = check_real("eval_return", eval_return)
         rows = self.history.setdefault(member, [])
         if rows and iteration <= rows[-1][0]:
             raise ValueError(f"member {member}: iteration {iteration} observed after iteration {rows[-1][0]}")
@@ -551,11 +536,17 @@ def _is_missing(value: Any) -> bool:
 
 
 def _as_int(value: Any, column: str) -> int:
-    try:
-        f = float(value.strip()) if isinstance(value, str) else float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"column {column!r} must hold integers, got {value!r}") from None
-    if isinstance(value, bool) or not f.is_integer():
+    """A table cell (the text read from a CSV file, or a number) as an int."""
+    if isinstance(value, str):
+        try:
+            f = float(value.strip())
+        except ValueError:
+            raise ValueError(f"column {column!r} must hold integers, got {value!r}") from None
+    elif is_real(value):
+        f = float(value)
+    else:
+        raise ValueError(f"column {column!r} must hold integers, got {value!r}")
+    if not f.is_integer():
         raise ValueError(f"column {column!r} must hold integers, got {value!r}")
     return int(f)
 

@@ -46,7 +46,7 @@ from .assist import assisted_env_ids
 from .assist.core import max_alpha_of
 from .pbt import PBT, PBTConfig
 from .runfolder import CONFIG_FILE, pbt_seed, read_results_rows, read_run_config
-from .validation import SpecError, SpecModel
+from .validation import SpecError, SpecModel, is_real
 
 if TYPE_CHECKING:
     from .trainer.offpolicy import OffPolicyConfig
@@ -74,7 +74,7 @@ def _as_list(value: Any) -> Any:
     """A single alpha is a list of one; a tuple or a numpy array is a list."""
     if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):
         value = value.tolist()
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
+    if is_real(value):
         return [value]
     return list(value) if isinstance(value, tuple) else value
 
@@ -302,7 +302,7 @@ class AdaptiveOptions(_Options):
             raise ValueError(f"unknown key(s) in [adaptive]: {unknown}; allowed: {', '.join(known)}")
         if "grid" in opts and isinstance(opts["grid"], list):
             top = max_alpha_of(cfg.env)
-            if any(isinstance(a, (int, float)) and not isinstance(a, bool) and a > top for a in opts["grid"]):
+            if any(is_real(a) and a > top for a in opts["grid"]):
                 raise ValueError(f"adaptive.grid = {opts['grid']!r} is not allowed: values must be at most {top:g} "
                                  f"({cfg.env}'s max_alpha)")
         return sched.Adaptive(**opts)
@@ -360,7 +360,7 @@ def _is_default(key: str, value: Any) -> bool:
     value = _as_list(value) if key == "alpha" else value
     if key == "alpha":
         return isinstance(value, list) and value == [0]
-    return type(value) in (type(default), int, float) and value == default and not isinstance(value, bool)
+    return (type(value) is type(default) or is_real(value)) and value == default
 
 
 def _flat_option(key: str, doc: str) -> property:

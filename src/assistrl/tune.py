@@ -97,6 +97,7 @@ from .executors.local import make_population
 from .experiment import ExperimentConfig, check_env
 from .runfolder import population_seed
 from .runlog import member_numbers
+from .validation import check_alpha, check_int, check_real, is_real
 
 __all__ = ["METRICS", "STATE_FILE", "base_spec", "clip_alpha", "load_population", "make_trainable", "member_of_trial",
            "train_member", "trial_alpha", "tune_search_space"]
@@ -222,7 +223,6 @@ def trial_alpha(config: Mapping, cfg: ExperimentConfig) -> float:
     Traceback (most recent call last):
     ValueError: config key(s) ['lr'] are not read by assistrl.tune (it reads alpha or log10_alpha, and member); ...
     """
-    from .assist import check_alpha
     from .assist.core import max_alpha_of
 
     unknown = sorted(set(config) - set(CONFIG_KEYS))
@@ -233,11 +233,13 @@ def trial_alpha(config: Mapping, cfg: ExperimentConfig) -> float:
     if len(given) != 1:
         raise ValueError(f"the trial's config must hold exactly one of 'alpha' and 'log10_alpha', got {dict(config)!r} "
                          "(put e.g. tune_search_space(low, high) in param_space)")
-    value = config[given[0]]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"config[{given[0]!r}] = {value!r} is not allowed: must be a number")
-    alpha = float(value) if given[0] == "alpha" else float(10.0 ** value)
-    return check_alpha(alpha, name=f"config[{given[0]!r}] (alpha)", maximum=max_alpha_of(cfg.env))
+    top = max_alpha_of(cfg.env)
+    if given[0] == "alpha":
+        return check_alpha(config["alpha"], name="config['alpha']", maximum=top)
+    # 10 ** log10_alpha must be an alpha (and a float: 10.0 ** 400 overflows)
+    exponent = check_real("config['log10_alpha']", config["log10_alpha"], maximum=math.log10(top),
+                          why=f" (alpha = 10 ** log10_alpha is at most {top:g}, {cfg.env}'s max_alpha)")
+    return check_alpha(10.0 ** exponent, name="10 ** config['log10_alpha']", maximum=top)
 
 
 def tune_search_space(low: float = 1e-4, high: float = 1.0) -> dict:
@@ -246,7 +248,7 @@ def tune_search_space(low: float = 1e-4, high: float = 1.0) -> dict:
     ``[1e-5, 1]`` and resamples from ``[1e-4, 1]``, the paper's ranges for LunarLander)."""
     from ray import tune
 
-    if not (isinstance(low, (int, float)) and isinstance(high, (int, float)) and 0 < low < high
+    if not (is_real(low) and is_real(high) and 0 < low < high
             and math.isfinite(high)):
         raise ValueError(f"need 0 < low < high (finite), got low = {low!r}, high = {high!r}")
     return {"alpha": tune.loguniform(float(low), float(high))}
@@ -259,7 +261,7 @@ def clip_alpha(low: float, high: float) -> Callable[[dict], dict]:
     >>> clip_alpha(1e-4, 1.0)({"alpha": 1.2}), clip_alpha(1e-4, 1.0)({"alpha": 0.5})
     ({'alpha': 1.0}, {'alpha': 0.5})
     """
-    return _ClipAlpha(float(low), float(high))
+    return _ClipAlpha(check_real("low", low), check_real("high", high))
 
 
 class _ClipAlpha:
@@ -323,10 +325,7 @@ def member_of_trial(trial_id: str) -> int:
 
 def _trial_member(config: Mapping) -> int:
     if "member" in config:
-        member = config["member"]
-        if isinstance(member, bool) or not isinstance(member, int) or member < 0:
-            raise ValueError(f"config['member'] = {member!r} is not allowed: must be an integer >= 0")
-        return member
+        return check_int("config['member']", config["member"], minimum=0)
     from ray import tune
 
     try:

@@ -11,12 +11,23 @@ the line a user of the CLI or of a TOML file sees::
     ppo.learning_rate = -1 is not allowed: must be > 0
     unknown key(s) in [pbt]: ['hgih']; allowed: high, init_low, low, ...
 
+The same types and the same one-line errors hold outside the spec: every number a function of the
+package takes is checked by :func:`check_int` or :func:`check_real` (or tested by :func:`is_int` and
+:func:`is_real`), and every alpha by :func:`check_alpha`. A boolean is never an integer and a string
+never a number; a numpy scalar (``np.float32``, ``np.int64``, ...) is accepted wherever the Python
+number is (a spec part turns numpy values into Python ones first, :func:`plain`)::
+
+    population = True is not allowed: must be an integer >= 1
+    alpha = nan is not allowed: must be a finite number >= 0
+
 This module sits below everything that declares a spec part (it imports nothing of assistrl), so
 ``pbt.py`` and ``trainer/`` can use it without knowing about experiments.
 """
 
 from __future__ import annotations
 
+import math
+import numbers
 import types
 import typing
 from collections.abc import Mapping
@@ -24,7 +35,133 @@ from typing import Any, Self
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-__all__ = ["SpecError", "SpecModel", "explain", "toml_hint"]
+__all__ = ["SpecError", "SpecModel", "check_alpha", "check_int", "check_real", "explain", "is_int", "is_real",
+           "plain", "toml_hint"]
+
+
+# ------------------------------------------------------------------------------------------------
+# numbers
+
+
+def is_int(value: Any) -> bool:
+    """Whether ``value`` is an integer: a Python or numpy integer, never a boolean.
+
+    >>> import numpy as np
+    >>> is_int(3), is_int(np.int64(3)), is_int(True), is_int(3.0), is_int("3")
+    (True, True, False, False, False)
+    """
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def is_real(value: Any) -> bool:
+    """Whether ``value`` is a real number: a Python or numpy integer or float, never a boolean or a string.
+
+    >>> import numpy as np
+    >>> is_real(0.5), is_real(np.float32(0.5)), is_real(2), is_real(False), is_real("0.5")
+    (True, True, True, False, False)
+    """
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _bound(kind: str, minimum: float | None, maximum: float | None, low_open: bool, high_open: bool) -> str:
+    """What is allowed, in words: ``an integer >= 1``, ``a finite number in (0, 1]``."""
+    def show(x: float) -> str:
+        return str(x) if isinstance(x, int) else f"{x:g}"
+
+    if minimum is not None and maximum is not None:
+        return f"{kind} in {'(' if low_open else '['}{show(minimum)}, {show(maximum)}{')' if high_open else ']'}"
+    if minimum is not None:
+        return f"{kind} {'>' if low_open else '>='} {show(minimum)}"
+    if maximum is not None:
+        return f"{kind} {'<' if high_open else '<='} {show(maximum)}"
+    return kind
+
+
+def check_int(name: str, value: Any, minimum: int | None = None, maximum: int | None = None) -> int:
+    """``value`` as an int if it is an integer (:func:`is_int`) in ``[minimum, maximum]``.
+
+    >>> check_int("population", 4)
+    4
+    >>> check_int("population", True, minimum=1)
+    Traceback (most recent call last):
+    ...
+    assistrl.validation.SpecError: population = True is not allowed: must be an integer >= 1
+
+    :param name: the value's name in the message
+    :raises SpecError: (a ``ValueError``) one line: the name, the value and what is allowed
+    """
+    want = _bound("an integer", minimum, maximum, False, False)
+    if not is_int(value):
+        raise SpecError(f"{name} = {value!r} is not allowed: must be {want}{toml_hint(value, integer=True)}")
+    v = int(value)
+    if (minimum is not None and v < minimum) or (maximum is not None and v > maximum):
+        raise SpecError(f"{name} = {value!r} is not allowed: must be {want}")
+    return v
+
+
+def check_real(name: str, value: Any, minimum: float | None = None, maximum: float | None = None,
+               low_open: bool = False, high_open: bool = False, finite: bool = True, why: str = "") -> float:
+    """``value`` as a float if it is a real number (:func:`is_real`), finite unless ``finite=False``, in
+    the range the bounds give (``low_open``/``high_open``: the bound itself is excluded).
+
+    >>> check_real("discount", 0.9, 0, 1, low_open=True)
+    0.9
+    >>> check_real("discount", "0.9", 0, 1, low_open=True)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    assistrl.validation.SpecError: discount = '0.9' is not allowed: must be a finite number in (0, 1] (a number, ...)
+
+    :param name: the value's name in the message
+    :param why: words added to the message after what is allowed (e.g. where a bound comes from)
+    :raises SpecError: (a ``ValueError``) one line: the name, the value and what is allowed
+    """
+    want = _bound("a finite number" if finite else "a number", minimum, maximum, low_open, high_open) + why
+    if not is_real(value):
+        raise SpecError(f"{name} = {value!r} is not allowed: must be {want}{toml_hint(value)}")
+    v = float(value)
+    bad = (finite and not math.isfinite(v)) or math.isnan(v)
+    if minimum is not None:
+        bad = bad or (v <= minimum if low_open else v < minimum)
+    if maximum is not None:
+        bad = bad or (v >= maximum if high_open else v > maximum)
+    if bad:
+        raise SpecError(f"{name} = {value!r} is not allowed: must be {want}")
+    return v
+
+
+def check_alpha(value: Any, name: str = "alpha", maximum: float | None = None) -> float:
+    """``value`` as a float if it is an assist level: a finite real number ``>= 0`` (and ``<= maximum``
+    when given: an environment's ``Assist.max_alpha``).
+
+    >>> check_alpha(0.1)
+    0.1
+    >>> check_alpha(-1)
+    Traceback (most recent call last):
+    ...
+    assistrl.validation.SpecError: alpha = -1 is not allowed: must be a finite number >= 0
+    """
+    v = check_real(name, value, minimum=0)
+    if maximum is not None and v > maximum:
+        raise SpecError(f"{name} = {value!r} is not allowed: must be at most {maximum:g} for this environment "
+                        "(its assist's max_alpha)")
+    return v
+
+
+def plain(value: Any) -> Any:
+    """``value`` with numpy scalars and arrays made Python numbers and lists, through dicts, lists and
+    tuples (a spec part validates Python values; :meth:`SpecModel.__init__` calls this).
+
+    >>> import numpy as np
+    >>> plain({"seed": np.int64(3), "alpha": np.array([0.5, 1.0], dtype=np.float32), "ok": np.bool_(True)})
+    {'seed': 3, 'alpha': [0.5, 1.0], 'ok': True}
+    """
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(plain(v) for v in value)
+    if type(value).__module__ == "numpy" and hasattr(value, "tolist"):
+        return value.tolist()
+    return value
 
 
 class SpecError(ValueError):
@@ -44,6 +181,7 @@ class SpecModel(BaseModel):
     _label: typing.ClassVar[str] = ""
 
     def __init__(self, **data: Any) -> None:
+        data = {k: v if isinstance(v, BaseModel) else plain(v) for k, v in data.items()}
         try:
             super().__init__(**data)
         except ValidationError as exc:

@@ -18,13 +18,13 @@ wrapper's contract (alpha validation, ``info`` keys, vector-env ``set_attr``) is
 
 from __future__ import annotations
 
-import math
-import numbers
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+from ..validation import check_alpha
 
 __all__ = [
     "ActionAssist",
@@ -37,30 +37,6 @@ __all__ = [
     "make",
     "register_assist",
 ]
-
-
-def check_alpha(value: Any, name: str = "alpha", maximum: float | None = None) -> float:
-    """Return ``value`` as a float if it is a valid assist level, else raise ``ValueError``.
-
-    A valid level is a finite real number ``>= 0`` (and ``<= maximum`` when given: an environment's
-    :attr:`Assist.max_alpha`).
-
-    >>> check_alpha(0.1)
-    0.1
-    >>> check_alpha(-1)
-    Traceback (most recent call last):
-    ...
-    ValueError: alpha must be a finite number >= 0, got -1
-    """
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r} of type {type(value).__name__}")
-    f = float(value)
-    if not math.isfinite(f) or f < 0:
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    if maximum is not None and f > maximum:
-        raise ValueError(f"{name} must be at most {maximum:g} for this environment (its assist's max_alpha), "
-                         f"got {value!r}")
-    return f
 
 
 def max_alpha_of(env_id: str) -> float:
@@ -202,7 +178,7 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     >>> env.alpha = -1.0
     Traceback (most recent call last):
     ...
-    ValueError: alpha must be a finite number >= 0, got -1.0
+    assistrl.validation.SpecError: alpha = -1.0 is not allowed: must be a finite number >= 0
 
     :param env: the environment to assist
     :param assist: what alpha does to this environment (an :class:`Assist`)

@@ -31,13 +31,12 @@ with ``ray`` at any number of actors, and a checkpoint of one resumes on another
 
 from __future__ import annotations
 
-import math
-import numbers
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any, Protocol
 
 from ..spec import ExperimentConfig
+from ..validation import check_int, check_real
 from .shards import shard_sizes
 
 __all__ = ["EXECUTORS", "Executor", "ExecutorSpec", "load_executor_state", "make_executor", "shard_sizes"]
@@ -107,9 +106,8 @@ class ExecutorSpec:
             raise ValueError("--shards needs --backend local (with --backend ray, --actors shards the members)")
         if self.actors is not None:
             _check_count("--actors", self.actors, population, "actor")
-        c = self.cpus_per_actor
-        if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) or c <= 0):
-            raise ValueError(f"--cpus-per-actor {c!r} is not allowed: must be a number > 0")
+        if self.cpus_per_actor is not None:
+            check_real("--cpus-per-actor", self.cpus_per_actor, minimum=0, low_open=True)
 
     def to_dict(self) -> dict[str, Any]:
         return {k: v for k, v in asdict(self).items() if v is not None}
@@ -117,8 +115,7 @@ class ExecutorSpec:
 
 def _check_count(flag: str, value: Any, population: int | None, what: str) -> None:
     """Refuse a shard count that is not an integer in [1, population]."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or int(value) < 1:
-        raise ValueError(f"{flag} {value!r} is not allowed: must be an integer >= 1")
+    check_int(flag, value, minimum=1)
     if population is not None and int(value) > population:
         raise ValueError(f"{flag} {value} is not allowed: at most one {what} per member "
                          f"(this run has {population} members)")

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from ..assist.core import check_alpha, stages_of
+from ..validation import check_int
 from .rng import MemberRNG
 from .vec_env import EnvSpec, EpisodeSummary, PopulationVecEnv
 
@@ -123,12 +124,11 @@ class Population:
                  members: Sequence[int] | None = None):
         if isinstance(env, str):
             env = EnvSpec(env, tuple(sorted((env_kwargs or {}).items())))
-        if not isinstance(population, int) or population < 1:
-            raise ValueError(f"population must be an integer >= 1, got {population!r}")
-        if not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        if not isinstance(eval_episodes, int) or eval_episodes < 1:
-            raise ValueError(f"eval_episodes must be an integer >= 1, got {eval_episodes!r}")
+        population = check_int("population", population, minimum=1)
+        num_envs = check_int("num_envs", num_envs, minimum=1)
+        eval_episodes = check_int("eval_episodes", eval_episodes, minimum=1)
+        num_workers = check_int("num_workers", num_workers, minimum=0)
+        seed = check_int("seed", seed, minimum=0)
         members = list(range(population)) if members is None else [int(m) for m in members]
         if len(members) != population or len(set(members)) != population or min(members) < 0:
             raise ValueError(f"members must be {population} distinct ids >= 0, got {members!r}")

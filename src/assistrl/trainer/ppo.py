@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from pydantic import Field
 
+from ..validation import is_real
 from .base import Population
 from .config import AlgoConfig, HiddenSizes
 from .nets import RunningMeanStd, StackedAdam, StackedMLP, clip_grad_norm_per_member
@@ -120,9 +121,8 @@ class PPOConfig(AlgoConfig):
         need(len(self.hidden_sizes) >= 1 and all(int(h) >= 1 for h in self.hidden_sizes), "hidden_sizes",
              "one or more positive widths")
         need(self.activation in ("tanh", "relu"), "activation", '"tanh" or "relu"')
-        need(self.target_kl is None or (not isinstance(self.target_kl, bool) and isinstance(self.target_kl, (int,
-                                                                                                             float))
-                                        and math.isfinite(self.target_kl) and self.target_kl > 0),
+        need(self.target_kl is None or (is_real(self.target_kl) and math.isfinite(self.target_kl)
+                                        and self.target_kl > 0),
              "target_kl", "a finite number > 0, or absent (off)")
 
 

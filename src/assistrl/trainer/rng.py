@@ -42,6 +42,8 @@ from typing import cast
 import numpy as np
 import torch
 
+from ..validation import is_int
+
 __all__ = ["MemberRNG", "member_seed"]
 
 #: stream ids mixed into each member's seed (distinct, arbitrary)
@@ -128,7 +130,7 @@ class MemberRNG:
         self.members = [int(m) for m in members]
         if not self.members:
             raise ValueError("MemberRNG needs at least one member")
-        if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 16 or chunk % 16:
+        if not is_int(chunk) or chunk < 16 or chunk % 16:
             raise ValueError(f"chunk must be a positive multiple of 16, got {chunk!r}")
         self.P = len(self.members)
         self._u = _Stream([member_seed(seed, m, _UNIFORM) for m in self.members], chunk, normal=False)
