@@ -7,7 +7,16 @@ from __future__ import annotations
 
 from functools import partial
 
-from .core import ActionAssist, Assist, AssistWrapper, assisted_env_ids, check_alpha, make, register_assist
+from .core import (
+    ActionAssist,
+    Assist,
+    AssistWrapper,
+    GoalAssistWrapper,
+    assisted_env_ids,
+    check_alpha,
+    make,
+    register_assist,
+)
 from .fetch import FetchReachAssist, make_robotics_env
 from .fetch_push import FetchPushAssist
 from .lunar_lander import LunarLanderAssist
@@ -19,6 +28,7 @@ __all__ = [
     "AssistWrapper",
     "FetchPushAssist",
     "FetchReachAssist",
+    "GoalAssistWrapper",
     "LunarLanderAssist",
     "MountainCarAssist",
     "assisted_env_ids",

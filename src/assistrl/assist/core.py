@@ -7,7 +7,8 @@ This module holds the pieces every environment shares:
 * :class:`Assist`, the interface one environment family implements (what alpha does to it);
 * :class:`ActionAssist`, the common case where the nudge ``alpha * (goal - position)`` is added to
   some dimensions of the action before the environment sees it (FetchReach, Eq. 6-7);
-* :class:`AssistWrapper`, the Gymnasium wrapper that owns ``alpha`` and reports it in ``info``;
+* :class:`AssistWrapper`, the Gymnasium wrapper that owns ``alpha`` and reports it in ``info``
+  (:class:`GoalAssistWrapper` for a goal-based environment: it also exposes the goal interface);
 * :func:`register_assist` and :func:`make`, the public route to give an environment an assist.
 
 Design note: the assist is an object separate from the wrapper (instead of one wrapper subclass per
@@ -30,6 +31,7 @@ __all__ = [
     "ActionAssist",
     "Assist",
     "AssistWrapper",
+    "GoalAssistWrapper",
     "assisted_env_ids",
     "check_alpha",
     "max_alpha_of",
@@ -220,7 +222,40 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.assist.after_step(self.env.unwrapped, obs, info)
         info = self._annotate(info)
         info["alpha"] = alpha
-        return obs, reward, terminated, truncated, info
+        # a Python float, as Gymnasium's API and SB3's check_env ask (Gymnasium-Robotics returns float32)
+        return obs, float(reward), terminated, truncated, info
+
+
+class GoalAssistWrapper(AssistWrapper):
+    """An :class:`AssistWrapper` around a goal-based environment (Gymnasium-Robotics' ``GoalEnv``: Dict
+    observations with ``achieved_goal`` and ``desired_goal``, and ``compute_reward``).
+
+    The goal interface is the wrapped environment's own: :meth:`compute_reward`,
+    :meth:`compute_terminated` and :meth:`compute_truncated` delegate to ``env.unwrapped``, so that
+    tools which relabel goals (Stable-Baselines3's ``HerReplayBuffer``, its ``check_env``) see the
+    environment's reward. The assist changes the actions only, never how a goal is scored.
+    :func:`make` returns one when the environment has ``compute_reward``.
+    """
+
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
+        """The reward of reaching ``achieved_goal`` when ``desired_goal`` is asked (batched or not)."""
+        return self.env.unwrapped.compute_reward(achieved_goal, desired_goal, info)  # type: ignore[attr-defined]
+
+    def compute_terminated(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
+        """Whether the episode ends there (the environment's rule)."""
+        return self.env.unwrapped.compute_terminated(achieved_goal, desired_goal, info)  # type: ignore[attr-defined]
+
+    def compute_truncated(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
+        """Whether the episode is cut there (the environment's rule)."""
+        return self.env.unwrapped.compute_truncated(achieved_goal, desired_goal, info)  # type: ignore[attr-defined]
+
+
+def _wrapper_for(env: gym.Env) -> type[AssistWrapper]:
+    """:class:`GoalAssistWrapper` for an environment with the goal interface, else :class:`AssistWrapper`."""
+    base = env.unwrapped
+    goal = all(callable(getattr(base, name, None))
+               for name in ("compute_reward", "compute_terminated", "compute_truncated"))
+    return GoalAssistWrapper if goal else AssistWrapper
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -312,4 +347,4 @@ def make(env_id: str, alpha: float = 0.0, **env_kwargs: Any) -> AssistWrapper:
         raise ValueError(f"the assist for {env_id!r} does not take the options {sorted(assist_kwargs)}: "
                          f"{exc}") from None
     env = make_env(**env_kwargs)
-    return AssistWrapper(env, assist, alpha=alpha)
+    return _wrapper_for(env)(env, assist, alpha=alpha)
