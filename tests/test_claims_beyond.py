@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from assistrl.analysis.claims import HELD, NOT_HELD, NOT_RUN, claim_b1, claim_b2, claim_b3
+from assistrl.analysis.beyond import claim_b1, claim_b2, claim_b3
+from assistrl.analysis.claims import HELD, NOT_HELD, NOT_RUN
 from assistrl.analysis.evidence import _last_mean
 
 

@@ -31,7 +31,7 @@ __all__ = [
     "CLAIMS", "CLAIM_4_PARTS", "CLAIM_5_PARTS", "CLAIM_DEFINITIONS", "CLAIM_RULES", "FETCH_WITHIN", "HELD", "NOT_HELD",
     "NOT_RUN", "READINGS_SECTION", "RETURN_MARGIN", "SUCCESS_ONSET", "SWITCH_WINDOW", "ClaimId", "ClaimPart",
     "ClaimResult", "GroupFinal", "StepGroup", "claim_1", "claim_2", "claim_3", "claim_4", "claim_5", "claim_6",
-    "claim_7", "claim_8", "claim_b1", "claim_b2", "claim_b3", "claim_result", "B_FINAL_ITERATIONS",
+    "claim_7", "claim_8", "claim_result",
 ]
 
 #: A claim's id: 1-8 for the paper's claims, a label (``"B1"``) for others.
@@ -50,15 +50,6 @@ FETCH_WITHIN = 60
 SUCCESS_ONSET = 0.1
 #: Claim 5: iterations averaged just before / just after the switch.
 SWITCH_WINDOW = 3
-#: Claims B1-B3: "final" is the mean over this many last iterations.
-B_FINAL_ITERATIONS = 6
-#: Claim B1: thresholds of the top-half final success rate (assisted at least, unassisted at most).
-B1_ASSISTED, B1_PLAIN = 0.5, 0.1
-#: Claim B2: the population-mean success to reach, and how far below no assist pbt may end.
-B2_SUCCESS, B2_SLACK = 0.9, 0.05
-#: Claim B3: the top-half final return per repeat (assisted at least, unassisted below), and in how
-#: many repeats each must hold.
-B3_ASSISTED, B3_PLAIN, B3_REPEATS = 90.0, 50.0, 2
 #: Title of the REPORT.md section that puts a figure and its ablations side by side
 #: (:mod:`assistrl.analysis.readings`; here because the definitions name it).
 READINGS_SECTION = "Claims by reading of the assist"
@@ -147,24 +138,6 @@ CLAIM_RULES: dict[ClaimId, str] = {
     iteration 0 (untrained policies) is reported beside it.
 """,
 }
-CLAIM_RULES.update({
-    "B1": f"""\
-* **Claim B1** (push): `final` = mean over the last {B_FINAL_ITERATIONS} iterations of the top-half mean
-  eval_success (the top half ranked by evaluation return, pooled over repeats). Held iff `pbt` final >=
-  {B1_ASSISTED:g} and `no-assist` final <= {B1_PLAIN:g}.
-""",
-    "B2": f"""\
-* **Claim B2** (her-reach): on the population-mean eval_success (every member, pooled over repeats),
-  `reach` = the first iteration it is >= {B2_SUCCESS:g}, `final` = its mean over the last
-  {B_FINAL_ITERATIONS} iterations. Held iff `pbt` reaches, at an earlier iteration than `no-assist` (which
-  may never reach), and `pbt` final >= `no-assist` final - {B2_SLACK:g}.
-""",
-    "B3": f"""\
-* **Claim B3** (mountaincar): per repeat, `final` = mean over the last {B_FINAL_ITERATIONS} iterations of
-  the top-half mean eval_return. Held iff `pbt` final >= {B3_ASSISTED:g} in at least {B3_REPEATS} repeats and
-  `no-assist` final < {B3_PLAIN:g} in at least {B3_REPEATS} repeats (of 3).
-""",
-})
 #: What the definitions say about every claim at once, after the claims' own entries.
 _COMMON_RULES = f"""\
 * **Ablations** (`fig1-<reading>`, `fig4-<reading>`, `fig3-<reading>`, e.g. `fig4-impulse`: the figure's
@@ -541,53 +514,3 @@ def claim_8(
     )
     return claim_result(8, HELD if rises and falls else NOT_HELD, measured, [f"rises: {rises}", f"falls: {falls}"],
                    figure=label)
-
-
-def _fmt_reach(t: int | None) -> str:
-    return "never" if t is None else f"iteration {t}"
-
-
-def claim_b1(pbt_final: float | None, plain_final: float | None) -> ClaimResult:
-    """Claim B1 on the top-half final success of ``pbt`` and ``no-assist`` (``None``: variant absent)."""
-    if pbt_final is None or plain_final is None:
-        missing = [n for n, v in (("pbt", pbt_final), ("no-assist", plain_final)) if v is None]
-        return claim_result("B1", NOT_RUN, f"push variant(s) absent: {', '.join(missing)}")
-    learns, fails = pbt_final >= B1_ASSISTED, plain_final <= B1_PLAIN
-    measured = (f"top-half final success (last {B_FINAL_ITERATIONS} iterations): pbt {fmt_num(pbt_final, 2)}, "
-                f"no-assist {fmt_num(plain_final, 2)}")
-    return claim_result("B1", HELD if learns and fails else NOT_HELD, measured,
-                        [f"pbt >= {B1_ASSISTED:g}: {learns}", f"no-assist <= {B1_PLAIN:g}: {fails}"])
-
-
-def claim_b2(pbt_reach: int | None, plain_reach: int | None, pbt_final: float | None,
-             plain_final: float | None) -> ClaimResult:
-    """Claim B2 on the first iteration the population-mean success reaches :data:`B2_SUCCESS` (``None``:
-    never) and its final value, for ``pbt`` and ``no-assist`` (finals ``None``: variant absent)."""
-    if pbt_final is None or plain_final is None:
-        missing = [n for n, v in (("pbt", pbt_final), ("no-assist", plain_final)) if v is None]
-        return claim_result("B2", NOT_RUN, f"her-reach variant(s) absent: {', '.join(missing)}")
-    earlier = pbt_reach is not None and (plain_reach is None or pbt_reach < plain_reach)
-    level = pbt_final >= plain_final - B2_SLACK
-    measured = (f"population-mean success >= {B2_SUCCESS:g}: pbt {_fmt_reach(pbt_reach)}, no-assist "
-                f"{_fmt_reach(plain_reach)}; final (last {B_FINAL_ITERATIONS} iterations): "
-                f"pbt {fmt_num(pbt_final, 2)}, "
-                f"no-assist {fmt_num(plain_final, 2)}")
-    return claim_result("B2", HELD if earlier and level else NOT_HELD, measured,
-                        [f"pbt reaches earlier: {earlier}",
-                         f"pbt ends no lower than no-assist - {B2_SLACK:g}: {level}"])
-
-
-def claim_b3(pbt_finals: Sequence[float] | None, plain_finals: Sequence[float] | None) -> ClaimResult:
-    """Claim B3 on the per-repeat top-half final returns of ``pbt`` and ``no-assist`` (``None``: absent)."""
-    if pbt_finals is None or plain_finals is None:
-        missing = [n for n, v in (("pbt", pbt_finals), ("no-assist", plain_finals)) if v is None]
-        return claim_result("B3", NOT_RUN, f"mountaincar variant(s) absent: {', '.join(missing)}")
-    high = sum(1 for f in pbt_finals if f >= B3_ASSISTED)
-    low = sum(1 for f in plain_finals if f < B3_PLAIN)
-    learns, fails = high >= B3_REPEATS, low >= B3_REPEATS
-    measured = (f"top-half final return per repeat (last {B_FINAL_ITERATIONS} iterations): pbt "
-                f"{', '.join(fmt_num(f) for f in pbt_finals)} ({high} of {len(pbt_finals)} >= {B3_ASSISTED:g}); "
-                f"no-assist {', '.join(fmt_num(f) for f in plain_finals)} "
-                f"({low} of {len(plain_finals)} < {B3_PLAIN:g})")
-    return claim_result("B3", HELD if learns and fails else NOT_HELD, measured,
-                        [f"pbt in >= {B3_REPEATS} repeats: {learns}", f"no-assist in >= {B3_REPEATS} repeats: {fails}"])

@@ -16,9 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .beyond import B2_SUCCESS, B_FINAL_ITERATIONS, claim_b1, claim_b2, claim_b3
 from .claims import (
-    B2_SUCCESS,
-    B_FINAL_ITERATIONS,
     RETURN_MARGIN,
     SWITCH_WINDOW,
     ClaimResult,
@@ -32,9 +31,6 @@ from .claims import (
     claim_6,
     claim_7,
     claim_8,
-    claim_b1,
-    claim_b2,
-    claim_b3,
 )
 from .io import RunData, base_figure, group_by_figure
 from .stats import (

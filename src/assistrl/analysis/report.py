@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .adaptive_report import adaptive_section
+from .beyond import BEYOND_DEFINITIONS
 from .claims import CLAIM_DEFINITIONS, CLAIMS, HELD, NOT_HELD, NOT_RUN, RETURN_MARGIN, ClaimResult
 from .evidence import Figures, evaluate_claims
 from .fmt import md_cell
@@ -217,5 +218,7 @@ def write_report(
     definitions = (_rst_to_md(STATISTIC_DEFINITIONS).replace("1000 resamples", f"{n_resamples} resamples")
                    .replace("fixed seed 0", f"fixed seed {random_state}"))
     lines += ["## How the numbers are computed", "", definitions, "", CLAIM_DEFINITIONS]
+    if any(isinstance(r.number, str) and r.number.startswith("B") for r in claims):
+        lines += ["", BEYOND_DEFINITIONS]
     out.write_text("\n".join(lines) + "\n")
     return out

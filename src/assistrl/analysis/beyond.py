@@ -1,0 +1,98 @@
+"""Claims beyond the paper (B1-B3: FetchPush, HER with assist, MountainCar) and their pure rules.
+
+The statements are rows of :data:`assistrl.analysis.claims.CLAIMS` (checked on the figures ``push``,
+``her-reach`` and ``mountaincar``); they were written down, with these rules, before any paper-budget
+run of those presets (``docs/results/README.md``, "Beyond the paper"). The numbers come from run
+folders in :mod:`assistrl.analysis.evidence`; a claim's row appears only when its figure was loaded.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from .claims import HELD, NOT_HELD, NOT_RUN, ClaimId, ClaimResult, claim_result
+from .fmt import fmt_num
+
+__all__ = ["B1_ASSISTED", "B1_PLAIN", "B2_SLACK", "B2_SUCCESS", "B3_ASSISTED", "B3_PLAIN", "B3_REPEATS",
+           "BEYOND_DEFINITIONS", "BEYOND_RULES", "B_FINAL_ITERATIONS", "claim_b1", "claim_b2", "claim_b3"]
+
+#: Claims B1-B3: "final" is the mean over this many last iterations.
+B_FINAL_ITERATIONS = 6
+#: Claim B1: thresholds of the top-half final success rate (assisted at least, unassisted at most).
+B1_ASSISTED, B1_PLAIN = 0.5, 0.1
+#: Claim B2: the population-mean success to reach, and how far below no assist pbt may end.
+B2_SUCCESS, B2_SLACK = 0.9, 0.05
+#: Claim B3: the top-half final return per repeat (assisted at least, unassisted below), and in how
+#: many repeats each must hold.
+B3_ASSISTED, B3_PLAIN, B3_REPEATS = 90.0, 50.0, 2
+#: How claims B1-B3 are decided, as the report prints it (after the paper's claims' definitions).
+BEYOND_RULES: dict[ClaimId, str] = {
+    "B1": f"""\
+* **Claim B1** (push): `final` = mean over the last {B_FINAL_ITERATIONS} iterations of the top-half mean
+  eval_success (the top half ranked by evaluation return, pooled over repeats). Held iff `pbt` final >=
+  {B1_ASSISTED:g} and `no-assist` final <= {B1_PLAIN:g}.
+""",
+    "B2": f"""\
+* **Claim B2** (her-reach): on the population-mean eval_success (every member, pooled over repeats),
+  `reach` = the first iteration it is >= {B2_SUCCESS:g}, `final` = its mean over the last
+  {B_FINAL_ITERATIONS} iterations. Held iff `pbt` reaches, at an earlier iteration than `no-assist` (which
+  may never reach), and `pbt` final >= `no-assist` final - {B2_SLACK:g}.
+""",
+    "B3": f"""\
+* **Claim B3** (mountaincar): per repeat, `final` = mean over the last {B_FINAL_ITERATIONS} iterations of
+  the top-half mean eval_return. Held iff `pbt` final >= {B3_ASSISTED:g} in at least {B3_REPEATS} repeats and
+  `no-assist` final < {B3_PLAIN:g} in at least {B3_REPEATS} repeats (of 3).
+""",
+}
+#: The definitions of claims B1-B3 as one Markdown block.
+BEYOND_DEFINITIONS = "".join(BEYOND_RULES.values())
+
+
+def _fmt_reach(t: int | None) -> str:
+    return "never" if t is None else f"iteration {t}"
+
+
+def claim_b1(pbt_final: float | None, plain_final: float | None) -> ClaimResult:
+    """Claim B1 on the top-half final success of ``pbt`` and ``no-assist`` (``None``: variant absent)."""
+    if pbt_final is None or plain_final is None:
+        missing = [n for n, v in (("pbt", pbt_final), ("no-assist", plain_final)) if v is None]
+        return claim_result("B1", NOT_RUN, f"push variant(s) absent: {', '.join(missing)}")
+    learns, fails = pbt_final >= B1_ASSISTED, plain_final <= B1_PLAIN
+    measured = (f"top-half final success (last {B_FINAL_ITERATIONS} iterations): pbt {fmt_num(pbt_final, 2)}, "
+                f"no-assist {fmt_num(plain_final, 2)}")
+    return claim_result("B1", HELD if learns and fails else NOT_HELD, measured,
+                        [f"pbt >= {B1_ASSISTED:g}: {learns}", f"no-assist <= {B1_PLAIN:g}: {fails}"])
+
+
+def claim_b2(pbt_reach: int | None, plain_reach: int | None, pbt_final: float | None,
+             plain_final: float | None) -> ClaimResult:
+    """Claim B2 on the first iteration the population-mean success reaches :data:`B2_SUCCESS` (``None``:
+    never) and its final value, for ``pbt`` and ``no-assist`` (finals ``None``: variant absent)."""
+    if pbt_final is None or plain_final is None:
+        missing = [n for n, v in (("pbt", pbt_final), ("no-assist", plain_final)) if v is None]
+        return claim_result("B2", NOT_RUN, f"her-reach variant(s) absent: {', '.join(missing)}")
+    earlier = pbt_reach is not None and (plain_reach is None or pbt_reach < plain_reach)
+    level = pbt_final >= plain_final - B2_SLACK
+    measured = (f"population-mean success >= {B2_SUCCESS:g}: pbt {_fmt_reach(pbt_reach)}, no-assist "
+                f"{_fmt_reach(plain_reach)}; final (last {B_FINAL_ITERATIONS} iterations): "
+                f"pbt {fmt_num(pbt_final, 2)}, "
+                f"no-assist {fmt_num(plain_final, 2)}")
+    return claim_result("B2", HELD if earlier and level else NOT_HELD, measured,
+                        [f"pbt reaches earlier: {earlier}",
+                         f"pbt ends no lower than no-assist - {B2_SLACK:g}: {level}"])
+
+
+def claim_b3(pbt_finals: Sequence[float] | None, plain_finals: Sequence[float] | None) -> ClaimResult:
+    """Claim B3 on the per-repeat top-half final returns of ``pbt`` and ``no-assist`` (``None``: absent)."""
+    if pbt_finals is None or plain_finals is None:
+        missing = [n for n, v in (("pbt", pbt_finals), ("no-assist", plain_finals)) if v is None]
+        return claim_result("B3", NOT_RUN, f"mountaincar variant(s) absent: {', '.join(missing)}")
+    high = sum(1 for f in pbt_finals if f >= B3_ASSISTED)
+    low = sum(1 for f in plain_finals if f < B3_PLAIN)
+    learns, fails = high >= B3_REPEATS, low >= B3_REPEATS
+    measured = (f"top-half final return per repeat (last {B_FINAL_ITERATIONS} iterations): pbt "
+                f"{', '.join(fmt_num(f) for f in pbt_finals)} ({high} of {len(pbt_finals)} >= {B3_ASSISTED:g}); "
+                f"no-assist {', '.join(fmt_num(f) for f in plain_finals)} "
+                f"({low} of {len(plain_finals)} < {B3_PLAIN:g})")
+    return claim_result("B3", HELD if learns and fails else NOT_HELD, measured,
+                        [f"pbt in >= {B3_REPEATS} repeats: {learns}", f"no-assist in >= {B3_REPEATS} repeats: {fails}"])
