@@ -25,7 +25,7 @@ TINY = {"iterations": 3, "steps_per_iteration": 64, "eval_episodes": 1, "num_wor
         "ppo": {"num_envs": 2, "num_minibatches": 2, "update_epochs": 1}}
 #: presets whose tiny run takes over about 5 s on 2 cores (FetchReach, DDPG, two arms): the slow tier
 SLOW_PRESETS = {"adaptive", "adaptive-fetch", "fig1", "fig1-impulse", "fig1-plain", "fig2", "fig3-impulse",
-                "fig3-plain", "fig4", "fig5", "fig6", "push", "her-reach", "her-push"}
+                "fig3-plain", "fig4", "fig5", "fig6", "push", "her-reach", "her-push", "mountaincar"}
 #: presets whose paper budget is not 60 iterations: her-reach is 20 iterations of 1,000 steps
 PAPER_ITERATIONS = {"her-reach": 20}
 

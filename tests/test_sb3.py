@@ -43,6 +43,7 @@ def test_callback_per_env_and_step_based_iterations():
         AlphaScheduleCallback(Constant(0.1), steps_per_iteration=0)
 
 
+@pytest.mark.slow
 def test_adaptive_schedule_learns_in_an_sb3_loop_from_evaluations_without_assist():
     from assistrl.schedules import Adaptive
 

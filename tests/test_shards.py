@@ -43,7 +43,8 @@ def one_process(tmp_path_factory) -> dict[str, Path]:
             for name, spec in (("ppo", PPO), ("ddpg", DDPG))}
 
 
-@pytest.mark.parametrize("algo,shards", [("ppo", 2), pytest.param("ppo", 3, marks=pytest.mark.slow), ("ddpg", 2)])
+@pytest.mark.parametrize("algo,shards", [("ppo", 2), pytest.param("ppo", 3, marks=pytest.mark.slow),
+                                         pytest.param("ddpg", 2, marks=pytest.mark.slow)])
 def test_shards_give_the_numbers_of_one_population(algo, shards, one_process, tmp_path):
     spec = PPO if algo == "ppo" else DDPG
     out = run(ExperimentConfig.from_dict(spec), tmp_path / "sharded", progress=False, tensorboard=False,

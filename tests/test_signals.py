@@ -57,6 +57,7 @@ def _one_resume_line(err: str, out: Path) -> None:
     assert f"assistrl train --resume {out}" in lines[0] and "SIGTERM" in lines[0]
 
 
+@pytest.mark.slow
 def test_sigterm_to_the_process_group_is_one_line_and_resume_finishes_the_run(tmp_path):
     ref = tmp_path / "ref"
     assert main(["train", *FLAGS, "--out", str(ref)]) == 0
