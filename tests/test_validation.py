@@ -113,9 +113,9 @@ def test_population_and_executor_options_are_checked_alike():
     cfg = PPOConfig(steps_per_iteration=32, num_envs=2, num_minibatches=2, update_epochs=1)
     with pytest.raises(ValueError, match="population = True is not allowed: must be an integer >= 1"):
         PPOPopulation("CartPole-v1", True, cfg)
-    with pytest.raises(ValueError, match="--actors = True is not allowed"):
+    with pytest.raises(ValueError, match="--actors True is not allowed"):
         ExecutorSpec("ray", actors=True).validate(4)
-    with pytest.raises(ValueError, match="--cpus-per-actor = '2' is not allowed"):
+    with pytest.raises(ValueError, match="--cpus-per-actor .2. is not allowed"):
         ExecutorSpec("ray", cpus_per_actor="2").validate(4)
     ExecutorSpec("ray", actors=np.int64(2), cpus_per_actor=np.float32(1.0)).validate(4)
 

@@ -77,6 +77,11 @@ def _bound(kind: str, minimum: float | None, maximum: float | None, low_open: bo
     return kind
 
 
+def _named(name: str, value: Any) -> str:
+    """``name = value`` (a spec field, a parameter), or ``--flag value`` for a command-line flag."""
+    return f"{name} {value!r}" if name.startswith("--") else f"{name} = {value!r}"
+
+
 def check_int(name: str, value: Any, minimum: int | None = None, maximum: int | None = None) -> int:
     """``value`` as an int if it is an integer (:func:`is_int`) in ``[minimum, maximum]``.
 
@@ -87,15 +92,16 @@ def check_int(name: str, value: Any, minimum: int | None = None, maximum: int | 
     ...
     assistrl.validation.SpecError: population = True is not allowed: must be an integer >= 1
 
-    :param name: the value's name in the message
+    :param name: the value's name in the message (a command-line flag, ``--actors``, is written
+        ``--actors 0``)
     :raises SpecError: (a ``ValueError``) one line: the name, the value and what is allowed
     """
     want = _bound("an integer", minimum, maximum, False, False)
     if not is_int(value):
-        raise SpecError(f"{name} = {value!r} is not allowed: must be {want}{toml_hint(value, integer=True)}")
+        raise SpecError(f"{_named(name, value)} is not allowed: must be {want}{toml_hint(value, integer=True)}")
     v = int(value)
     if (minimum is not None and v < minimum) or (maximum is not None and v > maximum):
-        raise SpecError(f"{name} = {value!r} is not allowed: must be {want}")
+        raise SpecError(f"{_named(name, value)} is not allowed: must be {want}")
     return v
 
 
@@ -117,7 +123,7 @@ def check_real(name: str, value: Any, minimum: float | None = None, maximum: flo
     """
     want = _bound("a finite number" if finite else "a number", minimum, maximum, low_open, high_open) + why
     if not is_real(value):
-        raise SpecError(f"{name} = {value!r} is not allowed: must be {want}{toml_hint(value)}")
+        raise SpecError(f"{_named(name, value)} is not allowed: must be {want}{toml_hint(value)}")
     v = float(value)
     bad = (finite and not math.isfinite(v)) or math.isnan(v)
     if minimum is not None:
@@ -125,7 +131,7 @@ def check_real(name: str, value: Any, minimum: float | None = None, maximum: flo
     if maximum is not None:
         bad = bad or (v >= maximum if high_open else v > maximum)
     if bad:
-        raise SpecError(f"{name} = {value!r} is not allowed: must be {want}")
+        raise SpecError(f"{_named(name, value)} is not allowed: must be {want}")
     return v
 
 
