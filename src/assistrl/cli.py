@@ -110,14 +110,17 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
         require_ray()  # before anything else: a missing Ray is the first thing to hear about
     if args.resume:
-        given = sorted(_train_overrides(args)) + (["config"] if args.config else []) + (["out"] if args.out else [])
+        over = _train_overrides(args)
+        device = over.pop("device", None)  # where to continue: a placement, like the backend, not the spec
+        given = sorted(over) + (["config"] if args.config else []) + (["out"] if args.out else [])
         if given:
             raise ValueError(f"--resume continues the run exactly as its config.json specifies; it cannot be "
-                             f"combined with spec options (given: {', '.join(given)}). Start a new run to change them.")
+                             f"combined with spec options other than --device (given: {', '.join(given)}). Start a "
+                             "new run to change them.")
         _RESUME_HINT.append(f"assistrl train --resume {args.resume}")
         _RUN_DIR.append(Path(args.resume))
         out = run(None, args.resume, resume=True, progress=not args.quiet, tensorboard=not args.no_tensorboard,
-                  restart=args.restart, executor=executor)
+                  restart=args.restart, executor=executor, device=device)
         print(f"run folder: {out}")
         return 0
     from .api import default_out, train

@@ -196,7 +196,7 @@ def check_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim: in
 
 def run(cfg: ExperimentConfig | Mapping[str, Any] | None, out_dir: str | os.PathLike[str], resume: bool = False,
         progress: bool = True, stop_after: int | None = None, tensorboard: bool = True, restart: bool = False,
-        executor: ExecutorSpec | None = None) -> Path:
+        executor: ExecutorSpec | None = None, device: str | None = None) -> Path:
     """Run ``cfg`` and write its run folder ``out_dir``; returns the folder.
 
     :param cfg: the spec: an :class:`ExperimentConfig`, or a dict of its fields (validated into one, as a
@@ -212,6 +212,11 @@ def run(cfg: ExperimentConfig | Mapping[str, Any] | None, out_dir: str | os.Path
     :param executor: where the members train (:class:`~assistrl.executors.ExecutorSpec`; default local).
         The results do not depend on it, so a run may be resumed on another executor than it started on
         (``backend.json`` records each part).
+    :param device: train on this device instead of the spec's ``device`` (``cpu``, ``cuda``, ``cuda:N``,
+        ``auto``); with ``resume``, config.json keeps the device the run was started with, and a run
+        started on a GPU continues on a CPU or the other way round (checkpoints hold CPU tensors; the
+        iterations after the switch round as the new device does). ``backend.json`` records the device
+        each part trained on. A GPU this machine does not have is refused before any file is touched.
 
     One process at a time writes a run folder: ``run`` holds the folder's lock (:func:`lock_run_folder`)
     from before it looks at the folder until it returns, and a second ``run`` on it is refused at once.
@@ -231,6 +236,7 @@ def run(cfg: ExperimentConfig | Mapping[str, Any] | None, out_dir: str | os.Path
         cfg.validate()
         executor.validate(cfg.population)
         check_env(cfg)
+        _check_device(cfg.device if device is None else device, executor)
     if executor.backend == "ray":  # Ray installed, and the cluster there, before any file is touched
         from .executors.ray import check_address, check_resources, require_ray
 
@@ -242,6 +248,9 @@ def run(cfg: ExperimentConfig | Mapping[str, Any] | None, out_dir: str | os.Path
     started = False
     try:
         cfg, state = open_run_folder(cfg, out, resume, caller="run()", restart=restart)
+        if device is not None:
+            cfg = cfg.model_copy(update={"device": device})
+        _check_device(cfg.device, executor)
         executor.validate(cfg.population)
         started = True
         remove_stale_temporaries(out)  # a write cut short by SIGKILL; the lock says no one else writes here
@@ -386,7 +395,7 @@ class _Driver:
             plan = _Curriculum(cfg, repeat)
             wall0 = self._start(pop, plan, state, repeat)
             if self.unrecorded is not None:
-                _record_backend(self.out, self.executor, self.resume, self.unrecorded)
+                _record_backend(self.out, self.executor, self.resume, self.unrecorded, str(pop.device))
                 self.unrecorded = None
             self.log.open_repeat(repeat, pop.iteration)
             while pop.iteration < cfg.iterations:
@@ -432,13 +441,25 @@ class _Driver:
         _tick(self.bar, self.cfg, repeat, i, ev.mean_return, alphas)
 
 
-def _record_backend(out: Path, executor: ExecutorSpec, resume: bool, done: int) -> None:
-    """``backend.json``: the executor of each part of the run, ``{"backend": <latest>, "parts": [...]}``."""
+def _check_device(device: str, executor: ExecutorSpec) -> None:
+    """Refuse, in one line, a device name that is not one, or a GPU this machine does not have (a Ray
+    cluster's GPUs are counted by the Ray executor, on the cluster)."""
+    from .trainer.device import check_device_name, resolve_device
+
+    if executor.backend == "ray":
+        check_device_name(device)
+    else:
+        resolve_device(device)
+
+
+def _record_backend(out: Path, executor: ExecutorSpec, resume: bool, done: int, device: str) -> None:
+    """``backend.json``: the executor and the device (resolved: ``auto`` is recorded as what it became)
+    of each part of the run, ``{"backend": <latest>, "device": <latest>, "parts": [...]}``."""
     previous = read_backend(out) if resume else None
     parts = list(previous.get("parts", [])) if previous else []
     if previous and not parts:  # a folder from before parts were recorded
         parts = [{k: v for k, v in previous.items() if k != "parts"} | {"iterations_done": 0}]
-    new = executor.to_dict()
+    new = executor.to_dict() | {"device": device}
     if previous and previous.get("backend", "local") != executor.backend:
         print(f"assistrl: {out} was run with the {previous.get('backend', 'local')} backend so far and continues on "
               f"{executor.backend}; the results do not depend on the backend", file=sys.stderr)

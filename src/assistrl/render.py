@@ -67,7 +67,7 @@ def render_run(run_dir: str | Path, out: str | Path | None = None, member: int |
     if not 0 <= member < cfg.population:
         raise ValueError(f"member = {member} is not allowed: must be in [0, {cfg.population})")
     cfg.num_workers = 0
-    pop = make_population(cfg, cfg.seed)
+    pop = make_population(cfg, cfg.seed, device="cpu")  # one episode's inference: the CPU, on any machine
     try:
         pop.load_state_dict(state)
         env = make(cfg.env, alpha=0.0, render_mode="rgb_array", **cfg.env_kwargs)

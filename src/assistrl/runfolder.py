@@ -568,7 +568,8 @@ def read_results_columns(run_dir: str | os.PathLike[str],
 
 
 def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
-    """Write ``state`` (tensors and plain containers) to ``path`` with ``torch.save``, atomically."""
+    """Write ``state`` (tensors and plain containers) to ``path`` with ``torch.save``, atomically. A
+    population's ``state_dict`` holds CPU tensors whatever its device, so the file opens anywhere."""
     import torch
 
     buf = io.BytesIO()
@@ -576,13 +577,19 @@ def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
     atomic_write_bytes(Path(path), buf.getvalue())
 
 
-def load_checkpoint(path: Path) -> dict[str, Any]:
+def load_checkpoint(path: Path, map_location: Any = "cpu") -> dict[str, Any]:
     """A checkpoint written by :func:`save_checkpoint` (``torch.load(..., weights_only=True)``); a
-    damaged file is a ValueError naming it."""
+    damaged file is a ValueError naming it.
+
+    :param map_location: where its tensors are put (``torch.load``'s ``map_location``). The default,
+        CPU, opens a checkpoint on any machine, whatever device wrote it; a population copies its part
+        onto its own device in ``load_state_dict``, and the sharded executors send CPU tensors to their
+        shards.
+    """
     import torch
 
     try:
-        state = torch.load(path, weights_only=True)
+        state = torch.load(path, weights_only=True, map_location=map_location)
     except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for a damaged file
         first_line = str(exc).splitlines()[0] if str(exc) else "empty"
         raise ValueError(f"{path} cannot be read ({type(exc).__name__}: {first_line}): "

@@ -18,7 +18,8 @@ validated by that algorithm's config (:class:`~assistrl.trainer.ppo.PPOConfig`,
 options of the run's schedule, and the run's algorithm table with every hyperparameter (defaults
 included, as SB3 and CleanRL log them). A recorded ``config.json`` may also hold options its schedule
 does not use, each with its default (Figure 5's no-assist arm records PBT's bounds, which no-assist
-never reads); reading it with ``from_dict(..., recorded=True)`` drops them.
+never reads); reading it with ``from_dict(..., recorded=True)`` drops them. A field a recorded
+``config.json`` does not hold takes its default (one without ``device`` is a CPU run).
 
 **Errors** are one line (:func:`assistrl.validation.explain`): the field as the spec names it, the
 value, and what is allowed.
@@ -411,6 +412,9 @@ class ExperimentConfig(SpecModel):
     repeats: int = Field(1, ge=1, description="independent repeats of the whole run (seeds derived from seed)")
     num_workers: int | None = Field(None, ge=0, description=(
         "environment worker processes (default: one per core when the population has enough environments)"))
+    device: str = Field("cpu", description=(
+        "where the members' tensors live: cpu, cuda, cuda:N or auto (cuda when torch.cuda.is_available(), "
+        "else cpu); config.json keeps what is asked, backend.json the device each part ran on"))
     ppo: dict[str, Any] = Field({}, description="PPO hyperparameters (fields of PPOConfig)",
                                 json_schema_extra={"flag": None})
     ddpg: dict[str, Any] = Field({}, description="DDPG hyperparameters (fields of OffPolicyConfig)",
@@ -460,7 +464,7 @@ class ExperimentConfig(SpecModel):
                                "env_kwargs": dict(self.env_kwargs), "algo": self.algo}
         out.update(self.options.to_dict())
         for key in ("population", "iterations", "steps_per_iteration", "eval_episodes", "eval_deterministic",
-                    "seed", "repeats", "num_workers"):
+                    "seed", "repeats", "num_workers", "device"):
             out[key] = getattr(self, key)
         table = self.algo_config().to_dict()
         table.pop("steps_per_iteration", None)
@@ -528,6 +532,9 @@ class ExperimentConfig(SpecModel):
         if self.steps_per_iteration is None:
             self.steps_per_iteration = 4000 if self.algo == "ppo" else 1000
         self._check_env_and_name()
+        from .trainer.device import check_device_name
+
+        check_device_name(self.device)  # the name only: whether this machine has that GPU is asked when a run starts
         self._check_schedule_options()
         self._build_algo_config()  # refuses a bad table now; algo_config() builds it again from the fields
         for algo in ALGOS:

@@ -305,7 +305,7 @@ def _read_state(path: Path) -> dict:
 
     if not path.is_file():
         raise FileNotFoundError(f"{str(path)!r} does not exist: not a checkpoint of assistrl.tune")
-    return torch.load(path, weights_only=True)
+    return torch.load(path, weights_only=True, map_location="cpu")
 
 
 def _load_into(pop, saved: dict, cfg: ExperimentConfig, where: str) -> None:

@@ -5,6 +5,7 @@ executor only does what it is told, for all members at once:
 
 ==========================  ==========================================================================
 ``P``, ``iteration``        the number of members; iterations trained so far
+``device``                  the device the members train on (resolved; ``backend.json`` records it)
 ``set_alphas(alphas)``      each member's alpha for the next iteration
 ``train_iteration()``       one iteration for every member -> ``IterationStats`` (arrays of length P)
 ``evaluate(seed_key=i)``    every member without assist -> ``EvalResult``
@@ -50,6 +51,7 @@ class Executor(Protocol):
 
     P: int
     iteration: int
+    device: Any
 
     def set_alphas(self, alphas: Sequence[float]) -> None: ...
 

@@ -33,7 +33,7 @@ def auto_workers(cfg: ExperimentConfig, num_envs: int) -> int:
 
 
 def make_population(cfg: ExperimentConfig, seed: int, members: list[int] | None = None,
-                    num_workers: int | None = None) -> Population:
+                    num_workers: int | None = None, device: str | None = None) -> Population:
     """A new population (PPOPopulation, or OffPolicyPopulation for ddpg/td3) of ``cfg`` seeded with
     ``seed`` (a run uses :func:`~assistrl.runfolder.population_seed`).
 
@@ -41,6 +41,8 @@ def make_population(cfg: ExperimentConfig, seed: int, members: list[int] | None 
         the Ray executor holds a contiguous part
     :param num_workers: environment worker processes (default: ``cfg.num_workers``, whose None picks
         one per core when the population has enough environments)
+    :param device: where its tensors live (default: ``cfg.device``, resolved on this machine; a GPU it
+        does not have is a one-line ValueError)
     """
     from ..trainer.offpolicy import OffPolicyPopulation
     from ..trainer.ppo import PPOConfig, PPOPopulation
@@ -49,7 +51,8 @@ def make_population(cfg: ExperimentConfig, seed: int, members: list[int] | None 
     members = list(range(cfg.population)) if members is None else list(members)
     workers = auto_workers(cfg, acfg.num_envs) if num_workers is None else num_workers
     common: dict[str, Any] = dict(seed=seed, num_workers=workers, members=members, eval_episodes=cfg.eval_episodes,
-                                  deterministic_eval=cfg.eval_deterministic, env_kwargs=cfg.env_kwargs)
+                                  deterministic_eval=cfg.eval_deterministic, env_kwargs=cfg.env_kwargs,
+                                  device=cfg.device if device is None else device)
     if isinstance(acfg, PPOConfig):
         return PPOPopulation(cfg.env, len(members), acfg, **common)
     return OffPolicyPopulation(cfg.env, len(members), acfg, **common)

@@ -11,6 +11,11 @@ Numbers: a member's random streams are keyed by its id and every shard runs torc
 member trains bit for bit as in a single population (``tests/test_shards.py``); the checkpoint is the
 same merged state, so a run may be resumed with another ``--shards``, or on another executor.
 
+Devices: each shard builds its population on the spec's ``device`` (resolved in the shard), and the
+member states and checkpoints that cross the pipes are CPU tensors. A spec whose device is not ``cpu``
+starts its shards with ``spawn``: CUDA cannot be used in a child forked from a process that has asked
+the CUDA runtime anything (``torch.cuda.is_available()`` does).
+
 Processes: started with ``fork`` where available (as the environment workers), they ignore SIGINT and
 SIGTERM (the driver handles a signal once and stops them) and die with the driver
 (``PR_SET_PDEATHSIG``). A shard that dies ends the run with one line naming its members; the run
@@ -114,19 +119,25 @@ class ProcessExecutor(ShardedExecutor):
     :param shards: the number of shard processes ``K`` (2 to ``cfg.population``)
     :param num_workers: environment worker processes per shard (default: the cores beyond one per shard,
         shared out, when a shard has at least 8 environments; else 0, stepping in the shard's process)
-    :param start_method: multiprocessing start method (default: ``fork`` where available, else ``spawn``)
+    :param start_method: multiprocessing start method (default: ``fork`` where available and the spec's
+        device is ``cpu``, else ``spawn``)
     """
 
     def __init__(self, cfg: Any, seed: int, shards: int, num_workers: int | None = None,
                  start_method: str | None = None):
+        from ..trainer.device import resolve_device
+
         num_envs = cfg.algo_config().num_envs
         super().__init__(cfg.population, shards, num_envs)
+        #: the device every shard trains on (each shard resolves the spec's device on this machine too)
+        self.device = resolve_device(cfg.device)
         if num_workers is None:
             spare = cores_available() // self.K
             num_workers = spare if spare > 1 and max(self.sizes) * num_envs >= 8 else 0
         self.num_workers = int(num_workers)
         if start_method is None:
-            start_method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+            fork = "fork" in mp.get_all_start_methods() and cfg.device == "cpu"
+            start_method = "fork" if fork else "spawn"
         ctx: Any = mp.get_context(start_method)
         cfg_dict = cfg.to_dict()
         self._conns: list[Any] = []

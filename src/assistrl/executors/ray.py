@@ -14,6 +14,12 @@ each call out to the shards and gathers their answers in member order:
 A member's randomness is keyed by its id (``trainer/rng.py``), not by its position in a shard, so the
 numbers do not depend on ``K``.
 
+Devices: with the spec's ``device`` ``cpu`` the actors reserve no GPU. With ``cuda`` (or ``cuda:N``) or
+``auto`` on a cluster that has GPUs, each actor reserves an equal share of them (``num_gpus``, a
+fraction or one) and trains on the GPU Ray gives it (``cuda`` inside the actor); ``auto`` on a cluster
+without GPUs is ``cpu``, and ``cuda`` there is refused in one line. Member states and checkpoints cross
+the object store as CPU tensors.
+
 Faults. The executor keeps every shard's state from the last ``state_dict`` (the driver takes one per
 iteration for ``checkpoint.pt``) and the calls made to the shard since. When a shard's actor dies (its
 process killed, its machine lost), the executor starts a new actor, loads that state, replays the
@@ -152,12 +158,28 @@ def _in_ray_actor() -> bool:
         return False
 
 
+def _gpu_share(device: str, cluster_gpus: float, actors: int) -> tuple[float, str]:
+    """(GPUs each actor reserves, the device it trains on) for the spec's ``device`` on a cluster with
+    ``cluster_gpus`` GPUs.
+
+    >>> _gpu_share("cpu", 4, 2), _gpu_share("auto", 0, 2), _gpu_share("auto", 1, 4)
+    ((0.0, 'cpu'), (0.0, 'cpu'), (0.25, 'cuda'))
+    """
+    if device == "cpu" or (device == "auto" and cluster_gpus <= 0):
+        return 0.0, "cpu"
+    if cluster_gpus <= 0:
+        raise ValueError(f"device = {device!r} is not allowed here: the Ray cluster has no GPU; use cpu or auto")
+    # at most one GPU each (an actor trains on one device; Ray wants whole numbers above 1); inside an
+    # actor, the GPU Ray assigned is cuda:0
+    return min(1.0, cluster_gpus / actors), "cuda"
+
+
 class ShardActor:
     """The body of one Ray actor: a stacked population of members ``members`` (a public class so that
     tests can run it without Ray)."""
 
     def __init__(self, cfg_dict: dict[str, Any], seed: int, members: Sequence[int], num_workers: int,
-                 threads: int) -> None:
+                 threads: int, device: str | None = None) -> None:
         import torch
 
         from .local import make_population
@@ -166,7 +188,7 @@ class ShardActor:
             signal.signal(signal.SIGTERM, _quiet_sigterm)
         torch.set_num_threads(max(1, int(threads)))
         cfg = ExperimentConfig.from_dict(cfg_dict, source="ray executor")
-        self.pop = make_population(cfg, seed, members=list(members), num_workers=num_workers)
+        self.pop = make_population(cfg, seed, members=list(members), num_workers=num_workers, device=device)
 
     def pid(self) -> int:
         return os.getpid()
@@ -212,6 +234,8 @@ class RayExecutor(ShardedExecutor):
         # an actor with two or more CPUs steps its environments on worker processes, as a local run does
         self._workers = whole if whole > 1 and max(self.sizes) * cfg.algo_config().num_envs >= 8 else 0
         self._threads = whole
+        #: GPUs each actor reserves, and the device the actors train on
+        self.gpus, self.device = _gpu_share(cfg.device, float(ray.cluster_resources().get("GPU", 0)), actors)
         self._cfg_dict = cfg.to_dict()
         self._seed = int(seed)
         self._remote = ray.remote(ShardActor)
@@ -226,8 +250,8 @@ class RayExecutor(ShardedExecutor):
 
     # -- actors ------------------------------------------------------------------------------------
     def _start(self, k: int) -> Any:
-        return self._remote.options(num_cpus=self.cpus, max_restarts=0).remote(
-            self._cfg_dict, self._seed, self._members[k], self._workers, self._threads)
+        return self._remote.options(num_cpus=self.cpus, num_gpus=self.gpus, max_restarts=0).remote(
+            self._cfg_dict, self._seed, self._members[k], self._workers, self._threads, self.device)
 
     def actor_pids(self) -> list[int]:
         """The process id of every actor (tests kill one to play a lost machine)."""

@@ -15,6 +15,13 @@ episodes at the boundary, and ``train_return``, the mean over episodes that fini
 would lean toward short episodes.) The environments are saved in every
 checkpoint as the seed and actions that rebuild them (``vec_env.py``), so a run resumed from a
 checkpoint repeats, bit for bit, what the uninterrupted run would have done.
+
+Devices: a population's tensors live on its ``device`` (``"cpu"`` by default, ``"cuda"``, ``"cuda:N"``
+or ``"auto"``; ``device.py``). Observations come from the environments as numpy arrays and go onto the
+device (a view, not a copy, on CPU), actions come back to numpy, random numbers are drawn on CPU and
+moved (``rng.py``), and :meth:`Population.state_dict` and :meth:`Population.get_member_state` return CPU
+tensors, so a checkpoint or a member's state opens on any device, and a run started on a GPU resumes on
+a CPU (with that device's rounding from then on) or the other way round.
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ import torch
 
 from ..assist.core import check_alpha, stages_of
 from ..validation import check_int
+from .device import cpu_copy, from_numpy, resolve_device, to_numpy
 from .rng import MemberRNG
 from .vec_env import EnvSpec, EpisodeSummary, PopulationVecEnv
 
@@ -117,11 +125,14 @@ class Population:
         exploration noise, its training environments' seeds) comes from streams seeded by ``seed`` and
         its id (:class:`~assistrl.trainer.rng.MemberRNG`), so a shard holding members 4-7 of a run
         trains them exactly as the whole population in one process would.
+    :param device: where every tensor lives: ``"cpu"`` (default), ``"cuda"``, ``"cuda:N"``, ``"auto"``
+        (cuda when ``torch.cuda.is_available()``, else cpu) or a ``torch.device``; a GPU this machine
+        does not have is refused (ValueError, one line)
     """
 
     def __init__(self, env: str | EnvSpec, population: int, num_envs: int, seed: int = 0, num_workers: int = 0,
                  eval_episodes: int = 10, deterministic_eval: bool = True, env_kwargs: dict | None = None,
-                 members: Sequence[int] | None = None):
+                 members: Sequence[int] | None = None, device: str | torch.device = "cpu"):
         if isinstance(env, str):
             env = EnvSpec(env, tuple(sorted((env_kwargs or {}).items())))
         population = check_int("population", population, minimum=1)
@@ -132,6 +143,8 @@ class Population:
         members = list(range(population)) if members is None else [int(m) for m in members]
         if len(members) != population or len(set(members)) != population or min(members) < 0:
             raise ValueError(f"members must be {population} distinct ids >= 0, got {members!r}")
+        #: where the population's tensors live (``device.py``)
+        self.device = resolve_device(device)
         self.spec = env
         self.P = population
         #: the members' ids in the whole population (their random streams are keyed by them)
@@ -159,7 +172,7 @@ class Population:
         #: members whose weights, optimiser state or experience became non-finite (see :meth:`_mark_failed`)
         self.failed = np.zeros(population, dtype=bool)
         #: every member's own random streams (``rng.py``)
-        self.rng = MemberRNG(self.seed, members)
+        self.rng = MemberRNG(self.seed, members, device=self.device)
         #: the algorithm's diagnostics of the last iteration, per member (set by ``_rollout_and_update``)
         self.metrics: dict[str, np.ndarray] = {}
         #: seconds spent per phase (env stepping, policy inference, update, evaluation), for profiling
@@ -227,6 +240,16 @@ class Population:
     def _rollout_and_update(self, obs: np.ndarray) -> list[EpisodeSummary]:
         raise NotImplementedError
 
+    # -- numpy <-> the device -----------------------------------------------------------------------
+    def _tensor(self, x: np.ndarray) -> torch.Tensor:
+        """An environment array on the population's device: a view of ``x`` on CPU, a copy elsewhere."""
+        return from_numpy(x, self.device)
+
+    @staticmethod
+    def _numpy(t: torch.Tensor) -> np.ndarray:
+        """A tensor of the population's device as a numpy array (a view on CPU)."""
+        return to_numpy(t)
+
     # -- acting ------------------------------------------------------------------------------------
     def act(self, obs: np.ndarray, deterministic: bool = False, rng: MemberRNG | None = None) -> np.ndarray:
         """Actions for ``obs`` of shape ``(P, B, obs_dim)``: ``(P, B)`` ints or ``(P, B, act_dim)``.
@@ -256,8 +279,8 @@ class Population:
         # sampled evaluation actions come from streams of their own, keyed by the evaluation: how long the
         # slowest member's episodes run must not shift what any member draws next (one stream per half of
         # the environments, since the halves stop independently)
-        rng = None if self.deterministic_eval else [MemberRNG(s, self.members) for s in seeds_for(self.seed, key, 3,
-                                                                                                  n=2)]
+        rng = None if self.deterministic_eval else [MemberRNG(s, self.members, device=self.device)
+                                                    for s in seeds_for(self.seed, key, 3, n=2)]
         with torch_threads(1):
             steps = self._eval_loop(venv, obs, returns, success, E, rng)
         with np.errstate(all="ignore"):
@@ -315,18 +338,18 @@ class Population:
         raise NotImplementedError
 
     def get_member_state(self, i: int) -> dict[str, torch.Tensor]:
-        """A copy of member ``i``'s complete state: weights, optimiser state, observation statistics."""
+        """A CPU copy of member ``i``'s complete state: weights, optimiser state, observation statistics."""
         self._check_member(i)
-        return {k: t[i].clone() for k, t in self._member_tensors().items()}
+        return {k: cpu_copy(t[i]) for k, t in self._member_tensors().items()}
 
     @torch.no_grad()
     def _finite_members(self) -> np.ndarray:
         """Which members' tensors (weights, optimiser moments, statistics) are all finite, ``(P,)``."""
-        ok = torch.ones(self.P, dtype=torch.bool)
+        ok = torch.ones(self.P, dtype=torch.bool, device=self.device)
         for t in self._member_tensors().values():
             if t.is_floating_point() and t.dim() >= 1:
                 ok &= torch.isfinite(t.reshape(self.P, -1)).all(1)
-        return ok.numpy()
+        return to_numpy(ok)
 
     def _mark_failed(self, episodes: list[EpisodeSummary]) -> None:
         """Mark the members that failed this iteration: non-finite tensors after the update, or a training
@@ -341,7 +364,8 @@ class Population:
         self.failed |= bad
 
     def set_member_state(self, i: int, state: dict[str, torch.Tensor]) -> None:
-        """Overwrite member ``i``'s complete state with ``state`` (from :meth:`get_member_state`)."""
+        """Overwrite member ``i``'s complete state with ``state`` (from :meth:`get_member_state`; its
+        tensors may be on any device: they are copied onto this population's)."""
         self._check_member(i)
         tensors = self._member_tensors()
         missing = set(tensors) - set(state)
@@ -362,15 +386,17 @@ class Population:
 
     # -- checkpoints -------------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        """Everything needed to continue exactly: tensors, counters, RNG state (plain tensors only)."""
+        """Everything needed to continue exactly: tensors, counters, RNG state (plain CPU tensors only,
+        whatever the device, so that a checkpoint opens on any machine)."""
+        cpu = torch.device("cpu")
         return {
-            "tensors": {k: t.detach().clone() for k, t in self._member_tensors().items()},
+            "tensors": {k: cpu_copy(t) for k, t in self._member_tensors().items()},
             "extra": self._extra_state(),
             "iteration": self.iteration,
             "seed": self.seed,
-            "env_steps": torch.as_tensor(self.env_steps),
-            "alphas": torch.as_tensor(self.alphas),
-            "failed": torch.as_tensor(self.failed),
+            "env_steps": torch.as_tensor(self.env_steps, device=cpu),
+            "alphas": torch.as_tensor(self.alphas, device=cpu),
+            "failed": torch.as_tensor(self.failed, device=cpu),
             "rng": self.rng.state_dict(),
             "envs": self._env_state(),
         }
@@ -381,11 +407,12 @@ class Population:
         if not self._envs_started:
             return None
         recipes = self.venv.get_state()
+        cpu = torch.device("cpu")
         return {
-            "base_seed": torch.tensor([r["base_seed"] for r in recipes], dtype=torch.int64),
-            "episode_no": torch.tensor([r["episode_no"] for r in recipes], dtype=torch.int64),
-            "ret": torch.tensor([r["ret"] for r in recipes], dtype=torch.float64),
-            "len": torch.tensor([r["len"] for r in recipes], dtype=torch.int64),
+            "base_seed": torch.tensor([r["base_seed"] for r in recipes], dtype=torch.int64, device=cpu),
+            "episode_no": torch.tensor([r["episode_no"] for r in recipes], dtype=torch.int64, device=cpu),
+            "ret": torch.tensor([r["ret"] for r in recipes], dtype=torch.float64, device=cpu),
+            "len": torch.tensor([r["len"] for r in recipes], dtype=torch.int64, device=cpu),
             "actions": [torch.from_numpy(r["actions"]) for r in recipes],
             "alphas": [torch.from_numpy(r["alphas"]) for r in recipes],
             "obs": torch.from_numpy(self.venv.bufs["obs"].copy()),
@@ -399,11 +426,12 @@ class Population:
             return
         recipes = [{"base_seed": int(envs["base_seed"][k]), "episode_no": int(envs["episode_no"][k]),
                     "ret": float(envs["ret"][k]), "len": int(envs["len"][k]),
-                    "actions": envs["actions"][k].numpy(), "alphas": envs["alphas"][k].numpy()}
+                    "actions": to_numpy(envs["actions"][k]), "alphas": to_numpy(envs["alphas"][k])}
                    for k in range(len(envs["actions"]))]
         obs = self.venv.set_state(recipes)
-        if not np.array_equal(obs, envs["obs"].numpy()):
-            bad = int(np.flatnonzero((obs != envs["obs"].numpy()).any(1))[0])
+        saved = to_numpy(envs["obs"])
+        if not np.array_equal(obs, saved):
+            bad = int(np.flatnonzero((obs != saved).any(1))[0])
             raise RuntimeError(f"training environment {bad} did not replay to its saved observation: the "
                                f"environment {self.spec.env_id} is not deterministic, so this checkpoint cannot be "
                                "resumed exactly")
@@ -411,6 +439,8 @@ class Population:
 
     @torch.no_grad()
     def load_state_dict(self, state: dict) -> None:
+        """Continue from ``state`` (from :meth:`state_dict`; its tensors may be on any device, e.g. a
+        checkpoint read with ``map_location="cpu"``: they are copied onto this population's)."""
         if "rng" not in state:
             raise ValueError("this checkpoint was written by an assistrl version whose members shared one random "
                              "stream (before per-member random streams), so it cannot be continued exactly by this "
@@ -420,9 +450,9 @@ class Population:
         self._load_extra_state(state["extra"])
         self.iteration = int(state["iteration"])
         self.seed = int(state["seed"])
-        self.env_steps = state["env_steps"].numpy().astype(np.int64).copy()
+        self.env_steps = to_numpy(state["env_steps"]).astype(np.int64).copy()
         self.set_alphas(state["alphas"].tolist())
-        self.failed = state["failed"].numpy().astype(bool).copy() if "failed" in state else ~self._finite_members()
+        self.failed = to_numpy(state["failed"]).astype(bool).copy() if "failed" in state else ~self._finite_members()
         self.rng.load_state_dict(state["rng"])
         self._load_env_state(state.get("envs"))
 

@@ -40,7 +40,12 @@ Memory: with HER ``4 * (2 * obs_dim + act_dim + 2 + goal_dim) + 16`` bytes per t
 ``goal_dim = 0`` and no 16); for the default 16 members x 10^6 transitions on FetchReach (obs 13,
 act 4, goal 3) that is 16 * 10^6 * 156 B = 2.5 GB if completely filled. The tensors are allocated
 with ``torch.zeros``, whose pages the operating system only backs once written, so a run uses what
-it fills (60 iterations x 1,000 steps is 6% of it).
+it fills (60 iterations x 1,000 steps is 6% of it). On a GPU (``device``) the whole buffer is allocated
+in the GPU's memory at once.
+
+Devices: the buffer lives on ``device``, with everything it computes; the indices it samples come from
+the members' streams (drawn on CPU, ``rng.py``), ``compute_reward`` gets numpy arrays, and
+:meth:`ReplayBuffer.state_dict` and :meth:`ReplayBuffer.member_state` return CPU copies.
 """
 
 from __future__ import annotations
@@ -51,6 +56,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from .device import cpu_copy, to_numpy
 from .rng import MemberRNG
 
 __all__ = ["ReplayBuffer"]
@@ -65,28 +71,31 @@ class ReplayBuffer:
     :param obs_dim: flattened observation length (for goal envs, ``concat(observation, goal)``)
     :param act_dim: action length
     :param goal_dim: goal length for goal-based environments (0: no hindsight bookkeeping)
+    :param device: where the stored fields live (default CPU)
     """
 
-    def __init__(self, population: int, num_envs: int, capacity: int, obs_dim: int, act_dim: int, goal_dim: int = 0):
+    def __init__(self, population: int, num_envs: int, capacity: int, obs_dim: int, act_dim: int, goal_dim: int = 0,
+                 device: str | torch.device = "cpu"):
         self.P, self.N = population, num_envs
         self.C = max(1, capacity // num_envs)
+        self.device = dev = torch.device(device)
         shape = (population, num_envs, self.C)
         self.fields: dict[str, torch.Tensor] = {
-            "obs": torch.zeros(*shape, obs_dim),
-            "next_obs": torch.zeros(*shape, obs_dim),
-            "action": torch.zeros(*shape, act_dim),
-            "reward": torch.zeros(shape),
-            "terminated": torch.zeros(shape),
+            "obs": torch.zeros(*shape, obs_dim, device=dev),
+            "next_obs": torch.zeros(*shape, obs_dim, device=dev),
+            "action": torch.zeros(*shape, act_dim, device=dev),
+            "reward": torch.zeros(shape, device=dev),
+            "terminated": torch.zeros(shape, device=dev),
         }
         self.goal_dim = goal_dim
         if goal_dim:
-            self.fields["next_ag"] = torch.zeros(*shape, goal_dim)
+            self.fields["next_ag"] = torch.zeros(*shape, goal_dim, device=dev)
             # index of this step in its episode (from the episode's first stored step)
-            self.fields["ep_t"] = torch.zeros(shape, dtype=torch.long)
+            self.fields["ep_t"] = torch.zeros(shape, dtype=torch.long, device=dev)
             # steps of this step's episode once it is closed; 0 while it is running
-            self.fields["ep_len"] = torch.zeros(shape, dtype=torch.long)
+            self.fields["ep_len"] = torch.zeros(shape, dtype=torch.long, device=dev)
             #: steps of each stream's running episode written so far (0: none running)
-            self.run_len = torch.zeros(population, num_envs, dtype=torch.long)
+            self.run_len = torch.zeros(population, num_envs, dtype=torch.long, device=dev)
         self.ptr = 0
         self.size = 0
 
@@ -118,7 +127,7 @@ class ReplayBuffer:
         self.ptr = (p + 1) % self.C
         self.size = min(self.size + 1, self.C)
         if self.goal_dim:
-            self._close(torch.as_tensor(done, dtype=torch.bool))
+            self._close(torch.as_tensor(done, dtype=torch.bool, device=self.device))
 
     def end_episodes(self) -> None:
         """Close every running episode at its last stored step (its environments will not continue it)."""
@@ -137,7 +146,7 @@ class ReplayBuffer:
         m, j = torch.nonzero(mask, as_tuple=True)
         n = self.run_len[m, j]
         stored = n.clamp(max=self.C)
-        back = torch.arange(int(stored.max()))
+        back = torch.arange(int(stored.max()), device=self.device)
         r, c = torch.nonzero(back.unsqueeze(0) < stored.unsqueeze(1), as_tuple=True)  # stream r, c steps back
         self.fields["ep_len"][m[r], j[r], (self.ptr - 1 - c) % self.C] = n[r]
         self.run_len[mask] = 0
@@ -157,7 +166,7 @@ class ReplayBuffer:
     def gather(self, name: str, env: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
         """Field ``name`` at per-member indices ``(P, B)`` -> ``(P, B, ...)``."""
         t = self.fields[name]
-        m = torch.arange(self.P).unsqueeze(1).expand_as(env)
+        m = torch.arange(self.P, device=self.device).unsqueeze(1).expand_as(env)
         return t[m, env, pos]
 
     def future_steps(self, env: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
@@ -166,7 +175,7 @@ class ReplayBuffer:
         For a step of a running episode that is the number of writes to its stream since (read now);
         for a closed one, ``ep_len - 1 - ep_t``.
         """
-        m = torch.arange(self.P).unsqueeze(1).expand_as(env)
+        m = torch.arange(self.P, device=self.device).unsqueeze(1).expand_as(env)
         after = (self.ptr - 1 - pos) % self.C  # writes to this stream after position pos
         running = after < self.run_len[m, env]
         closed = self.fields["ep_len"][m, env, pos] - 1 - self.fields["ep_t"][m, env, pos]
@@ -195,17 +204,18 @@ class ReplayBuffer:
             next_obs[..., -g:] = torch.where(relabel.unsqueeze(-1), goal, next_obs[..., -g:])
             next_ag = self.gather("next_ag", env, pos)
             new_r = torch.as_tensor(
-                np.asarray(compute_reward(next_ag[relabel].numpy(), goal[relabel].numpy(), None), dtype=np.float32))
+                np.asarray(compute_reward(to_numpy(next_ag[relabel]), to_numpy(goal[relabel]), None), dtype=np.float32),
+                device=self.device)
             reward[relabel] = new_r
         return {"obs": obs, "next_obs": next_obs, "reward": reward,
                 "action": self.gather("action", env, pos), "terminated": self.gather("terminated", env, pos)}
 
     # -- member state ------------------------------------------------------------------------------
     def member_state(self, i: int) -> dict[str, torch.Tensor]:
-        """A copy of member ``i``'s slice (and, with hindsight bookkeeping, its running-episode lengths)."""
-        out = {k: t[i, :, : self.size].clone() for k, t in self.fields.items()}
+        """A CPU copy of member ``i``'s slice (and, with hindsight bookkeeping, its running-episode lengths)."""
+        out = {k: cpu_copy(t[i, :, : self.size]) for k, t in self.fields.items()}
         if self.goal_dim:
-            out["run_len"] = self.run_len[i].clone()
+            out["run_len"] = cpu_copy(self.run_len[i])
         return out
 
     def load_member_state(self, i: int, state: dict[str, torch.Tensor]) -> None:
@@ -218,18 +228,20 @@ class ReplayBuffer:
             t[i, :, : self.size] = state[k][:, : self.size]
         if self.goal_dim:
             self.run_len[i] = state["run_len"]
-            member = torch.zeros(self.P, self.N, dtype=torch.bool)
+            member = torch.zeros(self.P, self.N, dtype=torch.bool, device=self.device)
             member[i] = True
             self._close(member)
 
     def state_dict(self) -> dict:
-        out: dict[str, Any] = {k: t[:, :, : self.size].clone() for k, t in self.fields.items()}
+        """CPU copies of the filled part of every field, and the write position."""
+        out: dict[str, Any] = {k: cpu_copy(t[:, :, : self.size]) for k, t in self.fields.items()}
         out["ptr"], out["size"] = self.ptr, self.size
         if self.goal_dim:
-            out["run_len"] = self.run_len.clone()
+            out["run_len"] = cpu_copy(self.run_len)
         return out
 
     def load_state_dict(self, state: dict) -> None:
+        """The buffer of ``state`` (from :meth:`state_dict`, its tensors on any device), copied in."""
         self.ptr, self.size = int(state["ptr"]), int(state["size"])
         for k, t in self.fields.items():
             t[:, :, : self.size] = state[k]

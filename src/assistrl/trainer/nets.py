@@ -12,6 +12,10 @@ dispatch overhead per call) and keeps the state a plain dict of tensors, easy to
 
 Also here: per-member gradient-norm clipping, a stacked Adam whose learning rate can differ per member
 (PBT may search it), and per-member running observation statistics.
+
+Devices: every tensor is created on the ``device`` given (default CPU). Initial weights are drawn and
+orthogonalised on CPU from CPU generators and then moved, so a member starts from the same weights on
+every device. ``state_dict`` and ``member_state`` return CPU copies; the loaders copy onto the device.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ from collections.abc import Iterable, Sequence
 
 import torch
 from torch import nn
+
+from .device import cpu_copy
 
 __all__ = ["RunningMeanStd", "StackedAdam", "StackedMLP", "clip_grad_norm_per_member"]
 
@@ -64,13 +70,16 @@ class StackedMLP(nn.Module):
     :param sizes: layer widths including input and output, e.g. ``(8, 64, 64, 4)``
     :param activation: ``"tanh"`` or ``"relu"`` between hidden layers
     :param out_gain: orthogonal-init gain of the last layer (hidden layers use ``sqrt(2)``)
-    :param generator: torch generator for the initialisation (determinism), or one per member (then
+    :param generator: CPU torch generator for the initialisation (determinism), or one per member (then
         member ``p``'s weights depend on ``generator[p]`` only, drawn layer by layer)
+    :param device: where the weights live; they are drawn on CPU and moved there, so they do not depend on it
     """
 
     def __init__(self, population: int, sizes: Sequence[int], activation: str = "tanh", out_gain: float = 1.0,
-                 generator: torch.Generator | Sequence[torch.Generator] | None = None):
+                 generator: torch.Generator | Sequence[torch.Generator] | None = None,
+                 device: str | torch.device = "cpu"):
         super().__init__()
+        device = torch.device(device)
         if activation not in _ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}")
         self.population = population
@@ -87,11 +96,11 @@ class StackedMLP(nn.Module):
             gens = [generator] * population
         for layer, (i, o) in enumerate(zip(self.sizes[:-1], self.sizes[1:])):
             gain = out_gain if layer == n_layers - 1 else math.sqrt(2.0)
-            w = torch.empty(population, i, o)
+            w = torch.empty(population, i, o, device="cpu")
             for p in range(population):
                 w[p] = _orthogonal(i, o, gain, gens[p])
-            self.weights.append(nn.Parameter(w))
-            self.biases.append(nn.Parameter(torch.zeros(population, 1, o)))
+            self.weights.append(nn.Parameter(w if device.type == "cpu" else w.to(device)))
+            self.biases.append(nn.Parameter(torch.zeros(population, 1, o, device=device)))
         # the layers as a plain tuple: iterating ParameterLists costs more than the tiny layers themselves
         # (parameters are only ever changed in place, so the tuple stays valid)
         self._layers = tuple(zip(self.weights, self.biases))
@@ -118,8 +127,8 @@ def _orthogonal(rows: int, cols: int, gain: float, generator: torch.Generator | 
 
     The QR decomposition runs on one thread: LAPACK rounds differently on two, and a member's initial
     weights must not depend on the thread count of the process it is built in (a Ray actor with one
-    CPU, a local run with two)."""
-    flat = torch.randn(max(rows, cols), min(rows, cols), generator=generator)
+    CPU, a local run with two). Drawn and decomposed on CPU (``generator`` is a CPU generator)."""
+    flat = torch.randn(max(rows, cols), min(rows, cols), generator=generator, device="cpu")
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -214,9 +223,10 @@ class StackedAdam:
         torch._foreach_sub_(ps, steps)
 
     def member_state(self, i: int) -> dict[str, torch.Tensor]:
-        out = {f"m{j}": m[i].clone() for j, m in enumerate(self.m)}
-        out.update({f"v{j}": v[i].clone() for j, v in enumerate(self.v)})
-        out["lr"] = self.lr[i].clone()
+        """A CPU copy of member ``i``'s moments and learning rate."""
+        out = {f"m{j}": cpu_copy(m[i]) for j, m in enumerate(self.m)}
+        out.update({f"v{j}": cpu_copy(v[i]) for j, v in enumerate(self.v)})
+        out["lr"] = cpu_copy(self.lr[i])
         return out
 
     def load_member_state(self, i: int, state: dict[str, torch.Tensor]) -> None:
@@ -227,7 +237,9 @@ class StackedAdam:
         self.lr[i] = state["lr"]
 
     def state_dict(self) -> dict:
-        return {"t": self.t, "lr": self.lr.clone(), "m": [m.clone() for m in self.m], "v": [v.clone() for v in self.v]}
+        """CPU copies of the learning rates and moments, and the step count."""
+        return {"t": self.t, "lr": cpu_copy(self.lr), "m": [cpu_copy(m) for m in self.m],
+                "v": [cpu_copy(v) for v in self.v]}
 
     def load_state_dict(self, state: dict) -> None:
         self.t = int(state["t"])
@@ -260,10 +272,12 @@ class RunningMeanStd:
     ([[3.0]], [[2.0]], [5.0])
     """
 
-    def __init__(self, population: int, dim: int, clip: float = 10.0, eps: float = 1e-8):
-        self.mean = torch.zeros(population, dim, dtype=torch.float64)
-        self.var = torch.ones(population, dim, dtype=torch.float64)
-        self.count = torch.zeros(population, dtype=torch.float64)
+    def __init__(self, population: int, dim: int, clip: float = 10.0, eps: float = 1e-8,
+                 device: str | torch.device = "cpu"):
+        self.device = torch.device(device)
+        self.mean = torch.zeros(population, dim, dtype=torch.float64, device=self.device)
+        self.var = torch.ones(population, dim, dtype=torch.float64, device=self.device)
+        self.count = torch.zeros(population, dtype=torch.float64, device=self.device)
         self.clip = clip
         self.eps = eps
 
@@ -291,7 +305,8 @@ class RunningMeanStd:
         return ((x - mean) / std).clamp(-self.clip, self.clip)
 
     def member_state(self, i: int) -> dict[str, torch.Tensor]:
-        return {"mean": self.mean[i].clone(), "var": self.var[i].clone(), "count": self.count[i].clone()}
+        """A CPU copy of member ``i``'s statistics."""
+        return {"mean": cpu_copy(self.mean[i]), "var": cpu_copy(self.var[i]), "count": cpu_copy(self.count[i])}
 
     def load_member_state(self, i: int, state: dict[str, torch.Tensor]) -> None:
         self.mean[i] = state["mean"]
@@ -299,9 +314,11 @@ class RunningMeanStd:
         self.count[i] = state["count"]
 
     def state_dict(self) -> dict:
-        return {"mean": self.mean.clone(), "var": self.var.clone(), "count": self.count.clone()}
+        """CPU copies of the statistics."""
+        return {"mean": cpu_copy(self.mean), "var": cpu_copy(self.var), "count": cpu_copy(self.count)}
 
     def load_state_dict(self, state: dict) -> None:
-        self.mean = state["mean"].clone()
-        self.var = state["var"].clone()
-        self.count = state["count"].clone()
+        """The statistics of ``state``, copied onto this object's device."""
+        self.mean = state["mean"].to(self.device, copy=True)
+        self.var = state["var"].to(self.device, copy=True)
+        self.count = state["count"].to(self.device, copy=True)

@@ -44,6 +44,7 @@ import torch
 from .base import Population
 from .buffers import ReplayBuffer
 from .config import AlgoConfig, HiddenSizes
+from .device import cpu_copy
 from .nets import RunningMeanStd, StackedAdam, StackedMLP
 from .vec_env import EnvSpec, EpisodeSummary
 
@@ -165,16 +166,18 @@ class OffPolicyPopulation(Population):
     :param seed: run seed
     :param num_workers: environment worker processes (0: step in this process)
     :param eval_episodes: default evaluation episodes per member
+    :param device: where the members' tensors and replay buffers live (``"cpu"``, ``"cuda"``, ``"cuda:N"``,
+        ``"auto"``; :class:`~assistrl.trainer.base.Population`)
     """
 
     def __init__(self, env: str | EnvSpec, population: int, config: OffPolicyConfig | None = None, seed: int = 0,
                  num_workers: int = 0, eval_episodes: int = 10, deterministic_eval: bool = True,
-                 env_kwargs: dict | None = None, members=None):
+                 env_kwargs: dict | None = None, members=None, device: str | torch.device = "cpu"):
         self.config = c = config or OffPolicyConfig()
         c.validate()
         super().__init__(env, population, c.num_envs, seed=seed, num_workers=num_workers,
                          eval_episodes=eval_episodes, deterministic_eval=deterministic_eval, env_kwargs=env_kwargs,
-                         members=members)
+                         members=members, device=device)
         if self.discrete:
             self.close()
             raise ValueError(f"{c.algo} needs continuous actions; {self.spec.env_id} has discrete actions "
@@ -182,14 +185,15 @@ class OffPolicyPopulation(Population):
         if c.her and not self.venv.goal_based:
             self.close()
             raise ValueError(f"her=True needs a goal-based environment (Dict observations); {self.spec.env_id} is not")
-        P, hid, D, A = self.P, tuple(c.hidden_sizes), self.obs_dim, self.act_dim
+        P, hid, D, A, dev = self.P, tuple(c.hidden_sizes), self.obs_dim, self.act_dim, self.device
         g = [self.rng.init_generator(k) for k in range(P)]  # each member's networks from its own generator
-        self.actor = StackedMLP(P, (D, *hid, A), c.activation, out_gain=0.01, generator=g)
+        self.actor = StackedMLP(P, (D, *hid, A), c.activation, out_gain=0.01, generator=g, device=dev)
         n_critics = 2 if c.algo == "td3" else 1
-        self.critics = [StackedMLP(P, (D + A, *hid, 1), c.activation, out_gain=1.0, generator=g)
+        self.critics = [StackedMLP(P, (D + A, *hid, 1), c.activation, out_gain=1.0, generator=g, device=dev)
                         for _ in range(n_critics)]
-        self.actor_target = StackedMLP(P, (D, *hid, A), c.activation, generator=g)
-        self.critic_targets = [StackedMLP(P, (D + A, *hid, 1), c.activation, generator=g) for _ in range(n_critics)]
+        self.actor_target = StackedMLP(P, (D, *hid, A), c.activation, generator=g, device=dev)
+        self.critic_targets = [StackedMLP(P, (D + A, *hid, 1), c.activation, generator=g, device=dev)
+                               for _ in range(n_critics)]
         with torch.no_grad():
             for dst, src in zip([self.actor_target, *self.critic_targets], [self.actor, *self.critics]):
                 for pd, ps in zip(dst.parameters(), src.parameters()):
@@ -197,19 +201,19 @@ class OffPolicyPopulation(Population):
                     pd.requires_grad_(False)
         self.actor_params = list(self.actor.parameters())
         self.critic_params = [p for q in self.critics for p in q.parameters()]
-        self.actor_opt = StackedAdam(self.actor_params, torch.full((P,), float(c.actor_lr), dtype=torch.float64),
-                                     eps=1e-8)
-        self.critic_opt = StackedAdam(self.critic_params, torch.full((P,), float(c.critic_lr), dtype=torch.float64),
-                                      eps=1e-8)
+        self.actor_opt = StackedAdam(self.actor_params,
+                                     torch.full((P,), float(c.actor_lr), dtype=torch.float64, device=dev), eps=1e-8)
+        self.critic_opt = StackedAdam(self.critic_params,
+                                      torch.full((P,), float(c.critic_lr), dtype=torch.float64, device=dev), eps=1e-8)
         self._acc: dict | None = None
-        self.obs_rms = RunningMeanStd(P, D) if c.normalize_obs else None
-        self.buffer = ReplayBuffer(P, self.N, c.buffer_size, D, A, self.venv.goal_dim if c.her else 0)
+        self.obs_rms = RunningMeanStd(P, D, device=dev) if c.normalize_obs else None
+        self.buffer = ReplayBuffer(P, self.N, c.buffer_size, D, A, self.venv.goal_dim if c.her else 0, device=dev)
         _warn_if_replay_exceeds_memory(self.buffer, c)
-        low = torch.as_tensor(self.action_space.low, dtype=torch.float32)
-        high = torch.as_tensor(self.action_space.high, dtype=torch.float32)
+        low = torch.as_tensor(self.action_space.low, dtype=torch.float32, device=dev)
+        high = torch.as_tensor(self.action_space.high, dtype=torch.float32, device=dev)
         self._low, self._high = low, high
         self._scale, self._center = (high - low) / 2, (high + low) / 2
-        self._ou = torch.zeros(P, self.N, A)
+        self._ou = torch.zeros(P, self.N, A, device=dev)
         self.updates = 0
         self._reward_env: Any = None
         if c.her:
@@ -230,9 +234,9 @@ class OffPolicyPopulation(Population):
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = True, rng=None) -> np.ndarray:
         """The actors' actions for ``obs`` ``(P, B, obs_dim)`` (evaluation is always noise-free)."""
-        a = self._mu(self.actor, self._norm(torch.as_tensor(obs, dtype=torch.float32)))
+        a = self._mu(self.actor, self._norm(torch.as_tensor(obs, dtype=torch.float32, device=self.device)))
         # a failed member's NaN never reaches the environment (Population._mark_failed)
-        return torch.maximum(torch.minimum(torch.nan_to_num(a, nan=0.0), self._high), self._low).numpy()
+        return self._numpy(torch.maximum(torch.minimum(torch.nan_to_num(a, nan=0.0), self._high), self._low))
 
     def _explore(self, x: torch.Tensor) -> torch.Tensor:
         c = self.config
@@ -256,7 +260,7 @@ class OffPolicyPopulation(Population):
         T = c.steps_per_iteration // N
         bufs = self.venv.bufs
         episodes: list[EpisodeSummary] = []
-        P_zero = torch.zeros(P, dtype=torch.float64)
+        P_zero = torch.zeros(P, dtype=torch.float64, device=self.device)
         self._acc = {k: P_zero.clone() for k in ("critic_loss", "q_mean", "target_q_mean", "actor_loss",
                                                   "noise_sq")}
         self._acc.update(critic_n=0, actor_n=0, noise_n=0)
@@ -265,7 +269,7 @@ class OffPolicyPopulation(Population):
         t_env = t_upd = 0.0
         t_start = clock()
         for t in range(T):
-            raw = torch.from_numpy(obs_np).view(P, N, D).clone()
+            raw = self._tensor(obs_np).view(P, N, D).clone()
             if self.obs_rms is not None:
                 self.obs_rms.update(raw)
             if self.env_steps[0] < c.learning_starts:
@@ -275,21 +279,21 @@ class OffPolicyPopulation(Population):
                 with torch.no_grad():
                     a = self._explore(self._norm(raw))
             t0 = clock()
-            episodes.extend(self.venv.step(a.reshape(P * N, -1).numpy()))
+            episodes.extend(self.venv.step(self._numpy(a.reshape(P * N, -1))))
             t_env += clock() - t0
-            rew = torch.from_numpy(bufs["rew"]).view(P, N).float()
-            term = torch.from_numpy(bufs["term"]).view(P, N)
-            trunc = torch.from_numpy(bufs["trunc"]).view(P, N)
+            rew = self._tensor(bufs["rew"]).view(P, N).float()
+            term = self._tensor(bufs["term"]).view(P, N)
+            trunc = self._tensor(bufs["trunc"]).view(P, N)
             done = term | trunc
-            nxt = torch.from_numpy(obs_np).view(P, N, D).clone()
+            nxt = self._tensor(obs_np).view(P, N, D).clone()
             if done.any():
-                final = torch.from_numpy(bufs["final_obs"]).view(P, N, D)
+                final = self._tensor(bufs["final_obs"]).view(P, N, D)
                 nxt[done] = final[done]
             next_ag = None
             if self.buffer.goal_dim:
-                next_ag = torch.from_numpy(bufs["ag"]).view(P, N, -1).clone()
+                next_ag = self._tensor(bufs["ag"]).view(P, N, -1).clone()
                 if done.any():
-                    next_ag[done] = torch.from_numpy(bufs["final_ag"]).view(P, N, -1)[done]
+                    next_ag[done] = self._tensor(bufs["final_ag"]).view(P, N, -1)[done]
             # the buffer ends an episode at ``done``, and by itself where one was cut (a stored obs that is
             # not its stream's previous next_obs); episodes that run on across iterations stay whole
             self.buffer.add(raw, nxt, a, rew, term.float(), done, next_ag)
@@ -304,10 +308,10 @@ class OffPolicyPopulation(Population):
         self.timings["train_env"] += t_env
         self.timings["update"] += t_upd
         self.timings["train_policy"] += clock() - t_start - t_env - t_upd
-        acc, nan = self._acc, torch.full((P,), float("nan"), dtype=torch.float64)
+        acc, nan = self._acc, torch.full((P,), float("nan"), dtype=torch.float64, device=self.device)
 
         def mean(key: str, n: int) -> np.ndarray:
-            return (acc[key] / n if n else nan).numpy().copy()
+            return self._numpy(acc[key] / n if n else nan).copy()
 
         self.metrics = {"actor_loss": mean("actor_loss", acc["actor_n"]),
                         "critic_loss": mean("critic_loss", acc["critic_n"]),
@@ -407,7 +411,7 @@ class OffPolicyPopulation(Population):
 
     def _extra_state(self) -> dict:
         return {"actor_t": self.actor_opt.t, "critic_t": self.critic_opt.t, "updates": self.updates,
-                "buffer": self.buffer.state_dict(), "ou": self._ou.clone()}
+                "buffer": self.buffer.state_dict(), "ou": cpu_copy(self._ou)}
 
     def _load_extra_state(self, state: dict) -> None:
         self.actor_opt.t = int(state["actor_t"])

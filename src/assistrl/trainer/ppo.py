@@ -147,30 +147,35 @@ class PPOPopulation(Population):
     :param seed: run seed
     :param num_workers: environment worker processes (0: step in this process)
     :param eval_episodes: default evaluation episodes per member
+    :param device: where the members' tensors live (``"cpu"``, ``"cuda"``, ``"cuda:N"``, ``"auto"``;
+        :class:`~assistrl.trainer.base.Population`)
     """
 
     def __init__(self, env: str | EnvSpec, population: int, config: PPOConfig | None = None, seed: int = 0,
                  num_workers: int = 0, eval_episodes: int = 10, deterministic_eval: bool = True,
-                 env_kwargs: dict | None = None, members=None):
+                 env_kwargs: dict | None = None, members=None, device: str | torch.device = "cpu"):
         self.config = config = config or PPOConfig()
         config.validate()
         super().__init__(env, population, config.num_envs, seed=seed, num_workers=num_workers,
                          eval_episodes=eval_episodes, deterministic_eval=deterministic_eval, env_kwargs=env_kwargs,
-                         members=members)
-        P, hid = self.P, tuple(config.hidden_sizes)
+                         members=members, device=device)
+        P, hid, dev = self.P, tuple(config.hidden_sizes), self.device
         out = int(self.action_space.n) if self.discrete else self.act_dim
         gens = [self.rng.init_generator(k) for k in range(P)]  # each member's actor, then its critic
-        self.actor = StackedMLP(P, (self.obs_dim, *hid, out), config.activation, out_gain=0.01, generator=gens)
-        self.critic = StackedMLP(P, (self.obs_dim, *hid, 1), config.activation, out_gain=1.0, generator=gens)
-        self.log_std = torch.nn.Parameter(torch.full((P, self.act_dim), float(config.log_std_init)))
+        self.actor = StackedMLP(P, (self.obs_dim, *hid, out), config.activation, out_gain=0.01, generator=gens,
+                                device=dev)
+        self.critic = StackedMLP(P, (self.obs_dim, *hid, 1), config.activation, out_gain=1.0, generator=gens,
+                                 device=dev)
+        self.log_std = torch.nn.Parameter(torch.full((P, self.act_dim), float(config.log_std_init), device=dev))
         self.params = [*self.actor.parameters(), *self.critic.parameters()]
         if not self.discrete:
             self.params.append(self.log_std)
-        self.optimizer = StackedAdam(self.params, torch.full((P,), float(config.learning_rate), dtype=torch.float64))
-        self.obs_rms = RunningMeanStd(P, self.obs_dim) if config.normalize_obs else None
+        self.optimizer = StackedAdam(self.params, torch.full((P,), float(config.learning_rate), dtype=torch.float64,
+                                                             device=dev))
+        self.obs_rms = RunningMeanStd(P, self.obs_dim, device=dev) if config.normalize_obs else None
         if not self.discrete:
-            self._low = torch.as_tensor(self.action_space.low, dtype=torch.float32)
-            self._high = torch.as_tensor(self.action_space.high, dtype=torch.float32)
+            self._low = torch.as_tensor(self.action_space.low, dtype=torch.float32, device=dev)
+            self._high = torch.as_tensor(self.action_space.high, dtype=torch.float32, device=dev)
 
     # -- networks ----------------------------------------------------------------------------------
     def _norm(self, obs: torch.Tensor) -> torch.Tensor:
@@ -214,13 +219,13 @@ class PPOPopulation(Population):
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False, rng: MemberRNG | None = None) -> np.ndarray:
-        x = self._norm(torch.as_tensor(obs, dtype=torch.float32))
+        x = self._norm(torch.as_tensor(obs, dtype=torch.float32, device=self.device))
         head = self._logp_all(x)
         if deterministic:
             a = head.argmax(-1) if self.discrete else head
         else:
             a = self._sample(head, rng)
-        return a.numpy() if self.discrete else self._env_action(a).numpy()
+        return self._numpy(a) if self.discrete else self._numpy(self._env_action(a))
 
     def _env_action(self, a: torch.Tensor) -> torch.Tensor:
         """A continuous action as the environment gets it: inside the bounds, and finite (a failed member's
@@ -244,11 +249,14 @@ class PPOPopulation(Population):
         c = self.config
         P, N, D = self.P, self.N, self.obs_dim
         T = c.steps_per_iteration // N
+        dev = self.device
         r = Rollout(
-            obs=torch.zeros(T, P, N, D),
-            actions=torch.zeros((T, P, N), dtype=torch.long) if self.discrete else torch.zeros(T, P, N, self.act_dim),
-            logp=torch.zeros(T, P, N), values=torch.zeros(T, P, N), rewards=torch.zeros(T, P, N),
-            dones=torch.zeros(T, P, N), advantages=torch.zeros(T, P, N), returns=torch.zeros(T, P, N), episodes=[],
+            obs=torch.zeros(T, P, N, D, device=dev),
+            actions=torch.zeros((T, P, N), dtype=torch.long, device=dev) if self.discrete
+            else torch.zeros(T, P, N, self.act_dim, device=dev),
+            logp=torch.zeros(T, P, N, device=dev), values=torch.zeros(T, P, N, device=dev),
+            rewards=torch.zeros(T, P, N, device=dev), dones=torch.zeros(T, P, N, device=dev),
+            advantages=torch.zeros(T, P, N, device=dev), returns=torch.zeros(T, P, N, device=dev), episodes=[],
         )
         bufs, venv = self.venv.bufs, self.venv
         clock = time.perf_counter
@@ -256,7 +264,7 @@ class PPOPopulation(Population):
 
         def act(t: int, g: int, sl: slice) -> None:
             """Choose group ``g``'s actions for step ``t`` and start stepping its environments."""
-            raw = torch.from_numpy(obs_np).view(P, N, D)[:, sl]
+            raw = self._tensor(obs_np).view(P, N, D)[:, sl]
             if self.obs_rms is not None:
                 self.obs_rms.update(raw)
             x = self._norm(raw)
@@ -267,9 +275,9 @@ class PPOPopulation(Population):
             r.actions[t, :, sl] = a
             r.values[t, :, sl] = self.value(x)
             if self.discrete:
-                env_actions = a.reshape(-1).numpy()
+                env_actions = self._numpy(a.reshape(-1))
             else:
-                env_actions = self._env_action(a).reshape(-1, self.act_dim).numpy()
+                env_actions = self._numpy(self._env_action(a).reshape(-1, self.act_dim))
             venv.step_async(g, env_actions)
 
         def record(t: int, g: int, sl: slice) -> float:
@@ -277,14 +285,14 @@ class PPOPopulation(Population):
             t0 = clock()
             r.episodes.extend(venv.step_wait(g))
             waited = clock() - t0
-            rew = torch.from_numpy(bufs["rew"]).view(P, N)[:, sl].float()
-            term = torch.from_numpy(bufs["term"]).view(P, N)[:, sl]
-            trunc = torch.from_numpy(bufs["trunc"]).view(P, N)[:, sl]
+            rew = self._tensor(bufs["rew"]).view(P, N)[:, sl].float()
+            term = self._tensor(bufs["term"]).view(P, N)[:, sl]
+            trunc = self._tensor(bufs["trunc"]).view(P, N)[:, sl]
             boot = trunc & ~term
             if boot.any():
                 # a time-limit truncation is bootstrapped with the value of the episode's last
                 # observation; a termination is not (its future is worth nothing)
-                final = self._norm(torch.from_numpy(bufs["final_obs"]).view(P, N, D)[:, sl])
+                final = self._norm(self._tensor(bufs["final_obs"]).view(P, N, D)[:, sl])
                 rew = rew + c.gamma * self.value(final) * boot
             r.rewards[t, :, sl] = rew
             r.dones[t, :, sl] = (term | trunc).float()
@@ -300,8 +308,8 @@ class PPOPopulation(Population):
                 t_env += record(t, g, sl)
                 if t + 1 < T:
                     act(t + 1, g, sl)
-        next_value = self.value(self._norm(torch.from_numpy(obs_np).view(P, N, D)))
-        last = torch.zeros(P, N)
+        next_value = self.value(self._norm(self._tensor(obs_np).view(P, N, D)))
+        last = torch.zeros(P, N, device=dev)
         for t in reversed(range(T)):
             nv = next_value if t == T - 1 else r.values[t + 1]
             notdone = 1.0 - r.dones[t]
@@ -325,7 +333,7 @@ class PPOPopulation(Population):
             var = ret.var(1)
             ev = torch.where(var > 0, 1 - (ret - v).var(1) / var, torch.full_like(var, float("nan")))
         self._update(rollout.obs, rollout.actions, rollout.logp, rollout.advantages, rollout.returns)
-        self.metrics["explained_variance"] = ev.numpy().astype(np.float64)
+        self.metrics["explained_variance"] = self._numpy(ev).astype(np.float64)
 
     def _update(self, obs, act, logp_old, adv, ret) -> None:
         c = self.config
@@ -336,13 +344,15 @@ class PPOPopulation(Population):
             return x.transpose(0, 1).reshape(P, B, *x.shape[3:])
 
         obs, act, logp_old, adv, ret = map(flat, (obs, act, logp_old, adv, ret))
-        rows = torch.arange(P).unsqueeze(1)
+        dev = self.device
+        rows = torch.arange(P, device=dev).unsqueeze(1)
         mb = B // c.num_minibatches
-        # diagnostics, summed over the minibatch updates each member took (SB3 / CleanRL report means)
-        sums = torch.zeros(6, P,
-                           dtype=torch.float64)  # policy loss, value loss, entropy, approx_kl, clip frac, grad norm
-        updates = torch.zeros(P, dtype=torch.float64)
-        active = torch.ones(P, dtype=torch.bool)  # members still updating (target_kl stops them one by one)
+        # diagnostics, summed over the minibatch updates each member took (SB3 / CleanRL report means):
+        # policy loss, value loss, entropy, approx_kl, clip fraction, grad norm
+        sums = torch.zeros(6, P, dtype=torch.float64, device=dev)
+        updates = torch.zeros(P, dtype=torch.float64, device=dev)
+        # members still updating (target_kl stops them one by one)
+        active = torch.ones(P, dtype=torch.bool, device=dev)
         for _ in range(c.update_epochs):
             # each member's own minibatch order: the epoch's data in that order, then contiguous slices
             perm = self.rng.permutation(B)
@@ -385,11 +395,11 @@ class PPOPopulation(Population):
                 continue
             break  # every member stopped by target_kl
         with torch.no_grad():
-            means = (sums / updates.clamp(min=1)).where(updates > 0, torch.full_like(sums, float("nan"))).numpy()
+            means = self._numpy((sums / updates.clamp(min=1)).where(updates > 0, torch.full_like(sums, float("nan"))))
         self.metrics = {name: means[k] for k, name in enumerate(
             ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm"))}
-        self.metrics["learning_rate"] = self.optimizer.lr.numpy().astype(np.float64).copy()
-        self.metrics["epochs"] = (updates / c.num_minibatches).numpy()
+        self.metrics["learning_rate"] = self._numpy(self.optimizer.lr).astype(np.float64).copy()
+        self.metrics["epochs"] = self._numpy(updates / c.num_minibatches)
 
     @torch.no_grad()
     def _step_members(self, active: torch.Tensor) -> None:
@@ -426,7 +436,7 @@ class PPOPopulation(Population):
 
     def set_learning_rates(self, lrs) -> None:
         """Per-member learning rates (e.g. searched by PBT alongside alpha)."""
-        lrs = torch.as_tensor(lrs, dtype=torch.float64)
+        lrs = torch.as_tensor(lrs, dtype=torch.float64, device="cpu")
         if lrs.shape != (self.P,) or not torch.isfinite(lrs).all() or (lrs <= 0).any():
             raise ValueError(f"need {self.P} finite learning rates > 0, got {lrs.tolist()}")
         self.optimizer.lr.copy_(lrs)

@@ -21,8 +21,13 @@ invisible in results.
 From the two streams come uniforms, normals, integers below a bound (``floor(u * high)``, float64, so
 exact to 2**-53 for any bound below 2**31) and permutations (the argsort of ``n`` uniforms).
 
+Devices: the generators are ``torch.Generator`` objects on CPU, and every number is drawn on CPU
+whatever device the population trains on; each chunk is then moved to that device in one copy
+(``device``). A member's numbers therefore do not depend on the device (nor on a GPU's random number
+generator), and on CPU nothing is moved at all.
+
 The state (each stream's generator state at the start of its current chunk, and the read position)
-is plain tensors, per member along the first dimension, so a checkpoint of a sharded population is
+is plain CPU tensors, per member along the first dimension, so a checkpoint of a sharded population is
 the concatenation of its shards' states.
 
 >>> rng = MemberRNG(seed=0, members=[0, 1, 2])
@@ -60,21 +65,24 @@ def member_seed(seed: int, member: int, stream: int) -> int:
 class _Stream:
     """One kind of number for every member, in chunks (see the module docstring)."""
 
-    def __init__(self, seeds: Sequence[int], chunk: int, normal: bool):
-        self.gens = [torch.Generator().manual_seed(s) for s in seeds]
+    def __init__(self, seeds: Sequence[int], chunk: int, normal: bool, device: torch.device):
+        self.gens = [torch.Generator(device="cpu").manual_seed(s) for s in seeds]
         self.chunk = chunk
         self.normal = normal
+        self.device = device
         self.buf: torch.Tensor | None = None
         self.pos = chunk  # nothing drawn yet: the first take() draws a chunk
         self.start_states = [g.get_state() for g in self.gens]
 
     def _refill(self) -> None:
         self.start_states = [g.get_state() for g in self.gens]
+        cpu = torch.device("cpu")
         if self.normal:
-            rows = [torch.randn(self.chunk, generator=g) for g in self.gens]
+            rows = [torch.randn(self.chunk, generator=g, device=cpu) for g in self.gens]
         else:
-            rows = [torch.rand(self.chunk, generator=g, dtype=torch.float64) for g in self.gens]
-        self.buf = torch.stack(rows)
+            rows = [torch.rand(self.chunk, generator=g, dtype=torch.float64, device=cpu) for g in self.gens]
+        buf = torch.stack(rows)
+        self.buf = buf if self.device.type == "cpu" else buf.to(self.device)  # drawn on CPU, moved once
         self.pos = 0
 
     def take(self, n: int) -> torch.Tensor:
@@ -95,10 +103,11 @@ class _Stream:
         return torch.cat(parts, 1) if len(parts) > 1 else parts[0]
 
     def state_dict(self) -> dict:
-        return {"states": torch.stack(self.start_states), "pos": torch.tensor([self.pos] * len(self.gens))}
+        return {"states": torch.stack(self.start_states),
+                "pos": torch.tensor([self.pos] * len(self.gens), device="cpu")}
 
     def load_state_dict(self, state: dict) -> None:
-        states, pos = state["states"], state["pos"]
+        states, pos = state["states"].cpu(), state["pos"].cpu()
         if states.shape[0] != len(self.gens):
             raise ValueError(f"random state holds {states.shape[0]} members, this population has {len(self.gens)}")
         if not bool((pos == pos[0]).all()):
@@ -123,9 +132,11 @@ class MemberRNG:
     :param members: the members' ids in the whole population (``range(P)`` for an unsharded one)
     :param chunk: numbers drawn per member per generator call, a multiple of 16 (a speed knob; results do
         not depend on it)
+    :param device: where the numbers are handed out; they are drawn on CPU whatever it is (the module
+        docstring), so they do not depend on it
     """
 
-    def __init__(self, seed: int, members: Sequence[int], chunk: int = 8192):
+    def __init__(self, seed: int, members: Sequence[int], chunk: int = 8192, device: str | torch.device = "cpu"):
         self.seed = int(seed)
         self.members = [int(m) for m in members]
         if not self.members:
@@ -133,12 +144,15 @@ class MemberRNG:
         if not is_int(chunk) or chunk < 16 or chunk % 16:
             raise ValueError(f"chunk must be a positive multiple of 16, got {chunk!r}")
         self.P = len(self.members)
-        self._u = _Stream([member_seed(seed, m, _UNIFORM) for m in self.members], chunk, normal=False)
-        self._n = _Stream([member_seed(seed, m, _NORMAL) for m in self.members], chunk, normal=True)
+        self.device = torch.device(device)
+        self._u = _Stream([member_seed(seed, m, _UNIFORM) for m in self.members], chunk, normal=False,
+                          device=self.device)
+        self._n = _Stream([member_seed(seed, m, _NORMAL) for m in self.members], chunk, normal=True,
+                          device=self.device)
 
     def init_generator(self, k: int) -> torch.Generator:
-        """A fresh generator for the initial weights of the ``k``-th member (position ``k`` here)."""
-        return torch.Generator().manual_seed(member_seed(self.seed, self.members[k], _INIT))
+        """A fresh CPU generator for the initial weights of the ``k``-th member (position ``k`` here)."""
+        return torch.Generator(device="cpu").manual_seed(member_seed(self.seed, self.members[k], _INIT))
 
     def uniform(self, *shape: int) -> torch.Tensor:
         """float32 uniforms in [0, 1), ``(P, *shape)``."""
@@ -157,7 +171,7 @@ class MemberRNG:
         """int64 uniform on ``[0, high)``, ``(P, *shape)``; ``high`` an int >= 1 or a tensor of such
         bounds that broadcasts against ``(P, *shape)``."""
         u = self.uniform64(*shape)
-        high_t = torch.as_tensor(high, dtype=torch.int64)
+        high_t = torch.as_tensor(high, dtype=torch.int64, device=u.device)
         return torch.minimum((u * high_t.double()).long(), high_t - 1)
 
     def permutation(self, n: int) -> torch.Tensor:
@@ -165,9 +179,9 @@ class MemberRNG:
         return torch.argsort(self.uniform64(n), dim=1)
 
     def state_dict(self) -> dict:
-        """Plain tensors, member along the first dimension (shards concatenate)."""
+        """Plain CPU tensors, member along the first dimension (shards concatenate)."""
         return {"uniform": self._u.state_dict(), "normal": self._n.state_dict(),
-                "members": torch.tensor(self.members, dtype=torch.int64)}
+                "members": torch.tensor(self.members, dtype=torch.int64, device="cpu")}
 
     def load_state_dict(self, state: dict) -> None:
         saved = state["members"].tolist()
