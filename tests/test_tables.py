@@ -60,7 +60,7 @@ def set_cell(path: Path, line: int, column: str, value: str) -> None:
 
 DAMAGES = {
     "results-cut-last-row": ("results.csv", lambda p: f"line {cut_last_row(p)}"),
-    "results-cut-row": ("results.csv", lambda p: f"line {cut_a_row(p)}: 4 cell(s) where the header has 11"),
+    "results-cut-row": ("results.csv", lambda p: f"line {cut_a_row(p)}: 4 cell(s) where the header has 12"),
     "results-missing-column": ("results.csv", lambda p: (drop_column(p, "eval_return"),
                                                          "missing column(s) eval_return")[1]),
     "results-not-a-number": ("results.csv", lambda p: (set_cell(p, 3, "eval_return", "abc"),

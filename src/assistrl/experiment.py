@@ -338,12 +338,13 @@ class _Curriculum:
         self.hparams = [{"alpha": a} for a in alphas]
         return alphas
 
-    def exploits(self, i: int, scores: np.ndarray) -> list:
-        """PBT's exploits after iteration ``i`` (``[]`` between its perturbation intervals). None after
-        the last iteration: the final checkpoint then holds, for every member, the weights whose
-        evaluation the last row records (what render shows)."""
+    def exploits(self, i: int, scores: np.ndarray, failed: np.ndarray) -> list:
+        """PBT's exploits after iteration ``i`` (``[]`` between its perturbation intervals): the failed
+        members are never parents and are all replaced (``PBT.step``). None after the last iteration:
+        the final checkpoint then holds, for every member, the weights whose evaluation the last row
+        records (what render shows)."""
         if self.pbt is not None and self.pbt.ready(i) and i < self.last:
-            return self.pbt.step(list(scores), self.hparams)
+            return self.pbt.step(list(scores), self.hparams, failed=[bool(f) for f in failed])
         return []
 
     def observe(self, i: int, alphas: list[float], stats, ev) -> None:
@@ -420,6 +421,9 @@ class _Driver:
                             f"{cfg.population}, {cfg.algo} on {cfg.env})",
                             "; was one of the two files replaced? Restore the pair, or start a new run")
         plan.load_state_dict(state)
+        last = [r for r in self.log.rows if int(r["repeat"]) == repeat and int(r["iteration"]) == pop.iteration - 1]
+        if last and all(r.get("failed") for r in last):
+            raise RunFailed(_all_failed(repeat, pop.iteration - 1))
         return time.perf_counter() - float(state["wall_time_s"])
 
     def _iteration(self, repeat: int, pop: Executor, plan: _Curriculum, wall0: float) -> None:
@@ -429,8 +433,9 @@ class _Driver:
         stats = pop.train_iteration()
         ev = pop.evaluate(seed_key=i)
         wall = time.perf_counter() - wall0
-        exploits = plan.exploits(i, ev.mean_return)
-        self.log.record(repeat, i, alphas, stats, ev, wall, {e.member: e.parent for e in exploits})
+        failed = failed_members(stats, ev)
+        exploits = plan.exploits(i, ev.mean_return, failed)
+        self.log.record(repeat, i, alphas, stats, ev, wall, {e.member: e.parent for e in exploits}, failed)
         plan.observe(i, alphas, stats, ev)
         for e in exploits:
             pop.copy_member(e.parent, e.member)
@@ -438,7 +443,28 @@ class _Driver:
             self.log.exploit(repeat, i, e)
         self.log.checkpoint(repeat, pop.state_dict(), plan.state_dict(), wall)
         self.done += 1
-        _tick(self.bar, self.cfg, repeat, i, ev.mean_return, alphas)
+        _tick(self.bar, self.cfg, repeat, i, ev.mean_return, alphas, failed)
+        if failed.all():
+            raise RunFailed(_all_failed(repeat, i))
+
+
+class RunFailed(ValueError):
+    """Every member of the run has failed: nothing is left to train (the message is one line)."""
+
+
+def failed_members(stats: Any, ev: Any) -> np.ndarray:
+    """Which members failed in an iteration, ``(P,)`` bools: those the trainer marks (non-finite loss,
+    weights, optimiser state or training returns: ``IterationStats.failed``) and those whose evaluation
+    return is not finite. Read only: it changes no member's numbers."""
+    failed = np.zeros(len(ev.mean_return), dtype=bool) if getattr(stats, "failed", None) is None \
+        else np.asarray(stats.failed, dtype=bool).copy()
+    return failed | ~np.isfinite(np.asarray(ev.mean_return, dtype=float))
+
+
+def _all_failed(repeat: int, i: int) -> str:
+    return (f"every member has failed by iteration {i} of repeat {repeat} (their loss, weights or returns are not "
+            "finite; results.csv marks each in its failed column): the run stops here. Lower the learning rate "
+            "(or the assist) and start a new run")
 
 
 def _check_device(device: str, executor: ExecutorSpec) -> None:
@@ -476,15 +502,15 @@ def _progress(cfg: ExperimentConfig, enabled: bool, already: int):
                 dynamic_ncols=True)
 
 
-def _tick(bar, cfg: ExperimentConfig, repeat: int, i: int, scores: np.ndarray, alphas) -> None:
+def _tick(bar, cfg: ExperimentConfig, repeat: int, i: int, scores: np.ndarray, alphas, failed: np.ndarray) -> None:
     if bar is None:
         return
-    finite = scores[np.isfinite(scores)]
+    finite = scores[np.isfinite(scores) & ~failed]
     a = np.asarray(alphas, dtype=float)
     bar.set_postfix_str(
         f"rep {repeat} it {i} best {finite.max() if finite.size else float('nan'):.1f} "
         f"median {np.median(finite) if finite.size else float('nan'):.1f} "
         f"alpha med {np.median(a):.2g} [{a.min():.2g}, {a.max():.2g}]"
-        + (f" failed {scores.size - finite.size}" if finite.size < scores.size else "")
+        + (f" failed {int(failed.sum())} of {failed.size}" if failed.any() else "")
     )
     bar.update(1)

@@ -16,6 +16,11 @@ of §3.3 of the paper:
   never overlap (16 members: 4 replaced, 4 possible parents). A score that is NaN, ``None`` or
   ``-inf`` ranks below every real score, so a diverged member is replaced instead of crashing the
   run. Ties are broken by member index: among equal scores the *lower* index ranks *higher*.
+* **Failed members** (``failed``, a mask given to :meth:`PBT.step`: members whose loss, weights or
+  returns became non-finite) are never parents, and every one of them is replaced, as the bottom
+  quantile is: the parents are the ``q`` best of the healthy members (all of them if fewer), and the
+  replaced members are the bottom quantile and the failed ones. Without a failed member the decisions
+  are exactly those made without the mask.
 * **Explore**: the member's new hyperparameters are the parent's, then per searched key: with
   probability ``resample_probability`` (default 0.25) resample from the search space, otherwise
   multiply by a factor drawn uniformly from ``perturbation_factors`` (default ``(1.2, 0.8)``); the
@@ -412,12 +417,15 @@ class PBT:
         new.update(self.hold)
         return new
 
-    def step(self, scores: Sequence[Any], hparams: Sequence[Mapping[str, Any]]) -> list[Exploit]:
+    def step(self, scores: Sequence[Any], hparams: Sequence[Mapping[str, Any]],
+             failed: Sequence[bool] | None = None) -> list[Exploit]:
         """Truncation selection and explore for one ready point.
 
         :param scores: one score per member, higher is better; NaN, ``None`` and ``-inf`` rank lowest
         :param hparams: one dict of hyperparameters per member (not mutated)
-        :return: one :class:`Exploit` per replaced member, sorted by member
+        :param failed: one flag per member, true for a failed member (never a parent, always replaced;
+            see the module docstring); None or no true flag: the decisions without failed members
+        :return: one :class:`Exploit` per replaced member, sorted by member (none when every member failed)
         """
         n = len(scores)
         if len(hparams) != n:
@@ -436,13 +444,29 @@ class PBT:
         order = rank_members(scores)
         q = self.config.quantile_size(n)
         top, bottom = order[:q], sorted(order[-q:])
+        dead = self._failed_members(failed, n)
+        if dead:
+            top = [m for m in order if m not in dead][:q]
+            bottom = sorted((set(order[-q:]) - set(top)) | dead)
         exploits = []
-        for member in bottom:
-            parent = top[int(self._rng.integers(q))]
+        for member in bottom if top else []:
+            parent = top[int(self._rng.integers(len(top)))]
             new = self.explore(hparams[parent])
             exploits.append(Exploit(member=member, parent=parent, old=copy.deepcopy(dict(hparams[member])), new=new))
         self.steps += 1
         return exploits
+
+    @staticmethod
+    def _failed_members(failed: Sequence[bool] | None, n: int) -> set[int]:
+        if failed is None:
+            return set()
+        flags = list(failed)
+        if len(flags) != n:
+            raise ValueError(f"failed must have one flag per member, got {len(flags)} for {n} members")
+        for i, f in enumerate(flags):
+            if not isinstance(f, (bool, np.bool_)):
+                raise ValueError(f"failed[{i}] must be true or false, got {f!r}")
+        return {i for i, f in enumerate(flags) if f}
 
     def state_dict(self) -> dict[str, Any]:
         """A JSON-serialisable snapshot of the random stream (and step count) to resume from."""

@@ -8,10 +8,14 @@
 ``results.csv`` (:data:`RESULTS_FILE`)
     one row per repeat, iteration and member, with the columns :data:`RESULTS_COLUMNS`: ``repeat,
     iteration, member, alpha, train_return, train_success, eval_return, eval_success, env_steps,
-    wall_time_s, cloned_from``. The row for iteration ``i`` holds the alpha the member trained with in
+    wall_time_s, cloned_from, failed``. The row for iteration ``i`` holds the alpha the member trained with in
     iteration ``i``, its evaluation (alpha 0) after that training, and in ``cloned_from`` the member
     whose weights it took in the exploit right after (empty if none); ``env_steps`` counts that
-    member's training steps so far;
+    member's training steps so far; ``failed`` is 1 when the member has failed by the end of iteration
+    ``i`` (its loss, weights or returns became non-finite: its ``train_return`` and ``eval_return`` are
+    then empty, and PBT replaces it), else 0. ``failed`` is the last column, so a reader that names
+    columns reads the table as before; a table without it (an older run folder's, or another tool's)
+    reads as all 0;
 ``lineage.csv`` (:data:`LINEAGE_FILE`)
     one row per exploit, with the columns :data:`LINEAGE_COLUMNS`: ``repeat, iteration, member, parent,
     alpha_before, alpha_after``;
@@ -138,10 +142,10 @@ RUN_FILES = (RESULTS_FILE, CHECKPOINT_FILE, CONFIG_FILE, BACKEND_FILE, LINEAGE_F
 
 #: the columns of ``results.csv``, in order
 RESULTS_COLUMNS = ["repeat", "iteration", "member", "alpha", "train_return", "train_success", "eval_return",
-                   "eval_success", "env_steps", "wall_time_s", "cloned_from"]
+                   "eval_success", "env_steps", "wall_time_s", "cloned_from", "failed"]
 #: the columns a reader of ``results.csv`` insists on (:func:`read_results_columns`): all but
-#: ``train_success``, which a table written by other tools may lack
-REQUIRED_RESULTS_COLUMNS: tuple[str, ...] = tuple(c for c in RESULTS_COLUMNS if c != "train_success")
+#: ``train_success``, which a table written by other tools may lack, and ``failed`` (absent: all 0)
+REQUIRED_RESULTS_COLUMNS: tuple[str, ...] = tuple(c for c in RESULTS_COLUMNS if c not in ("train_success", "failed"))
 #: the columns of ``lineage.csv``, in order
 LINEAGE_COLUMNS = ["repeat", "iteration", "member", "parent", "alpha_before", "alpha_after"]
 #: the columns that say which row is which in ``results.csv`` and ``metrics.csv`` (integers, never empty)
@@ -361,23 +365,26 @@ def read_run_config(path: str | os.PathLike[str], resuming: bool = False) -> dic
 
 
 #: what a cell of a column must hold (:func:`read_csv_table`): ``key`` an integer, never empty;
-#: ``integer`` an integer; ``integer?`` an integer or empty; ``number`` a number or empty (NaN)
+#: ``integer`` an integer; ``integer?`` an integer or empty; ``number`` a number or empty (NaN);
+#: ``flag`` 0 or 1
 CellKind = str
 #: the kind of every column of ``results.csv`` (a column a table lacks is not checked, see
 #: :data:`REQUIRED_RESULTS_COLUMNS`)
 RESULTS_KINDS: dict[str, CellKind] = {
     "repeat": "key", "iteration": "key", "member": "key", "alpha": "number", "train_return": "number",
     "train_success": "number", "eval_return": "number", "eval_success": "number", "env_steps": "integer",
-    "wall_time_s": "number", "cloned_from": "integer?"}
+    "wall_time_s": "number", "cloned_from": "integer?", "failed": "flag"}
 #: the kind of every column of ``lineage.csv``
 LINEAGE_KINDS: dict[str, CellKind] = {"repeat": "key", "iteration": "key", "member": "key", "parent": "integer",
                                       "alpha_before": "number", "alpha_after": "number"}
 _WANT_CELL = {"key": "an integer", "integer": "an integer", "integer?": "an integer or empty",
-              "number": "a number or empty"}
+              "number": "a number or empty", "flag": "0 or 1"}
 
 
 def _cell_ok(cell: str, kind: CellKind) -> bool:
     s = cell.strip()
+    if kind == "flag":
+        return s in ("0", "1")
     if kind == "number":
         try:
             parse_float(s)
@@ -560,7 +567,10 @@ def read_results_columns(run_dir: str | os.PathLike[str],
         raise ValueError(f"{path}: missing column(s) {', '.join(missing)} (has: {', '.join(header) or 'none'})")
     if len(table) == 0:
         raise ValueError(f"{path}: no data rows")
-    return {c: _parse_column(table[c].tolist())[0] for c in header}
+    cols = {c: _parse_column(table[c].tolist())[0] for c in header}
+    if "failed" not in cols:  # a table from before the column existed: no member failed
+        cols["failed"] = np.zeros(len(table))
+    return cols
 
 
 # ---------------------------------------------------------------------------------------------------

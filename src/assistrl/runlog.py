@@ -53,7 +53,8 @@ class RunLog:
     def __init__(self, out: Path, algo: str, population: int, state: dict | None, tensorboard: bool,
                  env: str | None = None):
         self.out, self.population, self.tensorboard = out, population, tensorboard
-        self.rows: list[dict] = list(state["rows"]) if state else []
+        # rows of a checkpoint written before results.csv had its failed column: none failed
+        self.rows: list[dict] = [{**r, "failed": r.get("failed", 0)} for r in state["rows"]] if state else []
         self.lineage: list[dict] = list(state["lineage"]) if state else []
         # a checkpoint written before metrics.csv existed has none: the table then starts at the resume
         self.metrics: list[dict] = list(state.get("metrics", [])) if state else []
@@ -78,14 +79,16 @@ class RunLog:
             self.tb = None
 
     def record(self, repeat: int, i: int, alphas: list[float], stats: Any, ev: Any, wall: float,
-               parent_of: dict[int, int]) -> None:
+               parent_of: dict[int, int], failed: Any = None) -> None:
         """Iteration ``i``'s ``results.csv`` and ``metrics.csv`` rows (``parent_of``: the members PBT
-        overwrites after it, and with whom), and their TensorBoard scalars."""
+        overwrites after it, and with whom; ``failed``: one flag per member, the ``failed`` column), and
+        their TensorBoard scalars."""
         first = len(self.rows)
         for m in range(self.population):
             self.rows.append({"repeat": repeat, "iteration": i, "member": m, "alpha": float(alphas[m]),
                               **member_numbers(stats, ev, m), "wall_time_s": round(wall, 3),
-                              "cloned_from": parent_of.get(m)})
+                              "cloned_from": parent_of.get(m),
+                              "failed": int(bool(failed[m])) if failed is not None else 0})
         new_metrics = metric_rows(repeat, i, stats, self.population, self.metric_cols)
         self.metrics.extend(new_metrics)
         if self.tb is not None:

@@ -129,6 +129,47 @@ class RunData:
         """``(repeats, iterations, members)`` of :meth:`grid`."""
         return (len(self.repeats), len(self.iterations), len(self.members))
 
+    @property
+    def iterations_planned(self) -> int | None:
+        """Iterations the spec asks for, over all repeats (``repeats x iterations`` of ``config.json``;
+        None when the config does not say)."""
+        its, reps = self.config.get("iterations"), self.config.get("repeats", 1)
+        if not isinstance(its, int) or not isinstance(reps, int):
+            return None
+        return its * reps
+
+    @property
+    def iterations_done(self) -> int:
+        """Iterations with rows in ``results.csv``, over all repeats."""
+        if not len(self.columns["repeat"]):
+            return 0
+        return len(set(zip(self.columns["repeat"].tolist(), self.columns["iteration"].tolist())))
+
+    @property
+    def finished(self) -> bool:
+        """Whether the run has every iteration its spec asks for (a run whose spec does not say is)."""
+        planned = self.iterations_planned
+        return planned is None or self.iterations_done >= planned
+
+    @property
+    def unfinished_note(self) -> str:
+        """``"unfinished: 12 of 60 iterations"`` for an unfinished run, else ``""``."""
+        return "" if self.finished else f"unfinished: {self.iterations_done} of {self.iterations_planned} iterations"
+
+    def failed_at_end(self) -> tuple[int, int]:
+        """``(failed, members)``: how many members had failed (``results.csv``'s ``failed`` column) at the
+        last iteration of their repeat, and how many members there are, over all repeats."""
+        n_rep, _, n_mem = self.shape
+        if "failed" not in self.columns:
+            return 0, n_rep * n_mem
+        failed = self.grid("failed")
+        count = 0
+        for r in range(n_rep):
+            rows = np.flatnonzero(np.isfinite(failed[r]).any(axis=1))
+            if rows.size:
+                count += int(np.nansum(failed[r, rows[-1]] > 0))
+        return count, n_rep * n_mem
+
     def select_repeats(self, repeats: Iterable[int]) -> RunData:
         """This run restricted to the given repeat indices (rows of other repeats dropped;
         ``config["repeats"]`` becomes their number), e.g. to compare a 3-repeat figure's first repeat

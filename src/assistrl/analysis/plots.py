@@ -133,9 +133,22 @@ def is_adaptive_figure(label: str, runs: Iterable[RunData] = ()) -> bool:
 
 
 def _describe_runs(runs: Sequence[RunData]) -> str:
+    """The runs' environments and algorithms, and which runs are unfinished (iterations done of planned)."""
     envs = sorted({r.env for r in runs if r.env})
     algos = sorted({r.algo.upper() for r in runs if r.algo})
-    return ", ".join(envs + algos)
+    unfinished = [f"{r.name} {r.unfinished_note}" for r in runs if not r.finished]
+    return ", ".join(envs + algos) + (f" [{'; '.join(unfinished)}]" if unfinished else "")
+
+
+def _nothing_to_draw(ax: Axes, runs: Sequence[RunData], column: str) -> str:
+    """Say on the axes, and return for the caption, why a figure has no curve: every member failed, or
+    ``column`` has no finite value (no training episode finished, for ``train_return``)."""
+    all_failed = all(r.failed_at_end()[0] == r.failed_at_end()[1] for r in runs)
+    why = ("every member failed (non-finite loss, weights or returns; results.csv's failed column)" if all_failed
+           else f"no finite {column} in any run")
+    ax.text(0.5, 0.5, f"nothing to draw: {why}", transform=ax.transAxes, ha="center", va="center", fontsize=9,
+            wrap=True)
+    return f"Nothing to draw: {why}. "
 
 
 def _format_alpha(a: float) -> str:
@@ -194,13 +207,13 @@ def _plot_variants(
                           random_state=random_state)
         _draw_band(ax, b, run.name, _variant_color(run.name, i))
         drawn += 1
-    if not drawn:
-        return None
+    empty = "" if drawn else _nothing_to_draw(ax, runs, column)
     if column == "eval_success":
         ax.set_ylim(-0.05, 1.05)
-    ax.legend(fontsize=8)
+    if drawn:
+        ax.legend(fontsize=8)
     path = _save(fig, out_dir / f"{fig_label}_{column}.png")
-    caption = (
+    caption = empty + (
         f"{_fig_title(fig_label)} — {_METRIC_LABEL[column].lower()} vs iteration ({_describe_runs(runs)}). "
         f"Thick line: mean of the top half of the population (ranked by evaluation return at each iteration); "
         f"shaded: bootstrapped 95% CI pooled over repeats ({_population_text(runs)}). "
@@ -317,19 +330,20 @@ def _plot_by_alpha(
     """One line per assigned alpha (all members of the group), for constant / step schedules."""
     groups = alpha_groups(run)
     values = run.grid(column)
-    if not groups or not np.isfinite(values).any():
+    if not groups:
         return None
     switch = step_switch_iteration(run) if run.schedule == "step" else None
     what = "assist switched off" if run.schedule == "step" else "constant assist"
     fig, ax = _new_axes(f"{_fig_title(fig_label)}\n{_describe_runs([run])}, {run.name}: {_METRIC_TITLE[column]}",
                         _METRIC_LABEL[column])
+    empty = "" if np.isfinite(values).any() else _nothing_to_draw(ax, [run], column)
     keys = list(groups)
     pos = [k for k in keys if k > 0]
     norm = Normalize(vmin=math.log10(min(pos)) - 1, vmax=math.log10(max(pos))) if pos else None
     # an ordered palette whose hues stay apart for the paper's six alphas (viridis put 0.01 and 0.1
     # in near-identical greens); the pale-yellow end is left out so every line shows on white
     cmap = colormaps["plasma"]
-    for k in keys:
+    for k in keys if not empty else []:
         mask = groups[k]
         color = "black" if k == 0 or norm is None else cmap(0.85 * float(norm(math.log10(k))))
         b = group_band(values, mask, "mean", iterations=run.iterations, n_resamples=n_resamples,
@@ -337,9 +351,10 @@ def _plot_by_alpha(
         _draw_band(ax, b, f"alpha = {_format_alpha(k)} (n={int(mask.sum())})", color)
     if switch is not None:
         ax.axvline(switch, color="tab:blue", ls="--", lw=1.5, label=f"assist off (iteration {switch})")
-    ax.legend(fontsize=7, ncol=2)
+    if not empty:
+        ax.legend(fontsize=7, ncol=2)
     path = _save(fig, out_dir / f"{fig_label}_{_slug(run.name)}_{column}_by_alpha.png")
-    caption = (
+    caption = empty + (
         f"{_fig_title(fig_label)} — {_METRIC_LABEL[column].lower()} vs iteration, {what} "
         f"({_describe_runs([run])}, variant {run.name}). "
         "One line per assigned alpha (the member's alpha at the first iteration): mean over all members of the group "

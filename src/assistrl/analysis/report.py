@@ -47,8 +47,8 @@ def _max_finite(a: np.ndarray) -> float | None:
 def _runs_table(figs: Figures) -> list[str]:
     lines = [
         "| figure | variant | env | algo | schedule | population | iterations | steps/iteration | eval episodes "
-        "| repeats | seed | max env_steps | max wall_time_s |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| repeats | seed | max env_steps | max wall_time_s | failed members |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for fig, variants in figs.items():
         for run in variants.values():
@@ -57,6 +57,10 @@ def _runs_table(figs: Figures) -> list[str]:
             step_until = c.get("step_until") if run.schedule == "step" else None
             extra = f" (step_until {step_until})" if step_until is not None else ""
             env_steps, wall = _max_finite(run.columns["env_steps"]), _max_finite(run.columns["wall_time_s"])
+            failed, members = run.failed_at_end()
+            iterations = str(c.get("iterations", n_it))
+            if not run.finished:
+                iterations += f" ({run.unfinished_note})"
             cells = [
                 fig,
                 run.name,
@@ -64,13 +68,14 @@ def _runs_table(figs: Figures) -> list[str]:
                 run.algo or "?",
                 run.schedule + extra,
                 str(c.get("population", n_mem)),
-                str(c.get("iterations", n_it)),
+                iterations,
                 str(c.get("steps_per_iteration", "?")),
                 str(c.get("eval_episodes", "?")),
                 str(c.get("repeats", n_rep)),
                 str(c.get("seed", "?")),
                 "n/a" if env_steps is None else f"{env_steps:.0f}",
                 "n/a" if wall is None else f"{wall:.0f}",
+                f"{failed} of {members}" if failed else "0",
             ]
             lines.append("| " + " | ".join(md_cell(x) for x in cells) + " |")
     return lines
@@ -116,7 +121,14 @@ def _what_was_run(figs: Figures, command: str | None) -> list[str]:
     lines += _runs_table(figs)
     lines.append("")
     lines.append("`max env_steps` and `max wall_time_s` are the largest values of those columns in the run's "
-                 "results.csv.")
+                 "results.csv; `failed members`: the members whose loss, weights or returns had become non-finite "
+                 "by the last iteration of their repeat (results.csv's `failed` column), of all members of all "
+                 "repeats.")
+    unfinished = [f"{fig} {run.name} ({run.iterations_done} of {run.iterations_planned} iterations)"
+                  for fig, variants in figs.items() for run in variants.values() if not run.finished]
+    if unfinished:
+        lines += ["", f"**Unfinished runs** (iterations done of planned): {'; '.join(unfinished)}. Their figures and "
+                      "claims use the iterations done."]
     walls = _figure_wall_times(figs)
     if walls:
         lines += ["", "Wall time per figure:", *walls]
@@ -200,8 +212,8 @@ def write_report(
     out = Path(out_path)
     if out.is_dir() or (not out.suffix and not out.exists()):
         out = out / "REPORT.md"
+    runs = load_runs(run_dirs)  # a damaged or missing run is refused before anything is written
     out.parent.mkdir(parents=True, exist_ok=True)
-    runs = load_runs(run_dirs)
     figs = group_by_figure(runs)
     plots: list[PlotFile] = (plot_figures(runs, out.parent, n_resamples=n_resamples, random_state=random_state)
                              if make_plots else [])

@@ -58,6 +58,9 @@ class IterationStats:
     #: the algorithm's diagnostics of this iteration per member (``PPO_METRICS``, ``OFFPOLICY_METRICS``)
     #: and ``steps_per_s``, the population's training steps per second of the iteration's wall time
     metrics: dict[str, np.ndarray] | None = None
+    #: which members have failed (non-finite weights, optimiser state or training returns; see
+    #: ``Population._mark_failed``), after this iteration's update
+    failed: np.ndarray | None = None
 
 
 @dataclass
@@ -203,6 +206,7 @@ class Population:
         self._mark_failed(episodes)
         stats = self._summarise(episodes)
         stats.train_return[self.failed] = np.nan
+        stats.failed = self.failed.copy()
         elapsed = time.perf_counter() - t0
         stats.metrics = {**self.metrics, **self._stage_metric(episodes),
                          "steps_per_s": np.full(self.P, (int(self.env_steps.sum()) - steps0) / max(elapsed, 1e-9))}
@@ -574,7 +578,8 @@ def merge_iteration_stats(parts: Sequence[IterationStats]) -> IterationStats:
     return IterationStats(train_return=cat([p.train_return for p in parts]),
                           train_success=cat([p.train_success for p in parts]),
                           episodes=cat([p.episodes for p in parts]), env_steps=cat([p.env_steps for p in parts]),
-                          episode_length=cat([p.episode_length for p in parts]), metrics=metrics)
+                          episode_length=cat([p.episode_length for p in parts]), metrics=metrics,
+                          failed=cat([p.failed for p in parts]))
 
 
 def merge_eval_results(parts: Sequence[EvalResult]) -> EvalResult:
