@@ -1,9 +1,8 @@
 """The ``device`` option: every tensor on the device asked for, the numbers on CPU those of a spec
 without the option, ``auto``, a GPU this machine lacks refused in one line, portable checkpoints.
 
-The machine these tests are written on has no GPU; what they check there is the CPU path with the
-device passed everywhere. On a machine with one, the tests that need its absence are skipped and
-``benchmarks/device.py`` compares the two devices.
+Without a GPU, what they check is the CPU path with the device passed everywhere; on a machine with
+one, the tests that need its absence are skipped, and ``benchmarks/device.py`` compares the devices.
 """
 
 from __future__ import annotations
