@@ -42,6 +42,7 @@ from ..runfolder import (
     read_results_columns,
     read_run_config,
 )
+from ..validation import is_int
 
 __all__ = [
     "CONFIG_FILE",
@@ -134,7 +135,7 @@ class RunData:
         """Iterations the spec asks for, over all repeats (``repeats x iterations`` of ``config.json``;
         None when the config does not say)."""
         its, reps = self.config.get("iterations"), self.config.get("repeats", 1)
-        if not isinstance(its, int) or not isinstance(reps, int):
+        if not is_int(its) or not is_int(reps):
             return None
         return its * reps
 

@@ -41,6 +41,7 @@ from typing import Any, ClassVar, Literal, cast
 import numpy as np
 import torch
 
+from ..validation import is_int
 from .base import Population
 from .buffers import ReplayBuffer
 from .config import AlgoConfig, HiddenSizes
@@ -120,24 +121,24 @@ class OffPolicyConfig(AlgoConfig):
     def _check(self) -> None:
         need = self._need
         need(self.algo in ("ddpg", "td3"), "algo", '"ddpg" or "td3"')
-        need(isinstance(self.num_envs, int) and self.num_envs >= 1, "num_envs", "an integer >= 1")
-        need(isinstance(self.steps_per_iteration, int) and self.steps_per_iteration >= self.num_envs
+        need(is_int(self.num_envs) and self.num_envs >= 1, "num_envs", "an integer >= 1")
+        need(is_int(self.steps_per_iteration) and self.steps_per_iteration >= self.num_envs
              and self.steps_per_iteration % self.num_envs == 0, "steps_per_iteration",
              f"a positive multiple of num_envs ({self.num_envs})")
-        need(isinstance(self.buffer_size, int) and self.buffer_size >= self.num_envs, "buffer_size",
+        need(is_int(self.buffer_size) and self.buffer_size >= self.num_envs, "buffer_size",
              "an integer >= num_envs")
-        need(isinstance(self.learning_starts, int) and self.learning_starts >= 0, "learning_starts", "an integer >= 0")
-        need(isinstance(self.batch_size, int) and self.batch_size >= 1, "batch_size", "an integer >= 1")
-        need(isinstance(self.train_freq, int) and self.train_freq >= 1, "train_freq", "an integer >= 1")
-        need(isinstance(self.gradient_steps, int) and self.gradient_steps >= 0, "gradient_steps", "an integer >= 0")
+        need(is_int(self.learning_starts) and self.learning_starts >= 0, "learning_starts", "an integer >= 0")
+        need(is_int(self.batch_size) and self.batch_size >= 1, "batch_size", "an integer >= 1")
+        need(is_int(self.train_freq) and self.train_freq >= 1, "train_freq", "an integer >= 1")
+        need(is_int(self.gradient_steps) and self.gradient_steps >= 0, "gradient_steps", "an integer >= 0")
         need(0 < self.gamma <= 1, "gamma", "in (0, 1]")
         need(0 < self.tau <= 1, "tau", "in (0, 1]")
         need(self.actor_lr > 0, "actor_lr", "> 0")
         need(self.critic_lr > 0, "critic_lr", "> 0")
         need(self.noise in ("gaussian", "ou"), "noise", '"gaussian" or "ou"')
         need(self.noise_sigma >= 0, "noise_sigma", ">= 0")
-        need(isinstance(self.policy_delay, int) and self.policy_delay >= 1, "policy_delay", "an integer >= 1")
-        need(isinstance(self.n_sampled_goal, int) and self.n_sampled_goal >= 1, "n_sampled_goal", "an integer >= 1")
+        need(is_int(self.policy_delay) and self.policy_delay >= 1, "policy_delay", "an integer >= 1")
+        need(is_int(self.n_sampled_goal) and self.n_sampled_goal >= 1, "n_sampled_goal", "an integer >= 1")
         need(self.activation in ("tanh", "relu"), "activation", '"tanh" or "relu"')
         need(self.ou_theta >= 0, "ou_theta", ">= 0")
         need(self.target_policy_noise >= 0, "target_policy_noise", ">= 0")

@@ -32,7 +32,7 @@ import numpy as np
 import torch
 from pydantic import Field
 
-from ..validation import is_real
+from ..validation import is_int, is_real
 from .base import Population
 from .config import AlgoConfig, HiddenSizes
 from .nets import RunningMeanStd, StackedAdam, StackedMLP, clip_grad_norm_per_member
@@ -104,15 +104,15 @@ class PPOConfig(AlgoConfig):
 
     def _check(self) -> None:
         need = self._need
-        need(isinstance(self.num_envs, int) and self.num_envs >= 1, "num_envs", "an integer >= 1")
-        need(isinstance(self.steps_per_iteration, int) and self.steps_per_iteration >= self.num_envs
+        need(is_int(self.num_envs) and self.num_envs >= 1, "num_envs", "an integer >= 1")
+        need(is_int(self.steps_per_iteration) and self.steps_per_iteration >= self.num_envs
              and self.steps_per_iteration % self.num_envs == 0, "steps_per_iteration",
              f"a positive multiple of num_envs ({self.num_envs})")
         need(self.learning_rate > 0, "learning_rate", "> 0")
         need(0 < self.gamma <= 1, "gamma", "in (0, 1]")
         need(0 <= self.gae_lambda <= 1, "gae_lambda", "in [0, 1]")
-        need(isinstance(self.update_epochs, int) and self.update_epochs >= 1, "update_epochs", "an integer >= 1")
-        need(isinstance(self.num_minibatches, int) and 1 <= self.num_minibatches <= self.steps_per_iteration,
+        need(is_int(self.update_epochs) and self.update_epochs >= 1, "update_epochs", "an integer >= 1")
+        need(is_int(self.num_minibatches) and 1 <= self.num_minibatches <= self.steps_per_iteration,
              "num_minibatches", "an integer in [1, steps_per_iteration]")
         need(self.clip_coef > 0, "clip_coef", "> 0")
         need(self.ent_coef >= 0, "ent_coef", ">= 0")
