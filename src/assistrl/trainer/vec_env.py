@@ -555,7 +555,7 @@ class PopulationVecEnv:
         self._local: list[list[list[Any]]] = [[[k - r.start for k in idx if r.start <= k < r.stop] for r in ranges]
                                               for idx in self.groups]
         self._pending: list[int] = []
-        self._inproc_results: dict[int, list[EpisodeSummary]] = {}
+        self._inproc_pending: list[int] = []
         if self.num_workers:  # each worker keeps its part of every group: a step then names the group only
             self._broadcast("groups", [[self._local[g][w] for g in range(len(self.groups))]
                                        for w in range(self.num_workers)])
@@ -564,8 +564,8 @@ class PopulationVecEnv:
         """Start stepping the environments of ``group`` with ``actions`` (one row per env of the group)."""
         idx = self.groups[group]
         self.bufs["actions"][idx] = np.asarray(actions).reshape(len(idx), self.act_dim)
-        if self.num_workers == 0:
-            self._inproc_results[group] = self._shards[0].step(self.autoreset, self._local[group][0])
+        if self.num_workers == 0:  # stepped in step_wait, so that the caller's clock counts it as stepping
+            self._inproc_pending.append(group)
             return
         msg = bytes([int(self.autoreset), group])
         try:
@@ -581,7 +581,10 @@ class PopulationVecEnv:
         Groups must be waited for in the order they were started.
         """
         if self.num_workers == 0:
-            return self._inproc_results.pop(group)
+            if not self._inproc_pending or self._inproc_pending[0] != group:
+                raise RuntimeError(f"step_wait({group}) out of order: pending groups {self._inproc_pending}")
+            self._inproc_pending.pop(0)
+            return self._shards[0].step(self.autoreset, self._local[group][0])
         if not self._pending or self._pending[0] != group:
             raise RuntimeError(f"step_wait({group}) out of order: pending groups {self._pending}")
         self._pending.pop(0)
