@@ -112,3 +112,19 @@ def test_bad_shards_are_refused_in_one_line_before_any_folder(argv, message, tmp
     err = capsys.readouterr().err
     assert code != 0 and message in err and "Traceback" not in err
     assert not out.exists()
+
+
+def test_an_off_policy_run_that_names_no_shards_takes_one_per_core(monkeypatch):
+    from assistrl.executors import local
+
+    monkeypatch.setattr(local.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3})
+    base = {**DDPG, "population": 8}
+    base.pop("num_workers")
+    assert local.auto_shards(ExperimentConfig.from_dict(base)) == 4  # 2 members per core
+    assert local.auto_shards(ExperimentConfig.from_dict({**base, "population": 7})) == 1
+    assert local.auto_shards(ExperimentConfig.from_dict({**base, "num_workers": 0})) == 1  # the user chose
+    ppo = {**PPO, "population": 16}
+    ppo.pop("num_workers")
+    assert local.auto_shards(ExperimentConfig.from_dict(ppo)) == 1
+    monkeypatch.setattr(local.os, "sched_getaffinity", lambda pid: {0})
+    assert local.auto_shards(ExperimentConfig.from_dict(base)) == 1

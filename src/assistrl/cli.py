@@ -228,8 +228,9 @@ def _add_train(sub) -> None:
                         "on the other")
     b.add_argument("--shards", type=int,
                    help="local: processes on this machine, each holding a contiguous shard of the members and "
-                        "running their environments, inference and updates (default 1: one process, its "
-                        "environments on worker processes). The numbers do not depend on it")
+                        "running their environments, inference and updates (default: one per core for ddpg/td3 "
+                        "with 2+ members per core and --num-workers unset, else 1: one process, its environments "
+                        "on worker processes). The numbers do not depend on it")
     b.add_argument("--actors", type=int, help="ray: actors, each holding a contiguous shard of the members (default 1)")
     b.add_argument("--cpus-per-actor", type=float,
                    help="ray: CPUs each actor reserves (default: the cluster's CPUs shared evenly); with 2 or more "

@@ -16,7 +16,7 @@ from ..spec import ExperimentConfig
 if TYPE_CHECKING:
     from ..trainer.base import Population
 
-__all__ = ["auto_workers", "make_population"]
+__all__ = ["auto_shards", "auto_workers", "make_population"]
 
 
 def auto_workers(cfg: ExperimentConfig, num_envs: int) -> int:
@@ -30,6 +30,21 @@ def auto_workers(cfg: ExperimentConfig, num_envs: int) -> int:
     except AttributeError:  # pragma: no cover - not Linux
         cores = os.cpu_count() or 1
     return cores if cores > 1 and cfg.population * num_envs >= 8 else 0
+
+
+def auto_shards(cfg: ExperimentConfig) -> int:
+    """Shard processes of a local run that names none (``--shards``): one per core for an off-policy
+    population (DDPG, TD3) whose environment workers are left to choose (``num_workers`` unset) and that
+    has at least 2 members per core, else 1. The off-policy update is compute-bound and a member's numbers
+    do not depend on the shards: on 2 cores two shards ran Figure 6's DDPG 1.94x and TD3 1.80x faster
+    (docs/performance.md). PPO keeps one process by default (1.02-1.14x measured there)."""
+    if cfg.algo == "ppo" or cfg.num_workers is not None:
+        return 1
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    return cores if cores > 1 and cfg.population >= 2 * cores else 1
 
 
 def make_population(cfg: ExperimentConfig, seed: int, members: list[int] | None = None,
