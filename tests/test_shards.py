@@ -128,3 +128,27 @@ def test_an_off_policy_run_that_names_no_shards_takes_one_per_core(monkeypatch):
     assert local.auto_shards(ExperimentConfig.from_dict(ppo)) == 1
     monkeypatch.setattr(local.os, "sched_getaffinity", lambda pid: {0})
     assert local.auto_shards(ExperimentConfig.from_dict(base)) == 1
+
+
+@pytest.mark.slow
+def test_an_interrupt_stops_the_driver_at_once_and_the_shards_with_it():
+    """Ctrl-C or SIGTERM while the shards are mid-call: the driver does not wait for their answers."""
+    import threading
+    import time
+
+    spec = {**DDPG, "population": 2, "steps_per_iteration": 400,
+            "ddpg": {**DDPG["ddpg"], "learning_starts": 0, "gradient_steps": 40, "batch_size": 256,
+                     "hidden_sizes": [256, 256], "buffer_size": 1000}}
+    ex = ProcessExecutor(ExperimentConfig.from_dict(spec), 0, shards=2)
+    procs = list(ex._procs)
+    timer = threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT))
+    timer.start()
+    t = time.monotonic()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            ex.train_iteration()  # 16,000 gradient steps per shard: far longer than the 1 s before the signal
+        assert time.monotonic() - t < 10
+    finally:
+        timer.cancel()
+        ex.close()
+    assert time.monotonic() - t < 20 and not any(p.is_alive() for p in procs)

@@ -18,7 +18,9 @@ the CUDA runtime anything (``torch.cuda.is_available()`` does).
 
 Processes: started with ``fork`` where available (as the environment workers), they ignore SIGINT and
 SIGTERM (the driver handles a signal once and stops them) and die with the driver
-(``PR_SET_PDEATHSIG``). A shard that dies ends the run with one line naming its members; the run
+(``PR_SET_PDEATHSIG``). An interrupted driver (Ctrl-C, SIGTERM) stops at once and kills the
+shards: what they did since the last checkpoint is redone on resume. A shard that dies ends the run
+with one line naming its members; the run
 resumes from its last checkpoint with ``--resume``.
 """
 
@@ -142,6 +144,7 @@ class ProcessExecutor(ShardedExecutor):
         cfg_dict = cfg.to_dict()
         self._conns: list[Any] = []
         self._procs: list[Any] = []
+        self._interrupted = False
         try:
             for members in self._members:
                 parent_end, child_end = ctx.Pipe()
@@ -182,9 +185,12 @@ class ProcessExecutor(ShardedExecutor):
                 out.append(self._receive(k))
             except ShardDied:
                 raise
-            except BaseException as exc:  # raised once all shards have answered
+            except Exception as exc:  # raised once all shards have answered
                 error = error or exc
                 out.append(None)
+            except BaseException:  # Ctrl-C, SIGTERM: at once; close() then stops the shards without waiting
+                self._interrupted = True
+                raise
         if error is not None:
             raise error
         return out
@@ -197,6 +203,9 @@ class ProcessExecutor(ShardedExecutor):
         return {key: sum(p[key] for p in parts) / self.K for key in parts[0]}
 
     def close(self) -> None:
+        if getattr(self, "_interrupted", False):  # a shard may be mid-call: its state is the checkpoint's
+            for p in getattr(self, "_procs", []):
+                p.kill()
         for k, conn in enumerate(getattr(self, "_conns", [])):
             try:
                 if self._procs[k].is_alive():
