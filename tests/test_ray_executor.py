@@ -154,7 +154,7 @@ def test_two_nodes_run_a_small_pbt_with_the_local_results(local_runs, tmp_path):
 @pytest.mark.parametrize("argv,message", [
     (["--actors", "0"], "--actors 0 is not allowed: must be an integer >= 1"),
     (["--actors", "5"], "--actors 5 is not allowed: at most one actor per member (this run has 4 members)"),
-    (["--cpus-per-actor", "-1"], "--cpus-per-actor -1.0 is not allowed: must be a number > 0"),
+    (["--cpus-per-actor", "-1"], "--cpus-per-actor -1.0 is not allowed: must be a finite number > 0"),
     (["--address", "127.0.0.1:1"], "--address '127.0.0.1:1': nothing answers there"),
     (["--address", "nonsense"], "--address 'nonsense' is not allowed: give HOST:PORT"),
     (["--actors", "2", "--cpus-per-actor", "3"], "--actors 2 x --cpus-per-actor 3 = 6 CPUs, but the Ray cluster has"),

@@ -184,9 +184,12 @@ def test_each_schedule_builds_the_schedule_of_its_name(tmp_path):
     assert set(SCHEDULES) == set(schedules.SCHEDULE_NAMES)
     source = tmp_path / "pbt-run"
     source.mkdir()
+    columns = ["repeat", "iteration", "member", "alpha", "train_return", "train_success", "eval_return",
+               "eval_success", "env_steps", "wall_time_s", "cloned_from"]
+    assert RESULTS_COLUMNS[:len(columns)] == columns  # a table without the later columns (failed) reads too
     rows = [",".join(map(str, [0, i, m, 0.1 * (m + 1), 1.0, "", 2.0 * m, "", 64, 0.1, ""])) for i in range(3)
             for m in range(2)]
-    (source / "results.csv").write_text(",".join(RESULTS_COLUMNS) + "\n" + "\n".join(rows) + "\n")
+    (source / "results.csv").write_text(",".join(columns) + "\n" + "\n".join(rows) + "\n")
     for name in SCHEDULES:
         extra = {"replay": {"replay_from": str(source)}, "exponential": {"alpha": [0.1]}}.get(name, {})
         cfg = ExperimentConfig(schedule=name, population=2, iterations=3, **extra)
