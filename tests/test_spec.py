@@ -36,6 +36,8 @@ def test_the_schedules_and_their_options_are_the_documented_ones():
 @pytest.mark.parametrize("option", sorted(NON_DEFAULT))
 def test_each_schedule_refuses_the_options_it_would_ignore(schedule, option):
     spec = {"schedule": schedule, "population": 4, "iterations": 4, option: NON_DEFAULT[option]}
+    if schedule == "exponential" and option != "alpha":
+        spec["alpha"] = [0.1]  # its default, 0, cannot start a geometric decay
     if option in USES[schedule]:
         if option == "replay_from":
             with pytest.raises(ValueError, match="replay_from = 'runs/somewhere'.*results.csv"):
@@ -200,3 +202,14 @@ def test_each_schedule_builds_the_schedule_of_its_name(tmp_path):
             assert type(built) is schedules.fixed_schedules()[name] and pbt is None, name
     assert ExperimentConfig(schedule="replay", population=2, iterations=3,
                             replay_from=str(source)).make_schedule().trace(3) == [0.2, 0.2, 0.2]
+
+
+def test_an_exponential_schedule_needs_a_starting_alpha_above_zero(tmp_path, capsys):
+    from assistrl.cli import main
+
+    out = tmp_path / "run"
+    assert main(["train", "--schedule", "exponential", "--population", "2", "--out", str(out)]) != 0
+    err = capsys.readouterr().err
+    assert "alpha = [0.0] is not allowed: every value must be > 0 for an exponential schedule" in err, err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+    assert ExperimentConfig(schedule="exponential", alpha=[0.1], population=2).alpha == [0.1]

@@ -204,6 +204,9 @@ class ExponentialOptions(_Options):
     def check(self, cfg: ExperimentConfig) -> None:
         _check_alphas(cfg, self.alpha)
         _check_alpha_end(cfg, self.alpha_end)
+        if any(float(a) <= 0 for a in self.alpha):  # a geometric path starts above 0 (schedules.Exponential)
+            _refuse("alpha", self.alpha, "every value must be > 0 for an exponential schedule, which decays "
+                                         "geometrically from it (give --alpha)")
 
     def build(self, cfg: ExperimentConfig) -> sched.Schedule:
         alphas = [float(a) for a in self.alpha]
