@@ -102,7 +102,7 @@ def kill_and_resume(out: Path, iterations: int, kills: int, sig: int, rng: rando
     sent = 0
     while sent < kills:
         p = subprocess.Popen(_next_command(out, iterations), env=ENV, stdout=subprocess.DEVNULL,
-                             stderr=subprocess.PIPE, text=True, start_new_session=True)
+                             stderr=subprocess.PIPE, text=True, preexec_fn=os.setsid)
         more, seconds = kill_moment(rng, startup, per_iteration)
         target = _iterations_on_disk(out) + more
         while more and p.poll() is None and _iterations_on_disk(out) < target:

@@ -233,7 +233,7 @@ def test_sigkill_mid_iteration_then_resume_matches_uninterrupted_run(tmp_path):
     cmd = [sys.executable, "-m", "assistrl.cli", "train", *args]
     subprocess.run([*cmd, "--out", str(tmp_path / "ref")], check=True, env=env, timeout=300)
     cut = tmp_path / "cut"
-    proc = subprocess.Popen([*cmd, "--out", str(cut)], env=env, start_new_session=True)
+    proc = subprocess.Popen([*cmd, "--out", str(cut)], env=env, preexec_fn=os.setsid)
     deadline = time.time() + 240
     while time.time() < deadline and not (cut / "results.csv").exists():
         time.sleep(0.05)

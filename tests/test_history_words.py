@@ -8,10 +8,8 @@ Binary files, PNGs, CSV tables and JSON records are never read (none has one of 
 ``docs/results/superseded/`` is read like the rest: it is an archive of runs whose preset has changed,
 and its README describes those runs by the commit and trainer that made them, which needs no story.
 
-Another project's issue tracker may be cited ("SB3's issue #933"): an issue reference passes when a
-name from :data:`OTHER_PROJECTS` stands right before it. A few exact phrases are third-party names
-that contain a flagged word; :data:`ALLOWED_PHRASES` lists each with its reason, and nothing else
-passes.
+Nothing passes by exception: a third-party name that contains a flagged word is written another way
+(``preexec_fn=os.setsid`` for a new process group, ``ray_cluster`` for a running Ray instance).
 """
 
 from __future__ import annotations
@@ -30,7 +28,7 @@ SUFFIXES = {".py", ".md", ".toml"}
 #: source text does not match it (``s[e]ssion``), so this file passes its own scan.
 HISTORY_PATTERNS: list[tuple[str, str]] = [
     (r"\bs[e]ssions?\b", "a working period of the project"),
-    (r"\bi[s]sues?[ -]?#?\d+", "an issue of the project's own tracker"),
+    (r"\bi[s]sues?[ -]?#?\d+", "a numbered ticket of a tracker"),
     (r"(?<!-)\br[o]und[ -]#?\d+", "a working round"),
     (r"\bu[n]til\s+this\s+version\b", "what the code did before"),
     (r"\bu[s]ed\s+to\s+[a-z]+", "what the code did before"),
@@ -42,23 +40,7 @@ HISTORY_PATTERNS: list[tuple[str, str]] = [
     (r"\bw[e]\s+changed\b", "what was changed"),
 ]
 
-#: Names of other projects whose issue numbers may be cited ("SB3's issue #933", "Gymnasium issue 1023").
-OTHER_PROJECTS = ("SB3", "Stable-Baselines3", "Gymnasium", "gymnasium-robotics", "Ray", "PyTorch", "torch",
-                  "MuJoCo", "CleanRL", "NumPy", "pandas", "pydantic", "EnvPool", "Box2D", "TensorBoard",
-                  "matplotlib", "setuptools", "pytest")
-
-#: Exact phrases that contain a flagged word but name something outside this project, with the reason.
-ALLOWED_PHRASES: dict[str, str] = {
-    "start_new_session": "the argument of Python's subprocess.Popen that runs setsid() in the child",
-    "ray_session": "the test fixture holding a running Ray instance, named with Ray's own term for one",
-    "Ray session": "Ray's own term for the processes that ray.init() starts",
-}
-
 _HISTORY = [(re.compile(p, re.IGNORECASE), why) for p, why in HISTORY_PATTERNS]
-_ISSUE = _HISTORY[1][0]
-_OTHER_PROJECT_BEFORE = re.compile(
-    r"(?:" + "|".join(re.escape(n) for n in OTHER_PROJECTS) + r")(?:'s)?(?:\s+GitHub)?\s+$", re.IGNORECASE)
-_ALLOWED = re.compile("|".join(re.escape(p) for p in ALLOWED_PHRASES))
 
 
 def text_files() -> list[Path]:
@@ -74,21 +56,14 @@ def history_words(line: str) -> list[tuple[str, str]]:
     """The flagged words in one line, each with what it narrates.
 
     :param line: one line of text
-    :return: ``(word as written, what it narrates)`` for every match outside an allowed phrase
+    :return: ``(word as written, what it narrates)`` for every match
 
-    >>> history_words("the fix of SB3's issue #933 and Gymnasium issue 1023")
-    []
     >>> [why for _, why in history_words("as decided in i" "ssue 14")]
-    ["an issue of the project's own tracker"]
+    ['a numbered ticket of a tracker']
+    >>> history_words("the reward is rounded to 2 places")
+    []
     """
-    line = _ALLOWED.sub(lambda m: " " * len(m.group()), line)
-    hits = []
-    for pattern, why in _HISTORY:
-        for m in pattern.finditer(line):
-            if pattern is _ISSUE and _OTHER_PROJECT_BEFORE.search(line[:m.start()]):
-                continue
-            hits.append((m.group(), why))
-    return hits
+    return [(m.group(), why) for pattern, why in _HISTORY for m in pattern.finditer(line)]
 
 
 def test_the_scan_reads_every_kind_of_file():
@@ -117,14 +92,12 @@ def test_each_history_word_is_found(line, word):
 
 
 @pytest.mark.parametrize("line", [
-    "SB3's i" "ssue #933 describes the clipping",
-    "Gymnasium i" "ssue 1023",
-    "proc = subprocess.Popen(cmd, start_new_s" "ession=True)",
-    "def test_x(ray_s" "ession, tmp_path):",
+    "proc = subprocess.Popen(cmd, preexec_fn=os.setsid)",
     "the reward is rounded to 2 places",
     "python benchmarks/update_threads.py --r" "ounds 3",
+    "a re-r" "ound 2 of clipping",
 ])
-def test_a_named_other_project_and_the_allowed_phrases_pass(line):
+def test_words_that_only_look_alike_pass(line):
     assert history_words(line) == []
 
 

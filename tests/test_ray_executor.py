@@ -1,7 +1,7 @@
 """The Ray executor (`assistrl train --backend ray`): the same results.csv as a local run, whatever the
 number of actors, through faults, and across two Ray nodes.
 
-One Ray session (2 CPUs) serves the module; the two-node cluster test shuts it down and starts its own.
+One Ray instance (2 CPUs) serves the module; the two-node cluster test shuts it down and starts its own.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from tiny_specs import DDPG, PPO
 
 from assistrl.cli import main
 from assistrl.executors import ExecutorSpec
@@ -26,16 +27,10 @@ ray = pytest.importorskip("ray", reason="Ray is not installed: pip install 'assi
 #: every test here runs experiments on Ray actors (3-17 s each on 2 cores): the slow tier
 pytestmark = pytest.mark.slow
 
-PPO = dict(population=4, iterations=3, steps_per_iteration=64, eval_episodes=1, num_workers=0,
-           env_kwargs={"max_episode_steps": 60}, ppo={"num_envs": 2, "num_minibatches": 2, "update_epochs": 1},
-           pbt={"resample_probability": 0.25})
-DDPG = dict(population=4, iterations=3, algo="ddpg", env="FetchReach-v4", steps_per_iteration=50, eval_episodes=1,
-            num_workers=0, ddpg={"num_envs": 1, "learning_starts": 25, "batch_size": 16, "buffer_size": 400,
-                                 "her": True, "hidden_sizes": [32]}, pbt={"high": 10.0})
 
 
 @pytest.fixture(scope="module")
-def ray_session():
+def ray_cluster():
     if ray.is_initialized():
         ray.shutdown()
     ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR")
@@ -55,7 +50,7 @@ def local_runs(tmp_path_factory) -> dict[str, Path]:
 
 
 @pytest.mark.parametrize("algo,actors", [("ppo", 1), ("ppo", 2), ("ppo", 4), ("ddpg", 1), ("ddpg", 2), ("ddpg", 4)])
-def test_ray_gives_the_local_results_at_any_number_of_actors(algo, actors, ray_session, local_runs, tmp_path):
+def test_ray_gives_the_local_results_at_any_number_of_actors(algo, actors, ray_cluster, local_runs, tmp_path):
     spec = PPO if algo == "ppo" else DDPG
     out = run(ExperimentConfig.from_dict(spec), tmp_path / "ray", progress=False, tensorboard=False,
               executor=ExecutorSpec("ray", actors=actors))
@@ -71,7 +66,7 @@ def test_ray_gives_the_local_results_at_any_number_of_actors(algo, actors, ray_s
         assert t.equal(b["population"]["tensors"][k]), k
 
 
-def test_a_killed_actor_is_restarted_from_the_last_checkpoint_and_the_results_are_the_same(ray_session, tmp_path):
+def test_a_killed_actor_is_restarted_from_the_last_checkpoint_and_the_results_are_the_same(ray_cluster, tmp_path):
     """A lost machine: the process of one actor is killed in the middle of a run."""
     from assistrl.executors.ray import RayExecutor
 
@@ -183,7 +178,7 @@ def test_without_ray_the_error_says_how_to_install_it(monkeypatch, tmp_path, cap
     assert not (tmp_path / "x").exists()
 
 
-def test_a_local_run_resumes_on_ray_with_the_same_results_and_says_so(ray_session, local_runs, tmp_path, capsys):
+def test_a_local_run_resumes_on_ray_with_the_same_results_and_says_so(ray_cluster, local_runs, tmp_path, capsys):
     out = tmp_path / "run"
     run(ExperimentConfig.from_dict(PPO), out, progress=False, tensorboard=False, stop_after=1)
     run(None, out, resume=True, progress=False, tensorboard=False, executor=ExecutorSpec("ray", actors=2))

@@ -9,19 +9,13 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from tiny_specs import DDPG, PPO
 
 from assistrl.cli import main
 from assistrl.executors import ExecutorSpec, make_executor
 from assistrl.executors.process import ProcessExecutor, ShardDied
 from assistrl.experiment import ExperimentConfig, run
 from assistrl.runfolder import load_checkpoint
-
-PPO = dict(population=4, iterations=3, steps_per_iteration=64, eval_episodes=1, num_workers=0,
-           env_kwargs={"max_episode_steps": 60}, ppo={"num_envs": 2, "num_minibatches": 2, "update_epochs": 1},
-           pbt={"resample_probability": 0.25})
-DDPG = dict(population=4, iterations=3, algo="ddpg", env="FetchReach-v4", steps_per_iteration=50, eval_episodes=1,
-            num_workers=0, ddpg={"num_envs": 1, "learning_starts": 25, "batch_size": 16, "buffer_size": 400,
-                                 "her": True, "hidden_sizes": [32]}, pbt={"high": 10.0})
 
 
 def _table(out: Path) -> pd.DataFrame:

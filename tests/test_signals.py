@@ -35,7 +35,7 @@ def terminate_group_mid_run(out: Path, extra: list[str], timeout: float = 180) -
     """Start ``assistrl train`` as the leader of a process group of its own (setsid), SIGTERM that group
     once the first checkpoint is on disk, and return the exit status and stderr."""
     cmd = [sys.executable, "-m", "assistrl.cli", "train", *FLAGS, *extra, "--out", str(out)]
-    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=ENV, start_new_session=True)
+    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=ENV, preexec_fn=os.setsid)
     try:
         deadline = time.monotonic() + timeout
         while not (out / "checkpoint.pt").exists() and p.poll() is None and time.monotonic() < deadline:
@@ -74,9 +74,9 @@ def test_sigterm_to_the_process_group_is_one_line_and_resume_finishes_the_run(tm
         assert table(out, name) == table(ref, name), name
 
 
-def _session_processes(sid: int) -> list[int]:
+def _processes_of_sid(sid: int) -> list[int]:
     """The live processes whose SID (field 6 of ``/proc/PID/stat``) is ``sid``: every process the CLI
-    started with ``start_new_session`` started in turn, Ray's included."""
+    started with ``setsid`` started in turn, Ray's included."""
     pids = []
     for d in os.listdir("/proc"):
         if not d.isdigit():
@@ -99,7 +99,7 @@ def test_sigterm_on_the_ray_backend_keeps_the_checkpoint_stops_ray_and_resumes(t
     assert main(["train", *FLAGS, "--out", str(ref)]) == 0  # local: the results do not depend on the backend
     out = tmp_path / "cut"
     cmd = [sys.executable, "-m", "assistrl.cli", "train", *FLAGS, "--backend", "ray", "--out", str(out)]
-    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=ENV, start_new_session=True)
+    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=ENV, preexec_fn=os.setsid)
     try:
         deadline = time.monotonic() + 240
         while not (out / "checkpoint.pt").exists() and p.poll() is None and time.monotonic() < deadline:
@@ -110,11 +110,11 @@ def test_sigterm_on_the_ray_backend_keeps_the_checkpoint_stops_ray_and_resumes(t
         assert p.returncode == 143, err
         _one_resume_line(err, out)
         deadline = time.monotonic() + 30
-        while _session_processes(p.pid) and time.monotonic() < deadline:
+        while _processes_of_sid(p.pid) and time.monotonic() < deadline:
             time.sleep(0.2)
-        assert not _session_processes(p.pid), "Ray's processes outlived the run"
+        assert not _processes_of_sid(p.pid), "Ray's processes outlived the run"
     finally:
-        left = _session_processes(p.pid)
+        left = _processes_of_sid(p.pid)
         for pid in left:
             os.kill(pid, signal.SIGKILL)
     assert main(["train", "--resume", str(out), "--quiet", "--no-tensorboard"]) == 0

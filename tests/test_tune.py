@@ -31,7 +31,7 @@ TINY = dict(iterations=T, steps_per_iteration=64, eval_episodes=1, num_workers=0
 
 
 @pytest.fixture(scope="module")
-def ray_session():
+def ray_cluster():
     started = not ray.is_initialized()
     if started:
         ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
@@ -82,7 +82,7 @@ def _check_reports(grid, by_trial: dict[str, list[dict]]) -> list[dict]:
 
 
 @pytest.fixture(scope="module")
-def pbt_run(ray_session, tmp_path_factory):
+def pbt_run(ray_cluster, tmp_path_factory):
     from ray.tune.schedulers import PopulationBasedTraining
 
     pbt = PopulationBasedTraining(time_attr="training_iteration", perturbation_interval=1, synch=True,
@@ -114,7 +114,7 @@ def test_checkpoint_of_a_tuner_trial_loads_and_evaluates_as_reported(pbt_run):
             pop.close()
 
 
-def test_pb2(ray_session, tmp_path):
+def test_pb2(ray_cluster, tmp_path):
     pytest.importorskip("sklearn", reason="Ray Tune's PB2 needs scikit-learn, which is not installed "
                                           "(pip install scikit-learn)")
     from ray.tune.schedulers.pb2 import PB2
@@ -230,7 +230,7 @@ def test_bad_specs_and_configs_are_refused():
     assert np.isclose(at.clip_alpha(LOW, HIGH)({"alpha": 1e-6})["alpha"], LOW)
 
 
-def test_the_pb2_example_runs_tiny(ray_session, tmp_path):
+def test_the_pb2_example_runs_tiny(ray_cluster, tmp_path):
     pytest.importorskip("sklearn", reason="Ray Tune's PB2 needs scikit-learn, which is not installed "
                                           "(pip install scikit-learn)")
     import importlib.util
