@@ -1,6 +1,8 @@
 """Learning parity: assistrl's PPO against Stable-Baselines3's PPO, same hyperparameters and steps.
 
     python benchmarks/ppo_parity.py [--seeds 5] [--steps 240000]
+    python benchmarks/ppo_parity.py --against REV [--no-sb3]
+
 
 Both learn LunarLander-v3 (no assist) for the same number of environment steps with the same
 hyperparameters (assistrl's PPOConfig defaults, mapped onto SB3's names; SB3 gets half our vf_coef,
@@ -10,12 +12,25 @@ population (members are independent: tests/test_trainer.py checks that a member'
 bit-identical whatever the other members do), SB3 runs one model per seed. Prints each side's
 per-seed returns, mean and standard deviation, and whether ours is no worse than SB3's within the
 seeds' spread.
+
+``--against REV`` also trains the trainer of git revision ``REV`` (checked out in a temporary
+worktree and imported from there, in a subprocess) with the same seeds, in the same run: the
+comparison a change to the trainer's floating-point numbers has to pass (the new trainer no worse
+than the previous one within the seeds' spread). The seeds are the same on both sides, so the two
+start from the same weights and draw the same random numbers; they differ only by the rounding of
+the changed kernels, which grows over training.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -71,22 +86,57 @@ def sb3(seeds: int, steps: int, eval_episodes: int) -> tuple[np.ndarray, float]:
     return np.array(out), wall
 
 
+def at_revision(rev: str, seeds: int, steps: int, eval_episodes: int) -> tuple[np.ndarray, float]:
+    """:func:`ours` run by the trainer of git revision ``rev``, imported from a temporary worktree."""
+    repo = Path(__file__).resolve().parent.parent
+    with tempfile.TemporaryDirectory() as tmp:
+        wt = Path(tmp) / "trainer"
+        subprocess.run(["git", "-C", str(repo), "worktree", "add", "--detach", str(wt), rev], check=True,
+                       stdout=subprocess.DEVNULL)
+        try:
+            code = ("import json, sys, assistrl; sys.path.insert(0, sys.argv[1]); import ppo_parity as b; "
+                    "r, w = b.ours(int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])); "
+                    "print(json.dumps({'file': assistrl.__file__, 'returns': r.tolist(), 'wall': w}))")
+            env = {**os.environ, "PYTHONPATH": str(wt / "src")}
+            out = subprocess.run([sys.executable, "-c", code, str(repo / "benchmarks"), str(seeds), str(steps),
+                                  str(eval_episodes)], env=env, check=True, capture_output=True, text=True).stdout
+        finally:
+            subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(wt)], check=True)
+    res = json.loads(out.strip().splitlines()[-1])
+    if not Path(res["file"]).resolve().is_relative_to(wt.resolve()):
+        raise SystemExit(f"the subprocess imported assistrl from {res['file']}, not from the worktree of {rev}")
+    return np.array(res["returns"]), float(res["wall"])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--steps", type=int, default=240_000, help="environment steps per run (paper: 60 x 4000)")
     ap.add_argument("--eval-episodes", type=int, default=10)
+    ap.add_argument("--against", metavar="REV", help="also run the trainer of this git revision, side by side")
+    ap.add_argument("--no-sb3", action="store_true", help="skip Stable-Baselines3")
     args = ap.parse_args()
-    a, wa = ours(args.seeds, args.steps, args.eval_episodes)
-    b, wb = sb3(args.seeds, args.steps, args.eval_episodes)
+    if args.seeds < 2:
+        raise SystemExit(f"--seeds must be at least 2 (a spread needs two), got {args.seeds}")
+    if args.no_sb3 and not args.against:
+        raise SystemExit("--no-sb3 leaves nothing to compare with: give --against REV too")
+    sides = {"assistrl": ours(args.seeds, args.steps, args.eval_episodes)}
+    if args.against:
+        sides[f"at {args.against}"] = at_revision(args.against, args.seeds, args.steps, args.eval_episodes)
+    if not args.no_sb3:
+        sides["SB3"] = sb3(args.seeds, args.steps, args.eval_episodes)
     print(f"LunarLander-v3, {args.steps} steps per run, {args.seeds} seeds, "
           f"eval {args.eval_episodes} deterministic episodes")
-    print(f"{'':10} {'per-seed mean eval return':>50}  {'mean':>8} {'std':>7} {'wall s':>7}")
-    for name, r, w in (("assistrl", a, wa), ("SB3", b, wb)):
-        print(f"{name:10} {' '.join(f'{x:8.1f}' for x in r):>50}  {r.mean():8.1f} {r.std(ddof=1):7.1f} {w:7.1f}")
-    spread = max(a.std(ddof=1), b.std(ddof=1))
-    ok = a.mean() >= b.mean() - spread
-    print(f"assistrl - SB3 = {a.mean() - b.mean():+.1f}; no worse within the seeds' spread ({spread:.1f}): {ok}")
+    print(f"{'':14} {'per-seed mean eval return':>50}  {'mean':>8} {'std':>7} {'wall s':>7}")
+    for name, (r, w) in sides.items():
+        print(f"{name:14} {' '.join(f'{x:8.1f}' for x in r):>50}  {r.mean():8.1f} {r.std(ddof=1):7.1f} {w:7.1f}")
+    a = sides["assistrl"][0]
+    for name, (b, _) in sides.items():
+        if name == "assistrl":
+            continue
+        spread = max(a.std(ddof=1), b.std(ddof=1))
+        ok = a.mean() >= b.mean() - spread
+        print(f"assistrl - {name} = {a.mean() - b.mean():+.1f}; no worse within the seeds' spread ({spread:.1f}): {ok}")
 
 
 if __name__ == "__main__":

@@ -392,3 +392,181 @@ def test_running_mean_std_normalize():
     expected = (x - x.mean(1, keepdim=True)) / (x.var(1, unbiased=False, keepdim=True) + rms.eps).sqrt()
     exact(rms.normalize(x), expected.clamp(-5, 5))
     assert rms.normalize(x.float()).dtype == torch.float32
+
+
+# -- PPO's hand-written minibatch update (trainer/ppo_grad.py) against autograd -------------------------
+
+def _autograd_ppo_loss(actor, critic, log_std, x, actions, logp_old, adv, ret, clip, vf, ent_coef, norm_adv):
+    """The PPO loss as autograd differentiates it: StackedMLP's forward, log_softmax or the Gaussian's
+    log-density written out, torch.minimum and clamp; returns the per-member terms."""
+    head = actor(x)
+    if log_std is None:
+        lsm = head.log_softmax(-1)
+        logp = lsm.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+        entropy = -(lsm.exp() * lsm).sum(-1)
+    else:
+        z = (actions - head) * torch.exp(-log_std.unsqueeze(1))
+        logp = (-0.5 * z.pow(2) - log_std.unsqueeze(1) - 0.5 * math.log(2 * math.pi)).sum(-1)
+        entropy = (0.5 + 0.5 * math.log(2 * math.pi) + log_std).sum(-1).unsqueeze(1).expand(logp.shape)
+    a = (adv - adv.mean(1, keepdim=True)) / (adv.std(1, keepdim=True) + 1e-8) if norm_adv else adv
+    ratio = (logp - logp_old).exp()
+    pg = -torch.minimum(ratio * a, ratio.clamp(1 - clip, 1 + clip) * a).mean(1)
+    v_loss = 0.5 * (critic(x).squeeze(-1) - ret).pow(2).mean(1)
+    ent = entropy.mean(1)
+    return pg, v_loss, ent, pg + vf * v_loss - ent_coef * ent
+
+
+def _ppo_case(discrete, activation, seed, P=3, B=40, obs=5, n_act=4, hidden=(16, 8)):
+    from assistrl.trainer.nets import StackedMLP
+    gen = torch.Generator().manual_seed(seed)
+    with default_dtype(F64):
+        actor = StackedMLP(P, (obs, *hidden, n_act), activation, out_gain=0.5, generator=gen)
+        critic = StackedMLP(P, (obs, *hidden, 1), activation, generator=gen)
+    for p in [*actor.parameters(), *critic.parameters()]:  # biases away from 0, so their gradients matter
+        p.data += 0.1 * torch.randn(p.shape, generator=gen, dtype=F64)
+    log_std = None if discrete else torch.nn.Parameter(0.3 * torch.randn(P, n_act, generator=gen, dtype=F64))
+    x = torch.randn(P, B, obs, generator=gen, dtype=F64)
+    actions = (torch.randint(0, n_act, (P, B), generator=gen) if discrete
+               else torch.randn(P, B, n_act, generator=gen, dtype=F64))
+    with torch.no_grad():
+        logp_now = _autograd_ppo_loss(actor, critic, log_std, x, actions, torch.zeros(P, B, dtype=F64),
+                                      torch.ones(P, B, dtype=F64), torch.zeros(P, B, dtype=F64), 0.2, 0.5, 0.0,
+                                      False)[0]
+    # old log-probabilities: log ratios of +-0.5 (clipped on either side) and 0 (a tie of min's two sides)
+    shift = torch.tensor([-0.5, 0.0, 0.5, 0.05], dtype=F64)[torch.randint(0, 4, (P, B), generator=gen)]
+    params = [*actor.parameters(), *critic.parameters()] + ([] if discrete else [log_std])
+    return actor, critic, log_std, x, actions, shift, params, gen, logp_now
+
+
+@pytest.mark.parametrize("discrete", [True, False])
+@pytest.mark.parametrize("activation", ["tanh", "relu"])
+@pytest.mark.parametrize("norm_adv", [True, False])
+def test_ppo_minibatch_gradient_equals_autograd(discrete, activation, norm_adv):
+    from assistrl.trainer.ppo_grad import ppo_minibatch
+    actor, critic, log_std, x, actions, shift, params, gen, _ = _ppo_case(discrete, activation, seed=1)
+    P, B = x.shape[:2]
+    # logp_old relative to the current log-probabilities, so the ratio is exp(-shift)
+    with torch.no_grad():
+        head = actor(x)
+        if discrete:
+            logp = head.log_softmax(-1).gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+        else:
+            z = (actions - head) * torch.exp(-log_std.unsqueeze(1))
+            logp = (-0.5 * z.pow(2) - log_std.unsqueeze(1) - 0.5 * math.log(2 * math.pi)).sum(-1)
+    logp_old = logp + shift
+    adv = torch.randn(P, B, generator=gen, dtype=F64)
+    adv[0, :3] = 0.0  # zero advantages: min's two sides tie outside the clip range too
+    ret = torch.randn(P, B, generator=gen, dtype=F64)
+    coefs = dict(clip=0.2, vf=0.7, ent_coef=0.03)
+    pg, vl, ent, loss = _autograd_ppo_loss(actor, critic, log_std, x, actions, logp_old, adv, ret,
+                                           coefs["clip"], coefs["vf"], coefs["ent_coef"], norm_adv)
+    ref = torch.autograd.grad(loss.sum(), params)
+    res = ppo_minibatch(actor._layers, critic._layers, log_std, activation, x, actions, logp_old, adv, ret,
+                        coefs["clip"], coefs["vf"], coefs["ent_coef"], norm_adv)
+    exact(res.policy_loss, pg.detach())
+    exact(res.value_loss, vl.detach())
+    exact(res.entropy, ent.detach())
+    assert len(res.grads) == len(params)
+    for g, r, p in zip(res.grads, ref, params):
+        assert g.shape == p.shape
+        exact(g, r)
+    assert (res.clip_fraction > 0).all() and (res.clip_fraction < 1).all()  # both branches were exercised
+
+
+def test_flat_params_are_views_and_adam_with_row_clipping_equals_torch_per_member():
+    from assistrl.trainer.ppo_grad import FlatAdam, FlatParams, clip_rows_
+    gen = torch.Generator().manual_seed(0)
+    stacked = [torch.nn.Parameter(torch.randn(s, generator=gen, dtype=F64)) for s in SHAPES]
+    before = [p.detach().clone() for p in stacked]
+    flat = FlatParams(stacked)
+    for p, b in zip(stacked, before):  # values kept, and every parameter now lives in the flat buffer
+        exact(p.detach(), b)
+        assert p.data.untyped_storage().data_ptr() == flat.flat.untyped_storage().data_ptr()
+    stacked[1].data[2, 0, 3] = 7.0
+    assert flat.flat[2, flat.offsets[1] + 3] == 7.0
+    refs = [[p[i].detach().clone().requires_grad_() for p in stacked] for i in range(P)]
+    opt = FlatAdam(flat, torch.tensor(LRS, dtype=F64))
+    ref_opts = [torch.optim.Adam(refs[i], lr=LRS[i], eps=1e-5) for i in range(P)]
+    scales = torch.tensor([0.1, 1.0, 10.0], dtype=F64)
+    for _ in range(30):
+        noise = [torch.randn(s, generator=gen, dtype=F64) * scales.view(-1, *[1] * (len(s) - 1)) for s in SHAPES]
+        grad = flat.write_grad(_grads(stacked, noise))
+        norms = clip_rows_(grad, 0.5)
+        for i in range(P):
+            for r, g in zip(refs[i], _grads(refs[i], [n[i] for n in noise])):
+                r.grad = g
+        ref_norms = torch.stack([torch.nn.utils.clip_grad_norm_(refs[i], 0.5) for i in range(P)])
+        exact(norms, ref_norms)
+        opt.step(grad)
+        for o in ref_opts:
+            o.step()
+    for i in range(P):
+        for j, (p, r) in enumerate(zip(stacked, refs[i])):
+            exact(p.detach()[i], r.detach())
+            exact(opt.m[j][i], ref_opts[i].state[r]["exp_avg"])
+            exact(opt.v[j][i], ref_opts[i].state[r]["exp_avg_sq"])
+
+
+def test_flat_adam_leaves_inactive_members_exactly_as_they_were():
+    from assistrl.trainer.ppo_grad import FlatAdam, FlatParams
+    gen = torch.Generator().manual_seed(3)
+    stacked = [torch.nn.Parameter(torch.randn(s, generator=gen, dtype=F64)) for s in SHAPES]
+    flat = FlatParams(stacked)
+    opt = FlatAdam(flat, torch.tensor(LRS, dtype=F64))
+    opt.step(torch.randn(flat.flat.shape, generator=gen, dtype=F64))
+    w, m, v = flat.flat.clone(), opt.m_flat.clone(), opt.v_flat.clone()
+    opt.step(torch.randn(flat.flat.shape, generator=gen, dtype=F64), torch.tensor([True, False, True]))
+    for now, old in ((flat.flat, w), (opt.m_flat, m), (opt.v_flat, v)):
+        assert torch.equal(now[1], old[1])
+        assert not torch.equal(now[0], old[0]) and not torch.equal(now[2], old[2])
+    assert opt.t == 2
+
+
+@pytest.mark.parametrize("env", ["Countdown-v0", "NumericsBox-v0"])
+def test_ppo_update_equals_the_autograd_update(env):
+    """A whole update (2 epochs x 2 minibatches, float32) of a population, against the same loop through
+    autograd, per-parameter clipping and StackedAdam on a copy of its parameters."""
+    cfg = PPOConfig(steps_per_iteration=32, num_envs=2, num_minibatches=2, update_epochs=2, ent_coef=0.02)
+    with PPOPopulation(env, population=3, config=cfg, seed=4) as pop:
+        gen = torch.Generator().manual_seed(5)
+        T, Pn, N, D = 16, 3, 2, pop.obs_dim
+        obs = torch.randn(T, Pn, N, D, generator=gen)
+        act = (torch.randint(0, int(pop.action_space.n), (T, Pn, N), generator=gen) if pop.discrete
+               else torch.randn(T, Pn, N, pop.act_dim, generator=gen))
+        logp = torch.randn(T, Pn, N, generator=gen) * 0.1 - 1.0
+        adv, ret = torch.randn(T, Pn, N, generator=gen), torch.randn(T, Pn, N, generator=gen)
+        ref = [p.detach().clone().requires_grad_() for p in pop.params]
+        start_weights = [p.detach().clone() for p in pop.params]
+        rng_state = pop.rng.state_dict()
+        pop._update(obs, act, logp, adv, ret)
+        # the reference: the same minibatches (the same member streams) through autograd
+        pop.rng.load_state_dict(rng_state)
+        opt = StackedAdam(ref, torch.full((Pn,), cfg.learning_rate, dtype=F64))
+        n_a = len(list(pop.actor.parameters()))
+        n_c = len(list(pop.critic.parameters()))
+        actor = StackedMLP(Pn, pop.actor.sizes, cfg.activation)
+        critic = StackedMLP(Pn, pop.critic.sizes, cfg.activation)
+        actor._layers = tuple(zip(ref[:n_a // 2], ref[n_a // 2:n_a]))
+        critic._layers = tuple(zip(ref[n_a:n_a + n_c // 2], ref[n_a + n_c // 2:n_a + n_c]))
+        log_std = None if pop.discrete else ref[-1]
+        B = T * N
+
+        def flat(x):
+            return x.transpose(0, 1).reshape(Pn, B, *x.shape[3:])
+        f = [flat(t) for t in (obs, act, logp, adv, ret)]
+        rows = torch.arange(Pn).unsqueeze(1)
+        for _ in range(cfg.update_epochs):
+            perm = pop.rng.permutation(B)
+            e = [t[rows, perm] for t in f]
+            for start in range(0, B, B // 2):
+                idx = slice(start, start + B // 2)
+                loss = _autograd_ppo_loss(actor, critic, log_std, *(t[:, idx] for t in e), cfg.clip_coef,
+                                          cfg.vf_coef, cfg.ent_coef, cfg.norm_adv)[3]
+                opt.zero_grad()
+                loss.sum().backward()
+                clip_grad_norm_per_member(ref, cfg.max_grad_norm)
+                opt.step()
+        for p, r in zip(pop.params, ref):
+            torch.testing.assert_close(p.detach(), r.detach(), rtol=1e-4, atol=1e-5)
+        for p, w0 in zip(pop.params, start_weights):  # every parameter was updated
+            assert (p.detach() - w0).abs().max() > 1e-4

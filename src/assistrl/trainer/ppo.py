@@ -9,8 +9,10 @@ Read top to bottom, one iteration is:
    observation.
 3. **update**: ``update_epochs`` passes over the rollout in ``num_minibatches`` minibatches. Each
    member's loss (clipped surrogate + ``vf_coef`` * value loss (0.5 x MSE) - ``ent_coef`` * entropy) is a mean
-   over its own minibatch, advantages are normalised per member, and gradients are clipped per member;
-   the summed loss gives every member exactly its own gradient (see ``nets.py``).
+   over its own minibatch, advantages are normalised per member, and gradients are clipped per member.
+   The loss's gradient is written out by hand and the parameters live in one flat buffer, so a
+   minibatch update of the whole population is a few dozen large operations (``ppo_grad.py``,
+   checked against autograd in ``tests/test_numerics.py``).
 
 The rollout is sized to the paper's iteration of 4,000 steps per member. The other defaults were
 chosen on LunarLander-v3 *without assist* (alpha = 0, so the choice is neutral to every assist claim),
@@ -35,7 +37,8 @@ from pydantic import Field
 from ..validation import is_int, is_real
 from .base import Population
 from .config import AlgoConfig, HiddenSizes
-from .nets import RunningMeanStd, StackedAdam, StackedMLP, clip_grad_norm_per_member
+from .nets import RunningMeanStd, StackedMLP
+from .ppo_grad import FlatAdam, FlatParams, clip_rows_, ppo_minibatch
 from .rng import MemberRNG
 from .vec_env import EnvSpec, EpisodeSummary
 
@@ -170,8 +173,10 @@ class PPOPopulation(Population):
         self.params = [*self.actor.parameters(), *self.critic.parameters()]
         if not self.discrete:
             self.params.append(self.log_std)
-        self.optimizer = StackedAdam(self.params, torch.full((P,), float(config.learning_rate), dtype=torch.float64,
-                                                             device=dev))
+        # every parameter becomes a view of one (P, n) buffer, the update's gradient is one (P, n) tensor
+        self._flat = FlatParams(self.params)
+        self.optimizer = FlatAdam(self._flat, torch.full((P,), float(config.learning_rate), dtype=torch.float64,
+                                                         device=dev))
         self.obs_rms = RunningMeanStd(P, self.obs_dim, device=dev) if config.normalize_obs else None
         if not self.discrete:
             self._low = torch.as_tensor(self.action_space.low, dtype=torch.float32, device=dev)
@@ -359,38 +364,22 @@ class PPOPopulation(Population):
             e_obs, e_act, e_logp, e_adv, e_ret = (t[rows, perm] for t in (obs, act, logp_old, adv, ret))
             for start in range(0, mb * c.num_minibatches, mb):
                 idx = slice(start, start + mb)
-                x = e_obs[:, idx]
-                head = self._logp_all(x)
-                logp, entropy = self._logp(head, e_act[:, idx]), self._entropy(head)
-                a = e_adv[:, idx]
-                if c.norm_adv:
-                    a = (a - a.mean(1, keepdim=True)) / (a.std(1, keepdim=True) + 1e-8)
-                log_ratio = logp - e_logp[:, idx]
-                ratio = log_ratio.exp()
-                if self.diagnostics or c.target_kl is not None:
-                    with torch.no_grad():
-                        approx_kl = ((ratio - 1) - log_ratio).mean(1)
-                        clip_frac = ((ratio - 1).abs() > c.clip_coef).float().mean(1)
+                res = ppo_minibatch(self.actor._layers, self.critic._layers, None if self.discrete else self.log_std,
+                                    c.activation, e_obs[:, idx], e_act[:, idx], e_logp[:, idx], e_adv[:, idx],
+                                    e_ret[:, idx], c.clip_coef, c.vf_coef, c.ent_coef, c.norm_adv)
                 if c.target_kl is not None:
-                    active &= ~(approx_kl > 1.5 * c.target_kl)
+                    active &= ~(res.approx_kl > 1.5 * c.target_kl)
                     if not active.any():
                         break
-                pg = -torch.minimum(ratio * a, ratio.clamp(1 - c.clip_coef, 1 + c.clip_coef) * a).mean(1)
-                v_loss = 0.5 * (self.value(x) - e_ret[:, idx]).pow(2).mean(1)
-                ent = entropy.mean(1)
-                loss_per_member = pg + c.vf_coef * v_loss - c.ent_coef * ent
-                self.optimizer.zero_grad()
-                loss_per_member.sum().backward()
-                norms = clip_grad_norm_per_member(self.params, c.max_grad_norm)
-                if c.target_kl is not None and not active.all():
-                    self._step_members(active)
-                else:
-                    self.optimizer.step()
-                with torch.no_grad():
-                    w = active.double()
-                    if self.diagnostics:
-                        sums += torch.stack([pg, v_loss, ent, approx_kl, clip_frac, norms]).double() * w
-                    updates += w
+                grad = self._flat.write_grad(res.grads)
+                norms = clip_rows_(grad, c.max_grad_norm)
+                partial = c.target_kl is not None and not active.all()
+                self.optimizer.step(grad, active if partial else None)
+                w = active.double()
+                if self.diagnostics:
+                    sums += torch.stack([res.policy_loss, res.value_loss, res.entropy, res.approx_kl,
+                                         res.clip_fraction, norms]).double() * w
+                updates += w
             else:
                 continue
             break  # every member stopped by target_kl
@@ -400,16 +389,6 @@ class PPOPopulation(Population):
             ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm"))}
         self.metrics["learning_rate"] = self._numpy(self.optimizer.lr).astype(np.float64).copy()
         self.metrics["epochs"] = self._numpy(updates / c.num_minibatches)
-
-    @torch.no_grad()
-    def _step_members(self, active: torch.Tensor) -> None:
-        """An optimiser step that leaves the members not in ``active`` exactly as they were (weights and
-        Adam moments); the shared Adam step count still advances (see :class:`StackedAdam`)."""
-        frozen = torch.nonzero(~active).flatten()
-        keep = [(t, t[frozen].clone()) for t in (*self.params, *self.optimizer.m, *self.optimizer.v)]
-        self.optimizer.step()
-        for t, saved in keep:
-            t[frozen] = saved
 
     # -- state -------------------------------------------------------------------------------------
     def _member_tensors(self) -> dict[str, torch.Tensor]:
