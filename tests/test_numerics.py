@@ -570,3 +570,37 @@ def test_ppo_update_equals_the_autograd_update(env):
             torch.testing.assert_close(p.detach(), r.detach(), rtol=1e-4, atol=1e-5)
         for p, w0 in zip(pop.params, start_weights):  # every parameter was updated
             assert (p.detach() - w0).abs().max() > 1e-4
+
+
+@pytest.mark.parametrize("env", ["Countdown-v0", "NumericsBox-v0"])
+def test_joint_actor_critic_inference_equals_the_two_networks(env):
+    """The rollout's one pass through the side-by-side / block-diagonal network gives the actor's head
+    and the critic's value (to float32 rounding: the zero blocks only add exact zeros)."""
+    cfg = PPOConfig(steps_per_iteration=4, num_envs=1, num_minibatches=1, update_epochs=1, hidden_sizes=(16, 8, 4))
+    with PPOPopulation(env, population=3, config=cfg, seed=2) as pop:
+        gen = torch.Generator().manual_seed(0)
+        for p in pop.params:  # biases away from 0 too
+            p.data += 0.1 * torch.randn(p.shape, generator=gen)
+        x = torch.randn(3, 7, pop.obs_dim, generator=gen)
+        head, value = pop._head_and_value(pop._joint_layers(), x)
+        torch.testing.assert_close(head, pop._logp_all(x), rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(value, pop.value(x), rtol=1e-5, atol=1e-6)
+        assert value.shape == (3, 7)
+
+
+@pytest.mark.parametrize("hidden", [(64, 64), (32,)])
+def test_joint_inference_of_a_member_does_not_depend_on_the_members_beside_it(hidden):
+    """Bit for bit: member 2's head and value through the joint network of a 4-member stack, and of a
+    stack of itself alone or beside one other (the widths the rollout uses; 4 actions + the value
+    is an output of 5, a width whose rounding would depend on the stack without the padding)."""
+    cfg = PPOConfig(steps_per_iteration=4, num_envs=1, num_minibatches=1, update_epochs=1, hidden_sizes=hidden)
+    with PPOPopulation("LunarLander-v3", population=4, config=cfg, seed=3) as pop:
+        gen = torch.Generator().manual_seed(1)
+        for p in pop.params:  # biases away from 0 too
+            p.data += 0.1 * torch.randn(p.shape, generator=gen)
+        x = torch.randn(4, 2, pop.obs_dim, generator=gen)
+        joint = pop._joint_layers()
+        head, value = pop._head_and_value(joint, x)
+        for sl in (slice(s, s + n) for n in (1, 2, 3) for s in range(5 - n)):
+            h, v = pop._head_and_value([(w[sl], b[sl]) for w, b in joint], x[sl])
+            assert torch.equal(h, head[sl]) and torch.equal(v, value[sl]), sl

@@ -240,6 +240,42 @@ class PPOPopulation(Population):
     def value(self, obs_normed: torch.Tensor) -> torch.Tensor:
         return self.critic(obs_normed).squeeze(-1)
 
+    @torch.no_grad()
+    def _joint_layers(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """The actor and the critic as one network of twice the width, for the rollout's inference: the
+        first layers side by side (both read the observation), the later ones block-diagonal, the output
+        the actor's head followed by the value. One forward pass then gives both, in half the operations
+        of two (the rollout's batches are a few rows, so the cost is per operation, not per FLOP). A
+        copy of the weights, taken at the start of each rollout (they do not change during it).
+
+        The output is padded with zero columns to a multiple of 4: torch's CPU batched matmul rounds
+        some narrow widths (measured: 5, 6, 7, 9) differently depending on the number of matrices in
+        the batch, and a member's numbers must not depend on how many members share its process."""
+        layers = []
+        last = len(self.actor._layers) - 1
+        for k, ((wa, ba), (wc, bc)) in enumerate(zip(self.actor._layers, self.critic._layers)):
+            (i_a, o_a), (i_c, o_c) = wa.shape[1:], wc.shape[1:]
+            width = o_a + o_c if k != last else -(-(o_a + o_c) // 4) * 4
+            w = torch.zeros(self.P, i_a if k == 0 else i_a + i_c, width, device=self.device)
+            b = torch.zeros(self.P, 1, width, device=self.device)
+            w[:, :i_a, :o_a] = wa
+            w[:, (0 if k == 0 else i_a):, o_a:o_a + o_c] = wc
+            b[:, :, :o_a], b[:, :, o_a:o_a + o_c] = ba, bc
+            layers.append((w, b))
+        return layers
+
+    def _head_and_value(self, layers: list[tuple[torch.Tensor, torch.Tensor]],
+                        x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The actor's head (as :meth:`_logp_all`) and the value of ``x`` through :meth:`_joint_layers`."""
+        last = len(layers) - 1
+        for k, (w, b) in enumerate(layers):
+            x = torch.baddbmm(b, x, w)
+            if k != last:
+                x = self.actor.act(x)
+        out = self.actor.sizes[-1]
+        head, value = x[..., :out], x[..., out]
+        return (head.log_softmax(-1) if self.discrete else head), value
+
     # -- one iteration -----------------------------------------------------------------------------
     def _rollout_and_update(self, obs_np: np.ndarray) -> list[EpisodeSummary]:
         rollout = self.collect_rollout(obs_np)
@@ -266,6 +302,7 @@ class PPOPopulation(Population):
         bufs, venv = self.venv.bufs, self.venv
         clock = time.perf_counter
         t_start, t_env = clock(), 0.0
+        joint = self._joint_layers()
 
         def act(t: int, g: int, sl: slice) -> None:
             """Choose group ``g``'s actions for step ``t`` and start stepping its environments."""
@@ -274,11 +311,11 @@ class PPOPopulation(Population):
                 self.obs_rms.update(raw)
             x = self._norm(raw)
             r.obs[t, :, sl] = x
-            head = self._logp_all(x)
+            head, value = self._head_and_value(joint, x)
             a = self._sample(head)
             r.logp[t, :, sl] = self._logp(head, a)
             r.actions[t, :, sl] = a
-            r.values[t, :, sl] = self.value(x)
+            r.values[t, :, sl] = value
             if self.discrete:
                 env_actions = self._numpy(a.reshape(-1))
             else:
