@@ -11,9 +11,9 @@ reaches ~45). Here:
   ``(P, n)`` tensor too, so per-member clipping is one norm per row and Adam (:class:`FlatAdam`) is
   eight elementwise operations on the whole population;
 * **the gradient is derived, not traced** (:func:`ppo_minibatch`): the forward pass keeps each
-  layer's activations and the backward pass is the chain rule written out, with the same rules
-  autograd applies (``torch.minimum``'s tie splits the gradient in half, ``clamp`` passes it on its
-  closed interval, ``tanh``'s derivative is ``1 - y^2`` of the output).
+  layer's activations and the backward pass is the chain rule written out, with the values autograd
+  gives (``torch.minimum``'s tie splits the gradient in half, ``clamp`` passes it on its closed
+  interval, ``tanh``'s derivative is ``1 - y^2`` of the output).
 
 The arithmetic is that of the autograd version to float rounding, not bit for bit: the gradient
 norm is summed over one row instead of parameter by parameter, and products are grouped
@@ -241,10 +241,11 @@ def ppo_minibatch(actor: Layers, critic: Layers, log_std: torch.Tensor | None, a
     approx_kl = ((ratio - 1) - log_ratio).mean(1)
     clip_frac = ((ratio - 1).abs() > clip_coef).float().mean(1)
 
-    # d(loss)/d(logp): through min (a tie gives each side half), clamp (passes on [lo, hi]) and exp
-    w_unc = torch.where(unc < clp, 1.0, torch.where(unc == clp, 0.5, 0.0))
-    passes = ((ratio >= 1 - clip_coef) & (ratio <= 1 + clip_coef)).to(ratio.dtype)
-    g_logp = (w_unc + (1.0 - w_unc) * passes) * a * ratio * (-1.0 / B)
+    # d(loss)/d(logp) = -A r / B where the unclipped side is the minimum, else 0. This is autograd's
+    # rule for min (a tie gives each side half) and clamp (passes the gradient on [lo, hi]) with the
+    # cases folded: a tie happens either inside [lo, hi], where both halves pass, or where A = 0, where
+    # there is no gradient; outside [lo, hi] with the clipped side smaller, neither side passes.
+    g_logp = (unc <= clp) * a * ratio * (-1.0 / B)
     if discrete:
         # d(loss)/d(log_softmax): the chosen action's log-probability, and -ent_coef * H / B with
         # dH/dl_k = -p_k (l_k + 1); then log_softmax's backward g - softmax * sum(g)
