@@ -1,6 +1,7 @@
 """The default experiment's first iterations under this tree's trainer and an earlier revision's, alternated.
 
     python benchmarks/versions.py --against REV [--iterations 6] [--rounds 2] [--shards 1 2]
+    python benchmarks/versions.py --against REV --parts [--population 8] [--rounds 3]
 
 Runs ``assistrl train --iterations N --quiet --no-tensorboard`` (the paper's LunarLander PBT run:
 16 PPO members, 4,000 steps per member per iteration, 10 evaluation episodes; startup, imports and
@@ -10,11 +11,18 @@ temporary worktree, imported from there) and this tree's, each with every ``--sh
 round, so drift in the machine's speed hits them alike. Prints each run's wall time and CPU
 (user + system seconds of the process tree over wall time x cores), then each arm's median wall
 time and its speed against the first arm (``REV`` in one process). Run it on an idle machine.
+
+``--parts`` times the pieces of a PPO iteration instead, in the shape one process of ``--shards``
+runs them: a ``--population``-member LunarLander-v3 population stepping its environments in its own
+process on one torch thread; after one warm-up iteration, each round times one iteration's rollout
+(environment stepping and inference) and its update (10 epochs x 32 minibatches), once per trainer,
+alternating. Prints each round's times and the medians' ratios (``REV`` over this tree).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import statistics
@@ -43,16 +51,63 @@ def run_once(src: Path, iterations: int, shards: int, out: Path) -> tuple[float,
     return wall, cpu
 
 
+PARTS = """
+import json, sys, time
+import torch
+from assistrl.trainer import PPOConfig, PPOPopulation
+from assistrl.trainer.base import torch_threads
+P = int(sys.argv[1])
+pop = PPOPopulation("LunarLander-v3", P, PPOConfig(), seed=0, num_workers=0)
+pop.set_alphas([0.0] * P)
+pop.train_iteration()
+with torch_threads(1):
+    for k in pop.timings:
+        pop.timings[k] = 0.0
+    t = time.perf_counter()
+    rollout = pop.collect_rollout(pop.venv.bufs["obs"])
+    t_rollout = time.perf_counter() - t
+    t = time.perf_counter()
+    pop.update(rollout)
+    t_update = time.perf_counter() - t
+print(json.dumps({"rollout": t_rollout, "env": pop.timings["train_env"], "inference": pop.timings["train_policy"],
+                  "update": t_update}))
+"""
+
+
+def parts(args: argparse.Namespace, wt: Path, this: str) -> None:
+    arms = [(args.against, wt / "src"), (this, REPO / "src")]
+    times: dict[str, list[dict]] = {name: [] for name, _ in arms}
+    for r in range(args.rounds):
+        for name, src in arms:
+            out = subprocess.run([sys.executable, "-c", PARTS, str(args.population)], check=True, capture_output=True,
+                                 text=True, env={**os.environ, "PYTHONPATH": str(src)}).stdout
+            t = json.loads(out.strip().splitlines()[-1])
+            times[name].append(t)
+            print(f"round {r + 1}  {name:18} rollout {t['rollout']:6.2f} s (environments {t['env']:5.2f}, "
+                  f"inference {t['inference']:5.2f})  update {t['update']:6.2f} s", flush=True)
+    print(f"\n{args.population} PPO members on one core, medians of {args.rounds} (ratio: {args.against} / {this}):")
+    for key in ("env", "inference", "update"):
+        old = statistics.median(t[key] for t in times[args.against])
+        new = statistics.median(t[key] for t in times[this])
+        print(f"  {key:10} {args.against} {old:6.2f} s   {this} {new:6.2f} s   {old / new:5.2f}x")
+    old = statistics.median(t["rollout"] + t["update"] for t in times[args.against])
+    new = statistics.median(t["rollout"] + t["update"] for t in times[this])
+    print(f"  {'iteration':10} {args.against} {old:6.2f} s   {this} {new:6.2f} s   {old / new:5.2f}x "
+          "(rollout + update, no evaluation)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--against", metavar="REV", required=True, help="the earlier trainer's git revision")
     ap.add_argument("--iterations", type=int, default=6)
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--shards", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--parts", action="store_true", help="time a PPO iteration's rollout and update instead")
+    ap.add_argument("--population", type=int, default=8, help="members, with --parts")
     args = ap.parse_args()
-    if args.iterations < 1 or args.rounds < 1 or min(args.shards) < 1:
-        ap.error(f"--iterations {args.iterations}, --rounds {args.rounds}, --shards {args.shards}: "
-                 "every value must be an integer >= 1")
+    if args.iterations < 1 or args.rounds < 1 or min(args.shards) < 1 or args.population < 1:
+        ap.error(f"--iterations {args.iterations}, --rounds {args.rounds}, --shards {args.shards}, --population "
+                 f"{args.population}: every value must be an integer >= 1")
     cores = os.cpu_count() or 1
     head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True,
                           text=True, check=True).stdout.strip()
@@ -64,6 +119,9 @@ def main() -> None:
         subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(wt), args.against], check=True,
                        stdout=subprocess.DEVNULL)
         try:
+            if args.parts:
+                parts(args, wt, this)
+                return
             arms = [(f"{args.against}, {'one process' if k == 1 else f'--shards {k}'}", wt / "src", k)
                     for k in args.shards]
             arms += [(f"{this}, {'one process' if k == 1 else f'--shards {k}'}", REPO / "src", k) for k in args.shards]
