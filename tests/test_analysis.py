@@ -528,3 +528,19 @@ def test_claim_6_7_8_verdicts() -> None:
     v2 = claim_8(alpha, np.full(30, 0.05), its, rule="v2", baseline=0.05)
     assert v2.verdict == NOT_HELD and "population-mean" in v2.figures and "iteration 0: 0.05" in v2.measured
     assert claim_8(alpha, success, its, rule="v2", figure="fig6").figures.startswith("fig6 (rule v2")
+
+
+def test_report_names_each_variants_trainer_commit_and_warns_when_they_differ(tmp_path: Path) -> None:
+    fig1 = fig1_folder(tmp_path)
+    fig4 = fig4_folder(tmp_path)
+    a, b = "a" * 40, "b" * 40
+    (fig1 / "figure.json").write_text(json.dumps({"figure": "fig1", "variants": {
+        "pbt": {"commits": [a]}, "no-assist": {"commits": [a]}}}))
+    text = write_report([fig1], tmp_path / "one.md", make_plots=False, n_resamples=NR).read_text()
+    assert "- fig1: pbt aaaaaaa; no-assist aaaaaaa" in text or "- fig1: no-assist aaaaaaa; pbt aaaaaaa" in text
+    assert "different commits" not in text
+    (fig4 / "figure.json").write_text(json.dumps({"figure": "fig4", "variants": {
+        "constant": {"commits": [b + " (a note after the hash)"]}}}))
+    text = write_report([fig1, fig4], tmp_path / "two.md", make_plots=False, n_resamples=NR).read_text()
+    assert "- fig4: constant bbbbbbb" in text
+    assert "These figures come from 2 different commits" in text

@@ -94,6 +94,37 @@ def _figure_wall_times(figs: Figures) -> list[str]:
     return out
 
 
+_HEX = re.compile(r"[0-9a-f]{7}")
+
+
+def _short_commit(text: str) -> str:
+    """A commit's 7-character form when ``text`` starts with one, else ``text`` (e.g. "not recorded ...")."""
+    word = text.split()[0] if text.split() else text
+    return word[:7] if re.fullmatch(r"[0-9a-f]{7,40}", word) else text
+
+
+def _trainer_commits(figs: Figures) -> list[str]:
+    """Per figure, the commit(s) that trained each variant (``figure.json``), and a warning line when the
+    figures were made by more than one commit: a member's numbers may differ between trainer versions,
+    so claims that combine figures can compare runs of different trainers."""
+    out: list[str] = []
+    seen: set[str] = set()
+    for fig, variants in figs.items():
+        parts = []
+        for name, r in variants.items():
+            meta = load_figure_meta(r.path) or {}
+            commits = (meta.get("variants") or {}).get(name, {}).get("commits") or []
+            short = [_short_commit(str(c)) for c in commits]
+            seen.update(c for c in short if _HEX.fullmatch(c))
+            parts.append(f"{name} {', '.join(short) or 'not recorded'}")
+        out.append(f"- {fig}: {'; '.join(parts)}")
+    if len(seen) > 1:
+        out.append(f"- These figures come from {len(seen)} different commits, not all necessarily the same trainer "
+                   "version: where a claim combines figures (claim 3 takes no-assist from fig1), it may compare runs "
+                   "of different trainers. docs/results/README.md says which commits share a trainer.")
+    return out
+
+
 def _commands(figs: Figures, command: str | None) -> list[str]:
     out = []
     if command:
@@ -132,6 +163,9 @@ def _what_was_run(figs: Figures, command: str | None) -> list[str]:
     walls = _figure_wall_times(figs)
     if walls:
         lines += ["", "Wall time per figure:", *walls]
+    commits = _trainer_commits(figs)
+    if commits:
+        lines += ["", "Trainer commits per variant (figure.json):", *commits]
     cmds = _commands(figs, command)
     if cmds:
         lines += ["", "Commands:", *cmds]
