@@ -135,7 +135,13 @@ def test_an_interrupt_stops_the_driver_at_once_and_the_shards_with_it():
                      "hidden_sizes": [256, 256], "buffer_size": 1000}}
     ex = ProcessExecutor(ExperimentConfig.from_dict(spec), 0, shards=2)
     procs = list(ex._procs)
-    timer = threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT))
+    # Python's own Ctrl-C handler, and the signal aimed at the main thread (where the driver waits), so
+    # that neither another thread of this process nor an earlier test's handler can take it
+    old_handler = signal.signal(signal.SIGINT, signal.default_int_handler)
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    main = threading.main_thread().ident
+    assert main is not None
+    timer = threading.Timer(1.0, lambda: signal.pthread_kill(main, signal.SIGINT))
     timer.start()
     t = time.monotonic()
     try:
@@ -144,5 +150,6 @@ def test_an_interrupt_stops_the_driver_at_once_and_the_shards_with_it():
         assert time.monotonic() - t < 10
     finally:
         timer.cancel()
+        signal.signal(signal.SIGINT, old_handler)
         ex.close()
     assert time.monotonic() - t < 20 and not any(p.is_alive() for p in procs)
