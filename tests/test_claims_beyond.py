@@ -15,6 +15,9 @@ def test_b1_needs_the_assisted_arm_to_push_and_the_plain_arm_not_to():
     assert claim_b1(0.5, 0.1).verdict == HELD
     assert claim_b1(0.49, 0.0).verdict == NOT_HELD
     assert claim_b1(0.9, 0.11).verdict == NOT_HELD
+    # a value just above the threshold fails the rule and does not print as the threshold
+    near = claim_b1(0.1, 0.1021)
+    assert near.verdict == NOT_HELD and "no-assist 0.102" in near.measured
     assert claim_b1(None, 0.0).verdict == NOT_RUN and "pbt" in claim_b1(None, 0.0).measured
 
 

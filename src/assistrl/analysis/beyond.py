@@ -58,8 +58,9 @@ def claim_b1(pbt_final: float | None, plain_final: float | None) -> ClaimResult:
         missing = [n for n, v in (("pbt", pbt_final), ("no-assist", plain_final)) if v is None]
         return claim_result("B1", NOT_RUN, f"push variant(s) absent: {', '.join(missing)}")
     learns, fails = pbt_final >= B1_ASSISTED, plain_final <= B1_PLAIN
-    measured = (f"top-half final success (last {B_FINAL_ITERATIONS} iterations): pbt {fmt_num(pbt_final, 2)}, "
-                f"no-assist {fmt_num(plain_final, 2)}")
+    # three decimals: a value just past a threshold (0.102 against 0.1) must not print as the threshold
+    measured = (f"top-half final success (last {B_FINAL_ITERATIONS} iterations): pbt {fmt_num(pbt_final, 3)}, "
+                f"no-assist {fmt_num(plain_final, 3)}")
     return claim_result("B1", HELD if learns and fails else NOT_HELD, measured,
                         [f"pbt >= {B1_ASSISTED:g}: {learns}", f"no-assist <= {B1_PLAIN:g}: {fails}"])
 
