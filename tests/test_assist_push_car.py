@@ -162,3 +162,6 @@ def test_only_an_assist_with_stages_adds_the_stage_column_to_metrics():
     assert "assist_stage" not in metric_columns("ppo", "LunarLander-v3")
     assert "assist_stage" not in metric_columns("ddpg", "FetchReach-v4")
     assert metric_columns("ppo") == metric_columns("ppo", "MountainCar-v0")
+    # the force reading has no stages (its info["stage"] is always 3): no column, whatever else is passed
+    assert "assist_stage" not in metric_columns("ppo", "FetchPush-v4", {"mode": "force", "max_episode_steps": 50})
+    assert metric_columns("ppo", "FetchPush-v4", {"mode": "waypoint"}) == metric_columns("ppo", "FetchPush-v4")

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
+from test_analysis import NR, fetch_folder, write_run
 
+from assistrl.analysis import evaluate_claims, load_runs
 from assistrl.analysis.beyond import claim_b1, claim_b2, claim_b3
 from assistrl.analysis.claims import HELD, NOT_HELD, NOT_RUN
 from assistrl.analysis.evidence import _last_mean
@@ -19,6 +22,22 @@ def test_b1_needs_the_assisted_arm_to_push_and_the_plain_arm_not_to():
     near = claim_b1(0.1, 0.1021)
     assert near.verdict == NOT_HELD and "no-assist 0.102" in near.measured
     assert claim_b1(None, 0.0).verdict == NOT_RUN and "pbt" in claim_b1(None, 0.0).measured
+
+
+def test_b1_is_checked_on_push_and_on_its_force_ablation_in_rows_of_their_own(tmp_path: Path):
+    # push: the assisted arm learns (success up to 0.95), the plain arm stays at 0 -> held; push-force: its
+    # assisted arm stays at 0 -> not held; the figure column names each
+    fetch_folder(tmp_path, "push")
+    write_run(tmp_path / "push-force" / "pbt", name="pbt", figure="push-force", env="FetchPush-v4",
+              eval_fn=lambda t, m, r: -50.0, success_fn=lambda t, m, r: 0.0, noise=0.5)
+    b1 = [c for c in evaluate_claims(load_runs(sorted(tmp_path.iterdir())), n_resamples=NR) if c.number == "B1"]
+    assert [(c.figures, c.verdict) for c in b1] == [("push", HELD), ("push-force", NOT_RUN)]
+    assert "push-force variant(s) absent: no-assist" in b1[1].measured
+    write_run(tmp_path / "push-force" / "no-assist", name="no-assist", figure="push-force", env="FetchPush-v4",
+              schedule="none", eval_fn=lambda t, m, r: -50.0, success_fn=lambda t, m, r: 0.0, noise=0.5)
+    b1 = [c for c in evaluate_claims(load_runs(sorted(tmp_path.iterdir())), n_resamples=NR) if c.number == "B1"]
+    assert [(c.figures, c.verdict) for c in b1] == [("push", HELD), ("push-force", NOT_HELD)]
+    assert "pbt 0.000, no-assist 0.000" in b1[1].measured
 
 
 def test_b2_needs_an_earlier_reach_and_no_lower_end():

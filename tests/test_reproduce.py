@@ -25,7 +25,7 @@ TINY = {"iterations": 3, "steps_per_iteration": 64, "eval_episodes": 1, "num_wor
         "ppo": {"num_envs": 2, "num_minibatches": 2, "update_epochs": 1}}
 #: presets whose tiny run takes over about 5 s on 2 cores (FetchReach, DDPG, two arms): the slow tier
 SLOW_PRESETS = {"adaptive", "adaptive-fetch", "fig1", "fig1-impulse", "fig1-plain", "fig2", "fig3-impulse",
-                "fig3-plain", "fig4", "fig5", "fig6", "push", "her-reach", "her-push", "mountaincar"}
+                "fig3-plain", "fig4", "fig5", "fig6", "push", "push-force", "her-reach", "her-push", "mountaincar"}
 #: presets whose paper budget is not 60 iterations: her-reach is 20 iterations of 1,000 steps
 PAPER_ITERATIONS = {"her-reach": 20}
 
@@ -71,6 +71,10 @@ def test_every_preset_runs_at_a_tiny_budget(figure, tmp_path):
     if figure in ("push", "her-push"):  # the waypoint assist's stage at the episodes' ends, and its plot
         stage = pd.read_csv(folder / "pbt" / "metrics.csv")["assist_stage"]
         assert stage.notna().any() and stage.dropna().between(0, 3).all()
+        assert (folder / f"{figure}_assist_stage.png").is_file()
+    if figure == "push-force":  # the force reading has no stages; the no-assist arm's gripper is still tracked
+        assert "assist_stage" not in pd.read_csv(folder / "pbt" / "metrics.csv").columns
+        assert pd.read_csv(folder / "no-assist" / "metrics.csv")["assist_stage"].notna().any()
         assert (folder / f"{figure}_assist_stage.png").is_file()
     # a second call finds everything finished and only redraws
     again = reproduce(figure, "quick", tmp_path, progress=False, overrides=overrides)

@@ -193,7 +193,8 @@ class Run:
 
         table = self._read(read_metrics_table)
         if table is None:
-            return pd.DataFrame(columns=metric_columns(self.config.algo, self.config.env), dtype=float)
+            columns = metric_columns(self.config.algo, self.config.env, self.config.env_kwargs)
+            return pd.DataFrame(columns=columns, dtype=float)
         return _numeric(table)
 
     @property

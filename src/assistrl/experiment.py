@@ -282,7 +282,7 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, resume: bo
         print(f"assistrl: {out} is already finished ({cfg.repeats} repeat(s) x {cfg.iterations} iterations); "
               "nothing to do", file=sys.stderr)
         return out
-    log = RunLog(out, cfg.algo, cfg.population, state, tensorboard, env=cfg.env)
+    log = RunLog(out, cfg.algo, cfg.population, state, tensorboard, env=cfg.env, env_kwargs=cfg.env_kwargs)
     driver = _Driver(cfg, out, log, executor, resume, stop_after, _progress(cfg, progress, already=log.iterations_done))
     try:
         for repeat in range(int(state["repeat"]) if state else 0, cfg.repeats):

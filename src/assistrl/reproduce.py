@@ -52,8 +52,9 @@ FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6")
 ABLATIONS = ("fig1-plain", "fig1-impulse", "fig3-plain", "fig3-impulse", "fig4-plain", "fig4-impulse")
 #: experiments beyond the paper: ``adaptive`` and ``adaptive-fetch`` compare the population-free adaptive
 #: schedule with PBT and no assist at equal compute; ``push``, ``her-reach``, ``mountaincar`` and
-#: ``her-push`` test assist where plain RL fails (claims B1-B3, docs/results/README.md)
-EXTENSIONS = ("adaptive", "adaptive-fetch", "push", "her-reach", "mountaincar", "her-push")
+#: ``her-push`` test assist where plain RL fails (claims B1-B3, docs/results/README.md); ``push-force`` is
+#: ``push`` with the force reading of the FetchPush assist, claim B1's ablation
+EXTENSIONS = ("adaptive", "adaptive-fetch", "push", "push-force", "her-reach", "mountaincar", "her-push")
 #: every preset name ``reproduce`` accepts
 PRESETS = FIGURES + ABLATIONS + EXTENSIONS
 BUDGETS = ("quick", "paper")

@@ -70,7 +70,7 @@ import io
 import json
 import math
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
@@ -160,9 +160,10 @@ STAGE_METRIC = "assist_stage"
 TIMING_METRICS = ("steps_per_s",)
 
 
-def metric_columns(algo: str, env: str | None = None) -> list[str]:
-    """The columns of ``metrics.csv`` for ``algo`` (``ppo``, ``ddpg`` or ``td3``) on ``env``: an assist
-    with stages (FetchPush) adds ``assist_stage``, the mean stage at the end of the training episodes."""
+def metric_columns(algo: str, env: str | None = None, env_kwargs: Mapping[str, Any] | None = None) -> list[str]:
+    """The columns of ``metrics.csv`` for ``algo`` (``ppo``, ``ddpg`` or ``td3``) on ``env`` built with
+    ``env_kwargs``: an assist reading with stages (FetchPush's waypoint) adds ``assist_stage``, the mean
+    stage at the end of the training episodes."""
     if algo == "ppo":
         from .trainer.ppo import PPO_METRICS
 
@@ -173,7 +174,7 @@ def metric_columns(algo: str, env: str | None = None) -> list[str]:
         algo_metrics = OFFPOLICY_METRICS
     from .assist.core import stages_of
 
-    staged = (STAGE_METRIC,) if env is not None and stages_of(env) else ()
+    staged = (STAGE_METRIC,) if env is not None and stages_of(env, env_kwargs) else ()
     return [*KEY_COLUMNS, *COMMON_METRICS, *algo_metrics, *staged]
 
 

@@ -9,6 +9,7 @@ that ``assistrl.tune`` reports to Tune as well.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -45,20 +46,21 @@ class RunLog:
     :param out: the run folder
     :param algo: the run's algorithm (it chooses the columns of ``metrics.csv``)
     :param env: the run's environment (an assist with stages adds ``assist_stage`` to them)
+    :param env_kwargs: its keyword arguments (the assist's reading among them: ``mode``)
     :param population: number of members
     :param state: the checkpoint the run continues from, or None
     :param tensorboard: also write TensorBoard events under ``out/tb``
     """
 
     def __init__(self, out: Path, algo: str, population: int, state: dict | None, tensorboard: bool,
-                 env: str | None = None):
+                 env: str | None = None, env_kwargs: Mapping[str, Any] | None = None):
         self.out, self.population, self.tensorboard = out, population, tensorboard
         # rows of a checkpoint written before results.csv had its failed column: none failed
         self.rows: list[dict] = [{**r, "failed": r.get("failed", 0)} for r in state["rows"]] if state else []
         self.lineage: list[dict] = list(state["lineage"]) if state else []
         # a checkpoint written before metrics.csv existed has none: the table then starts at the resume
         self.metrics: list[dict] = list(state.get("metrics", [])) if state else []
-        self.metric_cols = metric_columns(algo, env)
+        self.metric_cols = metric_columns(algo, env, env_kwargs)
         self.tb: Any = None
 
     @property

@@ -1,9 +1,10 @@
 """Claims beyond the paper (B1-B3: FetchPush, HER with assist, MountainCar) and their pure rules.
 
-The statements are rows of :data:`assistrl.analysis.claims.CLAIMS` (checked on the figures ``push``,
-``her-reach`` and ``mountaincar``); they were written down, with these rules, before any paper-budget
-run of those presets (``docs/results/README.md``, "Beyond the paper"). The numbers come from run
-folders in :mod:`assistrl.analysis.evidence`; a claim's row appears only when its figure was loaded.
+The statements are rows of :data:`assistrl.analysis.claims.CLAIMS`, checked on the figures ``push``
+(and its ablation ``push-force``), ``her-reach`` and ``mountaincar``; they were written down, with these
+rules, before any paper-budget run of those presets (``docs/results/README.md``, "Beyond the paper").
+The numbers come from run folders in :mod:`assistrl.analysis.evidence`; a claim's row appears only
+when its figure was loaded.
 """
 
 from __future__ import annotations
@@ -13,13 +14,16 @@ from collections.abc import Sequence
 from .claims import HELD, NOT_HELD, NOT_RUN, ClaimId, ClaimResult, claim_result
 from .fmt import fmt_num
 
-__all__ = ["B1_ASSISTED", "B1_PLAIN", "B2_SLACK", "B2_SUCCESS", "B3_ASSISTED", "B3_PLAIN", "B3_REPEATS",
+__all__ = ["B1_ASSISTED", "B1_FIGURES", "B1_PLAIN", "B2_SLACK", "B2_SUCCESS", "B3_ASSISTED", "B3_PLAIN", "B3_REPEATS",
            "BEYOND_DEFINITIONS", "BEYOND_RULES", "B_FINAL_ITERATIONS", "claim_b1", "claim_b2", "claim_b3"]
 
 #: Claims B1-B3: "final" is the mean over this many last iterations.
 B_FINAL_ITERATIONS = 6
 #: Claim B1: thresholds of the top-half final success rate (assisted at least, unassisted at most).
 B1_ASSISTED, B1_PLAIN = 0.5, 0.1
+#: Claim B1 is checked on these figures, each in a row of its own: the default (waypoint) reading of the
+#: FetchPush assist, then the force reading's ablation (docs/assist.md).
+B1_FIGURES = ("push", "push-force")
 #: Claim B2: the population-mean success to reach, and how far below no assist pbt may end.
 B2_SUCCESS, B2_SLACK = 0.9, 0.05
 #: Claim B3: the top-half final return per repeat (assisted at least, unassisted below), and in how
@@ -30,7 +34,8 @@ BEYOND_RULES: dict[ClaimId, str] = {
     "B1": f"""\
 * **Claim B1** (push): `final` = mean over the last {B_FINAL_ITERATIONS} iterations of the top-half mean
   eval_success (the top half ranked by evaluation return, pooled over repeats). Held iff `pbt` final >=
-  {B1_ASSISTED:g} and `no-assist` final <= {B1_PLAIN:g}.
+  {B1_ASSISTED:g} and `no-assist` final <= {B1_PLAIN:g}. The same rule is checked, in a row of its own, on
+  `push-force`, the ablation with the force reading of the assist (docs/assist.md).
 """,
     "B2": f"""\
 * **Claim B2** (her-reach): on the population-mean eval_success (every member, pooled over repeats),
@@ -52,17 +57,18 @@ def _fmt_reach(t: int | None) -> str:
     return "never" if t is None else f"iteration {t}"
 
 
-def claim_b1(pbt_final: float | None, plain_final: float | None) -> ClaimResult:
-    """Claim B1 on the top-half final success of ``pbt`` and ``no-assist`` (``None``: variant absent)."""
+def claim_b1(pbt_final: float | None, plain_final: float | None, figure: str = "push") -> ClaimResult:
+    """Claim B1 on the top-half final success of ``pbt`` and ``no-assist`` (``None``: variant absent) of
+    ``figure``, ``push`` or its ablation ``push-force``."""
     if pbt_final is None or plain_final is None:
         missing = [n for n, v in (("pbt", pbt_final), ("no-assist", plain_final)) if v is None]
-        return claim_result("B1", NOT_RUN, f"push variant(s) absent: {', '.join(missing)}")
+        return claim_result("B1", NOT_RUN, f"{figure} variant(s) absent: {', '.join(missing)}", figure=figure)
     learns, fails = pbt_final >= B1_ASSISTED, plain_final <= B1_PLAIN
     # three decimals: a value just past a threshold (0.102 against 0.1) must not print as the threshold
     measured = (f"top-half final success (last {B_FINAL_ITERATIONS} iterations): pbt {fmt_num(pbt_final, 3)}, "
                 f"no-assist {fmt_num(plain_final, 3)}")
     return claim_result("B1", HELD if learns and fails else NOT_HELD, measured,
-                        [f"pbt >= {B1_ASSISTED:g}: {learns}", f"no-assist <= {B1_PLAIN:g}: {fails}"])
+                        [f"pbt >= {B1_ASSISTED:g}: {learns}", f"no-assist <= {B1_PLAIN:g}: {fails}"], figure=figure)
 
 
 def claim_b2(pbt_reach: int | None, plain_reach: int | None, pbt_final: float | None,

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .beyond import B2_SUCCESS, B_FINAL_ITERATIONS, claim_b1, claim_b2, claim_b3
+from .beyond import B1_FIGURES, B2_SUCCESS, B_FINAL_ITERATIONS, claim_b1, claim_b2, claim_b3
 from .claims import (
     RETURN_MARGIN,
     SWITCH_WINDOW,
@@ -245,14 +245,12 @@ def _last_mean(curve: np.ndarray, n: int = B_FINAL_ITERATIONS) -> float:
 
 
 def _check_b1(c: ClaimInputs) -> list[ClaimResult]:
-    """Claim B1 on the push figure (a row only when it ran)."""
-    if "push" not in c.figs:
-        return []
-
+    """Claim B1 on the push figure and on its ablation push-force, each a row only when it ran."""
     def final(run: RunData | None) -> float | None:
         return None if run is None else _last_mean(top_half_mean(run.grid("eval_success"), run.grid("eval_return")))
 
-    return [claim_b1(final(c.variant("pbt", "push")), final(c.variant("no-assist", "push")))]
+    return [claim_b1(final(c.variant("pbt", fig)), final(c.variant("no-assist", fig)), figure=fig)
+            for fig in B1_FIGURES if fig in c.figs]
 
 
 def _check_b2(c: ClaimInputs) -> list[ClaimResult]:

@@ -74,6 +74,7 @@ EXTENSION_FIGURES: dict[str, str] = {
     "adaptive": "Adaptive (population-free) assist schedule vs PBT at equal compute",
     "adaptive-fetch": "Adaptive (population-free) assist schedule vs PBT at equal compute, sparse FetchReach",
     "push": "PPO with and without assist (PBT), sparse FetchPush",
+    "push-force": "PPO with and without assist (PBT, force reading), sparse FetchPush",
     "her-reach": "DDPG + HER with and without assist (PBT), sparse FetchReach",
     "mountaincar": "PPO with and without assist (PBT), MountainCarContinuous",
     "her-push": "TD3 + HER with and without assist (PBT), sparse FetchPush",
@@ -445,7 +446,7 @@ def _plot_stage(fig_label: str, variants: list[RunData], out_dir: Path, n_resamp
                "down behind the block, 3 pushing) at the end of the training episodes, from metrics.csv "
                "(assist_stage); mean over the top half of the population (ranked by evaluation return) with a "
                "bootstrapped 95% CI. In the no-assist arm it shows how far the agent's own gripper went along "
-               "the assist's path.")
+               "the assist's path; a run of a reading without stages (FetchPush's force) has no curve.")
     return PlotFile(path, fig_label, "assist_stage", caption, None)
 
 

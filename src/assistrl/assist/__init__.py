@@ -16,6 +16,7 @@ from .core import (
     check_alpha,
     make,
     register_assist,
+    stages_of,
 )
 from .fetch import FetchReachAssist, make_robotics_env
 from .fetch_push import FetchPushAssist
@@ -36,6 +37,7 @@ __all__ = [
     "make",
     "make_robotics_env",
     "register_assist",
+    "stages_of",
 ]
 
 

@@ -19,7 +19,7 @@ wrapper's contract (alpha validation, ``info`` keys, vector-env ``set_attr``) is
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -50,12 +50,16 @@ def max_alpha_of(env_id: str) -> float:
     return float(getattr(_REGISTRY[env_id][0], "max_alpha", Assist.max_alpha))
 
 
-def stages_of(env_id: str) -> tuple[str, ...]:
-    """The names of the stages the assist registered for ``env_id`` reports in ``info["stage"]``
-    (:attr:`Assist.stages`; empty for an assist without stages or an id without an assist).
+def stages_of(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> tuple[str, ...]:
+    """The names of the stages the assist registered for ``env_id`` moves through, reported in
+    ``info["stage"]`` (:meth:`Assist.stages_for`, given the assist's own keyword arguments among
+    ``env_kwargs``, e.g. ``mode``); empty for an assist without stages, a reading without them or an id
+    without an assist.
 
     >>> stages_of("FetchPush-v4")
     ('lift', 'over', 'down', 'push')
+    >>> stages_of("FetchPush-v4", {"mode": "force", "max_episode_steps": 50})
+    ()
     >>> stages_of("LunarLander-v3")
     ()
     """
@@ -63,7 +67,10 @@ def stages_of(env_id: str) -> tuple[str, ...]:
         env_id = env_id[len("assistrl/"):]
     if env_id not in _REGISTRY:
         return ()
-    return tuple(getattr(_REGISTRY[env_id][0], "stages", ()))
+    factory = _REGISTRY[env_id][0]
+    kwargs = {k: v for k, v in (env_kwargs or {}).items() if k in _ASSIST_KWARGS}
+    stages_for = getattr(factory, "stages_for", None)
+    return tuple(stages_for(**kwargs)) if callable(stages_for) else tuple(getattr(factory, "stages", ()))
 
 
 class Assist:
@@ -85,6 +92,12 @@ class Assist:
     #: the largest alpha accepted: beyond it an assist no longer simplifies the task but breaks the
     #: simulation (e.g. alpha = 1e308 makes LunarLander's physics NaN); subclasses set their own
     max_alpha: float = 1000.0
+
+    @classmethod
+    def stages_for(cls, **kwargs: Any) -> tuple[str, ...]:
+        """The stages this assist moves through when built with ``kwargs`` (:attr:`stages` unless a
+        reading has none of its own, e.g. FetchPush's ``mode="force"``)."""
+        return cls.stages
 
     def __init__(self) -> None:
         self.applied = np.zeros(self.dim, dtype=np.float64)

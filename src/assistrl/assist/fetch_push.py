@@ -92,6 +92,11 @@ class FetchPushAssist(Assist):
     #: beyond it, it overshoots
     max_alpha = 20.0
 
+    @classmethod
+    def stages_for(cls, mode: str = "waypoint", **kwargs: Any) -> tuple[str, ...]:
+        """The waypoint's stages; none for ``mode="force"``, whose ``info["stage"]`` is always 3."""
+        return STAGES if mode == "waypoint" else ()
+
     def __init__(self, mode: str = "waypoint") -> None:
         super().__init__()
         if mode not in PUSH_MODES:

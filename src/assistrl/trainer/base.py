@@ -231,9 +231,9 @@ class Population:
         )
 
     def _stage_metric(self, episodes: list[EpisodeSummary]) -> dict[str, np.ndarray]:
-        """``assist_stage``, each member's mean assist stage at the end of its episodes, for an assist with
-        stages (``Assist.stages``); nothing for the others."""
-        if not stages_of(self.spec.env_id):
+        """``assist_stage``, each member's mean assist stage at the end of its episodes, for an assist
+        reading with stages (``Assist.stages_for``); nothing for the others."""
+        if not stages_of(self.spec.env_id, dict(self.spec.kwargs)):
             return {}
         stages: list[list[float]] = [[] for _ in range(self.P)]
         for ep in episodes:
