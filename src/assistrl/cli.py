@@ -255,8 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "extension "
                                    "from its shipped preset.")
     r.add_argument("figure", help="fig1 ... fig6, an ablation (fig1-, fig3-, fig4-plain or -impulse), an extension "
-                                    "(adaptive, adaptive-fetch, push, her-reach, mountaincar, her-push), all, "
-                                    "or a preset .toml file")
+                                    "(adaptive, adaptive-fetch, push, push-force, her-reach, mountaincar, her-push), "
+                                    "all, or a preset .toml file")
     r.add_argument("--budget", default="quick", help="quick (minutes, a smoke test) or paper (the paper's budget)")
     r.add_argument("--out", default="runs", help="root folder; the figure goes to OUT/figN (default: runs)")
     r.add_argument("--num-workers", type=int, help="environment worker processes (default: one per core)")
