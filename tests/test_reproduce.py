@@ -13,6 +13,7 @@ from assistrl.cli import main
 from assistrl.reproduce import (
     ABLATIONS,
     FIGURES,
+    _spec_key,
     available_figures,
     available_presets,
     load_preset,
@@ -91,6 +92,18 @@ def test_a_variant_already_run_by_another_figure_is_reused(tmp_path):
     assert meta["variants"]["pbt"]["commits"] == fig1["variants"]["pbt"]["commits"]
     fig1_rows = (tmp_path / "fig1" / "pbt" / "results.csv").read_text()
     assert (tmp_path / "fig2" / "pbt" / "results.csv").read_text() == fig1_rows
+
+
+@pytest.mark.parametrize("budget", ["quick", "paper"])
+def test_push_force_differs_from_push_in_the_pbt_arms_reading_only(budget):
+    """B1's ablation: the no-assist arm is push's own spec (so a finished push's arm is reused, not
+    trained again), and the PBT arm differs from push's in env_kwargs.mode alone."""
+    push = {c.name: json.loads(_spec_key(c)) for c in preset_configs("push", budget)}
+    force = {c.name: json.loads(_spec_key(c)) for c in preset_configs("push-force", budget)}
+    assert set(force) == set(push) == {"pbt", "no-assist"}
+    assert force["no-assist"] == push["no-assist"]
+    assert force["pbt"].pop("env_kwargs") == {"mode": "force"} and push["pbt"].pop("env_kwargs") == {}
+    assert force["pbt"] == push["pbt"]
 
 
 def test_a_result_folder_without_its_checkpoints_is_finished_and_reused(tmp_path):
