@@ -5,6 +5,7 @@ This module only writes Markdown; it composes:
 
 * :mod:`assistrl.analysis.claims`: the claims and the pure rules that decide them;
 * :mod:`assistrl.analysis.evidence`: the numbers each claim is decided on, from the run folders;
+* :mod:`assistrl.analysis.summary`: every variant's final numbers, claim or no claim;
 * :mod:`assistrl.analysis.readings`: the claims side by side per reading of the assist (ablations);
 * :mod:`assistrl.analysis.adaptive_report`: the adaptive schedule against PBT (not a claim);
 * :mod:`assistrl.analysis.plots`: the figures it embeds.
@@ -29,6 +30,7 @@ from .io import PathArg, base_figure, group_by_figure, load_figure_meta, load_ru
 from .plots import PlotFile, plot_figures
 from .readings import readings_section
 from .stats import N_RESAMPLES, RANDOM_STATE, STATISTIC_DEFINITIONS
+from .summary import variants_section
 
 __all__ = ["write_report"]
 
@@ -256,6 +258,7 @@ def write_report(
 
     lines = _what_was_run(figs, command)
     lines += _claims_lines(claims)
+    lines += variants_section(figs, thresholds=thresholds, n_resamples=n_resamples, random_state=random_state)
     lines += readings_section(figs, margin=margin, thresholds=thresholds, n_resamples=n_resamples,
                               random_state=random_state)
     lines += adaptive_section(figs, thresholds=thresholds, n_resamples=n_resamples, random_state=random_state,

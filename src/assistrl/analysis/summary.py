@@ -1,0 +1,96 @@
+"""The report's table of final numbers: every variant of every figure, claim or no claim.
+
+A claim row reports only the numbers its rule reads. A figure without a claim (``her-push``) or a
+variant no claim reads (``fig4``'s constant alphas besides the one claim 4 names) would otherwise
+leave the reader with plots alone, so the report also gives, for each variant, the top-half and the
+population's final evaluation return (and success rate on goal environments) with their bootstrap
+intervals, and the first iteration at which the top half reaches the speed threshold.
+
+The statistics are :mod:`assistrl.analysis.stats`' (the same top half, final window and bootstrap the
+claims use); this module only picks the threshold and writes the Markdown.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from .evidence import Figures
+from .fmt import fmt_ci, fmt_num
+from .io import RunData
+from .stats import (
+    N_RESAMPLES,
+    RANDOM_STATE,
+    final_window,
+    first_reach,
+    population_final,
+    threshold_for,
+    top_half_final,
+    top_half_mean,
+)
+
+__all__ = ["GOAL_THRESHOLD", "summary_threshold", "variants_section"]
+
+#: The success rate a goal environment's top half is timed to when no threshold is given for its env
+#: (the FetchReach threshold, :data:`~assistrl.analysis.stats.DEFAULT_THRESHOLDS`).
+GOAL_THRESHOLD = ("eval_success", 0.5)
+
+
+def summary_threshold(run: RunData,
+                      thresholds: Mapping[str, tuple[str, float]] | None = None) -> tuple[str, float] | None:
+    """``(column, threshold)`` the table times ``run`` to: the speed threshold of its env
+    (:func:`~assistrl.analysis.stats.threshold_for`); for a goal env without one, :data:`GOAL_THRESHOLD`;
+    else ``None`` (no threshold, the column reads ``n/a``)."""
+    column, thr = threshold_for(run.env, thresholds)
+    if thr is not None:
+        return column, thr
+    return GOAL_THRESHOLD if run.is_goal_env else None
+
+
+def _row(fig: str, run: RunData, thresholds: Mapping[str, tuple[str, float]] | None, n_resamples: int,
+         random_state: int) -> str:
+    ev, its = run.grid("eval_return"), run.iterations
+
+    def finals(values: np.ndarray, digits: int) -> list[str]:
+        top = top_half_final(values, ev, iterations=its, n_resamples=n_resamples, random_state=random_state)
+        pop = population_final(values, iterations=its, n_resamples=n_resamples, random_state=random_state)
+        return [fmt_ci(top, digits), fmt_ci(pop, digits)]
+
+    cells = [fig, run.name, run.schedule, str(run.shape[0]), *finals(ev, 1)]
+    if run.is_goal_env:
+        cells += finals(run.grid("eval_success"), 2)
+    else:
+        cells += ["n/a", "n/a"]
+    target = summary_threshold(run, thresholds)
+    if target is None:
+        cells.append("n/a")
+    else:
+        column, thr = target
+        reach = first_reach(top_half_mean(run.grid(column), ev), thr, its)
+        cells.append(f"{'never' if reach is None else reach} ({column} >= {fmt_num(thr, 1)})")
+    return "| " + " | ".join(cells) + " |"
+
+
+def variants_section(figs: Figures, *, thresholds: Mapping[str, tuple[str, float]] | None = None,
+                     n_resamples: int = N_RESAMPLES, random_state: int = RANDOM_STATE) -> list[str]:
+    """The section "Final numbers per variant": one row per variant of every figure (empty: no runs)."""
+    runs = [(fig, run) for fig, variants in figs.items() for run in variants.values()]
+    if not runs:
+        return []
+    lengths = sorted({len(run.iterations) for _, run in runs})
+    window_text = ", ".join(f"the last {len(range(n)[final_window(n)])} of {n}" for n in lengths)
+    lines = [
+        "## Final numbers per variant", "",
+        "Every variant, whether or not a claim reads it. Evaluation at alpha 0. Top half: the better half of "
+        "the population by evaluation return at each iteration (ties: the lower member index). Final: the "
+        f"mean over the final window ({window_text} iterations) pooled over repeats, with its 95% bootstrap "
+        "interval; population: every member, no selection. First at: the first iteration at which the "
+        "top-half mean reaches the threshold shown (`n/a`: none is defined for the env).", "",
+        "| figure | variant | schedule | repeats | top-half final return | population final return "
+        "| top-half final success | population final success | first at |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    lines += [_row(fig, run, thresholds, n_resamples, random_state) for fig, run in runs]
+    lines.append("")
+    return lines

@@ -1,0 +1,57 @@
+"""The report's "Final numbers per variant" table: every variant gets a row, claim or no claim."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from test_analysis import NR, write_run
+
+from assistrl.analysis import load_runs, write_report
+from assistrl.analysis.summary import GOAL_THRESHOLD, summary_threshold
+
+
+def _pushers(t: int, m: int, r: int) -> float:
+    """Members 0-3 of 8 succeed in every episode from iteration 15 on; the rest never do."""
+    return 1.0 if (m < 4 and t >= 15) else 0.0
+
+
+def _rows(text: str) -> dict[tuple[str, str], list[str]]:
+    section = text.split("## Final numbers per variant", 1)[1].split("\n## ", 1)[0]
+    rows = [line.strip("|").split(" | ") for line in section.splitlines() if line.startswith("| ")]
+    return {(r[0].strip(), r[1].strip()): [c.strip() for c in r[2:]] for r in rows[2:]}  # past the header and its rule
+
+
+def test_a_figure_without_a_claim_gets_each_variants_final_numbers(tmp_path: Path):
+    fig = tmp_path / "her-push"
+    write_run(fig / "pbt", name="pbt", figure="her-push", env="FetchPush-v4", algo="td3", repeats=1,
+              eval_fn=lambda t, m, r: -50.0 * (1.0 - _pushers(t, m, r)), success_fn=_pushers, noise=0.0)
+    write_run(fig / "no-assist", name="no-assist", figure="her-push", env="FetchPush-v4", algo="td3", repeats=1,
+              schedule="none", eval_fn=lambda t, m, r: -50.0, success_fn=lambda t, m, r: 0.0, noise=0.0)
+    text = write_report([fig], tmp_path / "REPORT.md", make_plots=False, n_resamples=NR).read_text()
+    rows = _rows(text)
+    assert set(rows) == {("her-push", "pbt"), ("her-push", "no-assist")}
+    # top half = members 0-3 (success 1.0, return 0): a sample of one value, its interval collapsed;
+    # population = all 8, half of them succeed: mean -25 and 0.5, an interval around it; first at 15
+    pbt = rows["her-push", "pbt"]
+    assert pbt[:3] == ["pbt", "1", "0.0 [0.0, 0.0]"] and pbt[4] == "1.00 [1.00, 1.00]"
+    assert pbt[3].startswith("-25.0 [") and pbt[5].startswith("0.50 [") and pbt[5] != "0.50 [0.50, 0.50]"
+    assert pbt[6] == "15 (eval_success >= 0.5)"
+    assert rows["her-push", "no-assist"][4:] == ["0.00 [0.00, 0.00]", "0.00 [0.00, 0.00]",
+                                                 "never (eval_success >= 0.5)"]
+    assert "the last 2 of 20 iterations" in text
+
+
+def test_the_threshold_is_the_envs_own_then_success_on_goal_envs_else_none(tmp_path: Path):
+    lunar = write_run(tmp_path / "lunar", name="pbt", figure="fig1", eval_fn=lambda t, m, r: 10.0 * t, repeats=1)
+    car = write_run(tmp_path / "car", name="pbt", figure="mountaincar", env="MountainCarContinuous-v0",
+                    eval_fn=lambda t, m, r: 10.0 * t, repeats=1)
+    push = write_run(tmp_path / "push", name="pbt", figure="push", env="FetchPush-v4",
+                     eval_fn=lambda t, m, r: -50.0, success_fn=lambda t, m, r: 0.0, repeats=1)
+    by_path = {run.path: run for run in load_runs([lunar, car, push])}
+    assert summary_threshold(by_path[lunar]) == ("eval_return", 100.0)
+    assert summary_threshold(by_path[push]) == GOAL_THRESHOLD
+    assert summary_threshold(by_path[car]) is None
+    text = write_report([lunar, car], tmp_path / "R.md", make_plots=False, n_resamples=NR).read_text()
+    rows = _rows(text)
+    assert rows["fig1", "pbt"][-1] == "10 (eval_return >= 100.0)"  # 10 * t, noise 5: reaches 100 at t = 10
+    assert rows["mountaincar", "pbt"][-3:] == ["n/a", "n/a", "n/a"]  # no success column, no threshold
