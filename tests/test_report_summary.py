@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from test_analysis import NR, write_run
+from test_analysis import ALPHAS, NR, fig4_folder, write_run
 
 from assistrl.analysis import load_runs, write_report
+from assistrl.analysis.fmt import fmt_ci
+from assistrl.analysis.stats import alpha_groups, group_final
 from assistrl.analysis.summary import GOAL_THRESHOLD, summary_threshold
 
 
@@ -55,3 +57,22 @@ def test_the_threshold_is_the_envs_own_then_success_on_goal_envs_else_none(tmp_p
     rows = _rows(text)
     assert rows["fig1", "pbt"][-1] == "10 (eval_return >= 100.0)"  # 10 * t, noise 5: reaches 100 at t = 10
     assert rows["mountaincar", "pbt"][-3:] == ["n/a", "n/a", "n/a"]  # no success column, no threshold
+
+
+def test_a_constant_alpha_variant_gets_a_row_per_assigned_alpha_over_every_member_of_the_group(tmp_path: Path):
+    fig = fig4_folder(tmp_path)
+    rows = _rows(write_report([fig], tmp_path / "R.md", make_plots=False, n_resamples=NR).read_text())
+    assert [v for f, v in rows] == ["constant"] + [f"constant, alpha {a:g}" for a in ALPHAS]
+    run = load_runs([fig])[0]
+    groups = alpha_groups(run)
+    for alpha in ALPHAS:
+        expected = group_final(run.grid("eval_return"), groups[alpha], iterations=run.iterations, n_resamples=NR)
+        row = rows["fig4", f"constant, alpha {alpha:g}"]
+        assert row[2] == "n/a" and row[3] == fmt_ci(expected)
+    # fig4_folder: alpha >= 0.1 evaluates at -150 throughout, the others rise by 15 per iteration from -200,
+    # so with the threshold at 0 a small-alpha group's mean gets there at iteration 13 or 14 (noise 5)
+    text = write_report([fig], tmp_path / "T.md", make_plots=False, n_resamples=NR,
+                        thresholds={"LunarLander": ("eval_return", 0.0)}).read_text()
+    firsts = {v: row[-1] for (f, v), row in _rows(text).items()}
+    assert firsts["constant, alpha 1"] == firsts["constant, alpha 0.1"] == "never (eval_return >= 0.0)"
+    assert firsts["constant, alpha 0"] in {"13 (eval_return >= 0.0)", "14 (eval_return >= 0.0)"}

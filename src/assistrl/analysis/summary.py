@@ -22,19 +22,25 @@ from .io import RunData
 from .stats import (
     N_RESAMPLES,
     RANDOM_STATE,
+    alpha_groups,
     final_window,
     first_reach,
+    group_final,
+    group_mean,
     population_final,
     threshold_for,
     top_half_final,
     top_half_mean,
 )
 
-__all__ = ["GOAL_THRESHOLD", "summary_threshold", "variants_section"]
+__all__ = ["GOAL_THRESHOLD", "GROUPED_SCHEDULES", "summary_threshold", "variants_section"]
 
 #: The success rate a goal environment's top half is timed to when no threshold is given for its env
 #: (the FetchReach threshold, :data:`~assistrl.analysis.stats.DEFAULT_THRESHOLDS`).
 GOAL_THRESHOLD = ("eval_success", 0.5)
+#: Schedules whose members keep the alpha they were assigned (no exploit): each alpha is a group of
+#: independent runs, reported in a row of its own.
+GROUPED_SCHEDULES = ("constant", "step")
 
 
 def summary_threshold(run: RunData,
@@ -48,28 +54,38 @@ def summary_threshold(run: RunData,
     return GOAL_THRESHOLD if run.is_goal_env else None
 
 
-def _row(fig: str, run: RunData, thresholds: Mapping[str, tuple[str, float]] | None, n_resamples: int,
-         random_state: int) -> str:
+def _cells(run: RunData, group: np.ndarray | None, thresholds: Mapping[str, tuple[str, float]] | None,
+           boot: dict) -> list[str]:
+    """A row's numbers: over the top half and the population (``group is None``), or over every
+    member of ``group`` (a ``(repeats, members)`` mask; the top-half cells are ``n/a``)."""
     ev, its = run.grid("eval_return"), run.iterations
 
     def finals(values: np.ndarray, digits: int) -> list[str]:
-        top = top_half_final(values, ev, iterations=its, n_resamples=n_resamples, random_state=random_state)
-        pop = population_final(values, iterations=its, n_resamples=n_resamples, random_state=random_state)
-        return [fmt_ci(top, digits), fmt_ci(pop, digits)]
+        if group is None:
+            return [fmt_ci(top_half_final(values, ev, iterations=its, **boot), digits),
+                    fmt_ci(population_final(values, iterations=its, **boot), digits)]
+        return ["n/a", fmt_ci(group_final(values, group, iterations=its, **boot), digits)]
 
-    cells = [fig, run.name, run.schedule, str(run.shape[0]), *finals(ev, 1)]
-    if run.is_goal_env:
-        cells += finals(run.grid("eval_success"), 2)
-    else:
-        cells += ["n/a", "n/a"]
+    out = finals(ev, 1) + (finals(run.grid("eval_success"), 2) if run.is_goal_env else ["n/a", "n/a"])
     target = summary_threshold(run, thresholds)
     if target is None:
-        cells.append("n/a")
-    else:
-        column, thr = target
-        reach = first_reach(top_half_mean(run.grid(column), ev), thr, its)
-        cells.append(f"{'never' if reach is None else reach} ({column} >= {fmt_num(thr, 1)})")
-    return "| " + " | ".join(cells) + " |"
+        return [*out, "n/a"]
+    column, thr = target
+    curve = top_half_mean(run.grid(column), ev) if group is None else group_mean(run.grid(column), group)
+    reach = first_reach(curve, thr, its)
+    return [*out, f"{'never' if reach is None else reach} ({column} >= {fmt_num(thr, 1)})"]
+
+
+def _rows(fig: str, run: RunData, thresholds: Mapping[str, tuple[str, float]] | None, boot: dict) -> list[str]:
+    """The variant's row; for ``constant`` and ``step`` also a row per assigned-alpha group."""
+    def line(variant: str, group: np.ndarray | None) -> str:
+        cells = [fig, variant, run.schedule, str(run.shape[0]), *_cells(run, group, thresholds, boot)]
+        return "| " + " | ".join(cells) + " |"
+
+    lines = [line(run.name, None)]
+    if run.schedule in GROUPED_SCHEDULES:
+        lines += [line(f"{run.name}, alpha {alpha:g}", members) for alpha, members in alpha_groups(run).items()]
+    return lines
 
 
 def variants_section(figs: Figures, *, thresholds: Mapping[str, tuple[str, float]] | None = None,
@@ -86,11 +102,14 @@ def variants_section(figs: Figures, *, thresholds: Mapping[str, tuple[str, float
         "the population by evaluation return at each iteration (ties: the lower member index). Final: the "
         f"mean over the final window ({window_text} iterations) pooled over repeats, with its 95% bootstrap "
         "interval; population: every member, no selection. First at: the first iteration at which the "
-        "top-half mean reaches the threshold shown (`n/a`: none is defined for the env).", "",
+        "top-half mean reaches the threshold shown (`n/a`: none is defined for the env). A `constant` or `step` "
+        "variant also has a row per assigned alpha: every member of that group, no selection, as claims 4 and 5 "
+        "read them; its first at is the group mean's.", "",
         "| figure | variant | schedule | repeats | top-half final return | population final return "
         "| top-half final success | population final success | first at |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    lines += [_row(fig, run, thresholds, n_resamples, random_state) for fig, run in runs]
+    for fig, run in runs:
+        lines += _rows(fig, run, thresholds, {"n_resamples": n_resamples, "random_state": random_state})
     lines.append("")
     return lines
