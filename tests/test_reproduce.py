@@ -87,7 +87,8 @@ def test_a_variant_already_run_by_another_figure_is_reused(tmp_path):
     reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
     reproduce("fig2", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
     meta = json.loads((tmp_path / "fig2" / "figure.json").read_text())
-    assert meta["variants"]["pbt"]["reused_from"].endswith("fig1/pbt")
+    # recorded relative to the figure folder, so it names no path of this machine
+    assert meta["variants"]["pbt"]["reused_from"] == "../fig1/pbt"
     fig1 = json.loads((tmp_path / "fig1" / "figure.json").read_text())
     assert meta["variants"]["pbt"]["commits"] == fig1["variants"]["pbt"]["commits"]
     fig1_rows = (tmp_path / "fig1" / "pbt" / "results.csv").read_text()

@@ -21,6 +21,7 @@ checkpoint. A variant whose resolved spec equals a finished run of another figur
 from __future__ import annotations
 
 import json
+import os
 import platform
 import shutil
 import sys
@@ -220,7 +221,9 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
             copied = read_run_config(run_dir)
             copied.update(name=cfg.name, figure=cfg.figure)
             write_run_config(run_dir, copied)
-            info["reused_from"] = str(source)
+            # relative to this figure folder (``../fig1/pbt``): the record names no path of this machine and
+            # stays true wherever the results folder is copied
+            info["reused_from"] = Path(os.path.relpath(source, fig_dir)).as_posix()
             src_meta = source.parent / "figure.json"
             if src_meta.is_file():
                 src_info = json.loads(src_meta.read_text()).get("variants", {}).get(source.name, {})
