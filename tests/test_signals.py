@@ -120,3 +120,26 @@ def test_sigterm_on_the_ray_backend_keeps_the_checkpoint_stops_ray_and_resumes(t
     assert main(["train", "--resume", str(out), "--quiet", "--no-tensorboard"]) == 0
     for name in ("results.csv", "lineage.csv", "metrics.csv"):
         assert table(out, name) == table(ref, name), name
+
+
+def test_a_diverted_core_log_leaves_python_lines_on_the_terminal_and_comes_back_at_shutdown(tmp_path):
+    """What Ray's C++ core writes to descriptor 2 while a run stops goes to Ray's log folder; the run's own
+    line (Python's ``sys.stderr``) still reaches the terminal, and after :func:`shutdown` descriptor 2 is
+    the terminal again."""
+    script = (
+        "import os, sys\n"
+        "from assistrl.executors import ray as r\n"
+        "assert r.divert_core_log() is None  # no Ray started here: nothing to divert\n"
+        f"target = r.divert_core_log({str(tmp_path)!r})\n"
+        "assert target is not None and r.divert_core_log() is None  # once per stop\n"
+        "os.write(2, b'[E core] actor_task_submitter.cc: CANCELLED\\n')\n"
+        "print('assistrl train: terminated (SIGTERM)', file=sys.stderr)\n"
+        "r.shutdown()\n"
+        "os.write(2, b'after shutdown\\n')\n"
+    )
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=ENV, timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert p.stderr.splitlines() == ["assistrl train: terminated (SIGTERM)", "after shutdown"]
+    from assistrl.executors.ray import STOP_LOG
+
+    assert (tmp_path / STOP_LOG).read_text() == "[E core] actor_task_submitter.cc: CANCELLED\n"

@@ -297,9 +297,17 @@ def _on_sigterm(signum, frame):  # pragma: no cover - exercised through a subpro
     import signal
 
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    _divert_ray_core_log()
     # Ray's blocking calls turn any KeyboardInterrupt raised inside them into a plain one: remember
     _TERMINATED.append(signum)
     raise Terminated()
+
+
+def _divert_ray_core_log() -> None:
+    """A stopping run's Ray (if this command started one) prints its C++ core's lines to Ray's logs, not
+    to the terminal (:func:`assistrl.executors.ray.divert_core_log`)."""
+    if "assistrl.executors.ray" in sys.modules:
+        sys.modules["assistrl.executors.ray"].divert_core_log()
 
 
 #: set by :func:`_on_sigterm`: the interrupt that ends the command is SIGTERM, whatever exception reports it
@@ -332,6 +340,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt as exc:
+        _divert_ray_core_log()
         hint = _RESUME_HINT[-1] if _RESUME_HINT else "the same command"
         term = isinstance(exc, Terminated) or bool(_TERMINATED)
         what = "terminated (SIGTERM)" if term else "interrupted"

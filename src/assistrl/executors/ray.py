@@ -33,9 +33,11 @@ import contextlib
 import os
 import signal
 import socket
+import sys
 import threading
 import time
 from collections.abc import Iterator, Sequence
+from pathlib import Path
 from types import FrameType
 from typing import Any
 
@@ -43,7 +45,7 @@ from ..spec import ExperimentConfig
 from .shards import Call, ShardedExecutor, shard_sizes
 
 __all__ = ["RayExecutor", "RayUnavailable", "ShardActor", "check_address", "check_resources", "ray_cores",
-           "require_ray", "shard_sizes", "shutdown"]
+           "divert_core_log", "require_ray", "shard_sizes", "shutdown"]
 
 #: how often one shard may be restarted within one call before the run gives up
 MAX_RESTARTS = 3
@@ -128,17 +130,75 @@ def _keep_sigterm_handler() -> Iterator[None]:
             signal.signal(signal.SIGTERM, before)
 
 
+#: while a stopping run's core log is diverted: the terminal's stderr (a duplicate of descriptor 2) and the
+#: Python stream ``sys.stderr`` was before; :func:`shutdown` puts both back
+_DIVERTED: list[tuple[int, Any]] = []
+
+#: the file, in Ray's log folder, that receives what Ray's C++ core prints while the run stops
+STOP_LOG = "assistrl-driver-stop.err"
+
+
+def divert_core_log(folder: str | os.PathLike[str] | None = None) -> Path | None:
+    """From now until :func:`shutdown`, what is written to file descriptor 2 goes to ``folder/STOP_LOG``
+    (default: the log folder of the Ray this process started), while Python's ``sys.stderr`` still
+    reaches the terminal. Returns that file, or None when nothing was diverted.
+
+    A signal that stops a run (SIGTERM to the process group) also stops Ray's GCS and raylet, and the
+    driver's C++ core then prints ERROR lines about calls the stop itself cancelled (``Failed to report
+    actor out of scope: RpcError: ... CANCELLED``), at moments that depend on the machine's load. They go
+    to Ray's own logs, beside its other files, so the user's terminal keeps the one line that says what
+    was kept and how to resume. Called once per stop; a second call does nothing.
+    """
+    if _DIVERTED:
+        return None
+    if folder is None:
+        if not _STARTED_RAY:
+            return None
+        try:
+            from ray._private import worker
+
+            folder = worker._global_node.get_logs_dir_path()  # type: ignore[attr-defined]
+        except Exception:  # Ray is not up (any more): nothing of its is left to print
+            return None
+    target = Path(folder) / STOP_LOG
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        with open(target, "ab") as f:
+            os.dup2(f.fileno(), 2)
+    except OSError:  # an unwritable log folder: leave the terminal as it is
+        return None
+    _DIVERTED.append((saved, sys.stderr))
+    sys.stderr = open(saved, "w", buffering=1, closefd=False, encoding=getattr(sys.stderr, "encoding", None))
+    return target
+
+
+def _restore_stderr() -> None:
+    while _DIVERTED:
+        saved, stream = _DIVERTED.pop()
+        try:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+        finally:
+            sys.stderr = stream
+
+
 def shutdown() -> None:
     """``ray.shutdown()`` if :class:`RayExecutor` started Ray in this process (its raylet, object store and
-    workers then stop); a Ray the caller started or joined is left running."""
+    workers then stop); a Ray the caller started or joined is left running. A core log diverted by
+    :func:`divert_core_log` comes back to the terminal once Ray is down."""
     global _STARTED_RAY
-    if not _STARTED_RAY:
-        return
-    _STARTED_RAY = False
-    import ray
+    try:
+        if not _STARTED_RAY:
+            return
+        _STARTED_RAY = False
+        import ray
 
-    if ray.is_initialized():
-        ray.shutdown()
+        if ray.is_initialized():
+            ray.shutdown()
+    finally:
+        _restore_stderr()
 
 
 def _quiet_sigterm(signum: int, frame: FrameType | None) -> None:  # pragma: no cover - runs inside a Ray actor
