@@ -92,7 +92,7 @@ def test_adaptive_section_table_sentences_and_plot(tmp_path: Path) -> None:
 
     # the claims are untouched and come first; the section sits between them and the figures
     assert text.index("## Claims") < text.index(f"## {ADAPTIVE_SECTION}") < text.index("## Figures")
-    assert "0 held, 0 not held, 9 not run." in text  # claims 1-7 and claim 8 (rules v1, v2): none uses adaptive
+    assert "No claim is checked on adaptive." in text  # none of the claims reads the adaptive figure
     sec = section(text)
     assert "### adaptive (LunarLander-v3, PPO)" in sec
     assert "| variant | schedule | top half: first iteration with eval return >= 100 |" in sec

@@ -300,11 +300,11 @@ def test_write_report_embeds_plots_and_claims(tmp_path: Path) -> None:
         assert f"]({p.name})" in text
     assert "| # | claim (paper) | figure | measured | verdict |" in text
     rows = [line for line in text.splitlines() if line.startswith("| ") and line.split("|")[1].strip().isdigit()]
-    # claim 8 has a row per onset rule (v1, v2)
-    assert [r.split("|")[1].strip() for r in rows] == [str(i) for i in range(1, 9)] + ["8"]
+    # the rows of the claims checked on fig1 and fig4; the others are named, their figures being absent
+    assert [r.split("|")[1].strip() for r in rows] == ["1", "2", "4"]
     verdicts = {int(r.split("|")[1]): r.split("|")[5].strip().strip("*") for r in rows}
     assert verdicts[1] == HELD and verdicts[2] == HELD and verdicts[4] == HELD
-    assert all(verdicts[i] == NOT_RUN for i in (3, 5, 6, 7, 8))
+    assert "claims 3 (fig2), 5 (fig3), 6 and 8 (fig5), 7 (fig6)." in text
     assert "123 s wall time" in text and "LunarLander-v3" in text and "fig1: no-assist, pbt" in text
     assert "Top half" in text and "A beats B" in text
 

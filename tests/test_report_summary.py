@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from test_analysis import ALPHAS, NR, fig4_folder, write_run
+from test_analysis import ALPHAS, NR, fig1_folder, fig4_folder, write_run
 
 from assistrl.analysis import load_runs, write_report
 from assistrl.analysis.fmt import fmt_ci
@@ -41,6 +41,20 @@ def test_a_figure_without_a_claim_gets_each_variants_final_numbers(tmp_path: Pat
     assert rows["her-push", "no-assist"][4:] == ["0.00 [0.00, 0.00]", "0.00 [0.00, 0.00]",
                                                  "never (eval_success >= 0.5)"]
     assert "the last 2 of 20 iterations" in text
+    # no claim reads her-push: no claims table of rows "not run", one sentence naming what is not checked
+    claims = text.split("## Claims", 1)[1].split("\n## ", 1)[0]
+    assert "No claim is checked on her-push." in claims and "| # |" not in claims and "not run" not in claims
+    assert ("claims 1 and 2 (fig1), 3 (fig2), 4 (fig4), 5 (fig3), 6 and 8 (fig5), 7 (fig6)." in claims)
+
+
+def test_a_partial_report_lists_the_claims_of_its_figures_and_names_the_others(tmp_path: Path):
+    fig1 = fig1_folder(tmp_path)
+    claims = write_report([fig1], tmp_path / "R.md", make_plots=False, n_resamples=NR).read_text()
+    claims = claims.split("## Claims", 1)[1].split("\n## ", 1)[0]
+    rows = [line.split(" | ")[0].strip("| ") for line in claims.splitlines() if line.startswith("| ")][2:]
+    assert rows == ["1", "2"]  # claim 3 reads fig1 only as a fallback for fig2's no-assist
+    assert "claims 3 (fig2), 4 (fig4), 5 (fig3), 6 and 8 (fig5), 7 (fig6)." in claims
+    assert claims.split("\n\n")[1].endswith("0 not run. (One row per figure and rule a claim is checked on.)")
 
 
 def test_the_threshold_is_the_envs_own_then_success_on_goal_envs_else_none(tmp_path: Path):

@@ -184,13 +184,49 @@ def _tally(rows: Sequence[ClaimResult]) -> str:
     return f"{counts[HELD]} held, {counts[NOT_HELD]} not held, {counts[NOT_RUN]} not run"
 
 
-def _claims_lines(claims: Sequence[ClaimResult]) -> list[str]:
-    """The claims section: the verdicts' tally, the claims table and each claim's details."""
+def _row_figure(c: ClaimResult) -> str:
+    """The figure a claims-table row is checked on: the first word of its label (``"fig2 (+fig1)"``: fig2,
+    ``"fig5 (rule v1: ...)"``: fig5, an ablation row: the ablation's figure)."""
+    return c.figures.split()[0]
+
+
+def _unchecked_line(rows: Sequence[ClaimResult]) -> str:
+    """One sentence naming the claims whose figure the report does not hold, grouped by that figure."""
+    by_fig: dict[str, list[str]] = {}
+    for c in rows:
+        numbers = by_fig.setdefault(_row_figure(c), [])
+        if str(c.number) not in numbers:
+            numbers.append(str(c.number))
+    parts = [f"{' and '.join(n) if len(n) < 3 else ', '.join(n)} ({fig})" for fig, n in by_fig.items()]
+    return ("Not checked here, their figure not being among these runs: claim" + ("s " if len(by_fig) > 1 or
+            len(next(iter(by_fig.values()))) > 1 else " ") + ", ".join(parts)
+            + ". A report over those figures' folders as well checks them.")
+
+
+def _claims_lines(claims: Sequence[ClaimResult], figs: Figures | None = None) -> list[str]:
+    """The claims section: the verdicts' tally, the claims table and each claim's details.
+
+    A row is listed when the figure it is checked on is in ``figs`` (all rows if ``figs`` is None); the
+    other claims are named in one sentence, so a figure no claim reads (``her-push``) does not list the
+    paper's claims as not run, and a partial report still says what it leaves out.
+    """
+    absent = [] if figs is None else [c for c in claims if _row_figure(c) not in figs]
+    if figs is not None:
+        claims = [c for c in claims if _row_figure(c) in figs]
+    lines = ["## Claims", ""]
+    if not claims:
+        lines += [f"No claim is checked on {', '.join(figs or ()) or 'these runs'}.", ""]
+        if absent:
+            lines += [_unchecked_line(absent), ""]
+        return lines
     paper_rows = [c for c in claims if not _is_ablation(c)]
-    tallies = f"{_tally(paper_rows)}."
+    tallies = [f"{_tally(paper_rows)}."] if paper_rows else []
     if len(paper_rows) < len(claims):
-        tallies += f" Ablation rows (another reading of the assist): {_tally([c for c in claims if _is_ablation(c)])}."
-    lines = ["## Claims", "", tallies + " (One row per figure and rule a claim is checked on.)", ""]
+        ablations = _tally([c for c in claims if _is_ablation(c)])
+        tallies.append(f"Ablation rows (another reading of the assist): {ablations}.")
+    lines += [" ".join(tallies) + " (One row per figure and rule a claim is checked on.)", ""]
+    if absent:
+        lines += [_unchecked_line(absent), ""]
     lines += ["| # | claim (paper) | figure | measured | verdict |", "| --- | --- | --- | --- | --- |"]
     for c in claims:
         lines.append(f"| {c.number} | {md_cell(c.claim)} | {c.figures} | {md_cell(c.measured)} | **{c.verdict}** |")
@@ -257,7 +293,7 @@ def write_report(
                              random_state=random_state)
 
     lines = _what_was_run(figs, command)
-    lines += _claims_lines(claims)
+    lines += _claims_lines(claims, figs)
     lines += variants_section(figs, thresholds=thresholds, n_resamples=n_resamples, random_state=random_state)
     lines += readings_section(figs, margin=margin, thresholds=thresholds, n_resamples=n_resamples,
                               random_state=random_state)
