@@ -169,7 +169,8 @@ def divert_core_log(folder: str | os.PathLike[str] | None = None) -> Path | None
     except OSError:  # an unwritable log folder: leave the terminal as it is
         return None
     _DIVERTED.append((saved, sys.stderr))
-    sys.stderr = open(saved, "w", buffering=1, closefd=False, encoding=getattr(sys.stderr, "encoding", None))
+    sys.stderr = open(saved, "w", buffering=1, closefd=False, encoding=getattr(sys.stderr, "encoding", None),
+                      errors="backslashreplace")  # as Python's own stderr
     return target
 
 
