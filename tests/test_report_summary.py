@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 from test_analysis import ALPHAS, NR, fig1_folder, fig4_folder, write_run
 
 from assistrl.analysis import load_runs, write_report
@@ -90,3 +91,61 @@ def test_a_constant_alpha_variant_gets_a_row_per_assigned_alpha_over_every_membe
     firsts = {v: row[-1] for (f, v), row in _rows(text).items()}
     assert firsts["constant, alpha 1"] == firsts["constant, alpha 0.1"] == "never (eval_return >= 0.0)"
     assert firsts["constant, alpha 0"] in {"13 (eval_return >= 0.0)", "14 (eval_return >= 0.0)"}
+
+
+def test_the_selection_signal_replays_the_quantiles_pbt_picked_in_committed_runs():
+    """The top and bottom quantiles rebuilt from results.csv are those the run's lineage.csv records:
+    every replaced member is in the bottom, every parent in the top (ties included: push ties often)."""
+    import csv
+    from collections import defaultdict
+
+    from assistrl.analysis.summary import exploit_quantiles
+    from assistrl.pbt import PBTConfig
+
+    root = Path(__file__).resolve().parents[1] / "docs" / "results"
+    checked = 0
+    for fig in ("push", "fig5", "fig1"):
+        run = load_runs([root / fig / "pbt"])[0]
+        q = PBTConfig(**run.config["pbt"]).quantile_size(run.shape[2])
+        scores, failed = run.grid("eval_return"), run.grid("failed")
+        events: dict[tuple[int, int], list[tuple[int, int]]] = defaultdict(list)
+        with open(root / fig / "pbt" / "lineage.csv", newline="") as f:
+            for row in csv.DictReader(f):
+                events[int(row["repeat"]), int(row["iteration"])].append((int(row["member"]), int(row["parent"])))
+        for (r, t), pairs in events.items():
+            top, bottom = exploit_quantiles(scores[r, t], failed[r, t] == 1, q)
+            assert sorted(m for m, _ in pairs) == bottom, (fig, r, t)
+            assert {p for _, p in pairs} <= set(top), (fig, r, t)
+            checked += 1
+    assert checked == 59 + 60 + 3 * 59  # fig5 was trained by a trainer that also exploited after its last iteration
+
+
+def test_the_selection_signal_counts_steps_the_scores_decided_and_steps_without_a_signal():
+    from assistrl.analysis.summary import _decided
+
+    no = np.zeros(8, dtype=bool)
+    assert _decided(np.arange(8.0), no, 2) == (True, False)
+    assert _decided(np.full(8, -50.0), no, 2) == (False, True)  # every member the same: no signal at all
+    # a tie across the top quantile's edge: which of members 5 and 6 may be a parent is the index's choice
+    assert _decided(np.array([0, 1, 2, 3, 4, 6, 6, 7.0]), no, 2) == (False, False)
+    # a tie across the bottom quantile's edge
+    assert _decided(np.array([0, 1, 1, 3, 4, 5, 6, 7.0]), no, 2) == (False, False)
+    # ties inside the middle change nothing; a failed member is replaced whatever it scored
+    assert _decided(np.array([0, 1, 3, 3, 3, 3, 6, 7.0]), no, 2) == (True, False)
+    dead = no.copy()
+    dead[5] = True
+    assert _decided(np.array([0, 1, 2, 3, 4, np.nan, 6, 7.0]), dead, 2) == (True, False)
+
+
+def test_the_report_gives_each_pbt_variant_its_selection_signal(tmp_path: Path):
+    fig = tmp_path / "her-push"
+    write_run(fig / "pbt", name="pbt", figure="her-push", env="FetchPush-v4", algo="td3", repeats=1,
+              eval_fn=lambda t, m, r: -50.0 * (1.0 - _pushers(t, m, r)), success_fn=_pushers, noise=0.0)
+    # the lineage of 19 exploit steps (after iterations 0-18); who copied whom does not enter the count
+    rows = [f"0,{t},{m},0,0.1,0.1" for t in range(19) for m in (6, 7)]
+    (fig / "pbt" / "lineage.csv").write_text("repeat,iteration,member,parent,alpha_before,alpha_after\n"
+                                             + "\n".join(rows) + "\n")
+    text = write_report([fig], tmp_path / "REPORT.md", make_plots=False, n_resamples=NR).read_text()
+    # 20 iterations, 19 exploit steps: 0-14 every member at -50 (all tied); from 15 on members 0-3 of 8
+    # at 0 and the rest at -50, so both quantiles of 2 cut through a tie (0-3 at the top, 4-7 at the bottom)
+    assert "- her-push pbt: decided 0 of 19 exploit steps, all tied in 15" in text

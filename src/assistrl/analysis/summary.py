@@ -13,9 +13,12 @@ claims use); this module only picks the threshold and writes the Markdown.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
+from ..pbt import PBTConfig, rank_members
+from ..runfolder import read_lineage_table
 from .evidence import Figures
 from .fmt import fmt_ci, fmt_num
 from .io import RunData
@@ -33,7 +36,8 @@ from .stats import (
     top_half_mean,
 )
 
-__all__ = ["GOAL_THRESHOLD", "GROUPED_SCHEDULES", "summary_threshold", "variants_section"]
+__all__ = ["GOAL_THRESHOLD", "GROUPED_SCHEDULES", "SelectionSignal", "exploit_quantiles", "selection_signal",
+           "summary_threshold", "variants_section"]
 
 #: The success rate a goal environment's top half is timed to when no threshold is given for its env
 #: (the FetchReach threshold, :data:`~assistrl.analysis.stats.DEFAULT_THRESHOLDS`).
@@ -88,6 +92,97 @@ def _rows(fig: str, run: RunData, thresholds: Mapping[str, tuple[str, float]] | 
     return lines
 
 
+@dataclass(frozen=True)
+class SelectionSignal:
+    """How much PBT's exploit steps of a run were decided by the scores (pooled over its repeats).
+
+    Attributes:
+        steps: the exploit steps (those the run's ``lineage.csv`` records).
+        decided: the steps at which the scores alone picked the top and the bottom quantile: every member
+            of the top quantile scored above every other live member, and every live member of the bottom
+            quantile below every other member. At any other step some parent or some replaced member was
+            chosen by member index among equal scores.
+        all_tied: the steps at which every live member had the same score (no signal at all).
+    """
+
+    steps: int
+    decided: int
+    all_tied: int
+
+
+def exploit_quantiles(scores: np.ndarray, failed: np.ndarray, q: int) -> tuple[list[int], list[int]]:
+    """``(top, bottom)``: the possible parents and the replaced members of one exploit step, as
+    :meth:`assistrl.pbt.PBT.step` picks them from the members' scores and failed flags."""
+    order = rank_members([float(x) for x in scores])
+    dead = {int(m) for m in np.flatnonzero(failed)}
+    top = [m for m in order if m not in dead][:q]
+    return top, sorted((set(order[-q:]) - set(top)) | dead)
+
+
+def _decided(scores: np.ndarray, failed: np.ndarray, q: int) -> tuple[bool, bool]:
+    """``(decided, all_tied)`` of one exploit step (see :class:`SelectionSignal`)."""
+    keys = np.where(np.isfinite(scores), scores, -np.inf)
+    top, bottom = exploit_quantiles(scores, failed, q)
+    dead = {int(m) for m in np.flatnonzero(failed)}
+    live = [m for m in range(len(keys)) if m not in dead]
+    if not live:
+        return False, False
+    all_tied = bool(np.ptp(keys[live]) == 0)
+    rest = [m for m in live if m not in top]
+    above = not rest or min(keys[top]) > max(keys[rest])
+    low = [m for m in bottom if m not in dead]
+    high = [m for m in range(len(keys)) if m not in set(bottom)]
+    below = not low or not high or max(keys[low]) < min(keys[high])
+    return bool(above and below), all_tied
+
+
+#: the schedules whose members PBT's exploit selects (``pbt-no-assist``: the same selection, alpha held at 0)
+PBT_SCHEDULES = ("pbt", "pbt-no-assist")
+
+
+def selection_signal(run: RunData) -> SelectionSignal | None:
+    """The :class:`SelectionSignal` of a run of a :data:`PBT_SCHEDULES` schedule (``None`` for another).
+
+    The steps are those its ``lineage.csv`` records; each is replayed from ``results.csv`` (the members'
+    ``eval_return``, the score exploit ranks by, and ``failed``) with the rule of :mod:`assistrl.pbt`
+    (ties go to the lower member index) and the quantile of the run's ``pbt`` settings."""
+    if run.schedule not in PBT_SCHEDULES:
+        return None
+    lineage = read_lineage_table(run.path)
+    cfg = PBTConfig(**(run.config.get("pbt") or {}))
+    scores = run.grid("eval_return")
+    failed = run.grid("failed") if "failed" in run.columns else np.zeros(scores.shape)
+    q = cfg.quantile_size(scores.shape[2])
+    steps = decided = all_tied = 0
+    for rep, it in sorted({(int(r), int(i)) for r, i in zip(lineage["repeat"], lineage["iteration"])}):
+        r, t = int(np.searchsorted(run.repeats, rep)), int(np.searchsorted(run.iterations, it))
+        if r >= len(run.repeats) or t >= len(run.iterations) or run.iterations[t] != it or run.repeats[r] != rep:
+            continue  # a step whose scores results.csv does not hold
+        d, tied = _decided(scores[r, t], failed[r, t] == 1, q)
+        steps, decided, all_tied = steps + 1, decided + d, all_tied + tied
+    return SelectionSignal(steps, decided, all_tied)
+
+
+def _signal_lines(runs: list[tuple[str, RunData]]) -> list[str]:
+    """The sentence on PBT's selection signal and a line per PBT variant (none without one)."""
+    rows = []
+    for fig, run in runs:
+        sig = selection_signal(run)
+        if sig is not None and sig.steps:
+            rows.append((fig, run, sig))
+    if not rows:
+        return []
+    lines = ["PBT's selection signal: exploit ranks the members by evaluation return and gives ties to the lower "
+             "member index (docs/training.md, \"When PBT has nothing to rank\"). Decided: the exploit steps at "
+             "which the scores alone picked both the parents (top quantile) and the replaced members (bottom "
+             "quantile); all tied: those at which every member scored the same.", ""]
+    for fig, run, sig in rows:
+        reps = f", {run.shape[0]} repeats pooled" if run.shape[0] > 1 else ""
+        lines.append(f"- {fig} {run.name}: decided {sig.decided} of {sig.steps} exploit steps, all tied in "
+                     f"{sig.all_tied}{reps}")
+    return [*lines, ""]
+
+
 def variants_section(figs: Figures, *, thresholds: Mapping[str, tuple[str, float]] | None = None,
                      n_resamples: int = N_RESAMPLES, random_state: int = RANDOM_STATE) -> list[str]:
     """The section "Final numbers per variant": one row per variant of every figure (empty: no runs)."""
@@ -112,4 +207,4 @@ def variants_section(figs: Figures, *, thresholds: Mapping[str, tuple[str, float
     for fig, run in runs:
         lines += _rows(fig, run, thresholds, {"n_resamples": n_resamples, "random_state": random_state})
     lines.append("")
-    return lines
+    return lines + _signal_lines(runs)
