@@ -107,3 +107,17 @@ def test_import_assistrl_stays_light():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
     assert callable(assistrl.train) and assistrl.Run.__name__ == "Run"
+
+
+def test_every_command_describes_itself_and_every_argument_in_its_help():
+    """``assistrl CMD --help`` says what CMD does and what each argument is: a user finds out there."""
+    import argparse
+
+    from assistrl.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    for name, parser in sub.choices.items():
+        assert parser.description, f"assistrl {name} --help has no description"
+        for action in parser._actions:
+            if not isinstance(action, argparse._HelpAction):
+                assert action.help, f"assistrl {name}: {action.dest} has no help text"

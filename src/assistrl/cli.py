@@ -267,21 +267,29 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--variant", action="append", metavar="NAME",
                    help="run only this variant (repeatable); e.g. two processes, one per variant, side by side")
     r.set_defaults(func=_cmd_reproduce)
-    rd = sub.add_parser("render", help="write a GIF/MP4 of the best member's episode without assist")
-    rd.add_argument("run_dir")
+    what = "write a GIF/MP4 of the best member's episode without assist"
+    rd = sub.add_parser("render", help=what, description=what[0].upper() + what[1:] + ", from the run's final weights "
+                        "(final_repeatR.pt, or checkpoint.pt of an unfinished run).")
+    rd.add_argument("run_dir", help="a run folder")
     rd.add_argument("--out", help="output file, .gif or .mp4 (default RUN_DIR/episode_memberM.gif)")
     rd.add_argument("--member", type=int, help="member to show (default: best eval return at the last iteration)")
-    rd.add_argument("--repeat", type=int, default=0)
+    rd.add_argument("--repeat", type=int, default=0, help="repeat whose checkpoint to load (default 0)")
     rd.add_argument("--seed", type=int, default=0, help="episode seed")
     rd.set_defaults(func=_cmd_render)
-    e = sub.add_parser("envs", help="list the environments that have an assist")
+    e = sub.add_parser("envs", help="list the environments that have an assist",
+                       description="List the ids of the environments that have an assist, one per line.")
     e.set_defaults(func=_cmd_envs)
-    pl = sub.add_parser("plot", help="draw a run's (or figure folder's) curves as PNG files")
-    pl.add_argument("run_dirs", nargs="+")
+    what = "draw a run's (or figure folder's) curves as PNG files"
+    pl = sub.add_parser("plot", help=what, description=what[0].upper() + what[1:] + ".")
+    pl.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",
+                    help="run folders or figure folders (a figure folder holds one run folder per variant)")
     pl.add_argument("--out", help="folder for the PNGs (default: the first run folder)")
     pl.set_defaults(func=_cmd_plot)
-    rp = sub.add_parser("report", help="write REPORT.md: figures and the paper's claims, held or not")
-    rp.add_argument("run_dirs", nargs="+")
+    what = "write REPORT.md: figures and the paper's claims, held or not"
+    rp = sub.add_parser("report", help=what, description=what[0].upper() + what[1:] + ", with every variant's "
+                        "final numbers; the claims table lists the claims checked on the figures given.")
+    rp.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",
+                    help="run folders or figure folders (a figure folder holds one run folder per variant)")
     rp.add_argument("--out", help="path of the report (default: RUN_DIR/REPORT.md)")
     rp.set_defaults(func=_cmd_report)
     return parser
