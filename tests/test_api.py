@@ -118,6 +118,7 @@ def test_every_command_describes_itself_and_every_argument_in_its_help():
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     for name, parser in sub.choices.items():
         assert parser.description, f"assistrl {name} --help has no description"
+        assert parser.format_help().startswith(f"usage: assistrl {name}")  # a bad % in a help text raises here
         for action in parser._actions:
             if not isinstance(action, argparse._HelpAction):
                 assert action.help, f"assistrl {name}: {action.dest} has no help text"

@@ -10,7 +10,7 @@ from test_analysis import ALPHAS, NR, fig1_folder, fig4_folder, write_run
 from assistrl.analysis import load_runs, write_report
 from assistrl.analysis.fmt import fmt_ci
 from assistrl.analysis.stats import alpha_groups, group_final
-from assistrl.analysis.summary import GOAL_THRESHOLD, summary_threshold
+from assistrl.analysis.summary import GOAL_THRESHOLD, selection_signal, summary_threshold
 
 
 def _pushers(t: int, m: int, r: int) -> float:
@@ -118,6 +118,8 @@ def test_the_selection_signal_replays_the_quantiles_pbt_picked_in_committed_runs
             assert {p for _, p in pairs} <= set(top), (fig, r, t)
             checked += 1
     assert checked == 59 + 60 + 3 * 59  # fig5 was trained by a trainer that also exploited after its last iteration
+    # that step shaped no training: the signal leaves it out
+    assert selection_signal(load_runs([root / "fig5" / "pbt"])[0]).steps == 59
 
 
 def test_the_selection_signal_counts_steps_the_scores_decided_and_steps_without_a_signal():
@@ -135,6 +137,11 @@ def test_the_selection_signal_counts_steps_the_scores_decided_and_steps_without_
     dead = no.copy()
     dead[5] = True
     assert _decided(np.array([0, 1, 2, 3, 4, np.nan, 6, 7.0]), dead, 2) == (True, False)
+    # a failed member that scored like a live one at the bottom edge: whether member 0 is replaced as
+    # well is the index's choice (it is, when the failed member ranks above it)
+    dead = no.copy()
+    dead[6] = True
+    assert _decided(np.array([1, 9, 8, 7, 6, 5, 1, 0.5]), dead, 2) == (False, False)
 
 
 def test_the_report_gives_each_pbt_variant_its_selection_signal(tmp_path: Path):
@@ -149,3 +156,18 @@ def test_the_report_gives_each_pbt_variant_its_selection_signal(tmp_path: Path):
     # 20 iterations, 19 exploit steps: 0-14 every member at -50 (all tied); from 15 on members 0-3 of 8
     # at 0 and the rest at -50, so both quantiles of 2 cut through a tie (0-3 at the top, 4-7 at the bottom)
     assert "- her-push pbt: decided 0 of 19 exploit steps, all tied in 15" in text
+
+
+def test_the_sentence_on_unchecked_claims_agrees_with_their_number():
+    from assistrl.analysis.claims import ClaimResult
+    from assistrl.analysis.report import _unchecked_line
+
+    def row(n: int, fig: str) -> ClaimResult:
+        return ClaimResult(number=n, claim="", figures=fig, verdict="not run", measured="")
+
+    assert _unchecked_line([row(3, "fig2 (+fig1)")]) == (
+        "Not checked here, its figure not being among these runs: claim 3 (fig2). "
+        "A report over that figure's folder as well checks it.")
+    assert _unchecked_line([row(8, "fig5 (rule v1: top-half onset)"), row(8, "fig5 (rule v2)"), row(7, "fig6")]) == (
+        "Not checked here, their figures not being among these runs: claims 8 (fig5), 7 (fig6). "
+        "A report over those figures' folders as well checks them.")

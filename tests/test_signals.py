@@ -130,6 +130,9 @@ def test_a_diverted_core_log_leaves_python_lines_on_the_terminal_and_comes_back_
         "import os, sys\n"
         "from assistrl.executors import ray as r\n"
         "assert r.divert_core_log() is None  # no Ray started here: nothing to divert\n"
+        "fds = len(os.listdir('/proc/self/fd'))\n"
+        f"assert r.divert_core_log({str(tmp_path / 'missing')!r}) is None  # an unwritable folder\n"
+        "assert len(os.listdir('/proc/self/fd')) == fds and not r._DIVERTED  # nothing leaked, nothing held\n"
         f"target = r.divert_core_log({str(tmp_path)!r})\n"
         "assert target is not None and r.divert_core_log() is None  # once per stop\n"
         "os.write(2, b'[E core] actor_task_submitter.cc: CANCELLED\\n')\n"
@@ -143,3 +146,21 @@ def test_a_diverted_core_log_leaves_python_lines_on_the_terminal_and_comes_back_
     from assistrl.executors.ray import STOP_LOG
 
     assert (tmp_path / STOP_LOG).read_text() == "[E core] actor_task_submitter.cc: CANCELLED\n"
+
+
+def test_a_diverted_core_log_leaves_a_python_stream_that_is_not_descriptor_2_alone(tmp_path):
+    import io
+
+    from assistrl.executors import ray as r
+
+    before, buf = sys.stderr, io.StringIO()
+    sys.stderr = buf
+    try:
+        assert r.divert_core_log(tmp_path) == tmp_path / r.STOP_LOG
+        assert sys.stderr is buf  # a capture keeps what the run prints
+        print("assistrl train: terminated (SIGTERM)", file=sys.stderr)
+        r._restore_stderr()  # what shutdown() ends with (a Ray another test left running here stays up)
+        assert sys.stderr is buf and not r._DIVERTED
+    finally:
+        sys.stderr = before
+    assert buf.getvalue() == "assistrl train: terminated (SIGTERM)\n"

@@ -198,9 +198,11 @@ def _unchecked_line(rows: Sequence[ClaimResult]) -> str:
         if str(c.number) not in numbers:
             numbers.append(str(c.number))
     parts = [f"{' and '.join(n) if len(n) < 3 else ', '.join(n)} ({fig})" for fig, n in by_fig.items()]
-    return ("Not checked here, their figure not being among these runs: claim" + ("s " if len(by_fig) > 1 or
-            len(next(iter(by_fig.values()))) > 1 else " ") + ", ".join(parts)
-            + ". A report over those figures' folders as well checks them.")
+    one = len(by_fig) == 1 and len(next(iter(by_fig.values()))) == 1
+    return ("Not checked here, " + ("its figure not being among these runs: claim " if one else
+            "their figures not being among these runs: claims ") + ", ".join(parts)
+            + (". A report over that figure's folder as well checks it." if one else
+               ". A report over those figures' folders as well checks them."))
 
 
 def _claims_lines(claims: Sequence[ClaimResult], figs: Figures | None = None) -> list[str]:

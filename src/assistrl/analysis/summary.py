@@ -97,12 +97,13 @@ class SelectionSignal:
     """How much PBT's exploit steps of a run were decided by the scores (pooled over its repeats).
 
     Attributes:
-        steps: the exploit steps (those the run's ``lineage.csv`` records).
+        steps: the exploit steps after which training went on (those the run's ``lineage.csv`` records,
+            but for one after the last iteration, which a run trained by an older trainer may hold).
         decided: the steps at which the scores alone picked the top and the bottom quantile: every member
-            of the top quantile scored above every other live member, and every live member of the bottom
-            quantile below every other member. At any other step some parent or some replaced member was
-            chosen by member index among equal scores.
-        all_tied: the steps at which every live member had the same score (no signal at all).
+            of the top quantile scored above every other member that had not failed, and every member of
+            the bottom quantile by score below every member not replaced. At any other step some parent or
+            some replaced member was chosen by member index among equal scores.
+        all_tied: the steps at which every member that had not failed had the same score (no signal at all).
     """
 
     steps: int
@@ -130,7 +131,9 @@ def _decided(scores: np.ndarray, failed: np.ndarray, q: int) -> tuple[bool, bool
     all_tied = bool(np.ptp(keys[live]) == 0)
     rest = [m for m in live if m not in top]
     above = not rest or min(keys[top]) > max(keys[rest])
-    low = [m for m in bottom if m not in dead]
+    # the bottom quantile by score (failed members in it included: where one ties a member above it, the
+    # index decides whether that member is replaced too); the failed members outside it are replaced anyway
+    low = [m for m in rank_members([float(x) for x in scores])[-q:] if m not in top]
     high = [m for m in range(len(keys)) if m not in set(bottom)]
     below = not low or not high or max(keys[low]) < min(keys[high])
     return bool(above and below), all_tied
@@ -143,9 +146,10 @@ PBT_SCHEDULES = ("pbt", "pbt-no-assist")
 def selection_signal(run: RunData) -> SelectionSignal | None:
     """The :class:`SelectionSignal` of a run of a :data:`PBT_SCHEDULES` schedule (``None`` for another).
 
-    The steps are those its ``lineage.csv`` records; each is replayed from ``results.csv`` (the members'
-    ``eval_return``, the score exploit ranks by, and ``failed``) with the rule of :mod:`assistrl.pbt`
-    (ties go to the lower member index) and the quantile of the run's ``pbt`` settings."""
+    The steps are those its ``lineage.csv`` records before the last iteration; each is replayed from
+    ``results.csv`` (the members' ``eval_return``, the score exploit ranks by, and ``failed``) with the
+    rule of :mod:`assistrl.pbt` (ties go to the lower member index) and the quantile of the run's ``pbt``
+    settings."""
     if run.schedule not in PBT_SCHEDULES:
         return None
     lineage = read_lineage_table(run.path)
@@ -153,8 +157,11 @@ def selection_signal(run: RunData) -> SelectionSignal | None:
     scores = run.grid("eval_return")
     failed = run.grid("failed") if "failed" in run.columns else np.zeros(scores.shape)
     q = cfg.quantile_size(scores.shape[2])
+    last = int(run.config.get("iterations") or (int(run.iterations[-1]) + 1)) - 1
     steps = decided = all_tied = 0
     for rep, it in sorted({(int(r), int(i)) for r, i in zip(lineage["repeat"], lineage["iteration"])}):
+        if it >= last:
+            continue  # no training followed it: it shaped nothing
         r, t = int(np.searchsorted(run.repeats, rep)), int(np.searchsorted(run.iterations, it))
         if r >= len(run.repeats) or t >= len(run.iterations) or run.iterations[t] != it or run.repeats[r] != rep:
             continue  # a step whose scores results.csv does not hold
@@ -175,7 +182,8 @@ def _signal_lines(runs: list[tuple[str, RunData]]) -> list[str]:
     lines = ["PBT's selection signal: exploit ranks the members by evaluation return and gives ties to the lower "
              "member index (docs/training.md, \"When PBT has nothing to rank\"). Decided: the exploit steps at "
              "which the scores alone picked both the parents (top quantile) and the replaced members (bottom "
-             "quantile); all tied: those at which every member scored the same.", ""]
+             "quantile); all tied: those at which every member (of those that had not failed) scored the same. "
+             "The steps are those after which training went on (none after the last iteration).", ""]
     for fig, run, sig in rows:
         reps = f", {run.shape[0]} repeats pooled" if run.shape[0] > 1 else ""
         lines.append(f"- {fig} {run.name}: decided {sig.decided} of {sig.steps} exploit steps, all tied in "

@@ -130,9 +130,10 @@ def _keep_sigterm_handler() -> Iterator[None]:
             signal.signal(signal.SIGTERM, before)
 
 
-#: while a stopping run's core log is diverted: the terminal's stderr (a duplicate of descriptor 2) and the
-#: Python stream ``sys.stderr`` was before; :func:`shutdown` puts both back
-_DIVERTED: list[tuple[int, Any]] = []
+#: while a stopping run's core log is diverted: the terminal's stderr (a duplicate of descriptor 2), the
+#: Python stream ``sys.stderr`` was before, and the stream on that duplicate ``sys.stderr`` now is (None:
+#: it was left alone); :func:`shutdown` puts them back
+_DIVERTED: list[tuple[int, Any, Any]] = []
 
 #: the file, in Ray's log folder, that receives what Ray's C++ core prints while the run stops
 STOP_LOG = "assistrl-driver-stop.err"
@@ -140,8 +141,10 @@ STOP_LOG = "assistrl-driver-stop.err"
 
 def divert_core_log(folder: str | os.PathLike[str] | None = None) -> Path | None:
     """From now until :func:`shutdown`, what is written to file descriptor 2 goes to ``folder/STOP_LOG``
-    (default: the log folder of the Ray this process started), while Python's ``sys.stderr`` still
-    reaches the terminal. Returns that file, or None when nothing was diverted.
+    (default: the log folder of the Ray this process started), while Python's ``sys.stderr``, if it wrote
+    to descriptor 2, still reaches the terminal (another stream, such as a test's capture, is left as it
+    is). Returns that file, or None when nothing was diverted (no Ray started here, or the file cannot be
+    written: the terminal is then left as it was).
 
     A signal that stops a run (SIGTERM to the process group) also stops Ray's GCS and raylet, and the
     driver's C++ core then prints ERROR lines about calls the stop itself cancelled (``Failed to report
@@ -161,28 +164,44 @@ def divert_core_log(folder: str | os.PathLike[str] | None = None) -> Path | None
         except Exception:  # Ray is not up (any more): nothing of its is left to print
             return None
     target = Path(folder) / STOP_LOG
-    try:
-        sys.stderr.flush()
+    saved = None
+    try:  # this runs inside a signal handler: whatever goes wrong, the stop itself must go on
+        if sys.stderr is not None:
+            sys.stderr.flush()
         saved = os.dup(2)
         with open(target, "ab") as f:
             os.dup2(f.fileno(), 2)
-    except OSError:  # an unwritable log folder: leave the terminal as it is
+    except Exception:  # an unwritable log folder, no descriptor 2: leave the terminal as it is
+        if saved is not None:
+            os.close(saved)
         return None
-    _DIVERTED.append((saved, sys.stderr))
-    sys.stderr = open(saved, "w", buffering=1, closefd=False, encoding=getattr(sys.stderr, "encoding", None),
-                      errors="backslashreplace")  # as Python's own stderr
+    old, wrapper = sys.stderr, None
+    if _on_descriptor_2(old):  # a stream that is not descriptor 2 (a capture, a StringIO) is left alone
+        wrapper = open(saved, "w", buffering=1, closefd=False, encoding=getattr(old, "encoding", None),
+                       errors="backslashreplace")  # as Python's own stderr
+        sys.stderr = wrapper
+    _DIVERTED.append((saved, old, wrapper))
     return target
+
+
+def _on_descriptor_2(stream: Any) -> bool:
+    try:
+        return stream is not None and stream.fileno() == 2
+    except Exception:  # no file descriptor behind it (io.UnsupportedOperation, a closed stream)
+        return False
 
 
 def _restore_stderr() -> None:
     while _DIVERTED:
-        saved, stream = _DIVERTED.pop()
+        saved, stream, wrapper = _DIVERTED.pop()
         try:
-            sys.stderr.flush()
+            if wrapper is not None:
+                wrapper.close()  # flushes it; a writer that kept it now gets an error, not another file
             os.dup2(saved, 2)
             os.close(saved)
         finally:
-            sys.stderr = stream
+            if wrapper is not None:
+                sys.stderr = stream
 
 
 def shutdown() -> None:
