@@ -29,6 +29,7 @@ import numpy as np
 
 from .executors import Executor, ExecutorSpec, load_executor_state, make_executor
 from .executors.local import auto_workers
+from .pbt import Evidence
 from .runfolder import (
     CHECKPOINT_FILE,
     CONFIG_FILE,
@@ -282,7 +283,8 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, resume: bo
         print(f"assistrl: {out} is already finished ({cfg.repeats} repeat(s) x {cfg.iterations} iterations); "
               "nothing to do", file=sys.stderr)
         return out
-    log = RunLog(out, cfg.algo, cfg.population, state, tensorboard, env=cfg.env, env_kwargs=cfg.env_kwargs)
+    log = RunLog(out, cfg.algo, cfg.population, state, tensorboard, env=cfg.env, env_kwargs=cfg.env_kwargs,
+                 selection=cfg.selects_on_evidence)
     driver = _Driver(cfg, out, log, executor, resume, stop_after, _progress(cfg, progress, already=log.iterations_done))
     try:
         for repeat in range(int(state["repeat"]) if state else 0, cfg.repeats):
@@ -304,7 +306,8 @@ def _restore_damaged_tables(out: Path, cfg: ExperimentConfig, state: dict) -> No
         return
     print(f"assistrl: {damage}; {CHECKPOINT_FILE} holds every row so far: the tables are rewritten from it",
           file=sys.stderr)
-    log = RunLog(out, cfg.algo, cfg.population, state, tensorboard=False)
+    log = RunLog(out, cfg.algo, cfg.population, state, tensorboard=False, env=cfg.env, env_kwargs=cfg.env_kwargs,
+                 selection=cfg.selects_on_evidence)
     if "metrics" in state:
         log.write_tables()
     else:  # a checkpoint without metrics rows: metrics.csv is not rewritten
@@ -338,13 +341,19 @@ class _Curriculum:
         self.hparams = [{"alpha": a} for a in alphas]
         return alphas
 
-    def exploits(self, i: int, scores: np.ndarray, failed: np.ndarray) -> list:
-        """PBT's exploits after iteration ``i`` (``[]`` between its perturbation intervals): the failed
-        members are never parents and are all replaced (``PBT.step``). None after the last iteration:
-        the final checkpoint then holds, for every member, the weights whose evaluation the last row
-        records (what render shows)."""
+    def exploits(self, i: int, ev, failed: np.ndarray) -> list:
+        """PBT's decisions after iteration ``i`` (``[]`` between its perturbation intervals), from the
+        evaluation ``ev``: the failed members are never parents and are all replaced (``PBT.step``); under
+        the evidence rule a decision may also be an explore without a copy (``copied`` false). None after
+        the last iteration: the final checkpoint then holds, for every member, the weights whose
+        evaluation the last row records (what render shows)."""
         if self.pbt is not None and self.pbt.ready(i) and i < self.last:
-            return self.pbt.step(list(scores), self.hparams, failed=[bool(f) for f in failed])
+            evidence = Evidence(ev.returns, ev.episode_success, ev.distance) \
+                if self.pbt.config.selection == "evidence" else None
+            if evidence is not None and evidence.distance is not None and not np.isfinite(evidence.distance).any():
+                evidence = Evidence(ev.returns)  # not a goal environment: the returns are the evidence
+            return self.pbt.step(list(ev.mean_return), self.hparams, failed=[bool(f) for f in failed],
+                                 evidence=evidence)
         return []
 
     def observe(self, i: int, alphas: list[float], stats, ev) -> None:
@@ -434,11 +443,12 @@ class _Driver:
         ev = pop.evaluate(seed_key=i)
         wall = time.perf_counter() - wall0
         failed = failed_members(stats, ev)
-        exploits = plan.exploits(i, ev.mean_return, failed)
-        self.log.record(repeat, i, alphas, stats, ev, wall, {e.member: e.parent for e in exploits}, failed)
+        exploits = plan.exploits(i, ev, failed)
+        self.log.record(repeat, i, alphas, stats, ev, wall, {e.member: e.parent for e in exploits if e.copied}, failed)
         plan.observe(i, alphas, stats, ev)
         for e in exploits:
-            pop.copy_member(e.parent, e.member)
+            if e.copied:
+                pop.copy_member(e.parent, e.member)
             plan.adopt(e)
             self.log.exploit(repeat, i, e)
         self.log.checkpoint(repeat, pop.state_dict(), plan.state_dict(), wall)

@@ -16,6 +16,14 @@ of §3.3 of the paper:
   never overlap (16 members: 4 replaced, 4 possible parents). A score that is NaN, ``None`` or
   ``-inf`` ranks below every real score, so a diverged member is replaced instead of crashing the
   run. Ties are broken by member index: among equal scores the *lower* index ranks *higher*.
+* **Selection rule** (``selection``): ``"paper"`` is the truncation selection above, Ray Tune's and
+  the paper's, where ties go to the lower member index and the bottom quantile copies the top whatever
+  the scores say. ``"evidence"`` (:meth:`PBT.step` with ``evidence=``, see :class:`Evidence`) copies a
+  parent only when the parent's per-episode alpha-0 evaluation is better than the member's by a
+  one-sided Welch t-test at ``level`` (:func:`parent_is_better`); the quantiles are drawn from the
+  ranking with ties broken at random (seeded), never by member index; a bottom-quantile member that no
+  top-quantile member beats on evidence keeps its weights and explores its own hyperparameters
+  (an :class:`Exploit` with ``copied=False``). Failed members are replaced under both rules.
 * **Failed members** (``failed``, a mask given to :meth:`PBT.step`: members whose loss, weights or
   returns became non-finite) are never parents, and every one of them is replaced, as the bottom
   quantile is: the parents are the ``q`` best of the healthy members (all of them if fewer), and the
@@ -55,7 +63,7 @@ import copy
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Annotated, Any, ClassVar
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import BeforeValidator, Field, model_validator
@@ -70,8 +78,15 @@ __all__ = [
     "Space",
     "Uniform",
     "paper_alpha_space",
+    "parent_is_better",
     "rank_members",
+    "welch_p_greater",
+    "Evidence",
+    "SELECTIONS",
 ]
+
+#: the exploit rules of :class:`PBTConfig` ``selection`` (see the module docstring)
+SELECTIONS = ("paper", "evidence")
 
 _STATE_FORMAT = "assistrl.pbt/1"
 
@@ -220,6 +235,12 @@ class PBTConfig(SpecModel):
                        "perturbations to it", json_schema_extra={"flag": "--alpha-low"})
     high: float = Field(1.0, gt=0, description="upper bound of alpha (the paper: 1; 10 for FetchReach)",
                         json_schema_extra={"flag": "--alpha-high"})
+    selection: Literal["paper", "evidence"] = Field("paper", description=(
+        "exploit rule: 'paper' copies the top quantile into the bottom one whatever the scores (ties by member "
+        "index); 'evidence' copies only a parent better by a one-sided Welch t-test on the per-episode "
+        "evaluation at alpha 0, else the member keeps its weights and explores its own alpha"))
+    level: float = Field(0.05, gt=0, lt=1, description=(
+        "selection = 'evidence': a parent is better when the one-sided p-value is below this level"))
 
     @model_validator(mode="after")
     def _ranges(self) -> PBTConfig:
@@ -278,12 +299,24 @@ class Exploit:
     :param parent: the member whose weights (and hyperparameters, before explore) are cloned
     :param old: ``member``'s hyperparameters before the exploit
     :param new: ``member``'s hyperparameters after explore
+    :param copied: whether ``member`` takes ``parent``'s weights; False (``selection = "evidence"``, no parent
+        better on evidence): ``parent == member``, the member keeps its weights and explores its own
+        hyperparameters
+    :param decided: what decided it: ``"rank"`` (the paper rule), ``"evidence"`` (a parent better by the
+        test), ``"failed"`` (a failed member, always replaced) or ``"explore"`` (no parent better)
+    :param p_value: ``"evidence"`` and ``"explore"``: the smallest one-sided p-value of the test against the
+        top-quantile members (None for the other decisions)
+    :param on: ``"evidence"``: what the parent was better on, ``"return"``, ``"success"`` or ``"distance"``
     """
 
     member: int
     parent: int
     old: dict[str, float]
     new: dict[str, float]
+    copied: bool = True
+    decided: str = "rank"
+    p_value: float | None = None
+    on: str | None = None
 
 
 def _score_key(score: Any, index: int) -> float:
@@ -309,6 +342,107 @@ def rank_members(scores: Sequence[Any]) -> list[int]:
     """
     keys = [_score_key(s, i) for i, s in enumerate(scores)]
     return sorted(range(len(keys)), key=lambda i: (-keys[i], i))
+
+
+def welch_p_greater(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> float:
+    """The one-sided p-value of Welch's t-test that the mean of ``a`` is greater than the mean of ``b``.
+
+    Equal means are never evidence (p = 1, also when both samples are constant); a greater mean with no
+    spread in either sample is certain (p = 0). Otherwise ``t = (mean(a) - mean(b)) / sqrt(var(a)/n_a +
+    var(b)/n_b)`` (sample variances) with the Welch-Satterthwaite degrees of freedom, and
+    ``p = P(T_df > t)``: the number :func:`scipy.stats.ttest_ind` gives with ``equal_var=False,
+    alternative="greater"`` wherever that is defined (``tests/test_selection.py``).
+
+    >>> welch_p_greater([1.0, 1.0], [1.0, 1.0]), welch_p_greater([2.0, 2.0], [1.0, 1.0])
+    (1.0, 0.0)
+    >>> round(welch_p_greater([3.0, 4.0, 5.0], [1.0, 2.0, 3.0]), 4)
+    0.0352
+
+    :param a: at least 2 finite values
+    :param b: at least 2 finite values
+    """
+    from scipy.special import stdtr
+
+    x, y = np.asarray(a, dtype=np.float64).ravel(), np.asarray(b, dtype=np.float64).ravel()
+    if x.size < 2 or y.size < 2:
+        raise ValueError(f"Welch's test needs at least 2 values per sample, got {x.size} and {y.size}")
+    if not (np.isfinite(x).all() and np.isfinite(y).all()):
+        raise ValueError("Welch's test needs finite values")
+    diff = float(x.mean() - y.mean())
+    if not diff > 0:
+        return 1.0
+    vx, vy = float(x.var(ddof=1)) / x.size, float(y.var(ddof=1)) / y.size
+    se2 = vx + vy
+    if se2 <= 0.0:
+        return 0.0
+    df = se2 * se2 / (vx * vx / (x.size - 1) + vy * vy / (y.size - 1))
+    return float(stdtr(df, -diff / math.sqrt(se2)))
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """Every member's per-episode evaluation at alpha 0: what ``selection = "evidence"`` tests.
+
+    :param returns: ``(P, E)`` episode returns
+    :param success: ``(P, E)`` episode successes (1 or 0), or None where the environment reports none
+    :param distance: ``(P, E)`` the distance between achieved and desired goal at each episode's end
+        (goal environments: Fetch), or None. On a goal environment the score is success first, then this
+        distance (lower is better): the assist never acts at alpha 0, and a member that moves the block
+        closer to the goal is told apart from one that does not touch it.
+    """
+
+    returns: np.ndarray
+    success: np.ndarray | None = None
+    distance: np.ndarray | None = None
+
+    @property
+    def goal_based(self) -> bool:
+        """Whether the score is success, then final distance (a goal environment), rather than the return."""
+        return self.distance is not None and self.success is not None
+
+    def keys(self) -> list[tuple[float, float]]:
+        """Each member's ranking key, higher is better: ``(success rate, -mean final distance)`` on a goal
+        environment, ``(mean return, 0)`` elsewhere; ``(-inf, -inf)`` where a value is not finite."""
+        out = []
+        for m in range(np.asarray(self.returns).shape[0]):
+            if self.goal_based:
+                assert self.success is not None and self.distance is not None
+                k = (float(np.mean(self.success[m])), -float(np.mean(self.distance[m])))
+            else:
+                k = (float(np.mean(self.returns[m])), 0.0)
+            out.append(k if all(math.isfinite(v) for v in k) else (-math.inf, -math.inf))
+        return out
+
+
+def parent_is_better(ev: Evidence, parent: int, member: int, level: float) -> tuple[bool, float, str]:
+    """Whether member ``parent``'s evaluation is better than member ``member``'s on evidence at ``level``:
+    ``(better, p, on)``, where ``p`` is the p-value that decided and ``on`` what it was computed on.
+
+    Elsewhere than on a goal environment: the one-sided Welch test of the episode returns,
+    :func:`welch_p_greater`, ``p < level``. On a goal environment (:attr:`Evidence.goal_based`) the
+    parent is better when its success is greater by the test at ``level / 2``, or, with a success rate
+    at least the member's, its final distance is lower by the test at ``level / 2`` (two tests, so each
+    at half the level: the chance that equal members pass either stays below ``level``).
+
+    >>> ev = Evidence(np.array([[10.0, 12.0, 11.0], [1.0, 2.0, 0.0]]))
+    >>> better, p, on = parent_is_better(ev, 0, 1, 0.05)
+    >>> better, on, p < 0.01
+    (True, 'return', True)
+    >>> parent_is_better(ev, 1, 0, 0.05)[0]
+    False
+    """
+    if not ev.goal_based:
+        p = welch_p_greater(ev.returns[parent], ev.returns[member])
+        return p < level, p, "return"
+    assert ev.success is not None and ev.distance is not None
+    half = level / 2.0
+    p_s = welch_p_greater(ev.success[parent], ev.success[member])
+    if p_s < half:
+        return True, p_s, "success"
+    if float(np.mean(ev.success[parent])) < float(np.mean(ev.success[member])):
+        return False, p_s, "success"
+    p_d = welch_p_greater(-np.asarray(ev.distance[parent]), -np.asarray(ev.distance[member]))
+    return p_d < half, min(p_s, p_d), "distance"
 
 
 class PBT:
@@ -418,14 +552,19 @@ class PBT:
         return new
 
     def step(self, scores: Sequence[Any], hparams: Sequence[Mapping[str, Any]],
-             failed: Sequence[bool] | None = None) -> list[Exploit]:
-        """Truncation selection and explore for one ready point.
+             failed: Sequence[bool] | None = None, evidence: Evidence | None = None) -> list[Exploit]:
+        """Truncation selection and explore for one ready point, under the config's ``selection`` rule.
 
         :param scores: one score per member, higher is better; NaN, ``None`` and ``-inf`` rank lowest
+            (the ``"paper"`` rule ranks by them; ``"evidence"`` only reads which are not finite)
         :param hparams: one dict of hyperparameters per member (not mutated)
         :param failed: one flag per member, true for a failed member (never a parent, always replaced;
             see the module docstring); None or no true flag: the decisions without failed members
-        :return: one :class:`Exploit` per replaced member, sorted by member (none when every member failed)
+        :param evidence: every member's per-episode evaluation (required by ``selection = "evidence"``,
+            ignored by ``"paper"``)
+        :return: one :class:`Exploit` per replaced member, sorted by member (none when every member
+            failed); under ``"evidence"`` also one with ``copied=False`` per bottom-quantile member that
+            no parent beats on evidence
         """
         n = len(scores)
         if len(hparams) != n:
@@ -441,6 +580,8 @@ class PBT:
                 value = hp[key]
                 if not is_real(value) or not math.isfinite(float(value)):
                     raise ValueError(f"hparams[{i}][{key!r}] must be a finite number, got {value!r}")
+        if self.config.selection == "evidence":
+            return self._step_on_evidence(scores, hparams, failed, evidence)
         order = rank_members(scores)
         q = self.config.quantile_size(n)
         top, bottom = order[:q], sorted(order[-q:])
@@ -453,6 +594,47 @@ class PBT:
             parent = top[int(self._rng.integers(len(top)))]
             new = self.explore(hparams[parent])
             exploits.append(Exploit(member=member, parent=parent, old=copy.deepcopy(dict(hparams[member])), new=new))
+        self.steps += 1
+        return exploits
+
+    def _step_on_evidence(self, scores: Sequence[Any], hparams: Sequence[Mapping[str, Any]],
+                          failed: Sequence[bool] | None, evidence: Evidence | None) -> list[Exploit]:
+        """:meth:`step` under ``selection = "evidence"`` (the module docstring states the rule)."""
+        n = len(scores)
+        if not isinstance(evidence, Evidence):
+            raise ValueError("selection = 'evidence' needs each member's per-episode evaluation (evidence=Evidence)")
+        if np.asarray(evidence.returns).shape[0] != n:
+            raise ValueError(f"evidence holds {np.asarray(evidence.returns).shape[0]} members, scores {n}")
+        keys = evidence.keys()
+        dead = self._failed_members(failed, n) | {
+            i for i, s in enumerate(scores) if _score_key(s, i) == -math.inf or keys[i][0] == -math.inf}
+        # best first; equal keys in an order drawn at random, so no member index ever decides
+        tiebreak = self._rng.permutation(n)
+        order = sorted(range(n), key=lambda i: (i in dead, tuple(-k for k in keys[i]), int(tiebreak[i])))
+        q = self.config.quantile_size(n)
+        top = [m for m in order if m not in dead][:q]
+        bottom = sorted((set(order[-q:]) - set(top)) | dead)
+        level = float(self.config.level)
+        exploits = []
+        for member in bottom:
+            old = copy.deepcopy(dict(hparams[member]))
+            if member in dead:
+                if not top:
+                    continue
+                parent = top[int(self._rng.integers(len(top)))]
+                exploits.append(Exploit(member, parent, old, self.explore(hparams[parent]), decided="failed"))
+                continue
+            tests = {t: parent_is_better(evidence, t, member, level) for t in sorted(top)}
+            better = [t for t, (ok, _, _) in tests.items() if ok]
+            if better:
+                parent = better[int(self._rng.integers(len(better)))]
+                _, p, on = tests[parent]
+                exploits.append(Exploit(member, parent, old, self.explore(hparams[parent]), decided="evidence",
+                                        p_value=p, on=on))
+            else:
+                p = min((t[1] for t in tests.values()), default=1.0)
+                exploits.append(Exploit(member, member, old, self.explore(hparams[member]), copied=False,
+                                        decided="explore", p_value=p))
         self.steps += 1
         return exploits
 

@@ -19,6 +19,24 @@
 ``lineage.csv`` (:data:`LINEAGE_FILE`)
     one row per exploit, with the columns :data:`LINEAGE_COLUMNS`: ``repeat, iteration, member, parent,
     alpha_before, alpha_after``;
+``episodes.csv`` (:data:`EPISODES_FILE`)
+    every evaluation episode (alpha 0), one row per repeat, iteration, member and episode, with the
+    columns :data:`EPISODES_COLUMNS`: ``repeat, iteration, member, episode, return, success,
+    distance``. ``return`` is the episode's return (``eval_return`` in ``results.csv`` is the mean over
+    the member's episodes), ``success`` its ``info["is_success"]`` at the end (empty where the
+    environment reports none), ``distance`` a goal environment's final ``||achieved_goal -
+    desired_goal||`` (empty elsewhere); a failed member's cells are empty. What PBT's ``"evidence"``
+    rule tests, and what :mod:`assistrl.analysis.summary` replays it from; a run folder written before
+    this table existed has none;
+``selection.csv`` (:data:`SELECTION_FILE`)
+    the runs of ``pbt.selection = "evidence"`` only: one row per decision of each exploit step, for every
+    member of the bottom quantile and every failed member, with the columns :data:`SELECTION_COLUMNS`:
+    ``repeat, iteration, member, parent, decided, on, p_value, alpha_before, alpha_after``. ``decided``
+    is ``evidence`` (``member`` took ``parent``'s weights: ``parent`` was better by the test, on
+    ``on``: ``return``, ``success`` or ``distance``, with the one-sided ``p_value``), ``failed`` (a failed
+    member, always replaced) or ``explore`` (no top-quantile member was better: ``parent`` is empty, the
+    member kept its weights and explored its own alpha; ``p_value`` is the smallest of its tests).
+    ``lineage.csv`` holds the copies alone, as under the paper rule;
 ``metrics.csv`` (:data:`METRICS_FILE`)
     training diagnostics, one row per repeat, iteration and member: :func:`metric_columns`, that is
     ``repeat, iteration, member``, then :data:`COMMON_METRICS` and the algorithm's (``PPO_METRICS`` or
@@ -92,6 +110,14 @@ __all__ = [
     "LINEAGE_KINDS",
     "LOCK_FILE",
     "METRICS_FILE",
+    "EPISODES_COLUMNS",
+    "EPISODES_FILE",
+    "EPISODES_KINDS",
+    "SELECTION_COLUMNS",
+    "SELECTION_FILE",
+    "SELECTION_KINDS",
+    "read_episodes_table",
+    "read_selection_table",
     "REQUIRED_RESULTS_COLUMNS",
     "RESULTS_COLUMNS",
     "RESULTS_FILE",
@@ -133,12 +159,15 @@ CONFIG_FILE = "config.json"
 RESULTS_FILE = "results.csv"
 LINEAGE_FILE = "lineage.csv"
 METRICS_FILE = "metrics.csv"
+EPISODES_FILE = "episodes.csv"
+SELECTION_FILE = "selection.csv"
 CHECKPOINT_FILE = "checkpoint.pt"
 TB_DIR = "tb"
 BACKEND_FILE = "backend.json"
 LOCK_FILE = ".lock"
 #: the files (and the folder ``tb``) whose presence means a folder holds a run, besides ``final_repeat*.pt``
-RUN_FILES = (RESULTS_FILE, CHECKPOINT_FILE, CONFIG_FILE, BACKEND_FILE, LINEAGE_FILE, METRICS_FILE, TB_DIR)
+RUN_FILES = (RESULTS_FILE, CHECKPOINT_FILE, CONFIG_FILE, BACKEND_FILE, LINEAGE_FILE, METRICS_FILE, EPISODES_FILE,
+             SELECTION_FILE, TB_DIR)
 
 #: the columns of ``results.csv``, in order
 RESULTS_COLUMNS = ["repeat", "iteration", "member", "alpha", "train_return", "train_success", "eval_return",
@@ -148,6 +177,11 @@ RESULTS_COLUMNS = ["repeat", "iteration", "member", "alpha", "train_return", "tr
 REQUIRED_RESULTS_COLUMNS: tuple[str, ...] = tuple(c for c in RESULTS_COLUMNS if c not in ("train_success", "failed"))
 #: the columns of ``lineage.csv``, in order
 LINEAGE_COLUMNS = ["repeat", "iteration", "member", "parent", "alpha_before", "alpha_after"]
+#: the columns of ``episodes.csv``, in order
+EPISODES_COLUMNS = ["repeat", "iteration", "member", "episode", "return", "success", "distance"]
+#: the columns of ``selection.csv``, in order
+SELECTION_COLUMNS = ["repeat", "iteration", "member", "parent", "decided", "on", "p_value", "alpha_before",
+                     "alpha_after"]
 #: the columns that say which row is which in ``results.csv`` and ``metrics.csv`` (integers, never empty)
 KEY_COLUMNS = ("repeat", "iteration", "member")
 #: diagnostics every algorithm reports: training episodes finished, their mean length, and the
@@ -304,14 +338,20 @@ def rows_to_csv(rows: list[dict[str, Any]], columns: list[str]) -> str:
 
 def write_tables(out: Path, rows: list[dict[str, Any]], lineage: list[dict[str, Any]],
                  metrics: list[dict[str, Any]] | None = None,
-                 metric_cols: list[str] | None = None) -> None:
-    """Write ``results.csv`` and ``lineage.csv`` of run folder ``out``, and ``metrics.csv`` when
-    ``metrics`` and its columns (:func:`metric_columns`) are given."""
+                 metric_cols: list[str] | None = None, episodes: list[dict[str, Any]] | None = None,
+                 selection: list[dict[str, Any]] | None = None) -> None:
+    """Write ``results.csv`` and ``lineage.csv`` of run folder ``out``; ``metrics.csv`` when ``metrics``
+    and its columns (:func:`metric_columns`) are given, ``episodes.csv`` and ``selection.csv`` when
+    their rows are (None: the file is left as it is)."""
     out = Path(out)
     atomic_write_text(out / RESULTS_FILE, rows_to_csv(rows, RESULTS_COLUMNS))
     atomic_write_text(out / LINEAGE_FILE, rows_to_csv(lineage, LINEAGE_COLUMNS))
     if metrics is not None and metric_cols is not None:
         atomic_write_text(out / METRICS_FILE, rows_to_csv(metrics, metric_cols))
+    if episodes is not None:
+        atomic_write_text(out / EPISODES_FILE, rows_to_csv(episodes, EPISODES_COLUMNS))
+    if selection is not None:
+        atomic_write_text(out / SELECTION_FILE, rows_to_csv(selection, SELECTION_COLUMNS))
 
 
 def write_run_config(out: Path, config: dict[str, Any]) -> None:
@@ -378,14 +418,29 @@ RESULTS_KINDS: dict[str, CellKind] = {
 #: the kind of every column of ``lineage.csv``
 LINEAGE_KINDS: dict[str, CellKind] = {"repeat": "key", "iteration": "key", "member": "key", "parent": "integer",
                                       "alpha_before": "number", "alpha_after": "number"}
+#: the kind of every column of ``episodes.csv``
+EPISODES_KINDS: dict[str, CellKind] = {"repeat": "key", "iteration": "key", "member": "key", "episode": "key",
+                                       "return": "number", "success": "number", "distance": "number"}
+#: the kind of every column of ``selection.csv``
+SELECTION_KINDS: dict[str, CellKind] = {
+    "repeat": "key", "iteration": "key", "member": "key", "parent": "integer?", "decided": "decision",
+    "on": "on?", "p_value": "number", "alpha_before": "number", "alpha_after": "number"}
+#: the words of ``selection.csv``'s ``decided`` and ``on`` columns
+DECISIONS = ("evidence", "explore", "failed")
+EVIDENCE_ON = ("return", "success", "distance")
 _WANT_CELL = {"key": "an integer", "integer": "an integer", "integer?": "an integer or empty",
-              "number": "a number or empty", "flag": "0 or 1"}
+              "number": "a number or empty", "flag": "0 or 1", "decision": " or ".join(DECISIONS),
+              "on?": " or ".join(EVIDENCE_ON) + " or empty"}
 
 
 def _cell_ok(cell: str, kind: CellKind) -> bool:
     s = cell.strip()
     if kind == "flag":
         return s in ("0", "1")
+    if kind == "decision":
+        return s in DECISIONS
+    if kind == "on?":
+        return s == "" or s in EVIDENCE_ON
     if kind == "number":
         try:
             parse_float(s)
@@ -486,6 +541,30 @@ def read_lineage_table(run_dir: str | os.PathLike[str]) -> pd.DataFrame:
     return read_csv_table(path, LINEAGE_KINDS, LINEAGE_COLUMNS)
 
 
+def read_episodes_table(run_dir: str | os.PathLike[str]) -> pd.DataFrame | None:
+    """``run_dir/episodes.csv``, checked (:data:`EPISODES_KINDS`, every column required), every cell as
+    the text written; None when the folder has no ``episodes.csv`` (a run folder from before it existed).
+
+    :raises ValueError: the table is damaged (the message names the file and the line)
+    """
+    path = Path(run_dir) / EPISODES_FILE
+    if not path.is_file():
+        return None
+    return read_csv_table(path, EPISODES_KINDS, EPISODES_COLUMNS)
+
+
+def read_selection_table(run_dir: str | os.PathLike[str]) -> pd.DataFrame | None:
+    """``run_dir/selection.csv``, checked (:data:`SELECTION_KINDS`, every column required), every cell as
+    the text written; None when the folder has none (a run of the paper rule).
+
+    :raises ValueError: the table is damaged (the message names the file and the line)
+    """
+    path = Path(run_dir) / SELECTION_FILE
+    if not path.is_file():
+        return None
+    return read_csv_table(path, SELECTION_KINDS, SELECTION_COLUMNS)
+
+
 def read_metrics_table(run_dir: str | os.PathLike[str]) -> pd.DataFrame | None:
     """``run_dir/metrics.csv``, checked (the :data:`KEY_COLUMNS` integers, every other column numbers),
     every cell as the text written; None when the folder has no ``metrics.csv``.
@@ -507,6 +586,8 @@ def check_tables(run_dir: str | os.PathLike[str]) -> str | None:
             read_results_table(out)
         read_lineage_table(out)
         read_metrics_table(out)
+        read_episodes_table(out)
+        read_selection_table(out)
     except ValueError as exc:
         return str(exc)
     return None

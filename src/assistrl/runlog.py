@@ -1,14 +1,16 @@
 """What a run records as it goes: its table rows, its TensorBoard events and its checkpoints.
 
-:class:`RunLog` holds the rows of ``results.csv``, ``lineage.csv`` and ``metrics.csv`` (those of a
-resumed run's checkpoint first), writes each iteration's rows to TensorBoard, and after every
-iteration saves ``checkpoint.pt`` and rewrites the tables (:mod:`assistrl.runfolder` owns the files).
+:class:`RunLog` holds the rows of ``results.csv``, ``lineage.csv``, ``metrics.csv``, ``episodes.csv`` and
+(under PBT's ``"evidence"`` rule) ``selection.csv`` (those of a resumed run's checkpoint first), writes
+each iteration's rows to TensorBoard, and after every iteration saves ``checkpoint.pt`` and rewrites the
+tables (:mod:`assistrl.runfolder` owns the files).
 :func:`member_numbers` is one member's results of one iteration, the part of a ``results.csv`` row
 that ``assistrl.tune`` reports to Tune as well.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -40,6 +42,22 @@ def metric_rows(repeat: int, i: int, stats: Any, population: int, columns: list[
     return rows
 
 
+def episode_rows(repeat: int, i: int, ev: Any) -> list[dict]:
+    """The ``episodes.csv`` rows of iteration ``i``'s evaluation ``ev``: one per member and episode."""
+    returns = ev.returns
+    success, distance = getattr(ev, "episode_success", None), getattr(ev, "distance", None)
+
+    def cell(a: Any, m: int, e: int) -> float | None:
+        if a is None:
+            return None
+        v = float(a[m, e])
+        return v if math.isfinite(v) else None
+
+    return [{"repeat": repeat, "iteration": i, "member": m, "episode": e, "return": cell(returns, m, e),
+             "success": cell(success, m, e), "distance": cell(distance, m, e)}
+            for m in range(returns.shape[0]) for e in range(returns.shape[1])]
+
+
 class RunLog:
     """The records of a run in folder ``out``, continued from checkpoint ``state`` (None: a new run).
 
@@ -50,16 +68,20 @@ class RunLog:
     :param population: number of members
     :param state: the checkpoint the run continues from, or None
     :param tensorboard: also write TensorBoard events under ``out/tb``
+    :param selection: write ``selection.csv``, the decisions of PBT's ``"evidence"`` rule
     """
 
     def __init__(self, out: Path, algo: str, population: int, state: dict | None, tensorboard: bool,
-                 env: str | None = None, env_kwargs: Mapping[str, Any] | None = None):
+                 env: str | None = None, env_kwargs: Mapping[str, Any] | None = None, selection: bool = False):
         self.out, self.population, self.tensorboard = out, population, tensorboard
         # rows of a checkpoint written before results.csv had its failed column: none failed
         self.rows: list[dict] = [{**r, "failed": r.get("failed", 0)} for r in state["rows"]] if state else []
         self.lineage: list[dict] = list(state["lineage"]) if state else []
         # a checkpoint written before metrics.csv existed has none: the table then starts at the resume
         self.metrics: list[dict] = list(state.get("metrics", [])) if state else []
+        # a checkpoint written before episodes.csv existed has none: the table then starts at the resume
+        self.episodes: list[dict] = list(state.get("episodes", [])) if state else []
+        self.selection: list[dict] | None = (list(state.get("selection", [])) if state else []) if selection else None
         self.metric_cols = metric_columns(algo, env, env_kwargs)
         self.tb: Any = None
 
@@ -93,13 +115,24 @@ class RunLog:
                               "failed": int(bool(failed[m])) if failed is not None else 0})
         new_metrics = metric_rows(repeat, i, stats, self.population, self.metric_cols)
         self.metrics.extend(new_metrics)
+        self.episodes.extend(episode_rows(repeat, i, ev))
         if self.tb is not None:
             self.tb.log(i, self.rows[first:], new_metrics)
 
     def exploit(self, repeat: int, i: int, e: Any) -> None:
-        """A ``lineage.csv`` row (and a TensorBoard text event) for PBT's exploit ``e`` after iteration ``i``."""
+        """The records of PBT's decision ``e`` after iteration ``i``: a ``lineage.csv`` row (and a
+        TensorBoard text event) when it copies weights, a ``selection.csv`` row under the evidence rule."""
+        before, after = float(e.old.get("alpha", 0.0)), float(e.new.get("alpha", 0.0))
+        if self.selection is not None:
+            p = getattr(e, "p_value", None)
+            self.selection.append({"repeat": repeat, "iteration": i, "member": e.member,
+                                   "parent": e.parent if e.copied else None, "decided": e.decided,
+                                   "on": getattr(e, "on", None), "p_value": None if p is None else float(p),
+                                   "alpha_before": before, "alpha_after": after})
+        if not getattr(e, "copied", True):
+            return
         row = {"repeat": repeat, "iteration": i, "member": e.member, "parent": e.parent,
-               "alpha_before": float(e.old.get("alpha", 0.0)), "alpha_after": float(e.new.get("alpha", 0.0))}
+               "alpha_before": before, "alpha_after": after}
         self.lineage.append(row)
         if self.tb is not None:
             self.tb.exploit(i, e.member, e.parent, row["alpha_before"], row["alpha_after"])
@@ -109,7 +142,7 @@ class RunLog:
         ``plan``: hparams, PBT and schedule state), then rewrite the tables and flush TensorBoard."""
         save_checkpoint(self.out / CHECKPOINT_FILE, {
             "repeat": repeat, "rows": self.rows, "lineage": self.lineage, "metrics": self.metrics,
-            "population": population, **plan, "wall_time_s": wall,
+            **self._extra_tables(), "population": population, **plan, "wall_time_s": wall,
         })
         self.write_tables()
         if self.tb is not None:
@@ -119,9 +152,16 @@ class RunLog:
         """Save repeat ``repeat``'s final population, and a checkpoint that starts the next repeat."""
         save_checkpoint(self.out / final_file(repeat), {"population": population, "config": config})
         save_checkpoint(self.out / CHECKPOINT_FILE, {"repeat": repeat + 1, "rows": self.rows, "lineage": self.lineage,
-                                                     "metrics": self.metrics, "population": None, "hparams": None,
-                                                     "pbt": None, "wall_time_s": 0.0})
+                                                     "metrics": self.metrics, **self._extra_tables(),
+                                                     "population": None, "hparams": None, "pbt": None,
+                                                     "wall_time_s": 0.0})
+
+    def _extra_tables(self) -> dict[str, list[dict]]:
+        """The rows of ``episodes.csv`` and (evidence rule) ``selection.csv``, as a checkpoint holds them."""
+        return {"episodes": self.episodes, **({} if self.selection is None else {"selection": self.selection})}
 
     def write_tables(self) -> None:
-        """Rewrite ``results.csv``, ``lineage.csv`` and ``metrics.csv`` from the rows so far."""
-        write_tables(self.out, self.rows, self.lineage, self.metrics, self.metric_cols)
+        """Rewrite every table of the run (``results.csv``, ``lineage.csv``, ``metrics.csv``, ``episodes.csv``
+        and, under the evidence rule, ``selection.csv``) from the rows so far."""
+        write_tables(self.out, self.rows, self.lineage, self.metrics, self.metric_cols, self.episodes,
+                     self.selection)

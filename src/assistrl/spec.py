@@ -222,6 +222,9 @@ def _check_pbt(cfg: ExperimentConfig, pbt: PBTConfig) -> None:
         pbt.validate(cfg.population)
     except ValueError as exc:
         raise ValueError(f"pbt: {exc}") from None
+    if pbt.selection == "evidence" and cfg.eval_episodes < 2:
+        _refuse("eval_episodes", cfg.eval_episodes, "must be >= 2 with pbt.selection = 'evidence' (its t-test needs "
+                "the spread of at least 2 evaluation episodes per member)")
 
 
 class PBTOptions(_Options):
@@ -601,6 +604,13 @@ class ExperimentConfig(SpecModel):
     def make_schedule(self) -> sched.Schedule | None:
         """A new schedule of alpha for one repeat, or None for the schedules PBT drives."""
         return self.options.build(self)
+
+    @property
+    def selects_on_evidence(self) -> bool:
+        """Whether PBT drives this run under the ``"evidence"`` rule (``pbt.selection``): its run folder
+        then has ``selection.csv``."""
+        pbt: PBTConfig | None = getattr(self.options, "pbt", None)
+        return pbt is not None and pbt.selection == "evidence"
 
 
 def _check_env_kwargs(kwargs: dict[str, Any], where: str = "env_kwargs") -> None:

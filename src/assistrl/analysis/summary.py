@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..pbt import PBTConfig, rank_members
-from ..runfolder import read_lineage_table
+from ..pbt import Evidence, PBTConfig, parent_is_better, rank_members
+from ..runfolder import parse_float, read_episodes_table, read_lineage_table, read_selection_table
 from .evidence import Figures
 from .fmt import fmt_ci, fmt_num
 from .io import RunData
@@ -98,17 +98,34 @@ class SelectionSignal:
 
     Attributes:
         steps: the exploit steps after which training went on (those the run's ``lineage.csv`` records,
-            but for one after the last iteration, which a run trained by an older trainer may hold).
-        decided: the steps at which the scores alone picked the top and the bottom quantile: every member
-            of the top quantile scored above every other member that had not failed, and every member of
-            the bottom quantile by score below every member not replaced. At any other step some parent or
-            some replaced member was chosen by member index among equal scores.
-        all_tied: the steps at which every member that had not failed had the same score (no signal at all).
+            or under the evidence rule ``selection.csv``, but for one after the last iteration, which a run
+            trained by an older trainer may hold).
+        decided: the paper rule: the steps at which the scores alone picked the top and the bottom quantile:
+            every member of the top quantile scored above every other member that had not failed, and every
+            member of the bottom quantile by score below every member not replaced. At any other step some
+            parent or some replaced member was chosen by member index among equal scores. The evidence rule:
+            the steps with at least one copy decided by evidence.
+        all_tied: the steps at which every member that had not failed had the same score (no signal at
+            all; under the evidence rule the score the rule ranks by: success, then final distance on a goal
+            environment, else the mean return).
+        rule: ``"paper"`` or ``"evidence"`` (the run's ``pbt.selection``).
+        by_evidence: the evidence rule: copies whose parent the test, replayed from ``episodes.csv``, finds
+            better (every copy other than a failed member's, when the files are the run's own).
+        explored: the evidence rule: bottom-quantile members that no parent beat, which kept their weights
+            and explored their own alpha.
+        failed: the evidence rule: failed members replaced.
+        by_index: the decisions member index made: the paper rule, the steps not ``decided``; the evidence
+            rule, the copies the replayed test does not support (0 for a run folder as its run wrote it).
     """
 
     steps: int
     decided: int
     all_tied: int
+    rule: str = "paper"
+    by_evidence: int = 0
+    explored: int = 0
+    failed: int = 0
+    by_index: int = 0
 
 
 def exploit_quantiles(scores: np.ndarray, failed: np.ndarray, q: int) -> tuple[list[int], list[int]]:
@@ -152,8 +169,10 @@ def selection_signal(run: RunData) -> SelectionSignal | None:
     settings."""
     if run.schedule not in PBT_SCHEDULES:
         return None
-    lineage = read_lineage_table(run.path)
     cfg = PBTConfig(**(run.config.get("pbt") or {}))
+    if cfg.selection == "evidence":
+        return _evidence_signal(run, cfg)
+    lineage = read_lineage_table(run.path)
     scores = run.grid("eval_return")
     failed = run.grid("failed") if "failed" in run.columns else np.zeros(scores.shape)
     q = cfg.quantile_size(scores.shape[2])
@@ -167,7 +186,62 @@ def selection_signal(run: RunData) -> SelectionSignal | None:
             continue  # a step whose scores results.csv does not hold
         d, tied = _decided(scores[r, t], failed[r, t] == 1, q)
         steps, decided, all_tied = steps + 1, decided + d, all_tied + tied
-    return SelectionSignal(steps, decided, all_tied)
+    return SelectionSignal(steps, decided, all_tied, by_index=steps - decided)
+
+
+def _episode_evidence(episodes, population: int) -> dict[tuple[int, int], Evidence]:
+    """``{(repeat, iteration): Evidence}`` from the rows of ``episodes.csv`` (the table as read)."""
+    out: dict[tuple[int, int], Evidence] = {}
+    if episodes is None or not len(episodes):
+        return out
+    cols = {c: np.array([parse_float(x) for x in episodes[c]]) for c in ("return", "success", "distance")}
+    keys = [np.array([int(x) for x in episodes[c]]) for c in ("repeat", "iteration", "member", "episode")]
+    n_ep = int(keys[3].max()) + 1
+    for rep, it in sorted(set(zip(keys[0].tolist(), keys[1].tolist()))):
+        sel = (keys[0] == rep) & (keys[1] == it)
+        grid = {c: np.full((population, n_ep), np.nan) for c in cols}
+        for c, v in cols.items():
+            grid[c][keys[2][sel], keys[3][sel]] = v[sel]
+        goal = bool(np.isfinite(grid["distance"]).any())
+        out[(rep, it)] = Evidence(grid["return"], grid["success"] if goal else None,
+                                  grid["distance"] if goal else None)
+    return out
+
+
+def _evidence_signal(run: RunData, cfg: PBTConfig) -> SelectionSignal:
+    """The :class:`SelectionSignal` of a run of the evidence rule: its ``selection.csv`` decisions, each copy
+    replayed with :func:`~assistrl.pbt.parent_is_better` on the ``episodes.csv`` rows of its step."""
+    table = read_selection_table(run.path)
+    if table is None or not len(table):
+        return SelectionSignal(0, 0, 0, rule="evidence")
+    evidence = _episode_evidence(read_episodes_table(run.path), int(run.shape[2]))
+    last = int(run.config.get("iterations") or (int(run.iterations[-1]) + 1)) - 1
+    counts = {"evidence": 0, "explore": 0, "failed": 0, "index": 0}
+    steps: set[tuple[int, int]] = set()
+    decided: set[tuple[int, int]] = set()
+    for row in table.to_dict("records"):
+        key = (int(row["repeat"]), int(row["iteration"]))
+        if key[1] >= last:
+            continue
+        steps.add(key)
+        kind = row["decided"].strip()
+        if kind == "evidence":
+            ev = evidence.get(key)
+            ok = ev is not None and parent_is_better(ev, int(row["parent"]), int(row["member"]), cfg.level)[0]
+            counts["evidence" if ok else "index"] += 1
+            if ok:
+                decided.add(key)
+        else:
+            counts[kind] += 1
+    tied = 0
+    for key in steps:
+        ev = evidence.get(key)
+        if ev is None:
+            continue
+        live = [k for k in ev.keys() if k[0] != -np.inf]
+        tied += bool(live) and all(k == live[0] for k in live)
+    return SelectionSignal(len(steps), len(decided), tied, rule="evidence", by_evidence=counts["evidence"],
+                           explored=counts["explore"], failed=counts["failed"], by_index=counts["index"])
 
 
 def _signal_lines(runs: list[tuple[str, RunData]]) -> list[str]:
@@ -179,16 +253,38 @@ def _signal_lines(runs: list[tuple[str, RunData]]) -> list[str]:
             rows.append((fig, run, sig))
     if not rows:
         return []
-    lines = ["PBT's selection signal: exploit ranks the members by evaluation return and gives ties to the lower "
-             "member index (docs/training.md, \"When PBT has nothing to rank\"). Decided: the exploit steps at "
-             "which the scores alone picked both the parents (top quantile) and the replaced members (bottom "
-             "quantile); all tied: those at which every member (of those that had not failed) scored the same. "
-             "The steps are those after which training went on (none after the last iteration).", ""]
-    for fig, run, sig in rows:
-        reps = f", {run.shape[0]} repeats pooled" if run.shape[0] > 1 else ""
-        lines.append(f"- {fig} {run.name}: decided {sig.decided} of {sig.steps} exploit steps, all tied in "
-                     f"{sig.all_tied}{reps}")
-    return [*lines, ""]
+    lines = []
+    if any(sig.rule == "paper" for _, _, sig in rows):
+        lines += ["PBT's selection signal: exploit ranks the members by evaluation return and gives ties "
+                  "to the lower member index (docs/training.md, \"When PBT has nothing to rank\"). Decided: the "
+                  "exploit steps at which the scores alone picked both the parents (top quantile) and the replaced "
+                  "members (bottom quantile); all tied: those at which every member (of those that had not failed) "
+                  "scored the same. The steps are those after which training went on (none after the last "
+                  "iteration).", ""]
+        lines += [_signal_line(fig, run, sig) for fig, run, sig in rows if sig.rule == "paper"]
+        lines.append("")
+    if any(sig.rule == "evidence" for _, _, sig in rows):
+        lines += ["PBT's selection signal under the evidence rule (docs/training.md, \"Selection on evidence\"): each "
+                  "decision of selection.csv, the copies replayed from episodes.csv with the run's test. "
+                  "By evidence: copies whose parent the test finds better; explored: bottom-quantile members that "
+                  "no parent beat, which kept their weights and explored their alpha; failed: failed members "
+                  "replaced; by index: copies the test does not support. All tied: steps at which every member "
+                  "that had not failed had the same score (success, then final distance on a goal environment; "
+                  "else the mean return).", ""]
+        lines += [_signal_line(fig, run, sig) for fig, run, sig in rows if sig.rule == "evidence"]
+        lines.append("")
+    return lines
+
+
+def _signal_line(fig: str, run: RunData, sig: SelectionSignal) -> str:
+    """One variant's line of the selection signal."""
+    reps = f", {run.shape[0]} repeats pooled" if run.shape[0] > 1 else ""
+    if sig.rule == "paper":
+        return (f"- {fig} {run.name}: decided {sig.decided} of {sig.steps} exploit steps, all tied in "
+                f"{sig.all_tied}{reps}")
+    return (f"- {fig} {run.name}: {sig.steps} exploit steps, {sig.decided} with a copy on evidence; decisions: "
+            f"{sig.by_evidence} by evidence, {sig.explored} explored without a copy, {sig.failed} failed replaced, "
+            f"{sig.by_index} by index; all tied in {sig.all_tied}{reps}")
 
 
 def variants_section(figs: Figures, *, thresholds: Mapping[str, tuple[str, float]] | None = None,

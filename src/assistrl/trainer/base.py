@@ -71,6 +71,10 @@ class EvalResult:
     success: np.ndarray  # NaN where the env reports no success
     returns: np.ndarray  # (P, episodes)
     env_steps: int  # environment steps the evaluation took, all members
+    #: (P, episodes): each episode's success (1/0; NaN where the env reports none)
+    episode_success: np.ndarray | None = None
+    #: (P, episodes): a goal environment's final achieved-to-desired distance (NaN for other envs)
+    distance: np.ndarray | None = None
 
 
 @contextlib.contextmanager
@@ -280,22 +284,26 @@ class Population:
         obs = venv.reset(member_seeds * self.P)
         returns = np.full((self.P, E), np.nan)
         success = np.full((self.P, E), np.nan)
+        distance = np.full((self.P, E), np.nan)
         # sampled evaluation actions come from streams of their own, keyed by the evaluation: how long the
         # slowest member's episodes run must not shift what any member draws next (one stream per half of
         # the environments, since the halves stop independently)
         rng = None if self.deterministic_eval else [MemberRNG(s, self.members, device=self.device)
                                                     for s in seeds_for(self.seed, key, 3, n=2)]
         with torch_threads(1):
-            steps = self._eval_loop(venv, obs, returns, success, E, rng)
+            steps = self._eval_loop(venv, obs, returns, success, E, rng, distance)
         with np.errstate(all="ignore"):
             succ = np.array([np.nan if np.isnan(s).all() else float(np.nanmean(s)) for s in success])
         # a failed member has no score: NaN (an empty cell in results.csv; PBT ranks it last), never the
         # return of whatever its non-finite weights happened to do
         returns[self.failed] = np.nan
         succ[self.failed] = np.nan
-        return EvalResult(returns.mean(1), succ, returns, steps)
+        success[self.failed] = np.nan
+        distance[self.failed] = np.nan
+        return EvalResult(returns.mean(1), succ, returns, steps, success, distance)
 
-    def _eval_loop(self, venv, obs, returns, success, E, rng: list[MemberRNG] | None = None) -> int:
+    def _eval_loop(self, venv, obs, returns, success, E, rng: list[MemberRNG] | None = None,
+                   distance: np.ndarray | None = None) -> int:
         """Step until every evaluation environment has finished its episode; returns the steps.
 
         As in training, the two halves of each member's environments take turns, so that the
@@ -329,6 +337,8 @@ class Population:
                 for ep in finished:
                     returns[ep.env_index // E, ep.env_index % E] = ep.ret
                     success[ep.env_index // E, ep.env_index % E] = ep.success
+                    if distance is not None:
+                        distance[ep.env_index // E, ep.env_index % E] = ep.distance
                     done[ep.env_index] = True
                 if done.reshape(P, E)[:, sl].all():
                     running[g] = False
@@ -584,5 +594,9 @@ def merge_iteration_stats(parts: Sequence[IterationStats]) -> IterationStats:
 
 def merge_eval_results(parts: Sequence[EvalResult]) -> EvalResult:
     """One :class:`EvalResult` from those of consecutive shards (member order)."""
+    def cat(arrays: list[np.ndarray | None]) -> np.ndarray | None:
+        return None if any(a is None for a in arrays) else np.concatenate(arrays)  # type: ignore[arg-type]
+
     return EvalResult(np.concatenate([p.mean_return for p in parts]), np.concatenate([p.success for p in parts]),
-                      np.concatenate([p.returns for p in parts]), int(sum(p.env_steps for p in parts)))
+                      np.concatenate([p.returns for p in parts]), int(sum(p.env_steps for p in parts)),
+                      cat([p.episode_success for p in parts]), cat([p.distance for p in parts]))

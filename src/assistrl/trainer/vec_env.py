@@ -78,6 +78,9 @@ class EpisodeSummary:
     success: float  # NaN where the environment reports no success
     #: the assist's stage at the episode's end (``info["stage"]``, FetchPush); NaN where it reports none
     stage: float = float("nan")
+    #: a goal environment's distance between achieved and desired goal at the episode's end (the norm
+    #: gymnasium-robotics compares with its threshold); NaN for another environment
+    distance: float = float("nan")
 
 
 def obs_dim_of(space: gym.Space) -> int:
@@ -103,6 +106,14 @@ def _success(info: dict) -> float:
 def _stage(info: dict) -> float:
     s = info.get("stage")
     return float(s) if s is not None else float("nan")
+
+
+def goal_distance(obs: Any) -> float:
+    """``||achieved_goal - desired_goal||`` of a goal observation; NaN for any other observation."""
+    if not isinstance(obs, dict) or "achieved_goal" not in obs or "desired_goal" not in obs:
+        return float("nan")
+    diff = np.asarray(obs["achieved_goal"], dtype=np.float64) - np.asarray(obs["desired_goal"], dtype=np.float64)
+    return float(np.linalg.norm(diff))
 
 
 def episode_seed(base: int, n: int) -> int:
@@ -226,7 +237,8 @@ class _WorkerEnvs:
             b["trunc"][k] = trunc
             flat = flatten_obs(obs)
             if term or trunc:
-                finished.append(EpisodeSummary(k, float(self.ret[j]), int(self.len[j]), _success(info), _stage(info)))
+                finished.append(EpisodeSummary(k, float(self.ret[j]), int(self.len[j]), _success(info), _stage(info),
+                                               goal_distance(obs)))
                 self.ret[j] = 0.0
                 self.len[j] = 0
                 b["final_obs"][k] = flat
