@@ -20,7 +20,8 @@ of §3.3 of the paper:
   the paper's, where ties go to the lower member index and the bottom quantile copies the top whatever
   the scores say. ``"evidence"`` (:meth:`PBT.step` with ``evidence=``, see :class:`Evidence`) copies a
   parent only when the parent's per-episode alpha-0 evaluation is better than the member's by a
-  one-sided Welch t-test at ``level`` (:func:`parent_is_better`); the quantiles are drawn from the
+  one-sided t-test at ``level`` (``test``: paired on the shared starting states, the default, or
+  Welch's; :func:`parent_is_better`); the quantiles are drawn from the
   ranking with ties broken at random (seeded), never by member index; a bottom-quantile member that no
   top-quantile member beats on evidence keeps its weights and explores its own hyperparameters
   (an :class:`Exploit` with ``copied=False``). Failed members are replaced under both rules.
@@ -77,8 +78,10 @@ __all__ = [
     "PBTConfig",
     "Space",
     "Uniform",
+    "paired_p_greater",
     "paper_alpha_space",
     "parent_is_better",
+    "TESTS",
     "rank_members",
     "welch_p_greater",
     "Evidence",
@@ -241,6 +244,9 @@ class PBTConfig(SpecModel):
         "evaluation at alpha 0, else the member keeps its weights and explores its own alpha"))
     level: float = Field(0.05, gt=0, lt=1, description=(
         "selection = 'evidence': a parent is better when the one-sided p-value is below this level"))
+    test: Literal["paired", "welch"] = Field("paired", description=(
+        "selection = 'evidence': the one-sided t-test, 'paired' on the per-episode differences (every member is "
+        "evaluated from the same starting states) or Welch's unpaired test"))
 
     @model_validator(mode="after")
     def _ranges(self) -> PBTConfig:
@@ -379,6 +385,44 @@ def welch_p_greater(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.nda
     return float(stdtr(df, -diff / math.sqrt(se2)))
 
 
+def paired_p_greater(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> float:
+    """The one-sided p-value of the paired t-test that ``a`` is greater than ``b``, episode by episode.
+
+    On the differences ``d = a - b``: equal means are never evidence (p = 1, also when every difference is
+    0); a greater mean with no spread of the differences is certain (p = 0). Otherwise ``t = mean(d) /
+    (std(d) / sqrt(n))`` with ``n - 1`` degrees of freedom and ``p = P(T > t)``: the number
+    :func:`scipy.stats.ttest_rel` gives with ``alternative="greater"`` wherever that is defined
+    (``tests/test_selection.py``).
+
+    >>> paired_p_greater([1.0, 2.0], [1.0, 2.0]), paired_p_greater([1.5, 2.5], [1.0, 2.0])
+    (1.0, 0.0)
+    >>> round(paired_p_greater([3.0, 4.0, 6.0], [1.0, 2.0, 3.0]), 4)
+    0.0099
+
+    :param a: at least 2 finite values
+    :param b: as many finite values as ``a``, ``b[e]`` paired with ``a[e]``
+    """
+    from scipy.special import stdtr
+
+    x, y = np.asarray(a, dtype=np.float64).ravel(), np.asarray(b, dtype=np.float64).ravel()
+    if x.size != y.size or x.size < 2:
+        raise ValueError(f"the paired test needs two samples of one length >= 2, got {x.size} and {y.size}")
+    if not (np.isfinite(x).all() and np.isfinite(y).all()):
+        raise ValueError("the paired test needs finite values")
+    d = x - y
+    mean = float(d.mean())
+    if not mean > 0:
+        return 1.0
+    sd = float(d.std(ddof=1))
+    if sd <= 0.0:
+        return 0.0
+    return float(stdtr(d.size - 1, -mean / (sd / math.sqrt(d.size))))
+
+
+#: the one-sided tests of :class:`PBTConfig` ``test``
+TESTS = {"paired": paired_p_greater, "welch": welch_p_greater}
+
+
 @dataclass(frozen=True)
 class Evidence:
     """Every member's per-episode evaluation at alpha 0: what ``selection = "evidence"`` tests.
@@ -414,15 +458,17 @@ class Evidence:
         return out
 
 
-def parent_is_better(ev: Evidence, parent: int, member: int, level: float) -> tuple[bool, float, str]:
+def parent_is_better(ev: Evidence, parent: int, member: int, level: float,
+                     test: str = "paired") -> tuple[bool, float, str]:
     """Whether member ``parent``'s evaluation is better than member ``member``'s on evidence at ``level``:
     ``(better, p, on)``, where ``p`` is the p-value that decided and ``on`` what it was computed on.
 
-    Elsewhere than on a goal environment: the one-sided Welch test of the episode returns,
-    :func:`welch_p_greater`, ``p < level``. On a goal environment (:attr:`Evidence.goal_based`) the
-    parent is better when its success is greater by the test at ``level / 2``, or, with a success rate
-    at least the member's, its final distance is lower by the test at ``level / 2`` (two tests, so each
-    at half the level: the chance that equal members pass either stays below ``level``).
+    Elsewhere than on a goal environment: the one-sided ``test`` (:data:`TESTS`: ``"paired"``,
+    :func:`paired_p_greater`, or ``"welch"``, :func:`welch_p_greater`) of the episode returns, ``p <
+    level``. On a goal environment (:attr:`Evidence.goal_based`) the parent is better when its success
+    is greater by the test at ``level / 2``, or, with a success rate at least the member's, its final
+    distance is lower by the test at ``level / 2`` (two tests, so each at half the level: the chance
+    that equal members pass either stays below ``level``).
 
     >>> ev = Evidence(np.array([[10.0, 12.0, 11.0], [1.0, 2.0, 0.0]]))
     >>> better, p, on = parent_is_better(ev, 0, 1, 0.05)
@@ -431,17 +477,20 @@ def parent_is_better(ev: Evidence, parent: int, member: int, level: float) -> tu
     >>> parent_is_better(ev, 1, 0, 0.05)[0]
     False
     """
+    if test not in TESTS:
+        raise ValueError(f"test = {test!r} is not allowed: must be one of {', '.join(TESTS)}")
+    greater = TESTS[test]
     if not ev.goal_based:
-        p = welch_p_greater(ev.returns[parent], ev.returns[member])
+        p = greater(ev.returns[parent], ev.returns[member])
         return p < level, p, "return"
     assert ev.success is not None and ev.distance is not None
     half = level / 2.0
-    p_s = welch_p_greater(ev.success[parent], ev.success[member])
+    p_s = greater(ev.success[parent], ev.success[member])
     if p_s < half:
         return True, p_s, "success"
     if float(np.mean(ev.success[parent])) < float(np.mean(ev.success[member])):
         return False, p_s, "success"
-    p_d = welch_p_greater(-np.asarray(ev.distance[parent]), -np.asarray(ev.distance[member]))
+    p_d = greater(-np.asarray(ev.distance[parent]), -np.asarray(ev.distance[member]))
     return p_d < half, min(p_s, p_d), "distance"
 
 
@@ -614,7 +663,7 @@ class PBT:
         q = self.config.quantile_size(n)
         top = [m for m in order if m not in dead][:q]
         bottom = sorted((set(order[-q:]) - set(top)) | dead)
-        level = float(self.config.level)
+        level, test = float(self.config.level), self.config.test
         exploits = []
         for member in bottom:
             old = copy.deepcopy(dict(hparams[member]))
@@ -624,7 +673,7 @@ class PBT:
                 parent = top[int(self._rng.integers(len(top)))]
                 exploits.append(Exploit(member, parent, old, self.explore(hparams[parent]), decided="failed"))
                 continue
-            tests = {t: parent_is_better(evidence, t, member, level) for t in sorted(top)}
+            tests = {t: parent_is_better(evidence, t, member, level, test) for t in sorted(top)}
             better = [t for t, (ok, _, _) in tests.items() if ok]
             if better:
                 parent = better[int(self._rng.integers(len(better)))]

@@ -44,8 +44,8 @@ from .runfolder import (
     write_run_config,
 )
 
-__all__ = ["ABLATIONS", "BUDGETS", "FIGURES", "PRESETS", "available_figures", "available_presets", "load_preset",
-           "preset_configs", "reproduce"]
+__all__ = ["ABLATIONS", "BUDGETS", "EVIDENCE_RERUNS", "FIGURES", "PRESETS", "available_figures", "available_presets",
+           "load_preset", "preset_configs", "reproduce"]
 
 #: the paper's figures (``assistrl reproduce all`` runs those that have a preset)
 FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6")
@@ -56,8 +56,12 @@ ABLATIONS = ("fig1-plain", "fig1-impulse", "fig3-plain", "fig3-impulse", "fig4-p
 #: ``her-push`` test assist where plain RL fails (claims B1-B3, docs/results/README.md); ``push-force`` is
 #: ``push`` with the force reading of the FetchPush assist, claim B1's ablation
 EXTENSIONS = ("adaptive", "adaptive-fetch", "push", "push-force", "her-reach", "mountaincar", "her-push")
+#: a preset's PBT arm rerun under PBT's evidence rule (``pbt.selection = "evidence"``), its no-assist arm the
+#: preset's own (claims E1-E4, docs/results/README.md); the report checks fig1's and fig5's claims on
+#: ``fig1-evidence`` and ``fig5-evidence`` in rows of their own, as on an ablation
+EVIDENCE_RERUNS = ("fig1-evidence", "push-evidence", "her-push-evidence", "fig5-evidence")
 #: every preset name ``reproduce`` accepts
-PRESETS = FIGURES + ABLATIONS + EXTENSIONS
+PRESETS = FIGURES + ABLATIONS + EXTENSIONS + EVIDENCE_RERUNS
 BUDGETS = ("quick", "paper")
 
 

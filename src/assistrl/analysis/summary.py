@@ -227,7 +227,8 @@ def _evidence_signal(run: RunData, cfg: PBTConfig) -> SelectionSignal:
         kind = row["decided"].strip()
         if kind == "evidence":
             ev = evidence.get(key)
-            ok = ev is not None and parent_is_better(ev, int(row["parent"]), int(row["member"]), cfg.level)[0]
+            ok = ev is not None and parent_is_better(ev, int(row["parent"]), int(row["member"]), cfg.level,
+                                                     cfg.test)[0]
             counts["evidence" if ok else "index"] += 1
             if ok:
                 decided.add(key)
