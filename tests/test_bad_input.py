@@ -93,6 +93,14 @@ BAD_SPECS = [
     (["--algo", "ddpg"], "continuous"),  # LunarLander is discrete by default
     (["--algo", "ddpg", "--set", "env_kwargs.continuous=true", "--set", "ddpg.her=true"], "her"),  # not a goal env
     (["--schedule", "replay", "--replay-from", "no/such/run"], "replay_from"),
+    # PBT's selection rule: an unknown rule, a level outside (0, 1), an unknown test, and the evidence rule
+    # with one evaluation episode (no spread to test; the base flags give --eval-episodes 1)
+    (["--set", "pbt.selection=tournament"], "pbt.selection"),
+    (["--set", "pbt.level=0"], "pbt.level"),
+    (["--set", "pbt.level=1"], "pbt.level"),
+    (["--set", "pbt.level=-0.5"], "pbt.level"),
+    (["--set", "pbt.test=student"], "pbt.test"),
+    (["--set", "pbt.selection=evidence"], "eval_episodes"),
 ]
 
 

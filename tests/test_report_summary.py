@@ -99,7 +99,7 @@ def test_the_selection_signal_replays_the_quantiles_pbt_picked_in_committed_runs
     import csv
     from collections import defaultdict
 
-    from assistrl.analysis.summary import exploit_quantiles
+    from assistrl.analysis.selection import exploit_quantiles
     from assistrl.pbt import PBTConfig
 
     root = Path(__file__).resolve().parents[1] / "docs" / "results"
@@ -123,7 +123,7 @@ def test_the_selection_signal_replays_the_quantiles_pbt_picked_in_committed_runs
 
 
 def test_the_selection_signal_counts_steps_the_scores_decided_and_steps_without_a_signal():
-    from assistrl.analysis.summary import _decided
+    from assistrl.analysis.selection import _decided
 
     no = np.zeros(8, dtype=bool)
     assert _decided(np.arange(8.0), no, 2) == (True, False)

@@ -26,7 +26,8 @@ TINY = {"iterations": 3, "steps_per_iteration": 64, "eval_episodes": 1, "num_wor
         "ppo": {"num_envs": 2, "num_minibatches": 2, "update_epochs": 1}}
 #: presets whose tiny run takes over about 5 s on 2 cores (FetchReach, DDPG, two arms): the slow tier
 SLOW_PRESETS = {"adaptive", "adaptive-fetch", "fig1", "fig1-impulse", "fig1-plain", "fig2", "fig3-impulse",
-                "fig3-plain", "fig4", "fig5", "fig6", "push", "push-force", "her-reach", "her-push", "mountaincar"}
+                "fig3-plain", "fig4", "fig5", "fig6", "push", "push-force", "her-reach", "her-push", "mountaincar",
+                "fig1-evidence", "push-evidence", "her-push-evidence", "fig5-evidence"}
 #: presets whose paper budget is not 60 iterations: her-reach is 20 iterations of 1,000 steps
 PAPER_ITERATIONS = {"her-reach": 20}
 
@@ -62,6 +63,8 @@ def test_every_preset_runs_at_a_tiny_budget(figure, tmp_path):
         overrides[algo] = {"num_envs": 2, "learning_starts": 32, "batch_size": 16, "hidden_sizes": [16]}
     if any(c.env.startswith(("LunarLander", "MountainCar")) for c in preset_configs(figure, "quick")):
         overrides["env_kwargs"] = {"max_episode_steps": 100}
+    if any(c.selects_on_evidence for c in preset_configs(figure, "quick")):
+        overrides["eval_episodes"] = 4  # the evidence rule ranks on 2 episodes and tests on 2
     folder = reproduce(figure, "quick", tmp_path, progress=False, overrides=overrides)
     meta = json.loads((folder / "figure.json").read_text())
     assert meta["budget"] == "quick" and set(meta["variants"]) == {c.name for c in preset_configs(figure, "quick")}

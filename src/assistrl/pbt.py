@@ -21,10 +21,12 @@ of §3.3 of the paper:
   the scores say. ``"evidence"`` (:meth:`PBT.step` with ``evidence=``, see :class:`Evidence`) copies a
   parent only when the parent's per-episode alpha-0 evaluation is better than the member's by a
   one-sided t-test at ``level`` (``test``: paired on the shared starting states, the default, or
-  Welch's; :func:`parent_is_better`); the quantiles are drawn from the
-  ranking with ties broken at random (seeded), never by member index; a bottom-quantile member that no
-  top-quantile member beats on evidence keeps its weights and explores its own hyperparameters
-  (an :class:`Exploit` with ``copied=False``). Failed members are replaced under both rules.
+  Welch's; :func:`parent_is_better`). The members are ranked on the first half of the evaluation
+  episodes, with ties broken at random (seeded), never by member index; each bottom-quantile member
+  draws one parent from the top quantile, as under the paper rule, and tests it on the other half
+  (:meth:`Evidence.halves`); a member whose parent is not better keeps its weights and explores its
+  own hyperparameters (an :class:`Exploit` with ``copied=False``). Failed members are replaced under
+  both rules.
 * **Failed members** (``failed``, a mask given to :meth:`PBT.step`: members whose loss, weights or
   returns became non-finite) are never parents, and every one of them is replaced, as the bottom
   quantile is: the parents are the ``q`` best of the healthy members (all of them if fewer), and the
@@ -310,9 +312,12 @@ class Exploit:
         hyperparameters
     :param decided: what decided it: ``"rank"`` (the paper rule), ``"evidence"`` (a parent better by the
         test), ``"failed"`` (a failed member, always replaced) or ``"explore"`` (no parent better)
-    :param p_value: ``"evidence"`` and ``"explore"``: the smallest one-sided p-value of the test against the
-        top-quantile members (None for the other decisions)
-    :param on: ``"evidence"``: what the parent was better on, ``"return"``, ``"success"`` or ``"distance"``
+    :param p_value: ``"evidence"`` and ``"explore"``: the one-sided p-value of the test of the drawn parent
+        (None for the other decisions)
+    :param on: ``"evidence"`` and ``"explore"``: what that p-value was computed on, ``"return"``,
+        ``"success"`` or ``"distance"``
+    :param tested: ``"evidence"`` and ``"explore"``: the top-quantile member drawn and tested (``parent``
+        when copied)
     """
 
     member: int
@@ -323,6 +328,7 @@ class Exploit:
     decided: str = "rank"
     p_value: float | None = None
     on: str | None = None
+    tested: int | None = None
 
 
 def _score_key(score: Any, index: int) -> float:
@@ -443,6 +449,25 @@ class Evidence:
     def goal_based(self) -> bool:
         """Whether the score is success, then final distance (a goal environment), rather than the return."""
         return self.distance is not None and self.success is not None
+
+    @property
+    def episodes(self) -> int:
+        """Episodes per member."""
+        return int(np.asarray(self.returns).shape[1])
+
+    def halves(self) -> tuple[Evidence, Evidence]:
+        """``(ranking, test)``: the first ``E // 2`` episodes, by which the evidence rule ranks the members,
+        and the other ``E - E // 2``, on which it tests a drawn parent. Disjoint, so that picking the
+        extremes of the population does not bias the test: tested on the episodes it was ranked by, the
+        best of 16 equal members beats the worst far more often than the test's level."""
+        h = self.episodes // 2
+
+        def cut(a: np.ndarray | None, sl: slice) -> np.ndarray | None:
+            return None if a is None else np.asarray(a)[:, sl]
+
+        first, second = slice(0, h), slice(h, None)
+        return (Evidence(np.asarray(self.returns)[:, first], cut(self.success, first), cut(self.distance, first)),
+                Evidence(np.asarray(self.returns)[:, second], cut(self.success, second), cut(self.distance, second)))
 
     def keys(self) -> list[tuple[float, float]]:
         """Each member's ranking key, higher is better: ``(success rate, -mean final distance)`` on a goal
@@ -654,9 +679,13 @@ class PBT:
             raise ValueError("selection = 'evidence' needs each member's per-episode evaluation (evidence=Evidence)")
         if np.asarray(evidence.returns).shape[0] != n:
             raise ValueError(f"evidence holds {np.asarray(evidence.returns).shape[0]} members, scores {n}")
-        keys = evidence.keys()
+        if evidence.episodes < 4:
+            raise ValueError(f"selection = 'evidence' needs at least 4 evaluation episodes per member (2 to rank by, "
+                             f"2 to test on), got {evidence.episodes}")
+        ranking, tested = evidence.halves()
+        keys = ranking.keys()
         dead = self._failed_members(failed, n) | {
-            i for i, s in enumerate(scores) if _score_key(s, i) == -math.inf or keys[i][0] == -math.inf}
+            i for i, s in enumerate(scores) if _score_key(s, i) == -math.inf or evidence.keys()[i][0] == -math.inf}
         # best first; equal keys in an order drawn at random, so no member index ever decides
         tiebreak = self._rng.permutation(n)
         order = sorted(range(n), key=lambda i: (i in dead, tuple(-k for k in keys[i]), int(tiebreak[i])))
@@ -673,17 +702,16 @@ class PBT:
                 parent = top[int(self._rng.integers(len(top)))]
                 exploits.append(Exploit(member, parent, old, self.explore(hparams[parent]), decided="failed"))
                 continue
-            tests = {t: parent_is_better(evidence, t, member, level, test) for t in sorted(top)}
-            better = [t for t, (ok, _, _) in tests.items() if ok]
-            if better:
-                parent = better[int(self._rng.integers(len(better)))]
-                _, p, on = tests[parent]
+            # one parent drawn from the top quantile, as under the paper rule, and one test of it: testing every
+            # top member and taking any that passes would copy on noise q times as often
+            parent = top[int(self._rng.integers(len(top)))]
+            ok, p, on = parent_is_better(tested, parent, member, level, test)
+            if ok:
                 exploits.append(Exploit(member, parent, old, self.explore(hparams[parent]), decided="evidence",
-                                        p_value=p, on=on))
+                                        p_value=p, on=on, tested=parent))
             else:
-                p = min((t[1] for t in tests.values()), default=1.0)
                 exploits.append(Exploit(member, member, old, self.explore(hparams[member]), copied=False,
-                                        decided="explore", p_value=p))
+                                        decided="explore", p_value=p, on=on, tested=parent))
         self.steps += 1
         return exploits
 

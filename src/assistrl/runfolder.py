@@ -26,17 +26,18 @@
     the member's episodes), ``success`` its ``info["is_success"]`` at the end (empty where the
     environment reports none), ``distance`` a goal environment's final ``||achieved_goal -
     desired_goal||`` (empty elsewhere); a failed member's cells are empty. What PBT's ``"evidence"``
-    rule tests, and what :mod:`assistrl.analysis.summary` replays it from; a run folder written before
+    rule tests, and what :mod:`assistrl.analysis.selection` replays it from; a run folder written before
     this table existed has none;
 ``selection.csv`` (:data:`SELECTION_FILE`)
     the runs of ``pbt.selection = "evidence"`` only: one row per decision of each exploit step, for every
     member of the bottom quantile and every failed member, with the columns :data:`SELECTION_COLUMNS`:
-    ``repeat, iteration, member, parent, decided, on, p_value, alpha_before, alpha_after``. ``decided``
-    is ``evidence`` (``member`` took ``parent``'s weights: ``parent`` was better by the test, on
-    ``on``: ``return``, ``success`` or ``distance``, with the one-sided ``p_value``), ``failed`` (a failed
-    member, always replaced) or ``explore`` (no top-quantile member was better: ``parent`` is empty, the
-    member kept its weights and explored its own alpha; ``p_value`` is the smallest of its tests).
-    ``lineage.csv`` holds the copies alone, as under the paper rule;
+    ``repeat, iteration, member, parent, tested, decided, on, p_value, alpha_before, alpha_after``.
+    ``tested`` is the top-quantile member drawn and tested, ``on`` what the test compared (``return``,
+    ``success`` or ``distance``) and ``p_value`` its one-sided p-value. ``decided`` is ``evidence``
+    (``member`` took the weights of ``parent``, the tested member, which the test found better),
+    ``explore`` (the tested member was not better: ``parent`` is empty, the member kept its weights and
+    explored its own alpha) or ``failed`` (a failed member, always replaced: ``parent`` is drawn from the
+    top quantile and nothing is tested). ``lineage.csv`` holds the copies alone, as under the paper rule;
 ``metrics.csv`` (:data:`METRICS_FILE`)
     training diagnostics, one row per repeat, iteration and member: :func:`metric_columns`, that is
     ``repeat, iteration, member``, then :data:`COMMON_METRICS` and the algorithm's (``PPO_METRICS`` or
@@ -180,8 +181,8 @@ LINEAGE_COLUMNS = ["repeat", "iteration", "member", "parent", "alpha_before", "a
 #: the columns of ``episodes.csv``, in order
 EPISODES_COLUMNS = ["repeat", "iteration", "member", "episode", "return", "success", "distance"]
 #: the columns of ``selection.csv``, in order
-SELECTION_COLUMNS = ["repeat", "iteration", "member", "parent", "decided", "on", "p_value", "alpha_before",
-                     "alpha_after"]
+SELECTION_COLUMNS = ["repeat", "iteration", "member", "parent", "tested", "decided", "on", "p_value",
+                     "alpha_before", "alpha_after"]
 #: the columns that say which row is which in ``results.csv`` and ``metrics.csv`` (integers, never empty)
 KEY_COLUMNS = ("repeat", "iteration", "member")
 #: diagnostics every algorithm reports: training episodes finished, their mean length, and the
@@ -423,7 +424,8 @@ EPISODES_KINDS: dict[str, CellKind] = {"repeat": "key", "iteration": "key", "mem
                                        "return": "number", "success": "number", "distance": "number"}
 #: the kind of every column of ``selection.csv``
 SELECTION_KINDS: dict[str, CellKind] = {
-    "repeat": "key", "iteration": "key", "member": "key", "parent": "integer?", "decided": "decision",
+    "repeat": "key", "iteration": "key", "member": "key", "parent": "integer?", "tested": "integer?",
+    "decided": "decision",
     "on": "on?", "p_value": "number", "alpha_before": "number", "alpha_after": "number"}
 #: the words of ``selection.csv``'s ``decided`` and ``on`` columns
 DECISIONS = ("evidence", "explore", "failed")

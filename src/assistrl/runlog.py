@@ -126,7 +126,8 @@ class RunLog:
         if self.selection is not None:
             p = getattr(e, "p_value", None)
             self.selection.append({"repeat": repeat, "iteration": i, "member": e.member,
-                                   "parent": e.parent if e.copied else None, "decided": e.decided,
+                                   "parent": e.parent if e.copied else None, "tested": getattr(e, "tested", None),
+                                   "decided": e.decided,
                                    "on": getattr(e, "on", None), "p_value": None if p is None else float(p),
                                    "alpha_before": before, "alpha_after": after})
         if not getattr(e, "copied", True):

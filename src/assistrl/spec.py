@@ -222,9 +222,9 @@ def _check_pbt(cfg: ExperimentConfig, pbt: PBTConfig) -> None:
         pbt.validate(cfg.population)
     except ValueError as exc:
         raise ValueError(f"pbt: {exc}") from None
-    if pbt.selection == "evidence" and cfg.eval_episodes < 2:
-        _refuse("eval_episodes", cfg.eval_episodes, "must be >= 2 with pbt.selection = 'evidence' (its t-test needs "
-                "the spread of at least 2 evaluation episodes per member)")
+    if pbt.selection == "evidence" and cfg.eval_episodes < 4:
+        _refuse("eval_episodes", cfg.eval_episodes, "must be >= 4 with pbt.selection = 'evidence' (it ranks on half "
+                "of the evaluation episodes and tests on the other half, and a t-test needs 2 or more)")
 
 
 class PBTOptions(_Options):

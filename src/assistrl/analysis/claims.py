@@ -82,6 +82,16 @@ CLAIMS: dict[ClaimId, tuple[str, str]] = {
     "B3": ("mountaincar",
            "Beyond the paper: on MountainCarContinuous, PPO with PBT assist (pbt) ends with a top-half return "
            ">= 90; without assist (no-assist) it ends below 50 (each in at least 2 of 3 repeats)."),
+    "E1": ("fig1-evidence", "PBT's evidence rule: claims 1 and 2 still hold on LunarLander with it."),
+    "E2": ("push-evidence",
+           "PBT's evidence rule: on sparse FetchPush, PPO with PBT assist (pbt) ends with a top-half success "
+           ">= 0.5, with no copy decided by member index."),
+    "E3": ("her-push-evidence",
+           "PBT's evidence rule: on sparse FetchPush, TD3 + HER with PBT assist (pbt) ends with a top-half "
+           "success >= 0.6."),
+    "E4": ("fig5-evidence",
+           "PBT's evidence rule: claims 6 and 8 re-read on sparse FetchReach, with the share of the schedule's "
+           "moves that evidence decided."),
 }
 
 #: How each claim is decided, as the report prints it (Markdown; one entry per claim of :data:`CLAIMS`).
@@ -449,17 +459,19 @@ def claim_5(groups: Mapping[float, StepGroup] | None, step_until: int | None = N
                    figure=figure, parts=parts)
 
 
-def claim_6(pbt: VariantSummary | None, no_assist: VariantSummary | None, within: int = FETCH_WITHIN) -> ClaimResult:
+def claim_6(pbt: VariantSummary | None, no_assist: VariantSummary | None, within: int = FETCH_WITHIN,
+            figure: str = "fig5") -> ClaimResult:
     """Claim 6: held iff ``pbt`` reaches the success threshold at an iteration ``< within`` and ``no_assist``
-    never does."""
+    never does (``figure``: fig5, or a figure checked like it, e.g. ``fig5-evidence``)."""
+    where = None if figure == "fig5" else figure
     if pbt is None or no_assist is None:
         missing = [n for n, v in (("pbt", pbt), ("no-assist", no_assist)) if v is None]
-        return claim_result(6, NOT_RUN, f"fig5 variant(s) absent: {', '.join(missing)}")
+        return claim_result(6, NOT_RUN, f"{figure} variant(s) absent: {', '.join(missing)}", figure=where)
     learns = pbt.reach is not None and pbt.reach < within
     fails = no_assist.reach is None
     details = [f"pbt reaches within {within} iterations: {learns}", f"no-assist never reaches: {fails}"]
     return claim_result(6, HELD if learns and fails else NOT_HELD, f"{_summary_text(pbt)}; {_summary_text(no_assist)}",
-                        details)
+                        details, figure=where)
 
 
 def claim_7(pbt: VariantSummary | None, no_assist: VariantSummary | None) -> ClaimResult:

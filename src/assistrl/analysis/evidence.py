@@ -33,6 +33,8 @@ from .claims import (
     claim_8,
 )
 from .io import RunData, base_figure, group_by_figure
+from .selection import selection_signal
+from .selection_claims import SELECTION_FIGURES, claim_e1, claim_e2, claim_e3, claim_e4
 from .stats import (
     N_RESAMPLES,
     RANDOM_STATE,
@@ -211,7 +213,9 @@ def _check_5(c: ClaimInputs) -> list[ClaimResult]:
 
 
 def _check_6(c: ClaimInputs) -> list[ClaimResult]:
-    return [claim_6(c.summary(c.variant("pbt", "fig5")), c.summary(c.variant("no-assist", "fig5")))]
+    """Claim 6 on fig5, and on each figure checked like it (``fig5-evidence``), in rows of their own."""
+    return [claim_6(c.summary(c.variant("pbt", f)), c.summary(c.variant("no-assist", f)), figure=f)
+            for f in ("fig5", *ablations_of(c.figs, "fig5"))]
 
 
 def _check_7(c: ClaimInputs) -> list[ClaimResult]:
@@ -233,8 +237,12 @@ def _claim_8_on(c: ClaimInputs, fig: str, required: bool) -> list[ClaimResult]:
 
 
 def _check_8(c: ClaimInputs) -> list[ClaimResult]:
-    """Claim 8 on fig5 (always a row) and on fig6 (when it ran)."""
-    return _claim_8_on(c, "fig5", required=True) + _claim_8_on(c, "fig6", required=False)
+    """Claim 8 on fig5 (always a row), on each figure checked like it (``fig5-evidence``) and on fig6 (when
+    they ran)."""
+    out = _claim_8_on(c, "fig5", required=True)
+    for fig in ablations_of(c.figs, "fig5"):
+        out += _claim_8_on(c, fig, required=False)
+    return out + _claim_8_on(c, "fig6", required=False)
 
 
 def _last_mean(curve: np.ndarray, n: int = B_FINAL_ITERATIONS) -> float:
@@ -278,9 +286,38 @@ def _check_b3(c: ClaimInputs) -> list[ClaimResult]:
     return [claim_b3(finals(c.variant("pbt", "mountaincar")), finals(c.variant("no-assist", "mountaincar")))]
 
 
+def _top_half_final_success(run: RunData | None) -> float | None:
+    return None if run is None else _last_mean(top_half_mean(run.grid("eval_success"), run.grid("eval_return")))
+
+
+def _check_e(c: ClaimInputs) -> list[ClaimResult]:
+    """Claims E1-E4, each a row only when its figure ran: E1 and E4 on the paper's claim rows checked on
+    ``fig1-evidence`` and ``fig5-evidence``, E2 and E3 on the top-half final success (and E2 on the
+    selection signal replayed from the run folder)."""
+    out: list[ClaimResult] = []
+    figs = SELECTION_FIGURES
+    if figs["E1"] in c.figs:
+        out.append(claim_e1([r for r in _checks_1_2(c) if r.figures == figs["E1"]]))
+    if figs["E2"] in c.figs:
+        run = c.variant("pbt", figs["E2"])
+        sig = None if run is None else selection_signal(run)
+        decisions = None if sig is None else sig.by_evidence + sig.explored + sig.failed + sig.by_index
+        out.append(claim_e2(_top_half_final_success(run), None if sig is None else sig.by_index, decisions))
+    if figs["E3"] in c.figs:
+        out.append(claim_e3(_top_half_final_success(c.variant("pbt", figs["E3"]))))
+    if figs["E4"] in c.figs:
+        rows = [r for r in _check_6(c) + _check_8(c) if r.figures == figs["E4"]]
+        run = c.variant("pbt", figs["E4"])
+        sig = None if run is None else selection_signal(run)
+        moves = None if sig is None else sig.by_evidence + sig.explored + sig.failed + sig.by_index
+        out.append(claim_e4(rows, None if sig is None else sig.by_evidence, moves))
+    return out
+
+
 #: The claims table's checks, in the order of its rows: each takes the inputs and returns its rows.
 CHECKS: tuple[Callable[[ClaimInputs], list[ClaimResult]], ...] = (
     _checks_1_2, _check_3, _check_4, _check_5, _check_6, _check_7, _check_8, _check_b1, _check_b2, _check_b3,
+    _check_e,
 )
 
 

@@ -29,6 +29,7 @@ from .fmt import md_cell
 from .io import PathArg, base_figure, group_by_figure, load_figure_meta, load_runs
 from .plots import PlotFile, plot_figures
 from .readings import readings_section
+from .selection_claims import SELECTION_DEFINITIONS
 from .stats import N_RESAMPLES, RANDOM_STATE, STATISTIC_DEFINITIONS
 from .summary import variants_section
 
@@ -307,5 +308,7 @@ def write_report(
     lines += ["## How the numbers are computed", "", definitions, "", CLAIM_DEFINITIONS]
     if any(isinstance(r.number, str) and r.number.startswith("B") for r in claims):
         lines += ["", BEYOND_DEFINITIONS]
+    if any(isinstance(r.number, str) and r.number.startswith("E") for r in claims):
+        lines += ["", SELECTION_DEFINITIONS]
     out.write_text("\n".join(lines) + "\n")
     return out
