@@ -108,10 +108,10 @@ def test_bad_shards_are_refused_in_one_line_before_any_folder(argv, message, tmp
     assert not out.exists()
 
 
-def test_an_off_policy_run_that_names_no_shards_takes_one_per_core(monkeypatch):
+def test_a_run_that_names_no_shards_takes_one_per_core(monkeypatch):
     from assistrl.executors import local
 
-    monkeypatch.setattr(local.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3})
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2, 3})
     base = {**DDPG, "population": 8}
     base.pop("num_workers")
     assert local.auto_shards(ExperimentConfig.from_dict(base)) == 4  # 2 members per core
@@ -119,9 +119,34 @@ def test_an_off_policy_run_that_names_no_shards_takes_one_per_core(monkeypatch):
     assert local.auto_shards(ExperimentConfig.from_dict({**base, "num_workers": 0})) == 1  # the user chose
     ppo = {**PPO, "population": 16}
     ppo.pop("num_workers")
-    assert local.auto_shards(ExperimentConfig.from_dict(ppo)) == 1
-    monkeypatch.setattr(local.os, "sched_getaffinity", lambda pid: {0})
+    assert local.auto_shards(ExperimentConfig.from_dict(ppo)) == 4  # PPO as DDPG and TD3
+    assert local.auto_shards(ExperimentConfig.from_dict({**ppo, "population": 7})) == 1
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0})
     assert local.auto_shards(ExperimentConfig.from_dict(base)) == 1
+    assert local.auto_shards(ExperimentConfig.from_dict(ppo)) == 1  # one core: one process, no warning
+
+
+@pytest.mark.slow
+def test_the_default_plan_shards_ppo_over_the_cores_with_the_numbers_of_one_process(monkeypatch, tmp_path):
+    """A PPO run that names no shards on a 2-core machine takes 2 shard processes, and its tables are those
+    of ``--shards 1``."""
+    from assistrl.executors import local
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1})
+    spec = {**PPO}
+    spec.pop("num_workers")
+    cfg = ExperimentConfig.from_dict(spec)
+    ex = make_executor(cfg, 0)
+    try:
+        assert isinstance(ex, ProcessExecutor) and ex.K == 2
+    finally:
+        ex.close()
+    default = run(cfg, tmp_path / "default", progress=False, tensorboard=False)
+    one = run(cfg, tmp_path / "one", progress=False, tensorboard=False, executor=ExecutorSpec(shards=1))
+    for table in ("results.csv", "lineage.csv", "episodes.csv"):
+        a, b = pd.read_csv(default / table), pd.read_csv(one / table)
+        pd.testing.assert_frame_equal(a.drop(columns=["wall_time_s"], errors="ignore"),
+                                      b.drop(columns=["wall_time_s"], errors="ignore"))
 
 
 @pytest.mark.slow

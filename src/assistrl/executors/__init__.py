@@ -78,10 +78,10 @@ class ExecutorSpec:
 
     :param backend: ``"local"`` or ``"ray"``
     :param shards: local only: processes on this machine, each holding a contiguous shard of the members
-        and running their environments, inference and updates (default: one per core for DDPG/TD3 when
-        ``num_workers`` is unset and there are 2 members per core, else 1, the whole population in this
-        process with its environments on worker processes; :func:`~assistrl.executors.local.auto_shards`);
-        the numbers do not depend on it
+        and running their environments, inference and updates (default: one per core when ``num_workers``
+        is unset and there are 2 members per core, else 1, the whole population in this process with its
+        environments on worker processes; :func:`~assistrl.executors.local.auto_shards`); the numbers do not
+        depend on it
     :param actors: Ray actors, each holding a contiguous shard of the members (default 1); ray only
     :param cpus_per_actor: CPUs each actor reserves (default: the cluster's CPUs shared evenly); ray only
     :param address: a Ray cluster to join (``HOST:PORT`` or ``auto``; default: start Ray here); ray only

@@ -8,10 +8,10 @@ shard of the members, inside each of its actors.
 
 from __future__ import annotations
 
-import os
 from typing import TYPE_CHECKING, Any
 
 from ..spec import ExperimentConfig
+from .process import cores_available
 
 if TYPE_CHECKING:
     from ..trainer.base import Population
@@ -25,25 +25,22 @@ def auto_workers(cfg: ExperimentConfig, num_envs: int) -> int:
     environments in all and the machine more than one core (0: step them in this process)."""
     if cfg.num_workers is not None:
         return cfg.num_workers
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        cores = os.cpu_count() or 1
+    cores = cores_available()
     return cores if cores > 1 and cfg.population * num_envs >= 8 else 0
 
 
 def auto_shards(cfg: ExperimentConfig) -> int:
-    """Shard processes of a local run that names none (``--shards``): one per core for an off-policy
-    population (DDPG, TD3) whose environment workers are left to choose (``num_workers`` unset) and that
-    has at least 2 members per core, else 1. The off-policy update is compute-bound and a member's numbers
-    do not depend on the shards: on 2 cores two shards ran Figure 6's DDPG 1.94x and TD3 1.80x faster
-    (docs/performance.md). PPO keeps one process by default (1.02-1.14x measured there)."""
-    if cfg.algo == "ppo" or cfg.num_workers is not None:
+    """Shard processes of a local run that names none (``--shards``): one per core when the environment
+    workers are left to choose (``num_workers`` unset) and every shard keeps at least 2 members, else 1
+    (a machine with one core, or a population too small to split, runs in one process). The same rule
+    for every algorithm: a member's numbers do not depend on the shards, and the main process of an
+    unsharded run is its serial part (stacked inference and the update, while the environment workers
+    wait), so one process per core keeps every core busy: measured on 2 cores, the default PPO run used
+    70-76% of them in one process and 92% with two shards, and two shards ran Figure 6's DDPG 1.94x and
+    TD3 1.80x faster (docs/performance.md)."""
+    if cfg.num_workers is not None:
         return 1
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        cores = os.cpu_count() or 1
+    cores = cores_available()
     return cores if cores > 1 and cfg.population >= 2 * cores else 1
 
 
