@@ -147,10 +147,10 @@ def test_offpolicy_metrics_are_written_per_member(tmp_path, algo):
 
 
 def test_a_replay_buffer_larger_than_memory_warns_with_the_numbers(monkeypatch):
-    from assistrl.trainer import offpolicy
+    from assistrl import system
     from assistrl.trainer.offpolicy import OffPolicyConfig, OffPolicyPopulation
 
-    monkeypatch.setattr(offpolicy, "available_memory_bytes", lambda: 10 * 2**20)  # 10 MiB
+    monkeypatch.setattr(system, "available_memory_bytes", lambda: 10 * 2**20)  # 10 MiB
     with pytest.warns(UserWarning, match=r"need .* GiB when full .* ddpg\.buffer_size"):
         pop = OffPolicyPopulation("FetchReach-v4", 2, OffPolicyConfig(buffer_size=1_000_000, hidden_sizes=(8,)))
     pop.close()

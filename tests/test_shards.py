@@ -130,7 +130,6 @@ def test_a_run_that_names_no_shards_takes_one_per_core(monkeypatch):
 def test_the_default_plan_shards_ppo_over_the_cores_with_the_numbers_of_one_process(monkeypatch, tmp_path):
     """A PPO run that names no shards on a 2-core machine takes 2 shard processes, and its tables are those
     of ``--shards 1``."""
-    from assistrl.executors import local
 
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1})
     spec = {**PPO}

@@ -177,7 +177,7 @@ def estimate_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim:
 def check_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim: int = 0) -> None:
     """Refuse, with the numbers, a spec whose estimated memory (:func:`estimate_memory`) exceeds what the
     machine has available, before anything is allocated."""
-    from .trainer.offpolicy import available_memory_bytes
+    from .system import available_memory_bytes
 
     avail = available_memory_bytes()
     if avail is None:

@@ -43,6 +43,7 @@ from .runfolder import (
     read_run_config,
     write_run_config,
 )
+from .system import cores_available
 
 __all__ = ["ABLATIONS", "BUDGETS", "EVIDENCE_RERUNS", "FIGURES", "PRESETS", "available_figures", "available_presets",
            "load_preset", "preset_configs", "reproduce"]
@@ -328,15 +329,6 @@ def _write_meta(path: Path, figure: str, budget: str, variants: dict) -> None:
         "variants": variants,
         "command": " ".join(["assistrl", *sys.argv[1:]]) if sys.argv and sys.argv[0].endswith("assistrl") else None,
         "machine": {"platform": platform.platform(), "python": platform.python_version(),
-                    "cpus": _cpus(), "processor": platform.processor() or platform.machine()},
+                    "cpus": cores_available(), "processor": platform.processor() or platform.machine()},
     }
     atomic_write_text(path, json.dumps(meta, indent=2) + "\n")
-
-
-def _cpus() -> int:
-    import os
-
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover
-        return os.cpu_count() or 1

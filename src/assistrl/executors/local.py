@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from ..spec import ExperimentConfig
-from .process import cores_available
+from ..system import cores_available
 
 if TYPE_CHECKING:
     from ..trainer.base import Population

@@ -34,21 +34,14 @@ import traceback
 from collections.abc import Sequence
 from typing import Any
 
+from ..system import cores_available
 from .shards import Call, ShardedExecutor
 
-__all__ = ["ProcessExecutor", "ShardDied", "cores_available"]
+__all__ = ["ProcessExecutor", "ShardDied"]
 
 
 class ShardDied(RuntimeError):
     """A shard process ended while the driver waited for it."""
-
-
-def cores_available() -> int:
-    """The cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
 
 
 def _arm_death_signal(parent_pid: int) -> None:

@@ -42,9 +42,10 @@ from types import FrameType
 from typing import Any
 
 from ..spec import ExperimentConfig
+from ..system import cores_available
 from .shards import Call, ShardedExecutor, shard_sizes
 
-__all__ = ["RayExecutor", "RayUnavailable", "ShardActor", "check_address", "check_resources", "ray_cores",
+__all__ = ["RayExecutor", "RayUnavailable", "ShardActor", "check_address", "check_resources",
            "divert_core_log", "require_ray", "shard_sizes", "shutdown"]
 
 #: how often one shard may be restarted within one call before the run gives up
@@ -63,14 +64,6 @@ def require_ray() -> Any:
         raise RayUnavailable("--backend ray needs Ray: pip install 'assistrl[ray]' "
                              "(or pip install 'ray>=2.40')") from None
     return ray
-
-
-def ray_cores() -> int:
-    """This machine's cores available to this process."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
 
 
 def check_address(address: str | None, timeout: float = 5.0) -> None:
@@ -98,7 +91,7 @@ def check_resources(actors: int | None, cpus_per_actor: float | None, address: s
     if not cpus_per_actor or address not in (None, "", "local"):
         return
     ray = require_ray()
-    total = float(ray.cluster_resources().get("CPU", 0)) if ray.is_initialized() else float(ray_cores())
+    total = float(ray.cluster_resources().get("CPU", 0)) if ray.is_initialized() else float(cores_available())
     _check_fit(actors or 1, float(cpus_per_actor), total)
 
 
@@ -303,10 +296,10 @@ class RayExecutor(ShardedExecutor):
                 if address:
                     ray.init(address=address, **kwargs)
                 else:
-                    ray.init(num_cpus=ray_cores(), **kwargs)
+                    ray.init(num_cpus=cores_available(), **kwargs)
             global _STARTED_RAY
             _STARTED_RAY = True
-        total = float(ray.cluster_resources().get("CPU", ray_cores()))
+        total = float(ray.cluster_resources().get("CPU", cores_available()))
         #: CPUs each actor reserves (default: the cluster's CPUs shared evenly, possibly a fraction)
         self.cpus = float(cpus_per_actor) if cpus_per_actor else total / actors
         _check_fit(actors, self.cpus, total)  # Ray would wait for ever for CPUs that do not exist

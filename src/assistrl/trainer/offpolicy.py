@@ -430,23 +430,6 @@ class OffPolicyPopulation(Population):
 
 
 
-def available_memory_bytes() -> int | None:
-    """The memory the OS can still give this process (Linux: MemAvailable), or None if unknown."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        import os
-
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
-        return None
-
-
 def _warn_if_replay_exceeds_memory(buffer: ReplayBuffer, config: OffPolicyConfig) -> None:
     """Warn at start, with the numbers, when the replay buffers will not fit in memory once full.
 
@@ -456,6 +439,8 @@ def _warn_if_replay_exceeds_memory(buffer: ReplayBuffer, config: OffPolicyConfig
     import warnings
 
     need = buffer.nbytes()
+    from ..system import available_memory_bytes
+
     avail = available_memory_bytes()
     if avail is None or need <= avail:
         return
