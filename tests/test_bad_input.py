@@ -429,3 +429,61 @@ def test_pbt_replaces_a_failed_member(tmp_path):
     # the bottom quarter (1 of 4) is a failed member, ranked below every real score, and it is replaced
     assert cloned and cloned <= set(first[first.eval_return.isna()].member)
     assert rows[rows.iteration == 0].cloned_from.notna().sum() == len(cloned)
+
+
+# ------------------------------------------------------------------------ the Python API and analysis
+def test_train_refuses_an_empty_out_in_one_line_as_the_cli_does(tmp_path, monkeypatch):
+    import assistrl
+
+    monkeypatch.chdir(tmp_path)
+    for out in ("", "  "):
+        with pytest.raises(assistrl.AssistRLError, match=r"out = .* is not allowed: must be the path of the run "):
+            assistrl.train(out=out, progress=False)
+    assert list(tmp_path.iterdir()) == []
+
+
+def _all_failed_copy(src: Path, dst: Path) -> Path:
+    """A copy of the run folder ``src`` in which every member failed at every iteration."""
+    import shutil
+
+    import pandas as pd
+
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("*.pt", "tb"))
+    table = pd.read_csv(dst / "results.csv", dtype=str, keep_default_na=False)
+    table[["train_return", "eval_return", "eval_success", "train_success"]] = ""
+    table["failed"] = "1"
+    table.to_csv(dst / "results.csv", index=False)
+    (dst / "episodes.csv").unlink(missing_ok=True)
+    return dst
+
+
+def test_best_member_of_a_run_whose_members_all_failed_is_one_line(finished_run, tmp_path):
+    import assistrl
+
+    run = assistrl.load(_all_failed_copy(finished_run, tmp_path / "failed"))
+    with pytest.raises(assistrl.AssistRLError, match="no member has a finite evaluation return") as err:
+        run.best_member()
+    assert "\n" not in str(err.value)
+
+
+def test_report_and_plot_of_an_all_nan_run_print_only_their_own_lines(finished_run, tmp_path, capfd):
+    folder = _all_failed_copy(finished_run, tmp_path / "failed")
+    assert main(["report", str(folder), "--out", str(tmp_path / "REPORT.md")]) == 0
+    assert main(["plot", str(folder), "--out", str(tmp_path)]) == 0
+    out, err = capfd.readouterr()
+    assert err == "" and "Warning" not in out
+
+
+def test_resume_names_the_hand_edited_rows_it_rewrites(tmp_path, capsys):
+    import pandas as pd
+
+    out = tmp_path / "run"
+    assert main(["train", *[f for f in TINY_FLAGS if f != "2"][:0], *TINY_FLAGS, "--out", str(out)]) == 0
+    ckpt_rows = pd.read_csv(out / "results.csv", dtype=str, keep_default_na=False)
+    edited = ckpt_rows.copy()
+    edited.loc[1, "eval_return"] = "999.0"
+    edited.to_csv(out / "results.csv", index=False)
+    capsys.readouterr()
+    assert main(["train", "--resume", str(out), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "1 row(s)" in err and "repeat 0 iteration 0 member 1" in err and "rewritten from the checkpoint" in err

@@ -160,7 +160,7 @@ def test_algorithm_flags_go_to_the_config_files_algorithm(tmp_path):
     cfg = train_config(build_parser().parse_args(["train", "--config", str(spec), "--gamma", "0.5", "--num-envs", "4"]))
     assert cfg.ddpg == {"gamma": 0.5, "num_envs": 4} and cfg.ppo == {}
     assert cfg.algo_config().gamma == 0.5 and cfg.algo_config().num_envs == 4
-    with pytest.raises(ValueError, match="--learning-rate is a PPO option"):
+    with pytest.raises(ValueError, match="--learning-rate is not an option of ddpg"):
         train_config(build_parser().parse_args(["train", "--config", str(spec), "--learning-rate", "1e-3"]))
     # --algo on the command line wins over the file's
     cfg = train_config(build_parser().parse_args(["train", "--config", str(spec), "--algo", "td3", "--gamma", "0.9"]))

@@ -138,7 +138,7 @@ def test_relative_imports_resolve():
 def test_graph_sees_module_and_function_level_imports():
     graph = import_graph()
     assert "assistrl.runfolder" in graph["assistrl.experiment"]  # module level, relative
-    assert "assistrl.trainer.ppo" in graph["assistrl.executors.local"]  # inside make_population
+    assert "assistrl.trainer.vec_env" in graph["assistrl.experiment"]  # inside check_env
 
 
 def test_no_import_cycles():

@@ -8,10 +8,12 @@ of strength ``alpha``; the trainer, schedules and PBT learn when to give how muc
 
 from __future__ import annotations
 
+from .algorithms import Algorithm, register_algorithm
 from .assist import (
     ActionAssist,
     Assist,
     AssistWrapper,
+    FetchPickAndPlaceAssist,
     FetchPushAssist,
     FetchReachAssist,
     GoalAssistWrapper,
@@ -28,9 +30,11 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ActionAssist",
+    "Algorithm",
     "Assist",
     "AssistRLError",
     "AssistWrapper",
+    "FetchPickAndPlaceAssist",
     "FetchPushAssist",
     "FetchReachAssist",
     "GoalAssistWrapper",
@@ -43,6 +47,7 @@ __all__ = [
     "load",
     "make",
     "Run",
+    "register_algorithm",
     "register_assist",
     "train",
 ]

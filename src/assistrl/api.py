@@ -25,6 +25,7 @@ assistrl.errors.AssistRLError: population = 0 is not allowed: must be >= 1
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Mapping
@@ -99,6 +100,9 @@ def train(spec_or_path: ExperimentConfig | Mapping[str, Any] | str | os.PathLike
     :param fields: spec fields on top of ``spec_or_path`` (``iterations=2``, ``ppo={"num_envs": 4}``)
     :raises AssistRLError: the spec is refused, or the run fails (the message is one line)
     """
+    if out is not None and (not isinstance(out, (str, os.PathLike)) or not str(out).strip()):
+        raise AssistRLError(f"out = {out!r} is not allowed: must be the path of the run folder (an empty path would "
+                            "name the current folder)")
     folder = None if out is None else Path(out)
     try:
         from .executors import ExecutorSpec
@@ -227,6 +231,10 @@ class Run:
             if best is None or cand.eval_return > best.eval_return or best.eval_return != best.eval_return:
                 best = cand
         assert best is not None
+        if not math.isfinite(best.eval_return):
+            which = "its repeats" if repeat is None else f"repeat {repeat}"
+            raise AssistRLError(f"{self.path}: no member has a finite evaluation return at the last iteration of "
+                                f"{which} (every member failed; results.csv marks each in its failed column)")
         return best
 
     def schedule(self) -> pd.Series:

@@ -8,6 +8,8 @@ import time
 import tomllib
 from pathlib import Path
 
+from .algorithms import algorithm
+
 __all__ = ["main"]
 
 
@@ -59,14 +61,21 @@ def _train_overrides(args: argparse.Namespace, file_algo: str | None = None) -> 
                 raise ValueError(f"--set {item!r}: {'.'.join(parts[:i + 1])} is a value, not a table")
         target[parts[-1]] = _parse_value(value.strip())
     if algo:
-        section = over.get("algo", file_algo or "ppo")
-        if section != "ppo":
-            for k in ("learning_rate", "ent_coef"):
-                if k in algo:
-                    raise ValueError(f"--{k.replace('_', '-')} is a PPO option; "
-                                     f"for {section} use --set {section}.KEY=VALUE")
+        section = over.get("algo", file_algo or _default_algo())
+        fields = algorithm(section).config_class().model_fields
+        for k in algo:
+            if k not in fields:
+                raise ValueError(f"--{k.replace('_', '-')} is not an option of {section}; "
+                                 f"for {section} use --set {section}.KEY=VALUE")
         over.setdefault(section, {}).update(algo)
     return over
+
+
+def _default_algo() -> str:
+    """The algorithm a spec that names none trains with (the default of its ``algo`` field)."""
+    from .spec import ExperimentConfig
+
+    return str(ExperimentConfig.model_fields["algo"].default)
 
 
 def train_config(args: argparse.Namespace):
@@ -142,11 +151,28 @@ def _cmd_envs(args: argparse.Namespace) -> int:
     return 0
 
 
+def _quiet_numerics():
+    """A context in which numpy's warnings about empty or all-NaN data stay silent: a run whose members all
+    failed has only NaN to summarise, and the report and the plots say so in their own words."""
+    import contextlib
+    import warnings
+
+    import numpy as np
+
+    stack = contextlib.ExitStack()
+    stack.enter_context(np.errstate(all="ignore"))
+    stack.enter_context(warnings.catch_warnings())
+    warnings.simplefilter("ignore", RuntimeWarning)
+    return stack
+
+
 def _cmd_plot(args: argparse.Namespace) -> int:
     from .analysis import plot_runs
 
     out = Path(args.out) if args.out else Path(args.run_dirs[0])
-    for path in plot_runs([Path(p) for p in args.run_dirs], out):
+    with _quiet_numerics():
+        paths = plot_runs([Path(p) for p in args.run_dirs], out)
+    for path in paths:
         print(path)
     return 0
 
@@ -155,7 +181,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from .analysis import write_report
 
     out = Path(args.out) if args.out else Path(args.run_dirs[0]) / "REPORT.md"
-    print(write_report([Path(p) for p in args.run_dirs], out))
+    with _quiet_numerics():
+        written = write_report([Path(p) for p in args.run_dirs], out)
+    print(written)
     return 0
 
 
@@ -202,7 +230,6 @@ def _add_train(sub) -> None:
     p.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
     p.add_argument("--out", help="run folder (default runs/NAME-ENV-TIME)")
     from .spec import spec_flags
-    from .trainer.ppo import PPOConfig
 
     _SPEC_FLAGS[:] = spec_flags()
     groups = {"spec": p}
@@ -213,8 +240,9 @@ def _add_train(sub) -> None:
                                         help=flag.help.replace("%", "%%"),
                                         metavar=flag.flag.lstrip("-").replace("-", "_").upper())
     h = p.add_argument_group("algorithm (the run's algorithm table; any option: --set ALGO.KEY=VALUE)")
+    default_fields = algorithm(_default_algo()).config_class().model_fields
     for name in ALGO_SHORTCUTS:
-        field = PPOConfig.model_fields[name]
+        field = default_fields[name]
         kind = field.annotation if field.annotation in (int, float) else float
         h.add_argument("--" + name.replace("_", "-"), dest=name, type=kind,
                        help=(field.description or "").replace("%", "%%"), metavar=name.upper())

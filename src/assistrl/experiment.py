@@ -23,7 +23,7 @@ import sys
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
@@ -50,10 +50,10 @@ from .runfolder import (
     write_tables,
 )
 from .runlog import RunLog
-from .spec import ALGOS, SCHEDULES, ExperimentConfig, PBTSection, load_config, merge_overrides, read_config_file
+from .spec import SCHEDULES, ExperimentConfig, PBTSection, load_config, merge_overrides, read_config_file
 
 __all__ = ["COLUMNS", "ExperimentConfig", "PBTSection", "check_env", "load_config", "merge_overrides",
-           "open_run_folder", "read_config_file", "run", "ALGOS", "SCHEDULES"]
+           "open_run_folder", "read_config_file", "run", "SCHEDULES"]
 
 #: the columns of ``results.csv``: another name of :data:`assistrl.runfolder.RESULTS_COLUMNS`, which is
 #: the definition
@@ -118,13 +118,7 @@ def check_env(cfg: ExperimentConfig) -> None:
     except TypeError as exc:
         raise ValueError(f"env_kwargs = {cfg.env_kwargs!r} is not accepted by {cfg.env}: {exc}") from None
     try:
-        if cfg.algo != "ppo" and not isinstance(env.action_space, gym.spaces.Box):
-            raise ValueError(f"algo = {cfg.algo!r} needs continuous actions; {cfg.env} has {env.action_space} "
-                             f"(use algo = 'ppo', or env_kwargs = {{continuous = true}} for LunarLander)")
-        if cfg.algo != "ppo" and getattr(cfg, cfg.algo).get("her") and not isinstance(env.observation_space,
-                                                                                       gym.spaces.Dict):
-            raise ValueError(f"{cfg.algo}.her = true needs a goal-based environment (Dict observations with "
-                             f"achieved_goal and desired_goal); {cfg.env} is not one")
+        cfg.algorithm.check(cfg.algo_config(), env)
         from .trainer.vec_env import obs_dim_of
 
         act: Any = env.action_space  # gymnasium types a space's shape as optional
@@ -145,29 +139,13 @@ WORKER_MEMORY_MB = 150.0
 
 
 def estimate_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim: int = 0) -> dict[str, float]:
-    """Bytes the run of ``cfg`` will hold at its largest, by part: ``rollouts`` (PPO's rollout storage and
-    its update copies), ``replay`` (DDPG/TD3 replay buffers as far as the run fills them), ``networks``
-    (weights, gradients, Adam moments), ``environments`` (training and evaluation instances, and the
-    worker processes). An estimate from the spec alone, by which a spec that cannot fit is refused."""
+    """Bytes the run of ``cfg`` will hold at its largest, by part: the algorithm's own (its descriptor's
+    estimate, :attr:`~assistrl.algorithms.Algorithm.memory`: ``networks``, and PPO's ``rollouts`` or
+    DDPG/TD3's ``replay``) and ``environments`` (training and evaluation instances, and the worker
+    processes). An estimate from the spec alone, by which a spec that cannot fit is refused."""
     acfg = cfg.algo_config()
-    P, S = cfg.population, int(cast(int, cfg.steps_per_iteration))  # set by the spec's validation
-    N, E = acfg.num_envs, cfg.eval_episodes
-    hidden = list(acfg.hidden_sizes)
-    sizes = [obs_dim, *hidden]
-    params = sum(a * b + b for a, b in zip(sizes, sizes[1:])) + hidden[-1] * (act_dim + 1) + act_dim + 1
-    nets = 2 if cfg.algo == "ppo" else (4 if cfg.algo == "ddpg" else 6)  # actor/critic (+ targets, twin critics)
-    out = {"networks": float(P * params * nets * 4 * 4)}  # weights, gradients, two Adam moments
-    if cfg.algo == "ppo":
-        # the rollout (obs, action, logp, value, reward, done, advantage, return), its flattened copy for
-        # the update and one epoch's permuted copy
-        out["rollouts"] = float(3 * P * S * (obs_dim + act_dim + 6) * 4)
-        out["replay"] = 0.0
-    else:
-        her = bool(getattr(cfg, cfg.algo).get("her"))
-        per_transition = 4 * (2 * obs_dim + act_dim + 2 + (goal_dim if her else 0)) + (16 if her else 0)
-        filled = min(int(acfg.buffer_size), cfg.iterations * S)  # type: ignore[union-attr]  # an OffPolicyConfig
-        out["rollouts"] = 0.0
-        out["replay"] = float(P * filled * per_transition)
+    out = cfg.algorithm.estimate_memory(cfg, acfg, obs_dim, act_dim, goal_dim)
+    P, N, E = cfg.population, acfg.num_envs, cfg.eval_episodes
     workers = auto_workers(cfg, N)
     env_mb = ENV_MEMORY_MB.get(cfg.env, 10.0)
     out["environments"] = (P * (N + E) * env_mb + 2 * workers * WORKER_MEMORY_MB) * 2**20
@@ -188,8 +166,7 @@ def check_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim: in
         return
     gib = 2**30
     detail = ", ".join(f"{k} {v / gib:.1f}" for k, v in parts.items() if v >= 0.05 * gib)
-    knobs = "population, steps_per_iteration" + ("" if cfg.algo == "ppo" else f" or {cfg.algo}.buffer_size") \
-        + " or eval_episodes"
+    knobs = ", ".join(["population", "steps_per_iteration", *cfg.algorithm.memory_knobs]) + " or eval_episodes"
     raise ValueError(f"this spec needs about {need / gib:.1f} GiB of memory ({detail} GiB; population "
                      f"{cfg.population}, steps_per_iteration {cfg.steps_per_iteration}), but {avail / gib:.1f} GiB "
                      f"are available; lower {knobs}")
@@ -303,6 +280,7 @@ def _restore_damaged_tables(out: Path, cfg: ExperimentConfig, state: dict) -> No
     row so far) when one of them is damaged, saying so in one line; intact tables are left as they are."""
     damage = check_tables(out)
     if damage is None:
+        _say_edited_rows(out, state)
         return
     print(f"assistrl: {damage}; {CHECKPOINT_FILE} holds every row so far: the tables are rewritten from it",
           file=sys.stderr)
@@ -312,6 +290,27 @@ def _restore_damaged_tables(out: Path, cfg: ExperimentConfig, state: dict) -> No
         log.write_tables()
     else:  # a checkpoint without metrics rows: metrics.csv is not rewritten
         write_tables(out, log.rows, log.lineage)
+
+
+def _say_edited_rows(out: Path, state: dict) -> None:
+    """Say in one line which rows of an intact ``results.csv`` differ from the checkpoint's (edited by hand,
+    or written by another run): the next checkpoint rewrites the table from ``checkpoint.pt``."""
+    from .runfolder import rows_to_csv
+
+    path = out / RESULTS_FILE
+    if not path.is_file():
+        return
+    rows = [{**r, "failed": r.get("failed", 0)} for r in state.get("rows", [])]
+    want = rows_to_csv(rows, RESULTS_COLUMNS).splitlines()[1:]
+    have = path.read_text().splitlines()[1:]
+    changed = [i for i, line in enumerate(have[:len(want)]) if line != want[i]]
+    if not changed:
+        return
+    names = [f"repeat {rows[i]['repeat']} iteration {rows[i]['iteration']} member {rows[i]['member']}"
+             for i in changed[:3]]
+    more = f" and {len(changed) - 3} more" if len(changed) > 3 else ""
+    print(f"assistrl: {len(changed)} row(s) of {path} differ from {CHECKPOINT_FILE} ({'; '.join(names)}{more}); "
+          f"they are rewritten from the checkpoint", file=sys.stderr)
 
 
 class _Curriculum:

@@ -196,17 +196,12 @@ TIMING_METRICS = ("steps_per_s",)
 
 
 def metric_columns(algo: str, env: str | None = None, env_kwargs: Mapping[str, Any] | None = None) -> list[str]:
-    """The columns of ``metrics.csv`` for ``algo`` (``ppo``, ``ddpg`` or ``td3``) on ``env`` built with
-    ``env_kwargs``: an assist reading with stages (FetchPush's waypoint) adds ``assist_stage``, the mean
-    stage at the end of the training episodes."""
-    if algo == "ppo":
-        from .trainer.ppo import PPO_METRICS
+    """The columns of ``metrics.csv`` for the algorithm named ``algo`` (its descriptor's metrics,
+    :mod:`assistrl.algorithms`) on ``env`` built with ``env_kwargs``: an assist reading with stages
+    (FetchPush's waypoint) adds ``assist_stage``, the mean stage at the end of the training episodes."""
+    from .algorithms import algorithm
 
-        algo_metrics: tuple[str, ...] = PPO_METRICS
-    else:
-        from .trainer.offpolicy import OFFPOLICY_METRICS
-
-        algo_metrics = OFFPOLICY_METRICS
+    algo_metrics = algorithm(algo).metric_names()
     from .assist.core import stages_of
 
     staged = (STAGE_METRIC,) if env is not None and stages_of(env, env_kwargs) else ()

@@ -38,27 +38,23 @@ import types
 import typing
 from contextvars import ContextVar
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Literal, NoReturn, cast
+from typing import Annotated, Any, Literal, NoReturn, cast
 
-from pydantic import BeforeValidator, Field, model_validator
+from pydantic import BeforeValidator, Field, field_validator, model_validator
 
 from . import schedules as sched
+from .algorithms import Algorithm, algorithm, algorithm_names
 from .assist import assisted_env_ids
 from .assist.core import max_alpha_of
 from .pbt import PBT, PBTConfig
 from .runfolder import CONFIG_FILE, pbt_seed, read_results_rows, read_run_config
 from .validation import SpecError, SpecModel, is_real
 
-if TYPE_CHECKING:
-    from .trainer.offpolicy import OffPolicyConfig
-    from .trainer.ppo import PPOConfig
-
-__all__ = ["ALGOS", "OPTION_KEYS", "SCHEDULES", "AdaptiveOptions", "ConstantOptions", "ExperimentConfig",
+__all__ = ["OPTION_KEYS", "SCHEDULES", "AdaptiveOptions", "ConstantOptions", "ExperimentConfig",
            "ExponentialOptions", "LinearOptions", "NoAssistOptions", "PBTNoAssistOptions", "PBTOptions",
            "PBTSection", "ReplayOptions", "ScheduleOptions", "StepOptions", "load_config", "merge_overrides",
            "read_config_file", "schedules_using", "spec_flags"]
 
-ALGOS = ("ppo", "ddpg", "td3")
 #: set while a run's config.json is read (:meth:`ExperimentConfig.from_dict` with ``recorded=True``);
 #: a context variable because pydantic passes no validation context through a model's ``__init__``
 _RECORDED: ContextVar[bool] = ContextVar("assistrl_spec_recorded", default=False)
@@ -405,7 +401,8 @@ class ExperimentConfig(SpecModel):
     env: str = Field("LunarLander-v3", description="environment id with an assist (see `assistrl envs`)")
     env_kwargs: dict[str, Any] = Field({}, description="keyword arguments of the environment, e.g. {continuous = true}",
                                        json_schema_extra={"flag": None})
-    algo: Literal["ppo", "ddpg", "td3"] = Field("ppo", description="the learning algorithm")
+    algo: str = Field("ppo", description="the learning algorithm: ppo, ddpg, td3, or one registered with "
+                      "assistrl.register_algorithm")
     options: ScheduleOptions = Field(default_factory=PBTOptions, description="the schedule of alpha and its options")
     population: int = Field(16, ge=1, description="members trained side by side")
     iterations: int = Field(60, ge=1, description="iterations per repeat")
@@ -427,11 +424,34 @@ class ExperimentConfig(SpecModel):
                                  json_schema_extra={"flag": None})
     td3: dict[str, Any] = Field({}, description="TD3 hyperparameters (fields of OffPolicyConfig)",
                                 json_schema_extra={"flag": None})
+    algo_tables: dict[str, dict[str, Any]] = Field({}, description=(
+        "the options tables of registered algorithms beyond the built-in three, by name (a spec writes each as "
+        "its own table, [name])"), json_schema_extra={"flag": None})
 
     @classmethod
     def spec_keys(cls) -> list[str]:
-        """The keys a flat spec may have: the fields, ``schedule`` and every schedule option."""
-        return [k for k in cls.model_fields if k != "options"] + ["schedule", *OPTION_KEYS]
+        """The keys a flat spec may have: the fields, ``schedule``, every schedule option and the table of
+        every registered algorithm."""
+        extra = [a for a in algorithm_names() if a not in cls.model_fields]
+        return [k for k in cls.model_fields if k not in ("options", "algo_tables")] + ["schedule", *OPTION_KEYS,
+                                                                                      *extra]
+
+    @field_validator("algo")
+    @classmethod
+    def _registered(cls, value: str) -> str:
+        algorithm(value)  # one line naming the registered algorithms
+        return value
+
+    def algo_table(self, name: str | None = None) -> dict[str, Any]:
+        """The spec's options table of algorithm ``name`` (default: the run's), as written (``{}`` when none)."""
+        name = self.algo if name is None else name
+        value = getattr(self, name) if name in type(self).model_fields else self.algo_tables.get(name, {})
+        return dict(value)
+
+    @property
+    def algorithm(self) -> Algorithm:
+        """The run's algorithm (:class:`~assistrl.algorithms.Algorithm`)."""
+        return algorithm(self.algo)
 
     # -- the flat spec <-> the model ---------------------------------------------------------------
     @model_validator(mode="before")
@@ -446,6 +466,11 @@ class ExperimentConfig(SpecModel):
         if "options" in data:  # the model's own field, not a key of the flat spec
             raise ValueError(f"unknown key(s): ['options']; allowed: {', '.join(sorted(cls.spec_keys()))}")
         d = dict(data)
+        if "algo_tables" in d:  # the model's own field, not a key of the flat spec
+            raise ValueError(f"unknown key(s): ['algo_tables']; allowed: {', '.join(sorted(cls.spec_keys()))}")
+        tables = {name: d.pop(name) for name in algorithm_names() if name not in cls.model_fields and name in d}
+        if tables:
+            d["algo_tables"] = tables
         schedule = d.pop("schedule", "pbt")
         opts: dict[str, Any] = {"schedule": schedule}
         recorded = _RECORDED.get()
@@ -536,15 +561,15 @@ class ExperimentConfig(SpecModel):
         if self.name is None:
             self.name = self.schedule
         if self.steps_per_iteration is None:
-            self.steps_per_iteration = 4000 if self.algo == "ppo" else 1000
+            self.steps_per_iteration = self.algorithm.default_steps
         self._check_env_and_name()
         from .trainer.device import check_device_name
 
         check_device_name(self.device)  # the name only: whether this machine has that GPU is asked when a run starts
         self._check_schedule_options()
         self._build_algo_config()  # refuses a bad table now; algo_config() builds it again from the fields
-        for algo in ALGOS:
-            section = getattr(self, algo)
+        for algo in algorithm_names():
+            section = self.algo_table(algo)
             if algo != self.algo and section:
                 keys = ", ".join(f"{algo}.{k}" for k in sorted(section))
                 _refuse(algo, section, f"this run's algo is {self.algo!r}, so {keys} would be ignored "
@@ -565,11 +590,8 @@ class ExperimentConfig(SpecModel):
         """The schedule's options fit the environment's ``max_alpha``, the population and the run's length."""
         self.options.check(self)
 
-    def _build_algo_config(self) -> PPOConfig | OffPolicyConfig:
-        from .trainer.offpolicy import OffPolicyConfig
-        from .trainer.ppo import PPOConfig
-
-        table = dict(getattr(self, self.algo))
+    def _build_algo_config(self) -> Any:
+        table = self.algo_table()
         for key in ("steps_per_iteration", "algo"):
             if key in table:
                 if key == "algo" and table[key] == self.algo:
@@ -577,10 +599,7 @@ class ExperimentConfig(SpecModel):
                     continue
                 raise ValueError(f"{self.algo}.{key}: set {key} at the top level instead")
         try:
-            if self.algo == "ppo":
-                return PPOConfig.from_dict({**table, "steps_per_iteration": self.steps_per_iteration}, label="ppo")
-            return OffPolicyConfig.from_dict({**table, "algo": self.algo,
-                                              "steps_per_iteration": self.steps_per_iteration}, label=self.algo)
+            return self.algorithm.make_config(table, cast(int, self.steps_per_iteration))
         except SpecError as exc:  # steps_per_iteration is set at the top level: name it so
             text = str(exc)
             if text.startswith(f"{self.algo}.steps_per_iteration = "):
@@ -592,9 +611,10 @@ class ExperimentConfig(SpecModel):
         """PBT's settings (the ``[pbt]`` table)."""
         return cast(PBTConfig, self.pbt)
 
-    def algo_config(self) -> PPOConfig | OffPolicyConfig:
-        """The algorithm's config (PPOConfig or OffPolicyConfig), validated, built from the current
-        fields (so a field changed after construction is used, or refused, here)."""
+    def algo_config(self) -> Any:
+        """The algorithm's options (its descriptor's options model: PPOConfig, OffPolicyConfig, ...),
+        validated, built from the current fields (so a field changed after construction is used, or
+        refused, here)."""
         return self._build_algo_config()
 
     def make_pbt(self, repeat: int) -> PBT | None:
@@ -606,11 +626,17 @@ class ExperimentConfig(SpecModel):
         return self.options.build(self)
 
     @property
+    def selection_rule(self) -> str | None:
+        """PBT's exploit rule in this run (``pbt.selection``: ``"paper"`` or ``"evidence"``), or None for a
+        schedule without PBT."""
+        pbt: PBTConfig | None = getattr(self.options, "pbt", None)
+        return None if pbt is None else pbt.selection
+
+    @property
     def selects_on_evidence(self) -> bool:
         """Whether PBT drives this run under the ``"evidence"`` rule (``pbt.selection``): its run folder
         then has ``selection.csv``."""
-        pbt: PBTConfig | None = getattr(self.options, "pbt", None)
-        return pbt is not None and pbt.selection == "evidence"
+        return self.selection_rule == "evidence"
 
 
 def _check_env_kwargs(kwargs: dict[str, Any], where: str = "env_kwargs") -> None:

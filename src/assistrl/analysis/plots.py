@@ -13,8 +13,9 @@
 * ``<fig>_<variant>_eval_return_by_alpha.png`` and ``<fig>_<variant>_train_return_by_alpha.png`` for
   variants whose schedule is ``constant`` or ``step`` (Figures 3 and 4): one line per assigned alpha,
   with a vertical line where a step schedule switches assist off;
-* ``<fig>_assist_stage.png`` for a figure whose runs record ``assist_stage`` (FetchPush): the assist's
-  stage at the end of the training episodes, per variant;
+* ``<fig>_assist_stage.png`` for a figure whose runs record ``assist_stage`` (FetchPush,
+  FetchPickAndPlace): the assist's stage at the end of the training episodes, per variant, its axis
+  labelled with the stage names of the runs' assist (:func:`assistrl.assist.stages_of`);
 * ``<fig>_<variant>_diagnostics.png`` for every variant whose run folder has ``metrics.csv``: the
   training diagnostics (PPO: approx_kl, entropy, explained variance; DDPG/TD3: critic loss, mean Q,
   actor loss) as top-half mean with band, and every member's alpha over iterations (repeat 0) with
@@ -366,16 +367,21 @@ def _plot_by_alpha(
     return PlotFile(path, fig_label, f"{column}_by_alpha", caption, run.name)
 
 
-_DIAGNOSTICS = {"ppo": (("approx_kl", "approx KL"), ("entropy", "policy entropy"),
-                        ("explained_variance", "explained variance")),
-                "offpolicy": (("critic_loss", "critic loss"), ("q_mean", "mean Q(s, a)"), ("actor_loss", "actor loss"))}
+def _diagnostic_panels(algo: str) -> tuple[tuple[str, str], ...]:
+    """The three diagnostics the run's algorithm names (:attr:`assistrl.algorithms.Algorithm.diagnostics`;
+    a run folder without ``algo``, from before it was recorded, is PPO's); none for an algorithm not
+    registered in this process."""
+    from ..algorithms import algorithm, algorithm_names
+
+    name = algo or algorithm_names()[0]
+    return algorithm(name).diagnostics[:3] if name in algorithm_names() else ()
 
 
 def _plot_diagnostics(fig_label: str, run: RunData, out_dir: Path, n_resamples: int,
                       random_state: int) -> PlotFile | None:
     """Three training diagnostics (top-half mean, band) and every member's alpha with exploits marked."""
     metrics = load_metrics(run)
-    panels = _DIAGNOSTICS["ppo" if run.algo in ("ppo", "") else "offpolicy"]
+    panels = _diagnostic_panels(run.algo)
     if not any(name in metrics and np.isfinite(metrics[name]).any() for name, _ in panels):
         return None
     fig = Figure(figsize=(11.0, 7.0), dpi=100, layout="constrained")
@@ -419,14 +425,34 @@ def _plot_diagnostics(fig_label: str, run: RunData, out_dir: Path, n_resamples: 
     return PlotFile(path, fig_label, "diagnostics", caption, run.name)
 
 
+#: what each stage of an assist with stages means, keyed by the assist's stage names (the caption of
+#: ``<fig>_assist_stage.png``)
+_STAGE_MEANING: dict[tuple[str, ...], str] = {
+    ("lift", "over", "down", "push"): "0 lift, 1 over the pre-push point, 2 down behind the block, 3 pushing",
+    ("over", "down", "close", "carry"): ("0 over the block, 1 down to it with the fingers open, 2 closing the "
+                                         "fingers on it, 3 carrying it to the goal"),
+}
+
+
+def _stage_names(runs: Sequence[RunData]) -> tuple[str, ...]:
+    """The stage names the runs' assist reports (:func:`assistrl.assist.stages_of`), when all runs that have
+    some share them; empty otherwise."""
+    from ..assist.core import stages_of
+
+    found = {stages_of(r.env, r.config.get("env_kwargs") or {}) for r in runs} - {()}
+    return found.pop() if len(found) == 1 else ()
+
+
 def _plot_stage(fig_label: str, variants: list[RunData], out_dir: Path, n_resamples: int,
                 random_state: int) -> PlotFile | None:
-    """The assist's stage at the end of the training episodes (FetchPush: 0 lift ... 3 push), per variant:
-    the mean over the top half of the population (ranked by evaluation return), with its band."""
+    """The assist's stage at the end of the training episodes (FetchPush: 0 lift ... 3 push;
+    FetchPickAndPlace: 0 over ... 3 carry), per variant: the mean over the top half of the population
+    (ranked by evaluation return), with its band."""
     logged = [(r, load_metrics(r).get("assist_stage")) for r in variants]
     stages = [(r, m) for r, m in logged if m is not None and np.isfinite(m).any()]
     if not stages:
         return None
+    names = _stage_names(variants)
     fig = Figure(figsize=(7.5, 4.5), dpi=100, layout="constrained")
     ax = fig.subplots()
     ax.set_title(f"{_fig_title(fig_label)}: assist stage at the end of the training episodes\n"
@@ -436,14 +462,16 @@ def _plot_stage(fig_label: str, variants: list[RunData], out_dir: Path, n_resamp
                           random_state=random_state)
         _draw_band(ax, b, run.name, _variant_color(run.name, k))
     ax.set_xlabel("Iteration")
-    ax.set_ylabel("stage (0 lift, 1 over, 2 down, 3 push)")
-    ax.set_ylim(-0.1, 3.1)
+    top = max(len(names), 4) - 1
+    ax.set_ylabel(f"stage ({', '.join(f'{i} {n}' for i, n in enumerate(names))})" if names else "stage")
+    ax.set_ylim(-0.1, top + 0.1)
     ax.grid(True, alpha=0.3)
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.legend(fontsize=8)
     path = _save(fig, out_dir / f"{fig_label}_assist_stage.png")
-    caption = (f"{_fig_title(fig_label)}: the stage of the waypoint assist (0 lift, 1 over the pre-push point, 2 "
-               "down behind the block, 3 pushing) at the end of the training episodes, from metrics.csv "
+    meaning = _STAGE_MEANING.get(names) or ", ".join(f"{i} {n}" for i, n in enumerate(names))
+    what = f"the stage of the waypoint assist ({meaning})" if meaning else "the stage of the assist"
+    caption = (f"{_fig_title(fig_label)}: {what} at the end of the training episodes, from metrics.csv "
                "(assist_stage); mean over the top half of the population (ranked by evaluation return) with a "
                "bootstrapped 95% CI. In the no-assist arm it shows how far the agent's own gripper went along "
                "the assist's path; a run of a reading without stages (FetchPush's force) has no curve.")

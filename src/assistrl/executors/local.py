@@ -46,8 +46,9 @@ def auto_shards(cfg: ExperimentConfig) -> int:
 
 def make_population(cfg: ExperimentConfig, seed: int, members: list[int] | None = None,
                     num_workers: int | None = None, device: str | None = None) -> Population:
-    """A new population (PPOPopulation, or OffPolicyPopulation for ddpg/td3) of ``cfg`` seeded with
-    ``seed`` (a run uses :func:`~assistrl.runfolder.population_seed`).
+    """A new population of ``cfg`` (its algorithm's population class: PPOPopulation, OffPolicyPopulation
+    for ddpg/td3, ...; :mod:`assistrl.algorithms`) seeded with ``seed`` (a run uses
+    :func:`~assistrl.runfolder.population_seed`).
 
     :param members: the ids of the members it holds (default: all of ``cfg.population``); a shard of
         the Ray executor holds a contiguous part
@@ -56,15 +57,11 @@ def make_population(cfg: ExperimentConfig, seed: int, members: list[int] | None 
     :param device: where its tensors live (default: ``cfg.device``, resolved on this machine; a GPU it
         does not have is a one-line ValueError)
     """
-    from ..trainer.offpolicy import OffPolicyPopulation
-    from ..trainer.ppo import PPOConfig, PPOPopulation
-
     acfg = cfg.algo_config()
     members = list(range(cfg.population)) if members is None else list(members)
     workers = auto_workers(cfg, acfg.num_envs) if num_workers is None else num_workers
     common: dict[str, Any] = dict(seed=seed, num_workers=workers, members=members, eval_episodes=cfg.eval_episodes,
                                   deterministic_eval=cfg.eval_deterministic, env_kwargs=cfg.env_kwargs,
                                   device=cfg.device if device is None else device)
-    if isinstance(acfg, PPOConfig):
-        return PPOPopulation(cfg.env, len(members), acfg, **common)
-    return OffPolicyPopulation(cfg.env, len(members), acfg, **common)
+    population: Population = cfg.algorithm.population_class()(cfg.env, len(members), acfg, **common)
+    return population

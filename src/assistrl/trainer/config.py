@@ -8,7 +8,7 @@ from pydantic import BeforeValidator, Field, model_validator
 
 from ..validation import SpecModel
 
-__all__ = ["AlgoConfig", "HiddenSizes"]
+__all__ = ["AlgoConfig", "HiddenSizes", "network_parameters"]
 
 
 def _as_tuple(value: Any) -> Any:
@@ -45,3 +45,14 @@ class AlgoConfig(SpecModel):
         d["hidden_sizes"] = list(self.hidden_sizes)  # type: ignore[attr-defined]  # a field of every algorithm's config
         return d
 
+
+
+def network_parameters(obs_dim: int, hidden: tuple[int, ...] | list[int], act_dim: int) -> int:
+    """Parameters of one member's actor and critic pair as the memory estimates count them: an MLP of
+    ``hidden`` widths from the observation, with heads of ``act_dim`` and 1 outputs.
+
+    >>> network_parameters(8, (64, 64), 4)
+    5061
+    """
+    sizes = [int(obs_dim), *[int(h) for h in hidden]]
+    return sum(a * b + b for a, b in zip(sizes, sizes[1:])) + sizes[-1] * (act_dim + 1) + act_dim + 1

@@ -118,6 +118,11 @@ class OffPolicyConfig(AlgoConfig):
     def _name(self) -> str:
         return self.algo
 
+    @property
+    def critics(self) -> int:
+        """Critics per member: TD3's twin, DDPG's one."""
+        return 2 if self.algo == "td3" else 1
+
     def _check(self) -> None:
         need = self._need
         need(self.algo in ("ddpg", "td3"), "algo", '"ddpg" or "td3"')
@@ -189,7 +194,7 @@ class OffPolicyPopulation(Population):
         P, hid, D, A, dev = self.P, tuple(c.hidden_sizes), self.obs_dim, self.act_dim, self.device
         g = [self.rng.init_generator(k) for k in range(P)]  # each member's networks from its own generator
         self.actor = StackedMLP(P, (D, *hid, A), c.activation, out_gain=0.01, generator=g, device=dev)
-        n_critics = 2 if c.algo == "td3" else 1
+        n_critics = c.critics
         self.critics = [StackedMLP(P, (D + A, *hid, 1), c.activation, out_gain=1.0, generator=g, device=dev)
                         for _ in range(n_critics)]
         self.actor_target = StackedMLP(P, (D, *hid, A), c.activation, generator=g, device=dev)
@@ -449,3 +454,30 @@ def _warn_if_replay_exceeds_memory(buffer: ReplayBuffer, config: OffPolicyConfig
         f"the replay buffers need {need / 2**30:.1f} GiB when full ({buffer.P} members x {config.buffer_size:,} "
         f"transitions), but only {avail / 2**30:.1f} GiB of memory is available; reduce {config.algo}.buffer_size "
         f"(e.g. --set {config.algo}.buffer_size={fits // 2}) or the population", stacklevel=3)
+
+
+def estimate_memory(cfg: Any, config: OffPolicyConfig, obs_dim: int, act_dim: int,
+                    goal_dim: int = 0) -> dict[str, float]:
+    """Bytes a DDPG or TD3 population of the spec ``cfg`` holds at its largest: ``networks`` (weights,
+    gradients and two Adam moments of the actor, the critic(s) and their targets) and ``replay`` (the
+    replay buffers as far as the run fills them, with HER's goals). The descriptor's estimate
+    (``assistrl.algorithms``)."""
+    from .config import network_parameters
+
+    P, S = int(cfg.population), int(cfg.steps_per_iteration)
+    params = network_parameters(obs_dim, tuple(config.hidden_sizes), act_dim)
+    nets = 2 * (1 + config.critics)  # the actor and each critic, and a target of each
+    her = bool(config.her)
+    per_transition = 4 * (2 * obs_dim + act_dim + 2 + (goal_dim if her else 0)) + (16 if her else 0)
+    filled = min(int(config.buffer_size), int(cfg.iterations) * S)
+    return {"networks": float(P * params * nets * 4 * 4), "rollouts": 0.0, "replay": float(P * filled * per_transition)}
+
+
+def check_env(config: OffPolicyConfig, env: Any) -> None:
+    """Refuse (one line) HER on an environment without goals: ``her = true`` relabels ``achieved_goal``
+    and ``desired_goal``, which only Dict goal observations have."""
+    import gymnasium as gym
+
+    if config.her and not isinstance(env.observation_space, gym.spaces.Dict):
+        raise ValueError(f"{config.algo}.her = true needs a goal-based environment (Dict observations with "
+                         f"achieved_goal and desired_goal); {env.spec.id if env.spec else env} is not one")

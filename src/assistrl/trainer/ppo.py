@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import ClassVar, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import torch
@@ -42,7 +42,7 @@ from .ppo_grad import FlatAdam, FlatParams, clip_rows_, ppo_minibatch
 from .rng import MemberRNG
 from .vec_env import EnvSpec, EpisodeSummary
 
-__all__ = ["PPO_METRICS", "PPOConfig", "PPOPopulation", "Rollout"]
+__all__ = ["PPO_METRICS", "PPOConfig", "PPOPopulation", "Rollout", "estimate_memory"]
 
 #: the diagnostics an iteration reports per member (``metrics.csv``), means over its minibatch updates:
 #: losses as optimised (``value_loss`` is 0.5 x MSE, CleanRL's convention), ``approx_kl`` the
@@ -456,3 +456,16 @@ class PPOPopulation(Population):
         if lrs.shape != (self.P,) or not torch.isfinite(lrs).all() or (lrs <= 0).any():
             raise ValueError(f"need {self.P} finite learning rates > 0, got {lrs.tolist()}")
         self.optimizer.lr.copy_(lrs)
+
+
+def estimate_memory(cfg: Any, config: PPOConfig, obs_dim: int, act_dim: int, goal_dim: int = 0) -> dict[str, float]:
+    """Bytes a PPO population of the spec ``cfg`` holds at its largest: ``networks`` (weights, gradients,
+    two Adam moments of the actor and the critic) and ``rollouts`` (the rollout of obs, action, logp,
+    value, reward, done, advantage and return, its flattened copy for the update and one epoch's
+    permuted copy). The descriptor's estimate (``assistrl.algorithms``)."""
+    from .config import network_parameters
+
+    P, S = int(cfg.population), int(cfg.steps_per_iteration)
+    params = network_parameters(obs_dim, tuple(config.hidden_sizes), act_dim)
+    return {"networks": float(P * params * 2 * 4 * 4), "rollouts": float(3 * P * S * (obs_dim + act_dim + 6) * 4),
+            "replay": 0.0}

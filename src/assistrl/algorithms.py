@@ -1,0 +1,196 @@
+"""The learning algorithms a run can name (``algo``), each described once.
+
+An :class:`Algorithm` says everything the rest of the package needs to know about one algorithm: its
+name (``algo = "ppo"`` and the spec's ``[ppo]`` table), its options model, its population class, the
+columns it adds to ``metrics.csv``, the three diagnostics its plot shows, what actions it needs, its
+default ``steps_per_iteration`` and its memory estimate. The spec, the executors, the driver, the run
+folder, the plots and the CLI read these fields, and none of them compares an algorithm's name with a
+string. PPO, DDPG and TD3 are registered here; a new algorithm is one :func:`register_algorithm` call
+(``tests/test_extending.py`` adds one from outside the package, CONTRIBUTING.md "Extending assistrl").
+
+The built-ins name their classes by import path (``"assistrl.trainer.ppo:PPOPopulation"``), resolved on
+first use, so that reading a descriptor (the analysis does, for its diagnostics) never imports torch;
+a user's descriptor may give the classes themselves.
+
+>>> algorithm("td3").diagnostics[0]
+('critic_loss', 'critic loss')
+>>> algorithm("sac")  # doctest: +ELLIPSIS
+Traceback (most recent call last):
+...
+ValueError: algo = 'sac' is not allowed: must be one of ppo, ddpg, td3 (or register one with ...)
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = ["Algorithm", "algorithm", "algorithm_names", "register_algorithm", "unregister_algorithm"]
+
+
+def _resolve(target: Any) -> Any:
+    """``"module:attribute"`` imported; anything else returned as it is."""
+    if not isinstance(target, str):
+        return target
+    module, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+@dataclass(frozen=True)
+class Algorithm:
+    """One learning algorithm, as the package sees it.
+
+    :param name: what ``algo`` names it, and the name of its options table in a spec (``[name]``)
+    :param config: its options model: a :class:`~assistrl.validation.SpecModel` subclass whose
+        ``from_dict(table, label=name)`` validates the table (``steps_per_iteration`` included, which the
+        spec sets at the top level), whose ``_label`` is the algorithm's name (the prefix of its fields
+        in messages: ``ppo.learning_rate = -1 is not allowed``) and whose instances have ``num_envs``,
+        ``hidden_sizes`` and ``to_dict()`` (:class:`~assistrl.trainer.config.AlgoConfig` gives the last);
+        or its import path ``"module:Class"``
+    :param population: its population class (a :class:`~assistrl.trainer.base.Population` subclass)
+        built as ``population(env_id, members, config, seed=, num_workers=, members=, eval_episodes=,
+        deterministic_eval=, env_kwargs=, device=)``; or its import path
+    :param metrics: the diagnostics an iteration reports per member, the columns ``metrics.csv`` adds
+        after the common ones (or the import path of that tuple)
+    :param diagnostics: up to three ``(metric, label)`` panels of the run's diagnostics plot
+    :param continuous_actions: whether it needs a ``Box`` action space (refused before a run otherwise)
+    :param default_steps: ``steps_per_iteration`` when the spec gives none
+    :param memory: ``memory(cfg, config, obs_dim, act_dim, goal_dim) -> {part: bytes}``: what the
+        algorithm holds at its largest (``networks``, ``rollouts``, ``replay``...), by which a spec that
+        cannot fit is refused; or its import path; None counts nothing
+    :param memory_knobs: the options that lower its memory, named in the refusal (``ddpg.buffer_size``)
+    :param check_env: ``check_env(config, env)`` raises ``ValueError`` (one line) when the algorithm with
+        these options cannot train in ``env`` (an environment built from the spec); or its import path
+    :param config_extra: keys added to the table before ``config.from_dict`` (DDPG and TD3 share one
+        options model and tell it which they are: ``{"algo": "td3"}``)
+    :param summary: one line for ``assistrl train --help`` and the docs
+    """
+
+    name: str
+    config: Any
+    population: Any
+    metrics: Any = ()
+    diagnostics: tuple[tuple[str, str], ...] = ()
+    continuous_actions: bool = False
+    default_steps: int = 1000
+    memory: Any = None
+    memory_knobs: tuple[str, ...] = ()
+    check_env: Any = None
+    config_extra: Mapping[str, Any] = field(default_factory=dict)
+    summary: str = ""
+
+    def config_class(self) -> Any:
+        """The options model (imported on first use)."""
+        return _resolve(self.config)
+
+    def population_class(self) -> Any:
+        """The population class (imported on first use)."""
+        return _resolve(self.population)
+
+    def metric_names(self) -> tuple[str, ...]:
+        """The columns it adds to ``metrics.csv``."""
+        return tuple(_resolve(self.metrics))
+
+    def make_config(self, table: Mapping[str, Any], steps_per_iteration: int) -> Any:
+        """Its options, validated, from a spec's table and the spec's ``steps_per_iteration``."""
+        data = {**dict(table), **dict(self.config_extra), "steps_per_iteration": steps_per_iteration}
+        return self.config_class().from_dict(data, label=self.name)
+
+    def estimate_memory(self, cfg: Any, config: Any, obs_dim: int, act_dim: int, goal_dim: int) -> dict[str, float]:
+        """Bytes by part (:attr:`memory`); empty when the descriptor gives no estimate."""
+        fn = _resolve(self.memory)
+        return {} if fn is None else dict(fn(cfg, config, obs_dim, act_dim, goal_dim))
+
+    def check(self, config: Any, env: Any) -> None:
+        """Refuse (``ValueError``, one line) an environment this algorithm cannot act in."""
+        import gymnasium as gym
+
+        if self.continuous_actions and not isinstance(env.action_space, gym.spaces.Box):
+            raise ValueError(f"algo = {self.name!r} needs continuous actions; {env.spec.id if env.spec else env} has "
+                             f"{env.action_space} (use an algorithm for discrete actions, such as 'ppo', or "
+                             "env_kwargs = {continuous = true} for LunarLander)")
+        fn = _resolve(self.check_env)
+        if fn is not None:
+            fn(config, env)
+
+
+_REGISTRY: dict[str, Algorithm] = {}
+
+
+def register_algorithm(descriptor: Algorithm, *, overwrite: bool = False) -> None:
+    """Make ``descriptor`` an algorithm a spec can name (``algo = descriptor.name``, its options in
+    ``[descriptor.name]``).
+
+    :param descriptor: the :class:`Algorithm`
+    :param overwrite: replace an algorithm of the same name instead of raising ``ValueError``
+    """
+    if not isinstance(descriptor, Algorithm):
+        raise TypeError(f"register_algorithm takes an Algorithm, got {type(descriptor).__name__}")
+    name = descriptor.name
+    if not isinstance(name, str) or not name.isidentifier() or not name.islower():
+        raise ValueError(f"algorithm name = {name!r} is not allowed: must be a lower-case identifier (it names the "
+                         "spec's table of its options)")
+    if name in _RESERVED:
+        raise ValueError(f"algorithm name = {name!r} is not allowed: it is a field of the spec")
+    if name in _REGISTRY and not overwrite:
+        raise ValueError(f"an algorithm named {name!r} is registered already; pass overwrite=True to replace it")
+    _REGISTRY[name] = descriptor
+
+
+def unregister_algorithm(name: str) -> None:
+    """Remove the algorithm ``name`` registered by :func:`register_algorithm` (a test's or a plugin's);
+    the built-in ones stay."""
+    if name in _BUILTIN:
+        raise ValueError(f"algo = {name!r} is built in and cannot be unregistered")
+    _REGISTRY.pop(name, None)
+
+
+def algorithm_names() -> tuple[str, ...]:
+    """The names of the registered algorithms, the built-ins first."""
+    return tuple(_REGISTRY)
+
+
+def algorithm(name: str) -> Algorithm:
+    """The registered algorithm ``name``; a one-line ``ValueError`` naming the allowed ones otherwise."""
+    if isinstance(name, str) and name in _REGISTRY:
+        return _REGISTRY[name]
+    raise ValueError(f"algo = {name!r} is not allowed: must be one of {', '.join(_REGISTRY)} (or register one with "
+                     "assistrl.register_algorithm)")
+
+
+#: names an algorithm cannot take: the spec's own fields and flat keys
+_RESERVED = frozenset({"name", "figure", "env", "env_kwargs", "algo", "options", "population", "iterations",
+                       "steps_per_iteration", "eval_episodes", "eval_deterministic", "seed", "repeats", "num_workers",
+                       "device", "schedule", "alpha", "alpha_end", "step_until", "decay_iterations", "replay_from",
+                       "pbt", "adaptive"})
+
+_OFFPOLICY_DIAGNOSTICS = (("critic_loss", "critic loss"), ("q_mean", "mean Q(s, a)"), ("actor_loss", "actor loss"))
+
+
+def _builtins() -> list[Algorithm]:
+    ppo = Algorithm(
+        name="ppo", config="assistrl.trainer.ppo:PPOConfig", population="assistrl.trainer.ppo:PPOPopulation",
+        metrics="assistrl.trainer.ppo:PPO_METRICS",
+        diagnostics=(("approx_kl", "approx KL"), ("entropy", "policy entropy"),
+                     ("explained_variance", "explained variance")),
+        default_steps=4000, memory="assistrl.trainer.ppo:estimate_memory",
+        summary="proximal policy optimisation, discrete or continuous actions (the paper's)")
+    off: dict[str, Any] = dict(
+        config="assistrl.trainer.offpolicy:OffPolicyConfig",
+        population="assistrl.trainer.offpolicy:OffPolicyPopulation",
+        metrics="assistrl.trainer.offpolicy:OFFPOLICY_METRICS", diagnostics=_OFFPOLICY_DIAGNOSTICS,
+        continuous_actions=True, default_steps=1000, memory="assistrl.trainer.offpolicy:estimate_memory",
+        check_env="assistrl.trainer.offpolicy:check_env")
+    return [ppo,
+            Algorithm(name="ddpg", memory_knobs=("ddpg.buffer_size",), config_extra={"algo": "ddpg"},
+                      summary="deep deterministic policy gradient, continuous actions, optional HER (Figure 6)", **off),
+            Algorithm(name="td3", memory_knobs=("td3.buffer_size",), config_extra={"algo": "td3"},
+                      summary="twin delayed DDPG, continuous actions, optional HER", **off)]
+
+
+for _descriptor in _builtins():
+    register_algorithm(_descriptor)
+#: the algorithms of the package itself
+_BUILTIN = frozenset(_REGISTRY)
