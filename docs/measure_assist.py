@@ -7,8 +7,11 @@ heuristic pilot over 10 seeds, for each reading of Eq. 4-5 in READINGS (the assi
 ``clamp_compensation``), then how many of those steps left LunarLander's declared observation space
 (what Gymnasium's environment checker warns about). FetchReach-v4 (sparse): success rate of random
 actions over 20 episodes (success at the episode's last step, and at any step). FetchPush-v4 (sparse),
-each reading: success of a zero policy over 20 seeds and the stage the waypoint assist ended in. MountainCar-v0 and
-MountainCarContinuous-v0: how often a car that never pushes reaches the flag, over 20 seeds.
+each reading: success of a zero policy over 20 seeds and the stage the waypoint assist ended in.
+FetchPickAndPlace-v4 (sparse): success of a zero policy and of random actions over 20 seeds, with the
+goals in the air (half of FetchPickAndPlace's goals, up to 0.45 m above the table) counted apart, and
+the stage the assist ended in. MountainCar-v0 and MountainCarContinuous-v0: how often a car that never
+pushes reaches the flag, over 20 seeds.
 
     python docs/measure_assist.py --only push mountaincar     # just those tables
 """
@@ -73,6 +76,7 @@ def fetch(alpha: float, episodes: int = 20) -> tuple[float, float]:
 
 
 PUSH_ALPHAS = [0.0, 1.0, 3.0, 5.0, 10.0, 15.0, 20.0]
+PICK_ALPHAS = [0.0, 1.0, 3.0, 5.0, 10.0, 15.0, 20.0]
 CAR_ALPHAS = [0.0, 0.01, 0.1, 0.2, 0.25, 0.3, 0.5, 1.0]
 
 
@@ -91,6 +95,32 @@ def push(alpha: float, mode: str, seeds=range(20)) -> tuple[float, np.ndarray]:
         success += info["is_success"] > 0
         stages[info["stage"]] += 1
     return success / len(seeds), stages
+
+
+def pick(alpha: float, policy: str, seeds=range(20)) -> tuple[int, int, int, int, np.ndarray]:
+    """A zero policy's (``policy="zero"``) or random actions' (``"random"``, the action space seeded with
+    the episode's seed) episodes on FetchPickAndPlace-v4: (successes at the end of the 50 steps, episodes,
+    successes with the goal in the air, episodes with the goal in the air, count of episodes that ended in
+    each stage). A goal is in the air when it is above the block's height on the table."""
+    success = air = air_success = 0
+    stages = np.zeros(4, int)
+    for seed in seeds:
+        env = assistrl.make("FetchPickAndPlace-v4", alpha=alpha)
+        obs, _ = env.reset(seed=seed)
+        env.action_space.seed(seed)
+        in_air = bool(obs["desired_goal"][2] > env.unwrapped.height_offset)
+        zero = np.zeros(env.action_space.shape, env.action_space.dtype)
+        while True:
+            action = zero if policy == "zero" else env.action_space.sample()
+            _, _, term, trunc, info = env.step(action)
+            if term or trunc:
+                break
+        hit = bool(info["is_success"] > 0)
+        success += hit
+        air += in_air
+        air_success += hit and in_air
+        stages[info["stage"]] += 1
+    return success, len(seeds), air_success, air, stages
 
 
 def mountain_car(alpha: float, env_id: str, seeds=range(20)) -> tuple[float, float]:
@@ -121,6 +151,20 @@ def push_tables() -> None:
             print("| final stage (lift/over/down/push) | " + " | ".join("/".join(map(str, st)) for _, st in res) + " |")
 
 
+def pick_tables() -> None:
+    print("| FetchPickAndPlace-v4, 20 seeds | " + " | ".join(f"alpha {a:g}" for a in PICK_ALPHAS) + " |")
+    print("| --- | " + " | ".join("---" for _ in PICK_ALPHAS) + " |")
+    for policy in ("zero", "random"):
+        res = [pick(a, policy) for a in PICK_ALPHAS]
+        label = "zero policy" if policy == "zero" else "random actions"
+        print(f"| {label}: success | " + " | ".join(f"{s / n:.2f}" for s, n, _, _, _ in res) + " |")
+        print(f"| {label}: goal in the air | " + " | ".join(f"{sa}/{na}" for _, _, sa, na, _ in res) + " |")
+        print(f"| {label}: goal on the table | "
+              + " | ".join(f"{s - sa}/{n - na}" for s, n, sa, na, _ in res) + " |")
+        print(f"| {label}: final stage (over/down/close/carry) | "
+              + " | ".join("/".join(map(str, st)) for *_, st in res) + " |")
+
+
 def car_tables() -> None:
     print("| car that never pushes, 20 seeds | " + " | ".join(f"alpha {a:g}" for a in CAR_ALPHAS) + " |")
     print("| --- | " + " | ".join("---" for _ in CAR_ALPHAS) + " |")
@@ -144,8 +188,8 @@ def _outside_cell(obs: list, steps: float) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--only", nargs="+", choices=["lander", "reach", "push", "mountaincar"],
-                        default=["lander", "reach", "push", "mountaincar"], help="the tables to measure")
+    parser.add_argument("--only", nargs="+", choices=["lander", "reach", "push", "pick", "mountaincar"],
+                        default=["lander", "reach", "push", "pick", "mountaincar"], help="the tables to measure")
     only = parser.parse_args().only
     if "lander" in only:
         lander_tables()
@@ -154,6 +198,9 @@ def main() -> None:
     if "push" in only:
         print()
         push_tables()
+    if "pick" in only:
+        print()
+        pick_tables()
     if "mountaincar" in only:
         print()
         car_tables()

@@ -19,14 +19,16 @@ from .core import (
     stages_of,
 )
 from .fetch import FetchReachAssist, make_robotics_env
+from .fetch_pick import FetchPickAndPlaceAssist
 from .fetch_push import FetchPushAssist
 from .lunar_lander import LunarLanderAssist
-from .mountain_car import MountainCarAssist
+from .mountain_car import MountainCarAssist, make_mountain_car
 
 __all__ = [
     "ActionAssist",
     "Assist",
     "AssistWrapper",
+    "FetchPickAndPlaceAssist",
     "FetchPushAssist",
     "FetchReachAssist",
     "GoalAssistWrapper",
@@ -47,8 +49,10 @@ def _register_builtins() -> None:
         register_assist(env_id, FetchReachAssist, partial(make_robotics_env, env_id), overwrite=True)
     for env_id in ("FetchPush-v4", "FetchPushDense-v4"):
         register_assist(env_id, FetchPushAssist, partial(make_robotics_env, env_id), overwrite=True)
+    for env_id in ("FetchPickAndPlace-v4", "FetchPickAndPlaceDense-v4"):
+        register_assist(env_id, FetchPickAndPlaceAssist, partial(make_robotics_env, env_id), overwrite=True)
     for env_id in ("MountainCar-v0", "MountainCarContinuous-v0"):
-        register_assist(env_id, MountainCarAssist, overwrite=True)
+        register_assist(env_id, MountainCarAssist, partial(make_mountain_car, env_id), overwrite=True)
 
 
 _register_builtins()

@@ -328,7 +328,7 @@ def assisted_env_ids() -> list[str]:
 
 
 #: keyword arguments of ``make`` that go to the Assist rather than to the environment
-_ASSIST_KWARGS = ("mode", "clamp_compensation")
+_ASSIST_KWARGS = ("mode", "clamp_compensation", "over_height")
 
 
 def make(env_id: str, alpha: float = 0.0, **env_kwargs: Any) -> AssistWrapper:
@@ -336,8 +336,9 @@ def make(env_id: str, alpha: float = 0.0, **env_kwargs: Any) -> AssistWrapper:
 
     :param env_id: an id from :func:`assisted_env_ids` (``"assistrl/"`` in front is accepted)
     :param alpha: the initial assist level (a finite number ``>= 0``)
-    :param env_kwargs: passed to the environment, except the assist's own options (``mode`` and
-        ``clamp_compensation`` for LunarLander)
+    :param env_kwargs: passed to the environment, except the assist's own options (:data:`_ASSIST_KWARGS`:
+        ``mode`` and ``clamp_compensation`` for LunarLander, ``mode`` for FetchPush, ``mode`` and
+        ``over_height`` for FetchPickAndPlace)
 
     >>> import assistrl
     >>> env = assistrl.make("LunarLander-v3", alpha=0.01, continuous=True)

@@ -22,19 +22,73 @@ would leave the car just short of it with the slope pulling it back. ``alpha = 1
 the hilltop in one step; larger values would overshoot the track's end, so ``max_alpha = 1``.
 ``alpha = 0`` leaves the state untouched: the same seed and actions give bit-identical trajectories.
 
-Measured with a policy that never pushes (``python docs/measure_assist.py --env MountainCar``, table in
+Measured with a policy that never pushes (``python docs/measure_assist.py --only mountaincar``, table in
 ``docs/assist.md``).
+
+Both ids take the same options, those of gymnasium's two car classes (``render_mode``,
+``goal_velocity``) and of ``gymnasium.make`` (``max_episode_steps``, ``disable_env_checker``).
+:func:`make_mountain_car` refuses any other in one line that names the allowed ones; ``continuous``
+(LunarLander-v3's switch between its discrete and its continuous actions) is refused with the id of
+each car, because here the two action spaces are two ids.
 """
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import load_env_creator
 
 from .core import Assist
 
-__all__ = ["MountainCarAssist"]
+__all__ = ["MountainCarAssist", "car_options", "make_mountain_car"]
+
+#: what each car's actions are, for the message that refuses ``continuous``
+CAR_ACTIONS = {"MountainCar-v0": "actions 0, 1, 2: push left, none, right",
+               "MountainCarContinuous-v0": "a force in [-1, 1]"}
+#: the keyword arguments of ``gymnasium.make`` itself
+MAKE_OPTIONS = ("max_episode_steps", "disable_env_checker")
+
+
+def car_options(env_id: str) -> tuple[str, ...]:
+    """The keyword arguments ``assistrl.make(env_id, ...)`` passes on for a car: those of the car's class
+    (read from its signature) and of ``gymnasium.make``, sorted.
+
+    >>> car_options("MountainCar-v0")
+    ('disable_env_checker', 'goal_velocity', 'max_episode_steps', 'render_mode')
+    """
+    entry = gym.spec(env_id).entry_point
+    creator: Any = load_env_creator(entry) if isinstance(entry, str) else entry
+    own = [name for name, p in inspect.signature(creator).parameters.items()
+           if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    return tuple(sorted({*own, *MAKE_OPTIONS}))
+
+
+def make_mountain_car(env_id: str, **kwargs: Any) -> gym.Env:
+    """``gymnasium.make(env_id, **kwargs)`` for ``MountainCar-v0`` or ``MountainCarContinuous-v0``, refusing
+    in one line an option the car does not take (:func:`car_options`).
+
+    :param env_id: ``"MountainCar-v0"`` or ``"MountainCarContinuous-v0"``
+    :param kwargs: the car's options
+    :raises ValueError: for an option outside :func:`car_options`
+
+    >>> make_mountain_car("MountainCar-v0", continuous=True)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: MountainCar-v0 does not take continuous=True: the car's two action spaces are two ids, ...
+    """
+    allowed = car_options(env_id)
+    if "continuous" in kwargs:
+        ids = " and ".join(f"{i} ({a})" for i, a in CAR_ACTIONS.items())
+        raise ValueError(f"{env_id} does not take continuous={kwargs['continuous']!r}: the car's two action "
+                         f"spaces are two ids, {ids}; {env_id} takes {', '.join(allowed)}")
+    unknown = sorted(set(kwargs) - set(allowed))
+    if unknown:
+        raise ValueError(f"{env_id} does not take the option(s) {', '.join(unknown)}: "
+                         f"it takes {', '.join(allowed)}")
+    return gym.make(env_id, **kwargs)
 
 
 class MountainCarAssist(Assist):
