@@ -1,4 +1,5 @@
-"""Claims B1-B3 (beyond the paper): the rules on synthetic numbers, and their rows from run folders."""
+"""Claims B1-B5 and E1-E4 (beyond the paper): the rules on synthetic numbers, and their rows from run
+folders."""
 
 from __future__ import annotations
 
@@ -9,9 +10,10 @@ import numpy as np
 from test_analysis import NR, fetch_folder, write_run
 
 from assistrl.analysis import evaluate_claims, load_runs
-from assistrl.analysis.beyond import claim_b1, claim_b2, claim_b3
-from assistrl.analysis.claims import HELD, NOT_HELD, NOT_RUN
+from assistrl.analysis.beyond import claim_b1, claim_b2, claim_b3, claim_b4, claim_b5
+from assistrl.analysis.claims import HELD, NOT_HELD, NOT_RUN, claim_result
 from assistrl.analysis.evidence import _last_mean
+from assistrl.analysis.selection_claims import claim_e1, claim_e2, claim_e3, claim_e4
 
 
 def test_b1_needs_the_assisted_arm_to_push_and_the_plain_arm_not_to():
@@ -54,6 +56,36 @@ def test_b3_counts_repeats():
     assert claim_b3([95, 89, 10], [-5, 0, 0]).verdict == NOT_HELD  # only 1 of 3 assisted repeats >= 90
     assert claim_b3([95, 95, 95], [50, 60, 0]).verdict == NOT_HELD  # 50 is not below 50
     assert claim_b3(None, [0, 0, 0]).verdict == NOT_RUN
+
+
+def test_b4_needs_success_and_a_lead_over_no_assist():
+    assert claim_b4(0.3, 0.1).verdict == HELD
+    assert claim_b4(0.29, 0.0).verdict == NOT_HELD  # below 0.3
+    assert claim_b4(0.5, 0.31).verdict == NOT_HELD  # a lead of 0.19
+    assert claim_b4(0.5, 0.3).verdict == HELD  # a lead of exactly 0.2
+    assert claim_b4(None, 0.0).verdict == NOT_RUN and "her-pick" in claim_b4(None, 0.0).measured
+
+
+def test_b5_counts_repeats_on_both_sides():
+    assert claim_b5([-120, -150, -200], [-200, -190, -120]).verdict == HELD  # 2 of 3 each, thresholds inclusive
+    assert claim_b5([-120, -151, -200], [-200, -200, -200]).verdict == NOT_HELD  # 1 of 3 assisted repeats
+    assert claim_b5([-120, -120, -120], [-189, -200, -150]).verdict == NOT_HELD  # 1 of 3 plain repeats fail
+    assert claim_b5(None, [-200] * 3).verdict == NOT_RUN
+
+
+def test_e_claims_follow_their_rows_and_numbers():
+    held, not_held = (claim_result(n, v, "x", figure="fig1-evidence") for n, v in ((1, HELD), (2, NOT_HELD)))
+    assert claim_e1([held, held]).verdict == HELD
+    assert claim_e1([held, not_held]).verdict == NOT_HELD
+    assert claim_e1([]).verdict == NOT_RUN
+    assert claim_e2(0.5, 0).verdict == HELD
+    assert claim_e2(0.6, 1).verdict == NOT_HELD  # a copy member index decided
+    assert claim_e2(0.49, 0).verdict == NOT_HELD
+    assert claim_e2(None, None).verdict == NOT_RUN
+    assert claim_e3(0.6).verdict == HELD and claim_e3(0.59).verdict == NOT_HELD and claim_e3(None).verdict == NOT_RUN
+    e4 = claim_e4([held, held, held], by_evidence=12, decisions=48)
+    assert e4.verdict == HELD and "12 of 48 (0.25)" in e4.measured
+    assert claim_e4([held, not_held], 1, 4).verdict == NOT_HELD
 
 
 def test_final_is_the_mean_of_the_last_six_finite_iterations():

@@ -27,7 +27,8 @@ TINY = {"iterations": 3, "steps_per_iteration": 64, "eval_episodes": 1, "num_wor
 #: presets whose tiny run takes over about 5 s on 2 cores (FetchReach, DDPG, two arms): the slow tier
 SLOW_PRESETS = {"adaptive", "adaptive-fetch", "fig1", "fig1-impulse", "fig1-plain", "fig2", "fig3-impulse",
                 "fig3-plain", "fig4", "fig5", "fig6", "push", "push-force", "her-reach", "her-push", "mountaincar",
-                "fig1-evidence", "push-evidence", "her-push-evidence", "fig5-evidence"}
+                "fig1-evidence", "push-evidence", "her-push-evidence", "fig5-evidence", "her-pick",
+                "mountaincar-discrete"}
 #: presets whose paper budget is not 60 iterations: her-reach is 20 iterations of 1,000 steps
 PAPER_ITERATIONS = {"her-reach": 20}
 
@@ -68,8 +69,10 @@ def test_every_preset_runs_at_a_tiny_budget(figure, tmp_path):
     folder = reproduce(figure, "quick", tmp_path, progress=False, overrides=overrides)
     meta = json.loads((folder / "figure.json").read_text())
     assert meta["budget"] == "quick" and set(meta["variants"]) == {c.name for c in preset_configs(figure, "quick")}
-    # every trained variant records the code version (git commit) that produced it
+    # every trained variant records the code version (git commit) that produced it, a PBT variant its rule
     assert all(v["commits"] and v["commits"][0] for v in meta["variants"].values())
+    for c in preset_configs(figure, "quick"):
+        assert meta["variants"][c.name].get("pbt_selection") == c.selection_rule
     assert (folder / "REPORT.md").is_file()
     assert list(folder.glob("*.png"))
     if figure in ("push", "her-push"):  # the waypoint assist's stage at the episodes' ends, and its plot

@@ -12,7 +12,8 @@ figure, and ``[budget.quick]`` the overrides of the smoke-test budget. ``--budge
 paper's budget as written in ``[common]``.
 
 ``reproduce`` writes a *figure folder* ``OUT/figN/`` with one run folder per variant, a ``figure.json``
-(budget, wall time of this command and the runs' checkpointed training time, command, machine), the plots and
+(budget, wall time of this command and the runs' checkpointed training time, command, machine, and per variant
+the commits that trained it and, for a PBT variant, the exploit rule ``pbt_selection``), the plots and
 ``REPORT.md``. It is resumable: a finished variant is skipped, an interrupted one is resumed from its
 checkpoint. A variant whose resolved spec equals a finished run of another figure under ``OUT`` (e.g. Figure
 2's PBT arm, which is Figure 1's) is copied rather than trained again.
@@ -55,8 +56,10 @@ ABLATIONS = ("fig1-plain", "fig1-impulse", "fig3-plain", "fig3-impulse", "fig4-p
 #: experiments beyond the paper: ``adaptive`` and ``adaptive-fetch`` compare the population-free adaptive
 #: schedule with PBT and no assist at equal compute; ``push``, ``her-reach``, ``mountaincar`` and
 #: ``her-push`` test assist where plain RL fails (claims B1-B3, docs/results/README.md); ``push-force`` is
-#: ``push`` with the force reading of the FetchPush assist, claim B1's ablation
-EXTENSIONS = ("adaptive", "adaptive-fetch", "push", "push-force", "her-reach", "mountaincar", "her-push")
+#: ``push`` with the force reading of the FetchPush assist, claim B1's ablation; ``her-pick`` and
+#: ``mountaincar-discrete`` test the staged FetchPickAndPlace assist and MountainCar-v0 (claims B4, B5)
+EXTENSIONS = ("adaptive", "adaptive-fetch", "push", "push-force", "her-reach", "mountaincar", "her-push", "her-pick",
+              "mountaincar-discrete")
 #: a preset's PBT arm rerun under PBT's evidence rule (``pbt.selection = "evidence"``), its no-assist arm the
 #: preset's own (claims E1-E4, docs/results/README.md); the report checks fig1's and fig5's claims on
 #: ``fig1-evidence`` and ``fig5-evidence`` in rows of their own, as on an ablation
@@ -221,19 +224,10 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
             continue
         t0 = time.perf_counter()
         source = None if run_dir.exists() else _find_reusable(root, cfg, run_dir)
+        if cfg.selection_rule is not None:
+            info["pbt_selection"] = cfg.selection_rule  # the exploit rule it trains under (a reused one: the same spec)
         if source is not None:
-            shutil.copytree(source, run_dir, ignore=shutil.ignore_patterns("*.png", "REPORT.md", "tb"))
-            copied = read_run_config(run_dir)
-            copied.update(name=cfg.name, figure=cfg.figure)
-            write_run_config(run_dir, copied)
-            # relative to this figure folder (``../fig1/pbt``): the record names no path of this machine and
-            # stays true wherever the results folder is copied
-            info["reused_from"] = Path(os.path.relpath(source, fig_dir)).as_posix()
-            src_meta = source.parent / "figure.json"
-            if src_meta.is_file():
-                src_info = json.loads(src_meta.read_text()).get("variants", {}).get(source.name, {})
-                if src_info.get("commits"):
-                    info["commits"] = list(src_info["commits"])
+            _copy_reused(source, run_dir, cfg, info)
         else:
             _note_commit(info)
             try:
@@ -264,6 +258,23 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
         write_report([fig_dir], fig_dir / "REPORT.md",
                      command=f"assistrl reproduce {figure} --budget {budget} --out {root}")
     return fig_dir
+
+
+def _copy_reused(source: Path, run_dir: Path, cfg: ExperimentConfig, info: dict) -> None:
+    """Copy the finished run ``source`` of the same spec into ``run_dir`` (tables, config.json renamed to
+    this variant), and record where it came from and the commits that trained it in ``info``."""
+    shutil.copytree(source, run_dir, ignore=shutil.ignore_patterns("*.png", "REPORT.md", "tb"))
+    copied = read_run_config(run_dir)
+    copied.update(name=cfg.name, figure=cfg.figure)
+    write_run_config(run_dir, copied)
+    # relative to this figure folder (``../fig1/pbt``): the record names no path of this machine and stays
+    # true wherever the results folder is copied
+    info["reused_from"] = Path(os.path.relpath(source, run_dir.parent)).as_posix()
+    src_meta = source.parent / "figure.json"
+    if src_meta.is_file():
+        src_info = json.loads(src_meta.read_text()).get("variants", {}).get(source.name, {})
+        if src_info.get("commits"):
+            info["commits"] = list(src_info["commits"])
 
 
 def _note_commit(info: dict) -> None:

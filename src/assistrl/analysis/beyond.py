@@ -1,8 +1,10 @@
-"""Claims beyond the paper (B1-B3: FetchPush, HER with assist, MountainCar) and their pure rules.
+"""Claims beyond the paper (B1-B5: FetchPush, HER with assist, MountainCarContinuous, FetchPickAndPlace,
+MountainCar-v0) and their pure rules.
 
 The statements are rows of :data:`assistrl.analysis.claims.CLAIMS`, checked on the figures ``push``
-(and its ablation ``push-force``), ``her-reach`` and ``mountaincar``; they were written down, with these
-rules, before any paper-budget run of those presets (``docs/results/README.md``, "Beyond the paper").
+(and its ablation ``push-force``), ``her-reach``, ``mountaincar``, ``her-pick`` and
+``mountaincar-discrete``; they were written down, with these rules, before any paper-budget run of
+those presets (``docs/results/README.md``, "Beyond the paper").
 The numbers come from run folders in :mod:`assistrl.analysis.evidence`; a claim's row appears only
 when its figure was loaded.
 """
@@ -15,7 +17,8 @@ from .claims import HELD, NOT_HELD, NOT_RUN, ClaimId, ClaimResult, claim_result
 from .fmt import fmt_num
 
 __all__ = ["B1_ASSISTED", "B1_FIGURES", "B1_PLAIN", "B2_SLACK", "B2_SUCCESS", "B3_ASSISTED", "B3_PLAIN", "B3_REPEATS",
-           "BEYOND_DEFINITIONS", "BEYOND_RULES", "B_FINAL_ITERATIONS", "claim_b1", "claim_b2", "claim_b3"]
+           "B4_ASSISTED", "B4_LEAD", "B5_ASSISTED", "B5_PLAIN", "B5_REPEATS", "BEYOND_DEFINITIONS", "BEYOND_RULES",
+           "B_FINAL_ITERATIONS", "claim_b1", "claim_b2", "claim_b3", "claim_b4", "claim_b5"]
 
 #: Claims B1-B3: "final" is the mean over this many last iterations.
 B_FINAL_ITERATIONS = 6
@@ -29,7 +32,12 @@ B2_SUCCESS, B2_SLACK = 0.9, 0.05
 #: Claim B3: the top-half final return per repeat (assisted at least, unassisted below), and in how
 #: many repeats each must hold.
 B3_ASSISTED, B3_PLAIN, B3_REPEATS = 90.0, 50.0, 2
-#: How claims B1-B3 are decided, as the report prints it (after the paper's claims' definitions).
+#: Claim B4: the top-half final success the PBT assist must reach, and its lead over no assist.
+B4_ASSISTED, B4_LEAD = 0.3, 0.2
+#: Claim B5: the top-half final return per repeat (assisted at least, unassisted at most), and in how
+#: many repeats each must hold.
+B5_ASSISTED, B5_PLAIN, B5_REPEATS = -150.0, -190.0, 2
+#: How claims B1-B5 are decided, as the report prints it (after the paper's claims' definitions).
 BEYOND_RULES: dict[ClaimId, str] = {
     "B1": f"""\
 * **Claim B1** (push): `final` = mean over the last {B_FINAL_ITERATIONS} iterations of the top-half mean
@@ -48,8 +56,18 @@ BEYOND_RULES: dict[ClaimId, str] = {
   the top-half mean eval_return. Held iff `pbt` final >= {B3_ASSISTED:g} in at least {B3_REPEATS} repeats and
   `no-assist` final < {B3_PLAIN:g} in at least {B3_REPEATS} repeats (of 3).
 """,
+    "B4": f"""\
+* **Claim B4** (her-pick): `final` = mean over the last {B_FINAL_ITERATIONS} iterations of the top-half mean
+  eval_success (the top half ranked by evaluation return). Held iff `pbt` final >= {B4_ASSISTED:g} and
+  `pbt` final >= `no-assist` final + {B4_LEAD:g}.
+""",
+    "B5": f"""\
+* **Claim B5** (mountaincar-discrete): per repeat, `final` = mean over the last {B_FINAL_ITERATIONS}
+  iterations of the top-half mean eval_return. Held iff `pbt` final >= {B5_ASSISTED:g} in at least
+  {B5_REPEATS} repeats and `no-assist` final <= {B5_PLAIN:g} in at least {B5_REPEATS} repeats (of 3).
+""",
 }
-#: The definitions of claims B1-B3 as one Markdown block.
+#: The definitions of claims B1-B5 as one Markdown block.
 BEYOND_DEFINITIONS = "".join(BEYOND_RULES.values())
 
 
@@ -103,3 +121,33 @@ def claim_b3(pbt_finals: Sequence[float] | None, plain_finals: Sequence[float] |
                 f"({low} of {len(plain_finals)} < {B3_PLAIN:g})")
     return claim_result("B3", HELD if learns and fails else NOT_HELD, measured,
                         [f"pbt in >= {B3_REPEATS} repeats: {learns}", f"no-assist in >= {B3_REPEATS} repeats: {fails}"])
+
+
+def claim_b4(pbt_final: float | None, plain_final: float | None) -> ClaimResult:
+    """Claim B4 on the top-half final success of ``her-pick``'s ``pbt`` and ``no-assist`` (``None``: absent)."""
+    if pbt_final is None or plain_final is None:
+        missing = [n for n, v in (("pbt", pbt_final), ("no-assist", plain_final)) if v is None]
+        return claim_result("B4", NOT_RUN, f"her-pick variant(s) absent: {', '.join(missing)}")
+    # the lead rounded to 9 decimals: 0.3 - 0.1 is 0.2 (in floats it is 0.19999999999999998)
+    learns, lead = pbt_final >= B4_ASSISTED, round(pbt_final - plain_final, 9) >= B4_LEAD
+    measured = (f"top-half final success (last {B_FINAL_ITERATIONS} iterations): pbt {fmt_num(pbt_final, 3)}, "
+                f"no-assist {fmt_num(plain_final, 3)}")
+    return claim_result("B4", HELD if learns and lead else NOT_HELD, measured,
+                        [f"pbt >= {B4_ASSISTED:g}: {learns}", f"pbt >= no-assist + {B4_LEAD:g}: {lead}"])
+
+
+def claim_b5(pbt_finals: Sequence[float] | None, plain_finals: Sequence[float] | None) -> ClaimResult:
+    """Claim B5 on the per-repeat top-half final returns of ``mountaincar-discrete``'s ``pbt`` and
+    ``no-assist`` (``None``: absent)."""
+    if pbt_finals is None or plain_finals is None:
+        missing = [n for n, v in (("pbt", pbt_finals), ("no-assist", plain_finals)) if v is None]
+        return claim_result("B5", NOT_RUN, f"mountaincar-discrete variant(s) absent: {', '.join(missing)}")
+    high = sum(1 for f in pbt_finals if f >= B5_ASSISTED)
+    low = sum(1 for f in plain_finals if f <= B5_PLAIN)
+    learns, fails = high >= B5_REPEATS, low >= B5_REPEATS
+    measured = (f"top-half final return per repeat (last {B_FINAL_ITERATIONS} iterations): pbt "
+                f"{', '.join(fmt_num(f) for f in pbt_finals)} ({high} of {len(pbt_finals)} >= {B5_ASSISTED:g}); "
+                f"no-assist {', '.join(fmt_num(f) for f in plain_finals)} "
+                f"({low} of {len(plain_finals)} <= {B5_PLAIN:g})")
+    return claim_result("B5", HELD if learns and fails else NOT_HELD, measured,
+                        [f"pbt in >= {B5_REPEATS} repeats: {learns}", f"no-assist in >= {B5_REPEATS} repeats: {fails}"])

@@ -82,6 +82,12 @@ CLAIMS: dict[ClaimId, tuple[str, str]] = {
     "B3": ("mountaincar",
            "Beyond the paper: on MountainCarContinuous, PPO with PBT assist (pbt) ends with a top-half return "
            ">= 90; without assist (no-assist) it ends below 50 (each in at least 2 of 3 repeats)."),
+    "B4": ("her-pick",
+           "Beyond the paper: on sparse FetchPickAndPlace, TD3 + HER with PBT assist (pbt) ends with a top-half "
+           "success >= 0.3, at least 0.2 above no assist (no-assist)."),
+    "B5": ("mountaincar-discrete",
+           "Beyond the paper: on MountainCar-v0, PPO with PBT assist (pbt) ends with a top-half return >= -150; "
+           "without assist (no-assist) it ends <= -190 (each in at least 2 of 3 repeats)."),
     "E1": ("fig1-evidence", "PBT's evidence rule: claims 1 and 2 still hold on LunarLander with it."),
     "E2": ("push-evidence",
            "PBT's evidence rule: on sparse FetchPush, PPO with PBT assist (pbt) ends with a top-half success "

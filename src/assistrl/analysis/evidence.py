@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .beyond import B1_FIGURES, B2_SUCCESS, B_FINAL_ITERATIONS, claim_b1, claim_b2, claim_b3
+from .beyond import B1_FIGURES, B2_SUCCESS, B_FINAL_ITERATIONS, claim_b1, claim_b2, claim_b3, claim_b4, claim_b5
 from .claims import (
     RETURN_MARGIN,
     SWITCH_WINDOW,
@@ -286,6 +286,30 @@ def _check_b3(c: ClaimInputs) -> list[ClaimResult]:
     return [claim_b3(finals(c.variant("pbt", "mountaincar")), finals(c.variant("no-assist", "mountaincar")))]
 
 
+def _repeat_finals(run: RunData | None) -> list[float] | None:
+    """Per repeat, the mean of the last iterations' top-half mean evaluation return (``None``: absent)."""
+    if run is None:
+        return None
+    ev = run.grid("eval_return")
+    return [_last_mean(top_half_mean(ev[r])) for r in range(ev.shape[0])]
+
+
+def _check_b4(c: ClaimInputs) -> list[ClaimResult]:
+    """Claim B4 on the her-pick figure (a row only when it ran)."""
+    if "her-pick" not in c.figs:
+        return []
+    return [claim_b4(_top_half_final_success(c.variant("pbt", "her-pick")),
+                     _top_half_final_success(c.variant("no-assist", "her-pick")))]
+
+
+def _check_b5(c: ClaimInputs) -> list[ClaimResult]:
+    """Claim B5 on the mountaincar-discrete figure (a row only when it ran): one final per repeat."""
+    if "mountaincar-discrete" not in c.figs:
+        return []
+    return [claim_b5(_repeat_finals(c.variant("pbt", "mountaincar-discrete")),
+                     _repeat_finals(c.variant("no-assist", "mountaincar-discrete")))]
+
+
 def _top_half_final_success(run: RunData | None) -> float | None:
     return None if run is None else _last_mean(top_half_mean(run.grid("eval_success"), run.grid("eval_return")))
 
@@ -317,7 +341,7 @@ def _check_e(c: ClaimInputs) -> list[ClaimResult]:
 #: The claims table's checks, in the order of its rows: each takes the inputs and returns its rows.
 CHECKS: tuple[Callable[[ClaimInputs], list[ClaimResult]], ...] = (
     _checks_1_2, _check_3, _check_4, _check_5, _check_6, _check_7, _check_8, _check_b1, _check_b2, _check_b3,
-    _check_e,
+    _check_b4, _check_b5, _check_e,
 )
 
 
