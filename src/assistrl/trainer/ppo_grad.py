@@ -43,7 +43,7 @@ class FlatParams:
 
     After construction every parameter's ``.data`` is a view of :attr:`flat`, holding the values it
     had; in-place writes through either side are seen by the other. :attr:`grad` is a ``(P, n)``
-    buffer with the same layout, and :meth:`grad_views` gives each parameter's block of it.
+    buffer with the same layout, and :meth:`views` gives each parameter's block of it.
     """
 
     def __init__(self, params: Sequence[torch.Tensor]):
