@@ -131,9 +131,6 @@ def check_env(cfg: ExperimentConfig) -> None:
         env.close()
 
 
-#: resident memory of one environment instance, measured here (MB; FetchReach holds a MuJoCo model and
-#: data per instance); environments without an entry are counted at 10 MB
-ENV_MEMORY_MB = {"LunarLander-v3": 0.1, "FetchReach-v4": 9.0, "FetchPush-v4": 9.0}
 #: memory of one environment worker process beyond what it shares with its parent (forked, copy on write)
 WORKER_MEMORY_MB = 150.0
 
@@ -147,7 +144,9 @@ def estimate_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim:
     out = cfg.algorithm.estimate_memory(cfg, acfg, obs_dim, act_dim, goal_dim)
     P, N, E = cfg.population, acfg.num_envs, cfg.eval_episodes
     workers = auto_workers(cfg, N)
-    env_mb = ENV_MEMORY_MB.get(cfg.env, 10.0)
+    from .assist import env_facts
+
+    env_mb = env_facts(cfg.env).memory_mb  # one instance (EnvFacts.memory_mb, given at registration)
     out["environments"] = (P * (N + E) * env_mb + 2 * workers * WORKER_MEMORY_MB) * 2**20
     return out
 

@@ -21,13 +21,14 @@ from .fmt import fmt_ci, fmt_num, md_cell
 from .io import RunData
 from .plots import PlotFile, is_adaptive_figure
 from .stats import (
-    DEFAULT_THRESHOLDS,
     FINAL_FRACTION,
+    GOAL_SUCCESS_THRESHOLD,
     N_RESAMPLES,
     RANDOM_STATE,
     FinalStat,
     compare_ci,
     first_reach,
+    is_goal_env,
     population_final,
     population_mean,
     threshold_for,
@@ -92,7 +93,8 @@ class AdaptiveFigure:
 def adaptive_metric(env: str, thresholds: Mapping[str, tuple[str, float]] | None = None) -> tuple[str, float]:
     """``(column, threshold)`` of the adaptive section for ``env``: the speed statistic of claim 1
     (:func:`~assistrl.analysis.stats.threshold_for`); an env without one gets ``eval_success >= 0.5``
-    if its id starts with ``Fetch``, else ``eval_return >= 100``.
+    if it is a goal environment (:func:`~assistrl.analysis.stats.is_goal_env`), else ``eval_return >=
+    100``.
 
     >>> adaptive_metric("LunarLander-v3"), adaptive_metric("FetchReach-v4"), adaptive_metric("FetchPush-v4")
     (('eval_return', 100.0), ('eval_success', 0.5), ('eval_success', 0.5))
@@ -100,9 +102,7 @@ def adaptive_metric(env: str, thresholds: Mapping[str, tuple[str, float]] | None
     column, thr = threshold_for(env, thresholds)
     if thr is not None:
         return column, thr
-    key = "FetchReach" if env.lower().startswith("fetch") else "LunarLander"
-    column, value = DEFAULT_THRESHOLDS[key]
-    return column, float(value)
+    return GOAL_SUCCESS_THRESHOLD if is_goal_env(env) else ("eval_return", 100.0)
 
 
 def _adaptive_run(variants: Mapping[str, RunData], name: str) -> RunData | None:

@@ -120,8 +120,11 @@ class RunData:
 
     @property
     def is_goal_env(self) -> bool:
-        """True for FetchReach-like envs or when ``eval_success`` has any finite value."""
-        if "fetch" in self.env.lower():
+        """True for an env registered as a goal environment (:func:`~assistrl.analysis.stats.is_goal_env`)
+        or when ``eval_success`` has any finite value."""
+        from .stats import is_goal_env
+
+        if is_goal_env(self.env):
             return True
         return bool(np.isfinite(self.columns["eval_success"]).any())
 

@@ -22,14 +22,14 @@ from pathlib import Path
 import numpy as np
 
 from .adaptive_report import adaptive_section
-from .beyond import BEYOND_DEFINITIONS
+from .beyond import BEYOND_RULES
 from .claims import CLAIM_DEFINITIONS, CLAIMS, HELD, NOT_HELD, NOT_RUN, RETURN_MARGIN, ClaimResult
 from .evidence import Figures, evaluate_claims
 from .fmt import md_cell
 from .io import PathArg, base_figure, group_by_figure, load_figure_meta, load_runs
 from .plots import PlotFile, plot_figures
 from .readings import readings_section
-from .selection_claims import SELECTION_DEFINITIONS
+from .selection_claims import SELECTION_RULES
 from .stats import N_RESAMPLES, RANDOM_STATE, STATISTIC_DEFINITIONS
 from .summary import variants_section
 
@@ -306,9 +306,11 @@ def write_report(
     definitions = (_rst_to_md(STATISTIC_DEFINITIONS).replace("1000 resamples", f"{n_resamples} resamples")
                    .replace("fixed seed 0", f"fixed seed {random_state}"))
     lines += ["## How the numbers are computed", "", definitions, "", CLAIM_DEFINITIONS]
-    if any(isinstance(r.number, str) and r.number.startswith("B") for r in claims):
-        lines += ["", BEYOND_DEFINITIONS]
-    if any(isinstance(r.number, str) and r.number.startswith("E") for r in claims):
-        lines += ["", SELECTION_DEFINITIONS]
+    # the rules of the claims beyond the paper that have a row here, in claim order
+    present = {r.number for r in claims}
+    for rules in (BEYOND_RULES, SELECTION_RULES):
+        shown = "".join(text for n, text in rules.items() if n in present)
+        if shown:
+            lines += ["", shown]
     out.write_text("\n".join(lines) + "\n")
     return out

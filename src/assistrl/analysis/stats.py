@@ -44,7 +44,8 @@ from .io import RunData
 
 __all__ = [
     "CONFIDENCE",
-    "DEFAULT_THRESHOLDS",
+    "GOAL_SUCCESS_THRESHOLD",
+    "is_goal_env",
     "FINAL_FRACTION",
     "MIN_LEAD",
     "N_RESAMPLES",
@@ -90,11 +91,8 @@ CONFIDENCE = 0.95
 FINAL_FRACTION = 0.1
 #: Iterations by which A must reach the threshold earlier than B to count as faster.
 MIN_LEAD = 5
-#: Speed thresholds by environment family: substring of the env id -> (column, threshold).
-DEFAULT_THRESHOLDS: dict[str, tuple[str, float]] = {
-    "LunarLander": ("eval_return", 100.0),
-    "FetchReach": ("eval_success", 0.5),
-}
+#: The speed threshold of a goal environment that registers none: a success rate of 0.5 (FetchReach's).
+GOAL_SUCCESS_THRESHOLD: tuple[str, float] = ("eval_success", 0.5)
 
 _DEFINITIONS_HEADING = "Definitions (quoted by the report, :data:`STATISTIC_DEFINITIONS`):"
 STATISTIC_DEFINITIONS = __doc__.split(_DEFINITIONS_HEADING, 1)[1].strip()
@@ -439,14 +437,43 @@ def first_reach(curve: np.ndarray, threshold: float | None, iterations: np.ndarr
 def threshold_for(env: str, thresholds: Mapping[str, tuple[str, float]] | None = None) -> tuple[str, float | None]:
     """``(column, threshold)`` of the speed statistic for ``env``.
 
-    The first key of ``thresholds`` (default :data:`DEFAULT_THRESHOLDS`) contained in ``env``
-    (case-insensitive) wins; an unknown env gives ``("eval_return", None)`` (speed: never).
+    With ``thresholds`` (substring of the env id -> ``(column, threshold)``), the first key contained in
+    ``env`` (case-insensitive) wins. Without, the threshold ``env`` was registered with
+    (:attr:`assistrl.assist.EnvFacts.threshold`: a return of 100 for LunarLander, a success rate of 0.5
+    for FetchReach). An env without one gives ``("eval_return", None)`` (speed: never).
+
+    >>> threshold_for("LunarLander-v3"), threshold_for("FetchPush-v4")
+    (('eval_return', 100.0), ('eval_return', None))
     """
-    table = DEFAULT_THRESHOLDS if thresholds is None else thresholds
-    for key, (column, value) in table.items():
-        if key.lower() in env.lower():
-            return column, float(value)
-    return "eval_return", None
+    if thresholds is not None:
+        for key, (column, value) in thresholds.items():
+            if key.lower() in env.lower():
+                return column, float(value)
+        return "eval_return", None
+    facts = _facts(env)
+    if facts is None or facts.threshold is None:
+        return "eval_return", None
+    column, value = facts.threshold
+    return column, float(value)
+
+
+def _facts(env: str):
+    """The registered facts of ``env`` (:func:`assistrl.assist.env_facts`), or None for an id no assist
+    is registered for in this process (a run folder of a user's environment read without its plugin)."""
+    from ..assist import assisted_env_ids, env_facts
+
+    bare = env[len("assistrl/"):] if env.startswith("assistrl/") else env
+    return env_facts(bare) if bare in assisted_env_ids() else None
+
+
+def is_goal_env(env: str) -> bool:
+    """Whether ``env`` was registered as a goal environment (:attr:`assistrl.assist.EnvFacts.goal`).
+
+    >>> is_goal_env("FetchPush-v4"), is_goal_env("LunarLander-v3")
+    (True, False)
+    """
+    facts = _facts(env)
+    return facts is not None and facts.goal
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ from .fmt import fmt_ci, fmt_num
 from .io import RunData
 from .selection import SelectionSignal, exploit_quantiles, selection_signal
 from .stats import (
+    GOAL_SUCCESS_THRESHOLD,
     N_RESAMPLES,
     RANDOM_STATE,
     alpha_groups,
@@ -38,8 +39,8 @@ __all__ = ["GOAL_THRESHOLD", "GROUPED_SCHEDULES", "SelectionSignal", "exploit_qu
            "summary_threshold", "variants_section"]
 
 #: The success rate a goal environment's top half is timed to when no threshold is given for its env
-#: (the FetchReach threshold, :data:`~assistrl.analysis.stats.DEFAULT_THRESHOLDS`).
-GOAL_THRESHOLD = ("eval_success", 0.5)
+#: (another name of :data:`~assistrl.analysis.stats.GOAL_SUCCESS_THRESHOLD`, FetchReach's threshold).
+GOAL_THRESHOLD = GOAL_SUCCESS_THRESHOLD
 #: Schedules whose members keep the alpha they were assigned (no exploit): each alpha is a group of
 #: independent runs, reported in a row of its own.
 GROUPED_SCHEDULES = ("constant", "step")

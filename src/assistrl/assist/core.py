@@ -9,7 +9,10 @@ This module holds the pieces every environment shares:
   some dimensions of the action before the environment sees it (FetchReach, Eq. 6-7);
 * :class:`AssistWrapper`, the Gymnasium wrapper that owns ``alpha`` and reports it in ``info``
   (:class:`GoalAssistWrapper` for a goal-based environment: it also exposes the goal interface);
-* :func:`register_assist` and :func:`make`, the public route to give an environment an assist.
+* :func:`register_assist` and :func:`make`, the public route to give an environment an assist, and
+  :func:`env_facts`, what the rest of the package knows of each registered environment (the assist's
+  options, the report's speed threshold, the memory of one instance, whether it is a goal environment),
+  all given at registration.
 
 Design note: the assist is an object separate from the wrapper (instead of one wrapper subclass per
 environment) so that a user adds an environment by writing the three facts that define an assist
@@ -19,7 +22,9 @@ wrapper's contract (alpha validation, ``info`` keys, vector-env ``set_attr``) is
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -33,7 +38,9 @@ __all__ = [
     "AssistWrapper",
     "GoalAssistWrapper",
     "assisted_env_ids",
+    "EnvFacts",
     "check_alpha",
+    "env_facts",
     "max_alpha_of",
     "stages_of",
     "make",
@@ -43,11 +50,7 @@ __all__ = [
 
 def max_alpha_of(env_id: str) -> float:
     """The largest alpha the assist registered for ``env_id`` accepts (:attr:`Assist.max_alpha`)."""
-    if env_id.startswith("assistrl/"):
-        env_id = env_id[len("assistrl/"):]
-    if env_id not in _REGISTRY:
-        raise ValueError(f"no assist is registered for environment {env_id!r}")
-    return float(getattr(_REGISTRY[env_id][0], "max_alpha", Assist.max_alpha))
+    return float(getattr(env_facts(env_id).assist, "max_alpha", Assist.max_alpha))
 
 
 def stages_of(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> tuple[str, ...]:
@@ -63,12 +66,12 @@ def stages_of(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> tuple
     >>> stages_of("LunarLander-v3")
     ()
     """
-    if env_id.startswith("assistrl/"):
-        env_id = env_id[len("assistrl/"):]
+    env_id = _bare(env_id)
     if env_id not in _REGISTRY:
         return ()
-    factory = _REGISTRY[env_id][0]
-    kwargs = {k: v for k, v in (env_kwargs or {}).items() if k in _ASSIST_KWARGS}
+    facts = _REGISTRY[env_id]
+    factory = facts.assist
+    kwargs = {k: v for k, v in (env_kwargs or {}).items() if k in facts.options}
     stages_for = getattr(factory, "stages_for", None)
     return tuple(stages_for(**kwargs)) if callable(stages_for) else tuple(getattr(factory, "stages", ()))
 
@@ -274,8 +277,63 @@ def _wrapper_for(env: gym.Env) -> type[AssistWrapper]:
 # ---------------------------------------------------------------------------------------------------
 # Registry
 
-#: env id -> (factory of the Assist, the function that builds the base environment)
-_REGISTRY: dict[str, tuple[Callable[..., Assist], Callable[..., gym.Env]]] = {}
+@dataclass(frozen=True)
+class EnvFacts:
+    """What the package knows of one registered environment, all of it given to :func:`register_assist`.
+
+    :param env_id: the Gymnasium id of the base environment
+    :param assist: the factory of its :class:`Assist` (usually the subclass itself)
+    :param make_env: builds the base environment from the keyword arguments that are not the assist's
+    :param options: the keyword arguments of :func:`make` that go to the assist (``mode``, ...)
+    :param threshold: the report's speed threshold, ``(column, value)``: the first iteration at which the
+        top half's mean of ``column`` reaches ``value`` (``("eval_return", 100.0)`` for LunarLander); None:
+        none is defined (the report says ``never``, and a goal environment's table uses success 0.5)
+    :param memory_mb: resident memory of one instance, by which a spec that cannot fit is refused
+    :param goal: a goal environment (Dict observations with ``achieved_goal`` and ``desired_goal``, a
+        success flag): the report reads its success rates, PBT's evidence rule its final distances
+    """
+
+    env_id: str
+    assist: Callable[..., Assist]
+    make_env: Callable[..., gym.Env]
+    options: tuple[str, ...] = ()
+    threshold: tuple[str, float] | None = None
+    memory_mb: float = 10.0
+    goal: bool = False
+
+
+#: env id -> its facts
+_REGISTRY: dict[str, EnvFacts] = {}
+
+
+def _bare(env_id: str) -> str:
+    """``env_id`` without the ``assistrl/`` of its Gymnasium registration."""
+    return env_id[len("assistrl/"):] if isinstance(env_id, str) and env_id.startswith("assistrl/") else env_id
+
+
+def env_facts(env_id: str) -> EnvFacts:
+    """The :class:`EnvFacts` of a registered environment (``assistrl/`` in front is accepted).
+
+    >>> env_facts("LunarLander-v3").threshold, env_facts("FetchPush-v4").goal
+    (('eval_return', 100.0), True)
+
+    :raises ValueError: no assist is registered for ``env_id`` (one line naming the registered ids)
+    """
+    bare = _bare(env_id)
+    if bare not in _REGISTRY:
+        raise ValueError(f"no assist is registered for environment {env_id!r}; supported ids: "
+                         f"{', '.join(assisted_env_ids())}. Use assistrl.register_assist to add one.")
+    return _REGISTRY[bare]
+
+
+def _keyword_options(assist: Callable[..., Assist]) -> tuple[str, ...]:
+    """The named keyword parameters of ``assist`` (its options)."""
+    try:
+        params = inspect.signature(assist).parameters.values()
+    except (TypeError, ValueError):  # a callable without a signature: no options
+        return ()
+    kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    return tuple(p.name for p in params if p.kind in kinds and p.name != "self")
 
 
 def _gym_make(env_id: str) -> Callable[..., gym.Env]:
@@ -291,6 +349,10 @@ def register_assist(
     make_env: Callable[..., gym.Env] | None = None,
     *,
     overwrite: bool = False,
+    options: Sequence[str] | None = None,
+    threshold: tuple[str, float] | None = None,
+    memory_mb: float = 10.0,
+    goal: bool = False,
 ) -> None:
     """Give the environment ``env_id`` an assist, so that ``assistrl.make(env_id, alpha=...)`` works.
 
@@ -304,12 +366,26 @@ def register_assist(
     :param make_env: builds the base environment from the remaining keyword arguments;
         defaults to ``gymnasium.make(env_id, **kwargs)``
     :param overwrite: replace an existing registration instead of raising ``ValueError``
+    :param options: the keyword arguments of :func:`make` that go to the assist (default: the named
+        keyword parameters of ``assist``, e.g. ``mode``); the others go to ``make_env``
+    :param threshold: the report's speed threshold ``(column, value)``, e.g. ``("eval_return", 200.0)``
+        (:class:`EnvFacts`); None: none
+    :param memory_mb: resident memory of one instance in MB (for the spec's memory check)
+    :param goal: whether it is a goal environment (Dict observations with ``achieved_goal`` and
+        ``desired_goal``, and a success flag)
     """
     if not isinstance(env_id, str) or not env_id:
         raise ValueError(f"env_id must be a non-empty string, got {env_id!r}")
     if env_id in _REGISTRY and not overwrite:
         raise ValueError(f"an assist is already registered for {env_id!r}; pass overwrite=True to replace it")
-    _REGISTRY[env_id] = (assist, make_env or _gym_make(env_id))
+    if threshold is not None and not (isinstance(threshold, tuple) and len(threshold) == 2
+                                      and threshold[0] in ("eval_return", "eval_success")):
+        raise ValueError(f"threshold = {threshold!r} is not allowed: must be (column, value) with column "
+                         "'eval_return' or 'eval_success'")
+    names = _keyword_options(assist) if options is None else tuple(str(o) for o in options)
+    _REGISTRY[env_id] = EnvFacts(env_id, assist, make_env or _gym_make(env_id), names,
+                                 None if threshold is None else (threshold[0], float(threshold[1])),
+                                 float(memory_mb), bool(goal))
     gym_id = f"assistrl/{env_id}"
     if gym_id in gym.registry:
         del gym.registry[gym_id]
@@ -327,16 +403,12 @@ def assisted_env_ids() -> list[str]:
     return sorted(_REGISTRY)
 
 
-#: keyword arguments of ``make`` that go to the Assist rather than to the environment
-_ASSIST_KWARGS = ("mode", "clamp_compensation", "over_height")
-
-
 def make(env_id: str, alpha: float = 0.0, **env_kwargs: Any) -> AssistWrapper:
     """Build an assisted environment: the outer wrapper is an :class:`AssistWrapper`.
 
     :param env_id: an id from :func:`assisted_env_ids` (``"assistrl/"`` in front is accepted)
     :param alpha: the initial assist level (a finite number ``>= 0``)
-    :param env_kwargs: passed to the environment, except the assist's own options (:data:`_ASSIST_KWARGS`:
+    :param env_kwargs: passed to the environment, except the assist's own options (:attr:`EnvFacts.options`:
         ``mode`` and ``clamp_compensation`` for LunarLander, ``mode`` for FetchPush, ``mode`` and
         ``over_height`` for FetchPickAndPlace)
 
@@ -346,15 +418,12 @@ def make(env_id: str, alpha: float = 0.0, **env_kwargs: Any) -> AssistWrapper:
     0.01
     """
     alpha = check_alpha(alpha)
-    if isinstance(env_id, str) and env_id.startswith("assistrl/"):
-        env_id = env_id[len("assistrl/"):]
-    if env_id not in _REGISTRY:
-        raise ValueError(
-            f"no assist is registered for environment {env_id!r}; supported ids: {', '.join(assisted_env_ids())}. "
-            "Use assistrl.register_assist to add one."
-        )
-    assist_factory, make_env = _REGISTRY[env_id]
-    assist_kwargs = {k: env_kwargs.pop(k) for k in _ASSIST_KWARGS if k in env_kwargs}
+    facts = env_facts(env_id)
+    env_id, assist_factory, make_env = facts.env_id, facts.assist, facts.make_env
+    # an option of another registered assist is this assist's business too: refused in one line, not passed on
+    # to the environment as an unknown keyword
+    theirs = {o for f in _REGISTRY.values() for o in f.options} - set(facts.options)
+    assist_kwargs = {k: env_kwargs.pop(k) for k in (*facts.options, *sorted(theirs)) if k in env_kwargs}
     try:
         assist = assist_factory(**assist_kwargs)
     except TypeError as exc:
