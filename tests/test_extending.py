@@ -1,10 +1,11 @@
 """The doors a user opens from outside the package (CONTRIBUTING.md, "Extending assistrl"): a new
-algorithm, a new schedule learner and a new assisted environment, each added from this file alone,
-trained with ``assistrl.train`` and read back with ``assistrl.load`` and ``assistrl report``."""
+algorithm, a new schedule learner and a new assisted environment, each added from this file alone (no
+edit under src/), trained with ``assistrl.train`` and read back with ``assistrl.load`` and ``assistrl
+report``."""
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import numpy as np
 import pandas as pd
@@ -13,8 +14,12 @@ import torch
 from pydantic import Field
 
 import assistrl
+from assistrl import ActionAssist, register_assist
 from assistrl.algorithms import Algorithm, algorithm_names, register_algorithm, unregister_algorithm
+from assistrl.assist import unregister_assist
 from assistrl.cli import main
+from assistrl.curriculum import Curriculum
+from assistrl.spec import ScheduleSpec, register_schedule, unregister_schedule
 from assistrl.trainer import Population
 from assistrl.trainer.config import AlgoConfig, HiddenSizes
 
@@ -118,3 +123,131 @@ def test_register_algorithm_refuses_a_name_it_cannot_take():
         register_algorithm(Algorithm(name="population", config=HillClimbConfig, population=HillClimbPopulation))
     with pytest.raises(ValueError, match="lower-case identifier"):
         register_algorithm(Algorithm(name="Hill Climb", config=HillClimbConfig, population=HillClimbPopulation))
+
+
+# --- an assisted environment: Pendulum, its torque nudged toward upright ---------------------------------
+
+
+class PendulumAssist(ActionAssist):
+    """Adds ``alpha * gain * (0 - angle)`` to the torque: toward the upright pole."""
+
+    action_dims = (0,)
+    max_alpha = 2.0
+
+    def __init__(self, gain: float = 1.0) -> None:
+        if not gain > 0:
+            raise ValueError(f"gain = {gain!r} is not allowed: must be > 0")
+        super().__init__()
+        self.gain = float(gain)
+
+    def goal(self, env, obs):
+        return np.zeros(1)
+
+    def position(self, env, obs):
+        return np.array([self.gain * np.arctan2(obs[1], obs[0])])
+
+
+@pytest.fixture
+def pendulum():
+    register_assist("Pendulum-v1", PendulumAssist, overwrite=True, threshold=("eval_return", -900.0), memory_mb=0.1)
+    yield "Pendulum-v1"
+    unregister_assist("Pendulum-v1")
+
+
+def test_an_assisted_env_from_outside_gets_its_options_threshold_and_report(pendulum, tmp_path):
+    env = assistrl.make(pendulum, alpha=1.0, gain=2.0, max_episode_steps=20)  # gain to the assist, the rest to gym
+    obs, info = env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(1, dtype=np.float32))
+    assert info["assist"][0] == pytest.approx(-2.0 * np.arctan2(obs[1], obs[0]), rel=1e-6)
+    with pytest.raises(ValueError, match=r"alpha = 3\.0 is not allowed"):
+        env.alpha = 3.0
+    run = assistrl.train(dict(env=pendulum, env_kwargs={"gain": 2.0, "max_episode_steps": 40}, population=4,
+                              iterations=3, steps_per_iteration=64, eval_episodes=4, num_workers=0,
+                              pbt={"high": 2.0, "selection": "evidence"},
+                              ppo={"num_envs": 2, "num_minibatches": 2, "update_epochs": 1}),
+                         tmp_path / "run", progress=False, tensorboard=False)
+    assert run.results["eval_return"].notna().all()
+    assert main(["report", str(run.path), "--out", str(tmp_path / "REPORT.md")]) == 0
+    text = (tmp_path / "REPORT.md").read_text()
+    assert "eval_return >= -900" in text  # the threshold it was registered with times the table
+
+
+# --- a schedule learner: each member halves its alpha whenever its evaluation improves ---------------
+
+
+class HalvingCurriculum(Curriculum):
+    """Every member starts at ``start``; after an iteration whose alpha-0 evaluation return beats the
+    member's best, its alpha is divided by ``factor`` (the training wheels come off as it learns)."""
+
+    def __init__(self, start: float, factor: float) -> None:
+        super().__init__()
+        self.start_alpha, self.factor = start, factor
+        self.best: list[float] = []
+
+    def start(self, population: int) -> None:
+        self.hparams = [{"alpha": self.start_alpha} for _ in range(population)]
+        self.best = [-float("inf")] * population
+
+    def alphas(self, iteration: int) -> list[float]:
+        return [h["alpha"] for h in self.hparams]
+
+    def observe(self, iteration, alphas, stats, ev) -> None:
+        for m, score in enumerate(ev.mean_return):
+            if np.isfinite(score) and score > self.best[m]:
+                self.best[m] = float(score)
+                self.hparams[m]["alpha"] /= self.factor
+
+    def state_dict(self):
+        return {**super().state_dict(), "schedule": {"best": list(self.best)}}
+
+    def load_state_dict(self, state) -> None:
+        super().load_state_dict(state)
+        self.best = [float(b) for b in state["schedule"]["best"]]
+
+
+class HalvingOptions(ScheduleSpec):
+    """``halving``: :class:`HalvingCurriculum`, its options flat keys of the spec."""
+
+    schedule: Literal["halving"] = "halving"
+    halving_start: float = Field(0.5, gt=0, description="every member's first alpha")
+    halving_factor: float = Field(2.0, gt=1, description="what an improvement divides alpha by")
+
+    def build_curriculum(self, cfg, repeat):
+        return HalvingCurriculum(self.halving_start, self.halving_factor)
+
+
+@pytest.fixture
+def halving():
+    register_schedule(HalvingOptions, overwrite=True)
+    yield "halving"
+    unregister_schedule("halving")
+
+
+def test_a_schedule_learner_from_outside_sets_alpha_resumes_and_reads_back(halving, tmp_path):
+    from assistrl.experiment import run
+    from assistrl.spec import ExperimentConfig
+
+    spec = dict(schedule="halving", halving_start=0.4, halving_factor=4.0, population=2, iterations=4,
+                steps_per_iteration=64, eval_episodes=2, num_workers=0, env_kwargs={"max_episode_steps": 40},
+                ppo={"num_envs": 2, "num_minibatches": 2, "update_epochs": 1})
+    whole = assistrl.train(spec, tmp_path / "whole", progress=False, tensorboard=False)
+    alphas = whole.results.pivot(index="iteration", columns="member", values="alpha")
+    assert (alphas.iloc[0] == 0.4).all()
+    ratios = (alphas.iloc[:-1].to_numpy() / alphas.iloc[1:].to_numpy()).round(9)
+    assert set(ratios.ravel()) <= {1.0, 4.0} and 4.0 in ratios  # kept, or divided after an improvement
+    # stopped after 2 iterations and resumed: the learner's state comes back from the checkpoint
+    run(ExperimentConfig.from_dict(spec), tmp_path / "resumed", progress=False, tensorboard=False, stop_after=2)
+    resumed = assistrl.load(run(None, tmp_path / "resumed", resume=True, progress=False, tensorboard=False))
+    a, b = (r.results.drop(columns=["wall_time_s"]) for r in (whole, resumed))
+    pd.testing.assert_frame_equal(a, b)
+    assert assistrl.load(whole.path).config.schedule == "halving"
+    assert main(["report", str(whole.path), "--out", str(tmp_path / "REPORT.md")]) == 0
+    assert "halving" in (tmp_path / "REPORT.md").read_text()
+
+
+def test_a_registered_schedule_refuses_bad_options_in_one_line(halving, tmp_path):
+    with pytest.raises(assistrl.AssistRLError, match=r"halving_factor = 0\.5 is not allowed: must be > 1"):
+        assistrl.train(dict(schedule="halving", halving_factor=0.5), tmp_path / "run", progress=False)
+    with pytest.raises(assistrl.AssistRLError, match=r"halving_start = .* is not used by schedule 'constant'"):
+        assistrl.train(dict(schedule="constant", alpha=[0.1], halving_start=0.3), tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()

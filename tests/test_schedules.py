@@ -9,18 +9,15 @@ import math
 import pytest
 
 from assistrl.schedules import (
-    SCHEDULE_NAMES,
     Constant,
     Exponential,
     Linear,
     NoAssist,
     Replay,
-    Schedule,
     Step,
     best_final_member,
     lineage_members,
     lineage_trace,
-    make_schedule,
 )
 
 FIGURE4 = (0.0, 1e-4, 1e-3, 1e-2, 0.1, 1.0)
@@ -120,57 +117,14 @@ def test_bad_call_arguments_are_refused(iteration, member, match):
         Constant(0.1)(iteration, member)
 
 
-# --- make_schedule -------------------------------------------------------------------------------
+# --- the one schedule registry: the spec's --------------------------------------------------------
 
 
-def test_schedule_names():
-    assert set(SCHEDULE_NAMES) == {"none", "constant", "step", "linear", "exponential", "replay", "adaptive", "pbt",
-                                   "pbt-no-assist"}
+def test_every_built_in_schedule_is_registered_once_in_the_spec():
+    from assistrl.spec import SCHEDULES
 
-
-@pytest.mark.parametrize(
-    "name, params, cls, at",
-    [
-        ("none", {}, NoAssist, 0.0),
-        ("constant", {"alphas": 1e-4}, Constant, 1e-4),
-        ("Step", {"alphas": 0.1, "until": 30}, Step, 0.0),
-        ("linear", {"start": 0.1, "end": 0.0, "iterations": 60}, Linear, pytest.approx(0.05)),
-        ("exponential", {"start": 0.1, "end": 1e-3, "iterations": 60}, Exponential, pytest.approx(0.01)),
-        ("replay", {"trace": [0.1, 0.2]}, Replay, 0.2),
-    ],
-)
-def test_make_schedule(name, params, cls, at):
-    s = make_schedule(name, **params)
-    assert isinstance(s, cls) and isinstance(s, Schedule)
-    assert s(30) == at
-
-
-def test_make_schedule_refuses_unknown_names():
-    with pytest.raises(ValueError,
-                       match=r"unknown schedule 'cosine'; allowed: none, constant, step, linear, exponential, replay"):
-        make_schedule("cosine")
-
-
-@pytest.mark.parametrize("name", ["pbt", "pbt-no-assist"])
-def test_make_schedule_refuses_pbt(name):
-    with pytest.raises(ValueError, match=rf"'{name}' is learned by population based training"):
-        make_schedule(name)
-
-
-@pytest.mark.parametrize(
-    "name, params, match",
-    [
-        ("constant", {}, r"bad parameters \[\] for schedule 'constant'.*accepts: alphas"),
-        ("step", {"alphas": 0.1, "util": 30},
-         r"bad parameters \['alphas', 'util'\] for schedule 'step'.*accepts: alphas, until"),
-        ("none", {"alpha": 0.1}, r"schedule 'none'.*no parameters"),
-        ("linear", {"start": 0.1, "end": 0.0, "iterations": -3},
-         r"iterations = -3 is not allowed: must be an integer >= 1"),
-    ],
-)
-def test_make_schedule_refuses_bad_params(name, params, match):
-    with pytest.raises(ValueError, match=match):
-        make_schedule(name, **params)
+    assert SCHEDULES == ("none", "constant", "step", "linear", "exponential", "pbt", "pbt-no-assist", "replay",
+                         "adaptive")
 
 
 # --- lineage -------------------------------------------------------------------------------------

@@ -176,14 +176,13 @@ def test_more_bad_values_are_named(spec, message):
         ExperimentConfig.from_dict(spec)
 
 
-def test_each_schedule_builds_the_schedule_of_its_name(tmp_path):
-    """One registry: every schedule a spec takes is built by its options model, and a fixed one is the
-    :class:`assistrl.schedules.Schedule` registered under the same name."""
-    from assistrl import schedules
+def test_each_schedule_builds_the_curriculum_of_its_name(tmp_path):
+    """One registry: every schedule a spec takes is built by its options model into a curriculum, PBT's
+    for the PBT schedules, else one that drives the :class:`assistrl.schedules.Schedule` of that name."""
+    from assistrl.curriculum import PBTCurriculum, ScheduleCurriculum
     from assistrl.pbt import PBT
     from assistrl.runfolder import RESULTS_COLUMNS
 
-    assert set(SCHEDULES) == set(schedules.SCHEDULE_NAMES)
     source = tmp_path / "pbt-run"
     source.mkdir()
     columns = ["repeat", "iteration", "member", "alpha", "train_return", "train_success", "eval_return",
@@ -195,11 +194,11 @@ def test_each_schedule_builds_the_schedule_of_its_name(tmp_path):
     for name in SCHEDULES:
         extra = {"replay": {"replay_from": str(source)}, "exponential": {"alpha": [0.1]}}.get(name, {})
         cfg = ExperimentConfig(schedule=name, population=2, iterations=3, **extra)
-        built, pbt = cfg.make_schedule(), cfg.make_pbt(0)
+        plan = cfg.make_curriculum(0)
         if name.startswith("pbt"):
-            assert built is None and isinstance(pbt, PBT), name
+            assert isinstance(plan, PBTCurriculum) and isinstance(plan.pbt, PBT), name
         else:
-            assert type(built) is schedules.fixed_schedules()[name] and pbt is None, name
+            assert isinstance(plan, ScheduleCurriculum) and plan.schedule.name == name, name
     assert ExperimentConfig(schedule="replay", population=2, iterations=3,
                             replay_from=str(source)).make_schedule().trace(3) == [0.2, 0.2, 0.2]
 

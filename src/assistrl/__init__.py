@@ -31,6 +31,7 @@ __version__ = "0.1.0"
 __all__ = [
     "ActionAssist",
     "Algorithm",
+    "Curriculum",
     "Assist",
     "AssistRLError",
     "AssistWrapper",
@@ -47,19 +48,22 @@ __all__ = [
     "load",
     "make",
     "Run",
+    "ScheduleSpec",
     "register_algorithm",
     "register_assist",
+    "register_schedule",
     "train",
 ]
 
-#: what ``assistrl.<name>`` imports from :mod:`assistrl.api` when first used (the trainer and pandas stay
-#: unimported until a run is trained or read)
-_API = ("Member", "Run", "load", "train")
+#: what ``assistrl.<name>`` imports when first used, and from where (the trainer, pandas and the spec's
+#: models stay unimported until a run is trained, read or extended)
+_LAZY = {"Member": "api", "Run": "api", "load": "api", "train": "api", "Curriculum": "curriculum",
+         "ScheduleSpec": "spec", "register_schedule": "spec"}
 
 
 def __getattr__(name: str) -> object:
-    if name in _API:
-        from . import api
+    if name in _LAZY:
+        import importlib
 
-        return getattr(api, name)
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(f"module 'assistrl' has no attribute {name!r}")

@@ -105,14 +105,12 @@ def train(spec_or_path: ExperimentConfig | Mapping[str, Any] | str | os.PathLike
                             "name the current folder)")
     folder = None if out is None else Path(out)
     try:
-        from .executors import ExecutorSpec
-        from .experiment import check_env, run
+        from .experiment import run
 
         cfg = resolve_spec(spec_or_path, **fields)
-        executor = executor or ExecutorSpec()
-        executor.validate(cfg.population)
-        check_env(cfg)  # bad env_kwargs are refused before anything is written
         folder = default_out(cfg) if folder is None else folder
+        # run() is the one gate: the spec, the executor, one environment of the spec and the device are
+        # checked there, before the folder is touched
         run(cfg, folder, progress=progress, tensorboard=tensorboard, executor=executor)
     except user_errors() as exc:
         hint = None if folder is None else f"assistrl train --resume {folder}"

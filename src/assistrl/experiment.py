@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
+from .curriculum import Curriculum
 from .executors import Executor, ExecutorSpec, load_executor_state, make_executor
 from .executors.local import auto_workers
-from .pbt import Evidence
 from .runfolder import (
     CHECKPOINT_FILE,
     CONFIG_FILE,
@@ -62,8 +62,9 @@ COLUMNS = RESULTS_COLUMNS
 
 def open_run_folder(cfg: ExperimentConfig | None, out: Path, resume: bool,
                     caller: str = "run()", restart: bool = False) -> tuple[ExperimentConfig, dict | None]:
-    """The spec and the checkpoint to start from: the folder's own when resuming, else ``cfg`` validated
-    (refusing a folder that already holds a run). Shared by every backend."""
+    """The spec and the checkpoint to start from: the folder's own when resuming, else ``cfg`` (already
+    validated by :func:`run`, the one place a spec is checked; a folder that already holds a run is
+    refused). Shared by every backend."""
     ckpt_path = out / CHECKPOINT_FILE
     if resume:
         cfg_path = out / CONFIG_FILE
@@ -97,12 +98,10 @@ def open_run_folder(cfg: ExperimentConfig | None, out: Path, resume: bool,
         return cfg, None
     if cfg is None:
         raise ValueError(f"{caller} needs a config unless resume=True")
-    cfg.validate()
-    held = run_files_in(out)
+    held = run_files_in(out)  # the spec itself was validated at the edge (run)
     if held:
         raise FileExistsError(f"{str(out)!r} already holds a run ({', '.join(held)}); resume it with --resume "
                               f"or choose another --out")
-    check_env(cfg)
     return cfg, None
 
 
@@ -227,8 +226,9 @@ def run(cfg: ExperimentConfig | Mapping[str, Any] | None, out_dir: str | os.Path
         cfg, state = open_run_folder(cfg, out, resume, caller="run()", restart=restart)
         if device is not None:
             cfg = cfg.model_copy(update={"device": device})
-        _check_device(cfg.device, executor)
-        executor.validate(cfg.population)
+        if resume:  # the folder's own spec, read just now: its device and its population against the executor
+            _check_device(cfg.device, executor)
+            executor.validate(cfg.population)
         started = True
         remove_stale_temporaries(out)  # a write cut short by SIGKILL; the lock says no one else writes here
         return _run_locked(cfg, state, out, resume, progress, stop_after, tensorboard, executor)
@@ -312,76 +312,6 @@ def _say_edited_rows(out: Path, state: dict) -> None:
           f"they are rewritten from the checkpoint", file=sys.stderr)
 
 
-class _Curriculum:
-    """Who sets each member's alpha in one repeat: the spec's schedule, or PBT with the hyperparameters
-    (``hparams``, one dict per member) it searches."""
-
-    def __init__(self, cfg: ExperimentConfig, repeat: int):
-        self.population, self.last = cfg.population, cfg.iterations - 1
-        self.pbt = cfg.make_pbt(repeat)
-        self.schedule = cfg.make_schedule()  # per repeat: an adaptive schedule starts each repeat afresh
-        #: the schedule when it learns from results (``observe``, e.g. assistrl.schedules.Adaptive), else None
-        self.learner: Any = self.schedule if hasattr(self.schedule, "observe") else None
-        self.hparams: list[dict] = []
-
-    def start(self) -> None:
-        """A new repeat: PBT draws each member's initial hyperparameters."""
-        P = self.population
-        self.hparams = self.pbt.initial(P) if self.pbt is not None else [{} for _ in range(P)]
-
-    def alphas(self, i: int) -> list[float]:
-        """Each member's alpha for iteration ``i``: the schedule's, or the one PBT gave it."""
-        if self.pbt is not None:
-            return [h["alpha"] for h in self.hparams]
-        schedule = self.schedule
-        assert schedule is not None  # only the PBT schedules build none
-        alphas = [schedule(i, m) for m in range(self.population)]
-        self.hparams = [{"alpha": a} for a in alphas]
-        return alphas
-
-    def exploits(self, i: int, ev, failed: np.ndarray) -> list:
-        """PBT's decisions after iteration ``i`` (``[]`` between its perturbation intervals), from the
-        evaluation ``ev``: the failed members are never parents and are all replaced (``PBT.step``); under
-        the evidence rule a decision may also be an explore without a copy (``copied`` false). None after
-        the last iteration: the final checkpoint then holds, for every member, the weights whose
-        evaluation the last row records (what render shows)."""
-        if self.pbt is not None and self.pbt.ready(i) and i < self.last:
-            evidence = Evidence(ev.returns, ev.episode_success, ev.distance) \
-                if self.pbt.config.selection == "evidence" else None
-            if evidence is not None and evidence.distance is not None and not np.isfinite(evidence.distance).any():
-                evidence = Evidence(ev.returns)  # not a goal environment: the returns are the evidence
-            return self.pbt.step(list(ev.mean_return), self.hparams, failed=[bool(f) for f in failed],
-                                 evidence=evidence)
-        return []
-
-    def observe(self, i: int, alphas: list[float], stats, ev) -> None:
-        """Let an adaptive schedule learn from each member's own results of iteration ``i``. A member
-        without a finite evaluation return (a failed member: its weights are not finite, and nothing
-        overwrites them under this schedule) has nothing to teach; its iteration is left out."""
-        if self.learner is None:
-            return
-        for m in range(self.population):
-            if not np.isfinite(ev.mean_return[m]):
-                continue
-            self.learner.observe(i, m, alpha=float(alphas[m]), eval_return=float(ev.mean_return[m]),
-                                  train_return=float(stats.train_return[m]), eval_success=float(ev.success[m]))
-
-    def adopt(self, exploit) -> None:
-        """The exploited member takes the explored hyperparameters."""
-        self.hparams[exploit.member] = dict(exploit.new)
-
-    def state_dict(self) -> dict:
-        return {"hparams": self.hparams, "pbt": self.pbt.state_dict() if self.pbt is not None else None,
-                "schedule": self.learner.state_dict() if self.learner is not None else None}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.hparams = [dict(h) for h in state["hparams"]]
-        if self.pbt is not None:
-            self.pbt.load_state_dict(state["pbt"])
-        if self.learner is not None and state.get("schedule") is not None:
-            self.learner.load_state_dict(state["schedule"])
-
-
 class _Driver:
     """The driver loop: for each repeat an executor, a curriculum and the run log; for each iteration
     alphas, training, evaluation, PBT's exploits and a checkpoint."""
@@ -400,7 +330,7 @@ class _Driver:
         cfg = self.cfg
         pop = make_executor(cfg, population_seed(cfg.seed, repeat), self.executor)
         try:
-            plan = _Curriculum(cfg, repeat)
+            plan = cfg.make_curriculum(repeat)
             wall0 = self._start(pop, plan, state, repeat)
             if self.unrecorded is not None:
                 _record_backend(self.out, self.executor, self.resume, self.unrecorded, str(pop.device))
@@ -416,11 +346,11 @@ class _Driver:
             pop.close()
             self.log.close_repeat()
 
-    def _start(self, pop: Executor, plan: _Curriculum, state: dict | None, repeat: int) -> float:
+    def _start(self, pop: Executor, plan: Curriculum, state: dict | None, repeat: int) -> float:
         """Restore ``pop`` and ``plan`` from ``state`` if it holds this repeat, else start them afresh;
         the ``perf_counter`` the repeat's wall time counts from."""
         if state is None or int(state["repeat"]) != repeat or state.get("population") is None:
-            plan.start()
+            plan.start(self.cfg.population)
             return time.perf_counter()
         cfg = self.cfg
         load_executor_state(pop, state["population"],
@@ -433,7 +363,7 @@ class _Driver:
             raise RunFailed(_all_failed(repeat, pop.iteration - 1))
         return time.perf_counter() - float(state["wall_time_s"])
 
-    def _iteration(self, repeat: int, pop: Executor, plan: _Curriculum, wall0: float) -> None:
+    def _iteration(self, repeat: int, pop: Executor, plan: Curriculum, wall0: float) -> None:
         i = pop.iteration
         alphas = plan.alphas(i)
         pop.set_alphas(alphas)
@@ -441,7 +371,7 @@ class _Driver:
         ev = pop.evaluate(seed_key=i)
         wall = time.perf_counter() - wall0
         failed = failed_members(stats, ev)
-        exploits = plan.exploits(i, ev, failed)
+        exploits = plan.decide(i, ev, failed)
         self.log.record(repeat, i, alphas, stats, ev, wall, {e.member: e.parent for e in exploits if e.copied}, failed)
         plan.observe(i, alphas, stats, ev)
         for e in exploits:

@@ -13,9 +13,10 @@ paper's baselines and ablations:
 
 Everywhere a value may be a sequence, member ``i`` gets ``values[i % len(values)]``.
 
-The two remaining names of :data:`SCHEDULE_NAMES`, ``pbt`` and ``pbt-no-assist``, are learned by
-population based training (:mod:`assistrl.pbt`) rather than set in advance, so
-:func:`make_schedule` refuses them.
+A spec names a schedule by its options model in :mod:`assistrl.spec` (the one registry of schedules,
+:func:`assistrl.spec.register_schedule`); ``pbt`` and ``pbt-no-assist`` are learned by population based
+training (:mod:`assistrl.pbt`) rather than set in advance. :mod:`assistrl.curriculum` drives a
+:class:`Schedule` in a run.
 
 :func:`lineage_trace` recovers, from a PBT results table, the alpha schedule that a final member's
 weights actually experienced (following clones backwards), and :func:`best_final_member` picks the
@@ -24,7 +25,6 @@ member to trace.
 
 from __future__ import annotations
 
-import inspect
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, ClassVar
@@ -38,14 +38,11 @@ __all__ = [
     "Linear",
     "NoAssist",
     "Replay",
-    "SCHEDULE_NAMES",
     "Schedule",
     "Step",
     "best_final_member",
-    "fixed_schedules",
     "lineage_members",
     "lineage_trace",
-    "make_schedule",
 ]
 
 
@@ -79,12 +76,26 @@ class Schedule:
     """Base class: ``schedule(iteration, member=0) -> alpha``.
 
     Subclasses implement :meth:`value`; :meth:`__call__` validates the arguments first. A subclass
-    that sets :attr:`name` is a schedule of that name for :func:`make_schedule` (and a spec's
-    ``schedule = "<name>"`` needs an options model in :mod:`assistrl.spec` that builds it).
+    sets :attr:`name`; a spec's ``schedule = "<name>"`` is an options model in :mod:`assistrl.spec` that
+    builds it.
     """
 
-    #: the schedule's name in a spec and in :func:`make_schedule` (set by each named schedule)
+    #: the schedule's name in a spec (set by each named schedule)
     name: ClassVar[str]
+    #: whether it learns from each member's results (:meth:`observe`; :class:`Adaptive` does)
+    learns: ClassVar[bool] = False
+
+    def observe(self, iteration: int, member: int, alpha: float, eval_return: float, train_return: float | None = None,
+                eval_success: float | None = None) -> None:
+        """Tell a schedule that :attr:`learns` how ``member``'s iteration went; a fixed schedule has nothing
+        to learn and ignores it."""
+
+    def state_dict(self) -> dict:
+        """What a schedule that learns must continue from (empty for a fixed one)."""
+        return {}
+
+    def load_state_dict(self, state: Mapping) -> None:
+        """Continue from :meth:`state_dict` (nothing for a fixed schedule)."""
 
     def __call__(self, iteration: int, member: int = 0) -> float:
         """The alpha ``member`` trains with during (0-based) ``iteration``.
@@ -336,6 +347,7 @@ class Adaptive(Schedule):
     """
 
     name = "adaptive"
+    learns = True
 
     RULES = ("bandit", "progress")
 
@@ -460,64 +472,6 @@ class Adaptive(Schedule):
     def __repr__(self) -> str:
         return (f"Adaptive(grid={list(self.grid)}, rule={self.rule!r}, discount={self.discount:g}, "
                 f"exploration={self.exploration:g})")
-
-
-def fixed_schedules() -> dict[str, type[Schedule]]:
-    """Every named schedule (a subclass of :class:`Schedule` that sets :attr:`~Schedule.name`), by name,
-    in the order they are defined.
-
-    >>> list(fixed_schedules())
-    ['none', 'constant', 'step', 'linear', 'exponential', 'replay', 'adaptive']
-    """
-    out: dict[str, type[Schedule]] = {}
-    todo = list(Schedule.__subclasses__())
-    while todo:
-        cls = todo.pop(0)
-        if "name" in cls.__dict__:
-            out.setdefault(cls.name, cls)
-        todo.extend(cls.__subclasses__())
-    return out
-
-
-#: every schedule a run can use: the fixed schedules of :func:`make_schedule`, plus ``pbt`` (alpha
-#: learned by PBT) and ``pbt-no-assist`` (PBT's exploit with alpha held at 0), driven by
-#: :mod:`assistrl.pbt`
-SCHEDULE_NAMES: tuple[str, ...] = (*fixed_schedules(), "pbt", "pbt-no-assist")
-
-
-def make_schedule(name: str, **params: Any) -> Schedule:
-    """Build a fixed schedule by name.
-
-    >>> make_schedule("step", alphas=0.1, until=30)
-    Step(0.1, until=30)
-    >>> make_schedule("pbt")  # doctest: +ELLIPSIS
-    Traceback (most recent call last):
-    ...
-    ValueError: schedule 'pbt' is learned by population based training (assistrl.pbt.PBT), not a fixed ...
-
-    :param name: one of ``none, constant, step, linear, exponential, replay, adaptive`` (case-insensitive)
-    :param params: the schedule's parameters (see each class)
-    """
-    schedules = fixed_schedules()
-    allowed = ", ".join(schedules)
-    key = name.strip().lower() if isinstance(name, str) else name
-    if key in ("pbt", "pbt-no-assist"):
-        raise ValueError(
-            f"schedule {key!r} is learned by population based training (assistrl.pbt.PBT), not a fixed Schedule; "
-            f"make_schedule accepts: {allowed}"
-        )
-    if key not in schedules:
-        raise ValueError(f"unknown schedule {name!r}; allowed: {allowed} "
-                         "(and pbt, pbt-no-assist, driven by assistrl.pbt)")
-    cls = schedules[key]
-    sig = inspect.signature(cls.__init__)
-    accepted = [p for p in sig.parameters if p != "self"]
-    try:
-        sig.bind(None, **params)
-    except TypeError as exc:
-        shown = ", ".join(accepted) if accepted else "no parameters"
-        raise ValueError(f"bad parameters {sorted(params)} for schedule {key!r} ({exc}); it accepts: {shown}") from None
-    return cls(**params)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -6,12 +6,14 @@
 (:func:`spec_flags`), so a field is declared once.
 
 **Shape.** On disk and on the command line the spec is flat (``schedule = "step"``, ``alpha = [...]``,
-``step_until = 30``, ``[pbt]``, ``[ppo]``). Inside, the schedule and its options are one value of a
-*discriminated union* (:data:`ScheduleOptions`, tagged by ``schedule``): each schedule declares
-exactly the options it uses (:class:`StepOptions` has ``alpha`` and ``step_until``, :class:`PBTOptions`
-has ``pbt``, ...), so an option the chosen schedule would ignore is refused, naming the schedules
-that use it. The algorithm is chosen by ``algo``; its table (``[ppo]``, ``[ddpg]`` or ``[td3]``) is
-validated by that algorithm's config (:class:`~assistrl.trainer.ppo.PPOConfig`,
+``step_until = 30``, ``[pbt]``, ``[ppo]``). Inside, the schedule and its options are one
+:class:`ScheduleSpec`, the options model registered for ``schedule`` (:func:`register_schedule`; the
+built-in ones are :data:`ScheduleOptions`): each schedule declares exactly the options it uses
+(:class:`StepOptions` has ``alpha`` and ``step_until``, :class:`PBTOptions` has ``pbt``, ...), so an
+option the chosen schedule would ignore is refused, naming the schedules that use it. Each builds the
+:class:`~assistrl.curriculum.Curriculum` that sets alpha in a run (``build_curriculum``).
+The algorithm is chosen by ``algo``; its table (``[ppo]``, ``[ddpg]`` or ``[td3]``) is validated by
+that algorithm's config (:class:`~assistrl.trainer.ppo.PPOConfig`,
 :class:`~assistrl.trainer.offpolicy.OffPolicyConfig`) and a table of another algorithm is refused.
 
 **config.json** (:meth:`ExperimentConfig.to_dict`) holds the resolved spec: every top-level field, the
@@ -46,11 +48,13 @@ from . import schedules as sched
 from .algorithms import Algorithm, algorithm, algorithm_names
 from .assist import assisted_env_ids
 from .assist.core import max_alpha_of
+from .curriculum import Curriculum, PBTCurriculum, ScheduleCurriculum
 from .pbt import PBT, PBTConfig
 from .runfolder import CONFIG_FILE, pbt_seed, read_results_rows, read_run_config
 from .validation import SpecError, SpecModel, is_real
 
-__all__ = ["OPTION_KEYS", "SCHEDULES", "AdaptiveOptions", "ConstantOptions", "ExperimentConfig",
+__all__ = ["OPTION_KEYS", "SCHEDULES", "ScheduleSpec", "register_schedule", "unregister_schedule",
+           "AdaptiveOptions", "ConstantOptions", "ExperimentConfig",
            "ExponentialOptions", "LinearOptions", "NoAssistOptions", "PBTNoAssistOptions", "PBTOptions",
            "PBTSection", "ReplayOptions", "ScheduleOptions", "StepOptions", "load_config", "merge_overrides",
            "read_config_file", "schedules_using", "spec_flags"]
@@ -85,15 +89,20 @@ _ALPHA_END = "end value of a linear/exponential decay"
 _DECAY = "iterations over which a linear/exponential decay runs (default: iterations)"
 
 
-class _Options(SpecModel):
+class ScheduleSpec(SpecModel):
     """A schedule and its options. Each schedule's options model checks its options against the rest of
     the spec (:meth:`check`) and builds what sets alpha in a run: a :class:`~assistrl.schedules.Schedule`
     (:meth:`build`) or, for the PBT schedules, a :class:`~assistrl.pbt.PBT` (:meth:`build_pbt`).
 
-    To add a schedule: a :class:`~assistrl.schedules.Schedule` subclass with a ``name`` in
-    :mod:`assistrl.schedules`, an options model here whose ``schedule`` is that name, and the model in
-    :data:`ScheduleOptions`.
+    A schedule of your own is a subclass with a ``schedule: Literal["name"] = "name"`` field, its options
+    as further fields (each a flat key of the spec: ``--set name_option=...``, or in the spec file's top
+    table), and :meth:`build_curriculum` (or :meth:`build`, a :class:`~assistrl.schedules.Schedule`),
+    given to :func:`register_schedule` (CONTRIBUTING.md, "Extending assistrl"). The built-in ones are
+    registered the same way.
     """
+
+    #: the schedule's name (each subclass narrows it to ``Literal["<name>"]`` with that default)
+    schedule: str
 
     def check(self, cfg: ExperimentConfig) -> None:
         """Refuse options that do not fit the rest of ``cfg`` (the environment's ``max_alpha``, the
@@ -107,6 +116,17 @@ class _Options(SpecModel):
         """PBT for repeat ``repeat`` of a run of ``cfg`` (None: the schedule sets alpha alone)."""
         return None
 
+    def build_curriculum(self, cfg: ExperimentConfig, repeat: int) -> Curriculum:
+        """What sets every member's alpha in repeat ``repeat`` of a run of ``cfg``
+        (:class:`~assistrl.curriculum.Curriculum`): PBT for the PBT schedules, else the schedule of
+        :meth:`build`, new for each repeat (an adaptive schedule starts each repeat afresh)."""
+        pbt = self.build_pbt(cfg, repeat)
+        if pbt is not None:
+            return PBTCurriculum(pbt, cfg.iterations)
+        schedule = self.build(cfg)
+        assert schedule is not None  # a schedule without PBT builds its schedule
+        return ScheduleCurriculum(schedule)
+
     def to_dict(self) -> dict[str, Any]:
         d = self.model_dump()
         if "pbt" in d:
@@ -115,7 +135,7 @@ class _Options(SpecModel):
         return d
 
 
-class NoAssistOptions(_Options):
+class NoAssistOptions(ScheduleSpec):
     """``none``: alpha 0 throughout."""
 
     schedule: Literal["none"] = "none"
@@ -140,7 +160,7 @@ def _check_alpha_end(cfg: ExperimentConfig, alpha_end: float) -> None:
         _refuse("alpha_end", alpha_end, f"must be a finite number in [0, {top:g}]")
 
 
-class ConstantOptions(_Options):
+class ConstantOptions(ScheduleSpec):
     """``constant``: each member keeps its alpha."""
 
     schedule: Literal["constant"] = "constant"
@@ -153,7 +173,7 @@ class ConstantOptions(_Options):
         return sched.Constant([float(a) for a in self.alpha])
 
 
-class StepOptions(_Options):
+class StepOptions(ScheduleSpec):
     """``step``: each member's alpha until ``step_until``, then 0 (the paper's naive schedule, Fig. 3)."""
 
     schedule: Literal["step"] = "step"
@@ -173,7 +193,7 @@ class StepOptions(_Options):
         return sched.Step([float(a) for a in self.alpha], until)
 
 
-class LinearOptions(_Options):
+class LinearOptions(ScheduleSpec):
     """``linear``: alpha falls linearly from ``alpha`` to ``alpha_end`` over ``decay_iterations``."""
 
     schedule: Literal["linear"] = "linear"
@@ -189,7 +209,7 @@ class LinearOptions(_Options):
         return sched.Linear([float(a) for a in self.alpha], self.alpha_end, self.decay_iterations or cfg.iterations)
 
 
-class ExponentialOptions(_Options):
+class ExponentialOptions(ScheduleSpec):
     """``exponential``: alpha falls geometrically from ``alpha`` to ``alpha_end`` over ``decay_iterations``."""
 
     schedule: Literal["exponential"] = "exponential"
@@ -223,7 +243,7 @@ def _check_pbt(cfg: ExperimentConfig, pbt: PBTConfig) -> None:
                 "of the evaluation episodes and tests on the other half, and a t-test needs 2 or more)")
 
 
-class PBTOptions(_Options):
+class PBTOptions(ScheduleSpec):
     """``pbt``: alpha searched by population based training (the paper's method)."""
 
     schedule: Literal["pbt"] = "pbt"
@@ -240,7 +260,7 @@ class PBTOptions(_Options):
         return PBT(search, self.pbt, init_space=init, seed=pbt_seed(cfg.seed, repeat))
 
 
-class PBTNoAssistOptions(_Options):
+class PBTNoAssistOptions(ScheduleSpec):
     """``pbt-no-assist``: PBT's exploit with alpha held at 0 (the paper's ablation, Fig. 2)."""
 
     schedule: Literal["pbt-no-assist"] = "pbt-no-assist"
@@ -256,7 +276,7 @@ class PBTNoAssistOptions(_Options):
         return PBT({}, self.pbt, seed=pbt_seed(cfg.seed, repeat), hold={"alpha": 0.0})
 
 
-class ReplayOptions(_Options):
+class ReplayOptions(ScheduleSpec):
     """``replay``: every member follows the alpha trace of a finished PBT run's best final member."""
 
     schedule: Literal["replay"] = "replay"
@@ -287,7 +307,7 @@ class ReplayOptions(_Options):
         return sched.Replay(sched.lineage_trace(rows, best, repeat=0))
 
 
-class AdaptiveOptions(_Options):
+class AdaptiveOptions(ScheduleSpec):
     """``adaptive``: each member learns its own alpha from its own results (:class:`assistrl.schedules.Adaptive`)."""
 
     schedule: Literal["adaptive"] = "adaptive"
@@ -311,18 +331,59 @@ class AdaptiveOptions(_Options):
         return sched.Adaptive(**opts)
 
 
-#: the schedule with its options: one of the classes above, chosen by ``schedule``
-ScheduleOptions = Annotated[
-    NoAssistOptions | ConstantOptions | StepOptions | LinearOptions | ExponentialOptions | PBTOptions
-    | PBTNoAssistOptions | ReplayOptions | AdaptiveOptions,
-    Field(discriminator="schedule"),
-]
-_OPTION_CLASSES: dict[str, type[_Options]] = {
-    typing.get_args(c.model_fields["schedule"].annotation)[0]: c
-    for c in typing.get_args(typing.get_args(ScheduleOptions)[0])}
-SCHEDULES = tuple(_OPTION_CLASSES)
+#: the built-in schedules' options models, one per ``schedule`` name
+ScheduleOptions = (NoAssistOptions | ConstantOptions | StepOptions | LinearOptions | ExponentialOptions | PBTOptions
+                   | PBTNoAssistOptions | ReplayOptions | AdaptiveOptions)
+#: the registry: ``schedule`` name -> its options model (:func:`register_schedule`)
+_OPTION_CLASSES: dict[str, type[ScheduleSpec]] = {}
+#: the registered schedule names, in order
+SCHEDULES: tuple[str, ...] = ()
 #: every schedule option (the flat keys of the spec that belong to the schedule)
-OPTION_KEYS = tuple(dict.fromkeys(k for c in _OPTION_CLASSES.values() for k in c.model_fields if k != "schedule"))
+OPTION_KEYS: tuple[str, ...] = ()
+
+
+def _schedule_name(cls: type[ScheduleSpec]) -> str:
+    field = cls.model_fields.get("schedule")
+    args = typing.get_args(field.annotation) if field is not None else ()
+    if field is None or typing.get_origin(field.annotation) is not Literal or len(args) != 1 \
+            or not isinstance(args[0], str):
+        raise ValueError(f"{cls.__name__} must have a field schedule: Literal['<name>'] = '<name>'")
+    return args[0]
+
+
+def register_schedule(options: type[ScheduleSpec], *, overwrite: bool = False) -> None:
+    """Make the schedule whose options model is ``options`` one a spec can name (``schedule = "<name>"``,
+    its options flat keys of the spec).
+
+    :param options: a :class:`ScheduleSpec` subclass with ``schedule: Literal["<name>"] = "<name>"``
+    :param overwrite: replace a schedule of the same name instead of raising ``ValueError``
+    """
+    global SCHEDULES, OPTION_KEYS, _OPTION_DEFAULTS
+    if not (isinstance(options, type) and issubclass(options, ScheduleSpec)):
+        raise TypeError(f"register_schedule takes a ScheduleSpec subclass, got {options!r}")
+    name = _schedule_name(options)
+    if name in _OPTION_CLASSES and not overwrite:
+        raise ValueError(f"a schedule named {name!r} is registered already; pass overwrite=True to replace it")
+    clash = sorted(k for k in options.model_fields if k != "schedule" and k in ExperimentConfig.model_fields)
+    if clash:
+        raise ValueError(f"{options.__name__}: option(s) {clash} are fields of the spec; name them otherwise")
+    _OPTION_CLASSES[name] = options
+    SCHEDULES = tuple(_OPTION_CLASSES)
+    OPTION_KEYS = tuple(dict.fromkeys(k for c in _OPTION_CLASSES.values() for k in c.model_fields if k != "schedule"))
+    _OPTION_DEFAULTS = _option_defaults()
+
+
+def unregister_schedule(name: str) -> None:
+    """Remove the schedule ``name`` registered by :func:`register_schedule` (a test's or a plugin's); the
+    built-in ones stay."""
+    global SCHEDULES, OPTION_KEYS, _OPTION_DEFAULTS
+    if name in _BUILTIN_SCHEDULES:
+        raise ValueError(f"schedule = {name!r} is built in and cannot be unregistered")
+    if _OPTION_CLASSES.pop(name, None) is not None:
+        SCHEDULES = tuple(_OPTION_CLASSES)
+        OPTION_KEYS = tuple(dict.fromkeys(k for c in _OPTION_CLASSES.values() for k in c.model_fields
+                                          if k != "schedule"))
+        _OPTION_DEFAULTS = _option_defaults()
 
 
 def _option_defaults() -> dict[str, Any]:
@@ -339,7 +400,12 @@ def _option_defaults() -> dict[str, Any]:
 
 
 #: the value an option has when it is not given
-_OPTION_DEFAULTS = _option_defaults()
+_OPTION_DEFAULTS: dict[str, Any] = {}
+
+
+def _build_options(cls: type[ScheduleSpec], opts: dict[str, Any]) -> ScheduleSpec:
+    """The options model ``cls`` of the spec's schedule, from its flat options (one-line errors)."""
+    return cls.from_dict(opts)
 
 
 def schedules_using(option: str) -> tuple[str, ...]:
@@ -403,7 +469,7 @@ class ExperimentConfig(SpecModel):
                                        json_schema_extra={"flag": None})
     algo: str = Field("ppo", description="the learning algorithm: ppo, ddpg, td3, or one registered with "
                       "assistrl.register_algorithm")
-    options: ScheduleOptions = Field(default_factory=PBTOptions, description="the schedule of alpha and its options")
+    options: ScheduleSpec = Field(default_factory=PBTOptions, description="the schedule of alpha and its options")
     population: int = Field(16, ge=1, description="members trained side by side")
     iterations: int = Field(60, ge=1, description="iterations per repeat")
     steps_per_iteration: int | None = Field(None, ge=1, description=(
@@ -485,7 +551,10 @@ class ExperimentConfig(SpecModel):
                 users = schedules_using(key)
                 raise ValueError(f"{key} = {value!r} is not allowed: is not used by schedule {schedule!r}; only "
                                  f"{', '.join(users)} use{'s' if len(users) == 1 else ''} it (leave it out)")
-        d["options"] = opts
+        if cls_opts is None:
+            allowed = ", ".join(repr(n) for n in SCHEDULES)
+            raise ValueError(f"schedule = {schedule!r} is not allowed: must be one of {allowed}")
+        d["options"] = _build_options(cls_opts, opts)
         return d
 
     def to_dict(self) -> dict[str, Any]:
@@ -528,7 +597,8 @@ class ExperimentConfig(SpecModel):
     # -- the schedule's options, read flat -----------------------------------------------------------
     @property
     def schedule(self) -> str:
-        """none | constant | step | linear | exponential | pbt | pbt-no-assist | replay | adaptive"""
+        """none | constant | step | linear | exponential | pbt | pbt-no-assist | replay | adaptive, or a
+        schedule registered with :func:`register_schedule`"""
         return self.options.schedule
 
     def _option(self, key: str) -> Any:
@@ -625,6 +695,11 @@ class ExperimentConfig(SpecModel):
         """A new schedule of alpha for one repeat, or None for the schedules PBT drives."""
         return self.options.build(self)
 
+    def make_curriculum(self, repeat: int) -> Curriculum:
+        """What sets every member's alpha in repeat ``repeat`` (:class:`~assistrl.curriculum.Curriculum`):
+        the one object the driver asks, whatever the schedule."""
+        return self.options.build_curriculum(self, repeat)
+
     @property
     def selection_rule(self) -> str | None:
         """PBT's exploit rule in this run (``pbt.selection``: ``"paper"`` or ``"evidence"``), or None for a
@@ -637,6 +712,12 @@ class ExperimentConfig(SpecModel):
         """Whether PBT drives this run under the ``"evidence"`` rule (``pbt.selection``): its run folder
         then has ``selection.csv``."""
         return self.selection_rule == "evidence"
+
+
+for _options in typing.get_args(ScheduleOptions):
+    register_schedule(_options)
+#: the package's own schedules
+_BUILTIN_SCHEDULES = frozenset(_OPTION_CLASSES)
 
 
 def _check_env_kwargs(kwargs: dict[str, Any], where: str = "env_kwargs") -> None:

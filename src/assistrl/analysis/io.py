@@ -51,6 +51,8 @@ __all__ = [
     "RESULT_COLUMNS",
     "RunData",
     "base_figure",
+    "is_goal_env",
+    "registered_facts",
     "expand_run_dirs",
     "figure_label",
     "group_by_figure",
@@ -70,6 +72,25 @@ FIGURE_FILE = "figure.json"
 RESULT_COLUMNS: tuple[str, ...] = REQUIRED_RESULTS_COLUMNS
 
 PathArg = str | PathLike[str]
+
+
+def registered_facts(env: str) -> Any:
+    """The registered facts of ``env`` (:func:`assistrl.assist.env_facts`), or None for an id no assist
+    is registered for in this process (a run folder of a user's environment read without its plugin)."""
+    from ..assist import assisted_env_ids, env_facts
+
+    bare = env[len("assistrl/"):] if env.startswith("assistrl/") else env
+    return env_facts(bare) if bare in assisted_env_ids() else None
+
+
+def is_goal_env(env: str) -> bool:
+    """Whether ``env`` was registered as a goal environment (:attr:`assistrl.assist.EnvFacts.goal`).
+
+    >>> is_goal_env("FetchPush-v4"), is_goal_env("LunarLander-v3")
+    (True, False)
+    """
+    facts = registered_facts(env)
+    return facts is not None and facts.goal
 
 
 @dataclass(frozen=True)
@@ -122,8 +143,6 @@ class RunData:
     def is_goal_env(self) -> bool:
         """True for an env registered as a goal environment (:func:`~assistrl.analysis.stats.is_goal_env`)
         or when ``eval_success`` has any finite value."""
-        from .stats import is_goal_env
-
         if is_goal_env(self.env):
             return True
         return bool(np.isfinite(self.columns["eval_success"]).any())

@@ -40,7 +40,7 @@ from typing import Literal
 import numpy as np
 from scipy import stats as _sps
 
-from .io import RunData
+from .io import RunData, is_goal_env, registered_facts
 
 __all__ = [
     "CONFIDENCE",
@@ -450,30 +450,11 @@ def threshold_for(env: str, thresholds: Mapping[str, tuple[str, float]] | None =
             if key.lower() in env.lower():
                 return column, float(value)
         return "eval_return", None
-    facts = _facts(env)
+    facts = registered_facts(env)
     if facts is None or facts.threshold is None:
         return "eval_return", None
     column, value = facts.threshold
     return column, float(value)
-
-
-def _facts(env: str):
-    """The registered facts of ``env`` (:func:`assistrl.assist.env_facts`), or None for an id no assist
-    is registered for in this process (a run folder of a user's environment read without its plugin)."""
-    from ..assist import assisted_env_ids, env_facts
-
-    bare = env[len("assistrl/"):] if env.startswith("assistrl/") else env
-    return env_facts(bare) if bare in assisted_env_ids() else None
-
-
-def is_goal_env(env: str) -> bool:
-    """Whether ``env`` was registered as a goal environment (:attr:`assistrl.assist.EnvFacts.goal`).
-
-    >>> is_goal_env("FetchPush-v4"), is_goal_env("LunarLander-v3")
-    (True, False)
-    """
-    facts = _facts(env)
-    return facts is not None and facts.goal
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from .core import (
     make,
     register_assist,
     stages_of,
+    unregister_assist,
 )
 from .fetch import FetchReachAssist, make_robotics_env
 from .fetch_pick import FetchPickAndPlaceAssist
@@ -45,6 +46,7 @@ __all__ = [
     "make_robotics_env",
     "register_assist",
     "stages_of",
+    "unregister_assist",
 ]
 
 

@@ -45,6 +45,7 @@ __all__ = [
     "stages_of",
     "make",
     "register_assist",
+    "unregister_assist",
 ]
 
 
@@ -392,6 +393,13 @@ def register_assist(
     # entry_point: gymnasium's EnvCreator protocol takes keywords only; env_id comes in kwargs
     gym.register(id=gym_id, entry_point=_make_from_gymnasium, kwargs={"env_id": env_id},  # type: ignore[arg-type]
                  disable_env_checker=True, order_enforce=False)
+
+
+def unregister_assist(env_id: str) -> None:
+    """Remove the assist registered for ``env_id`` (a test's or a plugin's) and its ``assistrl/<env_id>``
+    Gymnasium id; nothing happens for an id without one."""
+    if _REGISTRY.pop(env_id, None) is not None and f"assistrl/{env_id}" in gym.registry:
+        del gym.registry[f"assistrl/{env_id}"]
 
 
 def _make_from_gymnasium(env_id: str, **kwargs: Any) -> gym.Env:

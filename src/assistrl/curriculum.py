@@ -1,0 +1,161 @@
+"""Who sets every member's alpha in one repeat of a run: the one protocol the driver calls.
+
+A :class:`Curriculum` is asked, each iteration, for every member's alpha (:meth:`~Curriculum.alphas`);
+after training and the alpha-0 evaluation it decides which members take another member's weights
+(:meth:`~Curriculum.decide`, PBT's exploits) and learns from the results
+(:meth:`~Curriculum.observe`). A fixed schedule (``constant``, ``step``, ...), a schedule that learns
+from each member's own history (``adaptive``) and PBT are three kinds of the same thing, so the driver
+(:mod:`assistrl.experiment`) has one path for all of them: a schedule's options model builds its
+curriculum (``build_curriculum`` in :mod:`assistrl.spec`), and a schedule a user registers brings its
+own (CONTRIBUTING.md, "Extending assistrl").
+
+:class:`ScheduleCurriculum` drives a :class:`~assistrl.schedules.Schedule` (and feeds one that learns,
+:attr:`~assistrl.schedules.Schedule.learns`); :class:`PBTCurriculum` drives :class:`~assistrl.pbt.PBT`.
+Both checkpoint as ``{"hparams": ..., "pbt": ..., "schedule": ...}``. Like :mod:`assistrl.pbt` and
+:mod:`assistrl.schedules`, this module knows no torch and no files.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .pbt import PBT, Evidence, Exploit
+from .schedules import Schedule
+
+__all__ = ["Curriculum", "PBTCurriculum", "ScheduleCurriculum"]
+
+
+class Curriculum:
+    """The protocol: every member's alpha for one repeat, and what happens after each evaluation.
+
+    Subclass it for a schedule of your own: :meth:`alphas` is the one method to write; override
+    :meth:`observe` to learn from results, :meth:`decide` to copy members (PBT), and
+    :meth:`state_dict` / :meth:`load_state_dict` for whatever a resumed run must continue from.
+    """
+
+    #: each member's hyperparameters in force (``{"alpha": ...}`` at least), one dict per member
+    hparams: list[dict[str, Any]]
+
+    def __init__(self) -> None:
+        self.hparams = []
+
+    def start(self, population: int) -> None:
+        """A new repeat of ``population`` members begins (no checkpoint to continue from)."""
+        self.hparams = [{} for _ in range(population)]
+
+    def alphas(self, iteration: int) -> list[float]:
+        """Each member's alpha for (0-based) ``iteration``."""
+        raise NotImplementedError
+
+    def decide(self, iteration: int, ev: Any, failed: np.ndarray) -> list[Exploit]:
+        """The members that take another member's weights after ``iteration``, given its evaluation ``ev``
+        (``EvalResult``: per-member means and per-episode arrays) and the ``failed`` flags; none here."""
+        return []
+
+    def adopt(self, exploit: Exploit) -> None:
+        """A decision of :meth:`decide` is carried out: the member takes its new hyperparameters."""
+        self.hparams[exploit.member] = dict(exploit.new)
+
+    def observe(self, iteration: int, alphas: Sequence[float], stats: Any, ev: Any) -> None:
+        """The members' results of ``iteration`` (``IterationStats`` of training, ``EvalResult`` at alpha
+        0), to learn from; nothing here."""
+
+    def state_dict(self) -> dict[str, Any]:
+        """What a resumed run continues from (plain containers)."""
+        return {"hparams": self.hparams, "pbt": None, "schedule": None}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continue from :meth:`state_dict`."""
+        self.hparams = [dict(h) for h in state["hparams"]]
+
+
+class ScheduleCurriculum(Curriculum):
+    """A :class:`~assistrl.schedules.Schedule` of alpha, told each member's results when it learns.
+
+    >>> from assistrl.schedules import Step
+    >>> c = ScheduleCurriculum(Step(0.1, until=1))
+    >>> c.start(2)
+    >>> c.alphas(0), c.alphas(1)
+    ([0.1, 0.1], [0.0, 0.0])
+
+    :param schedule: the schedule
+    """
+
+    def __init__(self, schedule: Schedule) -> None:
+        super().__init__()
+        self.schedule = schedule
+        self.population = 0
+
+    def start(self, population: int) -> None:
+        super().start(population)
+        self.population = int(population)
+
+    def alphas(self, iteration: int) -> list[float]:
+        alphas = [self.schedule(iteration, m) for m in range(self.population)]
+        self.hparams = [{"alpha": a} for a in alphas]
+        return alphas
+
+    def observe(self, iteration: int, alphas: Sequence[float], stats: Any, ev: Any) -> None:
+        """Tell a learning schedule each member's results. A member without a finite evaluation return (a
+        failed member: its weights are not finite, and nothing overwrites them under a schedule) has
+        nothing to teach; its iteration is left out."""
+        if not self.schedule.learns:
+            return
+        for m in range(self.population):
+            if not np.isfinite(ev.mean_return[m]):
+                continue
+            self.schedule.observe(iteration, m, alpha=float(alphas[m]), eval_return=float(ev.mean_return[m]),
+                                  train_return=float(stats.train_return[m]), eval_success=float(ev.success[m]))
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**super().state_dict(), "schedule": self.schedule.state_dict() if self.schedule.learns else None}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.population = len(self.hparams)
+        if self.schedule.learns and state.get("schedule") is not None:
+            self.schedule.load_state_dict(state["schedule"])
+
+
+class PBTCurriculum(Curriculum):
+    """Population based training of alpha: :class:`~assistrl.pbt.PBT`'s exploits after each ready
+    iteration but the last (so that the final checkpoint holds, for every member, the weights whose
+    evaluation the last row records).
+
+    :param pbt: the PBT of this repeat (seeded)
+    :param iterations: the repeat's iterations
+    """
+
+    def __init__(self, pbt: PBT, iterations: int) -> None:
+        super().__init__()
+        self.pbt = pbt
+        self.last = int(iterations) - 1
+
+    def start(self, population: int) -> None:
+        self.hparams = self.pbt.initial(population)
+
+    def alphas(self, iteration: int) -> list[float]:
+        return [h["alpha"] for h in self.hparams]
+
+    def decide(self, iteration: int, ev: Any, failed: np.ndarray) -> list[Exploit]:
+        """PBT's exploits after ``iteration`` (``[]`` between its perturbation intervals and after the
+        last): the failed members are never parents and are all replaced (``PBT.step``); under the
+        evidence rule a decision may also be an explore without a copy (``copied`` false)."""
+        if not (self.pbt.ready(iteration) and iteration < self.last):
+            return []
+        evidence = None
+        if self.pbt.config.selection == "evidence":
+            distance = getattr(ev, "distance", None)
+            goal = distance is not None and bool(np.isfinite(distance).any())
+            evidence = Evidence(ev.returns, ev.episode_success, distance) if goal else Evidence(ev.returns)
+        return self.pbt.step(list(ev.mean_return), self.hparams, failed=[bool(f) for f in failed], evidence=evidence)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**super().state_dict(), "pbt": self.pbt.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.pbt.load_state_dict(state["pbt"])
