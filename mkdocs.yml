@@ -49,6 +49,8 @@ nav:
       - assistrl.algorithms: api/algorithms.md
       - assistrl.pbt: api/pbt.md
       - assistrl.schedules: api/schedules.md
+      - assistrl.curriculum: api/curriculum.md
+      - assistrl.lineage: api/lineage.md
       - assistrl.assist: api/assist.md
       - assistrl.runfolder: api/runfolder.md
       - assistrl.experiment: api/experiment.md

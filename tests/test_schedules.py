@@ -8,6 +8,7 @@ import math
 
 import pytest
 
+from assistrl.lineage import best_final_member, lineage_members, lineage_trace
 from assistrl.schedules import (
     Constant,
     Exponential,
@@ -15,9 +16,6 @@ from assistrl.schedules import (
     NoAssist,
     Replay,
     Step,
-    best_final_member,
-    lineage_members,
-    lineage_trace,
 )
 
 FIGURE4 = (0.0, 1e-4, 1e-3, 1e-2, 0.1, 1.0)

@@ -211,8 +211,8 @@ class Run:
 
         :raises AssistRLError: the run has no results yet
         """
+        from .lineage import best_final_member
         from .runfolder import read_results_rows
-        from .schedules import best_final_member
 
         rows = self._read(read_results_rows)
         repeats = sorted({int(r["repeat"]) for r in rows}) if repeat is None else [repeat]

@@ -15,8 +15,8 @@ import numpy as np
 
 from .executors.local import make_population
 from .experiment import ExperimentConfig
+from .lineage import best_final_member
 from .runfolder import CHECKPOINT_FILE, CONFIG_FILE, final_file, load_checkpoint, read_results_rows, read_run_config
-from .schedules import best_final_member
 from .trainer.vec_env import flatten_obs
 from .validation import check_int
 

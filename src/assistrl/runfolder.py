@@ -95,6 +95,8 @@ from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
+from .validation import parse_cell
+
 if TYPE_CHECKING:
     import pandas as pd
 
@@ -592,26 +594,22 @@ def check_tables(run_dir: str | os.PathLike[str]) -> str | None:
 
 def read_results_rows(run_dir: str | os.PathLike[str]) -> list[dict[str, str]]:
     """The rows of ``run_dir/results.csv`` as dicts of strings (as :class:`csv.DictReader` gives them),
-    in file order, checked by :func:`read_results_table`: what :func:`assistrl.schedules.lineage_trace` and
-    :func:`~assistrl.schedules.best_final_member` take."""
+    in file order, checked by :func:`read_results_table`: what :func:`assistrl.lineage.lineage_trace` and
+    :func:`~assistrl.lineage.best_final_member` take."""
     rows: list[dict[str, str]] = read_results_table(run_dir).to_dict("records")
     return rows
 
 
 def parse_float(text: str | None) -> float:
-    """One CSV cell as a float; empty, ``None``, ``nan``, ``none``, ``null`` or ``na`` give NaN.
+    """One CSV cell as a float; empty, ``None``, ``nan``, ``none``, ``null`` or ``na`` give NaN
+    (:func:`assistrl.validation.parse_cell`, the one rule for an empty cell).
 
     >>> parse_float(" 2.5 "), parse_float(""), parse_float("NaN")
     (2.5, nan, nan)
 
     :raises ValueError: the cell is text that is not a number
     """
-    if text is None:
-        return math.nan
-    s = text.strip()
-    if s == "" or s.lower() in {"nan", "none", "null", "na"}:
-        return math.nan
-    return float(s)
+    return parse_cell(text)
 
 
 def _parse_column(cells: list[str]) -> tuple[np.ndarray, int | None]:

@@ -49,6 +49,7 @@ from .algorithms import Algorithm, algorithm, algorithm_names
 from .assist import assisted_env_ids
 from .assist.core import max_alpha_of
 from .curriculum import Curriculum, PBTCurriculum, ScheduleCurriculum
+from .lineage import best_final_member, lineage_trace
 from .pbt import PBT, PBTConfig
 from .runfolder import CONFIG_FILE, pbt_seed, read_results_rows, read_run_config
 from .validation import SpecError, SpecModel, is_real
@@ -303,8 +304,8 @@ class ReplayOptions(ScheduleSpec):
 
     def build(self, cfg: ExperimentConfig) -> sched.Schedule:
         rows = read_results_rows(Path(self.replay_from))
-        best = sched.best_final_member(rows, repeat=0)
-        return sched.Replay(sched.lineage_trace(rows, best, repeat=0))
+        best = best_final_member(rows, repeat=0)
+        return sched.Replay(lineage_trace(rows, best, repeat=0))
 
 
 class AdaptiveOptions(ScheduleSpec):

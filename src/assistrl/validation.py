@@ -36,7 +36,7 @@ from typing import Any, Self
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 __all__ = ["SpecError", "SpecModel", "check_alpha", "check_int", "check_real", "explain", "is_int", "is_real",
-           "plain", "toml_hint"]
+           "parse_cell", "plain", "toml_hint"]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -213,6 +213,24 @@ class SpecModel(BaseModel):
     def validate(self) -> None:  # type: ignore[override]
         """Check again a value changed after construction (attributes are not validated on assignment)."""
         type(self).from_dict(self.model_dump())
+
+
+def parse_cell(text: str | None) -> float:
+    """One table cell as a float: empty, ``None``, ``nan``, ``none``, ``null`` or ``na`` (any case, any
+    surrounding spaces) give NaN. The one rule for an empty cell, which ``results.csv``'s reader
+    (:func:`assistrl.runfolder.parse_float`) and the lineage of a run (:mod:`assistrl.lineage`) share.
+
+    >>> parse_cell(" 2.5 "), parse_cell(""), parse_cell("NaN"), parse_cell("null")
+    (2.5, nan, nan, nan)
+
+    :raises ValueError: the cell is text that is not a number
+    """
+    if text is None:
+        return math.nan
+    s = text.strip()
+    if s == "" or s.lower() in {"nan", "none", "null", "na"}:
+        return math.nan
+    return float(s)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -77,10 +77,12 @@ PathArg = str | PathLike[str]
 def registered_facts(env: str) -> Any:
     """The registered facts of ``env`` (:func:`assistrl.assist.env_facts`), or None for an id no assist
     is registered for in this process (a run folder of a user's environment read without its plugin)."""
-    from ..assist import assisted_env_ids, env_facts
+    from ..assist import env_facts
 
-    bare = env[len("assistrl/"):] if env.startswith("assistrl/") else env
-    return env_facts(bare) if bare in assisted_env_ids() else None
+    try:
+        return env_facts(env)
+    except ValueError:
+        return None
 
 
 def is_goal_env(env: str) -> bool:

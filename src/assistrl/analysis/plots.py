@@ -43,6 +43,7 @@ from matplotlib.ticker import MaxNLocator
 
 from .io import PathArg, RunData, group_by_figure, load_metrics, load_runs
 from .stats import (
+    GROUPED_SCHEDULES,
     N_RESAMPLES,
     RANDOM_STATE,
     Band,
@@ -57,8 +58,6 @@ from .stats import (
 __all__ = ["ALPHA_FLOOR", "EXTENSION_FIGURES", "GROUPED_SCHEDULES", "PAPER_FIGURES", "PlotFile", "is_adaptive_figure",
            "plot_figures", "plot_runs"]
 
-#: Schedules plotted per assigned alpha instead of per variant.
-GROUPED_SCHEDULES = frozenset({"constant", "step"})
 
 #: What each of the paper's figures shows (used in titles and captions).
 PAPER_FIGURES: dict[str, str] = {

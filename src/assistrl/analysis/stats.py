@@ -45,6 +45,7 @@ from .io import RunData, is_goal_env, registered_facts
 __all__ = [
     "CONFIDENCE",
     "GOAL_SUCCESS_THRESHOLD",
+    "GROUPED_SCHEDULES",
     "is_goal_env",
     "FINAL_FRACTION",
     "MIN_LEAD",
@@ -91,6 +92,9 @@ CONFIDENCE = 0.95
 FINAL_FRACTION = 0.1
 #: Iterations by which A must reach the threshold earlier than B to count as faster.
 MIN_LEAD = 5
+#: Schedules whose members keep the alpha they were assigned (no exploit): each alpha is a group of
+#: independent runs (:func:`alpha_groups`), reported and plotted group by group.
+GROUPED_SCHEDULES: tuple[str, ...] = ("constant", "step")
 #: The speed threshold of a goal environment that registers none: a success rate of 0.5 (FetchReach's).
 GOAL_SUCCESS_THRESHOLD: tuple[str, float] = ("eval_success", 0.5)
 

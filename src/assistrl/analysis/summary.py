@@ -22,6 +22,7 @@ from .io import RunData
 from .selection import SelectionSignal, exploit_quantiles, selection_signal
 from .stats import (
     GOAL_SUCCESS_THRESHOLD,
+    GROUPED_SCHEDULES,
     N_RESAMPLES,
     RANDOM_STATE,
     alpha_groups,
@@ -41,9 +42,6 @@ __all__ = ["GOAL_THRESHOLD", "GROUPED_SCHEDULES", "SelectionSignal", "exploit_qu
 #: The success rate a goal environment's top half is timed to when no threshold is given for its env
 #: (another name of :data:`~assistrl.analysis.stats.GOAL_SUCCESS_THRESHOLD`, FetchReach's threshold).
 GOAL_THRESHOLD = GOAL_SUCCESS_THRESHOLD
-#: Schedules whose members keep the alpha they were assigned (no exploit): each alpha is a group of
-#: independent runs, reported in a row of its own.
-GROUPED_SCHEDULES = ("constant", "step")
 
 
 def summary_threshold(run: RunData,
