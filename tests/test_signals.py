@@ -164,3 +164,69 @@ def test_a_diverted_core_log_leaves_a_python_stream_that_is_not_descriptor_2_alo
     finally:
         sys.stderr = before
     assert buf.getvalue() == "assistrl train: terminated (SIGTERM)\n"
+
+
+def _living_descendants(root: int) -> dict[int, str]:
+    """``{pid: start time}`` of every descendant of ``root`` that is not a zombie, from ``/proc``."""
+    parent, start = {}, {}
+    for name in os.listdir("/proc"):
+        if not name.isdigit():
+            continue
+        try:
+            text = Path(f"/proc/{name}/stat").read_text(errors="replace")
+        except OSError:
+            continue
+        fields = text[text.rfind(")") + 2:].split()
+        if fields[0] != "Z":
+            parent[int(name)], start[int(name)] = int(fields[1]), fields[19]
+    out, todo = {}, [root]
+    while todo:
+        node = todo.pop()
+        for pid, ppid in parent.items():
+            if ppid == node and pid not in out:
+                out[pid] = start[pid]
+                todo.append(pid)
+    return out
+
+
+def _still_alive(procs: dict[int, str]) -> list[int]:
+    alive = []
+    for pid, started in procs.items():
+        try:
+            text = Path(f"/proc/{pid}/stat").read_text(errors="replace")
+        except OSError:
+            continue
+        fields = text[text.rfind(")") + 2:].split()
+        if fields[0] != "Z" and fields[19] == started:
+            alive.append(pid)
+    return alive
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the watchdog reads /proc")
+def test_a_ray_this_run_started_does_not_outlive_a_sigkilled_driver(tmp_path):
+    """SIGKILL leaves the driver no time to stop Ray: the watchdog it started (executors/reaper.py) ends
+    Ray's agents, which would otherwise be reparented to init and linger for tens of seconds."""
+    pytest.importorskip("ray", reason="Ray is not installed: pip install 'assistrl[ray]'")
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "assistrl.cli", "train", *FLAGS[:2], "--iterations", "200", *FLAGS[4:],
+           "--backend", "ray", "--out", str(out)]
+    p = subprocess.Popen(cmd, stderr=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=ENV, preexec_fn=os.setsid)
+    procs: dict[int, str] = {}
+    try:
+        deadline = time.monotonic() + 240
+        while not (out / "checkpoint.pt").exists() and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert p.poll() is None
+        time.sleep(1.0)  # the watchdog looks every half second
+        procs = _living_descendants(p.pid)
+        assert len(procs) >= 3  # Ray's GCS, raylet, agents, the actor, the watchdog
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait(timeout=30)
+        deadline = time.monotonic() + 10
+        while _still_alive(procs) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not _still_alive(procs), "Ray's processes outlived the SIGKILLed driver by 10 s"
+    finally:
+        for pid in _still_alive(procs):
+            os.kill(pid, signal.SIGKILL)

@@ -103,6 +103,8 @@ def _check_fit(actors: int, cpus: float, total: float) -> None:
 
 #: whether :class:`RayExecutor` called ``ray.init`` in this process (then :func:`shutdown` ends that Ray)
 _STARTED_RAY = False
+#: the watchdog that ends the Ray this process started when this process ends (``reaper.py``)
+_REAPER: Any = None
 
 
 @contextlib.contextmanager
@@ -199,13 +201,18 @@ def _restore_stderr() -> None:
 
 def shutdown() -> None:
     """``ray.shutdown()`` if :class:`RayExecutor` started Ray in this process (its raylet, object store and
-    workers then stop); a Ray the caller started or joined is left running. A core log diverted by
-    :func:`divert_core_log` comes back to the terminal once Ray is down."""
-    global _STARTED_RAY
+    workers then stop), after the watchdog that would have ended them had this process died
+    (:mod:`assistrl.executors.reaper`); a Ray the caller started or joined is left running. A core log
+    diverted by :func:`divert_core_log` comes back to the terminal once Ray is down."""
+    global _STARTED_RAY, _REAPER
     try:
         if not _STARTED_RAY:
             return
         _STARTED_RAY = False
+        if _REAPER is not None:  # Ray is stopped here, in order: the watchdog has nothing to end
+            _REAPER.terminate()
+            _REAPER.wait(timeout=5)
+            _REAPER = None
         import ray
 
         if ray.is_initialized():
@@ -297,8 +304,12 @@ class RayExecutor(ShardedExecutor):
                     ray.init(address=address, **kwargs)
                 else:
                     ray.init(num_cpus=cores_available(), **kwargs)
-            global _STARTED_RAY
+            global _STARTED_RAY, _REAPER
             _STARTED_RAY = True
+            if not address:  # a Ray of this machine: its processes end with this one (executors/reaper.py)
+                from .reaper import start_reaper
+
+                _REAPER = start_reaper()
         total = float(ray.cluster_resources().get("CPU", cores_available()))
         #: CPUs each actor reserves (default: the cluster's CPUs shared evenly, possibly a fraction)
         self.cpus = float(cpus_per_actor) if cpus_per_actor else total / actors

@@ -1,0 +1,97 @@
+"""Ray's processes end with the driver that started them, however the driver ends.
+
+When ``assistrl train --backend ray`` starts Ray itself, Ray's GCS and raylet die with the driver, but
+its per-node agents (``ray::DashboardAgent``, ``ray::RuntimeEnvAgent``) are reparented to init and
+linger on their own: measured on the 2-core VM with Ray 2.60, about 40 s after a SIGKILL of the
+driver. :func:`start_reaper` starts this module as a small watchdog process in a session of its own
+(so the signals that stop the driver's process group leave it to clean up): every half second it
+records the driver's descendants, and once the driver is gone it sends SIGKILL to each of them that
+is still the same process (its start time unchanged). When the driver stops Ray itself
+(``assistrl.executors.ray.shutdown``) it stops the watchdog first, which then kills nothing.
+
+Linux only (it reads ``/proc``); elsewhere :func:`start_reaper` starts nothing. It imports nothing but
+the standard library, so it starts in a fraction of a second.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+__all__ = ["start_reaper"]
+
+#: seconds between two looks at the driver and its descendants
+POLL_S = 0.5
+
+
+def _stat(pid: int) -> tuple[int, int] | None:
+    """``(parent pid, start time)`` of process ``pid`` from ``/proc/PID/stat``, or None if it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            text = f.read().decode(errors="replace")
+    except OSError:
+        return None
+    fields = text[text.rfind(")") + 2:].split()  # after the command name, which may hold spaces
+    return int(fields[1]), int(fields[19])
+
+
+def _descendants(root: int) -> dict[int, int]:
+    """Every living descendant of ``root``: ``{pid: start time}``."""
+    children: dict[int, list[int]] = {}
+    start: dict[int, int] = {}
+    for name in os.listdir("/proc"):
+        if not name.isdigit():
+            continue
+        st = _stat(int(name))
+        if st is not None:
+            children.setdefault(st[0], []).append(int(name))
+            start[int(name)] = st[1]
+    out: dict[int, int] = {}
+    todo = [root]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            if child not in out:
+                out[child] = start[child]
+                todo.append(child)
+    return out
+
+
+def watch(driver: int) -> None:
+    """The watchdog's body: follow ``driver``'s descendants; when it is gone, SIGKILL those still alive."""
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))  # the driver stops Ray itself: nothing to do
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    first = _stat(driver)
+    if first is None:
+        return
+    known: dict[int, int] = {}
+    while True:
+        now = _stat(driver)
+        if now is None or now[1] != first[1]:
+            break
+        known.update(_descendants(driver))
+        known.pop(os.getpid(), None)  # the watchdog itself
+        time.sleep(POLL_S)
+    for pid, started in known.items():
+        st = _stat(pid)
+        if st is not None and st[1] == started:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:
+                pass
+
+
+def start_reaper() -> subprocess.Popen[bytes] | None:
+    """Start the watchdog of this process's descendants (see the module docstring); None off Linux."""
+    if not sys.platform.startswith("linux") or not os.path.isdir("/proc"):
+        return None
+    return subprocess.Popen([sys.executable, "-c", "import sys; from assistrl.executors.reaper import watch; "
+                             "watch(int(sys.argv[1]))", str(os.getpid())],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True, close_fds=True)
+
+
+if __name__ == "__main__":  # pragma: no cover - started by start_reaper
+    watch(int(sys.argv[1]))
