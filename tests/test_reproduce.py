@@ -309,3 +309,22 @@ def test_variants_run_in_separate_calls_and_the_report_waits_for_all(tmp_path):
     assert set(meta["variants"]) == {"pbt", "no-assist"} and (folder / "REPORT.md").is_file()
     with pytest.raises(ValueError, match="has the variants"):
         reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, variants_only=["nope"])
+
+
+@pytest.mark.slow
+def test_a_reused_variant_is_copied_from_a_trained_run_before_a_copy_of_one(tmp_path):
+    """The reuse rule prefers a run trained where it is to a copy of one (a copy may be of an older run
+    its source has since replaced), even when the copy's folder sorts first."""
+    overrides = {**TINY, "env_kwargs": {"max_episode_steps": 100}, "eval_episodes": 4}
+    reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
+    stale = tmp_path / "aaa" / "no-assist"
+    shutil.copytree(tmp_path / "fig1" / "no-assist", stale)
+    (stale.parent / "figure.json").write_text(json.dumps({"variants": {"no-assist": {"reused_from": "../old/x"}}}))
+    rows = pd.read_csv(stale / "results.csv")
+    rows["eval_return"] = -999.0  # an older run of the same spec
+    rows.to_csv(stale / "results.csv", index=False)
+    reproduce("fig1-evidence", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
+    meta = json.loads((tmp_path / "fig1-evidence" / "figure.json").read_text())
+    assert meta["variants"]["no-assist"]["reused_from"] == "../fig1/no-assist"
+    copied = (tmp_path / "fig1-evidence" / "no-assist" / "results.csv").read_text()
+    assert copied == (tmp_path / "fig1" / "no-assist" / "results.csv").read_text()

@@ -293,3 +293,19 @@ def test_an_evidence_run_is_the_same_resumed_and_on_two_shards(tmp_path):
     for table in ("results", "lineage", "episodes", "selection"):
         pd.testing.assert_frame_equal(_table(whole, table), _table(shards, table))
         pd.testing.assert_frame_equal(_table(whole, table), _table(resumed, table))
+
+
+def test_the_default_rule_is_evidence_with_enough_episodes_and_a_recorded_spec_keeps_its_own():
+    from assistrl.spec import ExperimentConfig
+
+    assert ExperimentConfig().pbt.selection == "evidence"  # what `assistrl train` runs (claim E1 held)
+    assert ExperimentConfig(eval_episodes=3).pbt.selection == "paper"  # too few episodes to rank and test
+    assert ExperimentConfig(pbt={"selection": "paper"}).pbt.selection == "paper"
+    assert ExperimentConfig(schedule="pbt-no-assist").pbt.selection == "evidence"
+    # a config.json written before the rule had a name was made by the paper rule, and reads so
+    old = {"schedule": "pbt", "pbt": {"high": 1.0}, "eval_episodes": 10}
+    assert ExperimentConfig.from_dict(old, recorded=True).pbt.selection == "paper"
+    # config.json always names the rule
+    assert ExperimentConfig().to_dict()["pbt"]["selection"] == "evidence"
+    with pytest.raises(ValueError, match="eval_episodes = 3 is not allowed: must be >= 4"):
+        ExperimentConfig(eval_episodes=3, pbt={"selection": "evidence"})

@@ -12,7 +12,7 @@ from assistrl.cli import build_parser, main
 from assistrl.pbt import PBTConfig
 from assistrl.reproduce import _spec_key, preset_configs
 from assistrl.runfolder import read_run_config
-from assistrl.spec import OPTION_KEYS, SCHEDULES, ExperimentConfig, schedules_using, spec_flags
+from assistrl.spec import DEFAULT_SELECTION, OPTION_KEYS, SCHEDULES, ExperimentConfig, schedules_using, spec_flags
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -45,8 +45,10 @@ def test_each_schedule_refuses_the_options_it_would_ignore(schedule, option):
             return
         cfg = ExperimentConfig.from_dict(spec)
         value = getattr(cfg, option)
+        # a [pbt] table that names no rule gets the spec's default one (eval_episodes is 10 here)
         assert (value.to_dict() if isinstance(value, PBTConfig) else value) == (
-            PBTConfig.from_dict(NON_DEFAULT[option]).to_dict() if option == "pbt" else NON_DEFAULT[option])
+            PBTConfig.from_dict({"selection": DEFAULT_SELECTION, **NON_DEFAULT[option]}).to_dict() if option == "pbt"
+            else NON_DEFAULT[option])
     else:
         with pytest.raises(ValueError) as info:
             ExperimentConfig.from_dict({**spec, **({"replay_from": "x"} if schedule == "replay" else {})})

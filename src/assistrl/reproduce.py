@@ -169,7 +169,12 @@ def _spec_key(cfg: ExperimentConfig) -> str:
 
 
 def _find_reusable(root: Path, cfg: ExperimentConfig, exclude: Path) -> Path | None:
+    """A finished run under ``root`` of the same spec as ``cfg``, to copy instead of training: a run that
+    was trained where it is (its ``figure.json`` records no ``reused_from``) before a copy of one, since a
+    copy may be of an older run that its source folder has since replaced; among equals, the first
+    folder by name."""
     key = _spec_key(cfg)
+    found: list[tuple[bool, Path]] = []
     for cfg_path in sorted(root.glob(f"*/*/{CONFIG_FILE}")):
         run_dir = cfg_path.parent
         if run_dir == exclude:
@@ -179,8 +184,18 @@ def _find_reusable(root: Path, cfg: ExperimentConfig, exclude: Path) -> Path | N
         except (ValueError, TypeError):
             continue
         if _spec_key(other) == key and _finished(run_dir, other):
-            return run_dir
-    return None
+            found.append((_is_copy(run_dir), run_dir))
+    return min(found, key=lambda f: f[0])[1] if found else None
+
+
+def _is_copy(run_dir: Path) -> bool:
+    """Whether the figure.json beside ``run_dir`` says it was copied from another figure's run."""
+    meta = run_dir.parent / "figure.json"
+    try:
+        variants = json.loads(meta.read_text()).get("variants", {}) if meta.is_file() else {}
+    except (OSError, ValueError):
+        return False
+    return bool(variants.get(run_dir.name, {}).get("reused_from"))
 
 
 def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", progress: bool = True,

@@ -404,6 +404,26 @@ def _option_defaults() -> dict[str, Any]:
 _OPTION_DEFAULTS: dict[str, Any] = {}
 
 
+#: the exploit rule of a PBT run whose ``[pbt]`` table names none: ``"evidence"`` (claim E1 held,
+#: docs/results/README.md, "Selection on evidence"), with at least :data:`EVIDENCE_EPISODES` evaluation
+#: episodes per member, else ``"paper"``; a recorded config.json that names none is ``"paper"``, the only
+#: rule there was when it was written. config.json always names the rule.
+DEFAULT_SELECTION = "evidence"
+#: the fewest evaluation episodes the evidence rule works with (2 to rank by, 2 to test on)
+EVIDENCE_EPISODES = 4
+
+
+def _with_selection(table: Any, recorded: bool, eval_episodes: Any) -> Any:
+    """The ``[pbt]`` table with its ``selection`` filled in when it names none (:data:`DEFAULT_SELECTION`)."""
+    if isinstance(table, PBTConfig) or (table is not None and not isinstance(table, dict)):
+        return table  # a PBTConfig names its rule; anything else is refused by the model
+    table = dict(table or {})
+    if "selection" not in table:
+        enough = is_real(eval_episodes) and eval_episodes >= EVIDENCE_EPISODES
+        table["selection"] = "paper" if recorded or not enough else DEFAULT_SELECTION
+    return table
+
+
 def _build_options(cls: type[ScheduleSpec], opts: dict[str, Any]) -> ScheduleSpec:
     """The options model ``cls`` of the spec's schedule, from its flat options (one-line errors)."""
     return cls.from_dict(opts)
@@ -555,6 +575,9 @@ class ExperimentConfig(SpecModel):
         if cls_opts is None:
             allowed = ", ".join(repr(n) for n in SCHEDULES)
             raise ValueError(f"schedule = {schedule!r} is not allowed: must be one of {allowed}")
+        if "pbt" in cls_opts.model_fields:
+            episodes = d.get("eval_episodes", cls.model_fields["eval_episodes"].default)
+            opts["pbt"] = _with_selection(opts.get("pbt"), recorded, episodes)
         d["options"] = _build_options(cls_opts, opts)
         return d
 

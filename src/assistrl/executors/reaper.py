@@ -3,11 +3,12 @@
 When ``assistrl train --backend ray`` starts Ray itself, Ray's GCS and raylet die with the driver, but
 its per-node agents (``ray::DashboardAgent``, ``ray::RuntimeEnvAgent``) are reparented to init and
 linger on their own: measured on the 2-core VM with Ray 2.60, about 40 s after a SIGKILL of the
-driver. :func:`start_reaper` starts this module as a small watchdog process in a session of its own
-(so the signals that stop the driver's process group leave it to clean up): every half second it
-records the driver's descendants, and once the driver is gone it sends SIGKILL to each of them that
-is still the same process (its start time unchanged). When the driver stops Ray itself
-(``assistrl.executors.ray.shutdown``) it stops the watchdog first, which then kills nothing.
+driver. :func:`start_reaper` starts this module as a small watchdog process in a process group of
+its own (``start_new_session``: the signals that stop the driver's process group leave it to clean
+up): every half second it records the driver's descendants, and once the driver is gone it sends
+SIGKILL to each of them that is still the same process (its start time unchanged). When the driver
+stops Ray itself (``assistrl.executors.ray.shutdown``) it stops the watchdog first, which then kills
+nothing.
 
 Linux only (it reads ``/proc``); elsewhere :func:`start_reaper` starts nothing. It imports nothing but
 the standard library, so it starts in a fraction of a second.
