@@ -90,6 +90,7 @@ def hillclimb():
     unregister_algorithm("hillclimb")
 
 
+@pytest.mark.slow
 def test_a_toy_algorithm_trains_from_outside_the_package_and_reads_back(hillclimb, tmp_path, capsys):
     assert "hillclimb" in algorithm_names()
     spec = dict(algo="hillclimb", hillclimb={"sigma": 0.3, "num_envs": 2}, population=4, iterations=3,
@@ -154,6 +155,7 @@ def pendulum():
     unregister_assist("Pendulum-v1")
 
 
+@pytest.mark.slow
 def test_an_assisted_env_from_outside_gets_its_options_threshold_and_report(pendulum, tmp_path):
     env = assistrl.make(pendulum, alpha=1.0, gain=2.0, max_episode_steps=20)  # gain to the assist, the rest to gym
     obs, info = env.reset(seed=0)
@@ -223,6 +225,7 @@ def halving():
     unregister_schedule("halving")
 
 
+@pytest.mark.slow
 def test_a_schedule_learner_from_outside_sets_alpha_resumes_and_reads_back(halving, tmp_path):
     from assistrl.experiment import run
     from assistrl.spec import ExperimentConfig
