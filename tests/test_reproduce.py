@@ -54,8 +54,13 @@ def test_paper_budget_matches_the_paper():
     assert fig5["pbt"].pbt.high == 10.0 and fig5["pbt"].env == "FetchReach-v4"
 
 
+#: the evidence reruns whose tiny run the tests leave to fig1-evidence: each is its base preset but for the PBT
+#: arm's rule (test_an_evidence_rerun_is_its_preset_but_for_the_rule), so one tiny run covers the route
+TINY_COVERED = {"push-evidence", "her-push-evidence", "fig5-evidence"}
+
+
 @pytest.mark.parametrize("figure", [pytest.param(f, marks=pytest.mark.slow) if f in SLOW_PRESETS else f
-                                    for f in available_presets()])
+                                    for f in available_presets() if f not in TINY_COVERED])
 def test_every_preset_runs_at_a_tiny_budget(figure, tmp_path):
     overrides = dict(TINY)
     algo = preset_configs(figure, "quick")[0].algo
@@ -328,3 +333,21 @@ def test_a_reused_variant_is_copied_from_a_trained_run_before_a_copy_of_one(tmp_
     assert meta["variants"]["no-assist"]["reused_from"] == "../fig1/no-assist"
     copied = (tmp_path / "fig1-evidence" / "no-assist" / "results.csv").read_text()
     assert copied == (tmp_path / "fig1" / "no-assist" / "results.csv").read_text()
+
+
+@pytest.mark.parametrize("budget", ["quick", "paper"])
+@pytest.mark.parametrize("rerun, base", [("fig1-evidence", "fig1"), ("push-evidence", "push"),
+                                         ("her-push-evidence", "her-push"), ("fig5-evidence", "fig5")])
+def test_an_evidence_rerun_is_its_preset_but_for_the_rule(rerun, base, budget):
+    """Claims E1-E4 rerun a preset's PBT arm under the evidence rule and nothing else: the same spec but
+    ``pbt.selection`` (and, at the quick budget, the 4 evaluation episodes the rule needs), and the same
+    no-assist arm, which the reuse rule then copies."""
+    ours = {c.name: json.loads(_spec_key(c)) for c in preset_configs(rerun, budget)}
+    theirs = {c.name: json.loads(_spec_key(c)) for c in preset_configs(base, budget)}
+    assert set(ours) == set(theirs) == {"pbt", "no-assist"}
+    assert ours["pbt"]["pbt"].pop("selection") == "evidence" and theirs["pbt"]["pbt"].pop("selection") == "paper"
+    if budget == "quick":
+        for arm in ("pbt", "no-assist"):
+            assert ours[arm].pop("eval_episodes") == 4
+            theirs[arm].pop("eval_episodes")
+    assert ours == theirs
