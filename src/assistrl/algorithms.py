@@ -10,7 +10,9 @@ string. PPO, DDPG and TD3 are registered here; a new algorithm is one :func:`reg
 
 The built-ins name their classes by import path (``"assistrl.trainer.ppo:PPOPopulation"``), resolved on
 first use, so that reading a descriptor (the analysis does, for its diagnostics) never imports torch;
-a user's descriptor may give the classes themselves.
+a user's descriptor may give the classes themselves. For the same reason the registry sits beside
+:mod:`assistrl.trainer` rather than in it: the analysis reads it and never imports the trainer
+(``tests/test_imports.py``).
 
 >>> algorithm("td3").diagnostics[0]
 ('critic_loss', 'critic loss')
