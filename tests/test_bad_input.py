@@ -477,13 +477,24 @@ def test_report_and_plot_of_an_all_nan_run_print_only_their_own_lines(finished_r
 def test_resume_names_the_hand_edited_rows_it_rewrites(tmp_path, capsys):
     import pandas as pd
 
+    from assistrl.experiment import run
+    from assistrl.spec import ExperimentConfig
+
     out = tmp_path / "run"
-    assert main(["train", *[f for f in TINY_FLAGS if f != "2"][:0], *TINY_FLAGS, "--out", str(out)]) == 0
-    ckpt_rows = pd.read_csv(out / "results.csv", dtype=str, keep_default_na=False)
-    edited = ckpt_rows.copy()
+    spec = dict(population=2, iterations=3, steps_per_iteration=32, eval_episodes=1, num_workers=0,
+                schedule="constant", alpha=[0.0, 0.1], env_kwargs={"max_episode_steps": 50},
+                ppo={"num_envs": 2, "num_minibatches": 2, "update_epochs": 1})
+    run(ExperimentConfig.from_dict(spec), out, progress=False, tensorboard=False, stop_after=2)
+    edited = pd.read_csv(out / "results.csv", dtype=str, keep_default_na=False)
+    kept = edited.loc[1, "eval_return"]
     edited.loc[1, "eval_return"] = "999.0"
     edited.to_csv(out / "results.csv", index=False)
     capsys.readouterr()
-    assert main(["train", "--resume", str(out), "--quiet"]) == 0
+    assert main(["train", "--resume", str(out), "--quiet", "--no-tensorboard"]) == 0
     err = capsys.readouterr().err
     assert "1 row(s)" in err and "repeat 0 iteration 0 member 1" in err and "rewritten from the checkpoint" in err
+    assert pd.read_csv(out / "results.csv", dtype=str, keep_default_na=False).loc[1, "eval_return"] == kept
+    # a finished run is left as it is, and says nothing of rows it does not rewrite
+    capsys.readouterr()
+    assert main(["train", "--resume", str(out), "--quiet", "--no-tensorboard"]) == 0
+    assert "differ" not in capsys.readouterr().err

@@ -254,3 +254,16 @@ def test_a_registered_schedule_refuses_bad_options_in_one_line(halving, tmp_path
     with pytest.raises(assistrl.AssistRLError, match=r"halving_start = .* is not used by schedule 'constant'"):
         assistrl.train(dict(schedule="constant", alpha=[0.1], halving_start=0.3), tmp_path / "run", progress=False)
     assert not (tmp_path / "run").exists()
+
+
+def test_a_users_assist_never_takes_another_environments_keywords():
+    class Greedy(PendulumAssist):
+        def __init__(self, gain: float = 1.0, continuous: bool = False) -> None:
+            super().__init__(gain)
+
+    register_assist("Pendulum-v1", Greedy, overwrite=True)
+    try:
+        env = assistrl.make("LunarLander-v3", continuous=True)  # continuous still reaches LunarLander itself
+        assert env.action_space.shape == (2,)
+    finally:
+        unregister_assist("Pendulum-v1")

@@ -102,7 +102,7 @@ class ScheduleCurriculum(Curriculum):
         """Tell a learning schedule each member's results. A member without a finite evaluation return (a
         failed member: its weights are not finite, and nothing overwrites them under a schedule) has
         nothing to teach; its iteration is left out."""
-        if not self.schedule.learns:
+        if not getattr(self.schedule, "learns", False):
             return
         for m in range(self.population):
             if not np.isfinite(ev.mean_return[m]):
@@ -111,12 +111,13 @@ class ScheduleCurriculum(Curriculum):
                                   train_return=float(stats.train_return[m]), eval_success=float(ev.success[m]))
 
     def state_dict(self) -> dict[str, Any]:
-        return {**super().state_dict(), "schedule": self.schedule.state_dict() if self.schedule.learns else None}
+        learns = getattr(self.schedule, "learns", False)
+        return {**super().state_dict(), "schedule": self.schedule.state_dict() if learns else None}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
         self.population = len(self.hparams)
-        if self.schedule.learns and state.get("schedule") is not None:
+        if getattr(self.schedule, "learns", False) and state.get("schedule") is not None:
             self.schedule.load_state_dict(state["schedule"])
 
 

@@ -254,7 +254,7 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, resume: bo
     if progress:
         print(f"run folder: {out}", file=sys.stderr)
     if state is not None:
-        _restore_damaged_tables(out, cfg, state)
+        _restore_damaged_tables(out, cfg, state, finished=int(state["repeat"]) >= cfg.repeats)
     if state is not None and int(state["repeat"]) >= cfg.repeats:
         print(f"assistrl: {out} is already finished ({cfg.repeats} repeat(s) x {cfg.iterations} iterations); "
               "nothing to do", file=sys.stderr)
@@ -274,12 +274,13 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, resume: bo
     return out
 
 
-def _restore_damaged_tables(out: Path, cfg: ExperimentConfig, state: dict) -> None:
+def _restore_damaged_tables(out: Path, cfg: ExperimentConfig, state: dict, finished: bool = False) -> None:
     """Rewrite ``results.csv``, ``lineage.csv`` and ``metrics.csv`` from the checkpoint (which holds every
     row so far) when one of them is damaged, saying so in one line; intact tables are left as they are."""
     damage = check_tables(out)
     if damage is None:
-        _say_edited_rows(out, state)
+        if not finished:  # a finished run is left as it is: nothing rewrites its tables
+            _say_edited_rows(out, state)
         return
     print(f"assistrl: {damage}; {CHECKPOINT_FILE} holds every row so far: the tables are rewritten from it",
           file=sys.stderr)
@@ -300,8 +301,12 @@ def _say_edited_rows(out: Path, state: dict) -> None:
     if not path.is_file():
         return
     rows = [{**r, "failed": r.get("failed", 0)} for r in state.get("rows", [])]
-    want = rows_to_csv(rows, RESULTS_COLUMNS).splitlines()[1:]
-    have = path.read_text().splitlines()[1:]
+    lines = path.read_text().splitlines()
+    if not lines:
+        return
+    columns = [c.strip() for c in lines[0].split(",")]  # compared on the file's own columns (an older table
+    want = rows_to_csv(rows, columns).splitlines()[1:]  # may lack the last ones)
+    have = lines[1:]
     changed = [i for i, line in enumerate(have[:len(want)]) if line != want[i]]
     if not changed:
         return

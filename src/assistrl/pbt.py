@@ -242,8 +242,9 @@ class PBTConfig(SpecModel):
                         json_schema_extra={"flag": "--alpha-high"})
     selection: Literal["paper", "evidence"] = Field("paper", description=(
         "exploit rule: 'paper' copies the top quantile into the bottom one whatever the scores (ties by member "
-        "index); 'evidence' copies only a parent better by a one-sided Welch t-test on the per-episode "
-        "evaluation at alpha 0, else the member keeps its weights and explores its own alpha"))
+        "index); 'evidence' copies only a parent better by a one-sided t-test on the per-episode evaluation at "
+        "alpha 0, else the member keeps its weights and explores its own alpha (a spec that names none takes "
+        "'evidence' with 4 or more evaluation episodes)"))
     level: float = Field(0.05, gt=0, lt=1, description=(
         "selection = 'evidence': a parent is better when the one-sided p-value is below this level"))
     test: Literal["paired", "welch"] = Field("paired", description=(
@@ -312,8 +313,8 @@ class Exploit:
         hyperparameters
     :param decided: what decided it: ``"rank"`` (the paper rule), ``"evidence"`` (a parent better by the
         test), ``"failed"`` (a failed member, always replaced) or ``"explore"`` (no parent better)
-    :param p_value: ``"evidence"`` and ``"explore"``: the one-sided p-value of the test of the drawn parent
-        (None for the other decisions)
+    :param p_value: ``"evidence"`` and ``"explore"``: the one-sided p-value of the test that decided, on
+        ``on`` (None for the other decisions)
     :param on: ``"evidence"`` and ``"explore"``: what that p-value was computed on, ``"return"``,
         ``"success"`` or ``"distance"``
     :param tested: ``"evidence"`` and ``"explore"``: the top-quantile member drawn and tested (``parent``
@@ -516,7 +517,7 @@ def parent_is_better(ev: Evidence, parent: int, member: int, level: float,
     if float(np.mean(ev.success[parent])) < float(np.mean(ev.success[member])):
         return False, p_s, "success"
     p_d = greater(-np.asarray(ev.distance[parent]), -np.asarray(ev.distance[member]))
-    return p_d < half, min(p_s, p_d), "distance"
+    return p_d < half, p_d, "distance"
 
 
 class PBT:

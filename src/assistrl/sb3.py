@@ -57,7 +57,7 @@ class AlphaScheduleCallback(BaseCallback):
         if steps_per_iteration is not None:
             steps_per_iteration = check_int("steps_per_iteration", steps_per_iteration, minimum=1)
         eval_episodes = check_int("eval_episodes", eval_episodes, minimum=1)
-        learns = isinstance(schedule, Schedule) and schedule.learns
+        learns = bool(getattr(schedule, "learns", False))  # a Schedule that learns (assistrl.schedules.Adaptive)
         if learns and eval_env is None:
             raise ValueError(f"{type(schedule).__name__} learns from evaluations without assist: pass eval_env= "
                              "(e.g. assistrl.make(env_id)) so the callback can evaluate after every rollout")
@@ -98,7 +98,7 @@ class AlphaScheduleCallback(BaseCallback):
             print(f"assist: iteration {i}, alpha {self.alphas}")
 
     def _on_rollout_end(self) -> None:
-        if self.eval_env is not None and isinstance(self.schedule, Schedule) and self.schedule.learns:
+        if self.eval_env is not None and getattr(self.schedule, "learns", False):
             from stable_baselines3.common.evaluation import evaluate_policy
 
             _set_alpha(self.eval_env, 0.0)

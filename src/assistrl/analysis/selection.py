@@ -36,8 +36,8 @@ class SelectionSignal:
             parent or some replaced member was chosen by member index among equal scores. The evidence rule:
             the steps with at least one copy decided by evidence.
         all_tied: the steps at which every member that had not failed had the same score (no signal at
-            all; under the evidence rule the score the rule ranks by: success, then final distance on a goal
-            environment, else the mean return).
+            all; under the evidence rule the score the rule ranks by, on the episodes it ranks on: success,
+            then final distance on a goal environment, else the mean return).
         rule: ``"paper"`` or ``"evidence"`` (the run's ``pbt.selection``).
         by_evidence: the evidence rule: copies whose parent the test, replayed from ``episodes.csv``, finds
             better (every copy other than a failed member's, when the files are the run's own).
@@ -170,7 +170,7 @@ def _evidence_signal(run: RunData, cfg: PBTConfig) -> SelectionSignal:
         ev = evidence.get(key)
         if ev is None:
             continue
-        live = [k for k in ev.keys() if k[0] != -np.inf]
+        live = [k for k in ev.halves()[0].keys() if k[0] != -np.inf]  # the half the rule ranks on
         tied += bool(live) and all(k == live[0] for k in live)
     return SelectionSignal(len(steps), len(decided), tied, rule="evidence", by_evidence=counts["evidence"],
                            explored=counts["explore"], failed=counts["failed"], by_index=counts["index"])

@@ -18,6 +18,7 @@ from .core import (
     check_alpha,
     env_facts,
     make,
+    mark_builtins,
     register_assist,
     stages_of,
     unregister_assist,
@@ -69,3 +70,4 @@ def _register_builtins() -> None:
 
 
 _register_builtins()
+mark_builtins()

@@ -305,6 +305,18 @@ class EnvFacts:
 
 #: env id -> its facts
 _REGISTRY: dict[str, EnvFacts] = {}
+#: the package's own environments and their assists' options (:func:`mark_builtins`)
+_BUILTIN_ENVS: frozenset[str] = frozenset()
+_BUILTIN_OPTIONS: frozenset[str] = frozenset()
+
+
+def mark_builtins() -> None:
+    """Record the environments registered so far as the package's own (``assistrl.assist`` calls it once,
+    after registering them): on those, :func:`make` refuses an option of another built-in assist in one
+    line."""
+    global _BUILTIN_ENVS, _BUILTIN_OPTIONS
+    _BUILTIN_ENVS = frozenset(_REGISTRY)
+    _BUILTIN_OPTIONS = frozenset(o for f in _REGISTRY.values() for o in f.options)
 
 
 def _bare(env_id: str) -> str:
@@ -428,9 +440,9 @@ def make(env_id: str, alpha: float = 0.0, **env_kwargs: Any) -> AssistWrapper:
     alpha = check_alpha(alpha)
     facts = env_facts(env_id)
     env_id, assist_factory, make_env = facts.env_id, facts.assist, facts.make_env
-    # an option of another registered assist is this assist's business too: refused in one line, not passed on
-    # to the environment as an unknown keyword
-    theirs = {o for f in _REGISTRY.values() for o in f.options} - set(facts.options)
+    # on a built-in environment, an option of another built-in assist is refused in one line rather than passed
+    # on to the environment as an unknown keyword; a user's assist never takes an environment's keyword away
+    theirs = (_BUILTIN_OPTIONS - set(facts.options)) if env_id in _BUILTIN_ENVS else set()
     assist_kwargs = {k: env_kwargs.pop(k) for k in (*facts.options, *sorted(theirs)) if k in env_kwargs}
     try:
         assist = assist_factory(**assist_kwargs)

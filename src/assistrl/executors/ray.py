@@ -33,6 +33,7 @@ import contextlib
 import os
 import signal
 import socket
+import subprocess
 import sys
 import threading
 import time
@@ -204,21 +205,31 @@ def shutdown() -> None:
     workers then stop), after the watchdog that would have ended them had this process died
     (:mod:`assistrl.executors.reaper`); a Ray the caller started or joined is left running. A core log
     diverted by :func:`divert_core_log` comes back to the terminal once Ray is down."""
-    global _STARTED_RAY, _REAPER
+    global _STARTED_RAY
     try:
         if not _STARTED_RAY:
             return
         _STARTED_RAY = False
-        if _REAPER is not None:  # Ray is stopped here, in order: the watchdog has nothing to end
-            _REAPER.terminate()
-            _REAPER.wait(timeout=5)
-            _REAPER = None
+        _stop_reaper()  # Ray is stopped here, in order: the watchdog has nothing to end
         import ray
 
         if ray.is_initialized():
             ray.shutdown()
     finally:
         _restore_stderr()
+
+
+def _stop_reaper() -> None:
+    """Stop the watchdog of the Ray this process started, if there is one (it then kills nothing)."""
+    global _REAPER
+    if _REAPER is None:
+        return
+    reaper, _REAPER = _REAPER, None
+    reaper.terminate()
+    try:
+        reaper.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        reaper.kill()
 
 
 def _quiet_sigterm(signum: int, frame: FrameType | None) -> None:  # pragma: no cover - runs inside a Ray actor
@@ -309,6 +320,7 @@ class RayExecutor(ShardedExecutor):
             if not address:  # a Ray of this machine: its processes end with this one (executors/reaper.py)
                 from .reaper import start_reaper
 
+                _stop_reaper()  # one watchdog per Ray (a caller may have stopped the last one with ray.shutdown)
                 _REAPER = start_reaper()
         total = float(ray.cluster_resources().get("CPU", cores_available()))
         #: CPUs each actor reserves (default: the cluster's CPUs shared evenly, possibly a fraction)

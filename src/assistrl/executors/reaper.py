@@ -5,8 +5,9 @@ its per-node agents (``ray::DashboardAgent``, ``ray::RuntimeEnvAgent``) are repa
 linger on their own: measured on the 2-core VM with Ray 2.60, about 40 s after a SIGKILL of the
 driver. :func:`start_reaper` starts this module as a small watchdog process in a process group of
 its own (``start_new_session``: the signals that stop the driver's process group leave it to clean
-up): every half second it records the driver's descendants, and once the driver is gone it sends
-SIGKILL to each of them that is still the same process (its start time unchanged). When the driver
+up): every half second it records the driver's descendants that are Ray's (by their command line),
+and once the driver is gone it sends SIGKILL to each of them that is still the same process (its start
+time unchanged). When the driver
 stops Ray itself (``assistrl.executors.ray.shutdown``) it stops the watchdog first, which then kills
 nothing.
 
@@ -37,6 +38,18 @@ def _stat(pid: int) -> tuple[int, int] | None:
         return None
     fields = text[text.rfind(")") + 2:].split()  # after the command name, which may hold spaces
     return int(fields[1]), int(fields[19])
+
+
+def _is_ray(pid: int) -> bool:
+    """Whether process ``pid`` is one of Ray's: its command line names a program under a ``ray/`` folder
+    (``gcs_server``, ``raylet``, ``dashboard.py``, a worker) or it set its title to ``ray::...`` (the
+    agents and the actors)."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            argv = f.read().decode(errors="replace").split("\0")
+    except OSError:
+        return False
+    return bool(argv) and (argv[0].startswith("ray::") or any("/ray/" in a for a in argv[:2]))
 
 
 def _descendants(root: int) -> dict[int, int]:
@@ -72,8 +85,8 @@ def watch(driver: int) -> None:
         now = _stat(driver)
         if now is None or now[1] != first[1]:
             break
-        known.update(_descendants(driver))
-        known.pop(os.getpid(), None)  # the watchdog itself
+        # Ray's processes only: whatever else the driver started (a user's own children) is left alone
+        known.update({pid: st for pid, st in _descendants(driver).items() if pid != os.getpid() and _is_ray(pid)})
         time.sleep(POLL_S)
     for pid, started in known.items():
         st = _stat(pid)
