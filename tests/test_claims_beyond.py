@@ -84,6 +84,7 @@ def test_e_claims_follow_their_rows_and_numbers():
     assert claim_e2(None, None).verdict == NOT_RUN
     assert claim_e3(0.6).verdict == HELD and claim_e3(0.59).verdict == NOT_HELD and claim_e3(None).verdict == NOT_RUN
     e4 = claim_e4([held, held, held], by_evidence=12, decisions=48)
+    assert "claim 1: held; claim 1: held; claim 1: held" in e4.measured
     assert e4.verdict == HELD and "12 of 48 (0.25)" in e4.measured
     assert claim_e4([held, not_held], 1, 4).verdict == NOT_HELD
 
