@@ -147,11 +147,8 @@ class PBTCurriculum(Curriculum):
         evidence rule a decision may also be an explore without a copy (``copied`` false)."""
         if not (self.pbt.ready(iteration) and iteration < self.last):
             return []
-        evidence = None
-        if self.pbt.config.selection == "evidence":
-            distance = getattr(ev, "distance", None)
-            goal = distance is not None and bool(np.isfinite(distance).any())
-            evidence = Evidence(ev.returns, ev.episode_success, distance) if goal else Evidence(ev.returns)
+        evidence = Evidence.of(ev.returns, ev.episode_success, ev.distance) \
+            if self.pbt.config.selection == "evidence" else None
         return self.pbt.step(list(ev.mean_return), self.hparams, failed=[bool(f) for f in failed], evidence=evidence)
 
     def state_dict(self) -> dict[str, Any]:

@@ -446,6 +446,14 @@ class Evidence:
     success: np.ndarray | None = None
     distance: np.ndarray | None = None
 
+    @classmethod
+    def of(cls, returns: np.ndarray, success: np.ndarray | None = None,
+           distance: np.ndarray | None = None) -> Evidence:
+        """The evidence of an evaluation: a goal environment's (success and distance) when some member has a
+        finite final distance, else the returns alone (another environment reports no distance)."""
+        goal = distance is not None and bool(np.isfinite(distance).any())
+        return cls(returns, success if goal else None, distance if goal else None)
+
     @property
     def goal_based(self) -> bool:
         """Whether the score is success, then final distance (a goal environment), rather than the return."""
@@ -684,9 +692,9 @@ class PBT:
             raise ValueError(f"selection = 'evidence' needs at least 4 evaluation episodes per member (2 to rank by, "
                              f"2 to test on), got {evidence.episodes}")
         ranking, tested = evidence.halves()
-        keys = ranking.keys()
+        keys, whole = ranking.keys(), evidence.keys()
         dead = self._failed_members(failed, n) | {
-            i for i, s in enumerate(scores) if _score_key(s, i) == -math.inf or evidence.keys()[i][0] == -math.inf}
+            i for i, s in enumerate(scores) if _score_key(s, i) == -math.inf or whole[i][0] == -math.inf}
         # best first; equal keys in an order drawn at random, so no member index ever decides
         tiebreak = self._rng.permutation(n)
         order = sorted(range(n), key=lambda i: (i in dead, tuple(-k for k in keys[i]), int(tiebreak[i])))

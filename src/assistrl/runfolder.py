@@ -546,10 +546,7 @@ def read_episodes_table(run_dir: str | os.PathLike[str]) -> pd.DataFrame | None:
 
     :raises ValueError: the table is damaged (the message names the file and the line)
     """
-    path = Path(run_dir) / EPISODES_FILE
-    if not path.is_file():
-        return None
-    return read_csv_table(path, EPISODES_KINDS, EPISODES_COLUMNS)
+    return _read_optional(Path(run_dir) / EPISODES_FILE, EPISODES_KINDS, EPISODES_COLUMNS)
 
 
 def read_selection_table(run_dir: str | os.PathLike[str]) -> pd.DataFrame | None:
@@ -558,10 +555,12 @@ def read_selection_table(run_dir: str | os.PathLike[str]) -> pd.DataFrame | None
 
     :raises ValueError: the table is damaged (the message names the file and the line)
     """
-    path = Path(run_dir) / SELECTION_FILE
-    if not path.is_file():
-        return None
-    return read_csv_table(path, SELECTION_KINDS, SELECTION_COLUMNS)
+    return _read_optional(Path(run_dir) / SELECTION_FILE, SELECTION_KINDS, SELECTION_COLUMNS)
+
+
+def _read_optional(path: Path, kinds: dict[str, CellKind], columns: list[str]) -> pd.DataFrame | None:
+    """The table at ``path`` checked with every one of ``columns`` required, or None when there is none."""
+    return read_csv_table(path, kinds, columns) if path.is_file() else None
 
 
 def read_metrics_table(run_dir: str | os.PathLike[str]) -> pd.DataFrame | None:

@@ -124,13 +124,12 @@ class RunLog:
         TensorBoard text event) when it copies weights, a ``selection.csv`` row under the evidence rule."""
         before, after = float(e.old.get("alpha", 0.0)), float(e.new.get("alpha", 0.0))
         if self.selection is not None:
-            p = getattr(e, "p_value", None)
             self.selection.append({"repeat": repeat, "iteration": i, "member": e.member,
-                                   "parent": e.parent if e.copied else None, "tested": getattr(e, "tested", None),
-                                   "decided": e.decided,
-                                   "on": getattr(e, "on", None), "p_value": None if p is None else float(p),
+                                   "parent": e.parent if e.copied else None, "tested": e.tested,
+                                   "decided": e.decided, "on": e.on,
+                                   "p_value": None if e.p_value is None else float(e.p_value),
                                    "alpha_before": before, "alpha_after": after})
-        if not getattr(e, "copied", True):
+        if not e.copied:
             return
         row = {"repeat": repeat, "iteration": i, "member": e.member, "parent": e.parent,
                "alpha_before": before, "alpha_after": after}

@@ -359,7 +359,6 @@ def register_schedule(options: type[ScheduleSpec], *, overwrite: bool = False) -
     :param options: a :class:`ScheduleSpec` subclass with ``schedule: Literal["<name>"] = "<name>"``
     :param overwrite: replace a schedule of the same name instead of raising ``ValueError``
     """
-    global SCHEDULES, OPTION_KEYS, _OPTION_DEFAULTS
     if not (isinstance(options, type) and issubclass(options, ScheduleSpec)):
         raise TypeError(f"register_schedule takes a ScheduleSpec subclass, got {options!r}")
     name = _schedule_name(options)
@@ -369,22 +368,24 @@ def register_schedule(options: type[ScheduleSpec], *, overwrite: bool = False) -
     if clash:
         raise ValueError(f"{options.__name__}: option(s) {clash} are fields of the spec; name them otherwise")
     _OPTION_CLASSES[name] = options
-    SCHEDULES = tuple(_OPTION_CLASSES)
-    OPTION_KEYS = tuple(dict.fromkeys(k for c in _OPTION_CLASSES.values() for k in c.model_fields if k != "schedule"))
-    _OPTION_DEFAULTS = _option_defaults()
+    _refresh_schedules()
 
 
 def unregister_schedule(name: str) -> None:
     """Remove the schedule ``name`` registered by :func:`register_schedule` (a test's or a plugin's); the
     built-in ones stay."""
-    global SCHEDULES, OPTION_KEYS, _OPTION_DEFAULTS
     if name in _BUILTIN_SCHEDULES:
         raise ValueError(f"schedule = {name!r} is built in and cannot be unregistered")
     if _OPTION_CLASSES.pop(name, None) is not None:
-        SCHEDULES = tuple(_OPTION_CLASSES)
-        OPTION_KEYS = tuple(dict.fromkeys(k for c in _OPTION_CLASSES.values() for k in c.model_fields
-                                          if k != "schedule"))
-        _OPTION_DEFAULTS = _option_defaults()
+        _refresh_schedules()
+
+
+def _refresh_schedules() -> None:
+    """The names derived from the registry: :data:`SCHEDULES`, :data:`OPTION_KEYS` and the options' defaults."""
+    global SCHEDULES, OPTION_KEYS, _OPTION_DEFAULTS
+    SCHEDULES = tuple(_OPTION_CLASSES)
+    OPTION_KEYS = tuple(dict.fromkeys(k for c in _OPTION_CLASSES.values() for k in c.model_fields if k != "schedule"))
+    _OPTION_DEFAULTS = _option_defaults()
 
 
 def _option_defaults() -> dict[str, Any]:

@@ -132,9 +132,7 @@ def _episode_evidence(episodes, population: int) -> dict[tuple[int, int], Eviden
         grid = {c: np.full((population, n_ep), np.nan) for c in cols}
         for c, v in cols.items():
             grid[c][keys[2][sel], keys[3][sel]] = v[sel]
-        goal = bool(np.isfinite(grid["distance"]).any())
-        out[(rep, it)] = Evidence(grid["return"], grid["success"] if goal else None,
-                                  grid["distance"] if goal else None)
+        out[(rep, it)] = Evidence.of(grid["return"], grid["success"], grid["distance"])
     return out
 
 

@@ -89,6 +89,26 @@ def _rows(fig: str, run: RunData, thresholds: Mapping[str, tuple[str, float]] | 
     return lines
 
 
+#: the paragraph before each rule's lines of the selection signal, in the order they are printed
+_SIGNAL_INTROS = {
+    "paper": (
+        "PBT's selection signal: exploit ranks the members by evaluation return and gives ties "
+        "to the lower member index (docs/training.md, \"When PBT has nothing to rank\"). Decided: the "
+        "exploit steps at which the scores alone picked both the parents (top quantile) and the replaced "
+        "members (bottom quantile); all tied: those at which every member (of those that had not failed) "
+        "scored the same. The steps are those after which training went on (none after the last "
+        "iteration)."),
+    "evidence": (
+        "PBT's selection signal under the evidence rule (docs/training.md, \"Selection on evidence\"): each "
+        "decision of selection.csv, the copies replayed from episodes.csv with the run's test. "
+        "By evidence: copies whose parent the test finds better; explored: bottom-quantile members that "
+        "no parent beat, which kept their weights and explored their alpha; failed: failed members "
+        "replaced; by index: copies the test does not support. All tied: steps at which every member "
+        "that had not failed had the same score (success, then final distance on a goal environment; "
+        "else the mean return)."),
+}
+
+
 def _signal_lines(runs: list[tuple[str, RunData]]) -> list[str]:
     """The sentence on PBT's selection signal and a line per PBT variant (none without one)."""
     rows = []
@@ -99,25 +119,9 @@ def _signal_lines(runs: list[tuple[str, RunData]]) -> list[str]:
     if not rows:
         return []
     lines = []
-    if any(sig.rule == "paper" for _, _, sig in rows):
-        lines += ["PBT's selection signal: exploit ranks the members by evaluation return and gives ties "
-                  "to the lower member index (docs/training.md, \"When PBT has nothing to rank\"). Decided: the "
-                  "exploit steps at which the scores alone picked both the parents (top quantile) and the replaced "
-                  "members (bottom quantile); all tied: those at which every member (of those that had not failed) "
-                  "scored the same. The steps are those after which training went on (none after the last "
-                  "iteration).", ""]
-        lines += [_signal_line(fig, run, sig) for fig, run, sig in rows if sig.rule == "paper"]
-        lines.append("")
-    if any(sig.rule == "evidence" for _, _, sig in rows):
-        lines += ["PBT's selection signal under the evidence rule (docs/training.md, \"Selection on evidence\"): each "
-                  "decision of selection.csv, the copies replayed from episodes.csv with the run's test. "
-                  "By evidence: copies whose parent the test finds better; explored: bottom-quantile members that "
-                  "no parent beat, which kept their weights and explored their alpha; failed: failed members "
-                  "replaced; by index: copies the test does not support. All tied: steps at which every member "
-                  "that had not failed had the same score (success, then final distance on a goal environment; "
-                  "else the mean return).", ""]
-        lines += [_signal_line(fig, run, sig) for fig, run, sig in rows if sig.rule == "evidence"]
-        lines.append("")
+    for rule, intro in _SIGNAL_INTROS.items():
+        if any(sig.rule == rule for _, _, sig in rows):
+            lines += [intro, "", *[_signal_line(fig, run, sig) for fig, run, sig in rows if sig.rule == rule], ""]
     return lines
 
 
