@@ -134,6 +134,83 @@ def test_rollout_tail_is_bootstrapped_from_next_value():
     pop.close()
 
 
+@torch.no_grad()
+def _stepwise_rollout(pop, obs_np):
+    """The rollout written step by step into preallocated tensors, each step's random numbers drawn at
+    that step: the reference that PPOPopulation.collect_rollout must match bit for bit."""
+    c, (P, N, D) = pop.config, (pop.P, pop.N, pop.obs_dim)
+    T = c.steps_per_iteration // N
+    shape = (T, P, N)
+    obs = torch.zeros(*shape, D)
+    actions = torch.zeros(shape, dtype=torch.long) if pop.discrete else torch.zeros(*shape, pop.act_dim)
+    logp, values, rewards, dones = (torch.zeros(shape) for _ in range(4))
+    bufs, venv, joint, episodes = pop.venv.bufs, pop.venv, pop._joint_layers(), []
+
+    def act(t, g, sl):
+        raw = torch.from_numpy(obs_np).view(P, N, D)[:, sl]
+        if pop.obs_rms is not None:
+            pop.obs_rms.update(raw)
+        x = pop._norm(raw)
+        obs[t, :, sl] = x
+        head, value = pop._head_and_value(joint, x)
+        a = pop._sample(head)
+        logp[t, :, sl], actions[t, :, sl], values[t, :, sl] = pop._logp(head, a), a, value
+        env_a = a.reshape(-1) if pop.discrete else pop._env_action(a).reshape(-1, pop.act_dim)
+        venv.step_async(g, env_a.numpy())
+
+    def record(t, g, sl):
+        episodes.extend(venv.step_wait(g))
+        rew = torch.from_numpy(bufs["rew"]).view(P, N)[:, sl].float()
+        term, trunc = (torch.from_numpy(bufs[k]).view(P, N)[:, sl] for k in ("term", "trunc"))
+        boot = trunc & ~term
+        if boot.any():
+            final = pop._norm(torch.from_numpy(bufs["final_obs"]).view(P, N, D)[:, sl])
+            rew = rew + c.gamma * pop.value(final) * boot
+        rewards[t, :, sl], dones[t, :, sl] = rew, (term | trunc).float()
+
+    for g, sl in enumerate(pop._env_groups):
+        act(0, g, sl)
+    for t in range(T):
+        for g, sl in enumerate(pop._env_groups):
+            record(t, g, sl)
+            if t + 1 < T:
+                act(t + 1, g, sl)
+    return {"obs": obs, "actions": actions, "logp": logp, "values": values, "rewards": rewards,
+            "dones": dones}, episodes
+
+
+@pytest.mark.parametrize("env_id,num_envs,workers,normalize", [
+    ("LunarLander-v3", 4, 0, False), ("LunarLander-v3", 1, 0, True), ("LunarLander-v3", 3, 2, False),
+    ("MountainCarContinuous-v0", 4, 0, True)])
+def test_rollout_stores_what_a_step_by_step_rollout_stores(env_id, num_envs, workers, normalize):
+    """collect_rollout draws a rollout's random numbers at its start and stacks its steps at the end: the
+    same bits as writing and drawing step by step, truncations (bootstrapped) and terminations included."""
+    cfg = PPOConfig(steps_per_iteration=60 * num_envs, num_envs=num_envs, num_minibatches=2, update_epochs=1,
+                    normalize_obs=normalize)
+    pops = [PPOPopulation(env_id, 3, cfg, seed=4, num_workers=workers, env_kwargs={"max_episode_steps": 17})
+            for _ in range(2)]
+    try:
+        for pop in pops:
+            pop.set_alphas([0.0, 0.2, 0.5])
+        obs_a, obs_b = (pop.venv.reset([100 + k for k in range(pop.P * pop.N)]) for pop in pops)
+        for _ in range(2):  # the second rollout starts from mid-episode environments and advanced streams
+            got = pops[0].collect_rollout(obs_a)
+            want, want_episodes = _stepwise_rollout(pops[1], obs_b)
+            for name, tensor in want.items():
+                assert torch.equal(getattr(got, name), tensor), name
+            assert [(e.env_index, e.ret, e.length) for e in got.episodes] == \
+                [(e.env_index, e.ret, e.length) for e in want_episodes]
+            assert any(e.length == 17 for e in want_episodes)  # truncations happened
+            assert bool((got.dones.sum() > 0).item())
+        rng_a, rng_b = pops[0].rng.state_dict(), pops[1].rng.state_dict()
+        assert torch.equal(rng_a["uniform"]["states"], rng_b["uniform"]["states"])
+        assert rng_a["uniform"]["pos"].tolist() == rng_b["uniform"]["pos"].tolist()
+        assert rng_a["normal"]["pos"].tolist() == rng_b["normal"]["pos"].tolist()
+    finally:
+        for pop in pops:
+            pop.close()
+
+
 def _run(seed, workers, cfg, iters=2):
     pop = PPOPopulation("LunarLander-v3", 2, cfg, seed=seed, num_workers=workers, eval_episodes=2)
     pop.set_alphas([0.0, 0.05])

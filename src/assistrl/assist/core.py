@@ -211,6 +211,9 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise TypeError(f"assist must be an assistrl.Assist instance, got {type(assist).__name__}")
         self.assist = assist
         self._alpha = check_alpha(alpha, maximum=assist.max_alpha)
+        # the innermost environment, found once: gymnasium's ``unwrapped`` walks the wrapper chain on every
+        # read, and the hooks get it twice a step
+        self._base = env.unwrapped
 
     @property
     def alpha(self) -> float:
@@ -221,26 +224,27 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def alpha(self, value: float) -> None:
         self._alpha = check_alpha(value, maximum=self.assist.max_alpha)
 
-    def _annotate(self, info: dict) -> dict:
-        info["alpha"] = self._alpha
+    def _annotate(self, info: dict, alpha: float) -> dict:
+        info["alpha"] = alpha
         info["assist"] = np.array(self.assist.applied, dtype=np.float64)
-        info.update(self.assist.info())
+        extra = self.assist.info()
+        if extra:
+            info.update(extra)
+            info["alpha"] = alpha  # the level in force, whatever the assist reports
         return info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
-        self.assist.reset(self.env.unwrapped, obs, info)
-        return obs, self._annotate(info)
+        self.assist.reset(self._base, obs, info)
+        return obs, self._annotate(info, self._alpha)
 
     def step(self, action):
-        alpha = self._alpha
-        action = self.assist.before_step(self.env.unwrapped, action, alpha)
+        alpha, assist, base = self._alpha, self.assist, self._base
+        action = assist.before_step(base, action, alpha)
         obs, reward, terminated, truncated, info = self.env.step(action)
-        self.assist.after_step(self.env.unwrapped, obs, info)
-        info = self._annotate(info)
-        info["alpha"] = alpha
+        assist.after_step(base, obs, info)
         # a Python float, as Gymnasium's API and SB3's check_env ask (Gymnasium-Robotics returns float32)
-        return obs, float(reward), terminated, truncated, info
+        return obs, float(reward), terminated, truncated, self._annotate(info, alpha)
 
 
 class GoalAssistWrapper(AssistWrapper):

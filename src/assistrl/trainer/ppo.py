@@ -198,16 +198,21 @@ class PPOPopulation(Population):
         out = self.actor(x)
         return out.log_softmax(-1) if self.discrete else out
 
-    def _sample(self, head: torch.Tensor, rng: MemberRNG | None = None) -> torch.Tensor:
-        """An action per row of ``head`` ``(P, B, ...)``, member ``i``'s drawn from its own stream."""
+    def _sample(self, head: torch.Tensor, rng: MemberRNG | None = None, noise: torch.Tensor | None = None
+                ) -> torch.Tensor:
+        """An action per row of ``head`` ``(P, B, ...)``, member ``i``'s drawn from its own stream.
+
+        ``noise``: the numbers to use instead of drawing them from ``rng``, as ``rng.uniform(B, 1)``
+        (discrete) or ``rng.normal(B, act_dim)`` (continuous) would have drawn them."""
         rng = self.rng if rng is None else rng
         if self.discrete:
             # inverse CDF; u is scaled to the float32 total (often 1 - 1e-7), so that an action of
             # probability 0 is never drawn, at either end (tests/test_numerics.py)
             cdf = head.exp().cumsum(-1)
-            u = rng.uniform(*head.shape[1:-1], 1) * cdf[..., -1:]
+            u = (rng.uniform(*head.shape[1:-1], 1) if noise is None else noise) * cdf[..., -1:]
             return (cdf <= u).sum(-1)
-        noise = rng.normal(*head.shape[1:])
+        if noise is None:
+            noise = rng.normal(*head.shape[1:])
         return head + self.log_std.exp().unsqueeze(1) * noise
 
     def _logp(self, head: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -286,36 +291,63 @@ class PPOPopulation(Population):
 
     @torch.no_grad()
     def collect_rollout(self, obs_np: np.ndarray) -> Rollout:
-        """Step every member's environments ``T`` times; returns the rollout with GAE advantages."""
+        """Step every member's environments ``T`` times; returns the rollout with GAE advantages.
+
+        A step's torch work is only what needs torch: the forward pass, the action's draw and its
+        log-probability. Everything else is kept out of the per-step path, since on these batches of a
+        few rows each torch operation costs its dispatch, not its arithmetic (docs/performance.md):
+
+        - the observation tensors of each group are views of the environments' buffer, made once;
+        - the group's random numbers for the whole rollout are drawn at its start, in the order the
+          steps would draw them, so every member gets the same numbers as step-by-step draws give;
+        - rewards and episode ends are copied into numpy arrays and turned into tensors once, at the end
+          (a truncated episode's bootstrapped reward is computed at its step, as before, and written over);
+        - each step's tensors are kept in lists and stacked once, at the end.
+
+        The values stored are the same bits as writing each step into preallocated tensors gave
+        (``tests/test_trainer.py`` checks a rollout against that step-by-step reference).
+        """
         c = self.config
         P, N, D = self.P, self.N, self.obs_dim
         T = c.steps_per_iteration // N
         dev = self.device
-        r = Rollout(
-            obs=torch.zeros(T, P, N, D, device=dev),
-            actions=torch.zeros((T, P, N), dtype=torch.long, device=dev) if self.discrete
-            else torch.zeros(T, P, N, self.act_dim, device=dev),
-            logp=torch.zeros(T, P, N, device=dev), values=torch.zeros(T, P, N, device=dev),
-            rewards=torch.zeros(T, P, N, device=dev), dones=torch.zeros(T, P, N, device=dev),
-            advantages=torch.zeros(T, P, N, device=dev), returns=torch.zeros(T, P, N, device=dev), episodes=[],
-        )
         bufs, venv = self.venv.bufs, self.venv
         clock = time.perf_counter
         t_start, t_env = clock(), 0.0
         joint = self._joint_layers()
+        groups = self._env_groups
+        on_cpu = dev.type == "cpu"
+        # on CPU a view of the buffer, made once (the environments write each step into the same memory)
+        raws = [self._tensor(obs_np).view(P, N, D)[:, sl] for sl in groups] if on_cpu else []
+        # every step's draws, in the order of the steps and, within a step, of the groups
+        if self.discrete:
+            noise = self.rng.uniform(T, N, 1)
+        else:
+            noise = self.rng.normal(T, N, self.act_dim)
+        rew_np = np.zeros((T, P, N), dtype=np.float64)
+        term_np = np.zeros((T, P, N), dtype=bool)
+        trunc_np = np.zeros((T, P, N), dtype=bool)
+        rew_src: np.ndarray = bufs["rew"].reshape(P, N)
+        term_src: np.ndarray = bufs["term"].reshape(P, N)
+        trunc_src: np.ndarray = bufs["trunc"].reshape(P, N)
+        boot_rewards: list[tuple[int, slice, torch.Tensor]] = []
+        kept: list[dict[str, list[torch.Tensor]]] = [{"obs": [], "actions": [], "logp": [], "values": []}
+                                                      for _ in groups]
+        copy_obs = self.obs_rms is None  # the policy then sees the buffer itself, which the next step overwrites
 
         def act(t: int, g: int, sl: slice) -> None:
             """Choose group ``g``'s actions for step ``t`` and start stepping its environments."""
-            raw = self._tensor(obs_np).view(P, N, D)[:, sl]
+            raw = raws[g] if on_cpu else self._tensor(obs_np).view(P, N, D)[:, sl]
             if self.obs_rms is not None:
                 self.obs_rms.update(raw)
             x = self._norm(raw)
-            r.obs[t, :, sl] = x
             head, value = self._head_and_value(joint, x)
-            a = self._sample(head)
-            r.logp[t, :, sl] = self._logp(head, a)
-            r.actions[t, :, sl] = a
-            r.values[t, :, sl] = value
+            a = self._sample(head, noise=noise[:, t, sl])
+            out = kept[g]
+            out["obs"].append(x.clone() if copy_obs else x)
+            out["logp"].append(self._logp(head, a))
+            out["actions"].append(a)
+            out["values"].append(value)
             if self.discrete:
                 env_actions = self._numpy(a.reshape(-1))
             else:
@@ -325,24 +357,27 @@ class PPOPopulation(Population):
         def record(t: int, g: int, sl: slice) -> float:
             """Wait for group ``g``'s step ``t`` and store its rewards and episode ends."""
             t0 = clock()
-            r.episodes.extend(venv.step_wait(g))
+            episodes = venv.step_wait(g)
             waited = clock() - t0
-            rew = self._tensor(bufs["rew"]).view(P, N)[:, sl].float()
-            term = self._tensor(bufs["term"]).view(P, N)[:, sl]
-            trunc = self._tensor(bufs["trunc"]).view(P, N)[:, sl]
-            boot = trunc & ~term
-            if boot.any():
-                # a time-limit truncation is bootstrapped with the value of the episode's last
-                # observation; a termination is not (its future is worth nothing)
-                final = self._norm(self._tensor(bufs["final_obs"]).view(P, N, D)[:, sl])
-                rew = rew + c.gamma * self.value(final) * boot
-            r.rewards[t, :, sl] = rew
-            r.dones[t, :, sl] = (term | trunc).float()
+            if episodes:
+                r_episodes.extend(episodes)
+            rew, term, trunc = rew_src[:, sl], term_src[:, sl], trunc_src[:, sl]  # numpy views
+            rew_np[t, :, sl] = rew
+            term_np[t, :, sl] = term
+            trunc_np[t, :, sl] = trunc
+            if trunc.any():
+                boot = np.logical_and(trunc, np.logical_not(term))
+                if boot.any():
+                    # a time-limit truncation is bootstrapped with the value of the episode's last
+                    # observation; a termination is not (its future is worth nothing)
+                    final = self._norm(self._tensor(bufs["final_obs"]).view(P, N, D)[:, sl])
+                    rew_t = self._tensor(np.ascontiguousarray(rew)).float()
+                    boot_rewards.append((t, sl, rew_t + c.gamma * self.value(final) * self._tensor(boot)))
             return waited
 
+        r_episodes: list[EpisodeSummary] = []
         # the two halves of every member's environments take turns: while the workers step one
         # half, this process computes the other half's actions (see PopulationVecEnv.set_groups)
-        groups = self._env_groups
         for g, sl in enumerate(groups):
             act(0, g, sl)
         for t in range(T):
@@ -350,8 +385,30 @@ class PPOPopulation(Population):
                 t_env += record(t, g, sl)
                 if t + 1 < T:
                     act(t + 1, g, sl)
-        next_value = self.value(self._norm(self._tensor(obs_np).view(P, N, D)))
-        last = torch.zeros(P, N, device=dev)
+
+        def stacked(name: str) -> torch.Tensor:  # (T, P, N, ...) from each group's (P, n_g, ...) per step
+            parts = [torch.stack(k[name]) for k in kept]
+            return parts[0] if len(parts) == 1 else torch.cat(parts, 2)
+
+        rewards = self._tensor(rew_np).float()
+        for t, sl, value in boot_rewards:
+            rewards[t, :, sl] = value
+        r = Rollout(obs=stacked("obs"), actions=stacked("actions"), logp=stacked("logp"), values=stacked("values"),
+                    rewards=rewards, dones=self._tensor(term_np | trunc_np).float(),
+                    advantages=torch.zeros(T, P, N, device=dev), returns=torch.zeros(T, P, N, device=dev),
+                    episodes=r_episodes)
+        self._advantages(r, self.value(self._norm(self._tensor(obs_np).view(P, N, D))))
+        self.env_steps += T * N
+        self.timings["train_env"] += t_env
+        self.timings["train_policy"] += clock() - t_start - t_env
+        return r
+
+    def _advantages(self, r: Rollout, next_value: torch.Tensor) -> None:
+        """GAE(lambda) into ``r.advantages`` and ``r.returns``; ``next_value`` is the value of the observation
+        after the rollout's last step."""
+        c = self.config
+        last = torch.zeros_like(next_value)
+        T = r.values.shape[0]
         for t in reversed(range(T)):
             nv = next_value if t == T - 1 else r.values[t + 1]
             notdone = 1.0 - r.dones[t]
@@ -359,10 +416,6 @@ class PPOPopulation(Population):
             last = delta + c.gamma * c.gae_lambda * notdone * last
             r.advantages[t] = last
         r.returns = r.advantages + r.values
-        self.env_steps += T * N
-        self.timings["train_env"] += t_env
-        self.timings["train_policy"] += clock() - t_start - t_env
-        return r
 
     def update(self, rollout: Rollout) -> None:
         """``update_epochs`` passes of minibatch PPO updates over ``rollout``, every member at once.

@@ -139,9 +139,11 @@ class _WorkerEnvs:
         self.goal_based = "ag" in bufs
         self.indices = indices
         self.bufs = bufs
-        self.ret = np.zeros(len(indices))
-        self.len = np.zeros(len(indices), dtype=np.int64)
-        self.done = np.zeros(len(indices), dtype=bool)
+        # each environment's running return and length, and whether it has ended (evaluation), as Python lists:
+        # :meth:`step` reads and writes them once per environment step
+        self.ret: list[float] = [0.0] * n
+        self.len: list[int] = [0] * n
+        self.done: list[bool] = [False] * n
         self.discrete = isinstance(self.envs[0].action_space, gym.spaces.Discrete)
         space = self.envs[0].action_space
         self.low: Any = None if self.discrete else space.low.astype(np.float64)
@@ -162,9 +164,9 @@ class _WorkerEnvs:
             self.episode_no[j] = 0
             self.log_actions[j] = []
             self.log_alphas[j] = []
-        self.ret[:] = 0.0
-        self.len[:] = 0
-        self.done[:] = False
+        self.ret = [0.0] * len(self.envs)
+        self.len = [0] * len(self.envs)
+        self.done = [False] * len(self.envs)
 
     def get_state(self) -> list[dict]:
         """Each environment's recipe: ``base_seed``, ``episode_no``, ``actions``, ``alphas``, ``ret``, ``len``."""
@@ -210,52 +212,64 @@ class _WorkerEnvs:
                 self.bufs["ag"][self.indices[j]] = obs["achieved_goal"]
 
     def step(self, autoreset: bool, group: Sequence[int] | None = None) -> list[EpisodeSummary]:
-        """Step this shard's environments, or only those at local positions ``group``."""
+        """Step this shard's environments, or only those at local positions ``group``.
+
+        The loop runs once per environment step, so it keeps to Python objects: the running returns and
+        lengths are Python lists, the actions of a discrete space are read as one list, and the rewards
+        and episode ends are written to the shared buffers once per call rather than once per environment
+        (the values are the same either way: a Python float is an IEEE double, as the buffer is).
+        """
         b = self.bufs
         finished: list[EpisodeSummary] = []
-        actions = b["actions"]
-        for j in range(len(self.envs)) if group is None else group:
-            env = self.envs[j]
-            k = self.indices[j]
-            if self.done[j]:
-                b["rew"][k] = 0.0
-                b["term"][k] = False
-                b["trunc"][k] = False
+        envs, indices, done, ret, length = self.envs, self.indices, self.done, self.ret, self.len
+        record, goal_based = self.record, self.goal_based
+        obs_buf = b["obs"]
+        positions = range(len(envs)) if group is None else group
+        rows = [indices[j] for j in positions]
+        if self.discrete:
+            chosen = b["actions"][rows, 0].tolist()
+        else:
+            chosen = np.clip(b["actions"][rows], self.low, self.high).astype(self.envs[0].action_space.dtype)
+        rews = [0.0] * len(rows)
+        terms = [False] * len(rows)
+        truncs = [False] * len(rows)
+        for i, j in enumerate(positions):
+            if done[j]:
                 continue
-            if self.discrete:
-                action = int(actions[k, 0])
-            else:
-                action = np.clip(actions[k], self.low, self.high).astype(env.action_space.dtype)
-            if self.record:
+            env = envs[j]
+            k = rows[i]
+            action = chosen[i]
+            if record:
                 self.log_actions[j].append(action)
                 self.log_alphas[j].append(env.alpha)
             obs, r, term, trunc, info = env.step(action)
-            self.ret[j] += r
-            self.len[j] += 1
-            b["rew"][k] = r
-            b["term"][k] = term
-            b["trunc"][k] = trunc
+            ret[j] += r
+            length[j] += 1
+            rews[i], terms[i], truncs[i] = r, term, trunc
             flat = flatten_obs(obs)
             if term or trunc:
-                finished.append(EpisodeSummary(k, float(self.ret[j]), int(self.len[j]), _success(info), _stage(info),
+                finished.append(EpisodeSummary(k, float(ret[j]), int(length[j]), _success(info), _stage(info),
                                                goal_distance(obs)))
-                self.ret[j] = 0.0
-                self.len[j] = 0
+                ret[j] = 0.0
+                length[j] = 0
                 b["final_obs"][k] = flat
-                if self.goal_based:
+                if goal_based:
                     b["final_ag"][k] = obs["achieved_goal"]
                 if autoreset:
                     self.episode_no[j] += 1
                     obs, _ = env.reset(seed=episode_seed(int(self.base_seed[j]), int(self.episode_no[j])))
                     flat = flatten_obs(obs)
-                    if self.record:
+                    if record:
                         self.log_actions[j] = []
                         self.log_alphas[j] = []
                 else:
-                    self.done[j] = True
-            b["obs"][k] = flat
-            if self.goal_based:
+                    done[j] = True
+            obs_buf[k] = flat
+            if goal_based:
                 b["ag"][k] = obs["achieved_goal"]
+        b["rew"][rows] = rews
+        b["term"][rows] = terms
+        b["trunc"][rows] = truncs
         return finished
 
     def close(self) -> None:
