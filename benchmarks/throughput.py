@@ -18,7 +18,7 @@ Prints, measured side by side in one run:
       members and several cores would run);
   (c'') as (c') but doing the paper's work per iteration: 4,000 training steps, then 10 evaluation
       episodes without assist (deterministic actions), every environment step counted as in (b);
-and the ratios b/a, b/c, b/c', b/c'', then where (b)'s time goes. The SB3 rows (c) run on
+and the ratios b/a, b/c, b/c', b/c'', then where (b)'s time goes and its O/E (below). The SB3 rows (c) run on
 LunarLander-v3 only (on FetchReach SB3 would need its dict-observation policy, a different model).
 
 (b) runs once per ``--workers`` count (one process, its environments on that many workers) and once per
@@ -28,6 +28,10 @@ per iteration) it is the off-policy population. Every (b) row also gives the ach
 update: the FLOPs of the update's matrix products (counted from the layer shapes: forward 2 x in x out
 per sample and layer, backward twice that) over the update's wall time; and (m) measures the ceiling, a
 plain batched matrix product of the same shapes on every core.
+
+Each (b) row also prints O/E: with E the raw environment's CPU time per step (from (a)), O all other CPU
+time per step (the trainer's inference, update, bookkeeping and its own environment-stepping code) and
+u the CPU share, ``b / a = u E / (E + O)``, so ``O / E = u a / b - 1``.
 """
 
 from __future__ import annotations
@@ -316,6 +320,10 @@ def main() -> None:
               f"CPU {util / cores:.0%} of {cores} cores   update {gflops:.1f} GFLOP/s")
         print("    where its wall time goes: " + ", ".join(f"{k} {v:.0%}" for k, v in parts.items())
               + f", other {1 - sum(parts.values()):.0%}")
+        # b/a = u E / (E + O), E the raw environment's CPU time per step (a) and O everything else per
+        # step (inference, update, bookkeeping, and the trainer's own stepping code), u the CPU share
+        print(f"    O/E = u a / b - 1 = {util / cores * a / b - 1:.2f}   (O: CPU per step beyond the raw "
+              f"environment step; at this CPU share b/a 0.55 needs O/E <= {util / cores / 0.55 - 1:.2f})")
     ceiling = matmul_ceiling(experiment(args.env, args.algo, args.population, 0), cores)
     print(f"(m) batched matrix products of the update's shapes, {cores} single-threaded processes: "
           f"{ceiling:.1f} GFLOP/s")
