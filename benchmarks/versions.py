@@ -15,8 +15,10 @@ time and its speed against the first arm (``REV`` in one process). Run it on an 
 ``--parts`` times the pieces of a PPO iteration instead, in the shape one process of ``--shards``
 runs them: a ``--population``-member LunarLander-v3 population stepping its environments in its own
 process on one torch thread; after one warm-up iteration, each round times one iteration's rollout
-(environment stepping and inference) and its update (10 epochs x 32 minibatches), once per trainer,
-alternating. Prints each round's times and the medians' ratios (``REV`` over this tree).
+(environment stepping and inference), its update (10 epochs x 32 minibatches) and one evaluation (10
+episodes per member), once per trainer, alternating, and counts the torch operations of a rollout step
+(torch's profiler, on a further 64-step rollout). Prints each round's numbers and the medians' ratios
+(``REV`` over this tree).
 """
 
 from __future__ import annotations
@@ -69,8 +71,18 @@ with torch_threads(1):
     t = time.perf_counter()
     pop.update(rollout)
     t_update = time.perf_counter() - t
+    t = time.perf_counter()
+    pop.evaluate()
+    t_eval = time.perf_counter() - t
+    # torch operations per rollout step (both halves of the environments), counted by torch's profiler on
+    # a short rollout of the same population (outside the timed part)
+    pop.config.steps_per_iteration = 64 * pop.N
+    with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
+        pop.collect_rollout(pop.venv.bufs["obs"])
+    ops = sum(1 for e in prof.events() if e.cpu_parent is None) / 64
 print(json.dumps({"rollout": t_rollout, "env": pop.timings["train_env"], "inference": pop.timings["train_policy"],
-                  "update": t_update}))
+                  "update": t_update, "evaluation": t_eval, "eval env": pop.timings["eval_env"],
+                  "eval inference": pop.timings["eval_policy"], "ops per step": ops}))
 """
 
 
@@ -84,15 +96,18 @@ def parts(args: argparse.Namespace, wt: Path, this: str) -> None:
             t = json.loads(out.strip().splitlines()[-1])
             times[name].append(t)
             print(f"round {r + 1}  {name:18} rollout {t['rollout']:6.2f} s (environments {t['env']:5.2f}, "
-                  f"inference {t['inference']:5.2f})  update {t['update']:6.2f} s", flush=True)
+                  f"inference {t['inference']:5.2f})  update {t['update']:6.2f} s  evaluation {t['evaluation']:5.2f} s "
+                  f"(environments {t['eval env']:5.2f}, inference {t['eval inference']:5.2f})  "
+                  f"{t['ops per step']:.1f} torch ops per rollout step", flush=True)
     print(f"\n{args.population} PPO members on one core, medians of {args.rounds} (ratio: {args.against} / {this}):")
-    for key in ("env", "inference", "update"):
+    for key in ("env", "inference", "update", "eval env", "eval inference", "ops per step"):
         old = statistics.median(t[key] for t in times[args.against])
         new = statistics.median(t[key] for t in times[this])
-        print(f"  {key:10} {args.against} {old:6.2f} s   {this} {new:6.2f} s   {old / new:5.2f}x")
+        unit = "" if key == "ops per step" else " s"
+        print(f"  {key:14} {args.against} {old:6.2f}{unit}   {this} {new:6.2f}{unit}   {old / new:5.2f}x")
     old = statistics.median(t["rollout"] + t["update"] for t in times[args.against])
     new = statistics.median(t["rollout"] + t["update"] for t in times[this])
-    print(f"  {'iteration':10} {args.against} {old:6.2f} s   {this} {new:6.2f} s   {old / new:5.2f}x "
+    print(f"  {'iteration':14} {args.against} {old:6.2f} s   {this} {new:6.2f} s   {old / new:5.2f}x "
           "(rollout + update, no evaluation)")
 
 
