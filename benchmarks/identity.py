@@ -1,0 +1,123 @@
+"""Whether this tree's trainer gives the same numbers as an earlier revision's, on a set of small runs.
+
+    python benchmarks/identity.py --against REV [--keep DIR]
+
+Runs the same small ``assistrl train`` experiments (below) with the package of git revision ``REV``
+(checked out in a temporary worktree) and with this tree's, then compares what each pair wrote:
+``results.csv``, ``metrics.csv`` (all columns but the wall-clock ones), ``episodes.csv``, ``lineage.csv``,
+``selection.csv`` and the final population state (every tensor bit for bit). Prints one line per run and
+file, ``same`` or ``DIFFERS``, and exits with status 1 if anything differs. A change that claims to
+leave a member's numbers alone (a speed-up, a refactoring) is checked with it; the runs cover PPO on
+LunarLander-v3 in one process, in two shards and with environment workers, PPO with observation
+normalisation on FetchReach-v4 and on FetchPush-v4 (time-limit truncations, the staged assist),
+TD3 + HER on FetchReach-v4 and PPO on MountainCarContinuous-v0 (continuous actions). About two
+minutes per side on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+
+#: the runs, as ``assistrl train`` arguments (each gets ``--quiet --no-tensorboard --out``)
+RUNS: dict[str, list[str]] = {
+    "lunarlander": ["--population", "4", "--iterations", "3", "--steps-per-iteration", "512", "--eval-episodes", "4",
+                    "--shards", "1"],
+    "lunarlander-shards": ["--population", "4", "--iterations", "3", "--steps-per-iteration", "512",
+                           "--eval-episodes", "4", "--shards", "2", "--num-workers", "0"],
+    "lunarlander-workers": ["--population", "4", "--iterations", "2", "--steps-per-iteration", "512",
+                            "--eval-episodes", "4", "--shards", "1", "--num-workers", "2"],
+    "fetchreach": ["--env", "FetchReach-v4", "--population", "4", "--iterations", "2", "--steps-per-iteration", "200",
+                   "--eval-episodes", "4", "--set", "ppo.normalize_obs=true"],
+    "fetchpush": ["--env", "FetchPush-v4", "--population", "4", "--iterations", "2", "--steps-per-iteration", "200",
+                  "--eval-episodes", "4", "--alpha-high", "20"],
+    "td3-her": ["--env", "FetchReach-v4", "--algo", "td3", "--population", "2", "--iterations", "2",
+                "--steps-per-iteration", "200", "--eval-episodes", "4", "--set", "td3.her=true",
+                "--set", "td3.learning_starts=100", "--set", "td3.batch_size=32"],
+    "mountaincar-continuous": ["--env", "MountainCarContinuous-v0", "--population", "4", "--iterations", "2",
+                               "--steps-per-iteration", "256", "--eval-episodes", "4", "--alpha-high", "1"],
+}
+TABLES = ("results.csv", "metrics.csv", "episodes.csv", "lineage.csv", "selection.csv")
+#: columns that hold the wall clock, not a member's numbers
+CLOCK = {"wall_time_s", "steps_per_s"}
+
+
+def train(src: Path, out: Path, args: list[str]) -> None:
+    cmd = [sys.executable, "-c", "import sys; from assistrl.cli import main; sys.exit(main(sys.argv[1:]))",
+           "train", *args, "--quiet", "--no-tensorboard", "--out", str(out)]
+    subprocess.run(cmd, env={**os.environ, "PYTHONPATH": str(src)}, check=True, stdout=subprocess.DEVNULL)
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return [{k: v for k, v in row.items() if k not in CLOCK} for row in csv.DictReader(f)]
+
+
+def _same(a, b) -> bool:
+    import torch
+
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return isinstance(b, (list, tuple)) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(a, torch.Tensor):
+        return isinstance(b, torch.Tensor) and a.dtype == b.dtype and a.shape == b.shape and torch.equal(a, b)
+    return bool(a == b)
+
+
+def compare(old: Path, new: Path) -> list[tuple[str, bool]]:
+    """``(file, same)`` for every table and final state the two run folders hold."""
+    import torch
+
+    out = []
+    for name in TABLES:
+        if (old / name).exists() or (new / name).exists():
+            same = (old / name).exists() and (new / name).exists() and _rows(old / name) == _rows(new / name)
+            out.append((name, same))
+    for f in sorted(old.glob("final_*.pt")):
+        g = new / f.name
+        # both files were written by the two trainers this script just ran
+        same = g.exists() and _same(torch.load(f, map_location="cpu", weights_only=False)["population"],
+                                    torch.load(g, map_location="cpu", weights_only=False)["population"])
+        out.append((f.name, same))
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--against", metavar="REV", required=True, help="the earlier trainer's git revision")
+    ap.add_argument("--keep", metavar="DIR", default=None, help="write the run folders here (default: a temporary one)")
+    args = ap.parse_args()
+    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                          check=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no", "src"],
+                           capture_output=True, text=True, check=True).stdout.strip()
+    this = f"{head}{' + changes' if dirty else ''}"
+    differs = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        base = Path(args.keep) if args.keep else Path(tmp)
+        wt = Path(tmp) / "trainer"
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(wt), args.against], check=True,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            for name, run_args in RUNS.items():
+                train(wt / "src", base / args.against / name, run_args)
+                train(REPO / "src", base / "this" / name, run_args)
+                for f, same in compare(base / args.against / name, base / "this" / name):
+                    differs += not same
+                    print(f"{name:24} {f:18} {'same' if same else 'DIFFERS'}", flush=True)
+        finally:
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(wt)], check=True)
+    print(f"{args.against} against {this}: {'identical' if not differs else f'{differs} file(s) differ'}")
+    return 1 if differs else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
