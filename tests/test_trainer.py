@@ -179,33 +179,44 @@ def _stepwise_rollout(pop, obs_np):
             "dones": dones}, episodes
 
 
-@pytest.mark.parametrize("env_id,num_envs,workers,normalize", [
-    ("LunarLander-v3", 4, 0, False), ("LunarLander-v3", 1, 0, True), ("LunarLander-v3", 3, 2, False),
-    ("MountainCarContinuous-v0", 4, 0, True)])
-def test_rollout_stores_what_a_step_by_step_rollout_stores(env_id, num_envs, workers, normalize):
+@pytest.mark.parametrize("env_id,num_envs,workers,normalize,limit", [
+    ("LunarLander-v3", 4, 0, False, 70), ("LunarLander-v3", 1, 0, True, 70), ("LunarLander-v3", 3, 2, False, 70),
+    ("MountainCarContinuous-v0", 4, 0, True, 17), ("MountainCarContinuous-v0", 2, 0, False, 17)])
+def test_rollout_stores_what_a_step_by_step_rollout_stores(env_id, num_envs, workers, normalize, limit):
     """collect_rollout draws a rollout's random numbers at its start and stacks its steps at the end: the
-    same bits as writing and drawing step by step, truncations (bootstrapped) and terminations included."""
-    cfg = PPOConfig(steps_per_iteration=60 * num_envs, num_envs=num_envs, num_minibatches=2, update_epochs=1,
+    same bits as writing and drawing step by step, truncations (bootstrapped) and terminations included,
+    with draws that cross the random streams' chunk boundaries."""
+    from assistrl.trainer.base import torch_threads
+    from assistrl.trainer.rng import MemberRNG
+
+    cfg = PPOConfig(steps_per_iteration=90 * num_envs, num_envs=num_envs, num_minibatches=2, update_epochs=1,
                     normalize_obs=normalize)
-    pops = [PPOPopulation(env_id, 3, cfg, seed=4, num_workers=workers, env_kwargs={"max_episode_steps": 17})
+    pops = [PPOPopulation(env_id, 3, cfg, seed=4, num_workers=workers, env_kwargs={"max_episode_steps": limit})
             for _ in range(2)]
     try:
         for pop in pops:
             pop.set_alphas([0.0, 0.2, 0.5])
+            pop.rng = MemberRNG(4, pop.members, chunk=48)  # a rollout's draws span several chunks
         obs_a, obs_b = (pop.venv.reset([100 + k for k in range(pop.P * pop.N)]) for pop in pops)
+        ends = {"terminated": 0, "truncated": 0}
         for _ in range(2):  # the second rollout starts from mid-episode environments and advanced streams
-            got = pops[0].collect_rollout(obs_a)
-            want, want_episodes = _stepwise_rollout(pops[1], obs_b)
+            with torch_threads(1):  # as train_iteration runs it
+                got = pops[0].collect_rollout(obs_a)
+                want, want_episodes = _stepwise_rollout(pops[1], obs_b)
             for name, tensor in want.items():
                 assert torch.equal(getattr(got, name), tensor), name
-            assert [(e.env_index, e.ret, e.length) for e in got.episodes] == \
-                [(e.env_index, e.ret, e.length) for e in want_episodes]
-            assert any(e.length == 17 for e in want_episodes)  # truncations happened
-            assert bool((got.dones.sum() > 0).item())
+            def summary(episodes):
+                return [(e.env_index, e.ret, e.length, str(e.success), str(e.stage), str(e.distance)) for e in episodes]
+            assert summary(got.episodes) == summary(want_episodes)
+            ends["truncated"] += sum(e.length == limit for e in want_episodes)
+            ends["terminated"] += sum(e.length < limit for e in want_episodes)
+        if env_id.startswith("LunarLander"):  # crashes and landings end episodes before the limit
+            assert ends["terminated"] > 0
+        assert ends["truncated"] > 0
         rng_a, rng_b = pops[0].rng.state_dict(), pops[1].rng.state_dict()
-        assert torch.equal(rng_a["uniform"]["states"], rng_b["uniform"]["states"])
-        assert rng_a["uniform"]["pos"].tolist() == rng_b["uniform"]["pos"].tolist()
-        assert rng_a["normal"]["pos"].tolist() == rng_b["normal"]["pos"].tolist()
+        for stream in ("uniform", "normal"):
+            assert torch.equal(rng_a[stream]["states"], rng_b[stream]["states"])
+            assert rng_a[stream]["pos"].tolist() == rng_b[stream]["pos"].tolist()
     finally:
         for pop in pops:
             pop.close()

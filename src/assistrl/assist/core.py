@@ -211,9 +211,9 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise TypeError(f"assist must be an assistrl.Assist instance, got {type(assist).__name__}")
         self.assist = assist
         self._alpha = check_alpha(alpha, maximum=assist.max_alpha)
-        # the innermost environment, found once: gymnasium's ``unwrapped`` walks the wrapper chain on every
-        # read, and the hooks get it twice a step
-        self._base = env.unwrapped
+        # the innermost environment, found once per wrapped env: gymnasium's ``unwrapped`` walks the wrapper
+        # chain on every read, and the hooks get it twice a step
+        self._wrapped, self._base = env, env.unwrapped
 
     @property
     def alpha(self) -> float:
@@ -224,7 +224,16 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def alpha(self, value: float) -> None:
         self._alpha = check_alpha(value, maximum=self.assist.max_alpha)
 
-    def _annotate(self, info: dict, alpha: float) -> dict:
+    def _unwrapped(self) -> gym.Env:
+        """``self.env.unwrapped``, looked up again only when ``self.env`` was replaced."""
+        if self.env is not self._wrapped:
+            self._wrapped, self._base = self.env, self.env.unwrapped
+        return self._base
+
+    def _annotate(self, info: dict, alpha: float | None = None) -> dict:
+        """``info`` with ``alpha`` (the level in force for the step; default the current one), ``assist``
+        and the assist's own entries."""
+        alpha = self._alpha if alpha is None else alpha
         info["alpha"] = alpha
         info["assist"] = np.array(self.assist.applied, dtype=np.float64)
         extra = self.assist.info()
@@ -235,11 +244,12 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
-        self.assist.reset(self._base, obs, info)
-        return obs, self._annotate(info, self._alpha)
+        self.assist.reset(self._unwrapped(), obs, info)
+        return obs, self._annotate(info)
 
     def step(self, action):
-        alpha, assist, base = self._alpha, self.assist, self._base
+        alpha, assist = self._alpha, self.assist
+        base = self._base if self.env is self._wrapped else self._unwrapped()
         action = assist.before_step(base, action, alpha)
         obs, reward, terminated, truncated, info = self.env.step(action)
         assist.after_step(base, obs, info)

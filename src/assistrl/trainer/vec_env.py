@@ -245,7 +245,7 @@ class _WorkerEnvs:
             obs, r, term, trunc, info = env.step(action)
             ret[j] += r
             length[j] += 1
-            rews[i], terms[i], truncs[i] = r, term, trunc
+            rews[i], terms[i], truncs[i] = r, bool(term), bool(trunc)
             flat = flatten_obs(obs)
             if term or trunc:
                 finished.append(EpisodeSummary(k, float(ret[j]), int(length[j]), _success(info), _stage(info),
