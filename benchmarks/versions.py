@@ -7,7 +7,7 @@ Runs ``assistrl train --iterations N --quiet --no-tensorboard`` (the paper's Lun
 16 PPO members, 4,000 steps per member per iteration, 10 evaluation episodes; startup, imports and
 checkpoints included) once per arm and round: the trainer of git revision ``REV`` (checked out in a
 temporary worktree, imported from there) and this tree's, each with every ``--shards`` count given
-(1: one process with its environment workers; K: ``--shards K``). The arms alternate within each
+(1: ``--shards 1``, one process with its environment workers; K: ``--shards K``). The arms alternate within each
 round, so drift in the machine's speed hits them alike. Prints each run's wall time and CPU
 (user + system seconds of the process tree over wall time x cores), then each arm's median wall
 time and its speed against the first arm (``REV`` in one process). Run it on an idle machine.
@@ -41,8 +41,7 @@ def run_once(src: Path, iterations: int, shards: int, out: Path) -> tuple[float,
     """Wall seconds and CPU seconds (process tree) of one ``assistrl train`` with the package at ``src``."""
     cmd = [sys.executable, "-c", "import sys; from assistrl.cli import main; sys.exit(main(sys.argv[1:]))",
            "train", "--iterations", str(iterations), "--quiet", "--no-tensorboard", "--out", str(out)]
-    if shards > 1:
-        cmd += ["--shards", str(shards)]
+    cmd += ["--shards", str(shards)]  # named even for 1: a run that names none takes one shard per core
     env = {**os.environ, "PYTHONPATH": str(src)}
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
