@@ -191,6 +191,12 @@ class ClaimResult:
     details: tuple[str, ...] = ()
     parts: tuple[ClaimPart, ...] = ()
 
+    @property
+    def figure(self) -> str:
+        """The figure the row is checked on: the first word of :attr:`figures` (``"fig2 (+fig1)"``: fig2,
+        ``"fig5 (rule v1: ...)"``: fig5, an ablation row: the ablation's figure)."""
+        return self.figures.split()[0]
+
 
 @dataclass(frozen=True)
 class ClaimPart:

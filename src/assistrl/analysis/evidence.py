@@ -321,7 +321,7 @@ def _check_e(c: ClaimInputs) -> list[ClaimResult]:
     out: list[ClaimResult] = []
     figs = SELECTION_FIGURES
     if figs["E1"] in c.figs:
-        out.append(claim_e1([r for r in _checks_1_2(c) if r.figures.split(" (")[0] == figs["E1"]]))
+        out.append(claim_e1([r for r in _checks_1_2(c) if r.figure == figs["E1"]]))
     if figs["E2"] in c.figs:
         run = c.variant("pbt", figs["E2"])
         sig = None if run is None else selection_signal(run)
@@ -330,8 +330,7 @@ def _check_e(c: ClaimInputs) -> list[ClaimResult]:
     if figs["E3"] in c.figs:
         out.append(claim_e3(_top_half_final_success(c.variant("pbt", figs["E3"]))))
     if figs["E4"] in c.figs:
-        # claim 8's rows name their onset rule after the figure ("fig5-evidence (rule v1: ...)")
-        rows = [r for r in _check_6(c) + _check_8(c) if r.figures.split(" (")[0] == figs["E4"]]
+        rows = [r for r in _check_6(c) + _check_8(c) if r.figure == figs["E4"]]
         run = c.variant("pbt", figs["E4"])
         sig = None if run is None else selection_signal(run)
         moves = None if sig is None else sig.by_evidence + sig.explored + sig.failed + sig.by_index

@@ -185,17 +185,11 @@ def _tally(rows: Sequence[ClaimResult]) -> str:
     return f"{counts[HELD]} held, {counts[NOT_HELD]} not held, {counts[NOT_RUN]} not run"
 
 
-def _row_figure(c: ClaimResult) -> str:
-    """The figure a claims-table row is checked on: the first word of its label (``"fig2 (+fig1)"``: fig2,
-    ``"fig5 (rule v1: ...)"``: fig5, an ablation row: the ablation's figure)."""
-    return c.figures.split()[0]
-
-
 def _unchecked_line(rows: Sequence[ClaimResult]) -> str:
     """One sentence naming the claims whose figure the report does not hold, grouped by that figure."""
     by_fig: dict[str, list[str]] = {}
     for c in rows:
-        numbers = by_fig.setdefault(_row_figure(c), [])
+        numbers = by_fig.setdefault(c.figure, [])
         if str(c.number) not in numbers:
             numbers.append(str(c.number))
     parts = [f"{' and '.join(n) if len(n) < 3 else ', '.join(n)} ({fig})" for fig, n in by_fig.items()]
@@ -213,9 +207,9 @@ def _claims_lines(claims: Sequence[ClaimResult], figs: Figures | None = None) ->
     other claims are named in one sentence, so a figure no claim reads (``her-push``) does not list the
     paper's claims as not run, and a partial report still says what it leaves out.
     """
-    absent = [] if figs is None else [c for c in claims if _row_figure(c) not in figs]
+    absent = [] if figs is None else [c for c in claims if c.figure not in figs]
     if figs is not None:
-        claims = [c for c in claims if _row_figure(c) in figs]
+        claims = [c for c in claims if c.figure in figs]
     lines = ["## Claims", ""]
     if not claims:
         lines += [f"No claim is checked on {', '.join(figs or ()) or 'these runs'}.", ""]
