@@ -248,8 +248,7 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, self._annotate(info)
 
     def step(self, action):
-        alpha, assist = self._alpha, self.assist
-        base = self._base if self.env is self._wrapped else self._unwrapped()
+        alpha, assist, base = self._alpha, self.assist, self._unwrapped()
         action = assist.before_step(base, action, alpha)
         obs, reward, terminated, truncated, info = self.env.step(action)
         assist.after_step(base, obs, info)
@@ -270,15 +269,15 @@ class GoalAssistWrapper(AssistWrapper):
 
     def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
         """The reward of reaching ``achieved_goal`` when ``desired_goal`` is asked (batched or not)."""
-        return self.env.unwrapped.compute_reward(achieved_goal, desired_goal, info)  # type: ignore[attr-defined]
+        return self._unwrapped().compute_reward(achieved_goal, desired_goal, info)  # type: ignore[attr-defined]
 
     def compute_terminated(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
         """Whether the episode ends there (the environment's rule)."""
-        return self.env.unwrapped.compute_terminated(achieved_goal, desired_goal, info)  # type: ignore[attr-defined]
+        return self._unwrapped().compute_terminated(achieved_goal, desired_goal, info)  # type: ignore[attr-defined]
 
     def compute_truncated(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
         """Whether the episode is cut there (the environment's rule)."""
-        return self.env.unwrapped.compute_truncated(achieved_goal, desired_goal, info)  # type: ignore[attr-defined]
+        return self._unwrapped().compute_truncated(achieved_goal, desired_goal, info)  # type: ignore[attr-defined]
 
 
 def _wrapper_for(env: gym.Env) -> type[AssistWrapper]:

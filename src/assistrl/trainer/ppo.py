@@ -333,6 +333,7 @@ class PPOPopulation(Population):
         boot_rewards: list[tuple[int, slice, torch.Tensor]] = []
         kept: list[dict[str, list[torch.Tensor]]] = [{"obs": [], "actions": [], "logp": [], "values": []}
                                                       for _ in groups]
+        episodes: list[EpisodeSummary] = []
         copy_obs = self.obs_rms is None  # the policy then sees the buffer itself, which the next step overwrites
 
         def act(t: int, g: int, sl: slice) -> None:
@@ -357,10 +358,8 @@ class PPOPopulation(Population):
         def record(t: int, g: int, sl: slice) -> float:
             """Wait for group ``g``'s step ``t`` and store its rewards and episode ends."""
             t0 = clock()
-            episodes = venv.step_wait(g)
+            episodes.extend(venv.step_wait(g))
             waited = clock() - t0
-            if episodes:
-                r_episodes.extend(episodes)
             rew, term, trunc = rew_src[:, sl], term_src[:, sl], trunc_src[:, sl]  # numpy views
             rew_np[t, :, sl] = rew
             term_np[t, :, sl] = term
@@ -375,7 +374,6 @@ class PPOPopulation(Population):
                     boot_rewards.append((t, sl, rew_t + c.gamma * self.value(final) * self._tensor(boot)))
             return waited
 
-        r_episodes: list[EpisodeSummary] = []
         # the two halves of every member's environments take turns: while the workers step one
         # half, this process computes the other half's actions (see PopulationVecEnv.set_groups)
         for g, sl in enumerate(groups):
@@ -393,29 +391,30 @@ class PPOPopulation(Population):
         rewards = self._tensor(rew_np).float()
         for t, sl, value in boot_rewards:
             rewards[t, :, sl] = value
-        r = Rollout(obs=stacked("obs"), actions=stacked("actions"), logp=stacked("logp"), values=stacked("values"),
-                    rewards=rewards, dones=self._tensor(term_np | trunc_np).float(),
-                    advantages=torch.zeros(T, P, N, device=dev), returns=torch.zeros(T, P, N, device=dev),
-                    episodes=r_episodes)
-        self._advantages(r, self.value(self._norm(self._tensor(obs_np).view(P, N, D))))
+        values, dones = stacked("values"), self._tensor(term_np | trunc_np).float()
+        advantages = self._gae(rewards, values, dones, self.value(self._norm(self._tensor(obs_np).view(P, N, D))))
         self.env_steps += T * N
         self.timings["train_env"] += t_env
         self.timings["train_policy"] += clock() - t_start - t_env
-        return r
+        return Rollout(obs=stacked("obs"), actions=stacked("actions"), logp=stacked("logp"), values=values,
+                       rewards=rewards, dones=dones, advantages=advantages, returns=advantages + values,
+                       episodes=episodes)
 
-    def _advantages(self, r: Rollout, next_value: torch.Tensor) -> None:
-        """GAE(lambda) into ``r.advantages`` and ``r.returns``; ``next_value`` is the value of the observation
-        after the rollout's last step."""
+    def _gae(self, rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor,
+             next_value: torch.Tensor) -> torch.Tensor:
+        """GAE(lambda) advantages ``(T, P, N)``; ``next_value`` is the value of the observation after the last
+        step."""
         c = self.config
+        advantages = torch.zeros_like(values)
         last = torch.zeros_like(next_value)
-        T = r.values.shape[0]
+        T = values.shape[0]
         for t in reversed(range(T)):
-            nv = next_value if t == T - 1 else r.values[t + 1]
-            notdone = 1.0 - r.dones[t]
-            delta = r.rewards[t] + c.gamma * nv * notdone - r.values[t]
+            nv = next_value if t == T - 1 else values[t + 1]
+            notdone = 1.0 - dones[t]
+            delta = rewards[t] + c.gamma * nv * notdone - values[t]
             last = delta + c.gamma * c.gae_lambda * notdone * last
-            r.advantages[t] = last
-        r.returns = r.advantages + r.values
+            advantages[t] = last
+        return advantages
 
     def update(self, rollout: Rollout) -> None:
         """``update_epochs`` passes of minibatch PPO updates over ``rollout``, every member at once.

@@ -148,6 +148,7 @@ class _WorkerEnvs:
         space = self.envs[0].action_space
         self.low: Any = None if self.discrete else space.low.astype(np.float64)
         self.high: Any = None if self.discrete else space.high.astype(np.float64)
+        self.act_dtype = space.dtype
 
     def set_alpha(self, alphas: Sequence[float]) -> None:
         for env, a in zip(self.envs, alphas):
@@ -195,7 +196,7 @@ class _WorkerEnvs:
             alphas = np.asarray(st["alphas"], dtype=np.float64)
             for a, al in zip(actions, alphas):
                 env.alpha = float(al)
-                action = int(a) if self.discrete else np.asarray(a).astype(env.action_space.dtype)
+                action = int(a) if self.discrete else np.asarray(a).astype(self.act_dtype)
                 obs, _, term, trunc, _ = env.step(action)
                 if term or trunc:
                     raise RuntimeError(f"environment {self.indices[j]}: the saved episode ended during its replay "
@@ -229,7 +230,7 @@ class _WorkerEnvs:
         if self.discrete:
             chosen = b["actions"][rows, 0].tolist()
         else:
-            chosen = np.clip(b["actions"][rows], self.low, self.high).astype(self.envs[0].action_space.dtype)
+            chosen = np.clip(b["actions"][rows], self.low, self.high).astype(self.act_dtype)
         rews = [0.0] * len(rows)
         terms = [False] * len(rows)
         truncs = [False] * len(rows)
