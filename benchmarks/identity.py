@@ -24,7 +24,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
+from revision import REPO, tree_label, worktree
 
 #: the runs, as ``assistrl train`` arguments (each gets ``--quiet --no-tensorboard --out``)
 RUNS: dict[str, list[str]] = {
@@ -74,7 +74,7 @@ def _same(a, b) -> bool:
 
 def compare(old: Path, new: Path) -> list[tuple[str, bool]]:
     """``(file, same)`` for every table and final state the two run folders hold."""
-    import torch
+    from assistrl.runfolder import load_checkpoint
 
     out = []
     for name in TABLES:
@@ -83,9 +83,7 @@ def compare(old: Path, new: Path) -> list[tuple[str, bool]]:
             out.append((name, same))
     for f in sorted(old.glob("final_*.pt")):
         g = new / f.name
-        # both files were written by the two trainers this script just ran
-        same = g.exists() and _same(torch.load(f, map_location="cpu", weights_only=False)["population"],
-                                    torch.load(g, map_location="cpu", weights_only=False)["population"])
+        same = g.exists() and _same(load_checkpoint(f)["population"], load_checkpoint(g)["population"])
         out.append((f.name, same))
     return out
 
@@ -95,26 +93,16 @@ def main() -> int:
     ap.add_argument("--against", metavar="REV", required=True, help="the earlier trainer's git revision")
     ap.add_argument("--keep", metavar="DIR", default=None, help="write the run folders here (default: a temporary one)")
     args = ap.parse_args()
-    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                          check=True).stdout.strip()
-    dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no", "src"],
-                           capture_output=True, text=True, check=True).stdout.strip()
-    this = f"{head}{' + changes' if dirty else ''}"
+    this = tree_label()
     differs = 0
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, worktree(args.against) as wt:
         base = Path(args.keep) if args.keep else Path(tmp)
-        wt = Path(tmp) / "trainer"
-        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(wt), args.against], check=True,
-                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        try:
-            for name, run_args in RUNS.items():
-                train(wt / "src", base / args.against / name, run_args)
-                train(REPO / "src", base / "this" / name, run_args)
-                for f, same in compare(base / args.against / name, base / "this" / name):
-                    differs += not same
-                    print(f"{name:24} {f:18} {'same' if same else 'DIFFERS'}", flush=True)
-        finally:
-            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(wt)], check=True)
+        for name, run_args in RUNS.items():
+            train(wt / "src", base / args.against / name, run_args)
+            train(REPO / "src", base / "this" / name, run_args)
+            for f, same in compare(base / args.against / name, base / "this" / name):
+                differs += not same
+                print(f"{name:24} {f:18} {'same' if same else 'DIFFERS'}", flush=True)
     print(f"{args.against} against {this}: {'identical' if not differs else f'{differs} file(s) differ'}")
     return 1 if differs else 0
 

@@ -28,11 +28,11 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from revision import REPO, worktree
 
 
 def ours(seeds: int, steps: int, eval_episodes: int) -> tuple[np.ndarray, float]:
@@ -88,20 +88,13 @@ def sb3(seeds: int, steps: int, eval_episodes: int) -> tuple[np.ndarray, float]:
 
 def at_revision(rev: str, seeds: int, steps: int, eval_episodes: int) -> tuple[np.ndarray, float]:
     """:func:`ours` run by the trainer of git revision ``rev``, imported from a temporary worktree."""
-    repo = Path(__file__).resolve().parent.parent
-    with tempfile.TemporaryDirectory() as tmp:
-        wt = Path(tmp) / "trainer"
-        subprocess.run(["git", "-C", str(repo), "worktree", "add", "--detach", str(wt), rev], check=True,
-                       stdout=subprocess.DEVNULL)
-        try:
-            code = ("import json, sys, assistrl; sys.path.insert(0, sys.argv[1]); import ppo_parity as b; "
-                    "r, w = b.ours(int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])); "
-                    "print(json.dumps({'file': assistrl.__file__, 'returns': r.tolist(), 'wall': w}))")
-            env = {**os.environ, "PYTHONPATH": str(wt / "src")}
-            out = subprocess.run([sys.executable, "-c", code, str(repo / "benchmarks"), str(seeds), str(steps),
-                                  str(eval_episodes)], env=env, check=True, capture_output=True, text=True).stdout
-        finally:
-            subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(wt)], check=True)
+    with worktree(rev) as wt:
+        code = ("import json, sys, assistrl; sys.path.insert(0, sys.argv[1]); import ppo_parity as b; "
+                "r, w = b.ours(int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])); "
+                "print(json.dumps({'file': assistrl.__file__, 'returns': r.tolist(), 'wall': w}))")
+        env = {**os.environ, "PYTHONPATH": str(wt / "src")}
+        out = subprocess.run([sys.executable, "-c", code, str(REPO / "benchmarks"), str(seeds), str(steps),
+                              str(eval_episodes)], env=env, check=True, capture_output=True, text=True).stdout
     res = json.loads(out.strip().splitlines()[-1])
     if not Path(res["file"]).resolve().is_relative_to(wt.resolve()):
         raise SystemExit(f"the subprocess imported assistrl from {res['file']}, not from the worktree of {rev}")

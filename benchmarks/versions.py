@@ -34,7 +34,7 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
+from revision import REPO, tree_label, worktree
 
 
 def run_once(src: Path, iterations: int, shards: int, out: Path) -> tuple[float, float]:
@@ -123,33 +123,23 @@ def main() -> None:
         ap.error(f"--iterations {args.iterations}, --rounds {args.rounds}, --shards {args.shards}, --population "
                  f"{args.population}: every value must be an integer >= 1")
     cores = os.cpu_count() or 1
-    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True,
-                          text=True, check=True).stdout.strip()
-    dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no", "src"],
-                           capture_output=True, text=True, check=True).stdout.strip()
-    this = f"{head}{' + changes' if dirty else ''}"
-    with tempfile.TemporaryDirectory() as tmp:
-        wt = Path(tmp) / "trainer"
-        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(wt), args.against], check=True,
-                       stdout=subprocess.DEVNULL)
-        try:
-            if args.parts:
-                parts(args, wt, this)
-                return
-            arms = [(f"{args.against}, {'one process' if k == 1 else f'--shards {k}'}", wt / "src", k)
-                    for k in args.shards]
-            arms += [(f"{this}, {'one process' if k == 1 else f'--shards {k}'}", REPO / "src", k) for k in args.shards]
-            walls: dict[str, list[float]] = {name: [] for name, _, _ in arms}
-            n = 0
-            for r in range(args.rounds):
-                for name, src, k in arms:
-                    n += 1
-                    wall, cpu = run_once(src, args.iterations, k, Path(tmp) / f"run{n}")
-                    walls[name].append(wall)
-                    print(f"round {r + 1}  {name:32} wall {wall:7.1f} s  CPU {cpu:7.1f} s  "
-                          f"{100 * cpu / (wall * cores):5.1f}% of {cores} cores", flush=True)
-        finally:
-            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(wt)], check=True)
+    this = tree_label()
+    with tempfile.TemporaryDirectory() as tmp, worktree(args.against) as wt:
+        if args.parts:
+            parts(args, wt, this)
+            return
+        arms = [(f"{args.against}, {'one process' if k == 1 else f'--shards {k}'}", wt / "src", k)
+                for k in args.shards]
+        arms += [(f"{this}, {'one process' if k == 1 else f'--shards {k}'}", REPO / "src", k) for k in args.shards]
+        walls: dict[str, list[float]] = {name: [] for name, _, _ in arms}
+        n = 0
+        for r in range(args.rounds):
+            for name, src, k in arms:
+                n += 1
+                wall, cpu = run_once(src, args.iterations, k, Path(tmp) / f"run{n}")
+                walls[name].append(wall)
+                print(f"round {r + 1}  {name:32} wall {wall:7.1f} s  CPU {cpu:7.1f} s  "
+                      f"{100 * cpu / (wall * cores):5.1f}% of {cores} cores", flush=True)
     base = statistics.median(walls[arms[0][0]])
     print(f"\nassistrl train --iterations {args.iterations} (the default experiment), medians of {args.rounds}:")
     for name, _, _ in arms:
