@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 
@@ -122,3 +123,20 @@ def test_every_command_describes_itself_and_every_argument_in_its_help():
         for action in parser._actions:
             if not isinstance(action, argparse._HelpAction):
                 assert action.help, f"assistrl {name}: {action.dest} has no help text"
+
+
+def test_reproduce_help_names_every_preset():
+    """``assistrl reproduce --help`` lists every preset this version ships, so a user finds each there."""
+    import argparse
+
+    from assistrl.cli import build_parser
+    from assistrl.reproduce import available_presets
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    figure = next(a for a in sub.choices["reproduce"]._actions if a.dest == "figure")
+    named = set(re.findall(r"[a-z0-9]+(?:-[a-z0-9]+)*", figure.help.replace("-\n", "-")))
+    assert "fig1 ... fig6" in figure.help
+    paper = {f"fig{i}" for i in range(1, 7)}
+    ablations = {f"{base}-{kind}" for base in ("fig1", "fig3", "fig4") for kind in ("plain", "impulse")}
+    missing = [f for f in available_presets() if f not in named | paper | ablations]
+    assert not missing, f"assistrl reproduce --help does not name: {missing}"

@@ -109,3 +109,16 @@ def test_no_file_narrates_the_project_history():
             for word, why in history_words(line):
                 hits.append(f"{path.relative_to(ROOT).as_posix()}:{number}: {word!r} ({why})")
     assert not hits, "text that narrates the project's history; state what is instead:\n" + "\n".join(hits)
+
+
+def test_no_figure_note_narrates_the_project_history():
+    """A committed figure's ``figure.json`` note says how its numbers were made; it is read as prose too."""
+    import json
+
+    notes = sorted((ROOT / "docs" / "results").rglob("figure.json"))
+    assert notes, "no committed figure.json found"
+    hits = []
+    for path in notes:
+        note = json.loads(path.read_text(encoding="utf-8")).get("note") or ""
+        hits += [f"{path.relative_to(ROOT).as_posix()}: {word!r} ({why})" for word, why in history_words(note)]
+    assert not hits, "figure notes that narrate the project's history:\n" + "\n".join(hits)

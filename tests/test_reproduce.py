@@ -80,7 +80,7 @@ def test_every_preset_runs_at_a_tiny_budget(figure, tmp_path):
         assert meta["variants"][c.name].get("pbt_selection") == c.selection_rule
     assert (folder / "REPORT.md").is_file()
     assert list(folder.glob("*.png"))
-    if figure in ("push", "her-push"):  # the waypoint assist's stage at the episodes' ends, and its plot
+    if figure in ("push", "her-push", "her-pick"):  # the staged assist's stage at the episodes' ends, and its plot
         stage = pd.read_csv(folder / "pbt" / "metrics.csv")["assist_stage"]
         assert stage.notna().any() and stage.dropna().between(0, 3).all()
         assert (folder / f"{figure}_assist_stage.png").is_file()
@@ -91,6 +91,15 @@ def test_every_preset_runs_at_a_tiny_budget(figure, tmp_path):
     # a second call finds everything finished and only redraws
     again = reproduce(figure, "quick", tmp_path, progress=False, overrides=overrides)
     assert json.loads((again / "figure.json").read_text())["variants"] == meta["variants"]
+    # a figure.json that lacks a PBT variant's rule gets it back from the finished run's spec
+    pbt = [c for c in preset_configs(figure, "quick") if c.selection_rule is not None]
+    if pbt:
+        stripped = json.loads((folder / "figure.json").read_text())
+        for c in pbt:
+            del stripped["variants"][c.name]["pbt_selection"]
+        (folder / "figure.json").write_text(json.dumps(stripped))
+        reproduce(figure, "quick", tmp_path, progress=False, overrides=overrides, plots=False)
+        assert json.loads((folder / "figure.json").read_text())["variants"] == meta["variants"]
 
 
 def test_a_variant_already_run_by_another_figure_is_reused(tmp_path):

@@ -225,7 +225,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
 def _add_train(sub) -> None:
     p = sub.add_parser("train", help="train a population with an assist schedule (PBT by default)",
                        description="Train a population on an assisted environment. Defaults: the paper's "
-                                   "LunarLander PBT experiment (16 PPO members, 60 iterations of 4,000 steps).")
+                                   "LunarLander PBT setting (16 PPO members, 60 iterations of 4,000 steps) under "
+                                   "the evidence rule (--set pbt.selection=paper: the paper's rule).")
     p.add_argument("--config", help="a TOML spec; flags given here override it")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
     p.add_argument("--out", help="run folder (default runs/NAME-ENV-TIME)")
@@ -250,15 +251,15 @@ def _add_train(sub) -> None:
                    help="any spec field, e.g. --set ppo.update_epochs=4 --set pbt.high=10")
     b = p.add_argument_group("backend")
     b.add_argument("--backend", choices=("local", "ray"),
-                   help="local: the stacked population in this process (default); ray: Ray actors, each a "
+                   help="local: this machine's processes (default; see --shards); ray: Ray actors, each a "
                         "stacked shard of the members, on this machine or a Ray cluster (pip install "
                         "'assistrl[ray]'). The same spec gives the same results on either; a run may be resumed "
                         "on the other")
     b.add_argument("--shards", type=int,
                    help="local: processes on this machine, each holding a contiguous shard of the members and "
-                        "running their environments, inference and updates (default: one per core for ddpg/td3 "
-                        "with 2+ members per core and --num-workers unset, else 1: one process, its environments "
-                        "on worker processes). The numbers do not depend on it")
+                        "running their environments, inference and updates (default: one per core, with 2+ members "
+                        "per core and --num-workers unset, else 1: one process, its environments on worker "
+                        "processes). The numbers do not depend on it")
     b.add_argument("--actors", type=int, help="ray: actors, each holding a contiguous shard of the members (default 1)")
     b.add_argument("--cpus-per-actor", type=float,
                    help="ray: CPUs each actor reserves (default: the cluster's CPUs shared evenly); with 2 or more "
@@ -283,13 +284,16 @@ def build_parser() -> argparse.ArgumentParser:
                                    "extension "
                                    "from its shipped preset.")
     r.add_argument("figure", help="fig1 ... fig6, an ablation (fig1-, fig3-, fig4-plain or -impulse), an extension "
-                                    "(adaptive, adaptive-fetch, push, push-force, her-reach, mountaincar, her-push), "
+                                    "(adaptive, adaptive-fetch, push, push-force, her-reach, mountaincar, "
+                                    "mountaincar-discrete, her-push, her-pick, fig1-evidence, fig5-evidence, "
+                                    "push-evidence, her-push-evidence), "
                                     "all, or a preset .toml file")
     r.add_argument("--budget", default="quick", help="quick (minutes, a smoke test) or paper (the paper's budget)")
     r.add_argument("--out", default="runs", help="root folder; the figure goes to OUT/figN (default: runs)")
     r.add_argument("--num-workers", type=int, help="environment worker processes (default: one per core)")
     r.add_argument("--shards", type=int, help="processes, each holding a contiguous shard of the members and stepping "
-                                              "its environments (default 1); the numbers do not depend on it")
+                                              "its environments (default: one per core, as for train); the numbers do "
+                                              "not depend on it")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard event files")
     r.add_argument("--variant", action="append", metavar="NAME",

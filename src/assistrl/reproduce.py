@@ -233,6 +233,8 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
         info = variants.get(name, {"wall_time_s": 0.0})
         if _finished(run_dir, cfg):
             info.setdefault("train_time_s", _train_time(run_dir))
+            if cfg.selection_rule is not None:
+                info.setdefault("pbt_selection", cfg.selection_rule)  # the same spec: the rule it trained under
             variants = _update_meta(meta_path, fig_name, budget, name, info)
             continue
         if variants_only and name not in variants_only:

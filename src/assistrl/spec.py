@@ -407,8 +407,8 @@ _OPTION_DEFAULTS: dict[str, Any] = {}
 
 #: the exploit rule of a PBT run whose ``[pbt]`` table names none: ``"evidence"`` (claim E1 held,
 #: docs/results/README.md, "Selection on evidence"), with at least :data:`EVIDENCE_EPISODES` evaluation
-#: episodes per member, else ``"paper"``; a recorded config.json that names none is ``"paper"``, the only
-#: rule there was when it was written. config.json always names the rule.
+#: episodes per member, else ``"paper"``; a recorded config.json that names none is ``"paper"``: the trainer that
+#: wrote such a file had no other rule. A config.json this trainer writes always names the rule.
 DEFAULT_SELECTION = "evidence"
 #: the fewest evaluation episodes the evidence rule works with (2 to rank by, 2 to test on)
 EVIDENCE_EPISODES = 4
@@ -603,7 +603,7 @@ class ExperimentConfig(SpecModel):
 
         :param source: what the table came from (a file, a preset), named at the start of an error
         :param recorded: the table is a run's config.json: options its schedule did not use are
-            dropped instead of refused (older versions wrote every option)
+            dropped instead of refused (a config.json may hold every option of every schedule)
         """
         token = _RECORDED.set(recorded)
         try:
