@@ -279,6 +279,17 @@ def test_plot_runs_fig1_and_fetch(tmp_path: Path) -> None:
         assert p.parent == out and p.stat().st_size > 1000 and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_a_preset_without_a_caption_of_its_own_is_titled_by_its_preset() -> None:
+    from assistrl.analysis.plots import EXTENSION_FIGURES, PAPER_FIGURES, _fig_title
+    from assistrl.reproduce import available_presets, load_preset
+
+    for name in available_presets():
+        own = PAPER_FIGURES.get(name) or EXTENSION_FIGURES.get(name)
+        assert _fig_title(name) == (own or load_preset(name)["title"]), name
+    assert _fig_title("her-push-evidence").endswith("(PBT selection on evidence)")
+    assert _fig_title("my-runs") == "my-runs"  # a folder that is no preset keeps its label
+
+
 def test_plot_runs_grouped_fig3_fig4(tmp_path: Path) -> None:
     paths = plot_runs([fig3_folder(tmp_path), fig4_folder(tmp_path)], tmp_path / "out", n_resamples=NR)
     assert sorted(p.name for p in paths) == sorted([

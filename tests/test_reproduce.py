@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 
 import pandas as pd
 import pytest
@@ -100,6 +101,20 @@ def test_every_preset_runs_at_a_tiny_budget(figure, tmp_path):
         (folder / "figure.json").write_text(json.dumps(stripped))
         reproduce(figure, "quick", tmp_path, progress=False, overrides=overrides, plots=False)
         assert json.loads((folder / "figure.json").read_text())["variants"] == meta["variants"]
+
+
+def test_a_call_that_only_redraws_keeps_the_record_of_the_call_that_trained(tmp_path, monkeypatch):
+    overrides = {**TINY, "env_kwargs": {"max_episode_steps": 100}}
+    monkeypatch.setattr(sys, "argv", ["assistrl", "reproduce", "fig1", "--shards", "2"])
+    folder = reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
+    meta = json.loads((folder / "figure.json").read_text())
+    assert meta["command"] == "assistrl reproduce fig1 --shards 2"
+    meta["note"] = "trained beside a test run"
+    (folder / "figure.json").write_text(json.dumps(meta))
+    monkeypatch.setattr(sys, "argv", ["assistrl", "reproduce", "fig1"])
+    reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False)
+    again = json.loads((folder / "figure.json").read_text())
+    assert again == meta  # the command, the machine and the note of the call that made the numbers
 
 
 def test_a_variant_already_run_by_another_figure_is_reused(tmp_path):

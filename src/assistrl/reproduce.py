@@ -258,11 +258,11 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
                 if (run_dir / RESULTS_FILE).is_file():
                     info["wall_time_s"] = round(float(info.get("wall_time_s", 0.0)) + time.perf_counter() - t0, 1)
                     info["train_time_s"] = _train_time(run_dir)
-                    _update_meta(meta_path, fig_name, budget, name, info)
+                    _update_meta(meta_path, fig_name, budget, name, info, made=True)
                 raise
         info["wall_time_s"] = round(float(info.get("wall_time_s", 0.0)) + time.perf_counter() - t0, 1)
         info["train_time_s"] = _train_time(run_dir)
-        variants = _update_meta(meta_path, fig_name, budget, name, info)
+        variants = _update_meta(meta_path, fig_name, budget, name, info, made=True)
     variants = _update_meta(meta_path, fig_name, budget)
     pending = [cast(str, c.name) for c in configs if not _finished(fig_dir / cast(str, c.name), c)]
     if pending:
@@ -334,29 +334,39 @@ def _train_time(run_dir: Path) -> float:
     return round(sum(last.values()), 1)
 
 
-def _update_meta(path: Path, figure: str, budget: str, name: str | None = None, info: dict | None = None) -> dict:
+def _update_meta(path: Path, figure: str, budget: str, name: str | None = None, info: dict | None = None,
+                 made: bool = False) -> dict:
     """Re-read ``figure.json``, set variant ``name``'s entry to ``info`` and write it back, under the
-    figure folder's lock (another ``reproduce --variant`` may be updating it); returns the variants."""
+    figure folder's lock (another ``reproduce --variant`` may be updating it); returns the variants.
+
+    :param made: this call trained (or copied) variant ``name``: ``command`` and ``machine`` become this
+        call's. A call that finds everything finished and only redraws keeps the ones of the call that made
+        the numbers, and every other key of the file (a ``note`` on how a run was made) stays as it is.
+    """
     import fcntl
 
     with open(path.parent / ".figure.lock", "a+") as lock:
         fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
-        variants = json.loads(path.read_text()).get("variants", {}) if path.is_file() else {}
+        meta = json.loads(path.read_text()) if path.is_file() else {}
+        variants = meta.get("variants", {})
         if name is not None:
             variants[name] = info
-        _write_meta(path, figure, budget, variants)
+        _write_meta(path, figure, budget, variants, meta, made)
     return variants
 
 
-def _write_meta(path: Path, figure: str, budget: str, variants: dict) -> None:
-    meta = {
-        "figure": figure,
-        "budget": budget,
-        "wall_time_s": round(sum(float(v.get("wall_time_s", 0.0)) for v in variants.values()), 1),
-        "train_time_s": round(sum(float(v.get("train_time_s", 0.0)) for v in variants.values()), 1),
-        "variants": variants,
-        "command": " ".join(["assistrl", *sys.argv[1:]]) if sys.argv and sys.argv[0].endswith("assistrl") else None,
-        "machine": {"platform": platform.platform(), "python": platform.python_version(),
-                    "cpus": cores_available(), "processor": platform.processor() or platform.machine()},
-    }
+def _write_meta(path: Path, figure: str, budget: str, variants: dict, old: dict | None = None,
+                made: bool = True) -> None:
+    """Write ``figure.json`` from ``variants``, over the keys of ``old`` (the file as it was)."""
+    meta = dict(old or {})
+    meta.update(figure=figure, budget=budget,
+                wall_time_s=round(sum(float(v.get("wall_time_s", 0.0)) for v in variants.values()), 1),
+                train_time_s=round(sum(float(v.get("train_time_s", 0.0)) for v in variants.values()), 1),
+                variants=variants)
+    if made or "command" not in meta:
+        cli = bool(sys.argv) and sys.argv[0].endswith("assistrl")
+        meta["command"] = " ".join(["assistrl", *sys.argv[1:]]) if cli else None
+    if made or "machine" not in meta:
+        meta["machine"] = {"platform": platform.platform(), "python": platform.python_version(),
+                           "cpus": cores_available(), "processor": platform.processor() or platform.machine()}
     atomic_write_text(path, json.dumps(meta, indent=2) + "\n")

@@ -124,7 +124,19 @@ def _slug(text: str) -> str:
 
 
 def _fig_title(fig: str) -> str:
-    return PAPER_FIGURES.get(fig) or EXTENSION_FIGURES.get(fig, fig)
+    """The title of a figure's plots: the paper's or the extension's caption above, else the ``title`` of
+    the shipped preset of that name, else the figure label itself."""
+    known = PAPER_FIGURES.get(fig) or EXTENSION_FIGURES.get(fig)
+    if known:
+        return known
+    from ..reproduce import PRESETS, load_preset  # reproduce imports this module
+
+    if fig in PRESETS:
+        try:
+            return str(load_preset(fig).get("title") or fig)
+        except ValueError:  # a name without a preset file in this version
+            return fig
+    return fig
 
 
 def is_adaptive_figure(label: str, runs: Iterable[RunData] = ()) -> bool:
