@@ -27,13 +27,12 @@ import platform
 import shutil
 import sys
 import time
-import tomllib
-from importlib import resources
 from pathlib import Path
 from typing import cast
 
 from .executors import ExecutorSpec
 from .experiment import ExperimentConfig, merge_overrides, read_config_file, run
+from .preset_files import has_preset, read_preset
 from .runfolder import (
     CHECKPOINT_FILE,
     CONFIG_FILE,
@@ -69,19 +68,15 @@ PRESETS = FIGURES + ABLATIONS + EXTENSIONS + EVIDENCE_RERUNS
 BUDGETS = ("quick", "paper")
 
 
-def _has_preset(name: str) -> bool:
-    return resources.files("assistrl.presets").joinpath(f"{name}.toml").is_file()
-
-
 def available_figures() -> list[str]:
     """The paper's figures that have a preset in this version (what ``reproduce all`` runs)."""
-    return [f for f in FIGURES if _has_preset(f)]
+    return [f for f in FIGURES if has_preset(f)]
 
 
 def available_presets() -> list[str]:
     """Every preset name that has a preset file in this version: the paper's figures, the ablations,
     then the extensions."""
-    return [f for f in PRESETS if _has_preset(f)]
+    return [f for f in PRESETS if has_preset(f)]
 
 
 def load_preset(figure: str) -> dict:
@@ -92,11 +87,10 @@ def load_preset(figure: str) -> dict:
     if figure not in PRESETS:
         raise ValueError(f"unknown figure {figure!r}; available: {', '.join(available_presets())}, all, "
                          "or a preset .toml file")
-    res = resources.files("assistrl.presets").joinpath(f"{figure}.toml")
-    if not res.is_file():
+    if not has_preset(figure):
         raise ValueError(f"figure {figure!r} has no preset in this version; "
                          f"available: {', '.join(available_presets())}")
-    return tomllib.loads(res.read_text())
+    return read_preset(figure)
 
 
 def preset_configs(figure: str, budget: str = "paper", overrides: dict | None = None) -> list[ExperimentConfig]:

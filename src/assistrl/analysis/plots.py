@@ -41,6 +41,7 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from ..preset_files import has_preset, read_preset
 from .io import PathArg, RunData, group_by_figure, load_metrics, load_runs
 from .stats import (
     GROUPED_SCHEDULES,
@@ -129,14 +130,7 @@ def _fig_title(fig: str) -> str:
     known = PAPER_FIGURES.get(fig) or EXTENSION_FIGURES.get(fig)
     if known:
         return known
-    from ..reproduce import PRESETS, load_preset  # reproduce imports this module
-
-    if fig in PRESETS:
-        try:
-            return str(load_preset(fig).get("title") or fig)
-        except ValueError:  # a name without a preset file in this version
-            return fig
-    return fig
+    return str(read_preset(fig).get("title") or fig) if has_preset(fig) else fig
 
 
 def is_adaptive_figure(label: str, runs: Iterable[RunData] = ()) -> bool:
