@@ -73,6 +73,36 @@ def test_b5_counts_repeats_on_both_sides():
     assert claim_b5(None, [-200] * 3).verdict == NOT_RUN
 
 
+def test_b4_and_b5_are_read_from_her_pick_and_mountaincar_discrete_run_folders(tmp_path: Path):
+    # her-pick: the top half (by evaluation return) of the assisted arm succeeds in 0.6, the other half in 0.2;
+    # B4 reads the top half's success, so with no-assist at 0.1 it holds, and with no-assist at 0.45 the lead fails
+    def pick(success: float, rest: float) -> dict:
+        return dict(eval_fn=lambda t, m, r: -50.0 * (1 - (success if m < 4 else rest)),
+                    success_fn=lambda t, m, r: success if m < 4 else rest)
+
+    def b_rows(number: str) -> list:
+        return [c for c in evaluate_claims(load_runs(sorted(tmp_path.iterdir())), n_resamples=NR) if c.number == number]
+
+    kw = dict(figure="her-pick", env="FetchPickAndPlace-v4", algo="td3", repeats=1, noise=0.0)
+    write_run(tmp_path / "her-pick" / "pbt", name="pbt", **kw, **pick(0.6, 0.2))
+    (b4,) = b_rows("B4")
+    assert b4.verdict == NOT_RUN and "her-pick variant(s) absent: no-assist" in b4.measured
+    write_run(tmp_path / "her-pick" / "no-assist", name="no-assist", schedule="none", **kw, **pick(0.1, 0.1))
+    (b4,) = b_rows("B4")
+    assert b4.verdict == HELD and "pbt 0.600, no-assist 0.100" in b4.measured
+    write_run(tmp_path / "her-pick" / "no-assist", name="no-assist", schedule="none", **kw, **pick(0.45, 0.0))
+    (b4,) = b_rows("B4")
+    assert b4.verdict == NOT_HELD and "no-assist 0.450" in b4.measured
+    # mountaincar-discrete: one final per repeat; the plain arm fails (<= -190) in repeats 0 and 1, not in 2
+    kw = dict(figure="mountaincar-discrete", env="MountainCar-v0", repeats=3, noise=0.0)
+    write_run(tmp_path / "mountaincar-discrete" / "pbt", name="pbt", eval_fn=lambda t, m, r: -110.0 - r, **kw)
+    write_run(tmp_path / "mountaincar-discrete" / "no-assist", name="no-assist", schedule="none",
+              eval_fn=lambda t, m, r: -200.0 if r < 2 else -120.0, **kw)
+    (b5,) = b_rows("B5")
+    assert b5.verdict == HELD, b5.measured
+    assert "(3 of 3 >= -150)" in b5.measured and "(2 of 3 <= -190)" in b5.measured
+
+
 def test_e_claims_follow_their_rows_and_numbers():
     held, not_held = (claim_result(n, v, "x", figure="fig1-evidence") for n, v in ((1, HELD), (2, NOT_HELD)))
     assert claim_e1([held, held]).verdict == HELD

@@ -183,7 +183,8 @@ def test_resume_refuses_spec_flags(tmp_path, capsys):
 
 
 def test_bad_env_kwargs_and_action_space_are_refused_before_a_run_folder_exists(tmp_path):
-    with pytest.raises(ValueError, match=r"env_kwargs = \{'continous': True\} is not accepted by LunarLander-v3"):
+    with pytest.raises(ValueError, match=r"env_kwargs = \{'continous': True\} is not accepted by LunarLander-v3: .*"
+                                         r"its assist takes mode, clamp_compensation, every other key goes to the env"):
         run(ExperimentConfig.from_dict({**TINY, "env_kwargs": {"continous": True}}), tmp_path / "a", progress=False)
     assert not (tmp_path / "a").exists()
     with pytest.raises(ValueError, match="algo = 'ddpg' needs continuous actions"):

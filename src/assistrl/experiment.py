@@ -110,12 +110,15 @@ def check_env(cfg: ExperimentConfig) -> None:
     the environment are refused before a run folder exists, with the value named."""
     import gymnasium as gym
 
-    from .assist import make
+    from .assist import env_facts, make
 
     try:
         env = make(cfg.env, **cfg.env_kwargs)
     except TypeError as exc:
-        raise ValueError(f"env_kwargs = {cfg.env_kwargs!r} is not accepted by {cfg.env}: {exc}") from None
+        options = env_facts(cfg.env).options
+        own = (f"; its assist takes {', '.join(options)}, every other key goes to the environment" if options
+               else "; every key goes to the environment")
+        raise ValueError(f"env_kwargs = {cfg.env_kwargs!r} is not accepted by {cfg.env}: {exc}{own}") from None
     try:
         cfg.algorithm.check(cfg.algo_config(), env)
         from .trainer.vec_env import obs_dim_of
