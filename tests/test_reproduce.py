@@ -375,3 +375,21 @@ def test_an_evidence_rerun_is_its_preset_but_for_the_rule(rerun, base, budget):
             assert ours[arm].pop("eval_episodes") == 4
             theirs[arm].pop("eval_episodes")
     assert ours == theirs
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("figure", "claim"), [("her-pick", "B4"), ("mountaincar-discrete", "B5")])
+def test_the_pick_and_discrete_car_presets_run_at_their_quick_budget_and_report_their_claim(figure, claim, tmp_path):
+    """The quick budget as a user runs it (no test overrides): both arms train, and the report decides the
+    preset's claim in a row of its own."""
+    folder = reproduce(figure, "quick", tmp_path, progress=False)
+    meta = json.loads((folder / "figure.json").read_text())
+    assert set(meta["variants"]) == {"pbt", "no-assist"} and meta["variants"]["pbt"]["pbt_selection"] == "evidence"
+    for variant in ("pbt", "no-assist"):
+        cfg = {c.name: c for c in preset_configs(figure, "quick")}[variant]
+        rows = pd.read_csv(folder / variant / "results.csv")
+        assert len(rows) == cfg.repeats * cfg.iterations * cfg.population
+    report = (folder / "REPORT.md").read_text()
+    rows = [line for line in report.splitlines() if line.startswith(f"| {claim} |")]
+    assert len(rows) == 1 and f"| {figure} |" in rows[0], rows
+    assert rows[0].endswith(("| **held** |", "| **not held** |")), rows[0]  # decided: both arms are there
