@@ -29,8 +29,10 @@ def has_preset(name: str) -> bool:
     return bool(_NAME.fullmatch(name)) and ".." not in name and _resource(name).is_file()
 
 
-def read_preset(name: str) -> dict:
-    """The table of the shipped preset ``name``; ``ValueError`` if there is none."""
-    if not has_preset(name):
-        raise ValueError(f"figure {name!r} has no preset in this version")
-    return tomllib.loads(_resource(name).read_text())
+def read_preset(name: str) -> dict | None:
+    """The table of the shipped preset ``name``, or ``None`` if this version has none of that name.
+
+    >>> read_preset("fig1")["figure"], read_preset("no-such-figure")
+    ('fig1', None)
+    """
+    return tomllib.loads(_resource(name).read_text()) if has_preset(name) else None

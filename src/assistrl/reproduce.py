@@ -87,10 +87,11 @@ def load_preset(figure: str) -> dict:
     if figure not in PRESETS:
         raise ValueError(f"unknown figure {figure!r}; available: {', '.join(available_presets())}, all, "
                          "or a preset .toml file")
-    if not has_preset(figure):
+    table = read_preset(figure)
+    if table is None:
         raise ValueError(f"figure {figure!r} has no preset in this version; "
                          f"available: {', '.join(available_presets())}")
-    return read_preset(figure)
+    return table
 
 
 def preset_configs(figure: str, budget: str = "paper", overrides: dict | None = None) -> list[ExperimentConfig]:
@@ -345,22 +346,15 @@ def _update_meta(path: Path, figure: str, budget: str, name: str | None = None, 
         variants = meta.get("variants", {})
         if name is not None:
             variants[name] = info
-        _write_meta(path, figure, budget, variants, meta, made)
+        meta.update(figure=figure, budget=budget,
+                    wall_time_s=round(sum(float(v.get("wall_time_s", 0.0)) for v in variants.values()), 1),
+                    train_time_s=round(sum(float(v.get("train_time_s", 0.0)) for v in variants.values()), 1),
+                    variants=variants)
+        if made or "command" not in meta:
+            cli = bool(sys.argv) and sys.argv[0].endswith("assistrl")
+            meta["command"] = " ".join(["assistrl", *sys.argv[1:]]) if cli else None
+        if made or "machine" not in meta:
+            meta["machine"] = {"platform": platform.platform(), "python": platform.python_version(),
+                               "cpus": cores_available(), "processor": platform.processor() or platform.machine()}
+        atomic_write_text(path, json.dumps(meta, indent=2) + "\n")
     return variants
-
-
-def _write_meta(path: Path, figure: str, budget: str, variants: dict, old: dict | None = None,
-                made: bool = True) -> None:
-    """Write ``figure.json`` from ``variants``, over the keys of ``old`` (the file as it was)."""
-    meta = dict(old or {})
-    meta.update(figure=figure, budget=budget,
-                wall_time_s=round(sum(float(v.get("wall_time_s", 0.0)) for v in variants.values()), 1),
-                train_time_s=round(sum(float(v.get("train_time_s", 0.0)) for v in variants.values()), 1),
-                variants=variants)
-    if made or "command" not in meta:
-        cli = bool(sys.argv) and sys.argv[0].endswith("assistrl")
-        meta["command"] = " ".join(["assistrl", *sys.argv[1:]]) if cli else None
-    if made or "machine" not in meta:
-        meta["machine"] = {"platform": platform.platform(), "python": platform.python_version(),
-                           "cpus": cores_available(), "processor": platform.processor() or platform.machine()}
-    atomic_write_text(path, json.dumps(meta, indent=2) + "\n")

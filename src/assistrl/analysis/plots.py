@@ -41,7 +41,7 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from ..preset_files import has_preset, read_preset
+from ..preset_files import read_preset
 from .io import PathArg, RunData, group_by_figure, load_metrics, load_runs
 from .stats import (
     GROUPED_SCHEDULES,
@@ -128,9 +128,7 @@ def _fig_title(fig: str) -> str:
     """The title of a figure's plots: the paper's or the extension's caption above, else the ``title`` of
     the shipped preset of that name, else the figure label itself."""
     known = PAPER_FIGURES.get(fig) or EXTENSION_FIGURES.get(fig)
-    if known:
-        return known
-    return str(read_preset(fig).get("title") or fig) if has_preset(fig) else fig
+    return known or str((read_preset(fig) or {}).get("title") or fig)
 
 
 def is_adaptive_figure(label: str, runs: Iterable[RunData] = ()) -> bool:
