@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from holding import ended, start_held
 
 from assistrl.cli import main
 
@@ -306,10 +307,7 @@ def test_workers_die_with_their_parent(sig):
     assert len(pids) == 4 and all(_alive(q) for q in pids)
     os.kill(p.pid, sig)
     p.wait()
-    deadline = time.monotonic() + 5
-    while time.monotonic() < deadline and any(_alive(q) for q in pids):
-        time.sleep(0.1)
-    assert not [q for q in pids if _alive(q)]
+    assert not ended(pids)
 
 
 def _train_cmd(out: Path, iterations: int = 40) -> list[str]:
@@ -329,10 +327,8 @@ def test_sigterm_and_sigint_keep_the_last_checkpoint_and_say_how_to_resume(tmp_p
         os.setpgrp()
         signal.signal(signal.SIGINT, signal.SIG_DFL)
 
-    p = subprocess.Popen(_train_cmd(out), stderr=subprocess.PIPE, text=True, env=env, preexec_fn=own_group)
-    deadline = time.monotonic() + 120
-    while not (out / "checkpoint.pt").exists() and time.monotonic() < deadline:
-        time.sleep(0.2)
+    # held inside iteration 1 (tests/holding.py): iteration 0's checkpoint is on disk
+    p = start_held(_train_cmd(out), 1, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=own_group)
     assert (out / "checkpoint.pt").exists()
     # SIGINT goes to the whole process group, as Ctrl-C does
     os.killpg(p.pid, sig) if sig == signal.SIGINT else os.kill(p.pid, sig)

@@ -8,10 +8,10 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from holding import start_held
 
 from assistrl.cli import main
 from assistrl.experiment import COLUMNS, ExperimentConfig, load_config, run
@@ -234,15 +234,12 @@ def test_sigkill_mid_iteration_then_resume_matches_uninterrupted_run(tmp_path):
     cmd = [sys.executable, "-m", "assistrl.cli", "train", *args]
     subprocess.run([*cmd, "--out", str(tmp_path / "ref")], check=True, env=env, timeout=300)
     cut = tmp_path / "cut"
-    proc = subprocess.Popen([*cmd, "--out", str(cut)], env=env, preexec_fn=os.setsid)
-    deadline = time.time() + 240
-    while time.time() < deadline and not (cut / "results.csv").exists():
-        time.sleep(0.05)
-    time.sleep(0.3)  # somewhere inside a later iteration
+    # held inside iteration 2 (tests/holding.py): trained, not yet evaluated, iterations 0 and 1 written
+    proc = start_held([*cmd, "--out", str(cut)], 2, env=env, preexec_fn=os.setsid)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     done = len(_rows(cut)) // 4
-    assert 1 <= done < 6, f"the kill should land mid-run, {done} iterations were done"
+    assert done == 2, f"the kill should land inside iteration 2, {done} iterations were done"
     subprocess.run([*cmd[:3], "train", "--resume", str(cut), "--quiet"], check=True, env=env, timeout=300)
     assert _without_wall_time(_rows(cut)) == _without_wall_time(_rows(tmp_path / "ref"))
 

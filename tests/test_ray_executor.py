@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from holding import start_held
 from tiny_specs import DDPG, PPO
 
 from assistrl.cli import main
@@ -107,17 +108,12 @@ def _train_cmd(out: Path) -> list[str]:
 
 def test_sigkill_of_the_driver_then_resume_gives_the_uninterrupted_results(tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.Popen(_train_cmd(out), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.time() + 240
-    while time.time() < deadline and proc.poll() is None:
-        if (out / "results.csv").is_file() and len(pd.read_csv(out / "results.csv")) >= 8:
-            break
-        time.sleep(0.2)
-    assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+    # held inside iteration 2 (tests/holding.py): iterations 0 and 1 are written, the rest is not
+    proc = start_held(_train_cmd(out), 2, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     done = len(pd.read_csv(out / "results.csv"))
-    assert 8 <= done < 16
+    assert done == 8
     assert main(["train", "--resume", str(out), "--backend", "ray", "--quiet", "--no-tensorboard"]) == 0
     whole = run(ExperimentConfig.from_dict(__import__("json").loads((out / "config.json").read_text())),
                 tmp_path / "local", progress=False, tensorboard=False)

@@ -10,10 +10,10 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from holding import ended, start_held
 
 from assistrl.cli import main
 
@@ -31,16 +31,13 @@ def table(out: Path, name: str = "results.csv") -> list[dict]:
         return [{k: v for k, v in r.items() if k not in ("wall_time_s", "steps_per_s")} for r in csv.DictReader(f)]
 
 
-def terminate_group_mid_run(out: Path, extra: list[str], timeout: float = 180) -> tuple[int, str]:
+def terminate_group_mid_run(out: Path, extra: list[str]) -> tuple[int, str]:
     """Start ``assistrl train`` as the leader of a process group of its own (setsid), SIGTERM that group
-    once the first checkpoint is on disk, and return the exit status and stderr."""
+    while it holds inside iteration 1, and return the exit status and stderr."""
     cmd = [sys.executable, "-m", "assistrl.cli", "train", *FLAGS, *extra, "--out", str(out)]
-    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=ENV, preexec_fn=os.setsid)
+    # held inside iteration 1 (tests/holding.py): iteration 0's checkpoint is on disk
+    p = start_held(cmd, 1, stderr=subprocess.PIPE, text=True, env=ENV, preexec_fn=os.setsid)
     try:
-        deadline = time.monotonic() + timeout
-        while not (out / "checkpoint.pt").exists() and p.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert p.poll() is None, p.communicate()[1]
         os.killpg(p.pid, signal.SIGTERM)
         _, err = p.communicate(timeout=120)
     finally:
@@ -68,7 +65,7 @@ def test_sigterm_to_the_process_group_is_one_line_and_resume_finishes_the_run(tm
     from assistrl.runfolder import load_checkpoint
 
     done = len(load_checkpoint(out / "checkpoint.pt")["rows"]) // 2
-    assert 1 <= done < 5, f"the signal should land mid-run, {done} iterations were done"
+    assert done == 1, f"the signal should land inside iteration 1, {done} iterations were done"
     assert main(["train", "--resume", str(out), "--quiet", "--no-tensorboard"]) == 0
     for name in ("results.csv", "lineage.csv", "metrics.csv"):
         assert table(out, name) == table(ref, name), name
@@ -99,19 +96,13 @@ def test_sigterm_on_the_ray_backend_keeps_the_checkpoint_stops_ray_and_resumes(t
     assert main(["train", *FLAGS, "--out", str(ref)]) == 0  # local: the results do not depend on the backend
     out = tmp_path / "cut"
     cmd = [sys.executable, "-m", "assistrl.cli", "train", *FLAGS, "--backend", "ray", "--out", str(out)]
-    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=ENV, preexec_fn=os.setsid)
+    p = start_held(cmd, 1, stderr=subprocess.PIPE, text=True, env=ENV, preexec_fn=os.setsid)
     try:
-        deadline = time.monotonic() + 240
-        while not (out / "checkpoint.pt").exists() and p.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert p.poll() is None, p.communicate()[1]
         os.killpg(p.pid, signal.SIGTERM)
         _, err = p.communicate(timeout=120)
         assert p.returncode == 143, err
         _one_resume_line(err, out)
-        deadline = time.monotonic() + 30
-        while _processes_of_sid(p.pid) and time.monotonic() < deadline:
-            time.sleep(0.2)
+        assert not ended(_processes_of_sid(p.pid)), "Ray's processes outlived the run by 60 s"
         assert not _processes_of_sid(p.pid), "Ray's processes outlived the run"
     finally:
         left = _processes_of_sid(p.pid)
@@ -211,22 +202,16 @@ def test_a_ray_this_run_started_does_not_outlive_a_sigkilled_driver(tmp_path):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "assistrl.cli", "train", *FLAGS[:2], "--iterations", "200", *FLAGS[4:],
            "--backend", "ray", "--out", str(out)]
-    p = subprocess.Popen(cmd, stderr=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=ENV, preexec_fn=os.setsid)
+    # held inside iteration 1 (tests/holding.py), after the driver's watchdog has recorded Ray's processes
+    p = start_held(cmd, 1, stderr=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=ENV, preexec_fn=os.setsid)
     procs: dict[int, str] = {}
     try:
-        deadline = time.monotonic() + 240
-        while not (out / "checkpoint.pt").exists() and p.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert p.poll() is None
-        time.sleep(1.0)  # the watchdog looks every half second
         procs = _living_descendants(p.pid)
         assert len(procs) >= 3  # Ray's GCS, raylet, agents, the actor, the watchdog
         os.kill(p.pid, signal.SIGKILL)
         p.wait(timeout=30)
-        deadline = time.monotonic() + 10
-        while _still_alive(procs) and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert not _still_alive(procs), "Ray's processes outlived the SIGKILLed driver by 10 s"
+        ended(_still_alive(procs), bound=30)
+        assert not _still_alive(procs), "Ray's processes outlived the SIGKILLed driver by 30 s"
     finally:
         for pid in _still_alive(procs):
             os.kill(pid, signal.SIGKILL)

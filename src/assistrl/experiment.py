@@ -30,6 +30,7 @@ import numpy as np
 from .curriculum import Curriculum
 from .executors import Executor, ExecutorSpec, load_executor_state, make_executor
 from .executors.local import auto_workers
+from .holdpoint import hold_point
 from .runfolder import (
     CHECKPOINT_FILE,
     CONFIG_FILE,
@@ -376,6 +377,7 @@ class _Driver:
         alphas = plan.alphas(i)
         pop.set_alphas(alphas)
         stats = pop.train_iteration()
+        hold_point(repeat, i)  # a no-op unless ASSISTRL_HOLD asks for one (holdpoint.py)
         ev = pop.evaluate(seed_key=i)
         wall = time.perf_counter() - wall0
         failed = failed_members(stats, ev)

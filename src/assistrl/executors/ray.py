@@ -42,6 +42,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from ..holdpoint import before_hold
 from ..spec import ExperimentConfig
 from ..system import cores_available
 from .shards import Call, ShardedExecutor, shard_sizes
@@ -219,6 +220,13 @@ def shutdown() -> None:
         _restore_stderr()
 
 
+def _scan_reaper() -> None:
+    """Make the watchdog of the Ray this process started record Ray's processes as they are now."""
+    from .reaper import scan
+
+    scan(_REAPER)
+
+
 def _stop_reaper() -> None:
     """Stop the watchdog of the Ray this process started, if there is one (it then kills nothing)."""
     global _REAPER
@@ -230,6 +238,10 @@ def _stop_reaper() -> None:
         reaper.wait(timeout=5)
     except subprocess.TimeoutExpired:
         reaper.kill()
+        reaper.wait()
+    for pipe in (reaper.stdin, reaper.stdout):
+        if pipe is not None:
+            pipe.close()
 
 
 def _quiet_sigterm(signum: int, frame: FrameType | None) -> None:  # pragma: no cover - runs inside a Ray actor
@@ -310,18 +322,24 @@ class RayExecutor(ShardedExecutor):
             check_address(address)
             kwargs: dict[str, Any] = dict(include_dashboard=False, logging_level="ERROR", log_to_driver=True,
                                           configure_logging=True)
-            with _keep_sigterm_handler():
-                if address:
-                    ray.init(address=address, **kwargs)
-                else:
-                    ray.init(num_cpus=cores_available(), **kwargs)
             global _STARTED_RAY, _REAPER
-            _STARTED_RAY = True
-            if not address:  # a Ray of this machine: its processes end with this one (executors/reaper.py)
+            if not address:  # a Ray of this machine: its processes end with this one (executors/reaper.py),
+                # watched from before ray.init starts the first of them
                 from .reaper import start_reaper
 
                 _stop_reaper()  # one watchdog per Ray (a caller may have stopped the last one with ray.shutdown)
                 _REAPER = start_reaper()
+                before_hold(_scan_reaper)
+            try:
+                with _keep_sigterm_handler():
+                    if address:
+                        ray.init(address=address, **kwargs)
+                    else:
+                        ray.init(num_cpus=cores_available(), **kwargs)
+            except BaseException:
+                _stop_reaper()
+                raise
+            _STARTED_RAY = True
         total = float(ray.cluster_resources().get("CPU", cores_available()))
         #: CPUs each actor reserves (default: the cluster's CPUs shared evenly, possibly a fraction)
         self.cpus = float(cpus_per_actor) if cpus_per_actor else total / actors

@@ -11,6 +11,13 @@ time unchanged). When the driver
 stops Ray itself (``assistrl.executors.ray.shutdown``) it stops the watchdog first, which then kills
 nothing.
 
+The driver starts the watchdog before ``ray.init``, so Ray's agents are watched from their first
+moment; in its first :data:`FAST_S` seconds, while Ray starts, the watchdog looks every
+:data:`FAST_POLL_S` seconds. A line ``scan`` on the watchdog's standard input makes it look at once and
+answer ``seen N`` (the Ray processes it would end) on its standard output: :func:`scan` is how a driver
+makes sure its watchdog knows every process Ray has started so far (``holdpoint.py`` calls it before a
+hold). The end of its standard input tells it that the driver may be gone, and it looks at once.
+
 Linux only (it reads ``/proc``); elsewhere :func:`start_reaper` starts nothing. It imports nothing but
 the standard library, so it starts in a fraction of a second.
 """
@@ -18,15 +25,19 @@ the standard library, so it starts in a fraction of a second.
 from __future__ import annotations
 
 import os
+import select
 import signal
 import subprocess
 import sys
 import time
 
-__all__ = ["start_reaper"]
+__all__ = ["scan", "start_reaper"]
 
 #: seconds between two looks at the driver and its descendants
 POLL_S = 0.5
+#: seconds between two looks in the watchdog's first :data:`FAST_S` seconds, while Ray starts its processes
+FAST_POLL_S = 0.05
+FAST_S = 30.0
 
 
 def _stat(pid: int) -> tuple[int, int] | None:
@@ -81,20 +92,50 @@ def watch(driver: int) -> None:
     if first is None:
         return
     known: dict[int, int] = {}
+    started = time.monotonic()
+    stdin: int | None = sys.stdin.fileno() if sys.stdin is not None else None
     while True:
         now = _stat(driver)
         if now is None or now[1] != first[1]:
             break
         # Ray's processes only: whatever else the driver started (a user's own children) is left alone
         known.update({pid: st for pid, st in _descendants(driver).items() if pid != os.getpid() and _is_ray(pid)})
-        time.sleep(POLL_S)
-    for pid, started in known.items():
+        wait = FAST_POLL_S if time.monotonic() - started < FAST_S else POLL_S
+        if stdin is None:
+            time.sleep(wait)
+            continue
+        ready, _, _ = select.select([stdin], [], [], wait)
+        if not ready:
+            continue
+        line = os.read(stdin, 64)
+        if not line:  # the driver closed its end or is gone: look now, then by the clock only
+            stdin = None
+            continue
+        if b"scan" in line:
+            known.update({pid: st for pid, st in _descendants(driver).items()
+                          if pid != os.getpid() and _is_ray(pid)})
+            os.write(sys.stdout.fileno(), f"seen {len(known)}\n".encode())
+    for pid, started_at in known.items():
         st = _stat(pid)
-        if st is not None and st[1] == started:
+        if st is not None and st[1] == started_at:
             try:
                 os.kill(pid, signal.SIGKILL)
             except OSError:
                 pass
+
+
+def scan(reaper: subprocess.Popen[bytes] | None) -> int:
+    """Make the watchdog ``reaper`` record Ray's processes as they are now; the number it watches
+    (0 without a watchdog, or when it no longer answers)."""
+    if reaper is None or reaper.stdin is None or reaper.stdout is None or reaper.poll() is not None:
+        return 0
+    try:
+        reaper.stdin.write(b"scan\n")
+        reaper.stdin.flush()
+        answer = reaper.stdout.readline().split()
+    except OSError:
+        return 0
+    return int(answer[1]) if len(answer) == 2 and answer[1].isdigit() else 0
 
 
 def start_reaper() -> subprocess.Popen[bytes] | None:
@@ -103,7 +144,7 @@ def start_reaper() -> subprocess.Popen[bytes] | None:
         return None
     return subprocess.Popen([sys.executable, "-c", "import sys; from assistrl.executors.reaper import watch; "
                              "watch(int(sys.argv[1]))", str(os.getpid())],
-                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                             start_new_session=True, close_fds=True)
 
 
