@@ -145,11 +145,14 @@ class PBTCurriculum(Curriculum):
         """PBT's exploits after ``iteration`` (``[]`` between its perturbation intervals and after the
         last): the failed members are never parents and are all replaced (``PBT.step``); under the
         evidence rule a decision may also be an explore without a copy (``copied`` false)."""
-        if not (self.pbt.ready(iteration) and iteration < self.last):
-            return []
         evidence = Evidence.of(ev.returns, ev.episode_success, ev.distance) \
             if self.pbt.config.selection == "evidence" else None
-        return self.pbt.step(list(ev.mean_return), self.hparams, failed=[bool(f) for f in failed], evidence=evidence)
+        if not (self.pbt.ready(iteration) and iteration < self.last):
+            if evidence is not None:
+                self.pbt.record(iteration, evidence)  # the evidence window keeps every iteration's episodes
+            return []
+        return self.pbt.step(list(ev.mean_return), self.hparams, failed=[bool(f) for f in failed], evidence=evidence,
+                             iteration=iteration)
 
     def state_dict(self) -> dict[str, Any]:
         return {**super().state_dict(), "pbt": self.pbt.state_dict()}

@@ -264,7 +264,7 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, resume: bo
               "nothing to do", file=sys.stderr)
         return out
     log = RunLog(out, cfg.algo, cfg.population, state, tensorboard, env=cfg.env, env_kwargs=cfg.env_kwargs,
-                 selection=cfg.selects_on_evidence)
+                 selection=cfg.selects_on_evidence, pooled=cfg.evidence_window > 1)
     driver = _Driver(cfg, out, log, executor, resume, stop_after, _progress(cfg, progress, already=log.iterations_done))
     try:
         for repeat in range(int(state["repeat"]) if state else 0, cfg.repeats):
@@ -289,7 +289,7 @@ def _restore_damaged_tables(out: Path, cfg: ExperimentConfig, state: dict, finis
     print(f"assistrl: {damage}; {CHECKPOINT_FILE} holds every row so far: the tables are rewritten from it",
           file=sys.stderr)
     log = RunLog(out, cfg.algo, cfg.population, state, tensorboard=False, env=cfg.env, env_kwargs=cfg.env_kwargs,
-                 selection=cfg.selects_on_evidence)
+                 selection=cfg.selects_on_evidence, pooled=cfg.evidence_window > 1)
     if "metrics" in state:
         log.write_tables()
     else:  # a checkpoint without metrics rows: metrics.csv is not rewritten

@@ -87,11 +87,15 @@ __all__ = [
     "rank_members",
     "welch_p_greater",
     "Evidence",
+    "EvidenceWindow",
     "SELECTIONS",
+    "better_on",
 ]
 
 #: the exploit rules of :class:`PBTConfig` ``selection`` (see the module docstring)
 SELECTIONS = ("paper", "evidence")
+#: the options of :class:`PBTConfig` that only the ``"evidence"`` rule reads
+_EVIDENCE_OPTIONS = ("level", "test", "evidence_window")
 
 _STATE_FORMAT = "assistrl.pbt/1"
 
@@ -250,6 +254,21 @@ class PBTConfig(SpecModel):
     test: Literal["paired", "welch"] = Field("paired", description=(
         "selection = 'evidence': the one-sided t-test, 'paired' on the per-episode differences (every member is "
         "evaluated from the same starting states) or Welch's unpaired test"))
+    evidence_window: int = Field(1, ge=1, le=1000, description=(
+        "selection = 'evidence': a member's evidence is its held-out evaluation episodes of up to this many "
+        "iterations since its weights last changed by a copy (1: the current iteration's test half alone; see "
+        "EvidenceWindow)"))
+
+    @model_validator(mode="after")
+    def _evidence_options(self) -> PBTConfig:
+        if self.selection == "paper":
+            for name in _EVIDENCE_OPTIONS:
+                value, default = getattr(self, name), type(self).model_fields[name].default
+                if value != default:
+                    raise ValueError(f"pbt.{name} = {value!r} is not allowed with pbt.selection = 'paper': it is an "
+                                     f"option of the evidence rule (set pbt.selection = 'evidence', or leave "
+                                     f"pbt.{name} at {default!r})")
+        return self
 
     @model_validator(mode="after")
     def _ranges(self) -> PBTConfig:
@@ -319,6 +338,9 @@ class Exploit:
         ``"success"`` or ``"distance"``
     :param tested: ``"evidence"`` and ``"explore"``: the top-quantile member drawn and tested (``parent``
         when copied)
+    :param episodes: ``"evidence"`` and ``"explore"``: how many episodes the test compared, ``(tested
+        member's, member's)``: each one's test half of this iteration and, with ``evidence_window`` above
+        1, its pooled earlier evaluations (:class:`EvidenceWindow`)
     """
 
     member: int
@@ -330,6 +352,7 @@ class Exploit:
     p_value: float | None = None
     on: str | None = None
     tested: int | None = None
+    episodes: tuple[int, int] | None = None
 
 
 def _score_key(score: Any, index: int) -> float:
@@ -478,6 +501,13 @@ class Evidence:
         return (Evidence(np.asarray(self.returns)[:, first], cut(self.success, first), cut(self.distance, first)),
                 Evidence(np.asarray(self.returns)[:, second], cut(self.success, second), cut(self.distance, second)))
 
+    def row(self, member: int) -> Evidence:
+        """Member ``member``'s episodes alone (one row)."""
+        def one(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else np.asarray(a)[member:member + 1]
+
+        return Evidence(np.asarray(self.returns)[member:member + 1], one(self.success), one(self.distance))
+
     def keys(self) -> list[tuple[float, float]]:
         """Each member's ranking key, higher is better: ``(success rate, -mean final distance)`` on a goal
         environment, ``(mean return, 0)`` elsewhere; ``(-inf, -inf)`` where a value is not finite."""
@@ -511,21 +541,113 @@ def parent_is_better(ev: Evidence, parent: int, member: int, level: float,
     >>> parent_is_better(ev, 1, 0, 0.05)[0]
     False
     """
+    return better_on(ev.row(parent), ev.row(member), level, test)
+
+
+def better_on(a: Evidence, b: Evidence, level: float, test: str = "paired") -> tuple[bool, float, str]:
+    """:func:`parent_is_better` on two one-member samples: whether ``a`` (the parent's episodes, one row)
+    is better than ``b`` (the member's); ``(better, p, on)``. The paired test needs the two rows to pair
+    episode by episode; Welch's takes rows of any lengths."""
     if test not in TESTS:
         raise ValueError(f"test = {test!r} is not allowed: must be one of {', '.join(TESTS)}")
     greater = TESTS[test]
-    if not ev.goal_based:
-        p = greater(ev.returns[parent], ev.returns[member])
+    if not (a.goal_based and b.goal_based):
+        p = greater(a.returns[0], b.returns[0])
         return p < level, p, "return"
-    assert ev.success is not None and ev.distance is not None
+    assert a.success is not None and a.distance is not None and b.success is not None and b.distance is not None
     half = level / 2.0
-    p_s = greater(ev.success[parent], ev.success[member])
+    p_s = greater(a.success[0], b.success[0])
     if p_s < half:
         return True, p_s, "success"
-    if float(np.mean(ev.success[parent])) < float(np.mean(ev.success[member])):
+    if float(np.mean(a.success[0])) < float(np.mean(b.success[0])):
         return False, p_s, "success"
-    p_d = greater(-np.asarray(ev.distance[parent]), -np.asarray(ev.distance[member]))
+    p_d = greater(-np.asarray(a.distance[0]), -np.asarray(b.distance[0]))
     return p_d < half, p_d, "distance"
+
+
+class EvidenceWindow:
+    """What each member's evidence is under ``pbt.evidence_window = size``: its held-out evaluation
+    episodes of the last ``size`` iterations since its weights last changed by a copy.
+
+    The evaluations of every iteration are added (:meth:`add`), whether or not PBT is ready after it; a
+    copy into a member (:meth:`copied`) starts that member's window afresh at the next iteration, since
+    the weights the earlier episodes measured are gone. A member that was not copied trained on since
+    its earlier evaluations: those measured the same lineage a few updates earlier, which is the bet the
+    pooling makes (docs/training.md, "Evidence that accumulates").
+
+    The test of a drawn parent against a member (:meth:`pooled`) compares, for each iteration of the
+    window, that iteration's episodes: at the current iteration the test half only (the ranking half
+    chose the member and the parent, :meth:`Evidence.halves`), at earlier ones every episode (they took
+    no part in this ranking). Under the paired test the episodes pair by iteration and episode (every
+    member of an iteration is evaluated from the same starting states), so it compares the iterations
+    that both members' windows hold; Welch's test takes each member's own window. With ``size = 1``
+    the test is the current iteration's test half alone, the rule without a window.
+    """
+
+    def __init__(self, size: int) -> None:
+        if not is_int(size) or size < 1:
+            raise ValueError(f"evidence_window = {size!r} is not allowed: must be an integer >= 1")
+        self.size = int(size)
+        self.rows: dict[int, Evidence] = {}  # iteration -> every member's evaluation of it
+        self.since: dict[int, int] = {}  # member -> the first iteration of its window (after its last copy)
+
+    def add(self, iteration: int, ev: Evidence) -> None:
+        """The evaluation of ``iteration`` (every member's episodes); iterations that can no longer be in a
+        window are dropped."""
+        self.rows[int(iteration)] = ev
+        for it in [k for k in self.rows if k <= int(iteration) - self.size]:
+            del self.rows[it]
+
+    def copied(self, member: int, iteration: int) -> None:
+        """``member`` took another's weights after ``iteration``: its window restarts at ``iteration + 1``."""
+        self.since[int(member)] = int(iteration) + 1
+
+    def iterations(self, member: int, iteration: int) -> list[int]:
+        """The iterations of ``member``'s window at ``iteration``, oldest first."""
+        first = max(int(iteration) - self.size + 1, self.since.get(int(member), 0))
+        return [it for it in sorted(self.rows) if first <= it <= int(iteration)]
+
+    def pooled(self, parent: int, member: int, iteration: int, test: str) -> tuple[Evidence, Evidence]:
+        """``(parent's, member's)`` pooled episodes for the test at ``iteration`` (see the class docstring)."""
+        own_p, own_m = self.iterations(parent, iteration), self.iterations(member, iteration)
+        if test == "paired":
+            shared = [it for it in own_p if it in set(own_m)]
+            own_p = own_m = shared
+        return self._gather(parent, own_p, iteration), self._gather(member, own_m, iteration)
+
+    def _gather(self, member: int, its: list[int], iteration: int) -> Evidence:
+        parts = [self.rows[it].halves()[1] if it == int(iteration) else self.rows[it] for it in its]
+        rows = [p.row(member) for p in parts]
+
+        def cat(name: str) -> np.ndarray | None:
+            got = [getattr(r, name) for r in rows]
+            return None if any(g is None for g in got) else np.concatenate(got, axis=1)
+
+        returns = cat("returns")
+        assert returns is not None
+        return Evidence(returns, cat("success"), cat("distance"))
+
+    def state_dict(self) -> dict[str, Any]:
+        """A JSON-serialisable snapshot (lists of floats, NaN as ``None``)."""
+        def lists(a: np.ndarray | None) -> list | None:
+            return None if a is None else [[None if not math.isfinite(x) else float(x) for x in r] for r in
+                                            np.asarray(a, dtype=np.float64)]
+
+        return {"size": self.size, "since": {str(k): v for k, v in self.since.items()},
+                "rows": {str(it): {"returns": lists(e.returns), "success": lists(e.success),
+                                   "distance": lists(e.distance)} for it, e in self.rows.items()}}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restore a :meth:`state_dict`."""
+        def arr(v: Any) -> np.ndarray | None:
+            return None if v is None else np.array([[np.nan if x is None else x for x in r] for r in v], dtype=float)
+
+        self.since = {int(k): int(v) for k, v in dict(state.get("since", {})).items()}
+        self.rows = {}
+        for it, e in dict(state.get("rows", {})).items():
+            returns = arr(e["returns"])
+            assert returns is not None
+            self.rows[int(it)] = Evidence(returns, arr(e.get("success")), arr(e.get("distance")))
 
 
 class PBT:
@@ -577,6 +699,10 @@ class PBT:
         self.seed: int = int(seed)
         self.steps: int = 0
         self._rng: np.random.Generator = np.random.default_rng(self.seed)
+        #: the evidence rule's window (``evidence_window`` above 1), else None: the current test half alone
+        self.window: EvidenceWindow | None = (EvidenceWindow(config.evidence_window)
+                                              if config.selection == "evidence" and config.evidence_window > 1
+                                              else None)
 
     @staticmethod
     def _check_space(name: str, space: Mapping[str, Space]) -> dict[str, Space]:
@@ -634,8 +760,15 @@ class PBT:
         new.update(self.hold)
         return new
 
+    def record(self, iteration: int, evidence: Evidence) -> None:
+        """Keep the evaluation of ``iteration``, one at which PBT is not ready, for the evidence window
+        (nothing to keep without one)."""
+        if self.window is not None:
+            self.window.add(iteration, evidence)
+
     def step(self, scores: Sequence[Any], hparams: Sequence[Mapping[str, Any]],
-             failed: Sequence[bool] | None = None, evidence: Evidence | None = None) -> list[Exploit]:
+             failed: Sequence[bool] | None = None, evidence: Evidence | None = None,
+             iteration: int | None = None) -> list[Exploit]:
         """Truncation selection and explore for one ready point, under the config's ``selection`` rule.
 
         :param scores: one score per member, higher is better; NaN, ``None`` and ``-inf`` rank lowest
@@ -645,6 +778,8 @@ class PBT:
             see the module docstring); None or no true flag: the decisions without failed members
         :param evidence: every member's per-episode evaluation (required by ``selection = "evidence"``,
             ignored by ``"paper"``)
+        :param iteration: the iteration ``evidence`` measured, for the evidence window (default: the one
+            after the last the window holds; 0 for the first)
         :return: one :class:`Exploit` per replaced member, sorted by member (none when every member
             failed); under ``"evidence"`` also one with ``copied=False`` per bottom-quantile member that
             no parent beats on evidence
@@ -664,7 +799,7 @@ class PBT:
                 if not is_real(value) or not math.isfinite(float(value)):
                     raise ValueError(f"hparams[{i}][{key!r}] must be a finite number, got {value!r}")
         if self.config.selection == "evidence":
-            return self._step_on_evidence(scores, hparams, failed, evidence)
+            return self._step_on_evidence(scores, hparams, failed, evidence, iteration)
         order = rank_members(scores)
         q = self.config.quantile_size(n)
         top, bottom = order[:q], sorted(order[-q:])
@@ -681,7 +816,8 @@ class PBT:
         return exploits
 
     def _step_on_evidence(self, scores: Sequence[Any], hparams: Sequence[Mapping[str, Any]],
-                          failed: Sequence[bool] | None, evidence: Evidence | None) -> list[Exploit]:
+                          failed: Sequence[bool] | None, evidence: Evidence | None,
+                          iteration: int | None) -> list[Exploit]:
         """:meth:`step` under ``selection = "evidence"`` (the module docstring states the rule)."""
         n = len(scores)
         if not isinstance(evidence, Evidence):
@@ -693,6 +829,11 @@ class PBT:
                              f"2 to test on), got {evidence.episodes}")
         ranking, tested = evidence.halves()
         keys, whole = ranking.keys(), evidence.keys()
+        window = self.window
+        if window is not None:
+            if iteration is None:
+                iteration = max(window.rows) + 1 if window.rows else 0
+            window.add(iteration, evidence)
         dead = self._failed_members(failed, n) | {
             i for i, s in enumerate(scores) if _score_key(s, i) == -math.inf or whole[i][0] == -math.inf}
         # best first; equal keys in an order drawn at random, so no member index ever decides
@@ -714,13 +855,25 @@ class PBT:
             # one parent drawn from the top quantile, as under the paper rule, and one test of it: testing every
             # top member and taking any that passes would copy on noise q times as often
             parent = top[int(self._rng.integers(len(top)))]
-            ok, p, on = parent_is_better(tested, parent, member, level, test)
+            if window is not None:
+                assert iteration is not None
+                a, b = window.pooled(parent, member, iteration, test)
+                ok, p, on = better_on(a, b, level, test)
+                counts = (a.episodes, b.episodes)
+            else:
+                ok, p, on = parent_is_better(tested, parent, member, level, test)
+                counts = (tested.episodes, tested.episodes)
             if ok:
                 exploits.append(Exploit(member, parent, old, self.explore(hparams[parent]), decided="evidence",
-                                        p_value=p, on=on, tested=parent))
+                                        p_value=p, on=on, tested=parent, episodes=counts))
             else:
                 exploits.append(Exploit(member, member, old, self.explore(hparams[member]), copied=False,
-                                        decided="explore", p_value=p, on=on, tested=parent))
+                                        decided="explore", p_value=p, on=on, tested=parent, episodes=counts))
+        if window is not None:
+            assert iteration is not None
+            for e in exploits:
+                if e.copied:
+                    window.copied(e.member, iteration)
         self.steps += 1
         return exploits
 
@@ -738,12 +891,15 @@ class PBT:
 
     def state_dict(self) -> dict[str, Any]:
         """A JSON-serialisable snapshot of the random stream (and step count) to resume from."""
-        return {
+        out = {
             "format": _STATE_FORMAT,
             "seed": self.seed,
             "steps": self.steps,
             "bit_generator": copy.deepcopy(self._rng.bit_generator.state),
         }
+        if self.window is not None:  # only then: a run without a window keeps the state it always had
+            out["window"] = self.window.state_dict()
+        return out
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         """Restore a :meth:`state_dict` so that the next decisions continue the saved stream.
@@ -759,3 +915,8 @@ class PBT:
         self._rng.bit_generator.state = copy.deepcopy(dict(bg))
         self.seed = int(state.get("seed", self.seed))
         self.steps = int(state.get("steps", 0))
+        if self.window is not None:
+            if not isinstance(state.get("window"), Mapping):
+                raise ValueError("PBT state dict holds no evidence window, but pbt.evidence_window = "
+                                 f"{self.window.size}: it was saved by a run without one")
+            self.window.load_state_dict(state["window"])

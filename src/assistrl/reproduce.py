@@ -60,9 +60,11 @@ ABLATIONS = ("fig1-plain", "fig1-impulse", "fig3-plain", "fig3-impulse", "fig4-p
 EXTENSIONS = ("adaptive", "adaptive-fetch", "push", "push-force", "her-reach", "mountaincar", "her-push", "her-pick",
               "mountaincar-discrete")
 #: a preset's PBT arm rerun under PBT's evidence rule (``pbt.selection = "evidence"``), its no-assist arm the
-#: preset's own (claims E1-E4, docs/results/README.md); the report checks fig1's and fig5's claims on
+#: preset's own (claims E1-E6, docs/results/README.md; E5 and E6 with the evidence window); the report
+#: checks fig1's and fig5's claims on
 #: ``fig1-evidence`` and ``fig5-evidence`` in rows of their own, as on an ablation
-EVIDENCE_RERUNS = ("fig1-evidence", "push-evidence", "her-push-evidence", "fig5-evidence")
+EVIDENCE_RERUNS = ("fig1-evidence", "push-evidence", "her-push-evidence", "fig5-evidence", "her-push-evidence2",
+                   "fig1-evidence2")
 #: every preset name ``reproduce`` accepts
 PRESETS = FIGURES + ABLATIONS + EXTENSIONS + EVIDENCE_RERUNS
 BUDGETS = ("quick", "paper")

@@ -37,7 +37,10 @@
     (``member`` took the weights of ``parent``, the tested member, which the test found better),
     ``explore`` (the tested member was not better: ``parent`` is empty, the member kept its weights and
     explored its own alpha) or ``failed`` (a failed member, always replaced: ``parent`` is drawn from the
-    top quantile and nothing is tested). ``lineage.csv`` holds the copies alone, as under the paper rule;
+    top quantile and nothing is tested). Under ``pbt.evidence_window`` above 1 two more columns,
+    :data:`SELECTION_POOLED_COLUMNS`, count the episodes the test compared: ``tested_episodes`` of the
+    tested member and ``member_episodes`` of the member (empty for a failed member).
+    ``lineage.csv`` holds the copies alone, as under the paper rule;
 ``metrics.csv`` (:data:`METRICS_FILE`)
     training diagnostics, one row per repeat, iteration and member: :func:`metric_columns`, that is
     ``repeat, iteration, member``, then :data:`COMMON_METRICS` and the algorithm's (``PPO_METRICS`` or
@@ -117,6 +120,7 @@ __all__ = [
     "EPISODES_FILE",
     "EPISODES_KINDS",
     "SELECTION_COLUMNS",
+    "SELECTION_POOLED_COLUMNS",
     "SELECTION_FILE",
     "SELECTION_KINDS",
     "read_episodes_table",
@@ -185,6 +189,8 @@ EPISODES_COLUMNS = ["repeat", "iteration", "member", "episode", "return", "succe
 #: the columns of ``selection.csv``, in order
 SELECTION_COLUMNS = ["repeat", "iteration", "member", "parent", "tested", "decided", "on", "p_value",
                      "alpha_before", "alpha_after"]
+#: the columns ``selection.csv`` adds under ``pbt.evidence_window`` above 1: the episodes the test compared
+SELECTION_POOLED_COLUMNS = ["tested_episodes", "member_episodes"]
 #: the columns that say which row is which in ``results.csv`` and ``metrics.csv`` (integers, never empty)
 KEY_COLUMNS = ("repeat", "iteration", "member")
 #: diagnostics every algorithm reports: training episodes finished, their mean length, and the
@@ -349,7 +355,9 @@ def write_tables(out: Path, rows: list[dict[str, Any]], lineage: list[dict[str, 
     if episodes is not None:
         atomic_write_text(out / EPISODES_FILE, rows_to_csv(episodes, EPISODES_COLUMNS))
     if selection is not None:
-        atomic_write_text(out / SELECTION_FILE, rows_to_csv(selection, SELECTION_COLUMNS))
+        pooled = any("member_episodes" in r for r in selection)
+        atomic_write_text(out / SELECTION_FILE,
+                          rows_to_csv(selection, SELECTION_COLUMNS + (SELECTION_POOLED_COLUMNS if pooled else [])))
 
 
 def write_run_config(out: Path, config: dict[str, Any]) -> None:
@@ -423,7 +431,8 @@ EPISODES_KINDS: dict[str, CellKind] = {"repeat": "key", "iteration": "key", "mem
 SELECTION_KINDS: dict[str, CellKind] = {
     "repeat": "key", "iteration": "key", "member": "key", "parent": "integer?", "tested": "integer?",
     "decided": "decision",
-    "on": "on?", "p_value": "number", "alpha_before": "number", "alpha_after": "number"}
+    "on": "on?", "p_value": "number", "alpha_before": "number", "alpha_after": "number",
+    "tested_episodes": "integer?", "member_episodes": "integer?"}
 #: the words of ``selection.csv``'s ``decided`` and ``on`` columns
 DECISIONS = ("evidence", "explore", "failed")
 EVIDENCE_ON = ("return", "success", "distance")

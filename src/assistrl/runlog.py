@@ -69,11 +69,13 @@ class RunLog:
     :param state: the checkpoint the run continues from, or None
     :param tensorboard: also write TensorBoard events under ``out/tb``
     :param selection: write ``selection.csv``, the decisions of PBT's ``"evidence"`` rule
+    :param pooled: ``selection.csv`` counts the episodes each test compared (``pbt.evidence_window`` > 1)
     """
 
     def __init__(self, out: Path, algo: str, population: int, state: dict | None, tensorboard: bool,
-                 env: str | None = None, env_kwargs: Mapping[str, Any] | None = None, selection: bool = False):
-        self.out, self.population, self.tensorboard = out, population, tensorboard
+                 env: str | None = None, env_kwargs: Mapping[str, Any] | None = None, selection: bool = False,
+                 pooled: bool = False):
+        self.out, self.population, self.tensorboard, self.pooled = out, population, tensorboard, pooled
         # rows of a checkpoint written before results.csv had its failed column: none failed
         self.rows: list[dict] = [{**r, "failed": r.get("failed", 0)} for r in state["rows"]] if state else []
         self.lineage: list[dict] = list(state["lineage"]) if state else []
@@ -128,7 +130,10 @@ class RunLog:
                                    "parent": e.parent if e.copied else None, "tested": e.tested,
                                    "decided": e.decided, "on": e.on,
                                    "p_value": None if e.p_value is None else float(e.p_value),
-                                   "alpha_before": before, "alpha_after": after})
+                                   "alpha_before": before, "alpha_after": after,
+                                   **({"tested_episodes": None if e.episodes is None else e.episodes[0],
+                                       "member_episodes": None if e.episodes is None else e.episodes[1]}
+                                      if self.pooled else {})})
         if not e.copied:
             return
         row = {"repeat": repeat, "iteration": i, "member": e.member, "parent": e.parent,

@@ -421,7 +421,9 @@ def _with_selection(table: Any, recorded: bool, eval_episodes: Any) -> Any:
     table = dict(table or {})
     if "selection" not in table:
         enough = is_real(eval_episodes) and eval_episodes >= EVIDENCE_EPISODES
-        table["selection"] = "paper" if recorded or not enough else DEFAULT_SELECTION
+        # an option of the evidence rule names the rule (then too few episodes are refused, not ignored)
+        named = not recorded and any(k in table for k in ("level", "test", "evidence_window"))
+        table["selection"] = "evidence" if named else "paper" if recorded or not enough else DEFAULT_SELECTION
     return table
 
 
@@ -737,6 +739,13 @@ class ExperimentConfig(SpecModel):
         """Whether PBT drives this run under the ``"evidence"`` rule (``pbt.selection``): its run folder
         then has ``selection.csv``."""
         return self.selection_rule == "evidence"
+
+    @property
+    def evidence_window(self) -> int:
+        """``pbt.evidence_window`` of an evidence-rule run (its ``selection.csv`` then counts the pooled
+        episodes when above 1), else 1."""
+        pbt: PBTConfig | None = getattr(self.options, "pbt", None)
+        return int(pbt.evidence_window) if pbt is not None and pbt.selection == "evidence" else 1
 
 
 for _options in typing.get_args(ScheduleOptions):

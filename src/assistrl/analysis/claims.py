@@ -95,6 +95,12 @@ CLAIMS: dict[ClaimId, tuple[str, str]] = {
     "E3": ("her-push-evidence",
            "PBT's evidence rule: on sparse FetchPush, TD3 + HER with PBT assist (pbt) ends with a top-half "
            "success >= 0.6."),
+    "E5": ("her-push-evidence2",
+           "PBT's evidence rule with a window of 3 iterations: on sparse FetchPush, TD3 + HER with PBT assist (pbt) "
+           "ends with a top-half success >= 0.394 (the paper rule's, her-push), with no copy decided by member "
+           "index."),
+    "E6": ("fig1-evidence2", "PBT's evidence rule with a window of 3 iterations: claims 1 and 2 still hold on "
+           "LunarLander with it."),
     "E4": ("fig5-evidence",
            "PBT's evidence rule: claims 6 and 8 re-read on sparse FetchReach, with the share of the schedule's "
            "moves that evidence decided."),

@@ -34,7 +34,7 @@ from .claims import (
 )
 from .io import RunData, base_figure, group_by_figure
 from .selection import selection_signal
-from .selection_claims import SELECTION_FIGURES, claim_e1, claim_e2, claim_e3, claim_e4
+from .selection_claims import SELECTION_FIGURES, claim_e1, claim_e2, claim_e3, claim_e4, claim_e5, claim_e6
 from .stats import (
     N_RESAMPLES,
     RANDOM_STATE,
@@ -335,6 +335,13 @@ def _check_e(c: ClaimInputs) -> list[ClaimResult]:
         sig = None if run is None else selection_signal(run)
         moves = None if sig is None else sig.by_evidence + sig.explored + sig.failed + sig.by_index
         out.append(claim_e4(rows, None if sig is None else sig.by_evidence, moves))
+    if figs["E5"] in c.figs:
+        run = c.variant("pbt", figs["E5"])
+        sig = None if run is None else selection_signal(run)
+        decisions = None if sig is None else sig.by_evidence + sig.explored + sig.failed + sig.by_index
+        out.append(claim_e5(_top_half_final_success(run), None if sig is None else sig.by_index, decisions))
+    if figs["E6"] in c.figs:
+        out.append(claim_e6([r for r in _checks_1_2(c) if r.figure == figs["E6"]]))
     return out
 
 

@@ -15,8 +15,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..pbt import Evidence, PBTConfig, parent_is_better, rank_members
-from ..runfolder import parse_float, read_episodes_table, read_lineage_table, read_selection_table
+from ..pbt import Evidence, EvidenceWindow, PBTConfig, better_on, parent_is_better, rank_members
+from ..runfolder import (
+    EPISODES_FILE,
+    SELECTION_FILE,
+    parse_float,
+    read_episodes_table,
+    read_lineage_table,
+    read_selection_table,
+)
 from .io import RunData
 
 __all__ = ["PBT_SCHEDULES", "SelectionSignal", "exploit_quantiles", "selection_signal"]
@@ -46,6 +53,8 @@ class SelectionSignal:
         failed: the evidence rule: failed members replaced.
         by_index: the decisions member index made: the paper rule, the steps not ``decided``; the evidence
             rule, the copies the replayed test does not support (0 for a run folder as its run wrote it).
+        unreplayed: the evidence rule: copies the test cannot be replayed for, since ``episodes.csv`` lacks
+            the episodes of their step (the table was removed or cut): neither by evidence nor by index.
     """
 
     steps: int
@@ -56,6 +65,7 @@ class SelectionSignal:
     explored: int = 0
     failed: int = 0
     by_index: int = 0
+    unreplayed: int = 0
 
 
 def exploit_quantiles(scores: np.ndarray, failed: np.ndarray, q: int) -> tuple[list[int], list[int]]:
@@ -119,13 +129,20 @@ def selection_signal(run: RunData) -> SelectionSignal | None:
     return SelectionSignal(steps, decided, all_tied, by_index=steps - decided)
 
 
-def _episode_evidence(episodes, population: int) -> dict[tuple[int, int], Evidence]:
-    """``{(repeat, iteration): Evidence}`` from the rows of ``episodes.csv`` (the table as read)."""
+def _episode_evidence(episodes, population: int, path: str = EPISODES_FILE) -> dict[tuple[int, int], Evidence]:
+    """``{(repeat, iteration): Evidence}`` from the rows of ``episodes.csv`` (the table as read); a member
+    outside the population or a value that is not finite where the member did not fail is refused in one
+    line naming the file and the line."""
     out: dict[tuple[int, int], Evidence] = {}
     if episodes is None or not len(episodes):
         return out
     cols = {c: np.array([parse_float(x) for x in episodes[c]]) for c in ("return", "success", "distance")}
     keys = [np.array([int(x) for x in episodes[c]]) for c in ("repeat", "iteration", "member", "episode")]
+    bad = np.flatnonzero((keys[2] < 0) | (keys[2] >= population) | (keys[3] < 0))
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(f"{path}, line {i + 2}: member {keys[2][i]}, episode {keys[3][i]} is not allowed: the run has "
+                         f"members 0 to {population - 1}")
     n_ep = int(keys[3].max()) + 1
     for rep, it in sorted(set(zip(keys[0].tolist(), keys[1].tolist()))):
         sel = (keys[0] == rep) & (keys[1] == it)
@@ -136,39 +153,91 @@ def _episode_evidence(episodes, population: int) -> dict[tuple[int, int], Eviden
     return out
 
 
-def _evidence_signal(run: RunData, cfg: PBTConfig) -> SelectionSignal:
-    """The :class:`SelectionSignal` of a run of the evidence rule: its ``selection.csv`` decisions, each copy
-    replayed with :func:`~assistrl.pbt.parent_is_better` on the test half (:meth:`~assistrl.pbt.Evidence.halves`)
-    of the ``episodes.csv`` rows of its step."""
-    table = read_selection_table(run.path)
-    if table is None or not len(table):
-        return SelectionSignal(0, 0, 0, rule="evidence")
-    evidence = _episode_evidence(read_episodes_table(run.path), int(run.shape[2]))
-    last = int(run.config.get("iterations") or (int(run.iterations[-1]) + 1)) - 1
-    counts = {"evidence": 0, "explore": 0, "failed": 0, "index": 0}
-    steps: set[tuple[int, int]] = set()
-    decided: set[tuple[int, int]] = set()
-    for row in table.to_dict("records"):
-        key = (int(row["repeat"]), int(row["iteration"]))
-        if key[1] >= last:
-            continue
-        steps.add(key)
-        kind = row["decided"].strip()
-        if kind == "evidence":
-            ev = evidence.get(key)
-            ok = ev is not None and parent_is_better(ev.halves()[1], int(row["parent"]), int(row["member"]),
-                                                     cfg.level, cfg.test)[0]
-            counts["evidence" if ok else "index"] += 1
-            if ok:
-                decided.add(key)
-        else:
-            counts[kind] += 1
+def _cell_int(row: dict, name: str, line: int, population: int) -> int:
+    """Column ``name`` of a ``selection.csv`` row as a member index; one line naming the file, the line and
+    the value where it is empty or not a member."""
+    text = str(row.get(name) or "").strip()
+    if not text.lstrip("-").isdigit() or not 0 <= int(text) < population:
+        raise ValueError(f"{SELECTION_FILE}, line {line}: {name} = {text!r} is not allowed for decided = "
+                         f"{str(row['decided']).strip()}: must be a member, 0 to {population - 1}")
+    return int(text)
+
+
+def _replayed(window: EvidenceWindow | None, ev: Evidence, it: int, parent: int, member: int,
+              cfg: PBTConfig) -> bool:
+    """Whether the evidence rule's test, replayed, finds ``parent`` better than ``member`` at ``it``."""
+    if window is None:
+        return parent_is_better(ev.halves()[1], parent, member, cfg.level, cfg.test)[0]
+    a, b = window.pooled(parent, member, it, cfg.test)
+    return better_on(a, b, cfg.level, cfg.test)[0]
+
+
+def _tied(steps: set[tuple[int, int]], evidence: dict[tuple[int, int], Evidence]) -> int:
+    """How many of ``steps`` had every member that had not failed tied on the half the rule ranks on."""
     tied = 0
     for key in steps:
         ev = evidence.get(key)
         if ev is None:
             continue
-        live = [k for k in ev.halves()[0].keys() if k[0] != -np.inf]  # the half the rule ranks on
+        live = [k for k in ev.halves()[0].keys() if k[0] != -np.inf]
         tied += bool(live) and all(k == live[0] for k in live)
-    return SelectionSignal(len(steps), len(decided), tied, rule="evidence", by_evidence=counts["evidence"],
-                           explored=counts["explore"], failed=counts["failed"], by_index=counts["index"])
+    return tied
+
+
+def _evidence_signal(run: RunData, cfg: PBTConfig) -> SelectionSignal:
+    """The :class:`SelectionSignal` of a run of the evidence rule: its ``selection.csv`` decisions, each copy
+    replayed with :func:`~assistrl.pbt.parent_is_better` on the test half (:meth:`~assistrl.pbt.Evidence.halves`)
+    of the ``episodes.csv`` rows of its step, or, under ``pbt.evidence_window`` above 1, on the episodes the
+    window pooled (:class:`~assistrl.pbt.EvidenceWindow`, rebuilt from ``episodes.csv`` and the copies
+    ``selection.csv`` records). A copy whose episodes ``episodes.csv`` lacks is counted as not replayed,
+    never as decided by index."""
+    table = read_selection_table(run.path)
+    if table is None or not len(table):
+        return SelectionSignal(0, 0, 0, rule="evidence")
+    population = int(run.shape[2])
+    evidence = _episode_evidence(read_episodes_table(run.path), population)
+    last = int(run.config.get("iterations") or (int(run.iterations[-1]) + 1)) - 1
+    counts = {"evidence": 0, "explore": 0, "failed": 0, "index": 0, "missing": 0}
+    steps: set[tuple[int, int]] = set()
+    decided: set[tuple[int, int]] = set()
+    by_step: dict[tuple[int, int], list[tuple[int, dict]]] = {}
+    for i, row in enumerate(table.to_dict("records")):
+        by_step.setdefault((int(row["repeat"]), int(row["iteration"])), []).append((i + 2, row))
+    windows: dict[int, EvidenceWindow] = {}
+    for key in sorted(set(by_step) | set(evidence)):
+        rep, it = key
+        window = windows.setdefault(rep, EvidenceWindow(cfg.evidence_window)) if cfg.evidence_window > 1 else None
+        ev = evidence.get(key)
+        if window is not None and ev is not None:
+            window.add(it, ev)
+        copies = []
+        for line, row in by_step.get(key, []):
+            member = _cell_int(row, "member", line, population)
+            kind = row["decided"].strip()
+            if kind in ("evidence", "failed"):
+                copies.append(member)
+            if it >= last:
+                continue
+            steps.add(key)
+            if kind != "evidence":
+                counts[kind] += 1
+                continue
+            parent = _cell_int(row, "parent", line, population)
+            if ev is None or (window is not None and key not in {(rep, k) for k in window.rows}):
+                counts["missing"] += 1
+                continue
+            try:
+                ok = _replayed(window, ev, it, parent, member, cfg)
+            except ValueError as exc:  # a value the test cannot take (not finite): name where it is
+                raise ValueError(f"{EPISODES_FILE}, repeat {rep}, iteration {it}: the test of {SELECTION_FILE} "
+                                 f"line {line} (member {member}, parent {parent}) cannot be replayed: {exc}") from None
+            counts["evidence" if ok else "index"] += 1
+            if ok:
+                decided.add(key)
+        if window is not None:
+            for member in copies:
+                window.copied(member, it)
+    return SelectionSignal(len(steps), len(decided), _tied(steps, evidence), rule="evidence",
+                           by_evidence=counts["evidence"], explored=counts["explore"], failed=counts["failed"],
+                           by_index=counts["index"],
+                           unreplayed=counts["missing"])

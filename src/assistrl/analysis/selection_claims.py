@@ -1,5 +1,5 @@
-"""Claims E1-E4: PBT's evidence rule (``pbt.selection = "evidence"``) rerun on four presets, and their
-pure rules.
+"""Claims E1-E6: PBT's evidence rule (``pbt.selection = "evidence"``) rerun on four presets, then with an
+evidence window of 3 iterations on two (E5, E6), and their pure rules.
 
 The statements are rows of :data:`assistrl.analysis.claims.CLAIMS`, checked on the figures
 ``fig1-evidence``, ``push-evidence``, ``her-push-evidence`` and ``fig5-evidence``; they were written
@@ -18,16 +18,19 @@ from .beyond import B_FINAL_ITERATIONS
 from .claims import HELD, NOT_HELD, NOT_RUN, ClaimId, ClaimResult, claim_result
 from .fmt import fmt_num
 
-__all__ = ["E2_SUCCESS", "E3_SUCCESS", "SELECTION_DEFINITIONS", "SELECTION_FIGURES", "SELECTION_RULES", "claim_e1",
-           "claim_e2", "claim_e3", "claim_e4"]
+__all__ = ["E2_SUCCESS", "E3_SUCCESS", "E5_SUCCESS", "SELECTION_DEFINITIONS", "SELECTION_FIGURES", "SELECTION_RULES",
+           "claim_e1", "claim_e2", "claim_e3", "claim_e4", "claim_e5", "claim_e6"]
 
 #: the figure each of claims E1-E4 is checked on
 SELECTION_FIGURES: dict[ClaimId, str] = {"E1": "fig1-evidence", "E2": "push-evidence", "E3": "her-push-evidence",
-                                         "E4": "fig5-evidence"}
+                                         "E4": "fig5-evidence", "E5": "her-push-evidence2", "E6": "fig1-evidence2"}
 #: Claim E2: the top-half final success the evidence rule must reach on FetchPush (PPO)
 E2_SUCCESS = 0.5
 #: Claim E3: the top-half final success the evidence rule must reach on FetchPush (TD3 + HER)
 E3_SUCCESS = 0.6
+#: Claim E5: the top-half final success the windowed evidence rule must reach on FetchPush (TD3 + HER): the
+#: paper rule's on her-push (docs/results/README.md, "Selection on evidence: the verdicts")
+E5_SUCCESS = 0.394
 #: How claims E1-E4 are decided, as the report prints it.
 SELECTION_RULES: dict[ClaimId, str] = {
     "E1": """\
@@ -46,6 +49,16 @@ SELECTION_RULES: dict[ClaimId, str] = {
 * **Claim E4** (fig5-evidence): claims 6 and 8 (both onset rules), each by its own rule, on `fig5-evidence`;
   the row also gives the share of the schedule's moves (the decisions of `selection.csv`: copies and
   explores) that evidence decided. Held iff claim 6 and both claim 8 rows hold.
+""",
+    "E5": f"""\
+* **Claim E5** (her-push-evidence2): `final` and `by index` as in E2, on `pbt` (the evidence rule with
+  `pbt.evidence_window = 3`; the replay pools the episodes as the run did). Held iff `final` >=
+  {E5_SUCCESS:g} and `by index` = 0.
+""",
+    "E6": """\
+* **Claim E6** (fig1-evidence2): claims 1 and 2, each by its own rule, on `fig1-evidence2` (its `pbt` arm
+  under the evidence rule with `pbt.evidence_window = 3`, its `no-assist` arm fig1's). Held iff both rows
+  hold.
 """,
 }
 #: The definitions of claims E1-E4 as one Markdown block.
@@ -90,6 +103,24 @@ def claim_e3(final: float | None) -> ClaimResult:
     learns = final >= E3_SUCCESS
     measured = f"top-half final success (last {B_FINAL_ITERATIONS} iterations): pbt {fmt_num(final, 3)}"
     return claim_result("E3", HELD if learns else NOT_HELD, measured, [f"pbt >= {E3_SUCCESS:g}: {learns}"])
+
+
+def claim_e5(final: float | None, by_index: int | None, decisions: int | None = None) -> ClaimResult:
+    """Claim E5 on ``her-push-evidence2``'s top-half final success and the copies member index decided
+    (``None``: the pbt variant is absent)."""
+    if final is None or by_index is None:
+        return claim_result("E5", NOT_RUN, "her-push-evidence2 variant pbt absent")
+    learns, clean = final >= E5_SUCCESS, by_index == 0
+    of = "" if decisions is None else f" of {decisions} decisions"
+    measured = (f"top-half final success (last {B_FINAL_ITERATIONS} iterations): pbt {fmt_num(final, 3)}; copies "
+                f"decided by index: {by_index}{of}")
+    return claim_result("E5", HELD if learns and clean else NOT_HELD, measured,
+                        [f"pbt >= {E5_SUCCESS:g}: {learns}", f"no copy by index: {clean}"])
+
+
+def claim_e6(rows: Sequence[ClaimResult]) -> ClaimResult:
+    """Claim E6 on the rows of claims 1 and 2 checked on ``fig1-evidence2`` (empty: the figure is absent)."""
+    return _rows_verdict("E6", rows)
 
 
 def claim_e4(rows: Sequence[ClaimResult], by_evidence: int | None = None, decisions: int | None = None) -> ClaimResult:

@@ -16,6 +16,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from ..runfolder import EPISODES_FILE
 from .evidence import Figures
 from .fmt import fmt_ci, fmt_num
 from .io import RunData
@@ -131,9 +132,11 @@ def _signal_line(fig: str, run: RunData, sig: SelectionSignal) -> str:
     if sig.rule == "paper":
         return (f"- {fig} {run.name}: decided {sig.decided} of {sig.steps} exploit steps, all tied in "
                 f"{sig.all_tied}{reps}")
+    missing = (f", {sig.unreplayed} not replayed ({EPISODES_FILE} lacks the episodes of their step)"
+               if sig.unreplayed else "")
     return (f"- {fig} {run.name}: {sig.steps} exploit steps, {sig.decided} with a copy on evidence; decisions: "
             f"{sig.by_evidence} by evidence, {sig.explored} explored without a copy, {sig.failed} failed replaced, "
-            f"{sig.by_index} by index; all tied in {sig.all_tied}{reps}")
+            f"{sig.by_index} by index{missing}; all tied in {sig.all_tied}{reps}")
 
 
 def variants_section(figs: Figures, *, thresholds: Mapping[str, tuple[str, float]] | None = None,
