@@ -489,8 +489,86 @@ def test_resume_names_the_hand_edited_rows_it_rewrites(tmp_path, capsys):
     assert main(["train", "--resume", str(out), "--quiet", "--no-tensorboard"]) == 0
     err = capsys.readouterr().err
     assert "1 row(s)" in err and "repeat 0 iteration 0 member 1" in err and "rewritten from the checkpoint" in err
+    assert "results.csv" in err
     assert pd.read_csv(out / "results.csv", dtype=str, keep_default_na=False).loc[1, "eval_return"] == kept
     # a finished run is left as it is, and says nothing of rows it does not rewrite
     capsys.readouterr()
     assert main(["train", "--resume", str(out), "--quiet", "--no-tensorboard"]) == 0
     assert "differ" not in capsys.readouterr().err
+
+
+def _stopped_evidence_run(out):
+    from assistrl.experiment import run
+    from assistrl.spec import ExperimentConfig
+
+    spec = dict(population=4, iterations=4, steps_per_iteration=32, eval_episodes=4, num_workers=0,
+                schedule="pbt", pbt={"selection": "evidence"}, env_kwargs={"max_episode_steps": 50},
+                ppo={"num_envs": 2, "num_minibatches": 2, "update_epochs": 1})
+    run(ExperimentConfig.from_dict(spec), out, progress=False, tensorboard=False, stop_after=2)
+
+
+@pytest.mark.parametrize("table,edit", [
+    ("episodes.csv", "value"), ("selection.csv", "value"), ("metrics.csv", "value"),
+    ("selection.csv", "append"), ("results.csv", "append"), ("lineage.csv", "append"),
+])
+def test_resume_names_every_table_it_rewrites_or_drops_rows_of(tmp_path, capsys, table, edit):
+    """A value edited in, or a row appended to, any table a checkpoint holds is named on resume in one line
+    per table (the file, the line, what happens to it), and the table is the checkpoint's again."""
+    out = tmp_path / "run"
+    _stopped_evidence_run(out)
+    path = out / table
+    original = path.read_text()
+    lines = original.splitlines()
+    if edit == "value":
+        cells = lines[1].split(",")
+        cells[-1] = "12345.5" if table != "selection.csv" else cells[-1] + "1"
+        lines[1] = ",".join(cells)
+        path.write_text("\n".join(lines) + "\n")
+    else:
+        path.write_text(original + (lines[-1] if len(lines) > 1 else ",".join(["0"] * len(lines[0].split(",")))) + "\n")
+    capsys.readouterr()
+    assert main(["train", "--resume", str(out), "--quiet", "--no-tensorboard"]) == 0
+    err = [ln for ln in capsys.readouterr().err.splitlines() if str(path) in ln]
+    assert len(err) == 1, err
+    if edit == "value":
+        assert "1 row(s) differ from checkpoint.pt (line 2" in err[0] and "rewritten from the checkpoint" in err[0]
+    else:
+        assert f"1 row(s) after line {len(lines)} are not in checkpoint.pt and are dropped" in err[0], err[0]
+    assert path.read_text().startswith(original.splitlines()[0])
+
+
+def test_resume_refuses_a_config_json_edited_since_the_checkpoint(tmp_path, capsys):
+    out = tmp_path / "run"
+    _stopped_evidence_run(out)
+    cfg = json.loads((out / "config.json").read_text())
+    cfg["pbt"]["selection"] = "paper"
+    (out / "config.json").write_text(json.dumps(cfg))
+    before = snapshot(out)
+    line = refused(capsys, ["train", "--resume", str(out), "--quiet"], "pbt.selection = 'paper'",
+                   "checkpoint.pt was trained with pbt.selection = 'evidence'")
+    assert "restore config.json" in line
+    assert snapshot(out) == before
+
+
+@pytest.mark.parametrize("how", ["api-path", "api-dot", "cli-dot", "cli-dot-slash"])
+def test_a_run_folder_that_is_the_current_folder_is_refused(tmp_path, monkeypatch, capsys, how):
+    import pathlib
+
+    import assistrl
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "mine.txt").write_text("the user's own file")
+    before = snapshot(tmp_path)
+    if how.startswith("api"):
+        with pytest.raises(assistrl.AssistRLError, match="is the current folder"):
+            assistrl.train(out=pathlib.Path("") if how == "api-path" else ".", iterations=1)
+    else:
+        refused(capsys, ["train", *TINY_FLAGS, "--out", "." if how == "cli-dot" else "./"], "the current folder")
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("figure", ["her-pick", "mountaincar-discrete"])
+def test_reproduce_into_an_empty_out_is_refused(tmp_path, monkeypatch, capsys, figure):
+    monkeypatch.chdir(tmp_path)
+    refused(capsys, ["reproduce", figure, "--budget", "quick", "--out", ""], "--out ''", "default: runs")
+    assert list(tmp_path.iterdir()) == []

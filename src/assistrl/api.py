@@ -100,10 +100,12 @@ def train(spec_or_path: ExperimentConfig | Mapping[str, Any] | str | os.PathLike
     :param fields: spec fields on top of ``spec_or_path`` (``iterations=2``, ``ppo={"num_envs": 4}``)
     :raises AssistRLError: the spec is refused, or the run fails (the message is one line)
     """
-    if out is not None and (not isinstance(out, (str, os.PathLike)) or not str(out).strip()):
-        raise AssistRLError(f"out = {out!r} is not allowed: must be the path of the run folder (an empty path would "
-                            "name the current folder)")
-    folder = None if out is None else Path(out)
+    from .runfolder import check_run_path
+
+    try:
+        folder = None if out is None else check_run_path(out)
+    except ValueError as exc:
+        raise AssistRLError(str(exc)) from None
     try:
         from .experiment import run
 

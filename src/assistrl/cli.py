@@ -104,11 +104,14 @@ def _executor(args: argparse.Namespace):
 
 def _cmd_train(args: argparse.Namespace) -> int:
     from .experiment import run
+    from .runfolder import check_run_path
 
     for flag, value in (("--out", args.out), ("--resume", args.resume)):
         if value is not None and not value.strip():
             raise ValueError(f"{flag} {value!r} is not allowed: must be the path of a run folder (leave --out out for "
                              "the default runs/NAME-ENV-TIME)")
+        if value is not None:
+            check_run_path(value, flag)
     if args.restart and not args.resume:
         raise ValueError("--restart only applies to --resume RUN_DIR (a run whose checkpoint.pt is gone)")
     executor = _executor(args)

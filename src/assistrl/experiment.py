@@ -34,9 +34,14 @@ from .holdpoint import hold_point
 from .runfolder import (
     CHECKPOINT_FILE,
     CONFIG_FILE,
+    EPISODES_FILE,
+    LINEAGE_FILE,
     LOCK_FILE,
+    METRICS_FILE,
     RESULTS_COLUMNS,
     RESULTS_FILE,
+    SELECTION_FILE,
+    check_run_path,
     check_tables,
     load_checkpoint,
     lock_run_folder,
@@ -75,6 +80,7 @@ def open_run_folder(cfg: ExperimentConfig | None, out: Path, resume: bool,
                                          recorded=True)
         if ckpt_path.is_file():
             state = load_checkpoint(ckpt_path)
+            _check_same_spec(cfg, state, cfg_path)
             if restart:
                 done = len(state.get("rows", [])) // cfg.population
                 raise ValueError(f"--restart starts over a run whose checkpoint.pt is gone, but {out} has one "
@@ -201,10 +207,7 @@ def run(cfg: ExperimentConfig | Mapping[str, Any] | None, out_dir: str | os.Path
     One process at a time writes a run folder: ``run`` holds the folder's lock (:func:`lock_run_folder`)
     from before it looks at the folder until it returns, and a second ``run`` on it is refused at once.
     """
-    if not isinstance(out_dir, (str, os.PathLike)) or not str(out_dir).strip():
-        raise ValueError(f"out = {out_dir!r} is not allowed: must be the path of the run folder (an empty path "
-                         "would name the current folder)")
-    out = Path(out_dir)
+    out = check_run_path(out_dir)
     executor = executor or ExecutorSpec()
     if isinstance(cfg, Mapping):
         cfg = ExperimentConfig.from_dict(dict(cfg))
@@ -264,7 +267,7 @@ def _run_locked(cfg: ExperimentConfig, state: dict | None, out: Path, resume: bo
               "nothing to do", file=sys.stderr)
         return out
     log = RunLog(out, cfg.algo, cfg.population, state, tensorboard, env=cfg.env, env_kwargs=cfg.env_kwargs,
-                 selection=cfg.selects_on_evidence, pooled=cfg.evidence_window > 1)
+                 selection=cfg.selects_on_evidence, pooled=cfg.evidence_window > 1, config=cfg.to_dict())
     driver = _Driver(cfg, out, log, executor, resume, stop_after, _progress(cfg, progress, already=log.iterations_done))
     try:
         for repeat in range(int(state["repeat"]) if state else 0, cfg.repeats):
@@ -296,29 +299,70 @@ def _restore_damaged_tables(out: Path, cfg: ExperimentConfig, state: dict, finis
         write_tables(out, log.rows, log.lineage)
 
 
+#: the tables a checkpoint holds every row of: ``(file, the checkpoint's key)``
+_CHECKPOINTED_TABLES = ((RESULTS_FILE, "rows"), (LINEAGE_FILE, "lineage"), (METRICS_FILE, "metrics"),
+                        (EPISODES_FILE, "episodes"), (SELECTION_FILE, "selection"))
+
+
 def _say_edited_rows(out: Path, state: dict) -> None:
-    """Say in one line which rows of an intact ``results.csv`` differ from the checkpoint's (edited by hand,
-    or written by another run): the next checkpoint rewrites the table from ``checkpoint.pt``."""
+    """Say, one line per table, which rows of an intact table differ from the checkpoint's (edited by hand,
+    or written by another run) and how many rows beyond the checkpoint's it holds: the next checkpoint
+    rewrites every table from ``checkpoint.pt``, so those edits and rows are replaced or dropped."""
     from .runfolder import rows_to_csv
 
-    path = out / RESULTS_FILE
-    if not path.is_file():
+    for name, key in _CHECKPOINTED_TABLES:
+        path = out / name
+        if not path.is_file() or key not in state:
+            continue
+        rows = [{**r, "failed": r.get("failed", 0)} for r in state[key]] if key == "rows" else list(state[key])
+        lines = path.read_text().splitlines()
+        if not lines:
+            continue
+        columns = [c.strip() for c in lines[0].split(",")]  # compared on the file's own columns (an older table
+        want = rows_to_csv(rows, columns).splitlines()[1:]  # may lack the last ones)
+        have = lines[1:]
+        changed = [i for i, line in enumerate(have[:len(want)]) if line != want[i]]
+        extra = len(have) - len(want)
+        said = []
+        if changed:
+            names = [f"line {i + 2}: " + " ".join(f"{k} {rows[i][k]}" for k in ("repeat", "iteration", "member",
+                                                                            "episode") if k in rows[i])
+                     for i in changed[:3]]
+            more = f" and {len(changed) - 3} more" if len(changed) > 3 else ""
+            said.append(f"{len(changed)} row(s) differ from {CHECKPOINT_FILE} ({'; '.join(names)}{more}); they are "
+                        "rewritten from the checkpoint")
+        if extra > 0:
+            said.append(f"{extra} row(s) after line {len(want) + 1} are not in {CHECKPOINT_FILE} and are dropped")
+        if said:
+            print(f"assistrl: {path}: {'; '.join(said)}", file=sys.stderr)
+
+
+def _check_same_spec(cfg: ExperimentConfig, state: dict, cfg_path: Path) -> None:
+    """Refuse a ``config.json`` that differs from the spec the checkpoint was trained under (a checkpoint
+    written before checkpoints held their spec is not checked), naming the first setting that differs."""
+    saved = state.get("config")
+    if not isinstance(saved, dict):
         return
-    rows = [{**r, "failed": r.get("failed", 0)} for r in state.get("rows", [])]
-    lines = path.read_text().splitlines()
-    if not lines:
-        return
-    columns = [c.strip() for c in lines[0].split(",")]  # compared on the file's own columns (an older table
-    want = rows_to_csv(rows, columns).splitlines()[1:]  # may lack the last ones)
-    have = lines[1:]
-    changed = [i for i, line in enumerate(have[:len(want)]) if line != want[i]]
-    if not changed:
-        return
-    names = [f"repeat {rows[i]['repeat']} iteration {rows[i]['iteration']} member {rows[i]['member']}"
-             for i in changed[:3]]
-    more = f" and {len(changed) - 3} more" if len(changed) > 3 else ""
-    print(f"assistrl: {len(changed)} row(s) of {path} differ from {CHECKPOINT_FILE} ({'; '.join(names)}{more}); "
-          f"they are rewritten from the checkpoint", file=sys.stderr)
+    try:
+        then = ExperimentConfig.from_dict(saved, recorded=True).to_dict()
+    except (ValueError, TypeError):
+        return  # a spec this version cannot read: config.json, which it can, is the run's
+    now = cfg.to_dict()
+
+    def first_difference(a: Any, b: Any, where: str) -> tuple[str, Any, Any] | None:
+        if isinstance(a, dict) and isinstance(b, dict):
+            for k in sorted(set(a) | set(b), key=str):
+                d = first_difference(a.get(k), b.get(k), f"{where}.{k}" if where else str(k))
+                if d is not None:
+                    return d
+            return None
+        return None if a == b else (where, a, b)
+
+    diff = first_difference(now, then, "")
+    if diff is not None:
+        where, a, b = diff
+        raise ValueError(f"cannot resume: {cfg_path} says {where} = {a!r}, but {CHECKPOINT_FILE} was trained with "
+                         f"{where} = {b!r}; restore config.json (a run keeps one spec), or start a new run")
 
 
 class _Driver:

@@ -28,7 +28,7 @@ import shutil
 import sys
 import time
 from pathlib import Path
-from typing import cast
+from typing import Any, cast
 
 from .executors import ExecutorSpec
 from .experiment import ExperimentConfig, merge_overrides, read_config_file, run
@@ -195,6 +195,14 @@ def _is_copy(run_dir: Path) -> bool:
     return bool(variants.get(run_dir.name, {}).get("reused_from"))
 
 
+def _figures_root(out: Any) -> Path:
+    """``out`` as the folder the figures go to; an empty path (which would train into the current folder
+    without naming it) is refused in one line."""
+    if not isinstance(out, (str, os.PathLike)) or not str(out).strip():
+        raise ValueError(f"--out {out!r} is not allowed: must be the folder the figures go to (default: runs)")
+    return Path(out)
+
+
 def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", progress: bool = True,
               overrides: dict | None = None, plots: bool = True, tensorboard: bool = True,
               variants_only: list[str] | None = None, executor: ExecutorSpec | None = None) -> Path:
@@ -215,7 +223,7 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
         unknown = [v for v in variants_only if v not in names]
         if unknown:
             raise ValueError(f"--variant {', '.join(unknown)}: {figure} has the variants {', '.join(names)}")
-    root = Path(out)
+    root = _figures_root(out)
     fig_dir = root / fig_name
     fig_dir.mkdir(parents=True, exist_ok=True)
     meta_path = fig_dir / "figure.json"

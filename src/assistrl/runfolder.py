@@ -121,6 +121,7 @@ __all__ = [
     "EPISODES_KINDS",
     "SELECTION_COLUMNS",
     "SELECTION_POOLED_COLUMNS",
+    "check_run_path",
     "SELECTION_FILE",
     "SELECTION_KINDS",
     "read_episodes_table",
@@ -321,6 +322,28 @@ def _fmt(v: Any) -> str:
     if isinstance(v, float):
         return "" if math.isnan(v) else repr(v)
     return str(v)
+
+
+def check_run_path(value: Any, name: str = "out") -> Path:
+    """``value`` as the path of a run folder, or ``ValueError`` (one line naming it) when it is not a path,
+    is empty, or names the current folder: a run's files would then land beside the user's own.
+
+    >>> check_run_path("runs/a")
+    PosixPath('runs/a')
+    >>> check_run_path(".")
+    Traceback (most recent call last):
+    ...
+    ValueError: out = '.' is not allowed: it is the current folder; name a folder of its own for the run
+    """
+    said = f"{name} {{!r}}" if name.startswith("--") else f"{name} = {{!r}}"
+    if not isinstance(value, (str, os.PathLike)) or not str(value).strip():
+        raise ValueError(said.format(value) + " is not allowed: must be the path of the run folder (an empty path "
+                         "would name the current folder)")
+    path = Path(value)
+    if path.resolve() == Path.cwd().resolve():
+        raise ValueError(said.format(str(value)) + " is not allowed: it is the current folder; name a folder of its "
+                         "own for the run")
+    return path
 
 
 def rows_to_csv(rows: list[dict[str, Any]], columns: list[str]) -> str:

@@ -70,12 +70,15 @@ class RunLog:
     :param tensorboard: also write TensorBoard events under ``out/tb``
     :param selection: write ``selection.csv``, the decisions of PBT's ``"evidence"`` rule
     :param pooled: ``selection.csv`` counts the episodes each test compared (``pbt.evidence_window`` > 1)
+    :param config: the resolved spec (``config.json``'s), kept in every checkpoint so that a resume can
+        refuse a ``config.json`` edited since
     """
 
     def __init__(self, out: Path, algo: str, population: int, state: dict | None, tensorboard: bool,
                  env: str | None = None, env_kwargs: Mapping[str, Any] | None = None, selection: bool = False,
-                 pooled: bool = False):
+                 pooled: bool = False, config: dict | None = None):
         self.out, self.population, self.tensorboard, self.pooled = out, population, tensorboard, pooled
+        self.config = config
         # rows of a checkpoint written before results.csv had its failed column: none failed
         self.rows: list[dict] = [{**r, "failed": r.get("failed", 0)} for r in state["rows"]] if state else []
         self.lineage: list[dict] = list(state["lineage"]) if state else []
@@ -148,6 +151,7 @@ class RunLog:
         save_checkpoint(self.out / CHECKPOINT_FILE, {
             "repeat": repeat, "rows": self.rows, "lineage": self.lineage, "metrics": self.metrics,
             **self._extra_tables(), "population": population, **plan, "wall_time_s": wall,
+            **({} if self.config is None else {"config": self.config}),
         })
         self.write_tables()
         if self.tb is not None:
@@ -159,7 +163,8 @@ class RunLog:
         save_checkpoint(self.out / CHECKPOINT_FILE, {"repeat": repeat + 1, "rows": self.rows, "lineage": self.lineage,
                                                      "metrics": self.metrics, **self._extra_tables(),
                                                      "population": None, "hparams": None, "pbt": None,
-                                                     "wall_time_s": 0.0})
+                                                     "wall_time_s": 0.0,
+                                                     **({} if self.config is None else {"config": self.config})})
 
     def _extra_tables(self) -> dict[str, list[dict]]:
         """The rows of ``episodes.csv`` and (evidence rule) ``selection.csv``, as a checkpoint holds them."""
