@@ -14,6 +14,14 @@ the stage the assist ended in. MountainCar-v0 and MountainCarContinuous-v0: how 
 pushes reaches the flag, over 20 seeds.
 
     python docs/measure_assist.py --only push mountaincar     # just those tables
+
+Guide modes (``--only guide``): FetchPush-v4 and FetchPickAndPlace-v4 (sparse), success at the last of
+50 steps over 20 seeds, by alpha (the guide's share: 0, 0.5, 0.8, 0.9, 0.95, 1) under ``mode="jumpstart"``
+and ``mode="blend"``, beside the additive reading (``mode="waypoint"`` at alpha 0, 1, 5, 20), for five
+policies: zero actions, uniform random actions, random signs (+-1 per dimension, every step), and a
+biased policy that applies one random direction for the whole episode, scaled so that its largest
+component is m = 0.3 or 1. Then the guide alone (alpha 1, zero actions) over 100 seeds at gains 5, 6, 8
+and 10, the measurement behind the gain the guides use (``guide_gain``, 10).
 """
 
 from __future__ import annotations
@@ -188,8 +196,9 @@ def _outside_cell(obs: list, steps: float) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--only", nargs="+", choices=["lander", "reach", "push", "pick", "mountaincar"],
-                        default=["lander", "reach", "push", "pick", "mountaincar"], help="the tables to measure")
+    parser.add_argument("--only", nargs="+", choices=["lander", "reach", "push", "pick", "mountaincar", "guide"],
+                        default=["lander", "reach", "push", "pick", "mountaincar", "guide"],
+                        help="the tables to measure")
     only = parser.parse_args().only
     if "lander" in only:
         lander_tables()
@@ -204,6 +213,9 @@ def main() -> None:
     if "mountaincar" in only:
         print()
         car_tables()
+    if "guide" in only:
+        print()
+        guide_tables()
 
 
 def lander_tables() -> None:
@@ -236,6 +248,69 @@ def reach_table() -> None:
     res = [fetch(a) for a in (0, 1, 3, 10, 30)]
     print("| success at the last step | " + " | ".join(f"{f:.2f}" for f, _ in res) + " |")
     print("| success at any step | " + " | ".join(f"{x:.2f}" for _, x in res) + " |")
+
+
+#: the policies of the guide tables: name -> (seeded generator, step) -> action
+GUIDE_POLICIES = ("zero", "uniform random", "random signs", "biased m = 0.3", "biased m = 1")
+GUIDE_ALPHAS = (0.0, 0.5, 0.8, 0.9, 0.95, 1.0)
+ADDITIVE_ALPHAS = (0.0, 1.0, 5.0, 20.0)
+
+
+def _policy(name: str, rng: np.random.Generator, dim: int):
+    """A function of the step giving the action of policy ``name`` (a biased policy draws its direction once)."""
+    if name.startswith("biased"):
+        m = float(name.split("=")[1])
+        d = rng.normal(size=dim)
+        d = m * d / np.max(np.abs(d))
+        return lambda t: d
+    if name == "zero":
+        return lambda t: np.zeros(dim)
+    if name == "uniform random":
+        return lambda t: rng.uniform(-1, 1, dim)
+    return lambda t: np.sign(rng.uniform(-1, 1, dim))
+
+
+def guided_success(env_id: str, mode: str, alpha: float, policy: str, seeds=range(20)) -> float:
+    """Success rate at the last of 50 steps of ``policy`` under ``mode`` at ``alpha``."""
+    wins = 0
+    for seed in seeds:
+        env = assistrl.make(env_id, alpha=alpha, mode=mode)
+        rng = np.random.default_rng(seed)
+        act = _policy(policy, rng, env.action_space.shape[0])
+        env.reset(seed=seed)
+        info: dict = {}
+        for t in range(50):
+            _, _, _, _, info = env.step(act(t).astype(np.float32))
+        wins += bool(info.get("is_success"))
+    return wins / len(seeds)
+
+
+def guide_tables() -> None:
+    for env_id in ("FetchPush-v4", "FetchPickAndPlace-v4"):
+        print(f"| {env_id}: policy | mode | " + " | ".join(f"alpha {a:g}" for a in GUIDE_ALPHAS) + " |")
+        print("| --- | --- | " + " | ".join("---" for _ in GUIDE_ALPHAS) + " |")
+        for policy in GUIDE_POLICIES:
+            for mode in ("jumpstart", "blend"):
+                cells = [f"{guided_success(env_id, mode, a, policy):.2f}" for a in GUIDE_ALPHAS]
+                print(f"| {policy} | {mode} | " + " | ".join(cells) + " |", flush=True)
+            cells = [f"{a:g}: {guided_success(env_id, 'waypoint', a, policy):.2f}" for a in ADDITIVE_ALPHAS]
+            print(f"| {policy} | additive (waypoint), alpha " + " / ".join(cells) + " | | | | | |", flush=True)
+        print()
+    from assistrl.assist.fetch_pick import FetchPickAndPlaceAssist
+    from assistrl.assist.fetch_push import FetchPushAssist
+
+    print("| the guide alone (alpha 1, zero actions), 100 seeds | gain 5 | gain 6 | gain 8 | gain 10 |")
+    print("| --- | --- | --- | --- | --- |")
+    for cls, env_id in ((FetchPushAssist, "FetchPush-v4"), (FetchPickAndPlaceAssist, "FetchPickAndPlace-v4")):
+        kept = cls.guide_gain
+        cells = []
+        try:
+            for gain in (5.0, 6.0, 8.0, 10.0):
+                cls.guide_gain = gain
+                cells.append(f"{guided_success(env_id, 'jumpstart', 1.0, 'zero', seeds=range(1000, 1100)):.2f}")
+        finally:
+            cls.guide_gain = kept
+        print(f"| {env_id} | " + " | ".join(cells) + " |", flush=True)
 
 
 if __name__ == "__main__":

@@ -118,7 +118,7 @@ def test_a_toy_algorithm_is_validated_like_a_builtin(hillclimb, tmp_path):
 
 
 def test_register_algorithm_refuses_a_name_it_cannot_take():
-    with pytest.raises(ValueError, match="registered already"):
+    with pytest.raises(ValueError, match="built in and cannot be replaced"):
         register_algorithm(Algorithm(name="ppo", config=HillClimbConfig, population=HillClimbPopulation))
     with pytest.raises(ValueError, match="a field of the spec"):
         register_algorithm(Algorithm(name="population", config=HillClimbConfig, population=HillClimbPopulation))
@@ -267,3 +267,66 @@ def test_a_users_assist_never_takes_another_environments_keywords():
         assert env.action_space.shape == (2,)
     finally:
         unregister_assist("Pendulum-v1")
+
+
+# --- registrations are checked when they are made, and the built-ins stay --------------------------
+
+
+@pytest.mark.parametrize("call,needle", [
+    (lambda: register_algorithm(Algorithm(name="ppo", config=HillClimbConfig, population=HillClimbPopulation),
+                                overwrite=True), "algo = 'ppo' is built in and cannot be replaced"),
+    (lambda: unregister_algorithm("ppo"), "built in"),
+    (lambda: register_assist("LunarLander-v3", assistrl.Assist, overwrite=True), "built-in assist"),
+    (lambda: unregister_assist("LunarLander-v3"), "built-in assist and cannot be unregistered"),
+    (lambda: unregister_assist("FetchPush-v4"), "built-in assist and cannot be unregistered"),
+])
+def test_a_built_in_cannot_be_replaced_or_removed(call, needle):
+    before = (algorithm_names(), assistrl.assisted_env_ids())
+    with pytest.raises(ValueError, match=needle):
+        call()
+    assert (algorithm_names(), assistrl.assisted_env_ids()) == before
+    assert assistrl.algorithms.algorithm("ppo").population == "assistrl.trainer.ppo:PPOPopulation"
+
+
+def test_a_built_in_schedule_cannot_be_replaced():
+    from assistrl.spec import PBTOptions
+
+    class MyPBT(PBTOptions):
+        pass
+
+    with pytest.raises(ValueError, match="schedule = 'pbt' is built in and cannot be replaced"):
+        register_schedule(MyPBT, overwrite=True)
+    from assistrl.spec import _OPTION_CLASSES
+
+    assert _OPTION_CLASSES["pbt"] is PBTOptions
+
+
+@pytest.mark.parametrize("fields,needle", [
+    (dict(config=int), "config = <class 'int'> is not allowed: must be an options model"),
+    (dict(config="no.such.module:C"), "config = 'no.such.module:C' cannot be imported"),
+    (dict(population=3), "population = 3 is not allowed"),
+    (dict(metrics=("episodes",)), "episodes is a column every run writes already"),
+    (dict(metrics=("a", "a")), "a appears twice"),
+    (dict(memory=5), "memory = 5 is not allowed"),
+])
+def test_an_algorithm_is_checked_when_it_is_registered(fields, needle):
+    base = dict(name="brokenalgo", config=HillClimbConfig, population=HillClimbPopulation)
+    with pytest.raises(ValueError, match=needle.replace("(", r"\(").replace(")", r"\)")):
+        register_algorithm(Algorithm(**{**base, **fields}))
+    assert "brokenalgo" not in algorithm_names()
+
+
+@pytest.mark.parametrize("args,kwargs,needle", [
+    (("NoSuchEnv-v9", assistrl.Assist), {}, "Gymnasium has no environment of that id"),
+    (("Pendulum-v1", 3), {}, "assist = 3 is not allowed: must be a callable"),
+    (("Pendulum-v1", assistrl.Assist), {"threshold": ("eval_return", "abc")}, "threshold = ('eval_return', 'abc')"),
+    (("Pendulum-v1", assistrl.Assist), {"memory_mb": "x"}, "memory_mb = 'x' is not allowed"),
+    (("Pendulum-v1", assistrl.Assist), {"memory_mb": -5}, "memory_mb = -5 is not allowed"),
+    (("Pendulum-v1", assistrl.Assist), {"options": ("alpha",)}, "takes an option named 'alpha'"),
+])
+def test_an_assist_is_checked_when_it_is_registered(args, kwargs, needle):
+    before = assistrl.assisted_env_ids()
+    with pytest.raises(ValueError) as info:
+        register_assist(*args, **kwargs)
+    assert needle in str(info.value) and "\n" not in str(info.value)
+    assert assistrl.assisted_env_ids() == before

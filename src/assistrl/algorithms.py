@@ -136,9 +136,45 @@ def register_algorithm(descriptor: Algorithm, *, overwrite: bool = False) -> Non
                          "spec's table of its options)")
     if name in _RESERVED:
         raise ValueError(f"algorithm name = {name!r} is not allowed: it is a field of the spec")
+    if name in _BUILTIN:
+        raise ValueError(f"algo = {name!r} is built in and cannot be replaced; give yours a name of its own")
     if name in _REGISTRY and not overwrite:
         raise ValueError(f"an algorithm named {name!r} is registered already; pass overwrite=True to replace it")
+    if _BUILTIN:  # a user's descriptor is checked now, not when a run first uses it (the built-ins are known good)
+        _check_descriptor(descriptor)
     _REGISTRY[name] = descriptor
+
+
+def _check_descriptor(d: Algorithm) -> None:
+    """Refuse, in one line naming the field, a descriptor whose classes cannot be imported or are not what
+    :class:`Algorithm` says they must be."""
+    def resolved(what: str, target: Any) -> Any:
+        try:
+            return _resolve(target)
+        except (ImportError, AttributeError, ValueError) as exc:
+            raise ValueError(f"Algorithm {d.name!r}: {what} = {target!r} cannot be imported: {exc}") from None
+
+    config = resolved("config", d.config)
+    if not (isinstance(config, type) and callable(getattr(config, "from_dict", None))):
+        raise ValueError(f"Algorithm {d.name!r}: config = {d.config!r} is not allowed: must be an options model (a "
+                         "SpecModel subclass, with from_dict) or its import path 'module:Class'")
+    population = resolved("population", d.population)
+    if not isinstance(population, type):
+        raise ValueError(f"Algorithm {d.name!r}: population = {d.population!r} is not allowed: must be a population "
+                         "class (a Population subclass) or its import path 'module:Class'")
+    metrics = resolved("metrics", d.metrics)
+    if isinstance(metrics, str) or not all(isinstance(m, str) and m for m in metrics):
+        raise ValueError(f"Algorithm {d.name!r}: metrics = {metrics!r} is not allowed: must be a tuple of column names")
+    taken = [m for m in metrics if m in COMMON_METRICS or m in _KEY_COLUMNS]
+    twice = sorted({m for m in metrics if list(metrics).count(m) > 1})
+    if taken or twice:
+        raise ValueError(f"Algorithm {d.name!r}: metrics = {tuple(metrics)!r} is not allowed: "
+                         + (f"{', '.join(taken)} is a column every run writes already" if taken
+                            else f"{', '.join(twice)} appears twice"))
+    for what in ("memory", "check_env"):
+        fn = resolved(what, getattr(d, what))
+        if fn is not None and not callable(fn):
+            raise ValueError(f"Algorithm {d.name!r}: {what} = {fn!r} is not allowed: must be a callable or None")
 
 
 def unregister_algorithm(name: str) -> None:
@@ -161,6 +197,12 @@ def algorithm(name: str) -> Algorithm:
     raise ValueError(f"algo = {name!r} is not allowed: must be one of {', '.join(_REGISTRY)} (or register one with "
                      "assistrl.register_algorithm)")
 
+
+#: diagnostics every algorithm reports: training episodes finished, their mean length, and the
+#: population's training steps per second of the iteration (``metrics.csv``, runfolder.py)
+COMMON_METRICS = ("episodes", "episode_length", "steps_per_s")
+#: the columns ``metrics.csv`` keys its rows by (runfolder.KEY_COLUMNS): no algorithm's metric may take them
+_KEY_COLUMNS = ("repeat", "iteration", "member")
 
 #: names an algorithm cannot take: the spec's own fields and flat keys
 _RESERVED = frozenset({"name", "figure", "env", "env_kwargs", "algo", "options", "population", "iterations",
@@ -192,7 +234,8 @@ def _builtins() -> list[Algorithm]:
                       summary="twin delayed DDPG, continuous actions, optional HER", **off)]
 
 
+#: the algorithms of the package itself (filled once they are registered, below)
+_BUILTIN: frozenset[str] = frozenset()
 for _descriptor in _builtins():
     register_algorithm(_descriptor)
-#: the algorithms of the package itself
 _BUILTIN = frozenset(_REGISTRY)

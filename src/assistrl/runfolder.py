@@ -98,6 +98,7 @@ from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
+from .algorithms import COMMON_METRICS
 from .validation import parse_cell
 
 if TYPE_CHECKING:
@@ -194,10 +195,10 @@ SELECTION_COLUMNS = ["repeat", "iteration", "member", "parent", "tested", "decid
 SELECTION_POOLED_COLUMNS = ["tested_episodes", "member_episodes"]
 #: the columns that say which row is which in ``results.csv`` and ``metrics.csv`` (integers, never empty)
 KEY_COLUMNS = ("repeat", "iteration", "member")
-#: diagnostics every algorithm reports: training episodes finished, their mean length, and the
-#: population's training steps per second of the iteration (a timing column: it differs between an
-#: interrupted-and-resumed run and the same run left alone, like ``wall_time_s``)
-COMMON_METRICS = ("episodes", "episode_length", "steps_per_s")
+#: ``COMMON_METRICS`` (from :mod:`assistrl.algorithms`, which checks an algorithm's metrics against them):
+#: training episodes finished, their mean length, and the population's training steps per second of the
+#: iteration (a timing column: it differs between an interrupted-and-resumed run and the same run left
+#: alone, like ``wall_time_s``)
 #: the column of an assist with stages: the mean ``info["stage"]`` at the end of the iteration's training
 #: episodes (NaN where none ended)
 STAGE_METRIC = "assist_stage"

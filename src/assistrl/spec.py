@@ -352,6 +352,10 @@ def _schedule_name(cls: type[ScheduleSpec]) -> str:
     return args[0]
 
 
+#: the package's own schedules (filled once they are registered, below)
+_BUILTIN_SCHEDULES: frozenset[str] = frozenset()
+
+
 def register_schedule(options: type[ScheduleSpec], *, overwrite: bool = False) -> None:
     """Make the schedule whose options model is ``options`` one a spec can name (``schedule = "<name>"``,
     its options flat keys of the spec).
@@ -362,6 +366,8 @@ def register_schedule(options: type[ScheduleSpec], *, overwrite: bool = False) -
     if not (isinstance(options, type) and issubclass(options, ScheduleSpec)):
         raise TypeError(f"register_schedule takes a ScheduleSpec subclass, got {options!r}")
     name = _schedule_name(options)
+    if name in _BUILTIN_SCHEDULES:
+        raise ValueError(f"schedule = {name!r} is built in and cannot be replaced; give yours a name of its own")
     if name in _OPTION_CLASSES and not overwrite:
         raise ValueError(f"a schedule named {name!r} is registered already; pass overwrite=True to replace it")
     clash = sorted(k for k in options.model_fields if k != "schedule" and k in ExperimentConfig.model_fields)
@@ -750,7 +756,6 @@ class ExperimentConfig(SpecModel):
 
 for _options in typing.get_args(ScheduleOptions):
     register_schedule(_options)
-#: the package's own schedules
 _BUILTIN_SCHEDULES = frozenset(_OPTION_CLASSES)
 
 

@@ -7,6 +7,9 @@ This module holds the pieces every environment shares:
 * :class:`Assist`, the interface one environment family implements (what alpha does to it);
 * :class:`ActionAssist`, the common case where the nudge ``alpha * (goal - position)`` is added to
   some dimensions of the action before the environment sees it (FetchReach, Eq. 6-7);
+* the guide modes (:data:`GUIDE_MODES`) of an assist that acts through the action: its controller, the
+  *guide*, acts instead of nudging, for the first part of every episode (``"jumpstart"``) or blended
+  with the learner's action (``"blend"``), with alpha its share in [0, 1];
 * :class:`AssistWrapper`, the Gymnasium wrapper that owns ``alpha`` and reports it in ``info``
   (:class:`GoalAssistWrapper` for a goal-based environment: it also exposes the goal interface);
 * :func:`register_assist` and :func:`make`, the public route to give an environment an assist, and
@@ -23,6 +26,7 @@ wrapper's contract (alpha validation, ``info`` keys, vector-env ``set_attr``) is
 from __future__ import annotations
 
 import inspect
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -30,7 +34,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ..validation import check_alpha
+from ..validation import check_alpha, is_real
 
 __all__ = [
     "ActionAssist",
@@ -77,6 +81,23 @@ def stages_of(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> tuple
     return tuple(stages_for(**kwargs)) if callable(stages_for) else tuple(getattr(factory, "stages", ()))
 
 
+#: the modes in which an action assist's own controller, its *guide*, acts instead of adding a nudge; alpha is
+#: then the guide's share, in [0, 1] (docs/assist.md, "Guide modes"): ``"jumpstart"``, the guide alone acts
+#: for the first ``ceil(alpha * T)`` steps of every episode (T its time limit) and the learner after;
+#: ``"blend"``, the environment receives ``(1 - alpha) a + alpha g(s)``
+GUIDE_MODES = ("jumpstart", "blend")
+
+
+def handover_step(alpha: float, limit: int) -> int:
+    """The step at which a jump-start guide hands over: ``ceil(alpha * limit)`` (rounded to 9 decimals
+    first, so that ``0.9 * 50`` is 45, not 46).
+
+    >>> handover_step(0.9, 50), handover_step(0.95, 50), handover_step(0.0, 50), handover_step(1.0, 50)
+    (45, 48, 0, 50)
+    """
+    return int(math.ceil(round(float(alpha) * int(limit), 9)))
+
+
 class Assist:
     """What ``alpha`` does to one environment: the interface an environment family implements.
 
@@ -96,6 +117,32 @@ class Assist:
     #: the largest alpha accepted: beyond it an assist no longer simplifies the task but breaks the
     #: simulation (e.g. alpha = 1e308 makes LunarLander's physics NaN); subclasses set their own
     max_alpha: float = 1000.0
+    #: the guide's gain, for an assist that has a guide (one that adds its nudge to the action): the guide's
+    #: action is what the assist makes of a zero action at ``alpha = guide_gain``, clipped to the action
+    #: space; None: no guide (an assist on the physics)
+    guide_gain: float | None = None
+    #: the guide mode in force (one of :data:`GUIDE_MODES`), or None: the assist adds its nudge
+    guide: str | None = None
+
+    def _set_guide(self, mode: str) -> bool:
+        """Put the assist in guide mode ``mode`` if it is one of :data:`GUIDE_MODES` (alpha is then a share,
+        at most 1); whether it is."""
+        if mode not in GUIDE_MODES:
+            return False
+        if self.guide_gain is None:
+            raise ValueError(f"mode = {mode!r} is not allowed: {type(self).__name__} has no guide (guide_gain)")
+        self.guide = mode
+        self.max_alpha = 1.0
+        return True
+
+    def guide_action(self, env: gym.Env, action: Any) -> np.ndarray:
+        """The action the guide takes in the current state: :meth:`before_step` of a zero action at
+        ``alpha = guide_gain``, clipped to ``env``'s action space (it advances the assist's stage, as a
+        step does; :attr:`applied` is then the guide's nudge). Call it once per step."""
+        space: Any = env.action_space  # a Box: only an assist that acts through the action has a guide
+        zero = np.zeros(np.shape(action), dtype=space.dtype)
+        out = self.before_step(env, zero, float(self.guide_gain or 0.0))
+        return np.clip(np.asarray(out, np.float64), space.low, space.high).astype(space.dtype)
 
     @classmethod
     def stages_for(cls, **kwargs: Any) -> tuple[str, ...]:
@@ -146,10 +193,16 @@ class ActionAssist(Assist):
 
     #: the action dimensions that receive the nudge, one per coordinate of the goal
     action_dims: Sequence[int] = ()
+    #: the guide's gain under ``mode="jumpstart"`` or ``"blend"`` (:data:`GUIDE_MODES`): the guide's action
+    #: is ``clip(10 (goal - position))`` on :attr:`action_dims`; docs/assist.md measures FetchReach's guide
+    guide_gain: float | None = 10.0
 
-    def __init__(self) -> None:
+    def __init__(self, mode: str = "additive") -> None:
         self.dim = len(self.action_dims)
         super().__init__()
+        if mode != "additive" and not self._set_guide(mode):
+            raise ValueError(f"mode = {mode!r} is not allowed: must be one of additive, {', '.join(GUIDE_MODES)}")
+        self.mode = mode
         self._obs: Any = None
 
     def goal(self, env: gym.Env, obs: Any) -> np.ndarray:
@@ -214,6 +267,24 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # the innermost environment, found once per wrapped env: gymnasium's ``unwrapped`` walks the wrapper
         # chain on every read, and the hooks get it twice a step
         self._wrapped, self._base = env, env.unwrapped
+        space: Any = env.action_space
+        self._box = isinstance(space, gym.spaces.Box)
+        self._low: Any = space.low if self._box else None
+        self._high: Any = space.high if self._box else None
+        #: steps since the last reset (the guide modes count them: a jump-start hands over at a step)
+        self.t = 0
+        #: ``hide_guide`` (set by a learner that must not see the guide's steps, PPO): under ``mode="jumpstart"``
+        #: the guide's steps run inside :meth:`reset`, which returns the state at the handover; the time limit
+        #: still counts them, and the handover is at most the step before the limit
+        self.hide_guide = False
+        if assist.guide == "jumpstart" and self._time_limit() is None:
+            raise ValueError("mode = 'jumpstart' needs the environment's time limit (its spec's max_episode_steps; "
+                             "pass max_episode_steps)")
+
+    def _time_limit(self) -> int | None:
+        spec = getattr(self.env, "spec", None)
+        limit = getattr(spec, "max_episode_steps", None)
+        return None if limit is None else int(limit)
 
     @property
     def alpha(self) -> float:
@@ -245,15 +316,54 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         self.assist.reset(self._unwrapped(), obs, info)
+        self.t = 0
+        if self.hide_guide and self.assist.guide == "jumpstart" and self._alpha > 0.0:
+            limit = self._time_limit() or 1
+            space: Any = self.action_space
+            for _ in range(min(handover_step(self._alpha, limit), limit - 1)):
+                obs, _, terminated, _, info = self.step(np.zeros(space.shape, space.dtype))
+                if terminated:  # the guide ended the episode: the learner starts from its last state
+                    break
+            info = {k: v for k, v in info.items() if k not in ("executed_action", "guide_action", "guided")}
         return obs, self._annotate(info)
 
     def step(self, action):
         alpha, assist, base = self._alpha, self.assist, self._unwrapped()
+        if assist.guide is not None:
+            return self._guided_step(action, alpha, assist, base)
         action = assist.before_step(base, action, alpha)
         obs, reward, terminated, truncated, info = self.env.step(action)
         assist.after_step(base, obs, info)
+        self.t += 1
+        info = self._annotate(info, alpha)
+        if self._box:  # what the environment acts on: the assisted action after its clip to the action space
+            info["executed_action"] = np.clip(np.asarray(action, np.float64), self._low, self._high)
         # a Python float, as Gymnasium's API and SB3's check_env ask (Gymnasium-Robotics returns float32)
-        return obs, float(reward), terminated, truncated, self._annotate(info, alpha)
+        return obs, float(reward), terminated, truncated, info
+
+    def _guided_step(self, action: Any, alpha: float, assist: Assist, base: gym.Env):
+        """A step under a guide mode (:data:`GUIDE_MODES`); at ``alpha = 0`` the environment receives
+        ``action`` itself."""
+        guide = assist.guide_action(base, action)
+        nudge = np.array(assist.applied, dtype=np.float64)
+        if alpha == 0.0:
+            guided, executed, share = False, action, 0.0
+        elif assist.guide == "jumpstart":
+            guided = self.t < handover_step(alpha, self._time_limit() or 0)
+            executed, share = (guide, 1.0) if guided else (action, 0.0)
+        else:
+            guided, share = True, alpha
+            executed = ((1.0 - alpha) * np.asarray(action, np.float64)
+                        + alpha * np.asarray(guide, np.float64)).astype(self.action_space.dtype)
+        assist.applied = share * nudge
+        obs, reward, terminated, truncated, info = self.env.step(executed)
+        assist.after_step(base, obs, info)
+        self.t += 1
+        info = self._annotate(info, alpha)
+        info["guide_action"] = np.asarray(guide, np.float64)
+        info["executed_action"] = np.clip(np.asarray(executed, np.float64), self._low, self._high)
+        info["guided"] = bool(guided)
+        return obs, float(reward), terminated, truncated, info
 
 
 class GoalAssistWrapper(AssistWrapper):
@@ -402,15 +512,27 @@ def register_assist(
     """
     if not isinstance(env_id, str) or not env_id:
         raise ValueError(f"env_id must be a non-empty string, got {env_id!r}")
+    if env_id in _BUILTIN_ENVS:
+        raise ValueError(f"env_id = {env_id!r} has a built-in assist, which cannot be replaced; register yours "
+                         "for an id of its own (gymnasium.register one that builds the same environment)")
     if env_id in _REGISTRY and not overwrite:
         raise ValueError(f"an assist is already registered for {env_id!r}; pass overwrite=True to replace it")
-    if threshold is not None and not (isinstance(threshold, tuple) and len(threshold) == 2
-                                      and threshold[0] in ("eval_return", "eval_success")):
-        raise ValueError(f"threshold = {threshold!r} is not allowed: must be (column, value) with column "
-                         "'eval_return' or 'eval_success'")
+    if not callable(assist):
+        raise ValueError(f"assist = {assist!r} is not allowed: must be a callable (an Assist subclass) that "
+                         "returns an Assist")
+    if make_env is not None and not callable(make_env):
+        raise ValueError(f"make_env = {make_env!r} is not allowed: must be a callable that builds the environment")
+    if make_env is None and env_id not in gym.registry:
+        raise ValueError(f"env_id = {env_id!r} is not allowed: Gymnasium has no environment of that id (import the "
+                         "package that registers it first, or give make_env)")
+    threshold = _check_threshold(threshold)
+    if not (is_real(memory_mb) and math.isfinite(float(memory_mb)) and float(memory_mb) > 0):
+        raise ValueError(f"memory_mb = {memory_mb!r} is not allowed: must be a finite number > 0 (MB)")
     names = _keyword_options(assist) if options is None else tuple(str(o) for o in options)
-    _REGISTRY[env_id] = EnvFacts(env_id, assist, make_env or _gym_make(env_id), names,
-                                 None if threshold is None else (threshold[0], float(threshold[1])),
+    if "alpha" in names:
+        raise ValueError(f"the assist for {env_id!r} takes an option named 'alpha': alpha is the level make() sets "
+                         "(AssistWrapper.alpha); name the option otherwise")
+    _REGISTRY[env_id] = EnvFacts(env_id, assist, make_env or _gym_make(env_id), names, threshold,
                                  float(memory_mb), bool(goal))
     gym_id = f"assistrl/{env_id}"
     if gym_id in gym.registry:
@@ -420,9 +542,23 @@ def register_assist(
                  disable_env_checker=True, order_enforce=False)
 
 
+def _check_threshold(threshold: Any) -> tuple[str, float] | None:
+    """``threshold`` as ``(column, value)``, or one ``ValueError`` line naming it."""
+    if threshold is None:
+        return None
+    ok = (isinstance(threshold, tuple) and len(threshold) == 2 and threshold[0] in ("eval_return", "eval_success")
+          and is_real(threshold[1]) and math.isfinite(float(threshold[1])))
+    if not ok:
+        raise ValueError(f"threshold = {threshold!r} is not allowed: must be (column, value) with column "
+                         "'eval_return' or 'eval_success' and a finite number value")
+    return str(threshold[0]), float(threshold[1])
+
+
 def unregister_assist(env_id: str) -> None:
     """Remove the assist registered for ``env_id`` (a test's or a plugin's) and its ``assistrl/<env_id>``
-    Gymnasium id; nothing happens for an id without one."""
+    Gymnasium id; nothing happens for an id without one. The built-in assists stay."""
+    if env_id in _BUILTIN_ENVS:
+        raise ValueError(f"env_id = {env_id!r} has a built-in assist and cannot be unregistered")
     if _REGISTRY.pop(env_id, None) is not None and f"assistrl/{env_id}" in gym.registry:
         del gym.registry[f"assistrl/{env_id}"]
 

@@ -3,7 +3,8 @@
 FetchReach's assist nudges the gripper toward the goal. Picking and placing needs four things in
 order: the gripper must get above the block, come down to it with its fingers open, close them on the
 block, then carry the grasped block to the goal, which half of the episodes put in the air (up to
-0.45 m above the table). The assist has one reading, ``mode="waypoint"``: the nudge
+0.45 m above the table). The assist's reading is ``mode="waypoint"`` (``"jumpstart"`` and ``"blend"``
+make the same staged controller a guide, :data:`~assistrl.assist.core.GUIDE_MODES`): the nudge
 
     alpha * (w - x_grip)        on the action's position deltas (dx, dy, dz), and
     alpha * (f - f_grip)        on the finger command (action dimension 3),
@@ -55,12 +56,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .core import Assist
+from .core import GUIDE_MODES, Assist
 
 __all__ = ["FetchPickAndPlaceAssist", "OVER_HEIGHT_RANGE", "PICK_MODES", "STAGES"]
 
-#: the readings of the FetchPickAndPlace assist (``mode=...``)
-PICK_MODES = ("waypoint",)
+#: the readings of the FetchPickAndPlace assist (``mode=...``): the additive staged nudge and the staged
+#: controller as a guide (:data:`~assistrl.assist.core.GUIDE_MODES`)
+PICK_MODES = ("waypoint", *GUIDE_MODES)
 #: the stages, in order (``info["stage"]`` is the index)
 STAGES = ("over", "down", "close", "carry")
 #: the accepted ``over_height`` (m above the block's centre), inclusive
@@ -79,7 +81,8 @@ F_STILL = 0.001
 class FetchPickAndPlaceAssist(Assist):
     """Assist for ``FetchPickAndPlace-v4`` and ``FetchPickAndPlaceDense-v4`` (see the module docstring).
 
-    :param mode: ``"waypoint"`` (default, the only reading)
+    :param mode: ``"waypoint"`` (default: the staged nudge added to the action), or ``"jumpstart"`` or
+        ``"blend"``: the staged controller as a guide, at :attr:`guide_gain`, with alpha its share in [0, 1]
     :param over_height: the height of stage 0's waypoint above the block's centre, in m,
         ``0.05 <= over_height <= 0.25`` (default 0.08)
 
@@ -96,11 +99,16 @@ class FetchPickAndPlaceAssist(Assist):
     #: at alpha = 20 the position nudge closes the whole gap in one step (0.05 m per unit action);
     #: beyond it, it overshoots
     max_alpha = 20.0
+    #: the guide's gain: alone, the staged controller succeeds in 1.00 of 100 episodes at gains 5, 6, 8 and
+    #: 10 (docs/assist.md, "Guide modes", ``python docs/measure_assist.py``); 10, as FetchPush's
+    guide_gain = 10.0
 
     def __init__(self, mode: str = "waypoint", over_height: float = OVER_HEIGHT) -> None:
         super().__init__()
         if mode not in PICK_MODES:
             raise ValueError(f"mode must be one of {PICK_MODES}, got {mode!r}")
+        if self._set_guide(mode):
+            mode = "waypoint"  # the guide is the staged controller
         low, high = OVER_HEIGHT_RANGE
         if (isinstance(over_height, bool) or not isinstance(over_height, (int, float))
                 or not math.isfinite(over_height) or not low <= over_height <= high):

@@ -29,6 +29,11 @@ must get behind the block without knocking it, then push it onto the goal. Two r
     the goal) and ``TOL = 0.015`` m. The stage is computed at every step from the latest observation,
     whatever alpha is (at ``alpha = 0`` it only reports where the assist would lead).
 
+``mode="jumpstart"`` and ``mode="blend"``
+    The waypoint controller as a guide (:data:`~assistrl.assist.core.GUIDE_MODES`, docs/assist.md): its
+    action is the waypoint nudge on a zero action at :attr:`FetchPushAssist.guide_gain` (10), and alpha
+    is its share in [0, 1].
+
 ``mode="force"``
     A force on the block toward the goal, a critically damped spring of stiffness proportional to
     alpha:
@@ -57,12 +62,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .core import Assist
+from .core import GUIDE_MODES, Assist
 
 __all__ = ["FetchPushAssist", "PUSH_MODES", "STAGES"]
 
-#: the readings of the FetchPush assist (``mode=...``)
-PUSH_MODES = ("waypoint", "force")
+#: the readings of the FetchPush assist (``mode=...``): the two additive ones and the waypoint controller as a
+#: guide (:data:`~assistrl.assist.core.GUIDE_MODES`)
+PUSH_MODES = ("waypoint", "force", *GUIDE_MODES)
 #: the waypoint stages, in order (``info["stage"]`` is the index)
 STAGES = ("lift", "over", "down", "push")
 
@@ -91,16 +97,23 @@ class FetchPushAssist(Assist):
     #: at alpha = 20 the waypoint nudge closes the whole gap in one step (0.05 m per unit action);
     #: beyond it, it overshoots
     max_alpha = 20.0
+    #: the guide (``mode="jumpstart"`` or ``"blend"``) is the waypoint controller at this gain: alone, it
+    #: succeeds in 0.87 / 0.92 / 0.98 / 0.99 of 100 episodes at gains 5 / 6 / 8 / 10 (docs/assist.md, "Guide
+    #: modes", ``python docs/measure_assist.py``)
+    guide_gain = 10.0
 
     @classmethod
     def stages_for(cls, mode: str = "waypoint", **kwargs: Any) -> tuple[str, ...]:
-        """The waypoint's stages; none for ``mode="force"``, whose ``info["stage"]`` is always 3."""
-        return STAGES if mode == "waypoint" else ()
+        """The waypoint's stages (also the guide's); none for ``mode="force"``, whose ``info["stage"]`` is
+        always 3."""
+        return () if mode == "force" else STAGES
 
     def __init__(self, mode: str = "waypoint") -> None:
         super().__init__()
         if mode not in PUSH_MODES:
             raise ValueError(f"mode must be one of {PUSH_MODES}, got {mode!r}")
+        if self._set_guide(mode):
+            mode = "waypoint"  # the guide is the waypoint controller
         self.mode = mode
         self.stage = 0
         self._obs: Any = None
