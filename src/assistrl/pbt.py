@@ -238,12 +238,17 @@ class PBTConfig(SpecModel):
     perturbation_factors: Annotated[tuple[Annotated[float, Field(gt=0)], ...], BeforeValidator(_factors)] = Field(
         (1.2, 0.8), min_length=1, description="factors a perturbed alpha is multiplied by, one drawn uniformly")
     perturbation_interval: int = Field(1, ge=1, description="exploit/explore every this many iterations")
-    init_low: float = Field(1e-5, gt=0, description="initial alphas are log-uniform on [init_low, high]",
+    init_low: float = Field(1e-5, ge=0, description="initial alphas are drawn on [init_low, high] (log-uniform, "
+                            "or uniform with alpha_scale = 'uniform')",
                             json_schema_extra={"flag": "--alpha-init-low"})
-    low: float = Field(1e-4, gt=0, description="explore resamples log-uniform on [low, high] and clips "
-                       "perturbations to it", json_schema_extra={"flag": "--alpha-low"})
+    low: float = Field(1e-4, ge=0, description="explore resamples on [low, high] (log-uniform, or uniform with "
+                       "alpha_scale = 'uniform') and clips perturbations to it",
+                       json_schema_extra={"flag": "--alpha-low"})
     high: float = Field(1.0, gt=0, description="upper bound of alpha (the paper: 1; 10 for FetchReach)",
                         json_schema_extra={"flag": "--alpha-high"})
+    alpha_scale: Literal["log", "uniform"] = Field("log", description=(
+        "how alpha is drawn on its ranges: 'log', log-uniform (the paper's: alpha a gain spanning decades), or "
+        "'uniform' (alpha a share in [0, 1], as under a guide mode; low and init_low may then be 0)"))
     selection: Literal["paper", "evidence"] = Field("paper", description=(
         "exploit rule: 'paper' copies the top quantile into the bottom one whatever the scores (ties by member "
         "index); 'evidence' copies only a parent better by a one-sided t-test on the per-episode evaluation at "
@@ -272,6 +277,11 @@ class PBTConfig(SpecModel):
 
     @model_validator(mode="after")
     def _ranges(self) -> PBTConfig:
+        if self.alpha_scale == "log":
+            for name in ("low", "init_low"):
+                if not getattr(self, name) > 0:
+                    raise ValueError(f"pbt.{name} = {getattr(self, name)!r} is not allowed: must be > 0 with "
+                                     "pbt.alpha_scale = 'log' (a log-uniform range starts above 0)")
         if not self.low < self.high:
             raise ValueError(f"pbt.low = {self.low!r} is not allowed: must be below pbt.high ({self.high})")
         if not self.init_low < self.high:
@@ -284,9 +294,11 @@ class PBTConfig(SpecModel):
         d["perturbation_factors"] = list(self.perturbation_factors)
         return d
 
-    def alpha_spaces(self) -> tuple[dict[str, LogUniform], dict[str, LogUniform]]:
-        """``(search_space, init_space)`` of alpha: log-uniform on ``[low, high]`` and ``[init_low, high]``."""
-        return {"alpha": LogUniform(self.low, self.high)}, {"alpha": LogUniform(self.init_low, self.high)}
+    def alpha_spaces(self) -> tuple[dict[str, Space], dict[str, Space]]:
+        """``(search_space, init_space)`` of alpha: on ``[low, high]`` and ``[init_low, high]``, log-uniform
+        or uniform (:attr:`alpha_scale`)."""
+        dist: type[LogUniform] | type[Uniform] = LogUniform if self.alpha_scale == "log" else Uniform
+        return {"alpha": dist(self.low, self.high)}, {"alpha": dist(self.init_low, self.high)}
 
     def quantile_size(self, population: int) -> int:
         """How many members are in the bottom (and in the top) quantile of ``population``.

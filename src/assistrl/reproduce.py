@@ -65,8 +65,11 @@ EXTENSIONS = ("adaptive", "adaptive-fetch", "push", "push-force", "her-reach", "
 #: ``fig1-evidence`` and ``fig5-evidence`` in rows of their own, as on an ablation
 EVIDENCE_RERUNS = ("fig1-evidence", "push-evidence", "her-push-evidence", "fig5-evidence", "her-push-evidence2",
                    "fig1-evidence2")
+#: a preset's PBT arm rerun with the assist's guide in jump-start mode (``env_kwargs.mode = "jumpstart"``, alpha
+#: a share in [0, 1]), its no-assist arm the preset's own (claims G1-G3 and W, docs/results/README.md)
+GUIDE_RUNS = ("her-push-guide", "her-pick-guide", "push-guide")
 #: every preset name ``reproduce`` accepts
-PRESETS = FIGURES + ABLATIONS + EXTENSIONS + EVIDENCE_RERUNS
+PRESETS = FIGURES + ABLATIONS + EXTENSIONS + EVIDENCE_RERUNS + GUIDE_RUNS
 BUDGETS = ("quick", "paper")
 
 

@@ -147,7 +147,7 @@ class NoAssistOptions(ScheduleSpec):
 
 def _check_alphas(cfg: ExperimentConfig, alpha: list[float]) -> None:
     """The ``alpha`` option: within the environment's ``max_alpha``, at most one value per member."""
-    top = max_alpha_of(cfg.env)
+    top = max_alpha_of(cfg.env, cfg.env_kwargs)
     if max(alpha) > top:
         _refuse("alpha", alpha, f"every value must be a finite number in [0, {top:g}] ({cfg.env}'s max_alpha)")
     if len(alpha) > cfg.population:
@@ -156,7 +156,7 @@ def _check_alphas(cfg: ExperimentConfig, alpha: list[float]) -> None:
 
 
 def _check_alpha_end(cfg: ExperimentConfig, alpha_end: float) -> None:
-    top = max_alpha_of(cfg.env)
+    top = max_alpha_of(cfg.env, cfg.env_kwargs)
     if alpha_end > top:
         _refuse("alpha_end", alpha_end, f"must be a finite number in [0, {top:g}]")
 
@@ -232,7 +232,7 @@ class ExponentialOptions(ScheduleSpec):
 
 def _check_pbt(cfg: ExperimentConfig, pbt: PBTConfig) -> None:
     """The ``[pbt]`` table: its alphas within the environment's ``max_alpha``, its quantiles within the population."""
-    top = max_alpha_of(cfg.env)
+    top = max_alpha_of(cfg.env, cfg.env_kwargs)
     if pbt.high > top:
         _refuse("pbt.high", pbt.high, f"must be at most {top:g}, {cfg.env}'s max_alpha")
     try:
@@ -325,7 +325,7 @@ class AdaptiveOptions(ScheduleSpec):
         if unknown:
             raise ValueError(f"unknown key(s) in [adaptive]: {unknown}; allowed: {', '.join(known)}")
         if "grid" in opts and isinstance(opts["grid"], list):
-            top = max_alpha_of(cfg.env)
+            top = max_alpha_of(cfg.env, cfg.env_kwargs)
             if any(is_real(a) and a > top for a in opts["grid"]):
                 raise ValueError(f"adaptive.grid = {opts['grid']!r} is not allowed: values must be at most {top:g} "
                                  f"({cfg.env}'s max_alpha)")

@@ -233,7 +233,7 @@ def trial_alpha(config: Mapping, cfg: ExperimentConfig) -> float:
     if len(given) != 1:
         raise ValueError(f"the trial's config must hold exactly one of 'alpha' and 'log10_alpha', got {dict(config)!r} "
                          "(put e.g. tune_search_space(low, high) in param_space)")
-    top = max_alpha_of(cfg.env)
+    top = max_alpha_of(cfg.env, cfg.env_kwargs)
     if given[0] == "alpha":
         return check_alpha(config["alpha"], name="config['alpha']", maximum=top)
     # 10 ** log10_alpha must be an alpha (and a float: 10.0 ** 400 overflows)

@@ -53,8 +53,11 @@ __all__ = [
 ]
 
 
-def max_alpha_of(env_id: str) -> float:
-    """The largest alpha the assist registered for ``env_id`` accepts (:attr:`Assist.max_alpha`)."""
+def max_alpha_of(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> float:
+    """The largest alpha the assist registered for ``env_id`` accepts (:attr:`Assist.max_alpha`); 1 under a
+    guide mode (``env_kwargs`` with ``mode`` one of :data:`GUIDE_MODES`: alpha is then a share)."""
+    if (env_kwargs or {}).get("mode") in GUIDE_MODES:
+        return 1.0
     return float(getattr(env_facts(env_id).assist, "max_alpha", Assist.max_alpha))
 
 

@@ -32,7 +32,11 @@ must get behind the block without knocking it, then push it onto the goal. Two r
 ``mode="jumpstart"`` and ``mode="blend"``
     The waypoint controller as a guide (:data:`~assistrl.assist.core.GUIDE_MODES`, docs/assist.md): its
     action is the waypoint nudge on a zero action at :attr:`FetchPushAssist.guide_gain` (10), and alpha
-    is its share in [0, 1].
+    is its share in [0, 1]. One thing the guide adds to the waypoint controller: once the block is on the
+    goal (within ``AT_GOAL`` = 0.04 m) it retreats, to ``R_RETREAT`` = 0.15 m from the block on the
+    gripper's side and ``LIFT`` above it, so that a learner who takes over then does not knock the block
+    off (against a policy of random signs after a hand-over at alpha 0.9 it keeps 1.00 of 20 episodes
+    at the goal, 0.75 without it; docs/assist.md).
 
 ``mode="force"``
     A force on the block toward the goal, a critically damped spring of stiffness proportional to
@@ -73,6 +77,12 @@ PUSH_MODES = ("waypoint", "force", *GUIDE_MODES)
 STAGES = ("lift", "over", "down", "push")
 
 LIFT = 0.08
+#: the guide's retreat (guide modes only): once the block is within ``AT_GOAL`` of the goal (the
+#: environment's success distance, 0.05 m, less a margin) the guide draws the gripper away from the block,
+#: to ``R_RETREAT`` from it horizontally on the gripper's side and ``LIFT`` above it, so that the
+#: learner's first steps after a hand-over do not knock a pushed block off its goal
+AT_GOAL = 0.04
+R_RETREAT = 0.15
 R_PRE = 0.06
 R_PUSH = 0.03
 TOL = 0.015
@@ -177,6 +187,9 @@ class FetchPushAssist(Assist):
         grip, block, goal = self._points(self._obs)
         if self.mode == "waypoint":
             target = self._advance(grip, block, goal)
+            if self.guide is not None and float(np.linalg.norm(block - goal)) < AT_GOAL:
+                target = block - R_RETREAT * self._direction(grip, block)
+                target[2] = block[2] + LIFT
         else:
             target = block - R_PRE * self._direction(block, goal)
         self.block_force = np.zeros(3, dtype=np.float64)

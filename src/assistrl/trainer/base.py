@@ -135,13 +135,25 @@ class Population:
     :param device: where every tensor lives: ``"cpu"`` (default), ``"cuda"``, ``"cuda:N"``, ``"auto"``
         (cuda when ``torch.cuda.is_available()``, else cpu) or a ``torch.device``; a GPU this machine
         does not have is refused (ValueError, one line)
+
+    Two class attributes say what a learner sees of an assist's guide (``mode="jumpstart"`` or
+    ``"blend"``, docs/assist.md): :attr:`sees_guide_steps` (False: a jump-start guide's steps run inside
+    each reset, so the learner's episode starts at the handover, as PPO's must) and
+    :attr:`records_executed` (True: the training environments keep each step's executed action in
+    ``venv.bufs["executed"]``, for a learner that stores what ran, as DDPG and TD3 do with
+    ``replay_action = "executed"``); a subclass may set either before calling ``__init__``.
     """
+
+    #: whether the learner sees a jump-start guide's steps as steps of its own (see the class docstring)
+    sees_guide_steps: bool = True
+    #: whether the training environments keep each step's executed action (see the class docstring)
+    records_executed: bool = False
 
     def __init__(self, env: str | EnvSpec, population: int, num_envs: int, seed: int = 0, num_workers: int = 0,
                  eval_episodes: int = 10, deterministic_eval: bool = True, env_kwargs: dict | None = None,
                  members: Sequence[int] | None = None, device: str | torch.device = "cpu"):
         if isinstance(env, str):
-            env = EnvSpec(env, tuple(sorted((env_kwargs or {}).items())))
+            env = EnvSpec(env, tuple(sorted((env_kwargs or {}).items())), hide_guide=not self.sees_guide_steps)
         population = check_int("population", population, minimum=1)
         num_envs = check_int("num_envs", num_envs, minimum=1)
         eval_episodes = check_int("eval_episodes", eval_episodes, minimum=1)
@@ -162,7 +174,7 @@ class Population:
         self.eval_episodes = eval_episodes
         self.deterministic_eval = deterministic_eval
         self.venv = PopulationVecEnv(env, population * num_envs, num_workers=num_workers, autoreset=True,
-                                     record=True)
+                                     record=True, executed=self.records_executed)
         #: whether the training environments hold running episodes (False until the first iteration)
         self._envs_started = False
         #: the halves of each member's environments, stepped in turn (see PopulationVecEnv.set_groups)

@@ -41,6 +41,7 @@ from typing import Any, ClassVar, Literal, cast
 import numpy as np
 import torch
 
+from ..assist.core import GUIDE_MODES
 from ..validation import is_int
 from .base import Population
 from .buffers import ReplayBuffer
@@ -114,6 +115,12 @@ class OffPolicyConfig(AlgoConfig):
     normalize_obs: bool = False
     #: PBT exploit: the clone also takes its parent's replay buffer (else it keeps its own)
     exploit_copies_buffer: bool = True
+    #: the action replay stores with each transition: "executed", what the environment acted on (after the
+    #: assist and the clip to the action space: every stored transition is then one of the task without
+    #: assist, a guide's steps demonstrations), or "policy", the action the policy chose; None (the default)
+    #: is "executed" under a guide mode of the assist (``env_kwargs.mode`` "jumpstart" or "blend") and
+    #: "policy" otherwise, which keeps every run made before the option existed as it was
+    replay_action: Literal["executed", "policy"] | None = None
 
     def _name(self) -> str:
         return self.algo
@@ -181,6 +188,10 @@ class OffPolicyPopulation(Population):
                  env_kwargs: dict | None = None, members=None, device: str | torch.device = "cpu"):
         self.config = c = config or OffPolicyConfig()
         c.validate()
+        mode = dict(env.kwargs if isinstance(env, EnvSpec) else (env_kwargs or {})).get("mode")
+        #: whether replay stores the executed action (``replay_action``, resolved)
+        self.replay_executed = c.replay_action == "executed" or (c.replay_action is None and mode in GUIDE_MODES)
+        self.records_executed = self.replay_executed
         super().__init__(env, population, c.num_envs, seed=seed, num_workers=num_workers,
                          eval_episodes=eval_episodes, deterministic_eval=deterministic_eval, env_kwargs=env_kwargs,
                          members=members, device=device)
@@ -302,7 +313,8 @@ class OffPolicyPopulation(Population):
                     next_ag[done] = self._tensor(bufs["final_ag"]).view(P, N, -1)[done]
             # the buffer ends an episode at ``done``, and by itself where one was cut (a stored obs that is
             # not its stream's previous next_obs); episodes that run on across iterations stay whole
-            self.buffer.add(raw, nxt, a, rew, term.float(), done, next_ag)
+            stored = self._tensor(bufs["executed"]).view(P, N, -1).float() if self.replay_executed else a
+            self.buffer.add(raw, nxt, stored, rew, term.float(), done, next_ag)
             if c.noise == "ou" and done.any():
                 self._ou[done] = 0.0
             self.env_steps += N

@@ -132,6 +132,11 @@ class PPOConfig(AlgoConfig):
 class PPOPopulation(Population):
     """``P`` PPO agents trained side by side, each with its own alpha.
 
+    PPO learns only from its own steps: under a jump-start guide (``mode="jumpstart"``) the guide's steps
+    are part of the environment for it (``sees_guide_steps = False``: they run inside each reset, its
+    episode starts at the handover, and the time limit still counts them); under ``mode="blend"`` its
+    action's influence is scaled by ``1 - alpha``, a change of the dynamics like any assist's.
+
     ``diagnostics = False`` (class or instance attribute) skips the per-minibatch diagnostics
     (their metrics are then NaN); ``benchmarks/logging_overhead.py`` uses it to measure their cost.
 
@@ -153,6 +158,9 @@ class PPOPopulation(Population):
     :param device: where the members' tensors live (``"cpu"``, ``"cuda"``, ``"cuda:N"``, ``"auto"``;
         :class:`~assistrl.trainer.base.Population`)
     """
+
+    #: a jump-start guide's steps run inside each reset: PPO's rollouts hold its own steps only
+    sees_guide_steps = False
 
     def __init__(self, env: str | EnvSpec, population: int, config: PPOConfig | None = None, seed: int = 0,
                  num_workers: int = 0, eval_episodes: int = 10, deterministic_eval: bool = True,

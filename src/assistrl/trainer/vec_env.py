@@ -59,6 +59,9 @@ class EnvSpec:
     kwargs: tuple[tuple[str, Any], ...] = ()
     #: modules to import in each worker before building (e.g. one that registers a user assist)
     imports: tuple[str, ...] = ()
+    #: a learner that must not see a guide's steps (PPO): under ``mode="jumpstart"`` they run inside each
+    #: reset (``AssistWrapper.hide_guide``)
+    hide_guide: bool = False
 
     def build(self) -> gym.Env:
         import importlib
@@ -67,7 +70,10 @@ class EnvSpec:
             importlib.import_module(name)
         from ..assist import make
 
-        return make(self.env_id, alpha=0.0, **dict(self.kwargs))
+        env = make(self.env_id, alpha=0.0, **dict(self.kwargs))
+        if self.hide_guide:
+            env.hide_guide = True
+        return env
 
 
 @dataclass
@@ -136,6 +142,9 @@ class _WorkerEnvs:
         self.episode_no = np.zeros(n, dtype=np.int64)
         self.log_actions: list[list] = [[] for _ in range(n)]
         self.log_alphas: list[list[float]] = [[] for _ in range(n)]
+        # the alpha in force at each running episode's reset (a hidden jump-start guide acts inside it)
+        self.log_reset_alpha: list[float] = [0.0] * n
+        self.executed = "executed" in bufs
         self.goal_based = "ag" in bufs
         self.indices = indices
         self.bufs = bufs
@@ -157,6 +166,7 @@ class _WorkerEnvs:
     def reset(self, seeds: Sequence[int]) -> None:
         obs_buf = self.bufs["obs"]
         for j, (env, seed) in enumerate(zip(self.envs, seeds)):
+            self.log_reset_alpha[j] = float(env.alpha)
             obs, _ = env.reset(seed=int(seed))
             obs_buf[self.indices[j]] = flatten_obs(obs)
             if self.goal_based:
@@ -183,15 +193,19 @@ class _WorkerEnvs:
                 actions = np.asarray(acts, dtype=np.float64).reshape(len(acts), len(self.low))
             out.append({"base_seed": int(self.base_seed[j]), "episode_no": int(self.episode_no[j]),
                         "actions": actions, "alphas": np.asarray(self.log_alphas[j], dtype=np.float64),
-                        "ret": float(self.ret[j]), "len": int(self.len[j])})
+                        "ret": float(self.ret[j]), "len": int(self.len[j]),
+                        "reset_alpha": float(self.log_reset_alpha[j])})
         return out
 
     def set_state(self, states: Sequence[dict]) -> None:
         """Rebuild each environment from its recipe (:meth:`get_state`) by resetting and replaying."""
         for j, (env, st) in enumerate(zip(self.envs, states)):
             base, n = int(st["base_seed"]), int(st["episode_no"])
-            obs, _ = env.reset(seed=episode_seed(base, n))
             alpha_now = env.alpha
+            # the episode's reset under the alpha it had (a state saved before this was kept: the current one)
+            env.alpha = float(st.get("reset_alpha", alpha_now))
+            self.log_reset_alpha[j] = float(env.alpha)
+            obs, _ = env.reset(seed=episode_seed(base, n))
             actions = np.asarray(st["actions"])
             alphas = np.asarray(st["alphas"], dtype=np.float64)
             for a, al in zip(actions, alphas):
@@ -244,6 +258,8 @@ class _WorkerEnvs:
                 self.log_actions[j].append(action)
                 self.log_alphas[j].append(env.alpha)
             obs, r, term, trunc, info = env.step(action)
+            if self.executed:  # what the environment acted on (after the assist and the clip)
+                b["executed"][k] = info["executed_action"]
             ret[j] += r
             length[j] += 1
             rews[i], terms[i], truncs[i] = r, bool(term), bool(trunc)
@@ -258,6 +274,7 @@ class _WorkerEnvs:
                     b["final_ag"][k] = obs["achieved_goal"]
                 if autoreset:
                     self.episode_no[j] += 1
+                    self.log_reset_alpha[j] = float(env.alpha)
                     obs, _ = env.reset(seed=episode_seed(int(self.base_seed[j]), int(self.episode_no[j])))
                     flat = flatten_obs(obs)
                     if record:
@@ -399,10 +416,12 @@ class PopulationVecEnv:
     :param autoreset: reset ended environments at once (training) or leave them ended (evaluation)
     :param start_method: multiprocessing start method for the workers (default: fork where available)
     :param record: keep each running episode's recipe so that :meth:`get_state` can save it
+    :param executed: keep each step's executed action (``info["executed_action"]``: after the assist and
+        the clip to the action space) in ``bufs["executed"]`` (continuous actions only)
     """
 
     def __init__(self, spec: EnvSpec, num_envs: int, num_workers: int = 0, autoreset: bool = True,
-                 start_method: str | None = None, record: bool = False):
+                 start_method: str | None = None, record: bool = False, executed: bool = False):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.spec = spec
@@ -428,6 +447,8 @@ class PopulationVecEnv:
             "term": (np.bool_, (num_envs,)),
             "trunc": (np.bool_, (num_envs,)),
         }
+        if executed and not self.discrete:  # each step's executed action (info["executed_action"])
+            layout["executed"] = (np.float64, (num_envs, self.act_dim))
         if self.goal_based:
             self.goal_dim = int(np.prod(obs_space["desired_goal"].shape))
             layout["ag"] = (np.float32, (num_envs, self.goal_dim))
