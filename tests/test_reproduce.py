@@ -29,7 +29,7 @@ TINY = {"iterations": 3, "steps_per_iteration": 64, "eval_episodes": 1, "num_wor
 SLOW_PRESETS = {"adaptive", "adaptive-fetch", "fig1", "fig1-impulse", "fig1-plain", "fig2", "fig3-impulse",
                 "fig3-plain", "fig4", "fig5", "fig6", "push", "push-force", "her-reach", "her-push", "mountaincar",
                 "fig1-evidence", "push-evidence", "her-push-evidence", "fig5-evidence", "her-pick",
-                "mountaincar-discrete"}
+                "mountaincar-discrete", "fig1-evidence2", "her-push-guide", "her-pick-guide", "push-guide"}
 #: presets whose paper budget is not 60 iterations: her-reach is 20 iterations of 1,000 steps
 PAPER_ITERATIONS = {"her-reach": 20}
 
@@ -57,7 +57,7 @@ def test_paper_budget_matches_the_paper():
 
 #: the evidence reruns whose tiny run the tests leave to fig1-evidence: each is its base preset but for the PBT
 #: arm's rule (test_an_evidence_rerun_is_its_preset_but_for_the_rule), so one tiny run covers the route
-TINY_COVERED = {"push-evidence", "her-push-evidence", "fig5-evidence"}
+TINY_COVERED = {"push-evidence", "her-push-evidence", "fig5-evidence", "her-push-evidence2"}
 
 
 @pytest.mark.parametrize("figure", [pytest.param(f, marks=pytest.mark.slow) if f in SLOW_PRESETS else f
@@ -375,6 +375,35 @@ def test_an_evidence_rerun_is_its_preset_but_for_the_rule(rerun, base, budget):
             assert ours[arm].pop("eval_episodes") == 4
             theirs[arm].pop("eval_episodes")
     assert ours == theirs
+
+
+@pytest.mark.parametrize("budget", ["quick", "paper"])
+@pytest.mark.parametrize("rerun, base", [("fig1-evidence2", "fig1-evidence"),
+                                         ("her-push-evidence2", "her-push-evidence")])
+def test_a_windowed_evidence_rerun_is_its_evidence_preset_but_for_the_window(rerun, base, budget):
+    """Claims E5 and E6: the evidence rerun's spec with ``pbt.evidence_window = 3`` and nothing else."""
+    ours = {c.name: json.loads(_spec_key(c)) for c in preset_configs(rerun, budget)}
+    theirs = {c.name: json.loads(_spec_key(c)) for c in preset_configs(base, budget)}
+    assert ours["pbt"]["pbt"].pop("evidence_window") == 3 and theirs["pbt"]["pbt"].pop("evidence_window") == 1
+    assert ours == theirs
+
+
+@pytest.mark.parametrize("budget", ["quick", "paper"])
+@pytest.mark.parametrize("rerun, base", [("her-push-guide", "her-push"), ("her-pick-guide", "her-pick"),
+                                         ("push-guide", "push")])
+def test_a_guide_rerun_is_its_preset_but_for_the_guide_and_the_share(rerun, base, budget):
+    """Claims G1-G3: the pbt arm takes the jump-start guide and alpha as a share (uniform on [0.5, 1] at the
+    start, on [0, 1] after), names no selection rule, and keeps the rest of the spec; the no-assist arm is
+    the base preset's own."""
+    ours = {c.name: json.loads(_spec_key(c)) for c in preset_configs(rerun, budget)}
+    theirs = {c.name: json.loads(_spec_key(c)) for c in preset_configs(base, budget)}
+    assert ours["no-assist"] == theirs["no-assist"]
+    pbt, base_pbt = ours["pbt"], theirs["pbt"]
+    assert pbt.pop("env_kwargs") == {"mode": "jumpstart"} and base_pbt.pop("env_kwargs") == {}
+    mine, old = pbt.pop("pbt"), base_pbt.pop("pbt")
+    assert (mine["alpha_scale"], mine["init_low"], mine["low"], mine["high"]) == ("uniform", 0.5, 0.0, 1.0)
+    assert (old["alpha_scale"], old["high"]) == ("log", 20.0)
+    assert pbt == base_pbt
 
 
 @pytest.mark.slow

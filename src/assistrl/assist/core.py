@@ -323,8 +323,10 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if self.hide_guide and self.assist.guide == "jumpstart" and self._alpha > 0.0:
             limit = self._time_limit() or 1
             space: Any = self.action_space
+            base = self._unwrapped()
             for _ in range(min(handover_step(self._alpha, limit), limit - 1)):
-                obs, _, terminated, _, info = self.step(np.zeros(space.shape, space.dtype))
+                obs, _, terminated, _, info = self._guided_step(np.zeros(space.shape, space.dtype), self._alpha,
+                                                                self.assist, base)
                 if terminated:  # the guide ended the episode: the learner starts from its last state
                     break
             info = {k: v for k, v in info.items() if k not in ("executed_action", "guide_action", "guided")}
