@@ -19,7 +19,9 @@ from assistrl.analysis.selection import selection_signal
 from assistrl.pbt import (
     PBT,
     Evidence,
+    EvidenceWindow,
     PBTConfig,
+    better_on,
     paired_p_greater,
     paper_alpha_space,
     parent_is_better,
@@ -276,6 +278,54 @@ def test_an_evidence_run_copies_on_evidence_and_the_report_replays_every_copy(tm
     assert selection_signal(load_run(edited)).by_index == 1
 
 
+@pytest.mark.parametrize("damage", ["none", "no-episodes", "member-out", "parent-out", "parent-empty", "nan"])
+def test_a_windowed_run_is_replayed_as_it_ran_and_damaged_evidence_is_named(tmp_path, capsys, damage):
+    """Under pbt.evidence_window = 3 selection.csv counts the pooled episodes and the report's replay pools
+    them as the run did (every copy by evidence). Damaged evidence is said, never miscounted nor a
+    traceback: no episodes.csv leaves the copies unreplayed; a bad member, parent or value is one line
+    naming the file and the line."""
+    from assistrl.cli import main
+
+    spec = dict(PPO, iterations=5, eval_episodes=8, pbt={"selection": "evidence", "evidence_window": 3})
+    folder = assistrl.train(spec, tmp_path / "run", progress=False, tensorboard=False).path
+    sel = pd.read_csv(folder / "selection.csv")
+    tested = sel[sel.decided != "failed"]
+    assert (tested["member_episodes"] >= 4).all() and (tested["member_episodes"] > 4).any()
+    copies = int((sel.decided == "evidence").sum())
+    if damage == "none":
+        sig = selection_signal(load_run(folder))
+        assert sig.by_evidence == copies and sig.by_index == 0 and sig.unreplayed == 0
+        return
+    table = pd.read_csv(folder / "selection.csv", dtype=str, keep_default_na=False)
+    episodes = pd.read_csv(folder / "episodes.csv", dtype=str, keep_default_na=False)
+    row = table.index[table["decided"] == "evidence"]
+    if damage == "no-episodes":
+        (folder / "episodes.csv").unlink()
+        sig = selection_signal(load_run(folder))
+        assert sig.by_evidence == 0 and sig.by_index == 0 and sig.unreplayed == copies
+        assert main(["report", str(folder)]) == 0
+        assert f"{copies} not replayed (episodes.csv lacks the episodes of their step)" in \
+            (folder / "REPORT.md").read_text()
+        return
+    if damage == "member-out":
+        episodes.loc[0, "member"] = "9"
+        episodes.to_csv(folder / "episodes.csv", index=False)
+        needle = "episodes.csv, line 2: member 9"
+    elif damage == "nan":
+        episodes["return"] = "nan"
+        episodes.to_csv(folder / "episodes.csv", index=False)
+        needle = "cannot be replayed"
+    else:
+        assert len(row), "the tiny run copied nothing to damage"
+        table.loc[row[0], "parent"] = "99" if damage == "parent-out" else ""
+        table.to_csv(folder / "selection.csv", index=False)
+        needle = f"selection.csv, line {row[0] + 2}: parent = "
+    capsys.readouterr()
+    assert main(["report", str(folder)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and "Traceback" not in err[0], err
+
+
 @pytest.mark.slow
 def test_an_evidence_run_is_the_same_resumed_and_on_two_shards(tmp_path):
     from assistrl.executors import ExecutorSpec
@@ -309,3 +359,72 @@ def test_the_default_rule_is_evidence_with_enough_episodes_and_a_recorded_spec_k
     assert ExperimentConfig().to_dict()["pbt"]["selection"] == "evidence"
     with pytest.raises(ValueError, match="eval_episodes = 3 is not allowed: must be >= 4"):
         ExperimentConfig(eval_episodes=3, pbt={"selection": "evidence"})
+
+
+# -- the evidence window: its false-copy rate and its power (benchmarks/selection_power.py) --------------
+
+def _power_module():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "selection_power.py"
+    spec = importlib.util.spec_from_file_location("assistrl_selection_power", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("kind", ["goal", "returns"])
+@pytest.mark.parametrize("window", [1, 3])
+def test_equal_members_are_copied_in_at_most_level_of_the_decisions(kind, window):
+    """16 equal members for 400 iterations under PBT.step (4 bottom members each: 1,600 decisions): the
+    share that copied stays within the level, allowing three standard errors of the estimate."""
+    share, n = _power_module().population_false_rate(kind, 10, window, 400, seed=11)
+    assert n == 1600
+    assert share <= 0.05 + 3 * (0.05 * 0.95 / n) ** 0.5
+
+
+@pytest.mark.parametrize("window", [1, 3])
+def test_on_a_goal_environment_each_of_the_two_tests_runs_at_half_the_level(window):
+    """Equal members that never succeed: only the final-distance test can copy, at level / 2 = 0.025. Run at
+    the full level it would copy about 0.05 of the time, which this bound (three standard errors above
+    0.025) refuses."""
+    m = _power_module()
+    rng = np.random.default_rng(5)
+    copies = trials = 0
+    for _ in range(1500):
+        w = EvidenceWindow(window)
+        for it in range(window):
+            w.add(it, m.goal_episodes(rng, [0.0, 0.0], 10))
+        a, b = w.pooled(0, 1, window - 1, "paired")
+        copies += better_on(a, b, 0.05, "paired")[0]
+        trials += 1
+    assert copies / trials <= 0.025 + 3 * (0.025 * 0.975 / trials) ** 0.5
+
+
+def test_the_window_finds_a_truly_better_parent_as_often_as_the_benchmark_says():
+    """0.45 against 0.10 at eval_episodes = 10: the benchmark gives power 0.12 without a window and 0.83
+    with a window of 3; 500 trials each land within four standard errors of those."""
+    m = _power_module()
+    rng = np.random.default_rng(7)
+    one = m.pair_rate("goal", True, 10, 1, 500, rng)
+    three = m.pair_rate("goal", True, 10, 3, 500, rng)
+    se = (0.25 / 500) ** 0.5
+    assert abs(one - 0.122) <= 4 * se and abs(three - 0.831) <= 4 * se
+    assert three >= 0.6
+
+
+def test_a_copy_restarts_the_childs_window_and_the_paired_test_pools_shared_iterations():
+    ev = [Evidence(np.arange(8, dtype=float).reshape(2, 4) + it) for it in range(3)]
+    w = EvidenceWindow(3)
+    for it, e in enumerate(ev):
+        w.add(it, e)
+    assert w.iterations(0, 2) == [0, 1, 2]
+    w.copied(1, 0)  # member 1 took another's weights after iteration 0
+    assert w.iterations(1, 2) == [1, 2]
+    a, b = w.pooled(0, 1, 2, "paired")
+    assert a.episodes == b.episodes == 4 + 2  # iteration 1 whole, iteration 2's test half
+    a, b = w.pooled(0, 1, 2, "welch")
+    assert (a.episodes, b.episodes) == (4 + 4 + 2, 4 + 2)
+    w.add(3, ev[0])
+    assert w.iterations(0, 3) == [1, 2, 3]  # the window keeps 3 iterations

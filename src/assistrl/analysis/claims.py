@@ -101,6 +101,17 @@ CLAIMS: dict[ClaimId, tuple[str, str]] = {
            "index."),
     "E6": ("fig1-evidence2", "PBT's evidence rule with a window of 3 iterations: claims 1 and 2 still hold on "
            "LunarLander with it."),
+    "G1": ("her-push-guide",
+           "Training wheels that hold: on sparse FetchPush, TD3 + HER with PBT over the jump-start guide's share "
+           "(pbt) ends with a top-half success >= 0.6, at least 0.3 above no assist (no-assist)."),
+    "G2": ("her-pick-guide",
+           "Training wheels that hold: on sparse FetchPickAndPlace, TD3 + HER with PBT over the jump-start guide's "
+           "share (pbt) ends with a top-half success >= 0.3, at least 0.2 above no assist (no-assist)."),
+    "G3": ("push-guide",
+           "Training wheels that hold: on sparse FetchPush, PPO with PBT over the jump-start guide's share (pbt) "
+           "ends with a top-half success >= 0.3, at least 0.2 above no assist (no-assist)."),
+    "W": ("her-push-guide (+her-pick-guide, push-guide)",
+          "The wheels hold: training episodes at a guide share >= 0.9 succeed in >= 0.8 of them (train_success)."),
     "E4": ("fig5-evidence",
            "PBT's evidence rule: claims 6 and 8 re-read on sparse FetchReach, with the share of the schedule's "
            "moves that evidence decided."),

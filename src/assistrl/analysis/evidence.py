@@ -32,6 +32,7 @@ from .claims import (
     claim_7,
     claim_8,
 )
+from .guide_claims import GUIDE_FIGURES, claim_g, claim_w, guided_train_success
 from .io import RunData, base_figure, group_by_figure
 from .selection import selection_signal
 from .selection_claims import SELECTION_FIGURES, claim_e1, claim_e2, claim_e3, claim_e4, claim_e5, claim_e6
@@ -345,10 +346,26 @@ def _check_e(c: ClaimInputs) -> list[ClaimResult]:
     return out
 
 
+def _check_g(c: ClaimInputs) -> list[ClaimResult]:
+    """Claims G1-G3, each a row only when its figure ran, and W when one of their figures ran."""
+    out: list[ClaimResult] = []
+    readings = {}
+    for n, fig in GUIDE_FIGURES.items():
+        if fig not in c.figs:
+            continue
+        run = c.variant("pbt", fig)
+        out.append(claim_g(n, _top_half_final_success(run), _top_half_final_success(c.variant("no-assist", fig))))
+        if run is not None and "train_success" in run.columns:
+            readings[fig] = guided_train_success(run.grid("alpha"), run.grid("train_success"))
+    if out:
+        out.append(claim_w(readings, [f for f in GUIDE_FIGURES.values() if f in c.figs]))
+    return out
+
+
 #: The claims table's checks, in the order of its rows: each takes the inputs and returns its rows.
 CHECKS: tuple[Callable[[ClaimInputs], list[ClaimResult]], ...] = (
     _checks_1_2, _check_3, _check_4, _check_5, _check_6, _check_7, _check_8, _check_b1, _check_b2, _check_b3,
-    _check_b4, _check_b5, _check_e,
+    _check_b4, _check_b5, _check_e, _check_g,
 )
 
 

@@ -26,6 +26,7 @@ from .beyond import BEYOND_RULES
 from .claims import CLAIM_DEFINITIONS, CLAIMS, HELD, NOT_HELD, NOT_RUN, RETURN_MARGIN, ClaimResult
 from .evidence import Figures, evaluate_claims
 from .fmt import md_cell
+from .guide_claims import GUIDE_RULES
 from .io import PathArg, base_figure, group_by_figure, load_figure_meta, load_runs
 from .plots import PlotFile, plot_figures
 from .readings import readings_section
@@ -302,7 +303,7 @@ def write_report(
     lines += ["## How the numbers are computed", "", definitions, "", CLAIM_DEFINITIONS]
     # the rules of the claims beyond the paper that have a row here, in claim order
     present = {r.number for r in claims}
-    for rules in (BEYOND_RULES, SELECTION_RULES):
+    for rules in (BEYOND_RULES, SELECTION_RULES, GUIDE_RULES):
         shown = "".join(text for n, text in rules.items() if n in present)
         if shown:
             lines += ["", shown]
