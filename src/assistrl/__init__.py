@@ -26,7 +26,18 @@ from .assist import (
 )
 from .errors import AssistRLError
 
-__version__ = "0.1.0"
+
+def _version() -> str:
+    """The installed distribution's version (its metadata, what ``pip show assistrl`` prints)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("assistrl")
+    except PackageNotFoundError:  # a source tree on sys.path without an install
+        return "0+unknown"
+
+
+__version__ = _version()
 
 __all__ = [
     "ActionAssist",
@@ -67,3 +78,9 @@ def __getattr__(name: str) -> object:
 
         return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(f"module 'assistrl' has no attribute {name!r}")
+
+# the plugins of installed packages (the entry-point group "assistrl.plugins"): in every process that
+# imports assistrl, so a fresh shell, a spawn shard and a Ray actor all see their extensions
+from .plugins import load_entry_points as _load_entry_points  # noqa: E402
+
+_load_entry_points()

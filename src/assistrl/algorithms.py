@@ -29,7 +29,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Algorithm", "algorithm", "algorithm_names", "register_algorithm", "unregister_algorithm"]
+__all__ = ["Algorithm", "algorithm", "algorithm_names", "builtin_algorithms", "register_algorithm",
+           "unregister_algorithm"]
 
 
 def _resolve(target: Any) -> Any:
@@ -183,6 +184,11 @@ def unregister_algorithm(name: str) -> None:
     if name in _BUILTIN:
         raise ValueError(f"algo = {name!r} is built in and cannot be unregistered")
     _REGISTRY.pop(name, None)
+
+
+def builtin_algorithms() -> frozenset[str]:
+    """The names of the package's own algorithms."""
+    return _BUILTIN
 
 
 def algorithm_names() -> tuple[str, ...]:

@@ -38,6 +38,8 @@ def _train_overrides(args: argparse.Namespace, file_algo: str | None = None) -> 
     else PPO.
     """
     over: dict = {}
+    if getattr(args, "plugins", None):
+        over["plugins"] = list(args.plugins)
     for flag in _SPEC_FLAGS:
         value = getattr(args, _dest(flag))
         if value is None:
@@ -225,6 +227,25 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_import(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--import", action="append", dest="plugins", metavar="MODULE",
+                   help="import MODULE first (repeatable): a plugin that registers an algorithm, a schedule or an "
+                        "assisted environment; config.json records it, so every process of the run imports it "
+                        "again (installed plugins, the entry points 'assistrl.plugins', load by themselves)")
+
+
+def _preimport(argv: list[str] | None) -> None:
+    """Import the ``--import`` modules of ``argv`` before the parser is built: the flags of a plugin's
+    schedule options are derived from the registry, so the plugin must be imported first."""
+    from .plugins import import_plugins
+
+    args = sys.argv[1:] if argv is None else list(argv)
+    names = [args[i + 1] for i, a in enumerate(args[:-1]) if a == "--import"]
+    names += [a.split("=", 1)[1] for a in args if a.startswith("--import=")]
+    if names:
+        import_plugins(names, "--import")
+
+
 def _add_train(sub) -> None:
     p = sub.add_parser("train", help="train a population with an assist schedule (PBT by default)",
                        description="Train a population on an assisted environment. Defaults: the paper's "
@@ -233,6 +254,7 @@ def _add_train(sub) -> None:
     p.add_argument("--config", help="a TOML spec; flags given here override it")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
     p.add_argument("--out", help="run folder (default runs/NAME-ENV-TIME)")
+    _add_import(p)
     from .spec import spec_flags
 
     _SPEC_FLAGS[:] = spec_flags()
@@ -279,6 +301,10 @@ def _add_train(sub) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="assistrl", description="Assist curricula for deep reinforcement learning.")
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"assistrl {__version__}",
+                        help="print the installed version and exit")
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error (also: ASSISTRL_DEBUG=1)")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_train(sub)
@@ -374,6 +400,11 @@ def main(argv: list[str] | None = None) -> int:
 
     from .errors import one_line, user_errors
 
+    try:
+        _preimport(argv)
+    except ValueError as exc:
+        print(f"assistrl: error: {one_line(exc)}", file=sys.stderr)
+        return 2
     parser = build_parser()
     args = parser.parse_args(argv)
     debug = getattr(args, "debug", False) or os.environ.get("ASSISTRL_DEBUG", "") not in ("", "0")

@@ -24,10 +24,11 @@ def user_errors() -> tuple[type[BaseException], ...]:
     """The exceptions that are the user's to fix, told in one line (:func:`one_line`), never a traceback:
     bad values (``ValueError``, :class:`AssistRLError` among them), missing or existing files, a run
     folder in use, Ray missing, the operating system's errors and running out of memory."""
-    from .executors.ray import RayUnavailable
+    from .executors.ray import RayUnavailable, ShardLost
     from .runfolder import RunFolderBusy
 
-    return (ValueError, FileNotFoundError, FileExistsError, RayUnavailable, RunFolderBusy, OSError, MemoryError)
+    return (ValueError, FileNotFoundError, FileExistsError, RayUnavailable, ShardLost, RunFolderBusy, OSError,
+            MemoryError)
 
 
 #: the errors of a write that the OS reports (a full disk or quota, a read-only, unwritable or vanished

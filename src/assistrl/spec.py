@@ -45,9 +45,9 @@ from typing import Annotated, Any, Literal, NoReturn, cast
 from pydantic import BeforeValidator, Field, field_validator, model_validator
 
 from . import schedules as sched
-from .algorithms import Algorithm, algorithm, algorithm_names
+from .algorithms import Algorithm, algorithm, algorithm_names, builtin_algorithms
 from .assist import assisted_env_ids
-from .assist.core import max_alpha_of
+from .assist.core import is_builtin_env, max_alpha_of
 from .curriculum import Curriculum, PBTCurriculum, ScheduleCurriculum
 from .lineage import best_final_member, lineage_trace
 from .pbt import PBT, PBTConfig
@@ -520,6 +520,10 @@ class ExperimentConfig(SpecModel):
                                  json_schema_extra={"flag": None})
     td3: dict[str, Any] = Field({}, description="TD3 hyperparameters (fields of OffPolicyConfig)",
                                 json_schema_extra={"flag": None})
+    plugins: list[str] = Field([], description=(
+        "modules imported before the spec is read, which register algorithms, schedules or assists (assistrl "
+        "train --import MODULE); config.json also lists the modules that define the run's own extensions, so "
+        "that every process of the run imports them (assistrl.plugins)"), json_schema_extra={"flag": None})
     algo_tables: dict[str, dict[str, Any]] = Field({}, description=(
         "the options tables of registered algorithms beyond the built-in three, by name (a spec writes each as "
         "its own table, [name])"), json_schema_extra={"flag": None})
@@ -557,6 +561,14 @@ class ExperimentConfig(SpecModel):
         (or, for a recorded config.json, drop them: they were never used)."""
         if isinstance(data, ExperimentConfig):
             return data
+        if isinstance(data, dict) and data.get("plugins"):
+            # before anything else: the plugins register the names the rest of the spec uses
+            from .plugins import import_plugins
+
+            plugins = data["plugins"]
+            if not isinstance(plugins, (list, tuple)):
+                raise ValueError(f"plugins = {plugins!r} is not allowed: must be a list of module names")
+            import_plugins(plugins, "the spec's plugins")
         if not isinstance(data, dict):
             raise ValueError(f"the spec must be a table of fields, got {type(data).__name__} {data!r}")
         if "options" in data:  # the model's own field, not a key of the flat spec
@@ -603,7 +615,24 @@ class ExperimentConfig(SpecModel):
         table.pop("steps_per_iteration", None)
         table.pop("algo", None)
         out[self.algo] = table
+        plugins = self.run_plugins()
+        if plugins:  # only then: a run without extensions keeps the config.json it always had
+            out["plugins"] = plugins
         return out
+
+    def run_plugins(self) -> list[str]:
+        """The modules another process of this run must import (:mod:`assistrl.plugins`): those the spec
+        names, then those that define its algorithm, schedule and assist when they are not built in."""
+        from .assist import env_facts
+        from .plugins import extension_modules
+
+        descriptor = self.algorithm
+        options = type(self.options)
+        facts = env_facts(self.env)
+        found = extension_modules(descriptor if descriptor.name not in builtin_algorithms() else None,
+                                  options if self.schedule not in _BUILTIN_SCHEDULES else None,
+                                  facts.assist if not is_builtin_env(self.env) else None)
+        return list(dict.fromkeys([*self.plugins, *found]))
 
     @classmethod
     def from_dict(cls, d: Any, source: str | None = None, recorded: bool = False) -> ExperimentConfig:

@@ -261,6 +261,10 @@ def load_run(path: PathArg) -> RunData:
     if missing:
         raise FileNotFoundError(f"{p} is not a run folder: missing {' and '.join(missing)}")
     config = read_run_config(p)
+    if config.get("plugins"):  # the run's own extensions: its algorithm's diagnostics, its env's threshold
+        from ..plugins import import_plugins
+
+        import_plugins(config["plugins"], f"{p / CONFIG_FILE}")
     cols = read_results_columns(p, required=RESULT_COLUMNS)
     # the other tables are checked now too, so that a damaged one is refused before anything is drawn
     read_lineage_table(p)

@@ -447,6 +447,11 @@ def mark_builtins() -> None:
     _BUILTIN_OPTIONS = frozenset(o for f in _REGISTRY.values() for o in f.options)
 
 
+def is_builtin_env(env_id: str) -> bool:
+    """Whether ``env_id``'s assist is the package's own."""
+    return _bare(env_id) in _BUILTIN_ENVS
+
+
 def _bare(env_id: str) -> str:
     """``env_id`` without the ``assistrl/`` of its Gymnasium registration."""
     return env_id[len("assistrl/"):] if isinstance(env_id, str) and env_id.startswith("assistrl/") else env_id

@@ -277,6 +277,20 @@ def _gpu_share(device: str, cluster_gpus: float, actors: int) -> tuple[float, st
     return min(1.0, cluster_gpus / actors), "cuda"
 
 
+class ShardLost(RuntimeError):
+    """A Ray actor died again after its restarts (one line: which shard, and why, as far as Ray says)."""
+
+
+def _cause_line(exc: BaseException) -> str:
+    """The last ``SomeError: message`` line of a Ray error's text (the actor's own exception, when Ray
+    carried it), else the error's first line."""
+    import re
+
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    found = [ln for ln in lines if re.match(r"^[A-Za-z_][\w.]*(Error|Exception|Exit): ", ln)]
+    return (found[-1] if found else (lines[0] if lines else type(exc).__name__))[:500]
+
+
 class ShardActor:
     """The body of one Ray actor: a stacked population of members ``members`` (a public class so that
     tests can run it without Ray)."""
@@ -399,7 +413,10 @@ class RayExecutor(ShardedExecutor):
             try:
                 return self.ray.get(ref)
             except Exception as exc:  # Ray wraps the actor's failure
-                if not self._dead(exc) or attempt == MAX_RESTARTS:
+                if self._dead(exc) and attempt == MAX_RESTARTS:
+                    raise ShardLost(f"the Ray actor of shard {k} died {MAX_RESTARTS + 1} times in {method}() and "
+                                    f"is not restarted again: {_cause_line(exc)}") from exc
+                if not self._dead(exc):
                     raise
                 time.sleep(0.5 * attempt)
                 self._restart(k)
