@@ -15,6 +15,8 @@ from assistrl.assist.mountain_car import car_options
 PICK_IDS = ("FetchPickAndPlace-v4", "FetchPickAndPlaceDense-v4")
 #: the keys the assist wrapper adds to the environment's own info
 OWN_KEYS = {"alpha", "assist", "stage"}
+#: a step's info also says what the environment acted on (the action after the assist and the clip)
+STEP_KEYS = OWN_KEYS | {"executed_action"}
 
 
 def _same(a, b) -> bool:
@@ -47,7 +49,8 @@ def test_pick_at_alpha_zero_is_bit_identical_to_gymnasium_robotics(env_id):
             o2, r2, t2, u2, i2 = theirs_env.step(a.copy())
             steps += 1
             assert _same(o1, o2) and r1 == float(r2) and (t1, u1) == (t2, u2)
-            assert i1.keys() - i2.keys() == OWN_KEYS and _same({k: i1[k] for k in i2}, i2)
+            assert i1.keys() - i2.keys() == STEP_KEYS and _same({k: i1[k] for k in i2}, i2)
+            assert np.array_equal(i1["executed_action"], np.clip(a.astype(np.float64), -1, 1))
             assert not np.any(i1["assist"])
             if u2 or t2:
                 break
@@ -176,7 +179,7 @@ def _one_line_error(fn, pattern: str) -> str:
 
 def test_bad_readings_stage_options_and_alphas_are_refused_in_one_line():
     _one_line_error(lambda: assistrl.make("FetchPickAndPlace-v4", mode="force"),
-                    r"mode must be one of \('waypoint',\), got 'force'")
+                    r"mode must be one of \('waypoint', 'jumpstart', 'blend'\), got 'force'")
     low, high = OVER_HEIGHT_RANGE
     for bad in (0.01, 0.3, -1.0, float("nan"), "high", True):
         _one_line_error(lambda bad=bad: assistrl.make("FetchPickAndPlace-v4", over_height=bad),

@@ -74,7 +74,7 @@ def _zero_policy_success(env_id: str, alpha: float, seeds=range(20), **kw) -> fl
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("mode", PUSH_MODES)
+@pytest.mark.parametrize("mode", ("waypoint", "force"))  # the additive readings: alpha is a gain
 def test_a_zero_policy_pushes_the_block_onto_the_goal_at_some_alpha_in_range(mode):
     # docs/assist.md: success 1.00 at alpha 10 in both readings (python docs/measure_assist.py --only push)
     assert 10.0 <= FetchPushAssist.max_alpha
@@ -102,7 +102,7 @@ def test_the_mountain_car_keeps_and_observes_its_own_velocity():
     np.testing.assert_allclose(obs2[0], x + shift + v_own, rtol=1e-5)
 
 
-@pytest.mark.parametrize("mode", PUSH_MODES)
+@pytest.mark.parametrize("mode", ("waypoint", "force"))  # the additive readings (guides: test_guide.py)
 def test_push_info_carries_the_stage_and_the_assist_and_the_env_keeps_its_reward(mode):
     env = assistrl.make("FetchPush-v4", alpha=10.0, mode=mode)
     obs, info = env.reset(seed=1)
@@ -146,7 +146,7 @@ def test_the_waypoint_path_goes_over_the_block_then_behind_it():
 def test_bad_readings_and_alphas_are_refused_in_one_line():
     with pytest.raises(ValueError, match="mode must be one of"):
         assistrl.make("FetchPush-v4", mode="magnet")
-    with pytest.raises(ValueError, match="does not take the options"):
+    with pytest.raises(ValueError, match="mode = 'force' is not allowed: must be one of additive, jumpstart, blend"):
         assistrl.make("FetchReach-v4", mode="force")  # no block to push
     with pytest.raises(ValueError, match="at most 20"):
         assistrl.make("FetchPush-v4").alpha = 25.0

@@ -104,7 +104,7 @@ def test_every_field_has_a_flag_or_goes_through_set():
     paths = {f.path for f in flags.values()}
     for name in ExperimentConfig.spec_keys():
         settable_by_set = name in ("figure", "env_kwargs", "eval_deterministic", "ppo", "ddpg", "td3", "pbt",
-                                   "adaptive")
+                                   "adaptive", "plugins")  # plugins: --import MODULE
         assert (name,) in paths or settable_by_set, name
     for name in PBTConfig.model_fields:
         assert ("pbt", name) in paths
