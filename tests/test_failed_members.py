@@ -79,6 +79,7 @@ def test_a_run_whose_every_member_fails_stops_in_one_line(tmp_path, capsys):
     assert main(["train", *FLAGS, "--learning-rate", "1e30", "--out", str(out)]) == 2
     line = one_line(capsys)
     assert line.startswith("assistrl train: error: every member has failed by iteration 0 of repeat 0"), line
+    assert "(member 0: its tensor '" in line and "values not finite)" in line, line  # which tensor, which value
     table = rows(out)
     assert list(table[0])[-1] == "failed" and {r["failed"] for r in table} == {"1"}
     assert {r["eval_return"] for r in table} == {""}

@@ -437,7 +437,7 @@ class _Driver:
         self.done += 1
         _tick(self.bar, self.cfg, repeat, i, ev.mean_return, alphas, failed)
         if failed.all():
-            raise RunFailed(_all_failed(repeat, i))
+            raise RunFailed(_all_failed(repeat, i, getattr(stats, "failed_why", None)))
 
 
 class RunFailed(ValueError):
@@ -453,10 +453,12 @@ def failed_members(stats: Any, ev: Any) -> np.ndarray:
     return failed | ~np.isfinite(np.asarray(ev.mean_return, dtype=float))
 
 
-def _all_failed(repeat: int, i: int) -> str:
-    return (f"every member has failed by iteration {i} of repeat {repeat} (their loss, weights or returns are not "
-            "finite; results.csv marks each in its failed column): the run stops here. Lower the learning rate "
-            "(or the assist) and start a new run")
+def _all_failed(repeat: int, i: int, why: Any = None) -> str:
+    first = next((f"member {m}: {w}; " for m, w in enumerate(why or []) if w), "")
+    return (f"every member has failed by iteration {i} of repeat {repeat} ({first}their loss, weights or returns "
+            "are not finite; results.csv marks each in its failed column): the run stops here. A learning rate or "
+            "an assist too large makes the numbers diverge; an algorithm of your own must keep every float tensor "
+            "of _member_tensors finite (a sentinel such as -inf marks the member failed)")
 
 
 def _check_device(device: str, executor: ExecutorSpec) -> None:

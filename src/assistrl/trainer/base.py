@@ -61,6 +61,9 @@ class IterationStats:
     #: which members have failed (non-finite weights, optimiser state or training returns; see
     #: ``Population._mark_failed``), after this iteration's update
     failed: np.ndarray | None = None
+    #: per member, why it failed when it did (which tensor, which value; or the training return), ""
+    #: for a healthy member
+    failed_why: list[str] | None = None
 
 
 @dataclass
@@ -190,6 +193,8 @@ class Population:
         self.env_steps = np.zeros(population, dtype=np.int64)
         #: members whose weights, optimiser state or experience became non-finite (see :meth:`_mark_failed`)
         self.failed = np.zeros(population, dtype=bool)
+        #: per member, why it failed (:meth:`_mark_failed`), "" while it has not
+        self.failed_why: list[str] = [""] * population
         #: every member's own random streams (``rng.py``)
         self.rng = MemberRNG(self.seed, members, device=self.device)
         #: the algorithm's diagnostics of the last iteration, per member (set by ``_rollout_and_update``)
@@ -223,6 +228,7 @@ class Population:
         stats = self._summarise(episodes)
         stats.train_return[self.failed] = np.nan
         stats.failed = self.failed.copy()
+        stats.failed_why = [w if f else "" for w, f in zip(self.failed_why, self.failed)]
         elapsed = time.perf_counter() - t0
         stats.metrics = {**self.metrics, **self._stage_metric(episodes),
                          "steps_per_s": np.full(self.P, (int(self.env_steps.sum()) - steps0) / max(elapsed, 1e-9))}
@@ -384,10 +390,29 @@ class Population:
         stay its own (members are independent in every stacked operation, so NaN does not spread), and
         its actions are made finite before they reach an environment."""
         bad = ~self._finite_members()
+        why: dict[int, str] = {int(m): self._why_not_finite(int(m)) for m in np.flatnonzero(bad & ~self.failed)}
         for ep in episodes:
+            m = int(ep.env_index // self.N)
             if not math.isfinite(ep.ret):
-                bad[ep.env_index // self.N] = True
+                bad[m] = True
+                if not self.failed[m] and m not in why:
+                    why[m] = f"a training episode's return is {ep.ret} (the environment's rewards are not finite)"
+        for m, text in why.items():
+            self.failed_why[m] = text
         self.failed |= bad
+
+    @torch.no_grad()
+    def _why_not_finite(self, m: int) -> str:
+        """Which of member ``m``'s tensors (:meth:`_member_tensors`) holds a value that is not finite, and one
+        such value."""
+        for name, t in self._member_tensors().items():
+            if t.is_floating_point() and t.dim() >= 1:
+                part = t[m].reshape(-1)
+                bad = ~torch.isfinite(part)
+                if bool(bad.any()):
+                    return (f"its tensor {name!r} holds {float(part[bad][0])} ({int(bad.sum())} of {part.numel()} "
+                            "values not finite)")
+        return "its tensors are not finite"
 
     def set_member_state(self, i: int, state: dict[str, torch.Tensor]) -> None:
         """Overwrite member ``i``'s complete state with ``state`` (from :meth:`get_member_state`; its
@@ -400,6 +425,7 @@ class Population:
         for k, t in tensors.items():
             t[i].copy_(state[k])
         self.failed[i] = not bool(self._finite_members()[i])
+        self.failed_why[i] = self._why_not_finite(i) if self.failed[i] else ""
 
     def copy_member(self, src: int, dst: int) -> None:
         """Make member ``dst`` an exact copy of member ``src`` (PBT's exploit), in place."""
@@ -479,6 +505,7 @@ class Population:
         self.env_steps = to_numpy(state["env_steps"]).astype(np.int64).copy()
         self.set_alphas(state["alphas"].tolist())
         self.failed = to_numpy(state["failed"]).astype(bool).copy() if "failed" in state else ~self._finite_members()
+        self.failed_why = [self._why_not_finite(m) if f else "" for m, f in enumerate(self.failed)]
         self.rng.load_state_dict(state["rng"])
         self._load_env_state(state.get("envs"))
 
@@ -601,7 +628,9 @@ def merge_iteration_stats(parts: Sequence[IterationStats]) -> IterationStats:
                           train_success=cat([p.train_success for p in parts]),
                           episodes=cat([p.episodes for p in parts]), env_steps=cat([p.env_steps for p in parts]),
                           episode_length=cat([p.episode_length for p in parts]), metrics=metrics,
-                          failed=cat([p.failed for p in parts]))
+                          failed=cat([p.failed for p in parts]),
+                          failed_why=None if any(p.failed_why is None for p in parts)
+                          else [w for p in parts for w in cast(list, p.failed_why)])
 
 
 def merge_eval_results(parts: Sequence[EvalResult]) -> EvalResult:
