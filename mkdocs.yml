@@ -38,6 +38,7 @@ nav:
       - Training: training.md
       - Assists: assist.md
       - Run folder: run_folder.md
+      - Extending assistrl: extending.md
       - Performance: performance.md
       - Adaptive schedule: adaptive.md
       - PPO defaults: ppo_defaults.md

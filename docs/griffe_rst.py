@@ -23,6 +23,12 @@ In the modules given as ``google`` (``mkdocs.yml``), whose docstrings are Google
 ``Returns:``), Griffe's ``google`` parser reads the fields instead, and an entry that names several
 parameters or attributes (``low, high: ...``) becomes one entry per name with the same description.
 
+A class that is a pydantic model (every options model of a spec: ``ExperimentConfig``, ``PPOConfig``,
+``OffPolicyConfig``, ``PBTConfig``, the schedules' options) gets a table of its fields after its
+docstring: each field's name, type, default and description, read from the imported class
+(``model_fields``), so that ``train(**fields)`` and every ``[table]`` of a spec are documented where
+the class is.
+
 Only the text that mkdocstrings renders changes; the sources and the doctests that pytest runs do not.
 """
 
@@ -273,8 +279,59 @@ class RstMarkup(griffe.Extension):
                 if obj.module.path in self.google:
                     obj.docstring.value = joint_entries(obj.docstring.value)
                     obj.docstring.parser = griffe.Parser.google
+            if obj.is_class and obj.docstring is not None:
+                table = fields_table(obj.path)
+                if table:
+                    obj.docstring.value = _before_fields(obj.docstring.value, table)
             for member in obj.members.values():
                 if not member.is_alias:
                     visit(member)
 
         visit(pkg)
+
+
+def _model_class(path: str) -> Any:
+    """The class at ``path`` (``package.module.Class``), imported, or None."""
+    import importlib
+
+    module, _, name = path.rpartition(".")
+    try:
+        return getattr(importlib.import_module(module), name, None)
+    except Exception:  # a module that needs an optional dependency the docs build lacks
+        return None
+
+
+def _type_name(annotation: Any) -> str:
+    text = getattr(annotation, "__name__", None) if isinstance(annotation, type) else None
+    text = text or str(annotation).replace("typing.", "")
+    return re.sub(r"<class '([\w.]+)'>", r"\1", text).replace("assistrl.", "")
+
+
+def fields_table(path: str) -> str:
+    """A Markdown table of the fields of the pydantic model at ``path`` (name, type, default,
+    description), or "" when it is not one or has no field of its own to show."""
+    cls = _model_class(path)
+    fields = getattr(cls, "model_fields", None)
+    if not isinstance(fields, dict) or not fields:
+        return ""
+    rows = ["**Fields** (a spec's keys; `train(**fields)`):", "", "| field | type | default | description |",
+            "| --- | --- | --- | --- |"]
+    for name, info in fields.items():
+        if name.startswith("_"):
+            continue
+        default = "required" if info.is_required() else (
+            "(computed)" if info.default_factory is not None else f"`{info.default!r}`")
+        desc = (info.description or "").replace("|", "\\|").replace("\n", " ")
+        kind = _type_name(info.annotation).replace("|", "\\|")
+        rows.append(f"| `{name}` | `{kind}` | {default} | {desc} |")
+    return "\n".join(rows)
+
+
+def _before_fields(doc: str, table: str) -> str:
+    """``doc`` with ``table`` before its Sphinx fields (``:param``), so that the table stays in the
+    class's description."""
+    m = re.search(r"^:(param|return|raises|ivar)", doc, flags=re.M)
+    if m is None:
+        return doc.rstrip() + "\n\n" + table + "\n"
+    return doc[:m.start()].rstrip() + "\n\n" + table + "\n\n" + doc[m.start():]
+
