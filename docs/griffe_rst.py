@@ -322,7 +322,7 @@ def fields_table(path: str) -> str:
         default = "required" if info.is_required() else (
             "(computed)" if info.default_factory is not None else f"`{info.default!r}`")
         desc = (info.description or "").replace("|", "\\|").replace("\n", " ")
-        kind = _type_name(info.annotation).replace("|", "\\|")
+        kind = _type_name(info.annotation).replace(" | ", " or ").replace("|", " or ")  # no pipe in a cell
         rows.append(f"| `{name}` | `{kind}` | {default} | {desc} |")
     return "\n".join(rows)
 
