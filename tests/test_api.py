@@ -140,3 +140,40 @@ def test_reproduce_help_names_every_preset():
     ablations = {f"{base}-{kind}" for base in ("fig1", "fig3", "fig4") for kind in ("plain", "impulse")}
     missing = [f for f in available_presets() if f not in named | paper | ablations]
     assert not missing, f"assistrl reproduce --help does not name: {missing}"
+
+
+def test_one_train_validates_its_spec_once_and_resume_too(tmp_path, monkeypatch):
+    """The one gate (experiment.run): a spec is checked once per command, from the API and the CLI, for
+    a new run and for a resume (``assistrl.resume``)."""
+    from tiny_specs import PPO
+
+    from assistrl.cli import main
+    from assistrl.spec import ExperimentConfig
+
+    calls = []
+    real = ExperimentConfig.from_dict.__func__
+
+    def counted(cls, *args, **kwargs):
+        calls.append(1)
+        return real(cls, *args, **kwargs)
+
+    monkeypatch.setattr(ExperimentConfig, "from_dict", classmethod(counted))
+    assistrl.train(dict(PPO, iterations=2), tmp_path / "api", progress=False, tensorboard=False)
+    assert len(calls) == 1
+    calls.clear()
+    flags = ["--population", "4", "--iterations", "2", "--steps-per-iteration", "64", "--eval-episodes", "1",
+             "--num-workers", "0", "--set", "ppo.num_envs=2", "--set", "ppo.num_minibatches=2",
+             "--set", "env_kwargs.max_episode_steps=60", "--quiet", "--no-tensorboard"]
+    assert main(["train", *flags, "--out", str(tmp_path / "cli")]) == 0
+    assert len(calls) == 1
+    from assistrl.experiment import run
+
+    run(ExperimentConfig.from_dict(dict(PPO, iterations=3)), tmp_path / "cut", progress=False, tensorboard=False,
+        stop_after=1)
+    calls.clear()
+    resumed = assistrl.resume(tmp_path / "cut", progress=False, tensorboard=False)
+    assert resumed.finished and len(resumed.results) == 3 * PPO["population"]
+    assert len(calls) == 2  # the resume reads config.json once (1); the Run it returns is read back by load (2)
+    calls.clear()
+    with pytest.raises(assistrl.AssistRLError, match="cannot resume"):
+        assistrl.resume(tmp_path / "nothing-here", progress=False)

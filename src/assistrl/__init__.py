@@ -63,12 +63,13 @@ __all__ = [
     "register_algorithm",
     "register_assist",
     "register_schedule",
+    "resume",
     "train",
 ]
 
 #: what ``assistrl.<name>`` imports when first used, and from where (the trainer, pandas and the spec's
 #: models stay unimported until a run is trained, read or extended)
-_LAZY = {"Member": "api", "Run": "api", "load": "api", "train": "api", "Curriculum": "curriculum",
+_LAZY = {"Member": "api", "Run": "api", "load": "api", "resume": "api", "train": "api", "Curriculum": "curriculum",
          "ScheduleSpec": "spec", "register_schedule": "spec"}
 
 

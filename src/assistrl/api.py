@@ -41,7 +41,7 @@ if TYPE_CHECKING:
     from .executors import ExecutorSpec
     from .spec import ExperimentConfig
 
-__all__ = ["Member", "Run", "default_out", "load", "resolve_spec", "train"]
+__all__ = ["Member", "Run", "default_out", "load", "resolve_spec", "resume", "train"]
 
 
 @dataclass(frozen=True)
@@ -117,6 +117,31 @@ def train(spec_or_path: ExperimentConfig | Mapping[str, Any] | str | os.PathLike
     except user_errors() as exc:
         hint = None if folder is None else f"assistrl train --resume {folder}"
         raise AssistRLError(one_line(exc, folder, hint)) from exc
+    return Run(folder, cfg)  # the spec validated above is the one config.json holds
+
+
+def resume(path: str | os.PathLike[str], *, progress: bool = True, tensorboard: bool = True,
+           executor: ExecutorSpec | None = None, device: str | None = None, restart: bool = False) -> Run:
+    """Continue the interrupted run in folder ``path`` from its last checkpoint and return its :class:`Run`
+    (what ``assistrl train --resume`` does): its ``config.json`` is the spec, checked once; a finished run
+    is left as it is.
+
+    :param executor: where the members train now (the results do not depend on it)
+    :param device: train on this device from now on (``cpu``, ``cuda``, ``auto``); config.json keeps the
+        device the run started with
+    :param restart: start over from iteration 0 a run whose ``checkpoint.pt`` is gone
+    :raises AssistRLError: the folder cannot be resumed, or the run fails (the message is one line)
+    """
+    from .runfolder import check_run_path
+
+    try:
+        folder = check_run_path(path, "--resume")
+        from .experiment import run
+
+        run(None, folder, resume=True, progress=progress, tensorboard=tensorboard, executor=executor,
+            device=device, restart=restart)
+    except user_errors() as exc:
+        raise AssistRLError(one_line(exc, Path(path), f"assistrl train --resume {path}")) from exc
     return load(folder)
 
 

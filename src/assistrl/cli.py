@@ -105,7 +105,6 @@ def _executor(args: argparse.Namespace):
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from .experiment import run
     from .runfolder import check_run_path
 
     for flag, value in (("--out", args.out), ("--resume", args.resume)):
@@ -116,9 +115,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             check_run_path(value, flag)
     if args.restart and not args.resume:
         raise ValueError("--restart only applies to --resume RUN_DIR (a run whose checkpoint.pt is gone)")
-    executor = _executor(args)
-    if executor.backend != "ray":
-        executor.validate()  # --actors, --cpus-per-actor, --address without --backend ray; --shards
+    executor = _executor(args)  # validated by run(), against the run's population (the one gate)
     if executor.backend == "ray":
         from .executors.ray import require_ray
 
@@ -133,8 +130,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
                              "new run to change them.")
         _RESUME_HINT.append(f"assistrl train --resume {args.resume}")
         _RUN_DIR.append(Path(args.resume))
-        out = run(None, args.resume, resume=True, progress=not args.quiet, tensorboard=not args.no_tensorboard,
-                  restart=args.restart, executor=executor, device=device)
+        from .api import resume
+
+        out = resume(args.resume, progress=not args.quiet, tensorboard=not args.no_tensorboard,
+                     restart=args.restart, executor=executor, device=device).path
         print(f"run folder: {out}")
         return 0
     from .api import default_out, train

@@ -340,18 +340,16 @@ def _say_edited_rows(out: Path, state: dict) -> None:
 def _check_same_spec(cfg: ExperimentConfig, state: dict, cfg_path: Path) -> None:
     """Refuse a ``config.json`` that differs from the spec the checkpoint was trained under (a checkpoint
     written before checkpoints held their spec is not checked), naming the first setting that differs."""
-    saved = state.get("config")
-    if not isinstance(saved, dict):
+    then = state.get("config")
+    if not isinstance(then, dict):
         return
-    try:
-        then = ExperimentConfig.from_dict(saved, recorded=True).to_dict()
-    except (ValueError, TypeError):
-        return  # a spec this version cannot read: config.json, which it can, is the run's
     now = cfg.to_dict()
 
     def first_difference(a: Any, b: Any, where: str) -> tuple[str, Any, Any] | None:
+        # the settings both tables hold: a setting added to the spec since the checkpoint was written is at
+        # its default in config.json as read now, and was not one of the checkpoint's
         if isinstance(a, dict) and isinstance(b, dict):
-            for k in sorted(set(a) | set(b), key=str):
+            for k in sorted(set(a) & set(b), key=str):
                 d = first_difference(a.get(k), b.get(k), f"{where}.{k}" if where else str(k))
                 if d is not None:
                     return d

@@ -42,7 +42,7 @@ from contextvars import ContextVar
 from pathlib import Path
 from typing import Annotated, Any, Literal, NoReturn, cast
 
-from pydantic import BeforeValidator, Field, field_validator, model_validator
+from pydantic import BeforeValidator, Field, PrivateAttr, field_validator, model_validator
 
 from . import schedules as sched
 from .algorithms import Algorithm, algorithm, algorithm_names, builtin_algorithms
@@ -520,6 +520,8 @@ class ExperimentConfig(SpecModel):
                                  json_schema_extra={"flag": None})
     td3: dict[str, Any] = Field({}, description="TD3 hyperparameters (fields of OffPolicyConfig)",
                                 json_schema_extra={"flag": None})
+    #: the resolved table :meth:`from_dict` validated (``validate`` checks again only a spec changed since)
+    _validated_table: dict[str, Any] | None = PrivateAttr(default=None)
     plugins: list[str] = Field([], description=(
         "modules imported before the spec is read, which register algorithms, schedules or assists (assistrl "
         "train --import MODULE); config.json also lists the modules that define the run's own extensions, so "
@@ -644,7 +646,9 @@ class ExperimentConfig(SpecModel):
         """
         token = _RECORDED.set(recorded)
         try:
-            return super().from_dict(d, label="")
+            cfg = super().from_dict(d, label="")
+            cfg._validated_table = cfg.to_dict()  # what validate() then knows to be checked
+            return cfg
         except SpecError as exc:
             if source and source != "command line":
                 raise SpecError(f"{source}: {exc}") from None
@@ -653,8 +657,13 @@ class ExperimentConfig(SpecModel):
             _RECORDED.reset(token)
 
     def validate(self) -> None:  # type: ignore[override]  # see SpecModel.validate
-        """Check again a spec changed after construction (attributes are not validated on assignment)."""
-        type(self).from_dict(self.to_dict())
+        """Check again a spec changed after construction (attributes are not validated on assignment): a
+        spec whose resolved table is still the one :meth:`from_dict` validated is not checked twice."""
+        table = self.to_dict()
+        if table == self._validated_table:
+            return
+        type(self).from_dict(table)
+        self._validated_table = table
 
     # -- the schedule's options, read flat -----------------------------------------------------------
     @property
