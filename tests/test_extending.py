@@ -19,6 +19,7 @@ from assistrl.algorithms import Algorithm, algorithm_names, register_algorithm, 
 from assistrl.assist import unregister_assist
 from assistrl.cli import main
 from assistrl.curriculum import Curriculum
+from assistrl.schedule_facts import ScheduleFacts
 from assistrl.spec import ScheduleSpec, register_schedule, unregister_schedule
 from assistrl.trainer import Population
 from assistrl.trainer.config import AlgoConfig, HiddenSizes
@@ -211,6 +212,8 @@ class HalvingOptions(ScheduleSpec):
     """``halving``: :class:`HalvingCurriculum`, its options flat keys of the spec."""
 
     schedule: Literal["halving"] = "halving"
+    #: it learns alpha, and each member follows its own: drawn as the adaptive schedule is
+    facts: ClassVar[ScheduleFacts] = ScheduleFacts(learns=True, alpha_plot="members")
     halving_start: float = Field(0.5, gt=0, description="every member's first alpha")
     halving_factor: float = Field(2.0, gt=1, description="what an improvement divides alpha by")
 
@@ -246,6 +249,9 @@ def test_a_schedule_learner_from_outside_sets_alpha_resumes_and_reads_back(halvi
     assert assistrl.load(whole.path).config.schedule == "halving"
     assert main(["report", str(whole.path), "--out", str(tmp_path / "REPORT.md")]) == 0
     assert "halving" in (tmp_path / "REPORT.md").read_text()
+    # its facts give it an alpha plot, as the built-in learners have (assistrl.schedule_facts)
+    assert main(["plot", str(whole.path)]) == 0
+    assert any(p.name.endswith("_alpha.png") for p in whole.path.iterdir())
 
 
 def test_a_registered_schedule_refuses_bad_options_in_one_line(halving, tmp_path):

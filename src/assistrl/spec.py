@@ -40,7 +40,7 @@ import types
 import typing
 from contextvars import ContextVar
 from pathlib import Path
-from typing import Annotated, Any, Literal, NoReturn, cast
+from typing import Annotated, Any, ClassVar, Literal, NoReturn, cast
 
 from pydantic import BeforeValidator, Field, PrivateAttr, field_validator, model_validator
 
@@ -52,6 +52,7 @@ from .curriculum import Curriculum, PBTCurriculum, ScheduleCurriculum
 from .lineage import best_final_member, lineage_trace
 from .pbt import PBT, PBTConfig
 from .runfolder import CONFIG_FILE, pbt_seed, read_results_rows, read_run_config
+from .schedule_facts import BUILTIN_FACTS, ScheduleFacts, register_facts, schedule_facts
 from .validation import SpecError, SpecModel, is_real
 
 __all__ = ["OPTION_KEYS", "SCHEDULES", "ScheduleSpec", "register_schedule", "unregister_schedule",
@@ -98,12 +99,17 @@ class ScheduleSpec(SpecModel):
     A schedule of your own is a subclass with a ``schedule: Literal["name"] = "name"`` field, its options
     as further fields (each a flat key of the spec: ``--set name_option=...``, or in the spec file's top
     table), and :meth:`build_curriculum` (or :meth:`build`, a :class:`~assistrl.schedules.Schedule`),
-    given to :func:`register_schedule` (CONTRIBUTING.md, "Extending assistrl"). The built-in ones are
-    registered the same way.
+    given to :func:`register_schedule` (docs/extending.md). The built-in ones are registered the same
+    way. Its :attr:`facts` (:class:`~assistrl.schedule_facts.ScheduleFacts`: whether it learns, whether
+    PBT selects its members, how its alpha is plotted, whether its members are grouped by alpha) are
+    what the plots, the report and the spec read of it.
     """
 
     #: the schedule's name (each subclass narrows it to ``Literal["<name>"]`` with that default)
     schedule: str
+    #: what the plots, the report and the spec need to know of it (``assistrl.schedule_facts``); a built-in
+    #: schedule's are :data:`~assistrl.schedule_facts.BUILTIN_FACTS`
+    facts: ClassVar[ScheduleFacts] = ScheduleFacts()
 
     def check(self, cfg: ExperimentConfig) -> None:
         """Refuse options that do not fit the rest of ``cfg`` (the environment's ``max_alpha``, the
@@ -140,6 +146,7 @@ class NoAssistOptions(ScheduleSpec):
     """``none``: alpha 0 throughout."""
 
     schedule: Literal["none"] = "none"
+    facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["none"]
 
     def build(self, cfg: ExperimentConfig) -> sched.Schedule:
         return sched.NoAssist()
@@ -165,6 +172,7 @@ class ConstantOptions(ScheduleSpec):
     """``constant``: each member keeps its alpha."""
 
     schedule: Literal["constant"] = "constant"
+    facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["constant"]
     alpha: AlphaList = Field([0.0], description=_ALPHA)
 
     def check(self, cfg: ExperimentConfig) -> None:
@@ -178,6 +186,7 @@ class StepOptions(ScheduleSpec):
     """``step``: each member's alpha until ``step_until``, then 0 (the paper's naive schedule, Fig. 3)."""
 
     schedule: Literal["step"] = "step"
+    facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["step"]
     alpha: AlphaList = Field([0.0], description=_ALPHA)
     step_until: int | None = Field(None, ge=0, description=(
         "iteration at which a step schedule switches assist off (default: half of iterations)"))
@@ -198,6 +207,7 @@ class LinearOptions(ScheduleSpec):
     """``linear``: alpha falls linearly from ``alpha`` to ``alpha_end`` over ``decay_iterations``."""
 
     schedule: Literal["linear"] = "linear"
+    facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["linear"]
     alpha: AlphaList = Field([0.0], description=_ALPHA)
     alpha_end: Alpha = Field(0.0, description=_ALPHA_END)
     decay_iterations: int | None = Field(None, ge=1, description=_DECAY)
@@ -214,6 +224,7 @@ class ExponentialOptions(ScheduleSpec):
     """``exponential``: alpha falls geometrically from ``alpha`` to ``alpha_end`` over ``decay_iterations``."""
 
     schedule: Literal["exponential"] = "exponential"
+    facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["exponential"]
     alpha: AlphaList = Field([0.0], description=_ALPHA)
     alpha_end: Alpha = Field(0.0, description=_ALPHA_END)
     decay_iterations: int | None = Field(None, ge=1, description=_DECAY)
@@ -248,6 +259,7 @@ class PBTOptions(ScheduleSpec):
     """``pbt``: alpha searched by population based training (the paper's method)."""
 
     schedule: Literal["pbt"] = "pbt"
+    facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["pbt"]
     pbt: PBTConfig = Field(default_factory=PBTConfig)
 
     def check(self, cfg: ExperimentConfig) -> None:
@@ -265,6 +277,7 @@ class PBTNoAssistOptions(ScheduleSpec):
     """``pbt-no-assist``: PBT's exploit with alpha held at 0 (the paper's ablation, Fig. 2)."""
 
     schedule: Literal["pbt-no-assist"] = "pbt-no-assist"
+    facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["pbt-no-assist"]
     pbt: PBTConfig = Field(default_factory=PBTConfig)
 
     def check(self, cfg: ExperimentConfig) -> None:
@@ -281,6 +294,7 @@ class ReplayOptions(ScheduleSpec):
     """``replay``: every member follows the alpha trace of a finished PBT run's best final member."""
 
     schedule: Literal["replay"] = "replay"
+    facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["replay"]
     replay_from: str = Field(description="a finished PBT run folder whose best final member's alpha trace to replay")
 
     def check(self, cfg: ExperimentConfig) -> None:
@@ -295,7 +309,7 @@ class ReplayOptions(ScheduleSpec):
         cfg_path = src / CONFIG_FILE
         if cfg_path.is_file():
             schedule = read_run_config(cfg_path).get("schedule")
-            if schedule not in ("pbt", "pbt-no-assist"):
+            if not schedule_facts(schedule).pbt:
                 _refuse("replay_from", self.replay_from, f"must be a PBT run; that folder's schedule is {schedule!r}")
         done = len({int(r["iteration"]) for r in rows})
         if done < cfg.iterations:
@@ -312,6 +326,7 @@ class AdaptiveOptions(ScheduleSpec):
     """``adaptive``: each member learns its own alpha from its own results (:class:`assistrl.schedules.Adaptive`)."""
 
     schedule: Literal["adaptive"] = "adaptive"
+    facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["adaptive"]
     adaptive: dict[str, Any] = Field(
         {}, description="options of assistrl.schedules.Adaptive, e.g. {rule = \"progress\"}")
 
@@ -374,6 +389,7 @@ def register_schedule(options: type[ScheduleSpec], *, overwrite: bool = False) -
     if clash:
         raise ValueError(f"{options.__name__}: option(s) {clash} are fields of the spec; name them otherwise")
     _OPTION_CLASSES[name] = options
+    register_facts(name, options.facts)
     _refresh_schedules()
 
 

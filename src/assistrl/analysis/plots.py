@@ -42,6 +42,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from ..preset_files import read_preset
+from ..schedule_facts import schedule_facts
 from .io import PathArg, RunData, group_by_figure, load_metrics, load_runs
 from .stats import (
     GROUPED_SCHEDULES,
@@ -50,6 +51,7 @@ from .stats import (
     Band,
     alpha_groups,
     group_band,
+    is_grouped,
     population_quantiles,
     step_switch_iteration,
     top_half_band,
@@ -134,7 +136,8 @@ def _fig_title(fig: str) -> str:
 def is_adaptive_figure(label: str, runs: Iterable[RunData] = ()) -> bool:
     """True for the adaptive-schedule experiments: label ``adaptive`` or ``adaptive-<...>``, or any of
     ``runs`` with schedule ``adaptive``."""
-    return label == "adaptive" or label.startswith("adaptive-") or any(r.schedule == "adaptive" for r in runs)
+    return label == "adaptive" or label.startswith("adaptive-") or any(
+        schedule_facts(r.schedule).alpha_plot == "members" for r in runs)
 
 
 def _describe_runs(runs: Sequence[RunData]) -> str:
@@ -231,14 +234,14 @@ def _plot_variants(
 def _plot_alpha(fig_label: str, runs: Sequence[RunData], out_dir: Path, n_resamples: int,
                 random_state: int) -> PlotFile | None:
     """Median alpha of the top half for the PBT variants, log scale."""
-    pbt = [r for r in runs if r.schedule == "pbt"]
+    pbt = [r for r in runs if schedule_facts(r.schedule).alpha_plot == "top-half"]
     if not pbt:
         return None
     fig, ax = _new_axes(f"{_fig_title(fig_label)}\n{_describe_runs(pbt)}: {_METRIC_TITLE['alpha']}",
                         _METRIC_LABEL["alpha"])
     positive = False
     for i, run in enumerate(runs):
-        if run.schedule != "pbt":
+        if schedule_facts(run.schedule).alpha_plot != "top-half":
             continue
         alpha, ev = run.grid("alpha"), run.grid("eval_return")
         color = _variant_color(run.name, i)
@@ -277,16 +280,16 @@ def _plot_adaptive_alpha(fig_label: str, runs: Sequence[RunData], out_dir: Path,
     """Adaptive figure: median alpha over all members (25-75% band) of each ``adaptive`` variant and
     the median top-half alpha (bootstrap band) of each ``pbt`` variant, log axis with alpha 0 at the
     bottom."""
-    drawn = [r for r in runs if r.schedule in ("adaptive", "pbt")]
+    drawn = [r for r in runs if schedule_facts(r.schedule).alpha_plot is not None]
     if not drawn:
         return None
     curves: list[tuple[RunData, np.ndarray, np.ndarray, np.ndarray, str, str]] = []
     for i, run in enumerate(runs):
-        if run.schedule not in ("adaptive", "pbt"):
+        if schedule_facts(run.schedule).alpha_plot is None:
             continue
         color = _variant_color(run.name, i)
         alpha = run.grid("alpha")
-        if run.schedule == "adaptive":
+        if schedule_facts(run.schedule).alpha_plot == "members":
             q = population_quantiles(alpha)
             curves.append((run, q[:, 1], q[:, 0], q[:, 2], f"{run.name} (median of all members, 25-75% band)", color))
         else:
@@ -310,13 +313,14 @@ def _plot_adaptive_alpha(fig_label: str, runs: Sequence[RunData], out_dir: Path,
     ax.set_ylim(floor / 10 ** 0.15, ticks[-1] * 10 ** 0.15)
     ax.legend(fontsize=8)
     path = _save(fig, out_dir / f"{fig_label}_alpha.png")
-    others = ", ".join(f"{r.name} (schedule {r.schedule})" for r in runs if r.schedule not in ("adaptive", "pbt"))
+    others = ", ".join(f"{r.name} (schedule {r.schedule})" for r in runs
+                       if schedule_facts(r.schedule).alpha_plot is None)
     parts = []
-    if any(r.schedule == "adaptive" for r in drawn):
+    if any(schedule_facts(r.schedule).alpha_plot == "members" for r in drawn):
         parts.append("adaptive schedule: thick line the median alpha over all members of all repeats at each "
                      "iteration (every member follows its own schedule, none is selected), shaded the 25-75% "
                      "range of those alphas")
-    if any(r.schedule == "pbt" for r in drawn):
+    if any(schedule_facts(r.schedule).alpha_plot == "top-half" for r in drawn):
         parts.append("PBT: thick line the median alpha of the top half of the population (ranked by evaluation "
                      "return at each iteration) pooled over repeats, shaded the bootstrapped 95% CI of that median")
     what = "; ".join(parts)
@@ -493,8 +497,8 @@ def plot_figures(
     out.mkdir(parents=True, exist_ok=True)
     files: list[PlotFile] = []
     for fig_label, variants in group_by_figure(list(runs)).items():
-        plain = [r for r in variants.values() if r.schedule not in GROUPED_SCHEDULES]
-        grouped = [r for r in variants.values() if r.schedule in GROUPED_SCHEDULES]
+        plain = [r for r in variants.values() if not is_grouped(r.schedule)]
+        grouped = [r for r in variants.values() if is_grouped(r.schedule)]
         if plain:
             columns = ["eval_return", "train_return"]
             if any(r.is_goal_env for r in plain):

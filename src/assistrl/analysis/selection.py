@@ -24,6 +24,7 @@ from ..runfolder import (
     read_lineage_table,
     read_selection_table,
 )
+from ..schedule_facts import BUILTIN_FACTS, schedule_facts
 from .io import RunData
 
 __all__ = ["PBT_SCHEDULES", "SelectionSignal", "exploit_quantiles", "selection_signal"]
@@ -96,8 +97,9 @@ def _decided(scores: np.ndarray, failed: np.ndarray, q: int) -> tuple[bool, bool
     return bool(above and below), all_tied
 
 
-#: the schedules whose members PBT's exploit selects (``pbt-no-assist``: the same selection, alpha held at 0)
-PBT_SCHEDULES = ("pbt", "pbt-no-assist")
+#: the built-in schedules whose members PBT's exploit selects (``pbt-no-assist``: the same selection, alpha
+#: held at 0); any schedule whose facts say ``pbt`` (``assistrl.schedule_facts``) is replayed the same way
+PBT_SCHEDULES = tuple(n for n, f in BUILTIN_FACTS.items() if f.pbt)
 
 
 def selection_signal(run: RunData) -> SelectionSignal | None:
@@ -107,7 +109,7 @@ def selection_signal(run: RunData) -> SelectionSignal | None:
     ``results.csv`` (the members' ``eval_return``, the score exploit ranks by, and ``failed``) with the
     rule of :mod:`assistrl.pbt` (ties go to the lower member index) and the quantile of the run's ``pbt``
     settings."""
-    if run.schedule not in PBT_SCHEDULES:
+    if not schedule_facts(run.schedule).pbt:
         return None
     cfg = PBTConfig(**(run.config.get("pbt") or {}))
     if cfg.selection == "evidence":

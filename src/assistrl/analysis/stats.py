@@ -40,12 +40,14 @@ from typing import Literal
 import numpy as np
 from scipy import stats as _sps
 
+from ..schedule_facts import BUILTIN_FACTS, schedule_facts
 from .io import RunData, is_goal_env, registered_facts
 
 __all__ = [
     "CONFIDENCE",
     "GOAL_SUCCESS_THRESHOLD",
     "GROUPED_SCHEDULES",
+    "is_grouped",
     "is_goal_env",
     "FINAL_FRACTION",
     "MIN_LEAD",
@@ -92,9 +94,15 @@ CONFIDENCE = 0.95
 FINAL_FRACTION = 0.1
 #: Iterations by which A must reach the threshold earlier than B to count as faster.
 MIN_LEAD = 5
-#: Schedules whose members keep the alpha they were assigned (no exploit): each alpha is a group of
-#: independent runs (:func:`alpha_groups`), reported and plotted group by group.
-GROUPED_SCHEDULES: tuple[str, ...] = ("constant", "step")
+#: The built-in schedules whose members keep the alpha they were assigned (no exploit): each alpha is a
+#: group of independent runs (:func:`alpha_groups`), reported and plotted group by group; any schedule whose
+#: facts say ``grouped`` (``assistrl.schedule_facts``, :func:`is_grouped`) is treated the same way.
+GROUPED_SCHEDULES: tuple[str, ...] = tuple(n for n, f in BUILTIN_FACTS.items() if f.grouped)
+
+
+def is_grouped(schedule: str | None) -> bool:
+    """Whether a run of ``schedule`` is reported and plotted alpha group by alpha group."""
+    return schedule_facts(schedule).grouped
 #: The speed threshold of a goal environment that registers none: a success rate of 0.5 (FetchReach's).
 GOAL_SUCCESS_THRESHOLD: tuple[str, float] = ("eval_success", 0.5)
 

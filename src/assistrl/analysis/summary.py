@@ -31,6 +31,7 @@ from .stats import (
     first_reach,
     group_final,
     group_mean,
+    is_grouped,
     population_final,
     threshold_for,
     top_half_final,
@@ -85,7 +86,7 @@ def _rows(fig: str, run: RunData, thresholds: Mapping[str, tuple[str, float]] | 
         return "| " + " | ".join(cells) + " |"
 
     lines = [line(run.name, None)]
-    if run.schedule in GROUPED_SCHEDULES:
+    if is_grouped(run.schedule):
         lines += [line(f"{run.name}, alpha {alpha:g}", members) for alpha, members in alpha_groups(run).items()]
     return lines
 
