@@ -14,7 +14,7 @@ from typing import Any
 REACH_S = 600.0
 
 
-def start_held(cmd: list[str], iteration: int, env: dict[str, str] | None = None,
+def start_held(cmd: list[str], iteration: int | str, env: dict[str, str] | None = None,
                **popen: Any) -> subprocess.Popen:
     """``subprocess.Popen(cmd)`` with a hold at ``iteration``; returns once the run holds there: the rows of
     iterations ``0 .. iteration - 1`` are written and it is inside ``iteration`` (trained, not evaluated).
@@ -44,7 +44,7 @@ def start_held(cmd: list[str], iteration: int, env: dict[str, str] | None = None
             err = (data.decode() if isinstance(data, bytes) else data)[-2000:]
         raise AssertionError(f"the run ended (status {proc.returncode}) before its hold at iteration {iteration}: "
                              f"{err}")
-    assert line.split()[2] == str(iteration).encode(), line
+    assert line.split()[-1] == str(iteration).encode(), line
     return proc
 
 

@@ -195,19 +195,21 @@ def _still_alive(procs: dict[int, str]) -> list[int]:
 
 @pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the watchdog reads /proc")
-def test_a_ray_this_run_started_does_not_outlive_a_sigkilled_driver(tmp_path):
+@pytest.mark.parametrize("point", [1, "ray-started"])
+def test_a_ray_this_run_started_does_not_outlive_a_sigkilled_driver(tmp_path, point):
     """SIGKILL leaves the driver no time to stop Ray: the watchdog it started (executors/reaper.py) ends
     Ray's agents, which would otherwise be reparented to init and linger for tens of seconds."""
     pytest.importorskip("ray", reason="Ray is not installed: pip install 'assistrl[ray]'")
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "assistrl.cli", "train", *FLAGS[:2], "--iterations", "200", *FLAGS[4:],
            "--backend", "ray", "--out", str(out)]
-    # held inside iteration 1 (tests/holding.py), after the driver's watchdog has recorded Ray's processes
-    p = start_held(cmd, 1, stderr=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=ENV, preexec_fn=os.setsid)
+    # held inside iteration 1, or as soon as ray.init has returned (Ray's agents up, no actor yet: the driver
+    # start-up's window), after the driver's watchdog, started before ray.init, has recorded Ray's processes
+    p = start_held(cmd, point, stderr=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=ENV, preexec_fn=os.setsid)
     procs: dict[int, str] = {}
     try:
         procs = _living_descendants(p.pid)
-        assert len(procs) >= 3  # Ray's GCS, raylet, agents, the actor, the watchdog
+        assert len(procs) >= 3  # Ray's GCS, raylet, agents, (the actor,) the watchdog
         os.kill(p.pid, signal.SIGKILL)
         p.wait(timeout=30)
         ended(_still_alive(procs), bound=30)

@@ -8,6 +8,10 @@ then writes one line ``"held REPEAT ITERATION\\n"`` to ``PATH`` (a file it creat
 end of a pipe the caller passed down, ``/dev/fd/N``) and sleeps until a signal ends it. After
 :data:`HOLD_S` seconds with no signal it goes on, so a hold nobody acts on only slows the run.
 
+``ASSISTRL_HOLD="ray-started:PATH"`` holds instead at the moment the Ray executor's ``ray.init`` has
+returned (Ray's processes are up, no actor yet), with the line ``"held ray-started"``
+(:func:`hold_named`).
+
 Before it writes the line it calls every function registered with :func:`before_hold` (the Ray executor
 registers one that makes its watchdog record Ray's processes as they are at that moment). Without the
 variable, :func:`hold_point` returns at once and the run is unchanged. The variable is read by the
@@ -20,12 +24,14 @@ import os
 import time
 from collections.abc import Callable
 
-__all__ = ["ENV_VAR", "HOLD_S", "before_hold", "hold_point"]
+__all__ = ["ENV_VAR", "HOLD_S", "POINTS", "before_hold", "hold_named", "hold_point"]
 
 #: the environment variable that asks for a hold: ``"ITERATION:PATH"``
 ENV_VAR = "ASSISTRL_HOLD"
 #: how long a hold lasts when no signal ends it, in seconds
 HOLD_S = 600.0
+#: the named points a run can hold at (besides an iteration number)
+POINTS = ("ray-started",)
 
 _BEFORE: list[Callable[[], None]] = []
 _HELD = False  # one hold per process
@@ -37,27 +43,38 @@ def before_hold(fn: Callable[[], None]) -> None:
         _BEFORE.append(fn)
 
 
-def _parse(value: str) -> tuple[int, str]:
+def _parse(value: str) -> tuple[int | str, str]:
     head, sep, path = value.partition(":")
-    if not sep or not head.strip().isdigit() or not path:
-        raise ValueError(f"{ENV_VAR} = {value!r} is not allowed: must be ITERATION:PATH, e.g. 2:/tmp/held")
-    return int(head), path
+    head = head.strip()
+    if not sep or not (head.isdigit() or head in POINTS) or not path:
+        raise ValueError(f"{ENV_VAR} = {value!r} is not allowed: must be ITERATION:PATH or one of "
+                         f"{', '.join(POINTS)} then :PATH, e.g. 2:/tmp/held")
+    return (int(head) if head.isdigit() else head), path
 
 
 def hold_point(repeat: int, iteration: int) -> None:
     """Hold here if :data:`ENV_VAR` names ``iteration`` (see the module docstring); else return at once."""
+    _hold(iteration, f"held {repeat} {iteration}")
+
+
+def hold_named(point: str) -> None:
+    """Hold here if :data:`ENV_VAR` names ``point`` (one of :data:`POINTS`); else return at once."""
+    _hold(point, f"held {point}")
+
+
+def _hold(at_here: int | str, line: str) -> None:
     global _HELD
     value = os.environ.get(ENV_VAR)
     if not value or _HELD:
         return
     at, path = _parse(value)
-    if at != iteration:
+    if at != at_here:
         return
     _HELD = True
     for fn in _BEFORE:
         fn()
     with open(path, "w") as f:
-        f.write(f"held {repeat} {iteration}\n")
+        f.write(line + "\n")
     end = time.monotonic() + HOLD_S
     while (left := end - time.monotonic()) > 0:
         time.sleep(min(left, 1.0))  # a signal's handler runs between two sleeps

@@ -42,7 +42,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from ..holdpoint import before_hold
+from ..holdpoint import before_hold, hold_named
 from ..spec import ExperimentConfig
 from ..system import cores_available
 from .shards import Call, ShardedExecutor, shard_sizes
@@ -354,6 +354,7 @@ class RayExecutor(ShardedExecutor):
                 _stop_reaper()
                 raise
             _STARTED_RAY = True
+            hold_named("ray-started")  # a no-op unless ASSISTRL_HOLD asks for it (holdpoint.py)
         total = float(ray.cluster_resources().get("CPU", cores_available()))
         #: CPUs each actor reserves (default: the cluster's CPUs shared evenly, possibly a fraction)
         self.cpus = float(cpus_per_actor) if cpus_per_actor else total / actors
