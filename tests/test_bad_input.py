@@ -572,3 +572,23 @@ def test_reproduce_into_an_empty_out_is_refused(tmp_path, monkeypatch, capsys, f
     monkeypatch.chdir(tmp_path)
     refused(capsys, ["reproduce", figure, "--budget", "quick", "--out", ""], "--out ''", "default: runs")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("sets,needle", [
+    (["pbt.selection=paper", "pbt.test=welch"], "pbt.test = 'welch' is not allowed with pbt.selection = 'paper'"),
+    (["pbt.selection=paper", "pbt.level=0.2"], "pbt.level = 0.2 is not allowed with pbt.selection = 'paper'"),
+    (["pbt.selection=paper", "pbt.evidence_window=3"], "pbt.evidence_window = 3 is not allowed with pbt.selection"),
+    (["pbt.test=welch"], "eval_episodes = 1 is not allowed: must be >= 4 with pbt.selection = 'evidence'"),
+])
+def test_an_option_of_the_evidence_rule_is_never_recorded_and_ignored(tmp_path, capsys, sets, needle):
+    """An evidence-rule option under the paper rule is refused; one given without naming a rule names the
+    evidence rule (and too few evaluation episodes for it are refused, not run under the paper rule)."""
+    out = tmp_path / "run"
+    flags = list(TINY_FLAGS)
+    i = flags.index("--schedule")
+    flags[i:i + 5] = ["--schedule", "pbt"]  # PBT, without the constant schedule's alphas
+    argv = ["train", *flags, "--out", str(out)]
+    for s in sets:
+        argv += ["--set", s]
+    refused(capsys, argv, needle)
+    assert not out.exists()
