@@ -121,7 +121,7 @@ def test_a_toy_algorithm_is_validated_like_a_builtin(hillclimb, tmp_path):
 def test_register_algorithm_refuses_a_name_it_cannot_take():
     with pytest.raises(ValueError, match="built in and cannot be replaced"):
         register_algorithm(Algorithm(name="ppo", config=HillClimbConfig, population=HillClimbPopulation))
-    with pytest.raises(ValueError, match="a field of the spec"):
+    with pytest.raises(ValueError, match="a field or a schedule option of the spec"):
         register_algorithm(Algorithm(name="population", config=HillClimbConfig, population=HillClimbPopulation))
     with pytest.raises(ValueError, match="lower-case identifier"):
         register_algorithm(Algorithm(name="Hill Climb", config=HillClimbConfig, population=HillClimbPopulation))
@@ -336,3 +336,12 @@ def test_an_assist_is_checked_when_it_is_registered(args, kwargs, needle):
         register_assist(*args, **kwargs)
     assert needle in str(info.value) and "\n" not in str(info.value)
     assert assistrl.assisted_env_ids() == before
+
+
+def test_an_algorithm_cannot_take_the_name_of_a_schedule_option(halving):
+    """The reserved names come from the spec itself: its fields and every registered schedule's options,
+    a user's schedule's among them."""
+    for name in ("step_until", "halving_start", "plugins"):
+        with pytest.raises(ValueError, match=f"algorithm name = '{name}' is not allowed: it is a field or a "
+                                             "schedule option"):
+            register_algorithm(Algorithm(name=name, config=HillClimbConfig, population=HillClimbPopulation))

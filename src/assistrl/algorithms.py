@@ -135,10 +135,10 @@ def register_algorithm(descriptor: Algorithm, *, overwrite: bool = False) -> Non
     if not isinstance(name, str) or not name.isidentifier() or not name.islower():
         raise ValueError(f"algorithm name = {name!r} is not allowed: must be a lower-case identifier (it names the "
                          "spec's table of its options)")
-    if name in _RESERVED:
-        raise ValueError(f"algorithm name = {name!r} is not allowed: it is a field of the spec")
     if name in _BUILTIN:
         raise ValueError(f"algo = {name!r} is built in and cannot be replaced; give yours a name of its own")
+    if name in reserved_names():
+        raise ValueError(f"algorithm name = {name!r} is not allowed: it is a field or a schedule option of the spec")
     if name in _REGISTRY and not overwrite:
         raise ValueError(f"an algorithm named {name!r} is registered already; pass overwrite=True to replace it")
     if _BUILTIN:  # a user's descriptor is checked now, not when a run first uses it (the built-ins are known good)
@@ -210,11 +210,21 @@ COMMON_METRICS = ("episodes", "episode_length", "steps_per_s")
 #: the columns ``metrics.csv`` keys its rows by (runfolder.KEY_COLUMNS): no algorithm's metric may take them
 _KEY_COLUMNS = ("repeat", "iteration", "member")
 
-#: names an algorithm cannot take: the spec's own fields and flat keys
-_RESERVED = frozenset({"name", "figure", "env", "env_kwargs", "algo", "options", "population", "iterations",
-                       "steps_per_iteration", "eval_episodes", "eval_deterministic", "seed", "repeats", "num_workers",
-                       "device", "schedule", "alpha", "alpha_end", "step_until", "decay_iterations", "replay_from",
-                       "pbt", "adaptive"})
+#: what gives the names an algorithm cannot take: the spec's fields and every registered schedule's options
+#: (``assistrl.spec`` sets it when it is imported, :func:`reserve_names_from`, so the list is the spec's own)
+_RESERVED_SOURCE: Any = None
+
+
+def reserve_names_from(source: Any) -> None:
+    """Let ``source()`` (the set of the spec's field names and schedule options) name what an algorithm
+    cannot be called; ``assistrl.spec`` calls it once."""
+    global _RESERVED_SOURCE
+    _RESERVED_SOURCE = source
+
+
+def reserved_names() -> frozenset[str]:
+    """The names an algorithm cannot take (its table's name would collide with a key of the spec)."""
+    return frozenset(_RESERVED_SOURCE()) if _RESERVED_SOURCE is not None else frozenset()
 
 _OFFPOLICY_DIAGNOSTICS = (("critic_loss", "critic loss"), ("q_mean", "mean Q(s, a)"), ("actor_loss", "actor loss"))
 

@@ -45,7 +45,7 @@ from typing import Annotated, Any, ClassVar, Literal, NoReturn, cast
 from pydantic import BeforeValidator, Field, PrivateAttr, field_validator, model_validator
 
 from . import schedules as sched
-from .algorithms import Algorithm, algorithm, algorithm_names, builtin_algorithms
+from .algorithms import Algorithm, algorithm, algorithm_names, builtin_algorithms, reserve_names_from
 from .assist import assisted_env_ids
 from .assist.core import is_builtin_env, max_alpha_of
 from .curriculum import Curriculum, PBTCurriculum, ScheduleCurriculum
@@ -811,6 +811,8 @@ class ExperimentConfig(SpecModel):
 for _options in typing.get_args(ScheduleOptions):
     register_schedule(_options)
 _BUILTIN_SCHEDULES = frozenset(_OPTION_CLASSES)
+# an algorithm's table shares the spec's top level: it cannot be named as a field or a schedule option is
+reserve_names_from(lambda: {*ExperimentConfig.model_fields, "schedule", *OPTION_KEYS} - {"algo_tables"})
 
 
 def _check_env_kwargs(kwargs: dict[str, Any], where: str = "env_kwargs") -> None:
