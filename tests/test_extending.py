@@ -247,6 +247,7 @@ def test_a_schedule_learner_from_outside_sets_alpha_resumes_and_reads_back(halvi
     a, b = (r.results.drop(columns=["wall_time_s"]) for r in (whole, resumed))
     pd.testing.assert_frame_equal(a, b)
     assert assistrl.load(whole.path).config.schedule == "halving"
+    assert whole.config.halving_start == 0.4 and whole.config.halving_factor == 4.0  # flat, as built-in options are
     assert main(["report", str(whole.path), "--out", str(tmp_path / "REPORT.md")]) == 0
     assert "halving" in (tmp_path / "REPORT.md").read_text()
     # its facts give it an alpha plot, as the built-in learners have (assistrl.schedule_facts)

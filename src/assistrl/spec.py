@@ -702,6 +702,15 @@ class ExperimentConfig(SpecModel):
             raise AttributeError(f"schedule {self.schedule!r} has no option {key!r} (used by {users})")
         setattr(self.options, key, value)
 
+    def __getattr__(self, key: str) -> Any:
+        """A registered schedule's option read flat, as the built-in ones are (``cfg.halving_start``)."""
+        try:
+            return super().__getattr__(key)  # type: ignore[misc]
+        except AttributeError:
+            if not key.startswith("_") and key in OPTION_KEYS:
+                return self._option(key)
+            raise
+
     # the schedule's options as flat attributes: properties, not fields of the model (hence the ignores:
     # pydantic's mypy plugin takes every unannotated class attribute for a field)
     alpha = _flat_option("alpha", _ALPHA)  # type: ignore[pydantic-field]
