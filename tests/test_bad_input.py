@@ -577,7 +577,7 @@ def test_reproduce_into_an_empty_out_is_refused(tmp_path, monkeypatch, capsys, f
 @pytest.mark.parametrize("sets,needle", [
     (["pbt.selection=paper", "pbt.test=welch"], "pbt.test = 'welch' is not allowed with pbt.selection = 'paper'"),
     (["pbt.selection=paper", "pbt.level=0.2"], "pbt.level = 0.2 is not allowed with pbt.selection = 'paper'"),
-    (["pbt.selection=paper", "pbt.evidence_window=3"], "pbt.evidence_window = 3 is not allowed with pbt.selection"),
+    (["pbt.selection=paper", "pbt.evidence_window=5"], "pbt.evidence_window = 5 is not allowed with pbt.selection"),
     (["pbt.test=welch"], "eval_episodes = 1 is not allowed: must be >= 4 with pbt.selection = 'evidence'"),
 ])
 def test_an_option_of_the_evidence_rule_is_never_recorded_and_ignored(tmp_path, capsys, sets, needle):

@@ -370,6 +370,9 @@ def test_an_evidence_rerun_is_its_preset_but_for_the_rule(rerun, base, budget):
     theirs = {c.name: json.loads(_spec_key(c)) for c in preset_configs(base, budget)}
     assert set(ours) == set(theirs) == {"pbt", "no-assist"}
     assert ours["pbt"]["pbt"].pop("selection") == "evidence" and theirs["pbt"]["pbt"].pop("selection") == "paper"
+    # the window these reruns were made with, named; the paper rule reads no window
+    assert ours["pbt"]["pbt"].pop("evidence_window") == 1
+    theirs["pbt"]["pbt"].pop("evidence_window")
     if budget == "quick":
         for arm in ("pbt", "no-assist"):
             assert ours[arm].pop("eval_episodes") == 4

@@ -259,10 +259,11 @@ class PBTConfig(SpecModel):
     test: Literal["paired", "welch"] = Field("paired", description=(
         "selection = 'evidence': the one-sided t-test, 'paired' on the per-episode differences (every member is "
         "evaluated from the same starting states) or Welch's unpaired test"))
-    evidence_window: int = Field(1, ge=1, le=1000, description=(
+    evidence_window: int = Field(3, ge=1, le=1000, description=(
         "selection = 'evidence': a member's evidence is its held-out evaluation episodes of up to this many "
         "iterations since its weights last changed by a copy (1: the current iteration's test half alone; see "
-        "EvidenceWindow)"))
+        "EvidenceWindow). 3, the default since claims E5 and E6 held; a recorded config.json that names no "
+        "window was made with 1"))
 
     @model_validator(mode="after")
     def _evidence_options(self) -> PBTConfig:

@@ -430,7 +430,9 @@ _OPTION_DEFAULTS: dict[str, Any] = {}
 #: the exploit rule of a PBT run whose ``[pbt]`` table names none: ``"evidence"`` (claim E1 held,
 #: docs/results/README.md, "Selection on evidence"), with at least :data:`EVIDENCE_EPISODES` evaluation
 #: episodes per member, else ``"paper"``; a recorded config.json that names none is ``"paper"``: the trainer that
-#: wrote such a file had no other rule. A config.json this trainer writes always names the rule.
+#: wrote such a file had no other rule. A config.json this trainer writes always names the rule. The rule's
+#: window (``pbt.evidence_window``) defaults to 3 (claims E5 and E6 held); a recorded config.json of the
+#: evidence rule that names no window was made with 1.
 DEFAULT_SELECTION = "evidence"
 #: the fewest evaluation episodes the evidence rule works with (2 to rank by, 2 to test on)
 EVIDENCE_EPISODES = 4
@@ -446,6 +448,8 @@ def _with_selection(table: Any, recorded: bool, eval_episodes: Any) -> Any:
         # an option of the evidence rule names the rule (then too few episodes are refused, not ignored)
         named = not recorded and any(k in table for k in ("level", "test", "evidence_window"))
         table["selection"] = "evidence" if named else "paper" if recorded or not enough else DEFAULT_SELECTION
+    if recorded and table["selection"] == "evidence" and "evidence_window" not in table:
+        table["evidence_window"] = 1  # a config.json written before the window existed: the trainer had none
     return table
 
 
