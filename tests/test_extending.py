@@ -21,7 +21,7 @@ from assistrl.cli import main
 from assistrl.curriculum import Curriculum
 from assistrl.schedule_facts import ScheduleFacts
 from assistrl.spec import ScheduleSpec, register_schedule, unregister_schedule
-from assistrl.trainer import Population
+from assistrl.trainer import OnPolicyPopulation, Population, Rollout
 from assistrl.trainer.config import AlgoConfig, HiddenSizes
 
 # --- a toy algorithm: random search over linear policies --------------------------------------------
@@ -346,3 +346,87 @@ def test_an_algorithm_cannot_take_the_name_of_a_schedule_option(halving):
         with pytest.raises(ValueError, match=f"algorithm name = '{name}' is not allowed: it is a field or a "
                                              "schedule option"):
             register_algorithm(Algorithm(name=name, config=HillClimbConfig, population=HillClimbPopulation))
+
+
+# --- an on-policy algorithm that writes only its action and its update (trainer/onpolicy.py) --------
+
+
+class ReinforceConfig(AlgoConfig):
+    """REINFORCE with a linear softmax policy: the ``[reinforce]`` table."""
+
+    _label: ClassVar[str] = "reinforce"
+    num_envs: int = Field(2, ge=1, description="environments per member")
+    steps_per_iteration: int = Field(64, ge=1, description="steps per member per iteration")
+    learning_rate: float = Field(0.01, gt=0, description="step size of the policy gradient")
+    hidden_sizes: HiddenSizes = Field((1,), description="unused; the memory estimate reads it")
+
+
+class ReinforcePopulation(OnPolicyPopulation):
+    """Each member a linear softmax policy; the update ascends sum_t log pi(a_t|s_t) * (return-to-go of
+    its environment in this rollout), per member with its own learning rate."""
+
+    def __init__(self, env, population, config: ReinforceConfig, **kwargs):
+        self.config = config
+        super().__init__(env, population, config.num_envs, **kwargs)
+        self.w = torch.zeros(self.P, self.obs_dim, int(self.action_space.n))
+
+    def _member_tensors(self):
+        return {"w": self.w}
+
+    def _logits(self, obs):
+        return torch.einsum("pbd,pda->pba", torch.as_tensor(np.asarray(obs), dtype=torch.float32), self.w)
+
+    def act(self, obs, deterministic=False, rng=None):
+        logits = self._logits(obs)
+        if deterministic:
+            return logits.argmax(-1).numpy()
+        u = (rng or self.rng).uniform(obs.shape[1], 1)[..., 0]
+        cdf = torch.softmax(logits, -1).cumsum(-1)
+        drawn = (cdf < torch.as_tensor(u, dtype=torch.float32)[..., None]).sum(-1)
+        return drawn.clamp(max=logits.shape[-1] - 1).numpy()
+
+    def rollout_actions(self, obs):
+        return self.act(obs), None
+
+    def update(self, rollout: Rollout):
+        rew = torch.as_tensor(rollout.rewards, dtype=torch.float32)  # (T, P, N)
+        done = torch.as_tensor(rollout.terminated | rollout.truncated)
+        ret, togo = torch.zeros_like(rew[0]), torch.zeros_like(rew)
+        for t in reversed(range(rew.shape[0])):
+            ret = rew[t] + ret * (~done[t]).float()
+            togo[t] = ret
+        w = self.w.clone().requires_grad_(True)
+        logp = torch.log_softmax(torch.einsum("tpnd,pda->tpna", torch.as_tensor(rollout.obs), w), -1)
+        chosen = logp.gather(-1, torch.as_tensor(rollout.actions)[..., None].long())[..., 0]
+        loss = -(chosen * (togo - togo.mean(0, keepdim=True))).mean()
+        loss.backward()
+        with torch.no_grad():
+            self.w -= self.config.learning_rate * w.grad
+        return {"mean_return_to_go": togo.mean((0, 2)).numpy().astype(float)}
+
+
+REINFORCE = Algorithm(name="reinforce", config=ReinforceConfig, population=ReinforcePopulation,
+                      metrics=("mean_return_to_go",), diagnostics=(("mean_return_to_go", "mean return to go"),),
+                      default_steps=64, summary="REINFORCE on the on-policy base (a test)")
+
+
+def test_an_algorithm_on_the_on_policy_base_writes_only_its_action_and_update(tmp_path):
+    """The base steps the environments, counts the steps, keeps the rollout and records the update's
+    diagnostics: a run of it is resumed exactly and read back as a built-in's."""
+    from assistrl.experiment import run
+    from assistrl.spec import ExperimentConfig
+
+    register_algorithm(REINFORCE, overwrite=True)
+    try:
+        spec = dict(algo="reinforce", population=4, iterations=3, steps_per_iteration=64, eval_episodes=4,
+                    num_workers=0, env_kwargs={"max_episode_steps": 40})
+        whole = assistrl.train(spec, tmp_path / "whole", progress=False, tensorboard=False)
+        assert len(whole.results) == 12 and (whole.results["env_steps"].max() == 3 * 64)
+        metrics = pd.read_csv(whole.path / "metrics.csv")
+        assert metrics["mean_return_to_go"].notna().all() and (metrics["episodes"] > 0).any()
+        run(ExperimentConfig.from_dict(spec), tmp_path / "cut", progress=False, tensorboard=False, stop_after=1)
+        cut = assistrl.resume(tmp_path / "cut", progress=False, tensorboard=False)
+        a, b = (r.results.drop(columns=["wall_time_s"]) for r in (whole, cut))
+        pd.testing.assert_frame_equal(a, b)
+    finally:
+        unregister_algorithm("reinforce")

@@ -2,8 +2,9 @@
 
 from .base import EvalResult, IterationStats, Population
 from .offpolicy import OffPolicyConfig, OffPolicyPopulation
+from .onpolicy import OnPolicyPopulation, Rollout
 from .ppo import PPOConfig, PPOPopulation
 from .vec_env import EnvSpec, PopulationVecEnv
 
-__all__ = ["EnvSpec", "EvalResult", "IterationStats", "OffPolicyConfig", "OffPolicyPopulation", "PPOConfig",
-           "PPOPopulation", "Population", "PopulationVecEnv"]
+__all__ = ["EnvSpec", "EvalResult", "IterationStats", "OffPolicyConfig", "OffPolicyPopulation", "OnPolicyPopulation",
+           "PPOConfig", "PPOPopulation", "Population", "PopulationVecEnv", "Rollout"]
