@@ -315,6 +315,13 @@ def _top_half_final_success(run: RunData | None) -> float | None:
     return None if run is None else _last_mean(top_half_mean(run.grid("eval_success"), run.grid("eval_return")))
 
 
+def _final_and_index(run: RunData | None) -> tuple[float | None, int | None, int | None]:
+    """``(top-half final success, copies by member index, decisions)`` of a pbt arm (Nones: absent)."""
+    sig = None if run is None else selection_signal(run)
+    decisions = None if sig is None else sig.by_evidence + sig.explored + sig.failed + sig.by_index
+    return _top_half_final_success(run), None if sig is None else sig.by_index, decisions
+
+
 def _check_e(c: ClaimInputs) -> list[ClaimResult]:
     """Claims E1-E4, each a row only when its figure ran: E1 and E4 on the paper's claim rows checked on
     ``fig1-evidence`` and ``fig5-evidence``, E2 and E3 on the top-half final success (and E2 on the
@@ -324,10 +331,7 @@ def _check_e(c: ClaimInputs) -> list[ClaimResult]:
     if figs["E1"] in c.figs:
         out.append(claim_e1([r for r in _checks_1_2(c) if r.figure == figs["E1"]]))
     if figs["E2"] in c.figs:
-        run = c.variant("pbt", figs["E2"])
-        sig = None if run is None else selection_signal(run)
-        decisions = None if sig is None else sig.by_evidence + sig.explored + sig.failed + sig.by_index
-        out.append(claim_e2(_top_half_final_success(run), None if sig is None else sig.by_index, decisions))
+        out.append(claim_e2(*_final_and_index(c.variant("pbt", figs["E2"]))))
     if figs["E3"] in c.figs:
         out.append(claim_e3(_top_half_final_success(c.variant("pbt", figs["E3"]))))
     if figs["E4"] in c.figs:
@@ -337,10 +341,7 @@ def _check_e(c: ClaimInputs) -> list[ClaimResult]:
         moves = None if sig is None else sig.by_evidence + sig.explored + sig.failed + sig.by_index
         out.append(claim_e4(rows, None if sig is None else sig.by_evidence, moves))
     if figs["E5"] in c.figs:
-        run = c.variant("pbt", figs["E5"])
-        sig = None if run is None else selection_signal(run)
-        decisions = None if sig is None else sig.by_evidence + sig.explored + sig.failed + sig.by_index
-        out.append(claim_e5(_top_half_final_success(run), None if sig is None else sig.by_index, decisions))
+        out.append(claim_e5(*_final_and_index(c.variant("pbt", figs["E5"]))))
     if figs["E6"] in c.figs:
         out.append(claim_e6([r for r in _checks_1_2(c) if r.figure == figs["E6"]]))
     return out

@@ -83,17 +83,24 @@ def claim_e1(rows: Sequence[ClaimResult]) -> ClaimResult:
     return _rows_verdict("E1", rows)
 
 
-def claim_e2(final: float | None, by_index: int | None, decisions: int | None = None) -> ClaimResult:
-    """Claim E2 on ``push-evidence``'s top-half final success and the copies member index decided (``None``:
-    the pbt variant is absent)."""
+def _final_without_index(n: ClaimId, least: float, final: float | None, by_index: int | None,
+                         decisions: int | None) -> ClaimResult:
+    """Claim ``n`` (E2, E5): the top-half final success at least ``least`` and no copy by member index."""
+    figure = SELECTION_FIGURES[n]
     if final is None or by_index is None:
-        return claim_result("E2", NOT_RUN, "push-evidence variant pbt absent")
-    learns, clean = final >= E2_SUCCESS, by_index == 0
+        return claim_result(n, NOT_RUN, f"{figure} variant pbt absent")
+    learns, clean = final >= least, by_index == 0
     of = "" if decisions is None else f" of {decisions} decisions"
     measured = (f"top-half final success (last {B_FINAL_ITERATIONS} iterations): pbt {fmt_num(final, 3)}; copies "
                 f"decided by index: {by_index}{of}")
-    return claim_result("E2", HELD if learns and clean else NOT_HELD, measured,
-                        [f"pbt >= {E2_SUCCESS:g}: {learns}", f"no copy by index: {clean}"])
+    return claim_result(n, HELD if learns and clean else NOT_HELD, measured,
+                        [f"pbt >= {least:g}: {learns}", f"no copy by index: {clean}"])
+
+
+def claim_e2(final: float | None, by_index: int | None, decisions: int | None = None) -> ClaimResult:
+    """Claim E2 on ``push-evidence``'s top-half final success and the copies member index decided (``None``:
+    the pbt variant is absent)."""
+    return _final_without_index("E2", E2_SUCCESS, final, by_index, decisions)
 
 
 def claim_e3(final: float | None) -> ClaimResult:
@@ -108,14 +115,7 @@ def claim_e3(final: float | None) -> ClaimResult:
 def claim_e5(final: float | None, by_index: int | None, decisions: int | None = None) -> ClaimResult:
     """Claim E5 on ``her-push-evidence2``'s top-half final success and the copies member index decided
     (``None``: the pbt variant is absent)."""
-    if final is None or by_index is None:
-        return claim_result("E5", NOT_RUN, "her-push-evidence2 variant pbt absent")
-    learns, clean = final >= E5_SUCCESS, by_index == 0
-    of = "" if decisions is None else f" of {decisions} decisions"
-    measured = (f"top-half final success (last {B_FINAL_ITERATIONS} iterations): pbt {fmt_num(final, 3)}; copies "
-                f"decided by index: {by_index}{of}")
-    return claim_result("E5", HELD if learns and clean else NOT_HELD, measured,
-                        [f"pbt >= {E5_SUCCESS:g}: {learns}", f"no copy by index: {clean}"])
+    return _final_without_index("E5", E5_SUCCESS, final, by_index, decisions)
 
 
 def claim_e6(rows: Sequence[ClaimResult]) -> ClaimResult:
