@@ -99,6 +99,7 @@ def test_a_toy_algorithm_trains_from_outside_the_package_and_reads_back(hillclim
                 pbt={"selection": "evidence"})
     run = assistrl.train(spec, tmp_path / "run", progress=False, tensorboard=False)
     assert run.config.algo == "hillclimb" and run.config.algo_table()["sigma"] == 0.3
+    assert run.config.hillclimb["sigma"] == 0.3 and run.config.ppo == {}  # every algorithm's table alike
     results = run.results
     assert len(results) == 4 * 3 and results["eval_return"].notna().all()
     metrics = pd.read_csv(run.path / "metrics.csv")

@@ -707,12 +707,16 @@ class ExperimentConfig(SpecModel):
         setattr(self.options, key, value)
 
     def __getattr__(self, key: str) -> Any:
-        """A registered schedule's option read flat, as the built-in ones are (``cfg.halving_start``)."""
+        """A registered schedule's option read flat, as the built-in ones are (``cfg.halving_start``), and a
+        registered algorithm's table by its name, as ``cfg.ppo`` is (``cfg.hillclimb``: the table as
+        written, ``{}`` when none; :meth:`algo_table`)."""
         try:
             return super().__getattr__(key)  # type: ignore[misc]
         except AttributeError:
             if not key.startswith("_") and key in OPTION_KEYS:
                 return self._option(key)
+            if not key.startswith("_") and key in algorithm_names():
+                return self.algo_table(key)
             raise
 
     # the schedule's options as flat attributes: properties, not fields of the model (hence the ignores:
