@@ -141,9 +141,18 @@ class Recorder(gym.Wrapper):
         return obs, r, term, trunc, info
 
 
-assistrl.register_assist("RecordedFetchPush-v4", FetchPushAssist,
-                         lambda **kw: Recorder(make_robotics_env("FetchPush-v4", **kw)), overwrite=True,
-                         memory_mb=9.0, goal=True)
+@pytest.fixture
+def recorded(tmp_path, monkeypatch):
+    """``RecordedFetchPush-v4``: FetchPush under a :class:`Recorder`, registered for one test (forked
+    environment workers inherit it), writing into ``tmp_path``."""
+    monkeypatch.setenv("ASSISTRL_TEST_RECORD", str(tmp_path))
+    assistrl.register_assist("RecordedFetchPush-v4", FetchPushAssist,
+                             lambda **kw: Recorder(make_robotics_env("FetchPush-v4", **kw)), overwrite=True,
+                             memory_mb=9.0, goal=True)
+    yield tmp_path
+    from assistrl.assist import unregister_assist
+
+    unregister_assist("RecordedFetchPush-v4")
 
 
 def _received(folder: Path, obs_dim: int) -> dict[bytes, np.ndarray]:
@@ -156,10 +165,10 @@ def _received(folder: Path, obs_dim: int) -> dict[bytes, np.ndarray]:
 
 
 @pytest.mark.parametrize("num_envs,workers,her", [(1, 0, False), (3, 2, True), (4, 0, True), (2, 2, False)])
-def test_replay_stores_the_action_the_environment_received(tmp_path, monkeypatch, num_envs, workers, her):
+def test_replay_stores_the_action_the_environment_received(recorded, num_envs, workers, her):
     from assistrl.trainer import OffPolicyConfig, OffPolicyPopulation
 
-    monkeypatch.setenv("ASSISTRL_TEST_RECORD", str(tmp_path))
+    tmp_path = recorded
     cfg = OffPolicyConfig(algo="td3", num_envs=num_envs, steps_per_iteration=24 * num_envs,
                           learning_starts=12 * num_envs, batch_size=8, hidden_sizes=(8,), her=her)
     pop = OffPolicyPopulation("RecordedFetchPush-v4", 2, cfg, seed=1, num_workers=workers, eval_episodes=1,
@@ -184,10 +193,10 @@ def test_replay_stores_the_action_the_environment_received(tmp_path, monkeypatch
     assert guided == len(obs)
 
 
-def test_replay_action_policy_stores_the_policys_action_under_a_guide(tmp_path, monkeypatch):
+def test_replay_action_policy_stores_the_policys_action_under_a_guide(recorded):
     from assistrl.trainer import OffPolicyConfig, OffPolicyPopulation
 
-    monkeypatch.setenv("ASSISTRL_TEST_RECORD", str(tmp_path))
+    tmp_path = recorded
     cfg = OffPolicyConfig(algo="td3", num_envs=1, steps_per_iteration=20, learning_starts=20, batch_size=8,
                           hidden_sizes=(8,), replay_action="policy")
     pop = OffPolicyPopulation("RecordedFetchPush-v4", 1, cfg, seed=1, eval_episodes=1,

@@ -36,6 +36,13 @@ def _site(tmp_path: Path, entry_point: bool) -> Path:
     return site
 
 
+def rows(folder: Path) -> list[list[str]]:
+    """``results.csv`` of ``folder`` without its clock column (the one thing a resume or backend changes)."""
+    lines = (folder / "results.csv").read_text().splitlines()
+    drop = lines[0].split(",").index("wall_time_s")
+    return [[c for i, c in enumerate(r.split(",")) if i != drop] for r in lines]
+
+
 def _run(args: list[str], site: Path | None, cwd: Path, check: bool = True, code: str | None = None):
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     if site is not None:
@@ -80,11 +87,6 @@ def test_a_plugin_named_with_import_is_recorded_and_resumed_in_a_fresh_process(t
         f"cfg = ExperimentConfig.from_dict(json.load(open({str(out / 'config.json')!r})), recorded=True); "
         f"run(cfg, {str(cut)!r}, progress=False, tensorboard=False, stop_after=1)"))
     _run(["train", "--resume", str(cut), "--quiet", "--no-tensorboard"], site, tmp_path)
-
-    def rows(folder):
-        lines = (folder / "results.csv").read_text().splitlines()
-        drop = lines[0].split(",").index("wall_time_s")
-        return [[c for i, c in enumerate(r.split(",")) if i != drop] for r in lines]
 
     assert rows(cut) == rows(out)
     # two spawn shards (what device=cuda uses) import the plugin from the spec they are sent
@@ -138,10 +140,5 @@ def test_ray_actors_import_the_plugin_the_spec_names(tmp_path):
     args = [*TINY, "--import", "assistrl_pendulum"]
     _run(["train", *args, "--out", str(local)], site, tmp_path)
     _run(["train", *args, "--out", str(ray_out), "--backend", "ray", "--actors", "2"], site, tmp_path)
-
-    def rows(folder):
-        lines = (folder / "results.csv").read_text().splitlines()
-        drop = lines[0].split(",").index("wall_time_s")
-        return [[c for i, c in enumerate(r.split(",")) if i != drop] for r in lines]
 
     assert rows(ray_out) == rows(local)

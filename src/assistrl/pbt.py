@@ -624,8 +624,8 @@ class EvidenceWindow:
         """``(parent's, member's)`` pooled episodes for the test at ``iteration`` (see the class docstring)."""
         own_p, own_m = self.iterations(parent, iteration), self.iterations(member, iteration)
         if test == "paired":
-            shared = [it for it in own_p if it in set(own_m)]
-            own_p = own_m = shared
+            theirs = set(own_m)
+            own_p = own_m = [it for it in own_p if it in theirs]
         return self._gather(parent, own_p, iteration), self._gather(member, own_m, iteration)
 
     def _gather(self, member: int, its: list[int], iteration: int) -> Evidence:

@@ -225,7 +225,7 @@ def _evidence_signal(run: RunData, cfg: PBTConfig) -> SelectionSignal:
                 counts[kind] += 1
                 continue
             parent = _cell_int(row, "parent", line, population)
-            if ev is None or (window is not None and key not in {(rep, k) for k in window.rows}):
+            if ev is None:  # (the window holds every iteration whose episodes episodes.csv has)
                 counts["missing"] += 1
                 continue
             try:

@@ -53,10 +53,25 @@ __all__ = [
 ]
 
 
+def guide_mode_of(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> str | None:
+    """The guide mode (one of :data:`GUIDE_MODES`) that ``env_kwargs`` gives the assist registered for
+    ``env_id``, or None: its ``mode`` option is not a guide mode, or the assist has no guide
+    (:attr:`Assist.guide_gain`), or takes no ``mode``.
+
+    >>> guide_mode_of("FetchPush-v4", {"mode": "jumpstart"}), guide_mode_of("FetchPush-v4", {"mode": "force"})
+    ('jumpstart', None)
+    """
+    facts = env_facts(env_id)
+    mode = (env_kwargs or {}).get("mode")
+    if mode not in GUIDE_MODES or "mode" not in facts.options:
+        return None
+    return mode if getattr(facts.assist, "guide_gain", None) is not None else None
+
+
 def max_alpha_of(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> float:
     """The largest alpha the assist registered for ``env_id`` accepts (:attr:`Assist.max_alpha`); 1 under a
-    guide mode (``env_kwargs`` with ``mode`` one of :data:`GUIDE_MODES`: alpha is then a share)."""
-    if (env_kwargs or {}).get("mode") in GUIDE_MODES:
+    guide mode (:func:`guide_mode_of`: alpha is then a share)."""
+    if guide_mode_of(env_id, env_kwargs) is not None:
         return 1.0
     return float(getattr(env_facts(env_id).assist, "max_alpha", Assist.max_alpha))
 
@@ -271,16 +286,20 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # chain on every read, and the hooks get it twice a step
         self._wrapped, self._base = env, env.unwrapped
         space: Any = env.action_space
-        self._box = isinstance(space, gym.spaces.Box)
-        self._low: Any = space.low if self._box else None
-        self._high: Any = space.high if self._box else None
+        # an assist that acts through the action (it has a guide) reports the action the environment acted on,
+        # info["executed_action"]; under any other the environment acts on the learner's action itself
+        self._reports_action = isinstance(space, gym.spaces.Box) and assist.guide_gain is not None
+        self._low: Any = space.low if isinstance(space, gym.spaces.Box) else None
+        self._high: Any = space.high if isinstance(space, gym.spaces.Box) else None
         #: steps since the last reset (the guide modes count them: a jump-start hands over at a step)
         self.t = 0
         #: ``hide_guide`` (set by a learner that must not see the guide's steps, PPO): under ``mode="jumpstart"``
         #: the guide's steps run inside :meth:`reset`, which returns the state at the handover; the time limit
         #: still counts them, and the handover is at most the step before the limit
         self.hide_guide = False
-        if assist.guide == "jumpstart" and self._time_limit() is None:
+        #: the episodes' time limit (the spec's ``max_episode_steps``), which a jump-start's hand-over is a share of
+        self._limit: int | None = self._time_limit()
+        if assist.guide == "jumpstart" and self._limit is None:
             raise ValueError("mode = 'jumpstart' needs the environment's time limit (its spec's max_episode_steps; "
                              "pass max_episode_steps)")
 
@@ -321,7 +340,7 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.assist.reset(self._unwrapped(), obs, info)
         self.t = 0
         if self.hide_guide and self.assist.guide == "jumpstart" and self._alpha > 0.0:
-            limit = self._time_limit() or 1
+            limit = self._limit or 1
             space: Any = self.action_space
             base = self._unwrapped()
             for _ in range(min(handover_step(self._alpha, limit), limit - 1)):
@@ -341,7 +360,7 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         assist.after_step(base, obs, info)
         self.t += 1
         info = self._annotate(info, alpha)
-        if self._box:  # what the environment acts on: the assisted action after its clip to the action space
+        if self._reports_action:  # what the environment acts on: the assisted action after its clip
             info["executed_action"] = np.clip(np.asarray(action, np.float64), self._low, self._high)
         # a Python float, as Gymnasium's API and SB3's check_env ask (Gymnasium-Robotics returns float32)
         return obs, float(reward), terminated, truncated, info
@@ -354,7 +373,7 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if alpha == 0.0:
             guided, executed, share = False, action, 0.0
         elif assist.guide == "jumpstart":
-            guided = self.t < handover_step(alpha, self._time_limit() or 0)
+            guided = self.t < handover_step(alpha, self._limit or 0)
             executed, share = (guide, 1.0) if guided else (action, 0.0)
         else:
             guided, share = True, alpha

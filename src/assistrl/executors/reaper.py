@@ -92,14 +92,18 @@ def watch(driver: int) -> None:
     if first is None:
         return
     known: dict[int, int] = {}
+
+    def record() -> None:
+        # Ray's processes only: whatever else the driver started (a user's own children) is left alone
+        known.update({pid: st for pid, st in _descendants(driver).items() if pid != os.getpid() and _is_ray(pid)})
+
     started = time.monotonic()
     stdin: int | None = sys.stdin.fileno() if sys.stdin is not None else None
     while True:
         now = _stat(driver)
         if now is None or now[1] != first[1]:
             break
-        # Ray's processes only: whatever else the driver started (a user's own children) is left alone
-        known.update({pid: st for pid, st in _descendants(driver).items() if pid != os.getpid() and _is_ray(pid)})
+        record()
         wait = FAST_POLL_S if time.monotonic() - started < FAST_S else POLL_S
         if stdin is None:
             time.sleep(wait)
@@ -112,8 +116,7 @@ def watch(driver: int) -> None:
             stdin = None
             continue
         if b"scan" in line:
-            known.update({pid: st for pid, st in _descendants(driver).items()
-                          if pid != os.getpid() and _is_ray(pid)})
+            record()
             os.write(sys.stdout.fileno(), f"seen {len(known)}\n".encode())
     for pid, started_at in known.items():
         st = _stat(pid)

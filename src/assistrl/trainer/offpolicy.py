@@ -41,7 +41,7 @@ from typing import Any, ClassVar, Literal, cast
 import numpy as np
 import torch
 
-from ..assist.core import GUIDE_MODES
+from ..assist.core import guide_mode_of
 from ..validation import is_int
 from .base import Population
 from .buffers import ReplayBuffer
@@ -188,9 +188,10 @@ class OffPolicyPopulation(Population):
                  env_kwargs: dict | None = None, members=None, device: str | torch.device = "cpu"):
         self.config = c = config or OffPolicyConfig()
         c.validate()
-        mode = dict(env.kwargs if isinstance(env, EnvSpec) else (env_kwargs or {})).get("mode")
+        spec = env if isinstance(env, EnvSpec) else EnvSpec(env, tuple(sorted((env_kwargs or {}).items())))
+        guided = guide_mode_of(spec.env_id, dict(spec.kwargs)) is not None
         #: whether replay stores the executed action (``replay_action``, resolved)
-        self.replay_executed = c.replay_action == "executed" or (c.replay_action is None and mode in GUIDE_MODES)
+        self.replay_executed = c.replay_action == "executed" or (c.replay_action is None and guided)
         self.records_executed = self.replay_executed
         super().__init__(env, population, c.num_envs, seed=seed, num_workers=num_workers,
                          eval_episodes=eval_episodes, deterministic_eval=deterministic_eval, env_kwargs=env_kwargs,

@@ -258,8 +258,8 @@ class _WorkerEnvs:
                 self.log_actions[j].append(action)
                 self.log_alphas[j].append(env.alpha)
             obs, r, term, trunc, info = env.step(action)
-            if self.executed:  # what the environment acted on (after the assist and the clip)
-                b["executed"][k] = info["executed_action"]
+            if self.executed:  # what the environment acted on: the assist's report, else the action itself (clipped)
+                b["executed"][k] = info.get("executed_action", action)
             ret[j] += r
             length[j] += 1
             rews[i], terms[i], truncs[i] = r, bool(term), bool(trunc)
@@ -416,8 +416,9 @@ class PopulationVecEnv:
     :param autoreset: reset ended environments at once (training) or leave them ended (evaluation)
     :param start_method: multiprocessing start method for the workers (default: fork where available)
     :param record: keep each running episode's recipe so that :meth:`get_state` can save it
-    :param executed: keep each step's executed action (``info["executed_action"]``: after the assist and
-        the clip to the action space) in ``bufs["executed"]`` (continuous actions only)
+    :param executed: keep each step's executed action in ``bufs["executed"]`` (continuous actions only):
+        ``info["executed_action"]`` of an assist that acts through the action (after the assist and the
+        clip to the action space), else the action itself, clipped
     """
 
     def __init__(self, spec: EnvSpec, num_envs: int, num_workers: int = 0, autoreset: bool = True,
