@@ -81,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
             h.join()
     bad = False
     for t, (a, b) in counts.items():
-        print(f"{t}: passed {a}/{args.runs} alone, {b}/{args.hog_runs} beside {args.hogs} busy processes")
+        busy = f"{args.hogs} busy process" + ("" if args.hogs == 1 else "es")
+        print(f"{t}: passed {a}/{args.runs} alone, {b}/{args.hog_runs} beside {busy}")
         bad |= a < args.runs or b < args.hog_runs
     return 1 if bad else 0
 
