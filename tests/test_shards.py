@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+import torch
 from tiny_specs import DDPG, PPO
 
 from assistrl.cli import main
@@ -177,3 +178,27 @@ def test_an_interrupt_stops_the_driver_at_once_and_the_shards_with_it():
         signal.signal(signal.SIGINT, old_handler)
         ex.close()
     assert time.monotonic() - t < 20 and not any(p.is_alive() for p in procs)
+
+
+def test_a_guided_td3_her_run_stores_the_same_executed_actions_in_shards_as_in_one_process(tmp_path):
+    """TD3 + HER under a jump-start guide with executed replay: two shard processes end with the tables, the
+    members' networks and the replay buffers (the stored executed actions among them) of one process."""
+    spec = dict(population=4, iterations=3, algo="td3", env="FetchPush-v4", steps_per_iteration=40,
+                eval_episodes=1, num_workers=0, schedule="pbt",
+                env_kwargs={"mode": "jumpstart", "max_episode_steps": 10},
+                td3={"num_envs": 2, "learning_starts": 20, "batch_size": 8, "buffer_size": 200, "her": True,
+                     "hidden_sizes": [8]},
+                pbt={"high": 1.0, "alpha_scale": "uniform", "init_low": 0.5, "low": 0.0,
+                     "resample_probability": 0.25})
+    cfg = ExperimentConfig.from_dict(spec)
+    one = run(cfg, tmp_path / "one", progress=False, tensorboard=False, executor=ExecutorSpec(shards=1))
+    two = run(cfg, tmp_path / "two", progress=False, tensorboard=False, executor=ExecutorSpec(shards=2))
+    _same_run(two, one)
+    x, y = load_checkpoint(one / "final_repeat0.pt"), load_checkpoint(two / "final_repeat0.pt")
+    bx, by = x["population"]["extra"]["buffer"], y["population"]["extra"]["buffer"]
+    assert set(bx) == set(by) and "action" in bx and bx["size"] > 0
+    for k in bx:
+        if isinstance(bx[k], torch.Tensor):
+            assert bx[k].equal(by[k]), k
+        else:
+            assert bx[k] == by[k], k
