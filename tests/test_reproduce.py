@@ -158,6 +158,24 @@ def test_a_result_folder_without_its_checkpoints_is_finished_and_reused(tmp_path
     assert not (tmp_path / "fig2" / "pbt" / "checkpoint.pt").exists()
 
 
+def test_a_refused_resume_changes_no_file_of_the_figure(tmp_path):
+    """A variant whose tables stop short and whose checkpoints are gone (a committed cost measurement)
+    cannot resume: the call says so in one line, and figure.json and the folder stay byte for byte."""
+    overrides = {**TINY, "env_kwargs": {"max_episode_steps": 100}}
+    reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False, variants_only=["pbt"])
+    run_dir = tmp_path / "fig1" / "pbt"
+    for pt in run_dir.glob("*.pt"):
+        pt.unlink()
+    header, *rows = (run_dir / "results.csv").read_text().splitlines(keepends=True)
+    at = header.split(",").index("iteration")
+    (run_dir / "results.csv").write_text(header + "".join(r for r in rows if r.split(",")[at] == "0"))
+    before = {p: p.read_bytes() for p in (tmp_path / "fig1").rglob("*") if p.is_file()}
+    with pytest.raises(FileNotFoundError, match="checkpoint.pt is missing"):
+        reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False,
+                  variants_only=["pbt"])
+    assert {p: p.read_bytes() for p in (tmp_path / "fig1").rglob("*") if p.is_file()} == before
+
+
 def test_a_run_stopped_before_its_final_checkpoint_is_not_finished(tmp_path):
     from assistrl.reproduce import _finished
 
