@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from test_analysis import ALPHAS, NR, fig1_folder, fig4_folder, write_run
 
 from assistrl.analysis import load_runs, write_report
@@ -171,3 +172,34 @@ def test_the_sentence_on_unchecked_claims_agrees_with_their_number():
     assert _unchecked_line([row(8, "fig5 (rule v1: top-half onset)"), row(8, "fig5 (rule v2)"), row(7, "fig6")]) == (
         "Not checked here, their figures not being among these runs: claims 8 (fig5), 7 (fig6). "
         "A report over those figures' folders as well checks them.")
+
+
+def test_every_committed_evidence_copy_replays_as_decided_by_evidence():
+    """The report replays each committed evidence-rule run with the options it trained under (a config.json
+    that names no window was made with 1, whatever today's default): every copy selection.csv records as
+    decided by evidence is found so again, none by index."""
+    import csv
+
+    root = Path(__file__).resolve().parents[1] / "docs" / "results"
+    found = sorted(root.glob("*/pbt/selection.csv"))
+    if not found:
+        pytest.skip("no committed results in this checkout")
+    windows = set()
+    for path in found:
+        run = load_runs([path.parent])[0]
+        sig = selection_signal(run)
+        last = int(run.config["iterations"]) - 1
+        with open(path, newline="") as f:
+            recorded = sum(r["decided"] == "evidence" and int(r["iteration"]) < last for r in csv.DictReader(f))
+        assert (sig.by_evidence, sig.by_index, sig.unreplayed) == (recorded, 0, 0), path
+        windows.add(int((run.config.get("pbt") or {}).get("evidence_window", 1)))
+    assert windows >= {1, 3}  # runs made before the window and with it
+
+
+def test_a_recorded_pbt_table_reads_as_the_trainer_that_wrote_it_had_it():
+    from assistrl.spec import recorded_pbt
+
+    assert recorded_pbt({"pbt": {"selection": "evidence"}, "eval_episodes": 10}).evidence_window == 1
+    assert recorded_pbt({"pbt": {"selection": "evidence", "evidence_window": 3}}).evidence_window == 3
+    assert recorded_pbt({"pbt": {}, "eval_episodes": 10}).selection == "paper"
+    assert recorded_pbt({}).selection == "paper"

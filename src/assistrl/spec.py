@@ -453,6 +453,15 @@ def _with_selection(table: Any, recorded: bool, eval_episodes: Any) -> Any:
     return table
 
 
+def recorded_pbt(config: dict[str, Any]) -> PBTConfig:
+    """The :class:`~assistrl.pbt.PBTConfig` a recorded ``config.json`` (as a dict) trained under, read by the
+    rule :meth:`ExperimentConfig.from_dict` applies to a recorded file: a table that names no rule is the
+    paper's, and an evidence-rule table that names no window was made with a window of 1. What replays a
+    run's exploit from its tables (the report) reads the options through this, never through today's
+    defaults."""
+    return PBTConfig(**_with_selection(config.get("pbt"), True, config.get("eval_episodes")))
+
+
 def _build_options(cls: type[ScheduleSpec], opts: dict[str, Any]) -> ScheduleSpec:
     """The options model ``cls`` of the spec's schedule, from its flat options (one-line errors)."""
     return cls.from_dict(opts)

@@ -25,6 +25,7 @@ from ..runfolder import (
     read_selection_table,
 )
 from ..schedule_facts import BUILTIN_FACTS, schedule_facts
+from ..spec import recorded_pbt
 from .io import RunData
 
 __all__ = ["PBT_SCHEDULES", "SelectionSignal", "exploit_quantiles", "selection_signal"]
@@ -111,7 +112,7 @@ def selection_signal(run: RunData) -> SelectionSignal | None:
     settings."""
     if not schedule_facts(run.schedule).pbt:
         return None
-    cfg = PBTConfig(**(run.config.get("pbt") or {}))
+    cfg = recorded_pbt(run.config)  # the options it trained under, not today's defaults
     if cfg.selection == "evidence":
         return _evidence_signal(run, cfg)
     lineage = read_lineage_table(run.path)
