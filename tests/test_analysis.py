@@ -555,3 +555,18 @@ def test_report_names_each_variants_trainer_commit_and_warns_when_they_differ(tm
     text = write_report([fig1, fig4], tmp_path / "two.md", make_plots=False, n_resamples=NR).read_text()
     assert "- fig4: constant bbbbbbb" in text
     assert "These figures come from 2 different commits" in text
+
+
+def test_report_gives_each_figures_note_on_how_its_runs_were_made(tmp_path: Path) -> None:
+    """figure.json's ``note`` (the load on the machine, a copy, a run stopped on purpose) is in the report,
+    once per figure; a figure without one adds no line."""
+    fig1 = fig1_folder(tmp_path)
+    fig4 = fig4_folder(tmp_path)
+    note = "pbt ran beside the test suite, so its time is an upper bound"
+    (fig1 / "figure.json").write_text(json.dumps({"figure": "fig1", "note": note}))
+    text = write_report([fig1, fig4], tmp_path / "r.md", make_plots=False, n_resamples=NR).read_text()
+    assert text.count(f"- fig1: {note}") == 1
+    assert "How the runs were made (figure.json's note):" in text and "- fig4: " not in text.split("note):")[1]
+    (fig1 / "figure.json").write_text(json.dumps({"figure": "fig1"}))
+    assert "How the runs were made" not in write_report([fig1], tmp_path / "s.md", make_plots=False,
+                                                         n_resamples=NR).read_text()

@@ -173,8 +173,25 @@ def _what_was_run(figs: Figures, command: str | None) -> list[str]:
     cmds = _commands(figs, command)
     if cmds:
         lines += ["", "Commands:", *cmds]
+    notes = _figure_notes(figs)
+    if notes:
+        lines += ["", "How the runs were made (figure.json's note):", *notes]
     lines.append("")
     return lines
+
+
+def _figure_notes(figs: Figures) -> list[str]:
+    """Per figure, the ``note`` its ``figure.json`` keeps on how its runs were made (the load on the machine,
+    a worktree, a copy, a run stopped on purpose), once per figure folder."""
+    out: list[str] = []
+    for fig, variants in figs.items():
+        seen: set[str] = set()
+        for r in variants.values():
+            note = str((load_figure_meta(r.path) or {}).get("note") or "").strip()
+            if note and note not in seen:
+                seen.add(note)
+                out.append(f"- {fig}: {note}")
+    return out
 
 
 def _is_ablation(c: ClaimResult) -> bool:
