@@ -158,6 +158,7 @@ def test_a_result_folder_without_its_checkpoints_is_finished_and_reused(tmp_path
     assert not (tmp_path / "fig2" / "pbt" / "checkpoint.pt").exists()
 
 
+@pytest.mark.slow
 def test_a_refused_resume_changes_no_file_of_the_figure(tmp_path):
     """A variant whose tables stop short and whose checkpoints are gone (a committed cost measurement)
     cannot resume: the call says so in one line, and figure.json and the folder stay byte for byte."""
@@ -169,6 +170,11 @@ def test_a_refused_resume_changes_no_file_of_the_figure(tmp_path):
     header, *rows = (run_dir / "results.csv").read_text().splitlines(keepends=True)
     at = header.split(",").index("iteration")
     (run_dir / "results.csv").write_text(header + "".join(r for r in rows if r.split(",")[at] == "0"))
+    # another process's pid in the run's lock, and a figure.json in a form no rewrite gives back: any write
+    # shows, however fast the machine (a rewrite with the same rounded times would not)
+    (run_dir / ".lock").write_text("4242\n")
+    meta_path = tmp_path / "fig1" / "figure.json"
+    meta_path.write_text(json.dumps(json.loads(meta_path.read_text())))
     before = {p: p.read_bytes() for p in (tmp_path / "fig1").rglob("*") if p.is_file()}
     with pytest.raises(FileNotFoundError, match="checkpoint.pt is missing"):
         reproduce("fig1", "quick", tmp_path, progress=False, overrides=overrides, plots=False,

@@ -180,6 +180,7 @@ def test_an_interrupt_stops_the_driver_at_once_and_the_shards_with_it():
     assert time.monotonic() - t < 20 and not any(p.is_alive() for p in procs)
 
 
+@pytest.mark.slow
 def test_a_guided_td3_her_run_stores_the_same_executed_actions_in_shards_as_in_one_process(tmp_path):
     """TD3 + HER under a jump-start guide with executed replay: two shard processes end with the tables, the
     members' networks and the replay buffers (the stored executed actions among them) of one process."""

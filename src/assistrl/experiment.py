@@ -227,6 +227,8 @@ def run(cfg: ExperimentConfig | Mapping[str, Any] | None, out_dir: str | os.Path
         check_address(executor.address)
         check_resources(executor.actors, executor.cpus_per_actor, executor.address)
     existed, lock_existed = out.exists(), (out / LOCK_FILE).exists()
+    # the pid an earlier process left in the lock: a refused command puts it back
+    old_lock = (out / LOCK_FILE).read_bytes() if lock_existed else None
     lock = lock_run_folder(out)
     started = False
     try:
@@ -245,8 +247,11 @@ def run(cfg: ExperimentConfig | Mapping[str, Any] | None, out_dir: str | os.Path
         if not existed and (not started or fresh_failure):
             # a refused spec, or a new run that failed before its first checkpoint: no folder is left behind
             shutil.rmtree(out, ignore_errors=True)
-        elif not started and not lock_existed:
-            (out / LOCK_FILE).unlink(missing_ok=True)  # a refused command leaves the folder as it was
+        elif not started:  # a refused command leaves the folder as it was, its lock file too
+            if old_lock is None:
+                (out / LOCK_FILE).unlink(missing_ok=True)
+            else:
+                (out / LOCK_FILE).write_bytes(old_lock)
         raise
     finally:
         lock.close()

@@ -36,7 +36,6 @@ from .preset_files import has_preset, read_preset
 from .runfolder import (
     CHECKPOINT_FILE,
     CONFIG_FILE,
-    RESULTS_FILE,
     atomic_write_text,
     final_file,
     read_results_rows,
@@ -255,7 +254,7 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
             _copy_reused(source, run_dir, cfg, info)
         else:
             _note_commit(info)
-            rows_before = _rows_written(run_dir)
+            trained_before = _checkpoints(run_dir)
             try:
                 if (run_dir / CONFIG_FILE).is_file():
                     run(None, run_dir, resume=True, progress=progress, tensorboard=tensorboard, executor=executor)
@@ -263,9 +262,10 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
                     run(cfg, run_dir, progress=progress, tensorboard=tensorboard, executor=executor)
             except BaseException:
                 # stopped (SIGTERM, Ctrl-C) or failed after some iterations: figure.json still records the
-                # commit that trained them, and the time spent. A call that wrote no row (a refused resume,
-                # a stop within the first iteration it ran) made none of the numbers and changes no file.
-                if _rows_written(run_dir) != rows_before:
+                # commit that trained them, and the time spent. A call that checkpointed no iteration (a
+                # refused resume, a stop within the first iteration it ran) made none of the numbers and
+                # changes no file.
+                if _checkpoints(run_dir) != trained_before:
                     info["wall_time_s"] = round(float(info.get("wall_time_s", 0.0)) + time.perf_counter() - t0, 1)
                     info["train_time_s"] = _train_time(run_dir)
                     _update_meta(meta_path, fig_name, budget, name, info, made=True)
@@ -330,13 +330,18 @@ def code_version() -> str:
     return head + ("+dirty" if dirty else "")
 
 
-def _rows_written(run_dir: Path) -> int:
-    """How many lines the run's ``results.csv`` holds (0 when it has none): read as bytes, so that a damaged
-    table read while another error is raised does not raise in its place."""
-    try:
-        return (run_dir / RESULTS_FILE).read_bytes().count(b"\n")
-    except OSError:
-        return 0
+def _checkpoints(run_dir: Path) -> dict[str, tuple[int, int, int]]:
+    """Each checkpoint file of the run (``checkpoint.pt``, ``final_repeat*.pt``) as ``(inode, mtime_ns,
+    size)``: every checkpointed iteration replaces one (atomically, a new inode), so the snapshot changes
+    exactly when a call has trained and kept an iteration."""
+    out = {}
+    for p in sorted(run_dir.glob("*.pt")):
+        try:
+            st = p.stat()
+        except OSError:
+            continue
+        out[p.name] = (st.st_ino, st.st_mtime_ns, st.st_size)
+    return out
 
 
 def _train_time(run_dir: Path) -> float:
