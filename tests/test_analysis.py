@@ -567,6 +567,9 @@ def test_report_gives_each_figures_note_on_how_its_runs_were_made(tmp_path: Path
     text = write_report([fig1, fig4], tmp_path / "r.md", make_plots=False, n_resamples=NR).read_text()
     assert text.count(f"- fig1: {note}") == 1
     assert "How the runs were made (figure.json's note):" in text and "- fig4: " not in text.split("note):")[1]
+    (fig1 / "figure.json").write_text(json.dumps({"figure": "fig1", "note": "two\n  lines"}))
+    assert "- fig1: two lines\n" in write_report([fig1], tmp_path / "t.md", make_plots=False,
+                                                n_resamples=NR).read_text()
     (fig1 / "figure.json").write_text(json.dumps({"figure": "fig1"}))
     assert "How the runs were made" not in write_report([fig1], tmp_path / "s.md", make_plots=False,
                                                          n_resamples=NR).read_text()

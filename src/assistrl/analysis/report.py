@@ -187,7 +187,7 @@ def _figure_notes(figs: Figures) -> list[str]:
     for fig, variants in figs.items():
         seen: set[str] = set()
         for r in variants.values():
-            note = str((load_figure_meta(r.path) or {}).get("note") or "").strip()
+            note = " ".join(str((load_figure_meta(r.path) or {}).get("note") or "").split())  # one list line
             if note and note not in seen:
                 seen.add(note)
                 out.append(f"- {fig}: {note}")
