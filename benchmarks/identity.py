@@ -10,8 +10,9 @@ file, ``same`` or ``DIFFERS``, and exits with status 1 if anything differs. A ch
 leave a member's numbers alone (a speed-up, a refactoring) is checked with it; the runs cover PPO on
 LunarLander-v3 in one process, in two shards and with environment workers, PPO with observation
 normalisation on FetchReach-v4 and on FetchPush-v4 (time-limit truncations, the staged assist),
-TD3 + HER on FetchReach-v4 and PPO on MountainCarContinuous-v0 (continuous actions). About two
-minutes per side on 2 cores.
+TD3 + HER on FetchReach-v4, PPO on MountainCarContinuous-v0 (continuous actions), and PPO and TD3 on
+FetchPush-v4 under the jump-start guide (hidden guide steps, executed replay). About three minutes
+per side on 2 cores.
 """
 
 from __future__ import annotations
@@ -43,6 +44,13 @@ RUNS: dict[str, list[str]] = {
                 "--set", "td3.learning_starts=100", "--set", "td3.batch_size=32"],
     "mountaincar-continuous": ["--env", "MountainCarContinuous-v0", "--population", "4", "--iterations", "2",
                                "--steps-per-iteration", "256", "--eval-episodes", "4", "--alpha-high", "1"],
+    # the jump-start guide: PPO, whose guide steps run inside its resets, and TD3, which stores what ran
+    **{f"fetchpush-jumpstart-{algo}": ["--env", "FetchPush-v4", "--algo", algo, "--population", "4",
+                                       "--iterations", "2", "--steps-per-iteration", "200", "--eval-episodes", "4",
+                                       "--set", "env_kwargs.mode=jumpstart", "--alpha-high", "1",
+                                       "--set", "pbt.alpha_scale=uniform", "--set", "pbt.init_low=0.5",
+                                       "--set", "pbt.low=0", *extra]
+       for algo, extra in (("ppo", []), ("td3", ["--set", "td3.learning_starts=100", "--set", "td3.batch_size=32"]))},
 }
 TABLES = ("results.csv", "metrics.csv", "episodes.csv", "lineage.csv", "selection.csv")
 #: columns that hold the wall clock, not a member's numbers

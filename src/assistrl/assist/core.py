@@ -288,9 +288,10 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         space: Any = env.action_space
         # an assist that acts through the action (it has a guide) reports the action the environment acted on,
         # info["executed_action"]; under any other the environment acts on the learner's action itself
-        self._reports_action = isinstance(space, gym.spaces.Box) and assist.guide_gain is not None
-        self._low: Any = space.low if isinstance(space, gym.spaces.Box) else None
-        self._high: Any = space.high if isinstance(space, gym.spaces.Box) else None
+        box = isinstance(space, gym.spaces.Box)
+        self._reports_action = box and assist.guide_gain is not None
+        self._low: Any = space.low if box else None
+        self._high: Any = space.high if box else None
         #: steps since the last reset (the guide modes count them: a jump-start hands over at a step)
         self.t = 0
         #: ``hide_guide`` (set by a learner that must not see the guide's steps, PPO): under ``mode="jumpstart"``
@@ -342,13 +343,16 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if self.hide_guide and self.assist.guide == "jumpstart" and self._alpha > 0.0:
             limit = self._limit or 1
             space: Any = self.action_space
-            base = self._unwrapped()
+            assist, base = self.assist, self._unwrapped()
+            zero = np.zeros(space.shape, space.dtype)
+            # the guide's steps as :meth:`_guided_step` takes them before the hand-over (the guide alone acts,
+            # its nudge is the assist's), without the info of each: the learner sees the last step's only
             for _ in range(min(handover_step(self._alpha, limit), limit - 1)):
-                obs, _, terminated, _, info = self._guided_step(np.zeros(space.shape, space.dtype), self._alpha,
-                                                                self.assist, base)
+                obs, _, terminated, _, info = self.env.step(assist.guide_action(base, zero))
+                assist.after_step(base, obs, info)
+                self.t += 1
                 if terminated:  # the guide ended the episode: the learner starts from its last state
                     break
-            info = {k: v for k, v in info.items() if k not in ("executed_action", "guide_action", "guided")}
         return obs, self._annotate(info)
 
     def step(self, action):
