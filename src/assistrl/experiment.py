@@ -226,9 +226,9 @@ def run(cfg: ExperimentConfig | Mapping[str, Any] | None, out_dir: str | os.Path
         require_ray()
         check_address(executor.address)
         check_resources(executor.actors, executor.cpus_per_actor, executor.address)
-    existed, lock_existed = out.exists(), (out / LOCK_FILE).exists()
-    # the pid an earlier process left in the lock: a refused command puts it back
-    old_lock = (out / LOCK_FILE).read_bytes() if lock_existed else None
+    existed = out.exists()
+    # the pid an earlier process left in the lock (None: no lock file yet): a refused command puts it back
+    old_lock = (out / LOCK_FILE).read_bytes() if (out / LOCK_FILE).exists() else None
     lock = lock_run_folder(out)
     started = False
     try:

@@ -318,8 +318,7 @@ def _top_half_final_success(run: RunData | None) -> float | None:
 def _final_and_index(run: RunData | None) -> tuple[float | None, int | None, int | None]:
     """``(top-half final success, copies by member index, decisions)`` of a pbt arm (Nones: absent)."""
     sig = None if run is None else selection_signal(run)
-    decisions = None if sig is None else sig.by_evidence + sig.explored + sig.failed + sig.by_index
-    return _top_half_final_success(run), None if sig is None else sig.by_index, decisions
+    return _top_half_final_success(run), None if sig is None else sig.by_index, None if sig is None else sig.moves
 
 
 def _check_e(c: ClaimInputs) -> list[ClaimResult]:
@@ -338,8 +337,7 @@ def _check_e(c: ClaimInputs) -> list[ClaimResult]:
         rows = [r for r in _check_6(c) + _check_8(c) if r.figure == figs["E4"]]
         run = c.variant("pbt", figs["E4"])
         sig = None if run is None else selection_signal(run)
-        moves = None if sig is None else sig.by_evidence + sig.explored + sig.failed + sig.by_index
-        out.append(claim_e4(rows, None if sig is None else sig.by_evidence, moves))
+        out.append(claim_e4(rows, None if sig is None else sig.by_evidence, None if sig is None else sig.moves))
     if figs["E5"] in c.figs:
         out.append(claim_e5(*_final_and_index(c.variant("pbt", figs["E5"]))))
     if figs["E6"] in c.figs:

@@ -69,6 +69,12 @@ class SelectionSignal:
     by_index: int = 0
     unreplayed: int = 0
 
+    @property
+    def moves(self) -> int:
+        """The evidence rule: the decisions replayed (copies by evidence or by index, explores, failed members
+        replaced), the moves of the schedule the claims count; the unreplayed copies are not among them."""
+        return self.by_evidence + self.explored + self.failed + self.by_index
+
 
 def exploit_quantiles(scores: np.ndarray, failed: np.ndarray, q: int) -> tuple[list[int], list[int]]:
     """``(top, bottom)``: the possible parents and the replaced members of one exploit step, as

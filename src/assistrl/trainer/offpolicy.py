@@ -188,8 +188,8 @@ class OffPolicyPopulation(Population):
                  env_kwargs: dict | None = None, members=None, device: str | torch.device = "cpu"):
         self.config = c = config or OffPolicyConfig()
         c.validate()
-        spec = env if isinstance(env, EnvSpec) else EnvSpec(env, tuple(sorted((env_kwargs or {}).items())))
-        guided = guide_mode_of(spec.env_id, dict(spec.kwargs)) is not None
+        env_id, kwargs = (env.env_id, dict(env.kwargs)) if isinstance(env, EnvSpec) else (env, env_kwargs)
+        guided = guide_mode_of(env_id, kwargs) is not None
         #: whether replay stores the executed action (``replay_action``, resolved)
         self.replay_executed = c.replay_action == "executed" or (c.replay_action is None and guided)
         self.records_executed = self.replay_executed
