@@ -44,7 +44,7 @@ from .runfolder import (
 )
 from .system import cores_available
 
-__all__ = ["ABLATIONS", "BUDGETS", "EVIDENCE_RERUNS", "FIGURES", "PRESETS", "available_figures", "available_presets",
+__all__ = ["ABLATIONS", "ATTRIBUTION_RUNS", "BUDGETS", "EVIDENCE_RERUNS", "FIGURES", "PRESETS", "available_figures", "available_presets",
            "load_preset", "preset_configs", "reproduce"]
 
 #: the paper's figures (``assistrl reproduce all`` runs those that have a preset)
@@ -67,8 +67,12 @@ EVIDENCE_RERUNS = ("fig1-evidence", "push-evidence", "her-push-evidence", "fig5-
 #: a preset's PBT arm rerun with the assist's guide in jump-start mode (``env_kwargs.mode = "jumpstart"``, alpha
 #: a share in [0, 1]), its no-assist arm the preset's own (claims G1-G3 and W, docs/results/README.md)
 GUIDE_RUNS = ("her-push-guide", "her-pick-guide", "push-guide")
+#: a preset's experiment with a ``pbt-no-assist`` arm beside its pbt and no-assist arms (both copied by the
+#: reuse rule), so that pbt minus pbt-no-assist says what the assist adds to PBT's exploit (claims A1, A2,
+#: docs/results/README.md)
+ATTRIBUTION_RUNS = ("her-push-exploit", "her-pick-exploit")
 #: every preset name ``reproduce`` accepts
-PRESETS = FIGURES + ABLATIONS + EXTENSIONS + EVIDENCE_RERUNS + GUIDE_RUNS
+PRESETS = FIGURES + ABLATIONS + EXTENSIONS + EVIDENCE_RERUNS + GUIDE_RUNS + ATTRIBUTION_RUNS
 BUDGETS = ("quick", "paper")
 
 
