@@ -22,6 +22,12 @@ policies: zero actions, uniform random actions, random signs (+-1 per dimension,
 biased policy that applies one random direction for the whole episode, scaled so that its largest
 component is m = 0.3 or 1. Then the guide alone (alpha 1, zero actions) over 100 seeds at gains 5, 6, 8
 and 10, the measurement behind the gain the guides use (``guide_gain``, 10).
+
+When the guide solves the task (``--only solve``): FetchPush-v4 and FetchPickAndPlace-v4, the guide alone for
+the whole episode (``mode="jumpstart"`` at alpha 1, zero actions) over seeds 0-99: the first step (1-based,
+the number of steps taken) at which ``info["is_success"]`` holds, its percentiles over the solved episodes,
+the share of episodes first solved by steps 10, 15, ..., 40, the share solved at those steps (the state a
+hand-over there gives the learner) and the share solved at the last of the 50 steps.
 """
 
 from __future__ import annotations
@@ -196,8 +202,8 @@ def _outside_cell(obs: list, steps: float) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--only", nargs="+", choices=["lander", "reach", "push", "pick", "mountaincar", "guide"],
-                        default=["lander", "reach", "push", "pick", "mountaincar", "guide"],
+    tables = ["lander", "reach", "push", "pick", "mountaincar", "guide", "solve"]
+    parser.add_argument("--only", nargs="+", choices=tables, default=tables,
                         help="the tables to measure")
     only = parser.parse_args().only
     if "lander" in only:
@@ -216,6 +222,9 @@ def main() -> None:
     if "guide" in only:
         print()
         guide_tables()
+    if "solve" in only:
+        print()
+        solve_table()
 
 
 def lander_tables() -> None:
@@ -311,6 +320,59 @@ def guide_tables() -> None:
         finally:
             cls.guide_gain = kept
         print(f"| {env_id} | " + " | ".join(cells) + " |", flush=True)
+
+
+SOLVE_BY = (10, 15, 20, 25, 30, 35, 40)
+SOLVE_PERCENTILES = (10, 25, 50, 75, 90)
+
+
+def solve_steps(env_id: str, seeds=range(100)) -> tuple[list[int | None], np.ndarray]:
+    """The guide alone for the whole episode (``mode="jumpstart"``, alpha 1, zero actions): for each seed, the
+    first step (1-based) after which ``info["is_success"]`` holds (``None``: never within the episode), and
+    a (seeds, T) array of whether it holds after each step. Checks that every step is the guide's: the
+    hand-over at alpha 1 is at step T, and ``info["guided"]`` is true for every step before it."""
+    from assistrl.assist.core import handover_step
+
+    firsts: list[int | None] = []
+    solved_rows = []
+    for seed in seeds:
+        env = assistrl.make(env_id, alpha=1.0, mode="jumpstart")
+        limit = env.spec.max_episode_steps
+        assert handover_step(1.0, limit) == limit == 50, (handover_step(1.0, limit), limit)
+        env.reset(seed=seed)
+        zero = np.zeros(env.action_space.shape, env.action_space.dtype)
+        row = []
+        for t in range(1, limit + 1):
+            _, _, term, trunc, info = env.step(zero)
+            assert info["guided"] is True, (env_id, seed, t)
+            row.append(bool(info["is_success"] > 0))
+            assert not term and trunc == (t == limit), (env_id, seed, t, term, trunc)
+        firsts.append(row.index(True) + 1 if any(row) else None)
+        solved_rows.append(row)
+    return firsts, np.array(solved_rows)
+
+
+def solve_table() -> None:
+    envs = ("FetchPush-v4", "FetchPickAndPlace-v4")
+    res = {env_id: solve_steps(env_id) for env_id in envs}
+    print("| the guide alone (jumpstart, alpha 1, zero actions), seeds 0-99 | " + " | ".join(envs) + " |")
+    print("| --- | " + " | ".join("---" for _ in envs) + " |")
+    rows: list[tuple[str, list[str]]] = []
+    steps = {e: np.array([f for f in res[e][0] if f is not None]) for e in envs}
+    rows.append(("solved at some step (of 100)", [f"{len(steps[e])}" for e in envs]))
+    rows.append(("first solved step: min", [f"{steps[e].min()}" if len(steps[e]) else "-" for e in envs]))
+    for q in SOLVE_PERCENTILES:
+        rows.append((f"first solved step: {q}th percentile",
+                     [f"{np.percentile(steps[e], q):g}" if len(steps[e]) else "-" for e in envs]))
+    rows.append(("first solved step: max", [f"{steps[e].max()}" if len(steps[e]) else "-" for e in envs]))
+    n = {e: len(res[e][0]) for e in envs}
+    for k in SOLVE_BY:
+        rows.append((f"first solved by step {k}", [f"{np.sum(steps[e] <= k) / n[e]:.2f}" for e in envs]))
+    for k in SOLVE_BY:
+        rows.append((f"solved at step {k}", [f"{res[e][1][:, k - 1].mean():.2f}" for e in envs]))
+    rows.append(("solved at step 50 (the last)", [f"{res[e][1][:, -1].mean():.2f}" for e in envs]))
+    for label, cells in rows:
+        print(f"| {label} | " + " | ".join(cells) + " |", flush=True)
 
 
 if __name__ == "__main__":
