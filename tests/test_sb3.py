@@ -74,3 +74,15 @@ def test_the_callback_refuses_an_environment_without_assist():
     assert not env.env_method("has_wrapper_attr", "alpha")[0]  # no alpha was set on it
     with pytest.raises(ValueError, match="eval_episodes = True is not allowed"):
         AlphaScheduleCallback(Constant(0.1), eval_episodes=True)
+
+
+@pytest.mark.parametrize("mode", ["jumpstart", "blend"])
+def test_callback_refuses_a_guide_mode_in_one_line(mode):
+    """SB3 stores the policy's action with each transition, not the one that ran: a guide mode is refused
+    before the first rollout, naming the mode and what to use instead."""
+    env = make_vec_env(lambda: assistrl.make("FetchReach-v4", mode=mode, max_episode_steps=10), n_envs=2, seed=0)
+    model = PPO("MultiInputPolicy", env, n_steps=16, batch_size=16, n_epochs=1, device="cpu", seed=0)
+    with pytest.raises(ValueError, match=f"mode = '{mode}' is not supported by the SB3 callback") as exc:
+        model.learn(32, callback=AlphaScheduleCallback(Constant(0.5)))
+    assert "\n" not in str(exc.value) and "assistrl train" in str(exc.value) and "'additive'" in str(exc.value)
+    assert model.num_timesteps == 0

@@ -17,6 +17,12 @@ SB3's rollout (one ``collect_rollouts``, ``n_steps * n_envs`` steps for PPO) by 
 ``steps_per_iteration`` environment steps. Alpha is set through ``env_method("set_wrapper_attr")``, so
 it reaches the :class:`~assistrl.AssistWrapper` beneath SB3's ``Monitor`` in Dummy and Subproc vector
 environments alike, and it is logged as ``assist/alpha``.
+
+The guide modes of an action assist (``mode="jumpstart"`` or ``"blend"``, docs/assist.md) are refused
+before the first rollout (ValueError, one line): under them the environment acts on the guide's action,
+or on a blend of it, while SB3 stores the policy's own action with every transition, and learns from
+a jump-start guide's steps as if the policy had taken them. ``assistrl train`` stores the action that
+ran (``td3.replay_action``) and hides the guide's steps from PPO (docs/training.md).
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ try:
 except ImportError as exc:  # pragma: no cover - exercised only without SB3
     raise ImportError("assistrl.sb3 needs Stable-Baselines3: pip install 'assistrl[sb3]'") from exc
 
+from .assist.core import GUIDE_MODES
 from .schedules import Schedule
 from .validation import check_int
 
@@ -47,6 +54,9 @@ class AlphaScheduleCallback(BaseCallback):
     :param eval_episodes: evaluation episodes per rollout (with ``eval_env``)
     :param deterministic: evaluate with the policy's most likely action
     :param verbose: SB3 verbosity
+
+    A training environment whose assist is in a guide mode (``assist.guide`` is ``"jumpstart"`` or
+    ``"blend"``) is refused when learning starts (see the module docstring).
     """
 
     def __init__(self, schedule: Schedule, steps_per_iteration: int | None = None, per_env: bool = False,
@@ -76,8 +86,10 @@ class AlphaScheduleCallback(BaseCallback):
 
     def _init_callback(self) -> None:
         """Refuse, before the first rollout, environments that have no assist: setting ``alpha`` on them
-        would set an attribute nothing reads, and ``assist/alpha`` would log an assist that is not there."""
+        would set an attribute nothing reads, and ``assist/alpha`` would log an assist that is not there;
+        and training environments whose assist is in a guide mode (the module docstring)."""
         _require_assist(self.training_env, "the training environment")
+        _refuse_guide_modes(self.training_env)
         if self.eval_env is not None:
             _require_assist(self.eval_env, "eval_env")
 
@@ -127,6 +139,24 @@ def _require_assist(env, what: str) -> None:
     if not has:
         raise ValueError(f"AlphaScheduleCallback: {what} has no assist (no alpha to set); build it with "
                          "assistrl.make(env_id), e.g. make_vec_env(lambda: assistrl.make('LunarLander-v3'))")
+
+
+def _refuse_guide_modes(env) -> None:
+    """Raise ValueError (one line) if an environment of ``env`` (an SB3 VecEnv, or a Gymnasium env) has an
+    assist in a guide mode (:data:`~assistrl.assist.core.GUIDE_MODES`)."""
+    if hasattr(env, "env_method"):
+        has = env.env_method("has_wrapper_attr", "assist")
+        assists = [env.env_method("get_wrapper_attr", "assist", indices=[i])[0] for i, h in enumerate(has) if h]
+    elif hasattr(env, "get_wrapper_attr"):
+        assists = [env.get_wrapper_attr("assist")] if env.has_wrapper_attr("assist") else []
+    else:
+        assists = [getattr(env, "assist", None)]
+    for mode in (getattr(a, "guide", None) for a in assists):
+        if mode in GUIDE_MODES:
+            raise ValueError(f"AlphaScheduleCallback: mode = {mode!r} is not supported by the SB3 callback: SB3 stores "
+                             "the policy's action, not the action that ran, and learns from a jump-start guide's "
+                             "steps; use assistrl train, or a mode that adds the assist's nudge (the default: "
+                             "'additive', or 'waypoint' for FetchPush and FetchPickAndPlace)")
 
 
 def _set_alpha(env, alpha: float) -> None:

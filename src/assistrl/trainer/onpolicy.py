@@ -9,19 +9,37 @@ whose returned diagnostics become the iteration's ``metrics``. A subclass writes
 population's contract (docs/extending.md) is the base's. PPO keeps its own rollout (it bootstraps
 values at truncations and steps half of each member's environments while it acts for the other half,
 ``trainer/ppo.py``); this base is the short route for an algorithm of one's own.
+
+A population whose algorithm does not see a jump-start guide's steps (``sees_guide_steps = False``, as
+PPO) runs them hidden inside each reset however it is given its environment: an id, or an
+:class:`~assistrl.trainer.vec_env.EnvSpec` (:func:`learner_spec`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from .base import Population
-from .vec_env import EpisodeSummary
+from .vec_env import EnvSpec, EpisodeSummary
 
-__all__ = ["OnPolicyPopulation", "Rollout"]
+__all__ = ["OnPolicyPopulation", "Rollout", "learner_spec"]
+
+
+def learner_spec(env: str | EnvSpec, sees_guide_steps: bool) -> str | EnvSpec:
+    """``env`` as a learner runs it: an :class:`EnvSpec` given to a learner that does not see a jump-start
+    guide's steps (``sees_guide_steps`` False) with ``hide_guide=True``, so that they run inside each reset
+    as they do for an environment id (:class:`~assistrl.trainer.base.Population` builds its spec so);
+    anything else as it is.
+
+    >>> learner_spec(EnvSpec("FetchPush-v4", (("mode", "jumpstart"),)), sees_guide_steps=False).hide_guide
+    True
+    """
+    if isinstance(env, EnvSpec) and not sees_guide_steps and not env.hide_guide:
+        return replace(env, hide_guide=True)
+    return env
 
 
 @dataclass
@@ -51,6 +69,9 @@ class OnPolicyPopulation(Population):
     ``num_envs``); the subclass sets ``self.config`` before or after calling ``__init__``."""
 
     config: Any
+
+    def __init__(self, env: str | EnvSpec, *args: Any, **kwargs: Any):
+        super().__init__(learner_spec(env, self.sees_guide_steps), *args, **kwargs)
 
     def rollout_actions(self, obs: np.ndarray) -> tuple[np.ndarray, Any]:
         """The members' training actions for ``obs`` (``(P, N, obs_dim)``): ``(actions, extras)``, the

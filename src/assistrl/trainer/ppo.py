@@ -38,6 +38,7 @@ from ..validation import is_int, is_real
 from .base import Population
 from .config import AlgoConfig, HiddenSizes
 from .nets import RunningMeanStd, StackedMLP
+from .onpolicy import learner_spec
 from .ppo_grad import FlatAdam, FlatParams, clip_rows_, ppo_minibatch
 from .rng import MemberRNG
 from .vec_env import EnvSpec, EpisodeSummary
@@ -134,8 +135,10 @@ class PPOPopulation(Population):
 
     PPO learns only from its own steps: under a jump-start guide (``mode="jumpstart"``) the guide's steps
     are part of the environment for it (``sees_guide_steps = False``: they run inside each reset, its
-    episode starts at the handover, and the time limit still counts them); under ``mode="blend"`` its
-    action's influence is scaled by ``1 - alpha``, a change of the dynamics like any assist's.
+    episode starts at the handover, and the time limit still counts them), whether it is given an
+    environment id or an :class:`EnvSpec` (run with ``hide_guide=True`` whatever its own says); under
+    ``mode="blend"`` its action's influence is scaled by ``1 - alpha``, a change of the dynamics like any
+    assist's.
 
     ``diagnostics = False`` (class or instance attribute) skips the per-minibatch diagnostics
     (their metrics are then NaN); ``benchmarks/logging_overhead.py`` uses it to measure their cost.
@@ -149,7 +152,7 @@ class PPOPopulation(Population):
     (2,)
     >>> pop.close()
 
-    :param env: an environment id with an assist, or an :class:`EnvSpec`
+    :param env: an environment id with an assist, or an :class:`EnvSpec` (run with ``hide_guide=True``)
     :param population: number of members
     :param config: PPO hyperparameters (:class:`PPOConfig`)
     :param seed: run seed
@@ -167,9 +170,9 @@ class PPOPopulation(Population):
                  env_kwargs: dict | None = None, members=None, device: str | torch.device = "cpu"):
         self.config = config = config or PPOConfig()
         config.validate()
-        super().__init__(env, population, config.num_envs, seed=seed, num_workers=num_workers,
-                         eval_episodes=eval_episodes, deterministic_eval=deterministic_eval, env_kwargs=env_kwargs,
-                         members=members, device=device)
+        super().__init__(learner_spec(env, self.sees_guide_steps), population, config.num_envs, seed=seed,
+                         num_workers=num_workers, eval_episodes=eval_episodes, deterministic_eval=deterministic_eval,
+                         env_kwargs=env_kwargs, members=members, device=device)
         P, hid, dev = self.P, tuple(config.hidden_sizes), self.device
         out = int(self.action_space.n) if self.discrete else self.act_dim
         gens = [self.rng.init_generator(k) for k in range(P)]  # each member's actor, then its critic
