@@ -202,7 +202,8 @@ def test_replay_action_policy_stores_the_policys_action_under_a_guide(recorded):
     pop = OffPolicyPopulation("RecordedFetchPush-v4", 1, cfg, seed=1, eval_episodes=1,
                               env_kwargs={"mode": "jumpstart", "max_episode_steps": 10})
     try:
-        assert not pop.replay_executed and "executed" not in pop.venv.bufs
+        # the executed actions are kept for noise_std alone (it tells the guide's steps by them), never stored
+        assert not pop.replay_executed and "executed" in pop.venv.bufs
         pop.set_alphas([1.0])
         pop.train_iteration()
         obs = pop.buffer.fields["obs"][0, 0, :20].numpy()

@@ -56,8 +56,13 @@ __all__ = ["OFFPOLICY_METRICS", "OffPolicyConfig", "OffPolicyPopulation"]
 #: ``critic_loss`` (summed over TD3's twin critics), ``actor_loss`` (-Q(s, mu(s))), ``q_mean`` the
 #: critic's Q(s, a) on the sampled batches, ``target_q_mean`` the regression target
 #: r + gamma (1 - terminated) Q'(s', mu'(s')), ``noise_std`` the standard deviation of the exploration
-#: noise actually added (in the actions' units; NaN while actions are still uniform random), and
-#: ``replay_fill`` the filled fraction of the member's replay buffer.
+#: noise that reached the environment (in the actions' units, before the clip to the action bounds; NaN
+#: while actions are still uniform random), and ``replay_fill`` the filled fraction of the member's replay
+#: buffer. Under a guide mode of the assist ``noise_std`` counts the learner's part of what ran: under
+#: ``mode="jumpstart"`` only the steps whose executed action is the learner's own (the guide's steps are
+#: told apart by their executed action, so a guide's step whose action equals the learner's noisy action
+#: bit for bit counts as the learner's; NaN when the guide took every step), under ``mode="blend"`` the
+#: noise scaled by the learner's share ``1 - alpha``.
 OFFPOLICY_METRICS = ("actor_loss", "critic_loss", "q_mean", "target_q_mean", "noise_std", "replay_fill")
 
 
@@ -189,10 +194,12 @@ class OffPolicyPopulation(Population):
         self.config = c = config or OffPolicyConfig()
         c.validate()
         env_id, kwargs = (env.env_id, dict(env.kwargs)) if isinstance(env, EnvSpec) else (env, env_kwargs)
-        guided = guide_mode_of(env_id, kwargs) is not None
+        #: the assist's guide mode in the training environments ("jumpstart", "blend") or None
+        self.guide = guide_mode_of(env_id, kwargs)
         #: whether replay stores the executed action (``replay_action``, resolved)
-        self.replay_executed = c.replay_action == "executed" or (c.replay_action is None and guided)
-        self.records_executed = self.replay_executed
+        self.replay_executed = c.replay_action == "executed" or (c.replay_action is None and self.guide is not None)
+        # under a jump-start the executed actions also tell the learner's steps from the guide's (noise_std)
+        self.records_executed = self.replay_executed or self.guide == "jumpstart"
         super().__init__(env, population, c.num_envs, seed=seed, num_workers=num_workers,
                          eval_episodes=eval_episodes, deterministic_eval=deterministic_eval, env_kwargs=env_kwargs,
                          members=members, device=device)
@@ -224,6 +231,8 @@ class OffPolicyPopulation(Population):
         self.critic_opt = StackedAdam(self.critic_params,
                                       torch.full((P,), float(c.critic_lr), dtype=torch.float64, device=dev), eps=1e-8)
         self._acc: dict | None = None
+        #: the exploration noise of the last action :meth:`_explore` drew, in the actions' units (None: none)
+        self._noise: torch.Tensor | None = None
         self.obs_rms = RunningMeanStd(P, D, device=dev) if c.normalize_obs else None
         self.buffer = ReplayBuffer(P, self.N, c.buffer_size, D, A, self.venv.goal_dim if c.her else 0, device=dev)
         _warn_if_replay_exceeds_memory(self.buffer, c)
@@ -265,9 +274,7 @@ class OffPolicyPopulation(Population):
         else:
             noise = c.noise_sigma * self.rng.normal(*a.shape[1:])
         scaled = noise * self._scale
-        if self._acc is not None:
-            self._acc["noise_sq"] += scaled.pow(2).flatten(1).mean(1).double()
-            self._acc["noise_n"] += 1
+        self._noise = scaled
         # nan_to_num: a failed member's NaN never reaches the environment (Population._mark_failed)
         return torch.maximum(torch.minimum(torch.nan_to_num(a + scaled, nan=0.0), self._high), self._low)
 
@@ -280,7 +287,7 @@ class OffPolicyPopulation(Population):
         episodes: list[EpisodeSummary] = []
         P_zero = torch.zeros(P, dtype=torch.float64, device=self.device)
         self._acc = {k: P_zero.clone() for k in ("critic_loss", "q_mean", "target_q_mean", "actor_loss",
-                                                  "noise_sq")}
+                                                  "noise_sq", "noise_ran")}
         self._acc.update(critic_n=0, actor_n=0, noise_n=0)
         self._ou.zero_()
         clock = time.perf_counter
@@ -290,6 +297,7 @@ class OffPolicyPopulation(Population):
             raw = self._tensor(obs_np).view(P, N, D).clone()
             if self.obs_rms is not None:
                 self.obs_rms.update(raw)
+            self._noise = None
             if self.env_steps[0] < c.learning_starts:
                 u = self.rng.uniform(N, self.act_dim)
                 a = self._low + u * (self._high - self._low)
@@ -299,6 +307,8 @@ class OffPolicyPopulation(Population):
             t0 = clock()
             episodes.extend(self.venv.step(self._numpy(a.reshape(P * N, -1))))
             t_env += clock() - t0
+            if self._noise is not None:
+                self._count_noise(self._noise, a)
             rew = self._tensor(bufs["rew"]).view(P, N).float()
             term = self._tensor(bufs["term"]).view(P, N)
             trunc = self._tensor(bufs["trunc"]).view(P, N)
@@ -336,9 +346,40 @@ class OffPolicyPopulation(Population):
                         "critic_loss": mean("critic_loss", acc["critic_n"]),
                         "q_mean": mean("q_mean", acc["critic_n"]),
                         "target_q_mean": mean("target_q_mean", acc["critic_n"]),
-                        "noise_std": np.sqrt(mean("noise_sq", acc["noise_n"])),
+                        "noise_std": self._noise_std(),
                         "replay_fill": np.full(P, self.buffer.size / self.buffer.C)}
         return episodes
+
+    @torch.no_grad()
+    def _count_noise(self, scaled: torch.Tensor, a: torch.Tensor) -> None:
+        """Add the step's exploration noise ``scaled`` ``(P, N, act_dim)`` that reached the environment to the
+        sums of ``noise_std``; ``a`` is the action the step sent (see :data:`OFFPOLICY_METRICS`)."""
+        acc = self._acc
+        if acc is None:
+            return
+        if self.guide == "jumpstart":  # the learner's steps: those whose executed action is the one sent
+            P, N = self.P, self.N
+            executed = self._tensor(self.venv.bufs["executed"]).view(P, N, -1)
+            ran = (executed == a.double()).all(-1).double()
+            acc["noise_sq"] += (scaled.pow(2).mean(-1).double() * ran).sum(1)
+            acc["noise_ran"] += ran.sum(1)
+            return
+        sq = scaled.pow(2).flatten(1).mean(1).double()
+        if self.guide == "blend":  # the environment receives (1 - alpha) a + alpha g
+            sq = sq * torch.as_tensor((1.0 - self.alphas) ** 2, dtype=torch.float64, device=self.device)
+        acc["noise_sq"] += sq
+        acc["noise_n"] += 1
+
+    def _noise_std(self) -> np.ndarray:
+        """``noise_std`` of the iteration, per member (NaN where no noise reached the environment)."""
+        acc = self._acc
+        assert acc is not None
+        nan = torch.full_like(acc["noise_sq"], float("nan"))
+        if self.guide == "jumpstart":
+            mean = torch.where(acc["noise_ran"] > 0, acc["noise_sq"] / acc["noise_ran"], nan)
+        else:
+            mean = acc["noise_sq"] / acc["noise_n"] if acc["noise_n"] else nan
+        return np.sqrt(self._numpy(mean).copy())
 
     def _sample_batch(self) -> dict[str, torch.Tensor]:
         c = self.config
