@@ -145,3 +145,73 @@ def test_noise_std_under_a_blend_is_scaled_by_the_learners_share(mode):
     share = 1.0 - alphas if mode == "blend" else np.ones(2)
     np.testing.assert_allclose(got, share * drawn_std, rtol=1e-6)
 
+
+GUIDE_RUNS = [("her-push-guide", "pbt"), ("her-pick-guide", "pbt")]
+
+
+@pytest.mark.parametrize("figure,variant", GUIDE_RUNS)
+def test_config_json_records_the_replay_action_that_ran(figure, variant):
+    """config.json records the resolved ``replay_action`` ("executed" under a guide mode), and a committed
+    config.json that recorded None reads as that same value: the preset still finds its committed run."""
+    from pathlib import Path
+
+    from assistrl.reproduce import _spec_key, preset_configs
+    from assistrl.runfolder import read_run_config
+    from assistrl.spec import ExperimentConfig
+
+    path = Path(__file__).parents[1] / "docs" / "results" / figure / variant / "config.json"
+    recorded = read_run_config(path)
+    assert recorded["env_kwargs"]["mode"] == "jumpstart" and recorded["td3"]["replay_action"] is None
+    old = ExperimentConfig.from_dict(recorded, recorded=True)
+    preset = {c.name: c for c in preset_configs(figure, "paper")}[variant]
+    assert preset.to_dict()["td3"]["replay_action"] == "executed"
+    assert old.to_dict()["td3"]["replay_action"] == "executed" and old.algo_config().replay_action == "executed"
+    assert _spec_key(old) == _spec_key(preset)
+    # and a config.json written now reads back as the same spec
+    again = ExperimentConfig.from_dict(preset.to_dict(), recorded=True)
+    assert _spec_key(again) == _spec_key(preset) == _spec_key(old)
+
+
+@pytest.mark.parametrize("env_kwargs,want", [({"mode": "blend"}, "executed"), ({}, "policy")])
+def test_the_replay_action_left_to_the_environment_is_resolved(env_kwargs, want):
+    from assistrl.spec import ExperimentConfig
+
+    cfg = ExperimentConfig.from_dict({"env": "FetchPush-v4", "algo": "ddpg", "schedule": "none",
+                                      "env_kwargs": env_kwargs})
+    assert cfg.algo_config().replay_action == want and cfg.to_dict()["ddpg"]["replay_action"] == want
+    given = ExperimentConfig.from_dict({"env": "FetchPush-v4", "algo": "ddpg", "schedule": "none",
+                                        "env_kwargs": env_kwargs, "ddpg": {"replay_action": "policy"}})
+    assert given.to_dict()["ddpg"]["replay_action"] == "policy"  # a value given is kept
+
+
+def test_a_run_whose_files_recorded_replay_action_none_resumes(tmp_path):
+    """A run made when config.json and its checkpoint recorded ``replay_action = None`` resumes (its spec is
+    the one it trained with), and trains on as the run left alone."""
+    import json
+
+    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.runfolder import CHECKPOINT_FILE, CONFIG_FILE, load_checkpoint, save_checkpoint
+
+    spec = {"env": "FetchPush-v4", "algo": "td3", "population": 2, "iterations": 3, "steps_per_iteration": 16,
+            "eval_episodes": 1, "num_workers": 0, "schedule": "constant", "alpha": [0.5],
+            "env_kwargs": {"mode": "jumpstart", "max_episode_steps": 8},
+            "td3": {"num_envs": 2, "learning_starts": 8, "batch_size": 8, "hidden_sizes": [8]}}
+    cfg = ExperimentConfig.from_dict(spec)
+    whole = run(cfg, tmp_path / "whole", progress=False, tensorboard=False)
+    cut = tmp_path / "cut"
+    run(cfg, cut, progress=False, tensorboard=False, stop_after=1)
+    config = json.loads((cut / CONFIG_FILE).read_text())
+    assert config["td3"]["replay_action"] == "executed"
+    config["td3"]["replay_action"] = None  # as a run of the version that recorded None wrote it
+    (cut / CONFIG_FILE).write_text(json.dumps(config, indent=2) + "\n")
+    state = load_checkpoint(cut / CHECKPOINT_FILE)
+    state["config"]["td3"]["replay_action"] = None
+    save_checkpoint(cut / CHECKPOINT_FILE, state)
+    run(None, cut, resume=True, progress=False, tensorboard=False)
+    drop = "wall_time_s"
+    for name in ("results.csv", "episodes.csv"):
+        a, b = ((p / name).read_text().splitlines() for p in (whole, cut))
+        if name == "results.csv":
+            k = a[0].split(",").index(drop)
+            a, b = ([",".join(c for i, c in enumerate(r.split(",")) if i != k) for r in t] for t in (a, b))
+        assert a == b, name

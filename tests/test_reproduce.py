@@ -420,8 +420,8 @@ def test_a_windowed_evidence_rerun_is_its_evidence_preset_but_for_the_window(rer
                                          ("push-guide", "push")])
 def test_a_guide_rerun_is_its_preset_but_for_the_guide_and_the_share(rerun, base, budget):
     """Claims G1-G3: the pbt arm takes the jump-start guide and alpha as a share (uniform on [0.5, 1] at the
-    start, on [0, 1] after), names no selection rule, and keeps the rest of the spec; the no-assist arm is
-    the base preset's own."""
+    start, on [0, 1] after), names no selection rule, and keeps the rest of the spec (TD3's default replay
+    action resolves to the executed one under the guide); the no-assist arm is the base preset's own."""
     ours = {c.name: json.loads(_spec_key(c)) for c in preset_configs(rerun, budget)}
     theirs = {c.name: json.loads(_spec_key(c)) for c in preset_configs(base, budget)}
     assert ours["no-assist"] == theirs["no-assist"]
@@ -430,6 +430,9 @@ def test_a_guide_rerun_is_its_preset_but_for_the_guide_and_the_share(rerun, base
     mine, old = pbt.pop("pbt"), base_pbt.pop("pbt")
     assert (mine["alpha_scale"], mine["init_low"], mine["low"], mine["high"]) == ("uniform", 0.5, 0.0, 1.0)
     assert (old["alpha_scale"], old["high"]) == ("log", 20.0)
+    if pbt["algo"] != "ppo":  # the default replay action, resolved: what ran under the guide, the policy's without
+        algo = pbt["algo"]
+        assert pbt[algo].pop("replay_action") == "executed" and base_pbt[algo].pop("replay_action") == "policy"
     assert pbt == base_pbt
 
 

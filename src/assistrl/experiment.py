@@ -56,7 +56,15 @@ from .runfolder import (
     write_tables,
 )
 from .runlog import RunLog
-from .spec import SCHEDULES, ExperimentConfig, PBTSection, load_config, merge_overrides, read_config_file
+from .spec import (
+    SCHEDULES,
+    ExperimentConfig,
+    PBTSection,
+    load_config,
+    merge_overrides,
+    read_config_file,
+    resolve_recorded,
+)
 
 __all__ = ["COLUMNS", "ExperimentConfig", "PBTSection", "check_env", "load_config", "merge_overrides",
            "open_run_folder", "read_config_file", "run", "SCHEDULES"]
@@ -348,6 +356,7 @@ def _check_same_spec(cfg: ExperimentConfig, state: dict, cfg_path: Path) -> None
     then = state.get("config")
     if not isinstance(then, dict):
         return
+    then = resolve_recorded(then)  # an option it left to the environment (None) is the value it trained with
     now = cfg.to_dict()
 
     def first_difference(a: Any, b: Any, where: str) -> tuple[str, Any, Any] | None:

@@ -18,7 +18,8 @@ that algorithm's config (:class:`~assistrl.trainer.ppo.PPOConfig`,
 
 **config.json** (:meth:`ExperimentConfig.to_dict`) holds the resolved spec: every top-level field, the
 options of the run's schedule, and the run's algorithm table with every hyperparameter (defaults
-included, as SB3 and CleanRL log them). A recorded ``config.json`` may also hold options its schedule
+included, as SB3 and CleanRL log them; a default that depends on the environment, as DDPG's and TD3's
+``replay_action``, as the value the run used). A recorded ``config.json`` may also hold options its schedule
 does not use, each with its default (Figure 5's no-assist arm records PBT's bounds, which no-assist
 never reads); reading it with ``from_dict(..., recorded=True)`` drops them. A field a recorded
 ``config.json`` does not hold takes its default (one without ``device`` is a CPU run).
@@ -38,6 +39,7 @@ import os
 import tomllib
 import types
 import typing
+from collections.abc import Mapping
 from contextvars import ContextVar
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal, NoReturn, cast
@@ -782,12 +784,13 @@ class ExperimentConfig(SpecModel):
                     continue
                 raise ValueError(f"{self.algo}.{key}: set {key} at the top level instead")
         try:
-            return self.algorithm.make_config(table, cast(int, self.steps_per_iteration))
+            config = self.algorithm.make_config(table, cast(int, self.steps_per_iteration))
         except SpecError as exc:  # steps_per_iteration is set at the top level: name it so
             text = str(exc)
             if text.startswith(f"{self.algo}.steps_per_iteration = "):
                 raise SpecError(text.removeprefix(f"{self.algo}.")) from None
             raise
+        return _resolved(config, self.env, self.env_kwargs)
 
     # -- derived objects ---------------------------------------------------------------------------
     def pbt_config(self) -> PBTConfig:
@@ -797,7 +800,8 @@ class ExperimentConfig(SpecModel):
     def algo_config(self) -> Any:
         """The algorithm's options (its descriptor's options model: PPOConfig, OffPolicyConfig, ...),
         validated, built from the current fields (so a field changed after construction is used, or
-        refused, here)."""
+        refused, here), with the options whose default depends on the environment resolved
+        (``AlgoConfig.resolved``: DDPG's and TD3's ``replay_action``), as config.json records them."""
         return self._build_algo_config()
 
     def make_pbt(self, repeat: int) -> PBT | None:
@@ -839,6 +843,40 @@ for _options in typing.get_args(ScheduleOptions):
 _BUILTIN_SCHEDULES = frozenset(_OPTION_CLASSES)
 # an algorithm's table shares the spec's top level: it cannot be named as a field or a schedule option is
 reserve_names_from(lambda: {*ExperimentConfig.model_fields, "schedule", *OPTION_KEYS} - {"algo_tables"})
+
+
+def _resolved(config: Any, env: str, env_kwargs: Mapping[str, Any]) -> Any:
+    """An algorithm's options with the values that depend on the environment resolved for ``env`` with
+    ``env_kwargs`` (:meth:`~assistrl.trainer.config.AlgoConfig.resolved`; an options model without that
+    method is as it is)."""
+    resolve = getattr(config, "resolved", None)
+    return resolve(env, dict(env_kwargs)) if callable(resolve) else config
+
+
+def resolve_recorded(config: dict[str, Any]) -> dict[str, Any]:
+    """A recorded flat spec (the ``config`` a checkpoint holds) with the options of its algorithm's table that
+    it holds as None, left to the environment (DDPG's and TD3's ``replay_action``), as
+    :meth:`ExperimentConfig.to_dict` records them: the values the run trained with. ``config`` itself when
+    it holds none, or its table cannot be read.
+
+    >>> old = {"algo": "td3", "env": "FetchPush-v4", "env_kwargs": {"mode": "jumpstart"}, "steps_per_iteration": 1000,
+    ...        "td3": {"replay_action": None}}
+    >>> resolve_recorded(old)["td3"]
+    {'replay_action': 'executed'}
+    """
+    algo, env = config.get("algo"), config.get("env")
+    if not isinstance(algo, str) or not isinstance(env, str):
+        return config
+    table = config.get(algo)
+    if not isinstance(table, dict) or not any(v is None for v in table.values()):
+        return config
+    try:
+        descriptor = algorithm(algo)
+        steps = config.get("steps_per_iteration") or descriptor.default_steps
+        full = _resolved(descriptor.make_config(table, steps), env, config.get("env_kwargs") or {}).to_dict()
+    except (ValueError, TypeError):
+        return config
+    return {**config, algo: {k: full.get(k, v) if v is None else v for k, v in table.items()}}
 
 
 def _check_env_kwargs(kwargs: dict[str, Any], where: str = "env_kwargs") -> None:

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from collections.abc import Mapping
+from typing import Annotated, Any, Self
 
 from pydantic import BeforeValidator, Field, model_validator
 
@@ -38,6 +39,12 @@ class AlgoConfig(SpecModel):
     @model_validator(mode="after")
     def _rules(self):
         self._check()
+        return self
+
+    def resolved(self, env_id: str, env_kwargs: Mapping[str, Any]) -> Self:
+        """These options for a run in ``env_id`` with ``env_kwargs``, every option whose default depends on
+        the environment set to the value the run uses (what config.json records); they are themselves
+        when none does (a subclass with such an option overrides it)."""
         return self
 
     def to_dict(self) -> dict[str, Any]:

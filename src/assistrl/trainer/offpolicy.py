@@ -36,6 +36,7 @@ mainly in tau (0.002) and the noise (OU); both are options here.
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from typing import Any, ClassVar, Literal, cast
 
 import numpy as np
@@ -124,11 +125,27 @@ class OffPolicyConfig(AlgoConfig):
     #: assist and the clip to the action space: every stored transition is then one of the task without
     #: assist, a guide's steps demonstrations), or "policy", the action the policy chose; None (the default)
     #: is "executed" under a guide mode of the assist (``env_kwargs.mode`` "jumpstart" or "blend") and
-    #: "policy" otherwise, which keeps every run made before the option existed as it was
+    #: "policy" otherwise, which keeps every run made before the option existed as it was. A spec resolves
+    #: None so (:meth:`resolved`): config.json records the value the run used, and reads a recorded None
+    #: as that same value
     replay_action: Literal["executed", "policy"] | None = None
 
     def _name(self) -> str:
         return self.algo
+
+    def resolved(self, env_id: str, env_kwargs: Mapping[str, Any]) -> OffPolicyConfig:
+        """These options with ``replay_action`` None resolved for a run in ``env_id`` with ``env_kwargs``:
+        "executed" under a guide mode of its assist, else "policy".
+
+        >>> OffPolicyConfig(algo="td3").resolved("FetchPush-v4", {"mode": "jumpstart"}).replay_action
+        'executed'
+        >>> OffPolicyConfig(algo="td3").resolved("FetchPush-v4", {}).replay_action
+        'policy'
+        """
+        if self.replay_action is not None:
+            return self
+        guided = guide_mode_of(env_id, env_kwargs) is not None
+        return self.model_copy(update={"replay_action": "executed" if guided else "policy"})
 
     @property
     def critics(self) -> int:
