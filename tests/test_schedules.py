@@ -54,6 +54,46 @@ def test_linear():
     assert [spread(1, m) for m in range(4)] == [0.5, 0.25, 0.5, 0.25]
 
 
+def test_a_decay_reaches_its_end_at_iteration_decay_iterations():
+    """The documented rule: alpha is ``end`` from iteration ``iterations`` (the ramp) on, so a run of ``n``
+    iterations trains its last at ``end`` with a ramp of ``n - 1``, and one step above it with the default
+    ramp of ``n``."""
+    from assistrl.spec import ExperimentConfig
+
+    assert Linear(1.0, 0.0, iterations=5)(5) == 0.0 and Linear(1.0, 0.0, iterations=5)(4) > 0.0
+    assert Exponential(1.0, 0.0, iterations=5)(5) == 0.0
+    for schedule in ("linear", "exponential"):
+        run = dict(schedule=schedule, alpha=[1.0], alpha_end=0.0, iterations=6, population=2)
+        fitted = ExperimentConfig(**run, decay_iterations=5).make_schedule()
+        default = ExperimentConfig(**run).make_schedule()
+        assert fitted is not None and default is not None
+        assert fitted(5) == 0.0 and fitted(4) > 0.0  # the last of 6 iterations (0-5) trains at alpha_end
+        assert default(5) > 0.0
+    assert ExperimentConfig(schedule="linear", alpha=[1.0], iterations=6).make_schedule()(5) == pytest.approx(1 / 6)
+
+
+@pytest.mark.parametrize("schedule", ["linear", "exponential"])
+@pytest.mark.parametrize("extra,noted", [([], True), (["--decay-iterations", "6"], True),
+                                         (["--decay-iterations", "5"], False), (["--alpha-end", "1"], False)])
+def test_train_says_in_one_line_when_a_decay_never_reaches_alpha_end(schedule, extra, noted, monkeypatch, capsys,
+                                                                      tmp_path):
+    import assistrl.api
+    from assistrl.cli import main
+
+    monkeypatch.setattr(assistrl.api, "train", lambda *a, **k: None)  # the spec only: no run
+    assert main(["train", "--schedule", schedule, "--alpha", "1", "--iterations", "6", "--population", "2",
+                 *extra, "--out", str(tmp_path / "run"), "--quiet"]) == 0
+    notes = [line for line in capsys.readouterr().err.splitlines() if line.startswith("assistrl: note:")]
+    if not noted:
+        assert notes == []
+        return
+    assert len(notes) == 1
+    assert f"the {schedule} decay reaches alpha_end = 0 at iteration 6" in notes[0]
+    assert "last iteration (5)" in notes[0] and "set decay_iterations = 5" in notes[0]
+    if schedule == "linear" and not extra:
+        assert "(the default, iterations)" in notes[0] and "trains at alpha 0.167" in notes[0]
+
+
 def test_exponential():
     s = Exponential(1.0, 1e-4, iterations=4)
     assert [s(i) for i in range(7)] == pytest.approx([1.0, 0.1, 0.01, 1e-3, 1e-4, 1e-4, 1e-4])

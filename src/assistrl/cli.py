@@ -139,6 +139,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from .api import default_out, train
 
     cfg = train_config(args)
+    for line in cfg.options.notes(cfg):
+        print(f"assistrl: note: {line}", file=sys.stderr)
     folder = args.out or str(default_out(cfg))
     _RESUME_HINT.append(f"assistrl train --resume {folder}")
     _RUN_DIR.append(Path(folder))

@@ -90,7 +90,10 @@ AlphaList = Annotated[list[Alpha], BeforeValidator(_as_list), Field(min_length=1
 
 _ALPHA = "alpha value(s), spread over the members (member i gets alpha[i % n]); the start of a decay"
 _ALPHA_END = "end value of a linear/exponential decay"
-_DECAY = "iterations over which a linear/exponential decay runs (default: iterations)"
+_DECAY = ("iterations over which a linear/exponential decay runs: alpha is alpha_end from iteration decay_iterations "
+          "(0-based) on; a run trains iterations 0 to iterations - 1, so the default, iterations, never trains at "
+          "alpha_end (its last iteration is one step above it); to train the last iteration at alpha_end, set "
+          "decay_iterations = iterations - 1")
 
 
 class ScheduleSpec(SpecModel):
@@ -116,6 +119,11 @@ class ScheduleSpec(SpecModel):
     def check(self, cfg: ExperimentConfig) -> None:
         """Refuse options that do not fit the rest of ``cfg`` (the environment's ``max_alpha``, the
         population, the run's length), with one line naming the option."""
+
+    def notes(self, cfg: ExperimentConfig) -> list[str]:
+        """Lines ``assistrl train`` prints to stderr before a run of ``cfg``: options the spec allows whose
+        effect may not be the one meant (none by default)."""
+        return []
 
     def build(self, cfg: ExperimentConfig) -> sched.Schedule | None:
         """The schedule of alpha of a run of ``cfg`` (None: PBT sets alpha, see :meth:`build_pbt`)."""
@@ -205,8 +213,30 @@ class StepOptions(ScheduleSpec):
         return sched.Step([float(a) for a in self.alpha], until)
 
 
+def _decay_notes(cfg: ExperimentConfig, options: LinearOptions | ExponentialOptions) -> list[str]:
+    """A decay that does not reach ``alpha_end`` within the run: its ramp (``decay_iterations``, default
+    ``iterations``) ends at or after iteration ``iterations``, which the run never trains."""
+    ramp = options.decay_iterations or cfg.iterations
+    last = cfg.iterations - 1
+    if ramp <= last or last < 1:
+        return []
+    schedule = options.build(cfg)
+    trained = sorted({schedule(last, m) for m in range(min(cfg.population, len(options.alpha)))})
+    if all(a == options.alpha_end for a in trained):
+        return []
+    at = ", ".join(f"{a:.3g}" for a in trained)
+    given = "the default, iterations" if options.decay_iterations is None else "decay_iterations"
+    return [f"the {options.schedule} decay reaches alpha_end = {options.alpha_end:g} at iteration {ramp} ({given}), "
+            f"after the run's last iteration ({last}), which trains at alpha {at}; set decay_iterations = {last} "
+            "(iterations - 1) to train the last iteration at alpha_end"]
+
+
 class LinearOptions(ScheduleSpec):
-    """``linear``: alpha falls linearly from ``alpha`` to ``alpha_end`` over ``decay_iterations``."""
+    """``linear``: alpha falls linearly from ``alpha`` to ``alpha_end`` over ``decay_iterations``: iteration
+    ``i`` trains at ``alpha + (alpha_end - alpha) * i / decay_iterations`` and at ``alpha_end`` from iteration
+    ``decay_iterations`` on. With the default ``decay_iterations = iterations`` the run's last iteration
+    (``iterations - 1``) is one step above ``alpha_end`` (6 iterations from 1 to 0: 1, 0.833, ..., 0.167);
+    ``decay_iterations = iterations - 1`` trains the last iteration at ``alpha_end``."""
 
     schedule: Literal["linear"] = "linear"
     facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["linear"]
@@ -218,12 +248,18 @@ class LinearOptions(ScheduleSpec):
         _check_alphas(cfg, self.alpha)
         _check_alpha_end(cfg, self.alpha_end)
 
+    def notes(self, cfg: ExperimentConfig) -> list[str]:
+        return _decay_notes(cfg, self)
+
     def build(self, cfg: ExperimentConfig) -> sched.Schedule:
         return sched.Linear([float(a) for a in self.alpha], self.alpha_end, self.decay_iterations or cfg.iterations)
 
 
 class ExponentialOptions(ScheduleSpec):
-    """``exponential``: alpha falls geometrically from ``alpha`` to ``alpha_end`` over ``decay_iterations``."""
+    """``exponential``: alpha falls geometrically from ``alpha`` to ``alpha_end`` over ``decay_iterations``,
+    and is ``alpha_end`` from iteration ``decay_iterations`` on: as for ``linear``, the default
+    (``iterations``) never trains at ``alpha_end``, and ``decay_iterations = iterations - 1`` trains the
+    run's last iteration at it."""
 
     schedule: Literal["exponential"] = "exponential"
     facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["exponential"]
@@ -237,6 +273,9 @@ class ExponentialOptions(ScheduleSpec):
         if any(float(a) <= 0 for a in self.alpha):  # a geometric path starts above 0 (schedules.Exponential)
             _refuse("alpha", self.alpha, "every value must be > 0 for an exponential schedule, which decays "
                                          "geometrically from it (give --alpha)")
+
+    def notes(self, cfg: ExperimentConfig) -> list[str]:
+        return _decay_notes(cfg, self)
 
     def build(self, cfg: ExperimentConfig) -> sched.Schedule:
         alphas = [float(a) for a in self.alpha]
