@@ -5,8 +5,10 @@
 Runs the same small ``assistrl train`` experiments (below) with the package of git revision ``REV``
 (checked out in a temporary worktree) and with this tree's, then compares what each pair wrote:
 ``results.csv``, ``metrics.csv`` (all columns but the wall-clock ones), ``episodes.csv``, ``lineage.csv``,
-``selection.csv`` and the final population state (every tensor bit for bit). Prints one line per run and
-file, ``same`` or ``DIFFERS``, and exits with status 1 if anything differs. A change that claims to
+``selection.csv`` and the final population state (every tensor bit for bit), over every column and state
+entry the earlier revision wrote (one that only this tree writes is named, not compared: a new column moves
+no old number). Prints one line per run and file, ``same`` or ``DIFFERS``, and exits with status 1 if
+anything differs. A change that claims to
 leave a member's numbers alone (a speed-up, a refactoring) is checked with it; the runs cover PPO on
 LunarLander-v3 in one process, in two shards and with environment workers, PPO with observation
 normalisation on FetchReach-v4 and on FetchPush-v4 (time-limit truncations, the staged assist),
@@ -63,9 +65,16 @@ def train(src: Path, out: Path, args: list[str]) -> None:
     subprocess.run(cmd, env={**os.environ, "PYTHONPATH": str(src)}, check=True, stdout=subprocess.DEVNULL)
 
 
-def _rows(path: Path) -> list[dict[str, str]]:
+def _rows(path: Path, columns: list[str] | None = None) -> list[dict[str, str]]:
+    """The rows of a table without its clock columns (and only ``columns``, when given)."""
     with open(path, newline="") as f:
-        return [{k: v for k, v in row.items() if k not in CLOCK} for row in csv.DictReader(f)]
+        return [{k: v for k, v in row.items() if k not in CLOCK and (columns is None or k in columns)}
+                for row in csv.DictReader(f)]
+
+
+def _header(path: Path) -> list[str]:
+    with open(path, newline="") as f:
+        return next(csv.reader(f), [])
 
 
 def _same(a, b) -> bool:
@@ -80,19 +89,30 @@ def _same(a, b) -> bool:
     return bool(a == b)
 
 
-def compare(old: Path, new: Path) -> list[tuple[str, bool]]:
-    """``(file, same)`` for every table and final state the two run folders hold."""
+def compare(old: Path, new: Path) -> list[tuple[str, bool, list[str]]]:
+    """``(file, same, added)`` for every table and final state the two run folders hold: ``same`` compares
+    every column (state entry) the earlier revision wrote; ``added`` names those only this tree writes (a
+    new column moves no number of the old ones)."""
     from assistrl.runfolder import load_checkpoint
 
     out = []
     for name in TABLES:
-        if (old / name).exists() or (new / name).exists():
-            same = (old / name).exists() and (new / name).exists() and _rows(old / name) == _rows(new / name)
-            out.append((name, same))
+        a, b = old / name, new / name
+        if a.exists() or b.exists():
+            if not (a.exists() and b.exists()):
+                out.append((name, False, []))
+                continue
+            columns = _header(a)
+            same = set(columns) <= set(_header(b)) and _rows(a) == _rows(b, columns)
+            out.append((name, same, [c for c in _header(b) if c not in columns]))
     for f in sorted(old.glob("final_*.pt")):
         g = new / f.name
-        same = g.exists() and _same(load_checkpoint(f)["population"], load_checkpoint(g)["population"])
-        out.append((f.name, same))
+        if not g.exists():
+            out.append((f.name, False, []))
+            continue
+        was, now = load_checkpoint(f)["population"], load_checkpoint(g)["population"]
+        same = set(was) <= set(now) and _same(was, {k: now[k] for k in was})
+        out.append((f.name, same, sorted(k for k in now if k not in was)))
     return out
 
 
@@ -100,18 +120,24 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--against", metavar="REV", required=True, help="the earlier trainer's git revision")
     ap.add_argument("--keep", metavar="DIR", default=None, help="write the run folders here (default: a temporary one)")
+    ap.add_argument("--ignore", metavar="COLUMN", action="append", default=[],
+                    help="leave this column out of every comparison (repeatable): a diagnostic a change redefines "
+                         "on purpose, named in the line it prints")
     args = ap.parse_args()
     this = tree_label()
+    CLOCK.update(args.ignore)
     differs = 0
     with tempfile.TemporaryDirectory() as tmp, worktree(args.against) as wt:
         base = Path(args.keep) if args.keep else Path(tmp)
         for name, run_args in RUNS.items():
             train(wt / "src", base / args.against / name, run_args)
             train(REPO / "src", base / "this" / name, run_args)
-            for f, same in compare(base / args.against / name, base / "this" / name):
+            for f, same, added in compare(base / args.against / name, base / "this" / name):
                 differs += not same
-                print(f"{name:24} {f:18} {'same' if same else 'DIFFERS'}", flush=True)
-    print(f"{args.against} against {this}: {'identical' if not differs else f'{differs} file(s) differ'}")
+                extra = f" (and new: {', '.join(added)})" if added else ""
+                print(f"{name:24} {f:18} {'same' if same else 'DIFFERS'}{extra}", flush=True)
+    ignored = f" (not compared: {', '.join(args.ignore)})" if args.ignore else ""
+    print(f"{args.against} against {this}: {'identical' if not differs else f'{differs} file(s) differ'}{ignored}")
     return 1 if differs else 0
 
 

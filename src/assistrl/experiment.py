@@ -309,7 +309,7 @@ def _restore_damaged_tables(out: Path, cfg: ExperimentConfig, state: dict, finis
     if "metrics" in state:
         log.write_tables()
     else:  # a checkpoint without metrics rows: metrics.csv is not rewritten
-        write_tables(out, log.rows, log.lineage)
+        write_tables(out, log.rows, log.lineage, results_cols=log.results_cols)
 
 
 #: the tables a checkpoint holds every row of: ``(file, the checkpoint's key)``

@@ -44,8 +44,8 @@ from .runfolder import (
 )
 from .system import cores_available
 
-__all__ = ["ABLATIONS", "ATTRIBUTION_RUNS", "BUDGETS", "EVIDENCE_RERUNS", "FIGURES", "PRESETS", "available_figures", "available_presets",
-           "load_preset", "preset_configs", "reproduce"]
+__all__ = ["ABLATIONS", "ATTRIBUTION_RUNS", "BUDGETS", "EVIDENCE_RERUNS", "FIGURES", "PRESETS", "available_figures",
+           "available_presets", "load_preset", "preset_configs", "reproduce"]
 
 #: the paper's figures (``assistrl reproduce all`` runs those that have a preset)
 FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6")

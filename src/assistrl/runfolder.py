@@ -127,6 +127,7 @@ __all__ = [
     "SELECTION_KINDS",
     "read_episodes_table",
     "read_selection_table",
+    "GUIDE_RESULTS_COLUMNS",
     "REQUIRED_RESULTS_COLUMNS",
     "RESULTS_COLUMNS",
     "RESULTS_FILE",
@@ -159,6 +160,7 @@ __all__ = [
     "temporary_name",
     "write_run_config",
     "write_tables",
+    "results_columns",
 ]
 
 # ---------------------------------------------------------------------------------------------------
@@ -181,6 +183,14 @@ RUN_FILES = (RESULTS_FILE, CHECKPOINT_FILE, CONFIG_FILE, BACKEND_FILE, LINEAGE_F
 #: the columns of ``results.csv``, in order
 RESULTS_COLUMNS = ["repeat", "iteration", "member", "alpha", "train_return", "train_success", "eval_return",
                    "eval_success", "env_steps", "wall_time_s", "cloned_from", "failed"]
+#: the columns ``results.csv`` adds under a jump-start guide (``env_kwargs.mode = "jumpstart"``,
+#: :func:`results_columns`): ``handover_solved``, the share of the iteration's training episodes already
+#: solved when the guide handed over; ``learner_success``, the success over the others that the learner took a
+#: step in (its own credit; empty if none); ``episode_return`` and ``episode_steps``, the mean return and
+#: length of the whole training episodes, the guide's steps included whether the learner saw them or not;
+#: ``all_env_steps``, every environment step of the member so far, the guide's included (``env_steps``
+#: counts the steps the algorithm learned from: a hidden guide's are not among them)
+GUIDE_RESULTS_COLUMNS = ["handover_solved", "learner_success", "episode_return", "episode_steps", "all_env_steps"]
 #: the columns a reader of ``results.csv`` insists on (:func:`read_results_columns`): all but
 #: ``train_success``, which a table written by other tools may lack, and ``failed`` (absent: all 0)
 REQUIRED_RESULTS_COLUMNS: tuple[str, ...] = tuple(c for c in RESULTS_COLUMNS if c not in ("train_success", "failed"))
@@ -216,6 +226,15 @@ def metric_columns(algo: str, env: str | None = None, env_kwargs: Mapping[str, A
 
     staged = (STAGE_METRIC,) if env is not None and stages_of(env, env_kwargs) else ()
     return [*KEY_COLUMNS, *COMMON_METRICS, *algo_metrics, *staged]
+
+
+def results_columns(env: str | None = None, env_kwargs: Mapping[str, Any] | None = None) -> list[str]:
+    """The columns of ``results.csv`` for a run on ``env`` built with ``env_kwargs``: :data:`RESULTS_COLUMNS`,
+    and :data:`GUIDE_RESULTS_COLUMNS` after them under a jump-start guide."""
+    from .assist.core import guide_mode_of
+
+    guided = env is not None and guide_mode_of(env, env_kwargs) == "jumpstart"
+    return [*RESULTS_COLUMNS, *(GUIDE_RESULTS_COLUMNS if guided else ())]
 
 
 def final_file(repeat: int) -> str:
@@ -367,12 +386,13 @@ def rows_to_csv(rows: list[dict[str, Any]], columns: list[str]) -> str:
 def write_tables(out: Path, rows: list[dict[str, Any]], lineage: list[dict[str, Any]],
                  metrics: list[dict[str, Any]] | None = None,
                  metric_cols: list[str] | None = None, episodes: list[dict[str, Any]] | None = None,
-                 selection: list[dict[str, Any]] | None = None) -> None:
-    """Write ``results.csv`` and ``lineage.csv`` of run folder ``out``; ``metrics.csv`` when ``metrics``
-    and its columns (:func:`metric_columns`) are given, ``episodes.csv`` and ``selection.csv`` when
-    their rows are (None: the file is left as it is)."""
+                 selection: list[dict[str, Any]] | None = None, results_cols: list[str] | None = None) -> None:
+    """Write ``results.csv`` (with ``results_cols``, :func:`results_columns`; default :data:`RESULTS_COLUMNS`)
+    and ``lineage.csv`` of run folder ``out``; ``metrics.csv`` when ``metrics`` and its columns
+    (:func:`metric_columns`) are given, ``episodes.csv`` and ``selection.csv`` when their rows are (None:
+    the file is left as it is)."""
     out = Path(out)
-    atomic_write_text(out / RESULTS_FILE, rows_to_csv(rows, RESULTS_COLUMNS))
+    atomic_write_text(out / RESULTS_FILE, rows_to_csv(rows, results_cols or RESULTS_COLUMNS))
     atomic_write_text(out / LINEAGE_FILE, rows_to_csv(lineage, LINEAGE_COLUMNS))
     if metrics is not None and metric_cols is not None:
         atomic_write_text(out / METRICS_FILE, rows_to_csv(metrics, metric_cols))
@@ -444,7 +464,8 @@ CellKind = str
 RESULTS_KINDS: dict[str, CellKind] = {
     "repeat": "key", "iteration": "key", "member": "key", "alpha": "number", "train_return": "number",
     "train_success": "number", "eval_return": "number", "eval_success": "number", "env_steps": "integer",
-    "wall_time_s": "number", "cloned_from": "integer?", "failed": "flag"}
+    "wall_time_s": "number", "cloned_from": "integer?", "failed": "flag", "handover_solved": "number",
+    "learner_success": "number", "episode_return": "number", "episode_steps": "number", "all_env_steps": "integer"}
 #: the kind of every column of ``lineage.csv``
 LINEAGE_KINDS: dict[str, CellKind] = {"repeat": "key", "iteration": "key", "member": "key", "parent": "integer",
                                       "alpha_before": "number", "alpha_after": "number"}

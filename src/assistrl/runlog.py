@@ -15,9 +15,18 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .runfolder import CHECKPOINT_FILE, TB_DIR, final_file, metric_columns, save_checkpoint, write_tables
+from .runfolder import (
+    CHECKPOINT_FILE,
+    GUIDE_RESULTS_COLUMNS,
+    TB_DIR,
+    final_file,
+    metric_columns,
+    results_columns,
+    save_checkpoint,
+    write_tables,
+)
 
-__all__ = ["RunLog", "member_numbers"]
+__all__ = ["RunLog", "guide_numbers", "member_numbers"]
 
 
 def member_numbers(stats: Any, ev: Any, m: int) -> dict[str, float | int]:
@@ -27,6 +36,19 @@ def member_numbers(stats: Any, ev: Any, m: int) -> dict[str, float | int]:
     return {"train_return": float(stats.train_return[m]), "train_success": float(stats.train_success[m]),
             "eval_return": float(ev.mean_return[m]), "eval_success": float(ev.success[m]),
             "env_steps": int(stats.env_steps[m])}
+
+
+def guide_numbers(stats: Any, m: int) -> dict[str, float | int | None]:
+    """Member ``m``'s columns of a jump-start run (:data:`~assistrl.runfolder.GUIDE_RESULTS_COLUMNS`): the
+    learner's credit and the whole episodes, from the executor's ``IterationStats``."""
+    def number(name: str) -> float | None:
+        a = getattr(stats, name, None)
+        return None if a is None else float(a[m])
+
+    steps = getattr(stats, "all_env_steps", None)
+    return {"handover_solved": number("handover_solved"), "learner_success": number("learner_success"),
+            "episode_return": number("episode_return"), "episode_steps": number("episode_steps"),
+            "all_env_steps": None if steps is None else int(steps[m])}
 
 
 def metric_rows(repeat: int, i: int, stats: Any, population: int, columns: list[str]) -> list[dict]:
@@ -88,6 +110,8 @@ class RunLog:
         self.episodes: list[dict] = list(state.get("episodes", [])) if state else []
         self.selection: list[dict] | None = (list(state.get("selection", [])) if state else []) if selection else None
         self.metric_cols = metric_columns(algo, env, env_kwargs)
+        self.results_cols = results_columns(env, env_kwargs)
+        self.guided = GUIDE_RESULTS_COLUMNS[0] in self.results_cols
         self.tb: Any = None
 
     @property
@@ -117,7 +141,8 @@ class RunLog:
             self.rows.append({"repeat": repeat, "iteration": i, "member": m, "alpha": float(alphas[m]),
                               **member_numbers(stats, ev, m), "wall_time_s": round(wall, 3),
                               "cloned_from": parent_of.get(m),
-                              "failed": int(bool(failed[m])) if failed is not None else 0})
+                              "failed": int(bool(failed[m])) if failed is not None else 0,
+                              **(guide_numbers(stats, m) if self.guided else {})})
         new_metrics = metric_rows(repeat, i, stats, self.population, self.metric_cols)
         self.metrics.extend(new_metrics)
         self.episodes.extend(episode_rows(repeat, i, ev))
@@ -174,4 +199,4 @@ class RunLog:
         """Rewrite every table of the run (``results.csv``, ``lineage.csv``, ``metrics.csv``, ``episodes.csv``
         and, under the evidence rule, ``selection.csv``) from the rows so far."""
         write_tables(self.out, self.rows, self.lineage, self.metrics, self.metric_cols, self.episodes,
-                     self.selection)
+                     self.selection, self.results_cols)

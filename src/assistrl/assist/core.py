@@ -106,14 +106,23 @@ def stages_of(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> tuple
 GUIDE_MODES = ("jumpstart", "blend")
 
 
-def handover_step(alpha: float, limit: int) -> int:
-    """The step at which a jump-start guide hands over: ``ceil(alpha * limit)`` (rounded to 9 decimals
-    first, so that ``0.9 * 50`` is 45, not 46).
+def handover_step(alpha: float, horizon: int) -> int:
+    """The step at which a jump-start guide hands over: ``ceil(alpha * horizon)`` (rounded to 9 decimals
+    first, so that ``0.9 * 50`` is 45, not 46), ``horizon`` the guide's horizon H (``guide_horizon``; by
+    default the time limit T).
 
     >>> handover_step(0.9, 50), handover_step(0.95, 50), handover_step(0.0, 50), handover_step(1.0, 50)
     (45, 48, 0, 50)
+    >>> handover_step(0.6, 25)
+    15
     """
-    return int(math.ceil(round(float(alpha) * int(limit), 9)))
+    return int(math.ceil(round(float(alpha) * int(horizon), 9)))
+
+
+#: how many episodes in a row a hidden jump-start's guide may end before its hand-over inside one
+#: :meth:`AssistWrapper.reset` (each is started afresh, the guide acting again); after that many, the
+#: learner takes the next fresh episode from its first step, so that a reset always ends
+GUIDE_RESTARTS = 10
 
 
 class Assist:
@@ -270,13 +279,22 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     ...
     assistrl.validation.SpecError: alpha = -1.0 is not allowed: must be a finite number >= 0
 
+    Under ``mode="jumpstart"`` the hand-over step is fixed for the episode by the alpha in force at its
+    first step (at its reset when the guide's steps are hidden), so a schedule that changes alpha between
+    iterations governs the episodes that begin after the change and never takes over one mid-way. Every
+    step's ``info["handover_solved"]`` says whether the task was already solved when the guide handed
+    over (``is_success`` at its last step; False before the hand-over, without a guide, or at alpha 0),
+    so that a learner is credited only with the episodes it had left to solve.
+
     :param env: the environment to assist
     :param assist: what alpha does to this environment (an :class:`Assist`)
     :param alpha: the initial assist level, a finite number ``>= 0``
+    :param guide_horizon: under ``mode="jumpstart"``, the guide's horizon H that a share counts steps of:
+        the guide acts for ``ceil(alpha * H)`` steps; an integer in ``[1, T]``, default the time limit T
     """
 
-    def __init__(self, env: gym.Env, assist: Assist, alpha: float = 0.0):
-        gym.utils.RecordConstructorArgs.__init__(self, assist=assist, alpha=alpha)
+    def __init__(self, env: gym.Env, assist: Assist, alpha: float = 0.0, guide_horizon: int | None = None):
+        gym.utils.RecordConstructorArgs.__init__(self, assist=assist, alpha=alpha, guide_horizon=guide_horizon)
         gym.Wrapper.__init__(self, env)
         if not isinstance(assist, Assist):
             raise TypeError(f"assist must be an assistrl.Assist instance, got {type(assist).__name__}")
@@ -303,6 +321,11 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if assist.guide == "jumpstart" and self._limit is None:
             raise ValueError("mode = 'jumpstart' needs the environment's time limit (its spec's max_episode_steps; "
                              "pass max_episode_steps)")
+        #: the guide's horizon H, which a jump-start share counts steps of (``guide_horizon``; default T)
+        self.guide_horizon: int | None = _check_horizon(guide_horizon, assist.guide, self._limit)
+        # the running episode's hand-over step (fixed at its first step) and whether it found the task solved
+        self._handover = 0
+        self._solved_at_handover = False
 
     def _time_limit(self) -> int | None:
         spec = getattr(self.env, "spec", None)
@@ -334,26 +357,57 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if extra:
             info.update(extra)
             info["alpha"] = alpha  # the level in force, whatever the assist reports
+        if self.assist.guide == "jumpstart":
+            info["handover_solved"] = self._solved_at_handover
         return info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         self.assist.reset(self._unwrapped(), obs, info)
         self.t = 0
+        self._handover, self._solved_at_handover = 0, False
         if self.hide_guide and self.assist.guide == "jumpstart" and self._alpha > 0.0:
-            limit = self._limit or 1
-            space: Any = self.action_space
-            assist, base = self.assist, self._unwrapped()
-            zero = np.zeros(space.shape, space.dtype)
-            # the guide's steps as :meth:`_guided_step` takes them before the hand-over (the guide alone acts,
-            # its nudge is the assist's), without the info of each: the learner sees the last step's only
-            for _ in range(min(handover_step(self._alpha, limit), limit - 1)):
-                obs, _, terminated, _, info = self.env.step(assist.guide_action(base, zero))
-                assist.after_step(base, obs, info)
-                self.t += 1
-                if terminated:  # the guide ended the episode: the learner starts from its last state
-                    break
+            return self._hidden_guide(obs, info)
         return obs, self._annotate(info)
+
+    def _hidden_guide(self, obs: Any, info: dict):
+        """The guide's steps of a hidden jump-start, inside :meth:`reset`: the guide alone acts (its nudge is
+        the assist's) up to the hand-over, at most the step before the limit; the learner starts from the
+        state there. An episode the guide ends before the hand-over is started afresh and the guide acts
+        again, at most :data:`GUIDE_RESTARTS` times, after which the learner takes the fresh episode from its
+        first step: a learner never steps an ended episode. The returned ``info`` says what the learner
+        did not see: ``hidden_steps`` and ``hidden_return`` (the guide's steps and rewards of this episode),
+        ``guide_episodes`` (``(return, length, success)`` of each episode the guide ended) and
+        ``handover_solved``."""
+        assist, base = self.assist, self._unwrapped()
+        limit = self._limit or 1
+        handover = min(handover_step(self._alpha, self.guide_horizon or limit), limit - 1)
+        space: Any = self.action_space
+        zero = np.zeros(space.shape, space.dtype)
+        ended: list[tuple[float, int, float]] = []
+        steps, ret = 0, 0.0
+        for attempt in range(GUIDE_RESTARTS + 1):
+            if attempt == GUIDE_RESTARTS:  # the guide ended every try: the learner takes this one from step 0
+                handover = 0
+            steps, ret, finished = 0, 0.0, False
+            for _ in range(handover):
+                obs, r, terminated, truncated, info = self.env.step(assist.guide_action(base, zero))
+                assist.after_step(base, obs, info)
+                steps, ret = steps + 1, ret + float(r)
+                if terminated or truncated:
+                    finished = True
+                    break
+            if not finished:
+                break
+            s = info.get("is_success")
+            ended.append((ret, steps, float(s) if s is not None else float("nan")))
+            obs, info = self.env.reset()
+            assist.reset(base, obs, info)
+        self.t, self._handover = steps, steps
+        self._solved_at_handover = steps > 0 and bool(info.get("is_success", False))
+        info = self._annotate(info)
+        info.update(hidden_steps=steps, hidden_return=ret, guide_episodes=ended)
+        return obs, info
 
     def step(self, action):
         alpha, assist, base = self._alpha, self.assist, self._unwrapped()
@@ -374,10 +428,12 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         ``action`` itself."""
         guide = assist.guide_action(base, action)
         nudge = np.array(assist.applied, dtype=np.float64)
-        if alpha == 0.0:
+        if assist.guide == "blend" and alpha == 0.0:
             guided, executed, share = False, action, 0.0
         elif assist.guide == "jumpstart":
-            guided = self.t < handover_step(alpha, self._limit or 0)
+            if self.t == 0:  # the hand-over is fixed for the episode by the alpha in force at its first step
+                self._handover = handover_step(alpha, self.guide_horizon or self._limit or 0)
+            guided = self.t < self._handover
             executed, share = (guide, 1.0) if guided else (action, 0.0)
         else:
             guided, share = True, alpha
@@ -387,11 +443,28 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         obs, reward, terminated, truncated, info = self.env.step(executed)
         assist.after_step(base, obs, info)
         self.t += 1
+        if guided and assist.guide == "jumpstart" and (self.t == self._handover or terminated or truncated):
+            self._solved_at_handover = bool(info.get("is_success", False))  # the task as the guide hands it over
         info = self._annotate(info, alpha)
         info["guide_action"] = np.asarray(guide, np.float64)
         info["executed_action"] = np.clip(np.asarray(executed, np.float64), self._low, self._high)
         info["guided"] = bool(guided)
         return obs, float(reward), terminated, truncated, info
+
+
+def _check_horizon(value: Any, guide: str | None, limit: int | None) -> int | None:
+    """``guide_horizon`` as an integer in ``[1, T]`` (None: the time limit T), or one ``ValueError`` line
+    naming it; only a jump-start guide has a horizon."""
+    if value is None:
+        return limit if guide == "jumpstart" else None
+    if guide != "jumpstart":
+        raise ValueError(f"guide_horizon = {value!r} is not allowed: only mode = 'jumpstart' has a guide horizon "
+                         f"(the mode is {guide or 'additive'!r})")
+    top = limit or 0
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= int(value) <= top:
+        raise ValueError(f"guide_horizon = {value!r} is not allowed: must be an integer in [1, {top}] (steps of the "
+                         f"time limit T = {top})")
+    return int(value)
 
 
 class GoalAssistWrapper(AssistWrapper):
@@ -612,7 +685,7 @@ def make(env_id: str, alpha: float = 0.0, **env_kwargs: Any) -> AssistWrapper:
     :param alpha: the initial assist level (a finite number ``>= 0``)
     :param env_kwargs: passed to the environment, except the assist's own options (:attr:`EnvFacts.options`:
         ``mode`` and ``clamp_compensation`` for LunarLander, ``mode`` for FetchPush, ``mode`` and
-        ``over_height`` for FetchPickAndPlace)
+        ``over_height`` for FetchPickAndPlace) and ``guide_horizon``, the wrapper's (:class:`AssistWrapper`)
 
     >>> import assistrl
     >>> env = assistrl.make("LunarLander-v3", alpha=0.01, continuous=True)
@@ -620,6 +693,7 @@ def make(env_id: str, alpha: float = 0.0, **env_kwargs: Any) -> AssistWrapper:
     0.01
     """
     alpha = check_alpha(alpha)
+    guide_horizon = env_kwargs.pop("guide_horizon", None)
     facts = env_facts(env_id)
     env_id, assist_factory, make_env = facts.env_id, facts.assist, facts.make_env
     # on a built-in environment, an option of another built-in assist is refused in one line rather than passed
@@ -632,4 +706,4 @@ def make(env_id: str, alpha: float = 0.0, **env_kwargs: Any) -> AssistWrapper:
         raise ValueError(f"the assist for {env_id!r} does not take the options {sorted(assist_kwargs)}: "
                          f"{exc}") from None
     env = make_env(**env_kwargs)
-    return _wrapper_for(env)(env, assist, alpha=alpha)
+    return _wrapper_for(env)(env, assist, alpha=alpha, guide_horizon=guide_horizon)

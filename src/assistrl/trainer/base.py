@@ -36,7 +36,7 @@ from typing import Any, cast
 import numpy as np
 import torch
 
-from ..assist.core import check_alpha, stages_of
+from ..assist.core import check_alpha, guide_mode_of, stages_of
 from ..validation import check_int
 from .device import cpu_copy, from_numpy, resolve_device, to_numpy
 from .rng import MemberRNG
@@ -64,6 +64,16 @@ class IterationStats:
     #: per member, why it failed when it did (which tensor, which value; or the training return), ""
     #: for a healthy member
     failed_why: list[str] | None = None
+    #: the learner's credit under a jump-start guide (:meth:`Population._summarise`): the share of the
+    #: iteration's training episodes already solved when the guide handed over, and the success of the
+    #: learner over the others it took a step in (NaN if none); without a guide, 0 and ``train_success``
+    handover_solved: np.ndarray | None = None
+    learner_success: np.ndarray | None = None
+    #: the whole episodes, the guide's steps included whether the learner saw them or not (a hidden
+    #: jump-start's run inside the reset): their mean return and length, and every environment step so far
+    episode_return: np.ndarray | None = None
+    episode_steps: np.ndarray | None = None
+    all_env_steps: np.ndarray | None = None
 
 
 @dataclass
@@ -191,6 +201,8 @@ class Population:
         self.alphas = np.zeros(population)
         self.iteration = 0
         self.env_steps = np.zeros(population, dtype=np.int64)
+        #: the environment steps so far that a hidden jump-start guide took inside the resets (not in ``env_steps``)
+        self.hidden_env_steps = np.zeros(population, dtype=np.int64)
         #: members whose weights, optimiser state or experience became non-finite (see :meth:`_mark_failed`)
         self.failed = np.zeros(population, dtype=bool)
         #: per member, why it failed (:meth:`_mark_failed`), "" while it has not
@@ -235,14 +247,33 @@ class Population:
         return stats
 
     def _summarise(self, episodes: list[EpisodeSummary]) -> IterationStats:
-        rets: list[list[float]] = [[] for _ in range(self.P)]
-        succ: list[list[float]] = [[] for _ in range(self.P)]
-        lens: list[list[int]] = [[] for _ in range(self.P)]
+        """The iteration's training episodes per member. ``train_return``, ``train_success``, ``episodes`` and
+        ``episode_length`` are over the episodes the learner's trainer saw (all but those a hidden guide ran
+        to their end inside a reset), each over the steps it saw. The learner's credit: ``handover_solved``
+        over every episode, ``learner_success`` over the episodes the learner took a step in and found
+        unsolved at the hand-over. ``episode_return`` and ``episode_steps`` are over every whole episode,
+        the guide's hidden steps included, and ``all_env_steps`` counts every environment step so far (a
+        hidden guide's when its episode ends)."""
+        P = self.P
+        rets: list[list[float]] = [[] for _ in range(P)]
+        succ: list[list[float]] = [[] for _ in range(P)]
+        lens: list[list[int]] = [[] for _ in range(P)]
+        solved: list[list[float]] = [[] for _ in range(P)]
+        learner: list[list[float]] = [[] for _ in range(P)]
+        whole: list[list[float]] = [[] for _ in range(P)]
+        steps: list[list[int]] = [[] for _ in range(P)]
         for ep in episodes:
             m = ep.env_index // self.N
-            rets[m].append(ep.ret)
-            succ[m].append(ep.success)
-            lens[m].append(ep.length)
+            if ep.length > 0:
+                rets[m].append(ep.ret)
+                succ[m].append(ep.success)
+                lens[m].append(ep.length)
+            solved[m].append(ep.handover_solved)
+            if ep.learner and ep.handover_solved != 1.0:
+                learner[m].append(ep.success)
+            whole[m].append(ep.ret + ep.hidden_return)
+            steps[m].append(ep.length + ep.hidden_steps)
+            self.hidden_env_steps[m] += ep.hidden_steps
         mean = lambda xs: float(np.mean(xs)) if xs and not all(math.isnan(x) for x in xs) else float("nan")  # noqa: E731
         return IterationStats(
             train_return=np.array([mean(r) for r in rets]),
@@ -250,6 +281,11 @@ class Population:
             episodes=np.array([len(r) for r in rets]),
             env_steps=self.env_steps.copy(),
             episode_length=np.array([float(np.mean(x)) if x else float("nan") for x in lens]),
+            handover_solved=np.array([mean(s) for s in solved]),
+            learner_success=np.array([mean(s) for s in learner]),
+            episode_return=np.array([mean(r) for r in whole]),
+            episode_steps=np.array([float(np.mean(x)) if x else float("nan") for x in steps]),
+            all_env_steps=self.env_steps + self.hidden_env_steps,
         )
 
     def _stage_metric(self, episodes: list[EpisodeSummary]) -> dict[str, np.ndarray]:
@@ -451,6 +487,10 @@ class Population:
             "failed": torch.as_tensor(self.failed, device=cpu),
             "rng": self.rng.state_dict(),
             "envs": self._env_state(),
+            # only a learner that hides a jump-start guide's steps has any to count (no other state gains a key)
+            **({"hidden_env_steps": torch.as_tensor(self.hidden_env_steps, device=cpu)}
+               if self.spec.hide_guide and guide_mode_of(self.spec.env_id, dict(self.spec.kwargs)) == "jumpstart"
+               else {}),
         }
 
     def _env_state(self) -> dict | None:
@@ -503,6 +543,8 @@ class Population:
         self.iteration = int(state["iteration"])
         self.seed = int(state["seed"])
         self.env_steps = to_numpy(state["env_steps"]).astype(np.int64).copy()
+        self.hidden_env_steps = (to_numpy(state["hidden_env_steps"]).astype(np.int64).copy()
+                                 if "hidden_env_steps" in state else np.zeros(self.P, dtype=np.int64))
         self.set_alphas(state["alphas"].tolist())
         self.failed = to_numpy(state["failed"]).astype(bool).copy() if "failed" in state else ~self._finite_members()
         self.failed_why = [self._why_not_finite(m) if f else "" for m, f in enumerate(self.failed)]
@@ -628,6 +670,11 @@ def merge_iteration_stats(parts: Sequence[IterationStats]) -> IterationStats:
                           train_success=cat([p.train_success for p in parts]),
                           episodes=cat([p.episodes for p in parts]), env_steps=cat([p.env_steps for p in parts]),
                           episode_length=cat([p.episode_length for p in parts]), metrics=metrics,
+                          handover_solved=cat([p.handover_solved for p in parts]),
+                          learner_success=cat([p.learner_success for p in parts]),
+                          episode_return=cat([p.episode_return for p in parts]),
+                          episode_steps=cat([p.episode_steps for p in parts]),
+                          all_env_steps=cat([p.all_env_steps for p in parts]),
                           failed=cat([p.failed for p in parts]),
                           failed_why=None if any(p.failed_why is None for p in parts)
                           else [w for p in parts for w in cast(list, p.failed_why)])

@@ -87,6 +87,17 @@ class EpisodeSummary:
     #: a goal environment's distance between achieved and desired goal at the episode's end (the norm
     #: gymnasium-robotics compares with its threshold); NaN for another environment
     distance: float = float("nan")
+    #: under a jump-start guide: whether the task was already solved when the guide handed over
+    #: (``info["handover_solved"]``; 0 without a guide)
+    handover_solved: float = 0.0
+    #: the steps of the episode the guide took, seen by the learner or hidden in its reset
+    guide_steps: int = 0
+    #: the guide's steps and rewards of the episode that :attr:`ret` and :attr:`length` leave out (a hidden
+    #: jump-start's, run inside the reset)
+    hidden_steps: int = 0
+    hidden_return: float = 0.0
+    #: whether the learner took any step of the episode (False: the guide ran it to its end)
+    learner: bool = True
 
 
 def obs_dim_of(space: gym.Space) -> int:
@@ -153,6 +164,12 @@ class _WorkerEnvs:
         self.ret: list[float] = [0.0] * n
         self.len: list[int] = [0] * n
         self.done: list[bool] = [False] * n
+        # each running episode's guide: its steps the learner saw, and the part a hidden jump-start ran inside
+        # the reset, ``(steps, return)``; the episodes a hidden guide ended before its hand-over, reported
+        # with the next step's finished episodes
+        self.seen_guide: list[int] = [0] * n
+        self.hidden: list[tuple[int, float]] = [(0, 0.0)] * n
+        self.guide_ended: list[EpisodeSummary] = []
         self.discrete = isinstance(self.envs[0].action_space, gym.spaces.Discrete)
         space = self.envs[0].action_space
         self.low: Any = None if self.discrete else space.low.astype(np.float64)
@@ -163,11 +180,31 @@ class _WorkerEnvs:
         for env, a in zip(self.envs, alphas):
             env.alpha = a
 
+    def _note_reset(self, j: int, info: dict, report: bool = True) -> None:
+        """Keep what environment ``j``'s reset ran of its guide (``info`` of :meth:`AssistWrapper.reset`); the
+        episodes its guide ended are reported unless ``report`` is False (a replay of a saved episode)."""
+        self.seen_guide[j] = 0
+        self.hidden[j] = (int(info.get("hidden_steps", 0)), float(info.get("hidden_return", 0.0)))
+        if report:
+            for ret, length, success in info.get("guide_episodes", ()):
+                self.guide_ended.append(EpisodeSummary(self.indices[j], 0.0, 0, success, handover_solved=success,
+                                                       guide_steps=length, hidden_steps=length, hidden_return=ret,
+                                                       learner=False))
+
+    def _summary(self, j: int, k: int, info: dict, obs: Any) -> EpisodeSummary:
+        """The episode environment ``j`` (buffer row ``k``) has just ended."""
+        hidden_steps, hidden_return = self.hidden[j]
+        guide = self.seen_guide[j] + hidden_steps
+        return EpisodeSummary(k, float(self.ret[j]), int(self.len[j]), _success(info), _stage(info), goal_distance(obs),
+                              float(bool(info.get("handover_solved", False))), guide, hidden_steps, hidden_return,
+                              self.len[j] > self.seen_guide[j])
+
     def reset(self, seeds: Sequence[int]) -> None:
         obs_buf = self.bufs["obs"]
         for j, (env, seed) in enumerate(zip(self.envs, seeds)):
             self.log_reset_alpha[j] = float(env.alpha)
-            obs, _ = env.reset(seed=int(seed))
+            obs, info = env.reset(seed=int(seed))
+            self._note_reset(j, info)
             obs_buf[self.indices[j]] = flatten_obs(obs)
             if self.goal_based:
                 self.bufs["ag"][self.indices[j]] = obs["achieved_goal"]
@@ -205,13 +242,15 @@ class _WorkerEnvs:
             # the episode's reset under the alpha it had (a state saved before this was kept: the current one)
             env.alpha = float(st.get("reset_alpha", alpha_now))
             self.log_reset_alpha[j] = float(env.alpha)
-            obs, _ = env.reset(seed=episode_seed(base, n))
+            obs, info = env.reset(seed=episode_seed(base, n))
+            self._note_reset(j, info, report=False)  # its guide's ended episodes were reported before the save
             actions = np.asarray(st["actions"])
             alphas = np.asarray(st["alphas"], dtype=np.float64)
             for a, al in zip(actions, alphas):
                 env.alpha = float(al)
                 action = int(a) if self.discrete else np.asarray(a).astype(self.act_dtype)
-                obs, _, term, trunc, _ = env.step(action)
+                obs, _, term, trunc, info = env.step(action)
+                self.seen_guide[j] += bool(info.get("guided", False))
                 if term or trunc:
                     raise RuntimeError(f"environment {self.indices[j]}: the saved episode ended during its replay "
                                        "(the environment is not deterministic)")
@@ -235,7 +274,9 @@ class _WorkerEnvs:
         (the values are the same either way: a Python float is an IEEE double, as the buffer is).
         """
         b = self.bufs
-        finished: list[EpisodeSummary] = []
+        finished: list[EpisodeSummary] = self.guide_ended
+        self.guide_ended = []
+        seen_guide = self.seen_guide
         envs, indices, done, ret, length = self.envs, self.indices, self.done, self.ret, self.len
         record, goal_based = self.record, self.goal_based
         obs_buf = b["obs"]
@@ -262,11 +303,12 @@ class _WorkerEnvs:
                 b["executed"][k] = info.get("executed_action", action)
             ret[j] += r
             length[j] += 1
+            if info.get("guided"):
+                seen_guide[j] += 1
             rews[i], terms[i], truncs[i] = r, bool(term), bool(trunc)
             flat = flatten_obs(obs)
             if term or trunc:
-                finished.append(EpisodeSummary(k, float(ret[j]), int(length[j]), _success(info), _stage(info),
-                                               goal_distance(obs)))
+                finished.append(self._summary(j, k, info, obs))
                 ret[j] = 0.0
                 length[j] = 0
                 b["final_obs"][k] = flat
@@ -275,7 +317,8 @@ class _WorkerEnvs:
                 if autoreset:
                     self.episode_no[j] += 1
                     self.log_reset_alpha[j] = float(env.alpha)
-                    obs, _ = env.reset(seed=episode_seed(int(self.base_seed[j]), int(self.episode_no[j])))
+                    obs, reset_info = env.reset(seed=episode_seed(int(self.base_seed[j]), int(self.episode_no[j])))
+                    self._note_reset(j, reset_info)
                     flat = flatten_obs(obs)
                     if record:
                         self.log_actions[j] = []
