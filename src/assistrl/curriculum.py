@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 
 from .pbt import PBT, Evidence, Exploit
-from .schedules import Schedule
+from .schedules import Handover, Schedule
 
-__all__ = ["Curriculum", "PBTCurriculum", "ScheduleCurriculum"]
+__all__ = ["Curriculum", "HandoverPBTCurriculum", "PBTCurriculum", "ScheduleCurriculum", "learner_success"]
 
 
 class Curriculum:
@@ -72,6 +72,14 @@ class Curriculum:
         self.hparams = [dict(h) for h in state["hparams"]]
 
 
+def learner_success(stats: Any) -> np.ndarray:
+    """Each member's learner's own success of an iteration (``IterationStats``): ``learner_success`` where the
+    trainer reports it (under a jump-start guide, the episodes not already solved at the hand-over), else
+    ``train_success``."""
+    learner = getattr(stats, "learner_success", None)
+    return np.asarray(stats.train_success if learner is None else learner, dtype=float)
+
+
 class ScheduleCurriculum(Curriculum):
     """A :class:`~assistrl.schedules.Schedule` of alpha, told each member's results when it learns.
 
@@ -104,11 +112,13 @@ class ScheduleCurriculum(Curriculum):
         nothing to teach; its iteration is left out."""
         if not getattr(self.schedule, "learns", False):
             return
+        learner = learner_success(stats)
         for m in range(self.population):
             if not np.isfinite(ev.mean_return[m]):
                 continue
             self.schedule.observe(iteration, m, alpha=float(alphas[m]), eval_return=float(ev.mean_return[m]),
-                                  train_return=float(stats.train_return[m]), eval_success=float(ev.success[m]))
+                                  train_return=float(stats.train_return[m]), eval_success=float(ev.success[m]),
+                                  learner_success=float(learner[m]))
 
     def state_dict(self) -> dict[str, Any]:
         learns = getattr(self.schedule, "learns", False)
@@ -160,3 +170,49 @@ class PBTCurriculum(Curriculum):
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
         self.pbt.load_state_dict(state["pbt"])
+
+
+class HandoverPBTCurriculum(PBTCurriculum):
+    """PBT whose explore of alpha is Jump-Start RL's rule (``pbt.explore = "handover"``): exploit is PBT's,
+    unchanged (who copies whom, on the evaluation at alpha 0, under the spec's selection rule), and each
+    member's alpha is its :class:`~assistrl.schedules.Handover` stage, lowered on its learner's own success;
+    a member that copies a parent takes the parent's stage, its successes at that stage and its best.
+
+    :param pbt: the PBT of this repeat, with nothing to search (its explore copies the parent's alpha)
+    :param iterations: the repeat's iterations
+    :param handover: the stage rule, new for the repeat
+    """
+
+    def __init__(self, pbt: PBT, iterations: int, handover: Handover) -> None:
+        super().__init__(pbt, iterations)
+        self.handover = handover
+
+    def start(self, population: int) -> None:
+        self.hparams = [{"alpha": self.handover(0, m)} for m in range(population)]
+
+    def alphas(self, iteration: int) -> list[float]:
+        alphas = [self.handover(iteration, m) for m in range(len(self.hparams))]
+        for h, a in zip(self.hparams, alphas):
+            h["alpha"] = a
+        return alphas
+
+    def observe(self, iteration: int, alphas: Sequence[float], stats: Any, ev: Any) -> None:
+        """Each member's learner's success at its stage; a member without a finite evaluation (failed: PBT
+        replaces it) is left out."""
+        learner = learner_success(stats)
+        for m in range(len(self.hparams)):
+            if np.isfinite(ev.mean_return[m]):
+                self.handover.observe(iteration, m, alpha=float(alphas[m]), eval_return=float(ev.mean_return[m]),
+                                      learner_success=float(learner[m]))
+
+    def adopt(self, exploit: Exploit) -> None:
+        if exploit.copied:
+            self.handover.copy_member(exploit.parent, exploit.member)
+        self.hparams[exploit.member] = {**exploit.new, "alpha": self.handover.value(0, exploit.member)}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**super().state_dict(), "schedule": self.handover.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.handover.load_state_dict(state["schedule"])

@@ -259,6 +259,10 @@ class PBTConfig(SpecModel):
     test: Literal["paired", "welch"] = Field("paired", description=(
         "selection = 'evidence': the one-sided t-test, 'paired' on the per-episode differences (every member is "
         "evaluated from the same starting states) or Welch's unpaired test"))
+    explore: Literal["perturb", "handover"] = Field("perturb", description=(
+        "how a member's alpha moves: 'perturb', Ray Tune's explore (resample or multiply by a factor after each "
+        "exploit); 'handover', Jump-Start RL's rule on the member's learner's own success at its stage (the "
+        "[handover] table; a copied member takes its parent's stage), exploit unchanged"))
     evidence_window: int = Field(3, ge=1, le=1000, description=(
         "selection = 'evidence': a member's evidence is its held-out evaluation episodes of up to this many "
         "iterations since its weights last changed by a copy (1: the current iteration's test half alone; see "
@@ -290,9 +294,12 @@ class PBTConfig(SpecModel):
         return self
 
     def to_dict(self) -> dict[str, Any]:
-        """The ``[pbt]`` table (``perturbation_factors`` as a list)."""
+        """The ``[pbt]`` table (``perturbation_factors`` as a list; ``explore`` only when it is not Ray Tune's
+        ``"perturb"``, so a table of a run made before the option existed reads the same)."""
         d = self.model_dump()
         d["perturbation_factors"] = list(self.perturbation_factors)
+        if d["explore"] == "perturb":
+            del d["explore"]
         return d
 
     def alpha_spaces(self) -> tuple[dict[str, Space], dict[str, Space]]:

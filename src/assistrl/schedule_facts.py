@@ -51,6 +51,7 @@ BUILTIN_FACTS: dict[str, ScheduleFacts] = {
     "pbt-no-assist": ScheduleFacts(pbt=True),
     "replay": ScheduleFacts(),
     "adaptive": ScheduleFacts(learns=True, alpha_plot="members"),
+    "handover": ScheduleFacts(learns=True, alpha_plot="members"),
 }
 
 _REGISTRY: dict[str, ScheduleFacts] = dict(BUILTIN_FACTS)

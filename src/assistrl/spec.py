@@ -50,7 +50,7 @@ from . import schedules as sched
 from .algorithms import Algorithm, algorithm, algorithm_names, builtin_algorithms, reserve_names_from
 from .assist import assisted_env_ids
 from .assist.core import is_builtin_env, max_alpha_of
-from .curriculum import Curriculum, PBTCurriculum, ScheduleCurriculum
+from .curriculum import Curriculum, HandoverPBTCurriculum, PBTCurriculum, ScheduleCurriculum
 from .lineage import best_final_member, lineage_trace
 from .pbt import PBT, PBTConfig
 from .runfolder import CONFIG_FILE, pbt_seed, read_results_rows, read_run_config
@@ -296,22 +296,99 @@ def _check_pbt(cfg: ExperimentConfig, pbt: PBTConfig) -> None:
                 "of the evaluation episodes and tests on the other half, and a t-test needs 2 or more)")
 
 
+class HandoverConfig(SpecModel):
+    """Jump-Start RL's stage rule (:class:`assistrl.schedules.Handover`): the ``[handover]`` table of a spec,
+    read by ``schedule = "handover"`` and by PBT with ``pbt.explore = "handover"``."""
+
+    _label: ClassVar[str] = "handover"
+
+    stages: int = Field(5, ge=1, le=1000, description=(
+        "n: the stages above alpha 0; stage s trains at alpha = start * s / n, so under a jump-start guide each "
+        "stage down hands over guide_horizon / n steps sooner"))
+    window: int = Field(3, ge=1, le=1000, description=(
+        "k: the iterations at a stage whose learner's success is averaged (and the least a stage lasts)"))
+    tolerance: float = Field(0.05, ge=0, lt=1, description=(
+        "a member moves down a stage when its average reaches best * (1 - tolerance), best its highest average "
+        "so far (JSRL's threshold)"))
+    min_success: float = Field(0.0, ge=0, le=1, description="the threshold's floor: the average must reach it too")
+    start: float = Field(1.0, gt=0, description=(
+        "alpha at the top stage (1: a jump-start guide's whole horizon); at most the environment's max_alpha"))
+
+    def build(self) -> sched.Handover:
+        return sched.Handover(self.stages, self.window, self.tolerance, self.min_success, self.start)
+
+
+def _check_handover(cfg: ExperimentConfig, handover: HandoverConfig) -> None:
+    """The stage rule reads the learner's success: a goal environment's, at most its max_alpha."""
+    from .assist import env_facts
+
+    top = max_alpha_of(cfg.env, cfg.env_kwargs)
+    if handover.start > top:
+        _refuse("handover.start", handover.start, f"must be at most {top:g}, {cfg.env}'s max_alpha")
+    if not env_facts(cfg.env).goal:
+        _refuse("schedule", "handover", f"needs an environment that reports success (a goal environment); {cfg.env} "
+                "reports none, so the learner's success at a stage is never known")
+
+
 class PBTOptions(ScheduleSpec):
-    """``pbt``: alpha searched by population based training (the paper's method)."""
+    """``pbt``: alpha searched by population based training (the paper's method); with ``pbt.explore =
+    "handover"`` the explore of alpha is Jump-Start RL's stage rule (the ``[handover]`` table)."""
 
     schedule: Literal["pbt"] = "pbt"
     facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["pbt"]
     pbt: PBTConfig = Field(default_factory=PBTConfig)
+    handover: HandoverConfig | None = Field(None, description=(
+        "pbt.explore = 'handover': the stage rule (default: its defaults); refused under pbt.explore = 'perturb'"))
 
     def check(self, cfg: ExperimentConfig) -> None:
         _check_pbt(cfg, self.pbt)
+        if self.pbt.explore == "handover":
+            _check_handover(cfg, self.handover or HandoverConfig())
+        elif self.handover is not None:
+            _refuse("handover", self.handover.model_dump(), "is the stage rule of pbt.explore = 'handover' (or of "
+                    "schedule = 'handover'); set pbt.explore = 'handover', or leave the table out")
 
     def build(self, cfg: ExperimentConfig) -> None:
         return None
 
     def build_pbt(self, cfg: ExperimentConfig, repeat: int) -> PBT:
+        if self.pbt.explore == "handover":  # nothing to search: a member's alpha is its stage
+            return PBT({}, self.pbt, seed=pbt_seed(cfg.seed, repeat))
         search, init = self.pbt.alpha_spaces()
         return PBT(search, self.pbt, init_space=init, seed=pbt_seed(cfg.seed, repeat))
+
+    def build_curriculum(self, cfg: ExperimentConfig, repeat: int) -> Curriculum:
+        if self.pbt.explore == "handover":
+            return HandoverPBTCurriculum(self.build_pbt(cfg, repeat), cfg.iterations,
+                                         (self.handover or HandoverConfig()).build())
+        return super().build_curriculum(cfg, repeat)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = super().to_dict()
+        if self.pbt.explore == "handover":
+            d["handover"] = (self.handover or HandoverConfig()).model_dump()  # the resolved rule
+        else:
+            d.pop("handover", None)  # so a table of a run made before the option existed reads the same
+        return d
+
+
+class HandoverOptions(ScheduleSpec):
+    """``handover``: Jump-Start RL's curriculum for each member alone (:class:`assistrl.schedules.Handover`):
+    it starts at the top stage and moves down one when its learner's own success at its stage reaches the
+    threshold (the ``[handover]`` table)."""
+
+    schedule: Literal["handover"] = "handover"
+    facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["handover"]
+    handover: HandoverConfig | None = Field(None, description="the stage rule (default: its defaults)")
+
+    def check(self, cfg: ExperimentConfig) -> None:
+        _check_handover(cfg, self.handover or HandoverConfig())
+
+    def build(self, cfg: ExperimentConfig) -> sched.Handover:
+        return (self.handover or HandoverConfig()).build()
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**super().to_dict(), "handover": (self.handover or HandoverConfig()).model_dump()}
 
 
 class PBTNoAssistOptions(ScheduleSpec):
@@ -390,7 +467,7 @@ class AdaptiveOptions(ScheduleSpec):
 
 #: the built-in schedules' options models, one per ``schedule`` name
 ScheduleOptions = (NoAssistOptions | ConstantOptions | StepOptions | LinearOptions | ExponentialOptions | PBTOptions
-                   | PBTNoAssistOptions | ReplayOptions | AdaptiveOptions)
+                   | PBTNoAssistOptions | ReplayOptions | AdaptiveOptions | HandoverOptions)
 #: the registry: ``schedule`` name -> its options model (:func:`register_schedule`)
 _OPTION_CLASSES: dict[str, type[ScheduleSpec]] = {}
 #: the registered schedule names, in order
