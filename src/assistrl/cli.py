@@ -318,7 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
                                     "mountaincar-discrete, her-push, her-pick, fig1-evidence, fig5-evidence, "
                                     "push-evidence, her-push-evidence, her-push-evidence2, fig1-evidence2, "
                                     "her-push-guide, her-pick-guide, push-guide, her-push-exploit, "
-                                    "her-pick-exploit), "
+                                    "her-pick-exploit, her-push-handover, her-pick-handover, "
+                                    "her-push-pbt-handover), "
                                     "all, or a preset .toml file")
     r.add_argument("--budget", default="quick", help="quick (minutes, a smoke test) or paper (the paper's budget)")
     r.add_argument("--out", default="runs", help="root folder; the figure goes to OUT/figN (default: runs)")

@@ -44,8 +44,8 @@ from .runfolder import (
 )
 from .system import cores_available
 
-__all__ = ["ABLATIONS", "ATTRIBUTION_RUNS", "BUDGETS", "EVIDENCE_RERUNS", "FIGURES", "PRESETS", "available_figures",
-           "available_presets", "load_preset", "preset_configs", "reproduce"]
+__all__ = ["ABLATIONS", "ATTRIBUTION_RUNS", "BUDGETS", "EVIDENCE_RERUNS", "FIGURES", "HANDOVER_RUNS", "PRESETS",
+           "available_figures", "available_presets", "load_preset", "preset_configs", "reproduce"]
 
 #: the paper's figures (``assistrl reproduce all`` runs those that have a preset)
 FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6")
@@ -71,8 +71,12 @@ GUIDE_RUNS = ("her-push-guide", "her-pick-guide", "push-guide")
 #: reuse rule), so that pbt minus pbt-no-assist says what the assist adds to PBT's exploit (claims A1, A2,
 #: docs/results/README.md)
 ATTRIBUTION_RUNS = ("her-push-exploit", "her-pick-exploit")
+#: Jump-Start RL's curriculum on the learner's own success (``schedule = "handover"`` beside a fixed decay, and
+#: PBT with ``pbt.explore = "handover"``), under the jump-start guide with a horizon from the guide's measured
+#: solve steps (claims J1-J3 and W2, docs/results/README.md)
+HANDOVER_RUNS = ("her-push-handover", "her-pick-handover", "her-push-pbt-handover")
 #: every preset name ``reproduce`` accepts
-PRESETS = FIGURES + ABLATIONS + EXTENSIONS + EVIDENCE_RERUNS + GUIDE_RUNS + ATTRIBUTION_RUNS
+PRESETS = FIGURES + ABLATIONS + EXTENSIONS + EVIDENCE_RERUNS + GUIDE_RUNS + ATTRIBUTION_RUNS + HANDOVER_RUNS
 BUDGETS = ("quick", "paper")
 
 
