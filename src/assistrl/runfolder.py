@@ -13,9 +13,9 @@
     whose weights it took in the exploit right after (empty if none); ``env_steps`` counts that
     member's training steps so far; ``failed`` is 1 when the member has failed by the end of iteration
     ``i`` (its loss, weights or returns became non-finite: its ``train_return`` and ``eval_return`` are
-    then empty, and PBT replaces it), else 0. ``failed`` is the last column, so a reader that names
-    columns reads the table as before; a table without it (an older run folder's, or another tool's)
-    reads as all 0;
+    then empty, and PBT replaces it), else 0. A reader that names columns reads the table as before; a
+    table without ``failed`` (an older run folder's, or another tool's) reads as all 0. Under a jump-start
+    guide the columns :data:`GUIDE_RESULTS_COLUMNS` follow (:func:`results_columns`);
 ``lineage.csv`` (:data:`LINEAGE_FILE`)
     one row per exploit, with the columns :data:`LINEAGE_COLUMNS`: ``repeat, iteration, member, parent,
     alpha_before, alpha_after``;
