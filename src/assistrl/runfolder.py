@@ -88,6 +88,7 @@ This module reads and writes files only; it imports the trainer (for the algorit
 from __future__ import annotations
 
 import csv
+import errno
 import io
 import json
 import math
@@ -344,9 +345,19 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def _errno_of_stat(path: Path) -> int | None:
+    """The error number of ``os.stat(path)``, None when it succeeds."""
+    try:
+        os.stat(path)
+    except OSError as exc:
+        return exc.errno
+    return None
+
+
 def check_run_path(value: Any, name: str = "out") -> Path:
     """``value`` as the path of a run folder, or ``ValueError`` (one line naming it) when it is not a path,
-    is empty, or names the current folder: a run's files would then land beside the user's own.
+    is empty, passes through a symbolic link loop, or names the current folder (a run's files would then
+    land beside the user's own).
 
     >>> check_run_path("runs/a")
     PosixPath('runs/a')
@@ -360,7 +371,14 @@ def check_run_path(value: Any, name: str = "out") -> Path:
         raise ValueError(said.format(value) + " is not allowed: must be the path of the run folder (an empty path "
                          "would name the current folder)")
     path = Path(value)
-    if path.resolve() == Path.cwd().resolve():
+    try:
+        here: Path | None = path.resolve()
+    except RuntimeError:  # a symbolic link loop (Python up to 3.12; later ones leave it to os.stat)
+        here = None
+    if here is None or _errno_of_stat(path) == errno.ELOOP:
+        raise ValueError(said.format(str(value)) + " is not allowed: it passes through a symbolic link loop (a link "
+                         "that points back to itself); name a folder that exists or can be made")
+    if here == Path.cwd().resolve():
         raise ValueError(said.format(str(value)) + " is not allowed: it is the current folder; name a folder of its "
                          "own for the run")
     return path

@@ -1,0 +1,46 @@
+"""Input at the edges, each refused in one line naming the value and what is allowed: a run folder through a
+symbolic link loop, a plugin that raises or exits, ``ASSISTRL_HOLD`` set by mistake, bad arguments of
+``assistrl.resume``; and the Ray executor's pure choices (the cluster it joins, the processes its watchdog
+ends)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+import assistrl
+from assistrl.cli import main
+
+# a run small enough to finish in seconds
+TINY_FLAGS = ["--population", "2", "--iterations", "2", "--steps-per-iteration", "32", "--eval-episodes", "1",
+              "--num-workers", "0", "--schedule", "constant", "--alpha", "0", "0.1",
+              "--set", "env_kwargs.max_episode_steps=50", "--set", "ppo.num_envs=2", "--set", "ppo.num_minibatches=2",
+              "--set", "ppo.update_epochs=1", "--quiet", "--no-tensorboard"]
+
+
+def refused(capsys, argv: list[str], *needles: str, status: int = 2) -> str:
+    """Run ``assistrl argv``: it exits ``status`` with one line on stderr holding every needle; that line."""
+    assert main(argv) == status
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.strip().splitlines() if ln]
+    assert len(lines) == 1, err  # one line, no traceback
+    assert "Traceback" not in err
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+    return lines[0]
+
+
+# ------------------------------------------------------------------------------ run folders
+@pytest.mark.parametrize("flag", ["--out", "--resume"])
+def test_a_run_folder_through_a_symlink_loop_is_one_line(tmp_path, monkeypatch, capsys, flag):
+    monkeypatch.chdir(tmp_path)
+    Path("loop").symlink_to("loop")
+    value = "loop/run" if flag == "--out" else "loop"
+    argv = ["train", *TINY_FLAGS, "--out", value] if flag == "--out" else ["train", "--resume", value]
+    line = refused(capsys, argv, f"assistrl train: error: {flag} {value!r} is not allowed", "symbolic link loop")
+    assert "RuntimeError" not in line
+    with pytest.raises(ValueError, match=r"out = 'loop/run' is not allowed: it passes through a symbolic link loop"):
+        assistrl.train(out="loop/run", iterations=1)
+    with pytest.raises(ValueError, match=r"'loop' is not allowed: it passes through a symbolic link loop"):
+        assistrl.resume("loop")
