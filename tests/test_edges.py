@@ -44,3 +44,55 @@ def test_a_run_folder_through_a_symlink_loop_is_one_line(tmp_path, monkeypatch, 
         assistrl.train(out="loop/run", iterations=1)
     with pytest.raises(ValueError, match=r"'loop' is not allowed: it passes through a symbolic link loop"):
         assistrl.resume("loop")
+
+
+# ------------------------------------------------------------------------------ plugins
+#: a plugin module's text that fails on import, by what it raises
+BROKEN = {"RuntimeError": "raise RuntimeError('the plugin is broken')\n",
+          "SyntaxError": "def register(:\n",
+          "SystemExit": "import sys\nsys.exit(3)\n"}
+
+
+@pytest.fixture
+def plugin_dir(tmp_path, monkeypatch) -> Path:
+    """A folder on sys.path for plugin modules written by the test (no bytecode: a rewritten module is read again)."""
+    site = tmp_path / "site"
+    site.mkdir()
+    monkeypatch.syspath_prepend(str(site))
+    monkeypatch.setattr("sys.dont_write_bytecode", True)
+    return site
+
+
+def _write_plugin(site: Path, name: str, text: str) -> None:
+    import importlib
+    import sys
+
+    (site / f"{name}.py").write_text(text)
+    sys.modules.pop(name, None)
+    importlib.invalidate_caches()
+
+
+@pytest.mark.parametrize("kind", sorted(BROKEN))
+def test_a_plugin_named_with_import_that_fails_is_one_line_naming_it(plugin_dir, tmp_path, capsys, kind):
+    _write_plugin(plugin_dir, "edge_broken_plugin", BROKEN[kind])
+    refused(capsys, ["train", *TINY_FLAGS, "--out", str(tmp_path / "run"), "--import", "edge_broken_plugin"],
+            "assistrl train: error: plugin 'edge_broken_plugin', named by --import, cannot be imported", kind)
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_recorded_plugin_that_now_fails_is_one_line_naming_it_in_every_reader(plugin_dir, tmp_path, capsys):
+    import sys
+
+    out = tmp_path / "run"
+    _write_plugin(plugin_dir, "edge_recorded_plugin", "")
+    assert main(["train", *TINY_FLAGS, "--out", str(out), "--import", "edge_recorded_plugin"]) == 0
+    capsys.readouterr()
+    for kind, text in BROKEN.items():
+        for argv in (["report", str(out)], ["plot", str(out)], ["render", str(out)], ["train", "--resume", str(out)]):
+            _write_plugin(plugin_dir, "edge_recorded_plugin", text)
+            refused(capsys, argv, f"assistrl {argv[0]}: error:", "plugin 'edge_recorded_plugin'", kind)
+        _write_plugin(plugin_dir, "edge_recorded_plugin", text)
+        with pytest.raises(ValueError, match=f"plugin 'edge_recorded_plugin'.*{kind}") as info:
+            assistrl.load(out)
+        assert "\n" not in str(info.value)
+    assert "edge_recorded_plugin" not in sys.modules

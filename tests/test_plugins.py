@@ -125,6 +125,21 @@ def test_a_broken_installed_plugin_is_one_warning_and_assistrl_still_imports(tmp
     assert "assistrl plugin 'broken' (broken_plugin) failed to load" in p.stderr and "this plugin is broken" in p.stderr
 
 
+def test_an_installed_plugin_that_exits_is_one_warning_line_and_every_command_still_runs(tmp_path):
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "exiting_plugin.py").write_text("import sys\nsys.exit(3)\n")
+    info = site / "exiting_plugin-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: exiting-plugin\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[assistrl.plugins]\nexiting = exiting_plugin\n")
+    p = _run(["envs"], site, tmp_path, check=False)
+    assert p.returncode == 0 and "LunarLander-v3" in p.stdout, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, p.stderr
+    assert "assistrl plugin 'exiting' (exiting_plugin) failed to load and is left out: SystemExit(3)" in lines[0]
+
+
 def test_version_is_the_installed_metadata(tmp_path):
     from importlib.metadata import version
 

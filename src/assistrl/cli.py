@@ -13,6 +13,8 @@ from .algorithms import algorithm
 __all__ = ["main"]
 
 
+#: the commands (:func:`build_parser`)
+COMMANDS = ("train", "reproduce", "render", "envs", "plot", "report")
 #: options of the run's algorithm that have a flag of their own (the rest go through --set)
 ALGO_SHORTCUTS = ("learning_rate", "num_envs", "gamma", "ent_coef")
 _SPEC_FLAGS: list = []
@@ -406,7 +408,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         _preimport(argv)
     except ValueError as exc:
-        print(f"assistrl: error: {one_line(exc)}", file=sys.stderr)
+        given = sys.argv[1:] if argv is None else list(argv)
+        command = next((a for a in given if not a.startswith("-")), "")  # the parser is not built yet
+        where = f"assistrl {command}" if command in COMMANDS else "assistrl"
+        print(f"{where}: error: {one_line(exc)}", file=sys.stderr)
         return 2
     parser = build_parser()
     args = parser.parse_args(argv)

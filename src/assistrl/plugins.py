@@ -13,9 +13,9 @@ imported (:func:`assistrl.register_algorithm`, :func:`assistrl.spec.register_sch
 
   is imported by :func:`load_entry_points`, which ``import assistrl`` calls once: every process that
   imports assistrl (a fresh shell, a spawn shard, a Ray actor) then has its extensions, as Gymnasium
-  and pytest find theirs. A plugin that fails to import is named in one warning and left out; the rest
-  of assistrl still works. (An entry point may also name a function, ``"pkg.mod:register"``: it is
-  called once after the import.)
+  and pytest find theirs. A plugin that fails to import (whatever it raises, ``sys.exit`` included) is
+  named in a one-line warning and left out; the rest of assistrl still works. (An entry point may also
+  name a function, ``"pkg.mod:register"``: it is called once after the import.)
 * **Modules by name.** ``assistrl train --import MODULE`` (repeatable) or ``assistrl.train(...,
   plugins=["MODULE"])`` imports a module that is importable (on ``sys.path`` or ``PYTHONPATH``) but not
   installed as a package.
@@ -24,7 +24,8 @@ Either way the spec's ``plugins`` field, which ``config.json`` keeps, lists the 
 those named and those that define the run's algorithm, schedule or assisted environment when they
 are not the package's own (:func:`extension_modules`). ``assistrl.load``, ``render``, ``train
 --resume``, ``report``, ``plot``, spawn shards and Ray actors import them again before they read the
-spec, or refuse in one line naming the missing plugin. An extension defined in a script (module
+spec, or refuse in one line naming the plugin that is missing or fails (whatever it raises, ``sys.exit``
+included). An extension defined in a script (module
 ``__main__``) cannot be imported by another process: move it into a module of its own.
 
 What a plugin is trusted with: importing it runs its code with the user's rights, as importing any
@@ -49,7 +50,7 @@ _ENTRY_POINTS_LOADED = False
 
 
 class PluginMissing(ValueError):
-    """A plugin module a spec names cannot be imported (the message is one line)."""
+    """A plugin module a spec names cannot be imported, or failed while imported (the message is one line)."""
 
 
 def _check_name(name: Any) -> str:
@@ -60,19 +61,32 @@ def _check_name(name: Any) -> str:
 
 def import_plugins(names: Iterable[Any], where: str = "the spec") -> list[str]:
     """Import each module of ``names`` (once per process), so that what it registers is registered here;
-    the names, checked. A module that cannot be imported is refused in one line naming it and ``where``
-    it was named (:class:`PluginMissing`)."""
+    the names, checked. A module that cannot be imported, or whose code raises anything while it is
+    imported (an exception, ``sys.exit``), is refused in one line naming it and ``where`` it was named
+    (:class:`PluginMissing`)."""
     out = []
     for name in names:
         name = _check_name(name)
         if name not in sys.modules:
             try:
                 importlib.import_module(name)
-            except ImportError as exc:
+            except ModuleNotFoundError as exc:
                 raise PluginMissing(f"plugin {name!r}, named by {where}, cannot be imported ({exc}); install the "
                                     "package that provides it, or put it on PYTHONPATH") from None
+            except (Exception, SystemExit) as exc:  # its own code failed: whatever it raised, one line
+                raise PluginMissing(f"plugin {name!r}, named by {where}, cannot be imported: importing it raised "
+                                    f"{failure(exc)}; fix the plugin") from None
         out.append(name)
     return out
+
+
+def failure(exc: BaseException) -> str:
+    """What a plugin raised, on one line: ``RuntimeError: message``, ``SyntaxError: ... (file, line N)``,
+    ``SystemExit(3)`` (a plugin that calls ``sys.exit``)."""
+    if isinstance(exc, SystemExit):
+        return f"SystemExit({exc.code!r}) (it called sys.exit)"
+    text = " ".join(str(exc).split()) or "(no message)"
+    return f"{type(exc).__name__}: {text}"
 
 
 def load_entry_points() -> list[str]:
@@ -90,9 +104,11 @@ def load_entry_points() -> list[str]:
             target = ep.load()
             if callable(target) and ":" in ep.value:
                 target()
-        except Exception as exc:  # a broken plugin must not break assistrl itself
-            warnings.warn(f"assistrl plugin {ep.name!r} ({ep.value}) failed to load and is left out: "
-                          f"{type(exc).__name__}: {exc}", RuntimeWarning, stacklevel=2)
+        except (Exception, SystemExit) as exc:  # a broken plugin must not break (or end) assistrl itself
+            # one line: a warning of no source file prints no source line under its location
+            warnings.warn_explicit(f"assistrl plugin {ep.name!r} ({ep.value}) failed to load and is left out: "
+                                   f"{failure(exc)}", RuntimeWarning, filename="assistrl", lineno=0,
+                                   module="assistrl.plugins")
             continue
         loaded.append(ep.name)
     return loaded
