@@ -96,3 +96,20 @@ def test_a_recorded_plugin_that_now_fails_is_one_line_naming_it_in_every_reader(
             assistrl.load(out)
         assert "\n" not in str(info.value)
     assert "edge_recorded_plugin" not in sys.modules
+
+
+def test_every_command_that_reads_a_run_accepts_import(plugin_dir, tmp_path, capsys):
+    import sys
+
+    out = tmp_path / "run"
+    assert main(["train", *TINY_FLAGS, "--out", str(out)]) == 0
+    for argv in (["report", str(out)], ["plot", str(out)], ["render", str(out), "--out", str(tmp_path / "ep.gif")]):
+        _write_plugin(plugin_dir, "edge_reader_plugin", "IMPORTED = True\n")
+        _write_plugin(plugin_dir, "edge_reader_plugin2", "IMPORTED = True\n")
+        capsys.readouterr()
+        code = main([*argv, "--import", "edge_reader_plugin", "--import=edge_reader_plugin2"])
+        assert code == 0, capsys.readouterr().err
+        assert sys.modules["edge_reader_plugin"].IMPORTED and sys.modules["edge_reader_plugin2"].IMPORTED
+        with pytest.raises(SystemExit):
+            main([argv[0], "--help"])
+        assert "--import MODULE" in capsys.readouterr().out

@@ -230,11 +230,14 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_import(p: argparse.ArgumentParser) -> None:
+def _add_import(p: argparse.ArgumentParser, reads: bool = False) -> None:
+    """``--import MODULE`` (repeatable) of a command that trains a run or (``reads``) reads one."""
+    what = ("the run's config.json names the plugins it used and they are imported again; this one is imported "
+            "besides them" if reads else "config.json records it, so every process of the run imports it again")
     p.add_argument("--import", action="append", dest="plugins", metavar="MODULE",
                    help="import MODULE first (repeatable): a plugin that registers an algorithm, a schedule or an "
-                        "assisted environment; config.json records it, so every process of the run imports it "
-                        "again (installed plugins, the entry points 'assistrl.plugins', load by themselves)")
+                        f"assisted environment; {what} (installed plugins, the entry points 'assistrl.plugins', "
+                        "load by themselves)")
 
 
 def _preimport(argv: list[str] | None) -> None:
@@ -342,6 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--member", type=int, help="member to show (default: best eval return at the last iteration)")
     rd.add_argument("--repeat", type=int, default=0, help="repeat whose checkpoint to load (default 0)")
     rd.add_argument("--seed", type=int, default=0, help="episode seed")
+    _add_import(rd, reads=True)
     rd.set_defaults(func=_cmd_render)
     e = sub.add_parser("envs", help="list the environments that have an assist",
                        description="List the ids of the environments that have an assist, one per line.")
@@ -351,6 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",
                     help="run folders or figure folders (a figure folder holds one run folder per variant)")
     pl.add_argument("--out", help="folder for the PNGs (default: the first run folder)")
+    _add_import(pl, reads=True)
     pl.set_defaults(func=_cmd_plot)
     what = "write REPORT.md: figures and the paper's claims, held or not"
     rp = sub.add_parser("report", help=what, description=what[0].upper() + what[1:] + ", with every variant's "
@@ -358,6 +363,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",
                     help="run folders or figure folders (a figure folder holds one run folder per variant)")
     rp.add_argument("--out", help="path of the report (default: RUN_DIR/REPORT.md)")
+    _add_import(rp, reads=True)
     rp.set_defaults(func=_cmd_report)
     return parser
 
