@@ -112,6 +112,27 @@ CLAIMS: dict[ClaimId, tuple[str, str]] = {
            "ends with a top-half success >= 0.3, at least 0.2 above no assist (no-assist)."),
     "W": ("her-push-guide (+her-pick-guide, push-guide)",
           "The wheels hold: training episodes at a guide share >= 0.9 succeed in >= 0.8 of them (train_success)."),
+    "A1": ("her-push-exploit",
+           "What the assist buys: on sparse FetchPush, TD3 + HER with PBT assist (pbt, her-push-evidence2's arm) ends "
+           "with a top-half success at least 0.1 above PBT's exploit with alpha held at 0 (pbt-no-assist)."),
+    "A2": ("her-pick-exploit",
+           "What the assist buys: on sparse FetchPickAndPlace, TD3 + HER with PBT assist (pbt, her-pick's arm) ends "
+           "with a top-half success at least 0.1 above PBT's exploit with alpha held at 0 (pbt-no-assist)."),
+    "J1": ("her-push-handover",
+           "A curriculum that watches the learner: on sparse FetchPush, TD3 + HER under Jump-Start RL's handover "
+           "curriculum of the guide's share (handover) ends with a top-half success >= 0.7, at least 0.1 above a "
+           "fixed decay of the share (fixed-decay)."),
+    "J2": ("her-pick-handover",
+           "A curriculum that watches the learner: on sparse FetchPickAndPlace, TD3 + HER under Jump-Start RL's "
+           "handover curriculum (handover) ends with a top-half success >= 0.3, at least 0.1 above a fixed decay "
+           "(fixed-decay) and 0.2 above no assist (no-assist)."),
+    "J3": ("her-push-pbt-handover",
+           "A curriculum that watches the learner: on sparse FetchPush, TD3 + HER with PBT whose explore of the "
+           "guide's share is the handover stage rule (pbt) ends with a top-half success >= 0.8, at least 0.1 above "
+           "PBT's exploit with alpha held at 0 (pbt-no-assist)."),
+    "W2": ("her-push-handover (+her-pick-handover, her-push-pbt-handover)",
+           "The learner takes over: in every handover arm the learner's own success at its stage (learner_success), "
+           "averaged over the member-iterations that have one, is >= 0.5."),
     "E4": ("fig5-evidence",
            "PBT's evidence rule: claims 6 and 8 re-read on sparse FetchReach, with the share of the schedule's "
            "moves that evidence decided."),

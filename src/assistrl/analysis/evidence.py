@@ -11,13 +11,26 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from .attribution_claims import (
+    ATTRIBUTION_FIGURES,
+    EXPLOIT_FIGURES,
+    HANDOVER_ARMS,
+    HANDOVER_FIGURES,
+    HANDOVER_VARIANTS,
+    claim_a,
+    claim_j,
+    claim_w2,
+    exploit_lead_text,
+    mean_learner_success,
+)
 from .beyond import B1_FIGURES, B2_SUCCESS, B_FINAL_ITERATIONS, claim_b1, claim_b2, claim_b3, claim_b4, claim_b5
 from .claims import (
+    NOT_RUN,
     RETURN_MARGIN,
     SWITCH_WINDOW,
     ClaimResult,
@@ -32,7 +45,7 @@ from .claims import (
     claim_7,
     claim_8,
 )
-from .guide_claims import GUIDE_FIGURES, claim_g, claim_w, guided_train_success
+from .guide_claims import GUIDE_FIGURES, claim_g, claim_w, guided_learner_success, guided_train_success
 from .io import RunData, base_figure, group_by_figure
 from .selection import selection_signal
 from .selection_claims import SELECTION_FIGURES, claim_e1, claim_e2, claim_e3, claim_e4, claim_e5, claim_e6
@@ -299,8 +312,8 @@ def _check_b4(c: ClaimInputs) -> list[ClaimResult]:
     """Claim B4 on the her-pick figure (a row only when it ran)."""
     if "her-pick" not in c.figs:
         return []
-    return [claim_b4(_top_half_final_success(c.variant("pbt", "her-pick")),
-                     _top_half_final_success(c.variant("no-assist", "her-pick")))]
+    pbt, plain = (_top_half_final_success(c.variant(v, "her-pick")) for v in ("pbt", "no-assist"))
+    return [_with_exploit_lead(c, claim_b4(pbt, plain), pbt, plain)]
 
 
 def _check_b5(c: ClaimInputs) -> list[ClaimResult]:
@@ -313,6 +326,16 @@ def _check_b5(c: ClaimInputs) -> list[ClaimResult]:
 
 def _top_half_final_success(run: RunData | None) -> float | None:
     return None if run is None else _last_mean(top_half_mean(run.grid("eval_success"), run.grid("eval_return")))
+
+
+def _with_exploit_lead(c: ClaimInputs, row: ClaimResult, pbt: float | None, plain: float | None) -> ClaimResult:
+    """``row`` (a Fetch claim on PBT) with pbt - no-assist and pbt - pbt-no-assist in its measured text when the
+    exploit-only figure on its spec (:data:`EXPLOIT_FIGURES`) is loaded too; its verdict unchanged."""
+    fig = EXPLOIT_FIGURES.get(row.number)
+    if fig is None or fig not in c.figs or row.verdict == NOT_RUN:
+        return row
+    note = exploit_lead_text(pbt, plain, _top_half_final_success(c.variant("pbt-no-assist", fig)), fig)
+    return replace(row, measured=row.measured + note) if note else row
 
 
 def _final_and_index(run: RunData | None) -> tuple[float | None, int | None, int | None]:
@@ -339,7 +362,9 @@ def _check_e(c: ClaimInputs) -> list[ClaimResult]:
         sig = None if run is None else selection_signal(run)
         out.append(claim_e4(rows, None if sig is None else sig.by_evidence, None if sig is None else sig.moves))
     if figs["E5"] in c.figs:
-        out.append(claim_e5(*_final_and_index(c.variant("pbt", figs["E5"]))))
+        final, by_index, moves = _final_and_index(c.variant("pbt", figs["E5"]))
+        plain = _top_half_final_success(c.variant("no-assist", figs["E5"]))
+        out.append(_with_exploit_lead(c, claim_e5(final, by_index, moves), final, plain))
     if figs["E6"] in c.figs:
         out.append(claim_e6([r for r in _checks_1_2(c) if r.figure == figs["E6"]]))
     return out
@@ -348,7 +373,7 @@ def _check_e(c: ClaimInputs) -> list[ClaimResult]:
 def _check_g(c: ClaimInputs) -> list[ClaimResult]:
     """Claims G1-G3, each a row only when its figure ran, and W when one of their figures ran."""
     out: list[ClaimResult] = []
-    readings = {}
+    readings, learner = {}, {}
     for n, fig in GUIDE_FIGURES.items():
         if fig not in c.figs:
             continue
@@ -356,15 +381,42 @@ def _check_g(c: ClaimInputs) -> list[ClaimResult]:
         out.append(claim_g(n, _top_half_final_success(run), _top_half_final_success(c.variant("no-assist", fig))))
         if run is not None and "train_success" in run.columns:
             readings[fig] = guided_train_success(run.grid("alpha"), run.grid("train_success"))
+            if "learner_success" in run.columns:  # run folders written before the column lack it
+                learner[fig] = guided_learner_success(run.grid("alpha"), run.grid("train_success"),
+                                                      run.grid("learner_success"))
     if out:
-        out.append(claim_w(readings, [f for f in GUIDE_FIGURES.values() if f in c.figs]))
+        out.append(claim_w(readings, [f for f in GUIDE_FIGURES.values() if f in c.figs], learner))
+    return out
+
+
+def _check_a(c: ClaimInputs) -> list[ClaimResult]:
+    """Claims A1 and A2, each a row only when its figure ran."""
+    return [claim_a(n, *(_top_half_final_success(c.variant(v, fig)) for v in ("pbt", "pbt-no-assist", "no-assist")))
+            for n, fig in ATTRIBUTION_FIGURES.items() if fig in c.figs]
+
+
+def _check_j(c: ClaimInputs) -> list[ClaimResult]:
+    """Claims J1-J3, each a row only when its figure ran, and W2 when one of their figures ran: W2 reads the
+    handover arm's ``learner_success`` where its results.csv has the column."""
+    out: list[ClaimResult] = []
+    readings = {}
+    for n, fig in HANDOVER_FIGURES.items():
+        if fig not in c.figs:
+            continue
+        out.append(claim_j(n, {v: _top_half_final_success(c.variant(v, fig)) for v in HANDOVER_VARIANTS[n]}))
+        arm = HANDOVER_ARMS[n]
+        run = c.variant(arm, fig)
+        if run is not None and "learner_success" in run.columns:
+            readings[f"{fig} {arm}"] = mean_learner_success(run.grid("learner_success"))
+    if out:
+        out.append(claim_w2(readings, [f for f in HANDOVER_FIGURES.values() if f in c.figs]))
     return out
 
 
 #: The claims table's checks, in the order of its rows: each takes the inputs and returns its rows.
 CHECKS: tuple[Callable[[ClaimInputs], list[ClaimResult]], ...] = (
     _checks_1_2, _check_3, _check_4, _check_5, _check_6, _check_7, _check_8, _check_b1, _check_b2, _check_b3,
-    _check_b4, _check_b5, _check_e, _check_g,
+    _check_b4, _check_b5, _check_e, _check_g, _check_a, _check_j,
 )
 
 

@@ -5,8 +5,10 @@ share in [0, 1]) with executed replay and PBT, on FetchPush (TD3 + HER and PPO) 
 The statements are rows of :data:`assistrl.analysis.claims.CLAIMS`, checked on the figures
 ``her-push-guide``, ``her-pick-guide`` and ``push-guide``; they were written down, with these rules,
 before any paper-budget run of those presets (``docs/results/README.md``, "Training wheels that
-hold"). W reads the training episodes of the three ``pbt`` arms. A claim's row appears only when its
-figure (for W, one of the three) was loaded.
+hold"). W reads the training episodes of the three ``pbt`` arms; where a run's results.csv has
+``learner_success`` (the learner's own credit, written by later runs), W's row gives its mean beside
+train_success, which W alone reads. A claim's row appears only when its figure (for W, one of the three)
+was loaded.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from .claims import HELD, NOT_HELD, NOT_RUN, ClaimId, ClaimResult, claim_result
 from .fmt import fmt_num
 
 __all__ = ["GUIDE_FIGURES", "GUIDE_RULES", "GUIDE_TARGETS", "W_ALPHA", "W_SUCCESS", "claim_g", "claim_w",
-           "guided_train_success"]
+           "guided_learner_success", "guided_train_success"]
 
 #: the figure each of claims G1-G3 is checked on
 GUIDE_FIGURES: dict[ClaimId, str] = {"G1": "her-push-guide", "G2": "her-pick-guide", "G3": "push-guide"}
@@ -67,9 +69,23 @@ def guided_train_success(alpha: np.ndarray, train_success: np.ndarray) -> tuple[
     return (float(np.mean(s[keep])) if keep.any() else None), int(keep.sum())
 
 
-def claim_w(readings: Mapping[str, tuple[float | None, int]], ran: list[str] | None = None) -> ClaimResult:
+def guided_learner_success(alpha: np.ndarray, train_success: np.ndarray,
+                           learner_success: np.ndarray) -> tuple[float | None, int]:
+    """``(mean learner_success, member-iterations)`` over the member-iterations :func:`guided_train_success`
+    reads that have a finite learner_success (an empty cell: the guide left the learner no episode; ``None``
+    when there are none)."""
+    a, s = np.asarray(alpha, float).ravel(), np.asarray(train_success, float).ravel()
+    lrn = np.asarray(learner_success, float).ravel()
+    keep = (a >= W_ALPHA) & np.isfinite(s) & np.isfinite(lrn)
+    return (float(np.mean(lrn[keep])) if keep.any() else None), int(keep.sum())
+
+
+def claim_w(readings: Mapping[str, tuple[float | None, int]], ran: list[str] | None = None,
+            learner: Mapping[str, tuple[float | None, int]] | None = None) -> ClaimResult:
     """Claim W on ``{figure: guided_train_success(...)}`` of the guide figures whose pbt arm was read; the
-    row is checked on the first of ``ran`` (the guide figures loaded), the others named beside it."""
+    row is checked on the first of ``ran`` (the guide figures loaded), the others named beside it.
+    ``learner``: ``{figure: guided_learner_success(...)}`` of the arms whose results.csv has
+    ``learner_success``, given beside train_success (the verdict does not read it)."""
     ran = ran or list(readings)
     figure = None if not ran else ran[0] + (f" (+{', '.join(ran[1:])})" if len(ran) > 1 else "")
     known = {f: (float(r[0]), r[1]) for f, r in readings.items() if r[0] is not None}
@@ -77,6 +93,17 @@ def claim_w(readings: Mapping[str, tuple[float | None, int]], ran: list[str] | N
         why = f"no pbt arm of a guide figure trained at alpha >= {W_ALPHA:g}" if readings else "no guide figure run"
         return claim_result("W", NOT_RUN, why, figure=figure)
     holds = {f: r[0] >= W_SUCCESS for f, r in known.items()}
-    measured = "; ".join(f"{f}: {fmt_num(r[0], 3)} over {r[1]} member-iterations" for f, r in known.items())
-    return claim_result("W", HELD if all(holds.values()) else NOT_HELD, measured,
-                        [f"{f} >= {W_SUCCESS:g}: {h}" for f, h in holds.items()], figure=figure)
+    learner = learner or {}
+
+    def beside(f: str) -> str:
+        if f not in learner:
+            return ""
+        mean, n = learner[f]
+        return f" (learner_success {fmt_num(mean, 3)} over {n} of them)"
+
+    measured = "; ".join(f"{f}: {fmt_num(r[0], 3)} over {r[1]} member-iterations{beside(f)}" for f, r in known.items())
+    details = [f"{f} >= {W_SUCCESS:g}: {h}" for f, h in holds.items()]
+    if any(f in learner for f in known):
+        details.append("learner_success: the success of the training episodes in which the learner took a step "
+                       "(its own credit, not the guide's), given beside train_success; W reads train_success alone")
+    return claim_result("W", HELD if all(holds.values()) else NOT_HELD, measured, details, figure=figure)

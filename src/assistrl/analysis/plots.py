@@ -16,6 +16,9 @@
 * ``<fig>_assist_stage.png`` for a figure whose runs record ``assist_stage`` (FetchPush,
   FetchPickAndPlace): the assist's stage at the end of the training episodes, per variant, its axis
   labelled with the stage names of the runs' assist (:func:`assistrl.assist.stages_of`);
+* ``<fig>_learner_success.png`` for a figure with a run whose results.csv has ``learner_success`` (a
+  jump-start guide): the learner's own success in training, per variant, beside its train_success, which
+  credits the guide's steps too;
 * ``<fig>_<variant>_diagnostics.png`` for every variant whose run folder has ``metrics.csv``: the
   training diagnostics (PPO: approx_kl, entropy, explained variance; DDPG/TD3: critic loss, mean Q,
   actor loss) as top-half mean with band, and every member's alpha over iterations (repeat 0) with
@@ -55,6 +58,7 @@ from .stats import (
     population_quantiles,
     step_switch_iteration,
     top_half_band,
+    top_half_mean,
     top_half_median,
 )
 
@@ -110,7 +114,8 @@ class PlotFile:
         path: where it was written.
         figure: the figure label (``"fig1"``, ...).
         kind: ``eval_return``, ``train_return``, ``eval_success``, ``alpha``,
-            ``eval_return_by_alpha``, ``train_return_by_alpha``, ``diagnostics`` or ``assist_stage``.
+            ``eval_return_by_alpha``, ``train_return_by_alpha``, ``diagnostics``, ``assist_stage`` or
+            ``learner_success``.
         caption: a caption describing exactly what is drawn.
         variant: the variant of a by-alpha plot, else ``None``.
     """
@@ -485,6 +490,37 @@ def _plot_stage(fig_label: str, variants: list[RunData], out_dir: Path, n_resamp
     return PlotFile(path, fig_label, "assist_stage", caption, None)
 
 
+def _plot_learner_success(fig_label: str, variants: list[RunData], out_dir: Path, n_resamples: int,
+                          random_state: int) -> PlotFile | None:
+    """Under a jump-start guide, the learner's own success in training (results.csv's ``learner_success``)
+    beside train_success, which credits the guide's steps too: per variant whose results.csv has the
+    column, the top-half mean of each (ranked by evaluation return), the learner's with its band."""
+    runs = [r for r in variants if "learner_success" in r.columns and np.isfinite(r.grid("learner_success")).any()]
+    if not runs:
+        return None
+    fig, ax = _new_axes(f"{_fig_title(fig_label)}\n{_describe_runs(runs)}: training success, the learner's own "
+                        "and with the guide's", "Training success rate")
+    for k, run in enumerate(runs):
+        color, ev = _variant_color(run.name, k), run.grid("eval_return")
+        b = top_half_band(run.grid("learner_success"), ev, "mean", iterations=run.iterations,
+                          n_resamples=n_resamples, random_state=random_state)
+        _draw_band(ax, b, f"{run.name}: learner_success", color)
+        if "train_success" in run.columns:
+            train = top_half_mean(run.grid("train_success"), ev)
+            ok = np.isfinite(train)
+            ax.plot(run.iterations[ok], train[ok], color=color, lw=1.2, ls="--", label=f"{run.name}: train_success")
+    ax.set_ylim(-0.05, 1.05)
+    ax.legend(fontsize=8)
+    path = _save(fig, out_dir / f"{fig_label}_learner_success.png")
+    caption = (f"{_fig_title(fig_label)}: training success under the jump-start guide ({_describe_runs(runs)}). "
+               "Thick line: learner_success, the success of the training episodes in which the learner took a step "
+               "(its own credit; an iteration the guide left it no episode has none), mean of the top half of the "
+               "population (ranked by evaluation return at each iteration), shaded: bootstrapped 95% CI pooled over "
+               "repeats; dashed: train_success over every training episode, the ones the guide had already solved "
+               "included, over the same top half.")
+    return PlotFile(path, fig_label, "learner_success", caption, None)
+
+
 def plot_figures(
     runs: Iterable[RunData],
     out_dir: PathArg,
@@ -512,6 +548,9 @@ def plot_figures(
             if pf is not None:
                 files.append(pf)
             pf = _plot_stage(fig_label, plain, out, n_resamples, random_state)
+            if pf is not None:
+                files.append(pf)
+            pf = _plot_learner_success(fig_label, plain, out, n_resamples, random_state)
             if pf is not None:
                 files.append(pf)
         for run in grouped:

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .adaptive_report import adaptive_section
+from .attribution_claims import ATTRIBUTION_RULES
 from .beyond import BEYOND_RULES
 from .claims import CLAIM_DEFINITIONS, CLAIMS, HELD, NOT_HELD, NOT_RUN, RETURN_MARGIN, ClaimResult
 from .evidence import Figures, evaluate_claims
@@ -320,7 +321,7 @@ def write_report(
     lines += ["## How the numbers are computed", "", definitions, "", CLAIM_DEFINITIONS]
     # the rules of the claims beyond the paper that have a row here, in claim order
     present = {r.number for r in claims}
-    for rules in (BEYOND_RULES, SELECTION_RULES, GUIDE_RULES):
+    for rules in (BEYOND_RULES, SELECTION_RULES, GUIDE_RULES, ATTRIBUTION_RULES):
         shown = "".join(text for n, text in rules.items() if n in present)
         if shown:
             lines += ["", shown]
