@@ -1,6 +1,7 @@
 """Start a run that holds still at a known iteration (``ASSISTRL_HOLD``, src/assistrl/holdpoint.py), and
 wait for it to say it holds: the tests that kill or interrupt a run act on that event, never after a
-sleep or a poll of its files, so they pass on a machine of any speed."""
+sleep or a poll of its files, so they pass on a machine of any speed. A held run also says so on stderr,
+in one line naming ASSISTRL_HOLD (:func:`without_hold_line` leaves it out of what a test reads)."""
 
 from __future__ import annotations
 
@@ -46,6 +47,11 @@ def start_held(cmd: list[str], iteration: int | str, env: dict[str, str] | None 
                              f"{err}")
     assert line.split()[-1] == str(iteration).encode(), line
     return proc
+
+
+def without_hold_line(err: str) -> str:
+    """``err`` (a held run's stderr) without the line in which the run says it holds (it names ASSISTRL_HOLD)."""
+    return "".join(ln for ln in err.splitlines(keepends=True) if "ASSISTRL_HOLD" not in ln)
 
 
 def ended(pids: list[int], bound: float = 60.0) -> list[int]:

@@ -113,3 +113,66 @@ def test_every_command_that_reads_a_run_accepts_import(plugin_dir, tmp_path, cap
         with pytest.raises(SystemExit):
             main([argv[0], "--help"])
         assert "--import MODULE" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------------------ ASSISTRL_HOLD
+@pytest.mark.parametrize("value,needle", [
+    ("1", "must be ITERATION:PATH"),
+    ("soon:/tmp/held", "must be ITERATION:PATH"),
+    ("3:/nonexistent/dir/f", "cannot write /nonexistent/dir/f (the folder /nonexistent/dir does not exist)"),
+    ("2:{tmp}", "(it is a folder)"),
+])
+def test_a_bad_assistrl_hold_is_refused_when_the_run_starts(tmp_path, monkeypatch, capsys, value, needle):
+    value = value.format(tmp=tmp_path)
+    monkeypatch.setenv("ASSISTRL_HOLD", value)
+    out = tmp_path / "run"
+    line = refused(capsys, ["train", *TINY_FLAGS, "--out", str(out)], f"ASSISTRL_HOLD = {value!r}", needle)
+    assert "unset it to run without holds" in line
+    assert not out.exists()  # refused before the first iteration, not when it reaches the hold
+    with pytest.raises(ValueError, match="ASSISTRL_HOLD"):
+        assistrl.train(out=tmp_path / "api", progress=False, iterations=1)
+    assert not (tmp_path / "api").exists()
+
+
+def test_a_hold_whose_path_cannot_be_written_when_reached_names_assistrl_hold(tmp_path, monkeypatch):
+    from assistrl import holdpoint
+
+    monkeypatch.setattr(holdpoint, "_HELD", False)
+    monkeypatch.setenv("ASSISTRL_HOLD", f"4:{tmp_path}/gone/held")  # its folder removed after the run started
+    with pytest.raises(ValueError, match=r"ASSISTRL_HOLD = '4:.*/gone/held': cannot write .*gone/held"):
+        holdpoint.hold_point(0, 4)
+
+
+def test_a_hold_says_so_on_stderr_and_sigusr1_releases_it(tmp_path):
+    import os
+    import select
+    import signal
+    import subprocess
+    import sys
+
+    from holding import start_held
+
+    out = tmp_path / "run"
+    flags = list(TINY_FLAGS)
+    flags[flags.index("--iterations") + 1] = "3"
+    p = start_held([sys.executable, "-m", "assistrl.cli", "train", *flags, "--out", str(out)], 1,
+                   stderr=subprocess.PIPE, stdout=subprocess.DEVNULL)
+    try:
+        assert p.stderr is not None
+        said = b""
+        while b"\n" not in said and select.select([p.stderr], [], [], 30)[0]:  # written before the hold's line
+            chunk = os.read(p.stderr.fileno(), 4096)
+            if not chunk:
+                break
+            said += chunk
+        line = said.decode().splitlines()[0] if said else ""
+        assert "ASSISTRL_HOLD = '1:/dev/fd/" in line and "holds this run inside iteration 1" in line, said
+        assert f"kill -USR1 {p.pid}" in line and "unset ASSISTRL_HOLD" in line, line
+        p.send_signal(signal.SIGUSR1)
+        rest = p.communicate(timeout=120)[1]
+        assert p.returncode == 0, rest
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert len((out / "results.csv").read_text().splitlines()) == 1 + 3 * 2  # it went on to the end

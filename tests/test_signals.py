@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from holding import ended, start_held
+from holding import ended, start_held, without_hold_line
 
 from assistrl.cli import main
 
@@ -48,7 +48,8 @@ def terminate_group_mid_run(out: Path, extra: list[str]) -> tuple[int, str]:
 
 
 def _one_resume_line(err: str, out: Path) -> None:
-    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert "ASSISTRL_HOLD" in err  # the held run said it held
+    lines = [ln for ln in without_hold_line(err).splitlines() if ln.strip()]
     assert len(lines) == 1, err
     assert "Traceback" not in err and "Terminated" not in lines[0].split(":")[0]
     assert f"assistrl train --resume {out}" in lines[0] and "SIGTERM" in lines[0]

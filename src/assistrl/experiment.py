@@ -30,7 +30,7 @@ import numpy as np
 from .curriculum import Curriculum
 from .executors import Executor, ExecutorSpec, load_executor_state, make_executor
 from .executors.local import auto_workers
-from .holdpoint import hold_point
+from .holdpoint import check_hold, hold_point
 from .runfolder import (
     CHECKPOINT_FILE,
     CONFIG_FILE,
@@ -216,6 +216,7 @@ def run(cfg: ExperimentConfig | Mapping[str, Any] | None, out_dir: str | os.Path
     from before it looks at the folder until it returns, and a second ``run`` on it is refused at once.
     """
     out = check_run_path(out_dir)
+    check_hold()  # ASSISTRL_HOLD set by mistake is refused now, not when an iteration reaches it
     executor = executor or ExecutorSpec()
     if isinstance(cfg, Mapping):
         cfg = ExperimentConfig.from_dict(dict(cfg))
