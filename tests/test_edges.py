@@ -176,3 +176,52 @@ def test_a_hold_says_so_on_stderr_and_sigusr1_releases_it(tmp_path):
             p.kill()
             p.wait()
     assert len((out / "results.csv").read_text().splitlines()) == 1 + 3 * 2  # it went on to the end
+
+
+# ------------------------------------------------------------------------------ assistrl.resume
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("finished") / "run"
+    assert main(["train", *TINY_FLAGS, "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.parametrize("args,kwargs,needle", [
+    ((3,), {}, "path = 3 is not allowed: must be the path of the run folder"),
+    ((None,), {}, "path = None is not allowed: must be the path of the run folder"),
+    (("afile.txt",), {}, "path = 'afile.txt' is not allowed: it is a file, not a folder"),
+    (("afile.txt/run",), {}, "path = 'afile.txt/run' is not allowed: afile.txt is a file, not a folder"),
+    (("RUN",), {"executor": "ray"}, "executor = 'ray' is not allowed: must be an ExecutorSpec"),
+    (("RUN",), {"executor": {"backend": "ray"}}, "is not allowed: must be an ExecutorSpec"),
+    (("RUN",), {"restart": "yes"}, "restart = 'yes' is not allowed: must be True or False"),
+    (("RUN",), {"progress": None}, "progress = None is not allowed: must be True or False"),
+    (("RUN",), {"tensorboard": 1}, "tensorboard = 1 is not allowed: must be True or False"),
+    (("RUN",), {"device": 3}, "device = 3 is not allowed"),
+])
+def test_resume_refuses_every_bad_argument_in_one_line(finished_run, tmp_path, monkeypatch, args, kwargs, needle):
+    import hashlib
+
+    def snapshot(folder: Path) -> dict[str, str]:
+        return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+                for p in sorted(folder.rglob("*")) if p.is_file()}
+
+    monkeypatch.chdir(tmp_path)
+    Path("afile.txt").write_text("the user's own file")
+    before = snapshot(finished_run)
+    args = tuple(finished_run if a == "RUN" else a for a in args)
+    with pytest.raises(ValueError) as info:
+        assistrl.resume(*args, **kwargs)
+    assert isinstance(info.value, assistrl.AssistRLError) and needle in str(info.value), str(info.value)
+    assert "\n" not in str(info.value)
+    assert snapshot(finished_run) == before and Path("afile.txt").read_text() == "the user's own file"
+
+
+def test_a_file_as_run_folder_and_a_bad_executor_of_train_are_one_line(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    Path("afile.txt").write_text("the user's own file")
+    for flag in ("--resume", "--out"):
+        argv = ["train", flag, "afile.txt"] + (TINY_FLAGS if flag == "--out" else [])
+        refused(capsys, argv, f"assistrl train: error: {flag} 'afile.txt' is not allowed: it is a file, not a folder")
+    with pytest.raises(assistrl.AssistRLError, match="executor = 'ray' is not allowed: must be an ExecutorSpec"):
+        assistrl.train(out="run", executor="ray", iterations=1)
+    assert Path("afile.txt").read_text() == "the user's own file" and not Path("run").exists()

@@ -104,6 +104,7 @@ def train(spec_or_path: ExperimentConfig | Mapping[str, Any] | str | os.PathLike
 
     try:
         folder = None if out is None else check_run_path(out)
+        _check_flags(progress=progress, tensorboard=tensorboard)
     except ValueError as exc:
         raise AssistRLError(str(exc)) from None
     try:
@@ -130,19 +131,32 @@ def resume(path: str | os.PathLike[str], *, progress: bool = True, tensorboard: 
     :param device: train on this device from now on (``cpu``, ``cuda``, ``auto``); config.json keeps the
         device the run started with
     :param restart: start over from iteration 0 a run whose ``checkpoint.pt`` is gone
-    :raises AssistRLError: the folder cannot be resumed, or the run fails (the message is one line)
+    :raises AssistRLError: an argument is refused (a ``path`` that is not a folder's, an ``executor`` that is
+        not an :class:`~assistrl.executors.ExecutorSpec`, a flag that is not True or False), the folder cannot
+        be resumed, or the run fails (the message is one line)
     """
     from .runfolder import check_run_path
 
+    folder: Path | None = None
     try:
-        folder = check_run_path(path, "--resume")
+        folder = check_run_path(path, "path")
+        _check_flags(progress=progress, tensorboard=tensorboard, restart=restart)
         from .experiment import run
 
         run(None, folder, resume=True, progress=progress, tensorboard=tensorboard, executor=executor,
             device=device, restart=restart)
     except user_errors() as exc:
-        raise AssistRLError(one_line(exc, Path(path), f"assistrl train --resume {path}")) from exc
+        hint = None if folder is None else f"assistrl train --resume {folder}"
+        raise AssistRLError(one_line(exc, folder, hint)) from exc
+    assert folder is not None
     return load(folder)
+
+
+def _check_flags(**flags: Any) -> None:
+    """Refuse, in one line naming it, a flag of :func:`train` or :func:`resume` that is not True or False."""
+    for name, value in flags.items():
+        if not isinstance(value, bool):
+            raise ValueError(f"{name} = {value!r} is not allowed: must be True or False")
 
 
 def load(path: str | os.PathLike[str]) -> Run:

@@ -217,6 +217,9 @@ def run(cfg: ExperimentConfig | Mapping[str, Any] | None, out_dir: str | os.Path
     """
     out = check_run_path(out_dir)
     check_hold()  # ASSISTRL_HOLD set by mistake is refused now, not when an iteration reaches it
+    if executor is not None and not isinstance(executor, ExecutorSpec):
+        raise ValueError(f"executor = {executor!r} is not allowed: must be an ExecutorSpec, e.g. "
+                         "assistrl.executors.ExecutorSpec(backend='ray'), or None (this machine)")
     executor = executor or ExecutorSpec()
     if isinstance(cfg, Mapping):
         cfg = ExperimentConfig.from_dict(dict(cfg))

@@ -356,8 +356,8 @@ def _errno_of_stat(path: Path) -> int | None:
 
 def check_run_path(value: Any, name: str = "out") -> Path:
     """``value`` as the path of a run folder, or ``ValueError`` (one line naming it) when it is not a path,
-    is empty, passes through a symbolic link loop, or names the current folder (a run's files would then
-    land beside the user's own).
+    is empty, passes through a symbolic link loop, names the current folder (a run's files would then
+    land beside the user's own), or is (or lies below) a file.
 
     >>> check_run_path("runs/a")
     PosixPath('runs/a')
@@ -367,7 +367,10 @@ def check_run_path(value: Any, name: str = "out") -> Path:
     ValueError: out = '.' is not allowed: it is the current folder; name a folder of its own for the run
     """
     said = f"{name} {{!r}}" if name.startswith("--") else f"{name} = {{!r}}"
-    if not isinstance(value, (str, os.PathLike)) or not str(value).strip():
+    if not isinstance(value, (str, os.PathLike)):
+        raise ValueError(said.format(value) + " is not allowed: must be the path of the run folder (a str or "
+                         "os.PathLike)")
+    if not str(value).strip():
         raise ValueError(said.format(value) + " is not allowed: must be the path of the run folder (an empty path "
                          "would name the current folder)")
     path = Path(value)
@@ -381,6 +384,11 @@ def check_run_path(value: Any, name: str = "out") -> Path:
     if here == Path.cwd().resolve():
         raise ValueError(said.format(str(value)) + " is not allowed: it is the current folder; name a folder of its "
                          "own for the run")
+    for at in (path, *path.parents):
+        if at.exists() and not at.is_dir():
+            what = "it is a file" if at == path else f"{at} is a file"
+            raise ValueError(said.format(str(value)) + f" is not allowed: {what}, not a folder; name the folder of "
+                             "the run")
     return path
 
 
