@@ -225,3 +225,57 @@ def test_a_file_as_run_folder_and_a_bad_executor_of_train_are_one_line(tmp_path,
     with pytest.raises(assistrl.AssistRLError, match="executor = 'ray' is not allowed: must be an ExecutorSpec"):
         assistrl.train(out="run", executor="ray", iterations=1)
     assert Path("afile.txt").read_text() == "the user's own file" and not Path("run").exists()
+
+
+# ------------------------------------------------------------------------------ Ray: the cluster a run joins
+@pytest.mark.parametrize("cli,environ,address", [
+    (None, {}, "local"),  # a Ray of its own, never a cluster `ray start` left on the machine
+    ("", {"RAY_ADDRESS": ""}, "local"),
+    (None, {"RAY_ADDRESS": "10.0.0.2:6379"}, "10.0.0.2:6379"),
+    (None, {"RAY_ADDRESS": "auto"}, "auto"),
+    ("10.0.0.1:6379", {"RAY_ADDRESS": "10.0.0.2:6379"}, "10.0.0.1:6379"),  # --address first
+    ("auto", {}, "auto"),
+])
+def test_the_ray_a_run_joins_is_the_one_it_was_told_to_join(cli, environ, address):
+    from assistrl.executors.ray import _ray_address
+
+    assert _ray_address(cli, environ) == address
+
+
+def test_ray_init_is_asked_for_a_local_ray_unless_a_cluster_is_named(monkeypatch):
+    from types import SimpleNamespace
+
+    from assistrl.executors import ray as ray_executor
+    from assistrl.spec import ExperimentConfig
+
+    class Stop(Exception):
+        pass
+
+    calls: list[dict] = []
+
+    def init(**kwargs):
+        calls.append(kwargs)
+        raise Stop
+
+    fake = SimpleNamespace(is_initialized=lambda: False, init=init)
+    monkeypatch.setattr(ray_executor, "require_ray", lambda: fake)
+    monkeypatch.setattr(ray_executor, "check_address", lambda address: None)
+    cfg = ExperimentConfig.from_dict({"population": 2, "iterations": 1})
+    for environ, address in (({}, "local"), ({"RAY_ADDRESS": "10.0.0.2:6379"}, "10.0.0.2:6379")):
+        monkeypatch.delenv("RAY_ADDRESS", raising=False)
+        for k, v in environ.items():
+            monkeypatch.setenv(k, v)
+        with pytest.raises(Stop):
+            ray_executor.RayExecutor(cfg, 0)
+        assert calls[-1]["address"] == address
+    assert ray_executor._REAPER is None  # the watchdog of the Ray that did not start is stopped
+
+
+def test_a_ray_address_from_the_environment_is_checked_naming_it(monkeypatch):
+    from assistrl.executors.ray import check_address
+
+    monkeypatch.setenv("RAY_ADDRESS", "nowhere")
+    with pytest.raises(ValueError, match=r"RAY_ADDRESS = 'nowhere' is not allowed: give HOST:PORT"):
+        check_address(None)
+    with pytest.raises(ValueError, match=r"--address 'nowhere2' is not allowed"):
+        check_address("nowhere2")

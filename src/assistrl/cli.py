@@ -295,7 +295,10 @@ def _add_train(sub) -> None:
     b.add_argument("--cpus-per-actor", type=float,
                    help="ray: CPUs each actor reserves (default: the cluster's CPUs shared evenly); with 2 or more "
                         "an actor steps its environments on that many worker processes")
-    b.add_argument("--address", help="ray: the cluster to join, HOST:6379 or auto (default: start Ray on this machine)")
+    b.add_argument("--address", help="ray: the cluster to join, HOST:6379, or auto for the one `ray start` left on "
+                                     "this machine (default: the RAY_ADDRESS environment variable if set, else a new "
+                                     "Ray on this machine for this run alone: a Ray cluster has no authentication, so "
+                                     "a run never joins one it was not told to join)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--restart", action="store_true",
                    help="with --resume: start over from iteration 0 a run whose checkpoint.pt is gone (refused "

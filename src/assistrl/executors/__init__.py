@@ -84,7 +84,8 @@ class ExecutorSpec:
         depend on it
     :param actors: Ray actors, each holding a contiguous shard of the members (default 1); ray only
     :param cpus_per_actor: CPUs each actor reserves (default: the cluster's CPUs shared evenly); ray only
-    :param address: a Ray cluster to join (``HOST:PORT`` or ``auto``; default: start Ray here); ray only
+    :param address: a Ray cluster to join (``HOST:PORT`` or ``auto``; default: the one the ``RAY_ADDRESS``
+        environment variable names, else a new Ray on this machine, never a cluster nobody named); ray only
     """
 
     backend: str = "local"

@@ -14,6 +14,13 @@ each call out to the shards and gathers their answers in member order:
 A member's randomness is keyed by its id (``trainer/rng.py``), not by its position in a shard, so the
 numbers do not depend on ``K``.
 
+Which Ray: the cluster that ``--address`` (:class:`~assistrl.executors.ExecutorSpec`'s ``address``)
+names, else the one the ``RAY_ADDRESS`` environment variable names, else a new Ray started on this
+machine for this run alone (``ray.init(address="local")``), which ends with it. A Ray cluster has no
+authentication: whoever reaches its port runs code on it, and it runs theirs. So a run never joins a
+cluster it was not told to join, not even one that ``ray start`` left on this machine (``--address
+auto`` joins that one). :func:`_ray_address` is the choice.
+
 Devices: with the spec's ``device`` ``cpu`` the actors reserve no GPU. With ``cuda`` (or ``cuda:N``) or
 ``auto`` on a cluster that has GPUs, each actor reserves an equal share of them (``num_gpus``, a
 fraction or one) and trains on the GPU Ray gives it (``cuda`` inside the actor); ``auto`` on a cluster
@@ -37,7 +44,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -68,29 +75,51 @@ def require_ray() -> Any:
     return ray
 
 
+def _ray_address(cli_address: str | None, environ: Mapping[str, str]) -> str:
+    """The address to give ``ray.init``: ``cli_address`` (``--address``) if given, else ``RAY_ADDRESS`` of
+    ``environ`` if set, else ``"local"``, a new Ray on this machine (never a cluster nobody named).
+
+    >>> _ray_address(None, {}), _ray_address("10.0.0.1:6379", {"RAY_ADDRESS": "auto"})
+    ('local', '10.0.0.1:6379')
+    >>> _ray_address(None, {"RAY_ADDRESS": "10.0.0.2:6379"}), _ray_address("", {"RAY_ADDRESS": " "})
+    ('10.0.0.2:6379', 'local')
+    """
+    if cli_address and cli_address.strip():
+        return cli_address.strip()
+    env = (environ.get("RAY_ADDRESS") or "").strip()
+    return env or "local"
+
+
+def _joins(address: str) -> bool:
+    """Whether ``ray.init(address=address)`` joins a running cluster (else it starts Ray here)."""
+    return address != "local"
+
+
 def check_address(address: str | None, timeout: float = 5.0) -> None:
     """Refuse, within ``timeout`` seconds, a cluster address where nothing listens (``ray.init`` would
-    otherwise retry for minutes). ``None`` and ``"auto"`` pass (a local Ray, or the one ``ray start``
-    left on this machine)."""
-    if address in (None, "", "auto", "local"):
+    otherwise retry for minutes): ``address`` (``--address``), else ``RAY_ADDRESS`` (:func:`_ray_address`).
+    A Ray started here (neither given) and ``"auto"`` (the one ``ray start`` left on this machine) pass."""
+    resolved = _ray_address(address, os.environ)
+    if resolved in ("auto", "local"):
         return
-    target = address.split("://", 1)[-1]
+    said = f"--address {resolved!r}" if address and address.strip() else f"RAY_ADDRESS = {resolved!r}"
+    target = resolved.split("://", 1)[-1]
     host, sep, port = target.rpartition(":")
     if not sep or not port.isdigit():
-        raise ValueError(f"--address {address!r} is not allowed: give HOST:PORT of a Ray head node "
-                         "(e.g. 10.0.0.1:6379, as printed by `ray start --head`)")
+        raise ValueError(f"{said} is not allowed: give HOST:PORT of a Ray head node "
+                         "(e.g. 10.0.0.1:6379, as printed by `ray start --head`), or auto")
     try:
         with socket.create_connection((host, int(port)), timeout=timeout):
             pass
     except OSError as exc:
-        raise ValueError(f"--address {address!r}: nothing answers there ({exc.strerror or exc}); start the head "
+        raise ValueError(f"{said}: nothing answers there ({exc.strerror or exc}); start the head "
                          "node with `ray start --head` and pass the address it prints") from None
 
 
 def check_resources(actors: int | None, cpus_per_actor: float | None, address: str | None) -> None:
     """Refuse actors that need more CPUs than the Ray cluster has (Ray would wait for them for ever), for
     a cluster whose size is known before connecting: Ray in this process, or started here."""
-    if not cpus_per_actor or address not in (None, "", "local"):
+    if not cpus_per_actor or _joins(_ray_address(address, os.environ)):
         return
     ray = require_ray()
     total = float(ray.cluster_resources().get("CPU", 0)) if ray.is_initialized() else float(cores_available())
@@ -324,8 +353,8 @@ class RayExecutor(ShardedExecutor):
     :param seed: the population's seed (``runfolder.population_seed(cfg.seed, repeat)``)
     :param actors: number of actors ``K`` (1 to ``cfg.population``)
     :param cpus_per_actor: CPUs each actor reserves; its torch threads and, when above 1, its env workers
-    :param address: a Ray cluster to join (``HOST:PORT`` or ``"auto"``); None starts Ray on this machine
-        unless it is already running in this process
+    :param address: a Ray cluster to join (``HOST:PORT`` or ``"auto"``); None: the one ``RAY_ADDRESS``
+        names, else a new Ray on this machine (:func:`_ray_address`), unless Ray already runs in this process
     """
 
     def __init__(self, cfg: ExperimentConfig, seed: int, actors: int = 1, cpus_per_actor: float | None = None,
@@ -334,11 +363,12 @@ class RayExecutor(ShardedExecutor):
         super().__init__(cfg.population, actors, cfg.algo_config().num_envs)
         if not ray.is_initialized():
             check_address(address)
+            target = _ray_address(address, os.environ)
             kwargs: dict[str, Any] = dict(include_dashboard=False, logging_level="ERROR", log_to_driver=True,
                                           configure_logging=True)
             global _STARTED_RAY, _REAPER
-            if not address:  # a Ray of this machine: its processes end with this one (executors/reaper.py),
-                # watched from before ray.init starts the first of them
+            if not _joins(target):  # a Ray of this run's own: its processes end with this one
+                # (executors/reaper.py), watched from before ray.init starts the first of them
                 from .reaper import start_reaper
 
                 _stop_reaper()  # one watchdog per Ray (a caller may have stopped the last one with ray.shutdown)
@@ -346,10 +376,10 @@ class RayExecutor(ShardedExecutor):
                 before_hold(_scan_reaper)
             try:
                 with _keep_sigterm_handler():
-                    if address:
-                        ray.init(address=address, **kwargs)
-                    else:
-                        ray.init(num_cpus=cores_available(), **kwargs)
+                    if _joins(target):
+                        ray.init(address=target, **kwargs)
+                    else:  # "local": a new Ray, whatever cluster runs on this machine
+                        ray.init(address="local", num_cpus=cores_available(), **kwargs)
             except BaseException:
                 _stop_reaper()
                 raise
