@@ -279,3 +279,35 @@ def test_a_ray_address_from_the_environment_is_checked_naming_it(monkeypatch):
         check_address(None)
     with pytest.raises(ValueError, match=r"--address 'nowhere2' is not allowed"):
         check_address("nowhere2")
+
+
+# ------------------------------------------------------------------------------ Ray: the processes its watchdog ends
+SITE = "/venv/lib/python3.11/site-packages"
+
+
+@pytest.mark.parametrize("argv", [
+    ["/usr/bin/python3", "-u", f"{SITE}/ray/_private/runtime_env/agent/main.py", "--node-ip-address=10.0.0.1"],
+    ["/usr/bin/python3", "-u", f"{SITE}/ray/dashboard/agent.py", "--node-ip-address=10.0.0.1"],
+    ["python3", "-X", "faulthandler", "-u", f"{SITE}/ray/dashboard/agent.py"],  # the script past argv[2]
+    [f"{SITE}/ray/core/src/ray/gcs/gcs_server", "--gcs_server_port=6379"],
+    [f"{SITE}/ray/core/src/ray/raylet/raylet", "--raylet_socket_name=/tmp/ray/raylet"],
+    ["/usr/bin/python3", f"{SITE}/ray/_private/workers/default_worker.py", "--node-ip-address=10.0.0.1"],
+    ["ray::RuntimeEnvAgent"],
+    ["ray::ShardActor.call"],
+])
+def test_the_watchdog_knows_a_ray_process_before_it_renames_itself(argv):
+    from assistrl.executors.reaper import _is_ray
+
+    assert _is_ray(argv)
+
+
+@pytest.mark.parametrize("argv", [
+    [],
+    ["/usr/bin/python3", "-m", "assistrl.cli", "train", "--out", "/data/ray/run"],
+    ["/usr/bin/python3", "-c", "from multiprocessing.forkserver import main; main(3, 4)"],
+    ["/bin/sh", "-c", "sleep 1"],
+])
+def test_the_watchdog_leaves_other_processes_alone(argv):
+    from assistrl.executors.reaper import _is_ray
+
+    assert not _is_ray(argv)

@@ -51,16 +51,35 @@ def _stat(pid: int) -> tuple[int, int] | None:
     return int(fields[1]), int(fields[19])
 
 
-def _is_ray(pid: int) -> bool:
-    """Whether process ``pid`` is one of Ray's: its command line names a program under a ``ray/`` folder
-    (``gcs_server``, ``raylet``, ``dashboard.py``, a worker) or it set its title to ``ray::...`` (the
-    agents and the actors)."""
+#: the folders a path inside an installed ``ray`` package has in it
+_RAY_PACKAGE = ("/site-packages/ray/", "/dist-packages/ray/")
+
+
+def _cmdline(pid: int) -> list[str]:
+    """The command line of process ``pid`` (``/proc/PID/cmdline``); empty if it is gone."""
     try:
         with open(f"/proc/{pid}/cmdline", "rb") as f:
-            argv = f.read().decode(errors="replace").split("\0")
+            return [a for a in f.read().decode(errors="replace").split("\0") if a]
     except OSError:
+        return []
+
+
+def _is_ray(argv: list[str]) -> bool:
+    """Whether the command line ``argv`` is one of Ray's processes, from its first moment: it set its title
+    to ``ray::...`` (the agents and the actors, once they have renamed themselves), or it runs a program
+    under a ``ray/`` folder as the program itself or as the script of an interpreter (``gcs_server``,
+    ``raylet``, ``python3 -u .../ray/dashboard/agent.py``, ``.../ray/_private/runtime_env/agent/main.py``,
+    a worker), or any of its arguments is a path inside an installed ``ray`` package.
+
+    >>> _is_ray(["/usr/bin/python3", "-u", "/venv/lib/python3.11/site-packages/ray/dashboard/agent.py"])
+    True
+    >>> _is_ray(["python", "-m", "pytest", "--out", "/data/ray/run"]), _is_ray([])
+    (False, False)
+    """
+    if not argv:
         return False
-    return bool(argv) and (argv[0].startswith("ray::") or any("/ray/" in a for a in argv[:2]))
+    return (argv[0].startswith("ray::") or any("/ray/" in a for a in argv[:3])
+            or any(part in a for a in argv for part in _RAY_PACKAGE))
 
 
 def _descendants(root: int) -> dict[int, int]:
@@ -95,7 +114,8 @@ def watch(driver: int) -> None:
 
     def record() -> None:
         # Ray's processes only: whatever else the driver started (a user's own children) is left alone
-        known.update({pid: st for pid, st in _descendants(driver).items() if pid != os.getpid() and _is_ray(pid)})
+        known.update({pid: st for pid, st in _descendants(driver).items()
+                      if pid != os.getpid() and _is_ray(_cmdline(pid))})
 
     started = time.monotonic()
     stdin: int | None = sys.stdin.fileno() if sys.stdin is not None else None
