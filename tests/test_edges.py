@@ -311,3 +311,62 @@ def test_the_watchdog_leaves_other_processes_alone(argv):
     from assistrl.executors.reaper import _is_ray
 
     assert not _is_ray(argv)
+
+
+# ------------------------------------------------------------------------------ Ray: actors that cannot build
+UNBUILDABLE = '''
+from typing import ClassVar
+
+from assistrl.algorithms import Algorithm, register_algorithm
+from assistrl.trainer.ppo import PPOConfig, PPOPopulation
+
+
+class UnbuildableConfig(PPOConfig):
+    _label: ClassVar[str] = "unbuildable"
+
+
+class UnbuildablePopulation(PPOPopulation):
+    def __init__(self, *args, **kwargs):
+        raise RuntimeError("this algorithm cannot be built")
+
+
+register_algorithm(Algorithm(name="unbuildable", config=UnbuildableConfig, population=UnbuildablePopulation,
+                             metrics="assistrl.trainer.ppo:PPO_METRICS", default_steps=64,
+                             memory="assistrl.trainer.ppo:estimate_memory"))
+'''
+
+
+@pytest.mark.slow
+def test_ray_actors_that_cannot_build_the_algorithm_are_one_line_naming_the_cause(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    pytest.importorskip("ray", reason="Ray is not installed: pip install 'assistrl[ray]'")
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "unbuildable_algo.py").write_text(UNBUILDABLE)
+    argv = ["train", *[a.replace("ppo.", "unbuildable.") for a in TINY_FLAGS], "--import", "unbuildable_algo",
+            "--algo", "unbuildable", "--backend", "ray", "--actors", "2"]
+    code = (  # the API, then the command line on the same Ray
+        "import sys, assistrl\n"
+        "from assistrl.cli import main\n"
+        "from assistrl.executors import ExecutorSpec\n"
+        "try:\n"
+        "    assistrl.train(out='api', progress=False, tensorboard=False, plugins=['unbuildable_algo'],\n"
+        "                   algo='unbuildable', population=2, iterations=1, steps_per_iteration=32,\n"
+        "                   eval_episodes=1, num_workers=0, executor=ExecutorSpec('ray', actors=2))\n"
+        "except assistrl.AssistRLError as exc:\n"
+        "    print(type(exc.__cause__).__name__)\n"
+        "    print(exc)\n"
+        f"sys.exit(main({[*argv, '--out', 'cli']!r}))\n")
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    p = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
+                       timeout=600)
+    out = p.stdout.splitlines()
+    assert out[:1] == ["ShardLost"] and len(out) == 2, p.stdout + p.stderr
+    assert out[1] == "the Ray actor of shard 0 cannot build its members: RuntimeError: this algorithm cannot be built"
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert p.returncode == 2 and len(lines) == 1, p.stderr
+    assert lines[0] == f"assistrl train: error: {out[1]}"
+    assert not (tmp_path / "api").exists() and not (tmp_path / "cli").exists()

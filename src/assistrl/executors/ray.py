@@ -32,6 +32,9 @@ iteration for ``checkpoint.pt``) and the calls made to the shard since. When a s
 process killed, its machine lost), the executor starts a new actor, loads that state, replays the
 calls, and repeats the call that failed: every call is a pure function of the state, so the run ends
 with the same ``results.csv``. A dead actor's environment workers die with it (``PR_SET_PDEATHSIG``).
+An actor that cannot build its members (the spec's plugin, algorithm or environment raises there) is
+not restarted, since another would fail the same way: the run stops with :class:`ShardLost`, one line
+naming the shard and the cause; so does a shard that died :data:`MAX_RESTARTS` + 1 times in one call.
 """
 
 from __future__ import annotations
@@ -307,7 +310,8 @@ def _gpu_share(device: str, cluster_gpus: float, actors: int) -> tuple[float, st
 
 
 class ShardLost(RuntimeError):
-    """A Ray actor died again after its restarts (one line: which shard, and why, as far as Ray says)."""
+    """A Ray actor cannot build its members, or died again after its restarts (one line: which shard, and
+    why, as far as Ray says)."""
 
 
 def _cause_line(exc: BaseException) -> str:
@@ -333,17 +337,30 @@ class ShardActor:
         if _in_ray_actor() and threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGTERM, _quiet_sigterm)
         torch.set_num_threads(max(1, int(threads)))
-        cfg = ExperimentConfig.from_dict(cfg_dict, source="ray executor")
-        self.pop = make_population(cfg, seed, members=list(members), num_workers=num_workers, device=device)
+        self.pop: Any = None
+        #: why the members could not be built here (``SomeError: message``), None when they were; kept and
+        #: told by :meth:`failure` rather than raised, which Ray would print as the actor's traceback
+        self.failed: str | None = None
+        try:
+            cfg = ExperimentConfig.from_dict(cfg_dict, source="ray executor")
+            self.pop = make_population(cfg, seed, members=list(members), num_workers=num_workers, device=device)
+        except (Exception, SystemExit) as exc:  # the spec's plugin, the algorithm or its environment
+            text = " ".join(str(exc).split()) or "(no message)"
+            self.failed = f"{type(exc).__name__}: {text}"[:500]
 
     def pid(self) -> int:
         return os.getpid()
+
+    def failure(self) -> str | None:
+        """Why this actor could not build its members (None: it did)."""
+        return self.failed
 
     def call(self, method: str, *args: Any) -> Any:
         return getattr(self.pop, method)(*args)
 
     def close(self) -> None:
-        self.pop.close()
+        if self.pop is not None:
+            self.pop.close()
 
 
 class RayExecutor(ShardedExecutor):
@@ -403,9 +420,13 @@ class RayExecutor(ShardedExecutor):
         self._base: list[dict[str, Any] | None] = [None] * actors
         self._log: list[list[tuple[str, tuple[Any, ...]]]] = [[] for _ in range(actors)]
         self.restarts = 0
-        # fail now, with Ray's message, if an actor cannot be placed or built
-        for k, a in enumerate(self._actors):
-            self._get(k, a.pid.remote(), "pid", ())
+        # fail now, in one line (ShardLost), if an actor cannot be placed or cannot build its members
+        try:
+            for k in range(actors):
+                self._get(k, None, "pid", ())
+        except BaseException:
+            self.close()
+            raise
 
     # -- actors ------------------------------------------------------------------------------------
     def _start(self, k: int) -> Any:
@@ -436,22 +457,39 @@ class RayExecutor(ShardedExecutor):
         for method, args in self._log[k]:
             refs.append(actor.call.remote(method, *args))
         self._actors[k] = actor
-        self.ray.get(refs) if refs else self.ray.get(actor.pid.remote())
+        self._check_built(k)
+        if refs:
+            self.ray.get(refs)
+
+    def _check_built(self, k: int) -> None:
+        """Refuse (:class:`ShardLost`, one line naming the cause) shard ``k``'s actor if it could not build
+        its members: the same spec fails the same way on any actor, so it is not restarted."""
+        failed = self.ray.get(self._actors[k].failure.remote())
+        if failed is not None:
+            raise ShardLost(f"the Ray actor of shard {k} cannot build its members: {failed}")
 
     def _get(self, k: int, ref: Any, method: str, args: tuple[Any, ...]) -> Any:
-        """The result of ``ref`` (shard ``k``'s ``method(*args)``), restarting the shard if it died."""
+        """The result of ``ref`` (shard ``k``'s ``method(*args)``; None: ``pid``, after checking that the
+        actor built its members), restarting the shard if it died; :class:`ShardLost` once it died
+        :data:`MAX_RESTARTS` + 1 times."""
         for attempt in range(MAX_RESTARTS + 1):
             try:
+                if attempt:
+                    time.sleep(0.5 * attempt)
+                    self._restart(k)
+                if ref is None or attempt:
+                    if method == "pid":
+                        self._check_built(k)
+                        ref = self._actors[k].pid.remote()
+                    else:
+                        ref = self._actors[k].call.remote(method, *args)
                 return self.ray.get(ref)
             except Exception as exc:  # Ray wraps the actor's failure
-                if self._dead(exc) and attempt == MAX_RESTARTS:
-                    raise ShardLost(f"the Ray actor of shard {k} died {MAX_RESTARTS + 1} times in {method}() and "
-                                    f"is not restarted again: {_cause_line(exc)}") from exc
                 if not self._dead(exc):
                     raise
-                time.sleep(0.5 * attempt)
-                self._restart(k)
-                ref = self._actors[k].call.remote(method, *args) if method != "pid" else self._actors[k].pid.remote()
+                if attempt == MAX_RESTARTS:
+                    raise ShardLost(f"the Ray actor of shard {k} died {MAX_RESTARTS + 1} times in {method}() and "
+                                    f"is not restarted again: {_cause_line(exc)}") from exc
         raise AssertionError("unreachable")
 
     def _gather(self, calls: Sequence[Call]) -> list[Any]:
