@@ -322,7 +322,7 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise ValueError("mode = 'jumpstart' needs the environment's time limit (its spec's max_episode_steps; "
                              "pass max_episode_steps)")
         #: the guide's horizon H, which a jump-start share counts steps of (``guide_horizon``; default T)
-        self.guide_horizon: int | None = _check_horizon(guide_horizon, assist.guide, self._limit)
+        self.guide_horizon: int | None = _check_horizon(guide_horizon, assist, self._limit)
         # the running episode's hand-over step (fixed at its first step) and whether it found the task solved
         self._handover = 0
         self._solved_at_handover = False
@@ -452,14 +452,17 @@ class AssistWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, float(reward), terminated, truncated, info
 
 
-def _check_horizon(value: Any, guide: str | None, limit: int | None) -> int | None:
+def _check_horizon(value: Any, assist: Assist, limit: int | None) -> int | None:
     """``guide_horizon`` as an integer in ``[1, T]`` (None: the time limit T), or one ``ValueError`` line
     naming it; only a jump-start guide has a horizon."""
+    guide = assist.guide
     if value is None:
         return limit if guide == "jumpstart" else None
     if guide != "jumpstart":
+        mode = guide or getattr(assist, "mode", None)
         raise ValueError(f"guide_horizon = {value!r} is not allowed: only mode = 'jumpstart' has a guide horizon "
-                         f"(the mode is {guide or 'additive'!r})")
+                         f"(this assist's mode is {mode!r})" if mode else
+                         f"guide_horizon = {value!r} is not allowed: only mode = 'jumpstart' has a guide horizon")
     top = limit or 0
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= int(value) <= top:
         raise ValueError(f"guide_horizon = {value!r} is not allowed: must be an integer in [1, {top}] (steps of the "
