@@ -231,7 +231,7 @@ def run(cfg: ExperimentConfig | Mapping[str, Any] | None, out_dir: str | os.Path
         cfg.validate()
         executor.validate(cfg.population)
         check_env(cfg)
-        _check_device(cfg.device if device is None else device, executor)
+        _check_device(cfg.device if device is None else device, executor, cfg)
     if executor.backend == "ray":  # Ray installed, and the cluster there, before any file is touched
         from .executors.ray import check_address, check_resources, require_ray
 
@@ -248,7 +248,7 @@ def run(cfg: ExperimentConfig | Mapping[str, Any] | None, out_dir: str | os.Path
         if device is not None:
             cfg = cfg.model_copy(update={"device": device})
         if resume:  # the folder's own spec, read just now: its device and its population against the executor
-            _check_device(cfg.device, executor)
+            _check_device(cfg.device, executor, cfg)
             executor.validate(cfg.population)
         started = True
         remove_stale_temporaries(out)  # a write cut short by SIGKILL; the lock says no one else writes here
@@ -477,15 +477,19 @@ def _all_failed(repeat: int, i: int, why: Any = None) -> str:
             "of _member_tensors finite (a sentinel such as -inf marks the member failed)")
 
 
-def _check_device(device: str, executor: ExecutorSpec) -> None:
-    """Refuse, in one line, a device name that is not one, or a GPU this machine does not have (a Ray
-    cluster's GPUs are counted by the Ray executor, on the cluster)."""
-    from .trainer.device import check_device_name, resolve_device
+def _check_device(device: str, executor: ExecutorSpec, cfg: ExperimentConfig) -> None:
+    """Refuse, in one line, a device name that is not one, a GPU this machine does not have, or an
+    algorithm's ``precision`` that this machine's device would emulate (a Ray cluster's GPUs and CPUs are
+    asked by its actors, on the cluster, as every population asks when it is built)."""
+    from .trainer.device import check_device_name, check_precision, resolve_device
 
     if executor.backend == "ray":
         check_device_name(device)
-    else:
-        resolve_device(device)
+        return
+    dev = resolve_device(device)
+    precision = getattr(cfg.algo_config(), "precision", None)
+    if precision is not None:
+        check_precision(precision, dev, field=f"{cfg.algo}.precision")
 
 
 def _record_backend(out: Path, executor: ExecutorSpec, resume: bool, done: int, device: str) -> None:

@@ -18,16 +18,26 @@ and a checkpoint opens anywhere:
 
 Random numbers are drawn on CPU whatever the device (``rng.py``) and moved, so a member's numbers do
 not depend on a GPU's random number generator.
+
+Precision: an off-policy update may run its matrix products in bfloat16 (``td3.precision = "bf16"``,
+:func:`update_autocast`), with the weights, the optimiser's state, the targets and the losses kept in
+float32. It is allowed only where the hardware multiplies bf16 natively (:func:`check_precision`): on a
+CPU with the ``avx512_bf16`` or ``amx_bf16`` instructions (x86) or the ``bf16`` extension (Arm), read
+from Linux's ``/proc/cpuinfo``, and on a CUDA GPU for which ``torch.cuda.is_bf16_supported()`` holds.
+Elsewhere torch would emulate bf16 in software, slower than float32, so the option is refused in one
+line that names what is missing rather than run slower in silence.
 """
 
 from __future__ import annotations
 
+import contextlib
 import re
 
 import numpy as np
 import torch
 
-__all__ = ["DEVICE_HELP", "check_device_name", "cpu_copy", "from_numpy", "resolve_device", "to_numpy"]
+__all__ = ["DEVICE_HELP", "PRECISIONS", "check_device_name", "check_precision", "cpu_bf16_missing", "cpu_copy",
+           "from_numpy", "resolve_device", "to_numpy", "update_autocast"]
 
 #: what a device name may be, as messages say it
 DEVICE_HELP = "must be cpu, cuda, cuda:N (N a GPU index) or auto"
@@ -95,3 +105,66 @@ def cpu_copy(t: torch.Tensor) -> torch.Tensor:
     """A copy of ``t`` on CPU, detached (``.clone()`` on CPU: never a view of the live tensor)."""
     t = t.detach()
     return t.clone() if t.device.type == "cpu" else t.cpu()
+
+
+#: the precisions an off-policy update's matrix products may run in (``OffPolicyConfig.precision``)
+PRECISIONS = ("fp32", "bf16")
+
+#: the CPU flags (``/proc/cpuinfo``) of native bf16 dot products: x86's AVX-512 BF16 and AMX, Arm's BF16
+_BF16_FLAGS = ("avx512_bf16", "amx_bf16", "bf16")
+
+
+def cpu_bf16_missing(cpuinfo: str = "/proc/cpuinfo") -> str | None:
+    """None when this CPU multiplies bf16 natively, else what is missing, as a clause of a message.
+
+    Reads the ``flags`` (x86) or ``Features`` (Arm) lines of Linux's ``cpuinfo``; on a system without that
+    file nothing can be told, which counts as missing (the message says so).
+    """
+    try:
+        with open(cpuinfo, encoding="utf-8", errors="replace") as fh:
+            text = fh.read()
+    except OSError:
+        return f"this CPU's instructions cannot be read ({cpuinfo} is not there; only Linux's is read)"
+    flags: set[str] = set()
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip().lower() in ("flags", "features"):
+            flags.update(value.split())
+    if any(f in flags for f in _BF16_FLAGS):
+        return None
+    return ("this CPU has no bf16 dot-product instructions (none of " + ", ".join(_BF16_FLAGS[:2])
+            + f" or Arm's bf16 among the flags of {cpuinfo}), so torch would emulate bf16, slower than fp32")
+
+
+def check_precision(precision: str, device: str | torch.device, field: str = "precision") -> None:
+    """Refuse, in one line, a precision that is not one of :data:`PRECISIONS`, or ``"bf16"`` on a device
+    without native bf16 products (see the module's docstring). ``device`` is a name or a ``torch.device``.
+
+    >>> check_precision("fp32", "cpu")
+    >>> check_precision("fp16", "cpu")
+    Traceback (most recent call last):
+    ...
+    ValueError: precision = 'fp16' is not allowed: must be "fp32" or "bf16"
+    """
+    if precision not in PRECISIONS:
+        raise ValueError(f"{field} = {precision!r} is not allowed: must be \"fp32\" or \"bf16\"")
+    if precision == "fp32":
+        return
+    dev = resolve_device(device) if not isinstance(device, torch.device) else device
+    if dev.type == "cuda":
+        if not torch.cuda.is_bf16_supported():
+            raise ValueError(f"{field} = 'bf16' is not allowed on {dev}: torch.cuda.is_bf16_supported() is False "
+                             "for this GPU; use \"fp32\"")
+        return
+    missing = cpu_bf16_missing()
+    if missing is not None:
+        raise ValueError(f"{field} = 'bf16' is not allowed on this machine: {missing}; use \"fp32\"")
+
+
+def update_autocast(precision: str, device: torch.device):
+    """The context an update's forward passes run in: ``torch.autocast`` to bfloat16 for ``"bf16"``
+    (matrix products in bf16 with float32 accumulation; everything else, the weights and the losses in
+    float32), nothing for ``"fp32"``."""
+    if precision == "bf16":
+        return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
+    return contextlib.nullcontext()

@@ -119,7 +119,9 @@ class StackedMLP(nn.Module):
                 x = torch.baddbmm(b, x, w)
             if layer != last:
                 x = self.act(x)
-        return x
+        # in the weights' dtype: under autocast (a bf16 update, trainer/device.py) the products' bf16 output
+        # goes on in float32, as the heads' losses and the actions' tanh need; a no-op otherwise
+        return x if x.dtype == w.dtype else x.to(w.dtype)
 
 
 def _orthogonal(rows: int, cols: int, gain: float, generator: torch.Generator | None) -> torch.Tensor:

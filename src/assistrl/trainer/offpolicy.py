@@ -47,7 +47,7 @@ from ..validation import is_int
 from .base import Population
 from .buffers import ReplayBuffer
 from .config import AlgoConfig, HiddenSizes
-from .device import cpu_copy
+from .device import PRECISIONS, check_precision, cpu_copy, resolve_device, update_autocast
 from .nets import RunningMeanStd, StackedAdam, StackedMLP
 from .vec_env import EnvSpec, EpisodeSummary
 
@@ -129,6 +129,12 @@ class OffPolicyConfig(AlgoConfig):
     #: None so (:meth:`resolved`): config.json records the value the run used, and reads a recorded None
     #: as that same value
     replay_action: Literal["executed", "policy"] | None = None
+    #: the precision of the update's matrix products: "fp32", or "bf16" (under ``torch.autocast``: the
+    #: products in bfloat16 with float32 accumulation; the weights, Adam's moments, the targets, the losses
+    #: and Polyak averaging stay float32). Acting (the rollout's forward pass) stays float32: it multiplies
+    #: ``num_envs`` rows per member, where casting the weights costs more than bf16 saves. "bf16" is refused
+    #: on hardware that would emulate it (``trainer/device.py:check_precision``)
+    precision: Literal["fp32", "bf16"] = "fp32"
 
     def _name(self) -> str:
         return self.algo
@@ -177,6 +183,7 @@ class OffPolicyConfig(AlgoConfig):
         need(self.ou_theta >= 0, "ou_theta", ">= 0")
         need(self.target_policy_noise >= 0, "target_policy_noise", ">= 0")
         need(self.target_noise_clip >= 0, "target_noise_clip", ">= 0")
+        need(self.precision in PRECISIONS, "precision", '"fp32" or "bf16"')
         # an option the run would ignore is refused, so that config.json never records it as used
         fields = type(self).model_fields
         unused = []
@@ -217,6 +224,8 @@ class OffPolicyPopulation(Population):
         self.replay_executed = c.replay_action == "executed" or (c.replay_action is None and self.guide is not None)
         # under a jump-start the executed actions also tell the learner's steps from the guide's (noise_std)
         self.records_executed = self.replay_executed or self.guide == "jumpstart"
+        # before any environment worker starts: bf16 on hardware that would emulate it is refused
+        check_precision(c.precision, resolve_device(device), field=f"{c.algo}.precision")
         super().__init__(env, population, c.num_envs, seed=seed, num_workers=num_workers,
                          eval_episodes=eval_episodes, deterministic_eval=deterministic_eval, env_kwargs=env_kwargs,
                          members=members, device=device)
@@ -411,7 +420,10 @@ class OffPolicyPopulation(Population):
         c = self.config
         b = self._sample_batch()
         x, x2 = self._norm(b["obs"]), self._norm(b["next_obs"])
-        with torch.no_grad():
+        # the forward passes in the update's precision (a context of its own per optimiser: autocast keeps a
+        # bf16 copy of each weight for its whole context, and the critic's weights change before the actor's
+        # loss reads them); the backward passes follow the forward's dtypes
+        with torch.no_grad(), update_autocast(c.precision, self.device):
             a2 = self._mu(self.actor_target, x2)
             if c.algo == "td3":
                 eps = self.rng.normal(*a2.shape[1:]) * c.target_policy_noise
@@ -419,7 +431,8 @@ class OffPolicyPopulation(Population):
                 a2 = torch.maximum(torch.minimum(a2 + eps, self._high), self._low)
             q2 = torch.stack([self._q(q, x2, a2) for q in self.critic_targets]).min(0).values
             target = b["reward"] + c.gamma * (1.0 - b["terminated"]) * q2
-        qs = [self._q(q, x, b["action"]) for q in self.critics]
+        with update_autocast(c.precision, self.device):
+            qs = [self._q(q, x, b["action"]) for q in self.critics]
         critic_loss = cast(torch.Tensor, sum(((qv - target) ** 2).mean(1) for qv in qs))
         self.critic_opt.zero_grad()
         critic_loss.sum().backward()
@@ -432,7 +445,8 @@ class OffPolicyPopulation(Population):
             acc["target_q_mean"] += target.mean(1).double()
             acc["critic_n"] += 1
         if c.algo == "ddpg" or self.updates % c.policy_delay == 0:
-            actor_loss = -self._q(self.critics[0], x, self._mu(self.actor, x)).mean(1)
+            with update_autocast(c.precision, self.device):
+                actor_loss = -self._q(self.critics[0], x, self._mu(self.actor, x)).mean(1)
             self.actor_opt.zero_grad()
             actor_loss.sum().backward()
             self.actor_opt.step()
