@@ -27,15 +27,23 @@ A class that is a pydantic model (every options model of a spec: ``ExperimentCon
 ``OffPolicyConfig``, ``PBTConfig``, the schedules' options) gets a table of its fields after its
 docstring: each field's name, type, default and description, read from the imported class
 (``model_fields``), so that ``train(**fields)`` and every ``[table]`` of a spec are documented where
-the class is.
+the class is. A field is described in one of two ways, and the table reads both
+(:func:`field_descriptions`): its ``Field(..., description=...)``, which ``assistrl train --help`` also
+prints, or else a ``#:`` comment on the lines right above its declaration (``#: replay capacity`` over
+``buffer_size: int = 1_000_000``), as Sphinx reads an attribute's comment.
 
 Only the text that mkdocstrings renders changes; the sources and the doctests that pytest runs do not.
 """
 
 from __future__ import annotations
 
+import ast
 import html
+import inspect
+import io
 import re
+import textwrap
+import tokenize
 from typing import Any
 
 import griffe
@@ -280,7 +288,7 @@ class RstMarkup(griffe.Extension):
                     obj.docstring.value = joint_entries(obj.docstring.value)
                     obj.docstring.parser = griffe.Parser.google
             if obj.is_class and obj.docstring is not None:
-                table = fields_table(obj.path)
+                table = fields_table(obj.path, obj)
                 if table:
                     obj.docstring.value = _before_fields(obj.docstring.value, table)
             for member in obj.members.values():
@@ -307,13 +315,56 @@ def _type_name(annotation: Any) -> str:
     return re.sub(r"<class '([\w.]+)'>", r"\1", text).replace("assistrl.", "")
 
 
-def fields_table(path: str) -> str:
+def _comments(klass: type) -> dict[str, str]:
+    """The ``#:`` comment of each field the body of ``klass`` itself declares (``name: type = ...``): the
+    comment lines right above the declaration, joined, or else a ``#:`` comment at the end of its line."""
+    try:
+        source = textwrap.dedent("".join(inspect.getsourcelines(klass)[0]))
+        tree = ast.parse(source)
+        tokens = list(tokenize.generate_tokens(io.StringIO(source).readline))
+    except (OSError, TypeError, SyntaxError, tokenize.TokenError):  # a built-in class, or no source
+        return {}
+    if not tree.body or not isinstance(tree.body[0], ast.ClassDef):
+        return {}
+    # line -> (the comment's text, whether the comment is the whole line)
+    found = {t.start[0]: (t.string[2:].strip(), not t.line[:t.start[1]].strip())
+             for t in tokens if t.type == tokenize.COMMENT and t.string.startswith("#:")}
+    out: dict[str, str] = {}
+    for stmt in tree.body[0].body:
+        if not (isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name)):
+            continue
+        above: list[str] = []
+        line = stmt.lineno - 1
+        while line in found and found[line][1]:
+            above.insert(0, found[line][0])
+            line -= 1
+        after = found.get(stmt.end_lineno or stmt.lineno)
+        text = " ".join(above) or (after[0] if after is not None and not after[1] else "")
+        if text:
+            out[stmt.target.id] = text
+    return out
+
+
+def field_descriptions(cls: Any) -> dict[str, str]:
+    """Each field of the pydantic model ``cls`` (``model_fields``, its bases' included) with the description
+    the site shows for it: its ``Field(..., description=...)``, else its ``#:`` comment in the nearest class
+    of ``cls.__mro__`` whose body declares it with one, else ""."""
+    comments: dict[str, str] = {}
+    for klass in getattr(cls, "__mro__", ()):
+        for name, text in _comments(klass).items():
+            comments.setdefault(name, text)
+    return {name: info.description or comments.get(name, "") for name, info in cls.model_fields.items()}
+
+
+def fields_table(path: str, obj: griffe.Object | None = None) -> str:
     """A Markdown table of the fields of the pydantic model at ``path`` (name, type, default,
-    description), or "" when it is not one or has no field of its own to show."""
+    description: :func:`field_descriptions`, its roles as cross-references from ``obj``'s scope when
+    given), or "" when it is not one or has no field of its own to show."""
     cls = _model_class(path)
     fields = getattr(cls, "model_fields", None)
     if not isinstance(fields, dict) or not fields:
         return ""
+    described = field_descriptions(cls)
     rows = ["**Fields** (a spec's keys; `train(**fields)`):", "", "| field | type | default | description |",
             "| --- | --- | --- | --- |"]
     for name, info in fields.items():
@@ -321,7 +372,8 @@ def fields_table(path: str) -> str:
             continue
         default = "required" if info.is_required() else (
             "(computed)" if info.default_factory is not None else f"`{info.default!r}`")
-        desc = (info.description or "").replace("|", "\\|").replace("\n", " ")
+        desc = described[name].replace("|", "\\|").replace("\n", " ")
+        desc = roles(desc, obj) if obj is not None else desc
         kind = _type_name(info.annotation).replace(" | ", " or ").replace("|", " or ")  # no pipe in a cell
         rows.append(f"| `{name}` | `{kind}` | {default} | {desc} |")
     return "\n".join(rows)

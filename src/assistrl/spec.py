@@ -336,7 +336,8 @@ class PBTOptions(ScheduleSpec):
 
     schedule: Literal["pbt"] = "pbt"
     facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["pbt"]
-    pbt: PBTConfig = Field(default_factory=PBTConfig)
+    pbt: PBTConfig = Field(default_factory=PBTConfig, description=(
+        "the [pbt] table: PBT's exploit, explore and ranges of alpha (assistrl.pbt.PBTConfig)"))
     handover: HandoverConfig | None = Field(None, description=(
         "pbt.explore = 'handover': the stage rule (default: its defaults); refused under pbt.explore = 'perturb'"))
 
@@ -396,7 +397,8 @@ class PBTNoAssistOptions(ScheduleSpec):
 
     schedule: Literal["pbt-no-assist"] = "pbt-no-assist"
     facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["pbt-no-assist"]
-    pbt: PBTConfig = Field(default_factory=PBTConfig)
+    pbt: PBTConfig = Field(default_factory=PBTConfig, description=(
+        "the [pbt] table: PBT's exploit (assistrl.pbt.PBTConfig), with alpha held at 0"))
 
     def check(self, cfg: ExperimentConfig) -> None:
         _check_pbt(cfg, self.pbt)
