@@ -48,9 +48,11 @@ nav:
       - assistrl: api/assistrl.md
       - assistrl.spec: api/spec.md
       - assistrl.algorithms: api/algorithms.md
+      - assistrl.plugins: api/plugins.md
       - assistrl.pbt: api/pbt.md
       - assistrl.schedules: api/schedules.md
       - assistrl.curriculum: api/curriculum.md
+      - assistrl.schedule_facts: api/schedule_facts.md
       - assistrl.lineage: api/lineage.md
       - assistrl.assist: api/assist.md
       - assistrl.runfolder: api/runfolder.md
@@ -61,6 +63,7 @@ nav:
       - assistrl.tune: api/tune.md
       - assistrl.sb3: api/sb3.md
       - assistrl.system: api/system.md
+      - assistrl.validation: api/validation.md
 
 markdown_extensions:
   - admonition
