@@ -39,6 +39,7 @@ nav:
       - Assists: assist.md
       - Run folder: run_folder.md
       - Extending assistrl: extending.md
+      - Architecture: architecture.md
       - Performance: performance.md
       - Adaptive schedule: adaptive.md
       - PPO defaults: ppo_defaults.md
