@@ -58,9 +58,7 @@ def rendered_descriptions(model: type) -> dict[str, str]:
 #: the fields that have no description: the site shows an empty cell for each. A field described here
 #: (a ``#:`` comment above its declaration, or ``Field(description=...)``) fails the test below until it
 #: leaves this set, so the set holds exactly the undescribed fields.
-UNDESCRIBED = {
-    "OffPolicyConfig": {"gamma", "actor_lr", "critic_lr", "hidden_sizes", "activation"},
-}
+UNDESCRIBED: dict[str, set[str]] = {}
 
 
 def test_the_spec_models_include_every_algorithm_and_schedule_table():

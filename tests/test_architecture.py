@@ -40,7 +40,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("runfolder",),
     ("spec", "runlog"),
     ("executors", "analysis"),
-    ("experiment", "errors"),
+    ("experiment", "errors", "costs"),
     ("api", "render", "reproduce", "tune", "sb3"),
     ("assistrl", "cli"),
 )

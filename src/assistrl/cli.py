@@ -211,7 +211,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         _RESUME_HINT.append(f"assistrl reproduce {args.figure} --budget {args.budget} --out {args.out}{only}")
         t = time.perf_counter()
         folder = reproduce(fig, args.budget, args.out, progress=not args.quiet, overrides=over,
-                           tensorboard=not args.no_tensorboard, variants_only=args.variant, executor=executor)
+                           tensorboard=not args.no_tensorboard, variants_only=args.variant, executor=executor,
+                           estimate=args.budget == "paper" and not args.no_estimate)
         print(f"{fig}: {folder} ({time.perf_counter() - t:.0f} s)")
         done.append(folder)
     if len(done) > 1:
@@ -339,6 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard event files")
     r.add_argument("--variant", action="append", metavar="NAME",
                    help="run only this variant (repeatable); e.g. two processes, one per variant, side by side")
+    r.add_argument("--no-estimate", action="store_true",
+                   help="with --budget paper, do not print each variant's estimated time before it trains (the "
+                        "estimate times a cut of the variant's own spec: tens of seconds)")
     r.set_defaults(func=_cmd_reproduce)
     what = "write a GIF/MP4 of the best member's episode without assist"
     rd = sub.add_parser("render", help=what, description=what[0].upper() + what[1:] + ", from the run's final weights "

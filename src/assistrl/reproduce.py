@@ -205,6 +205,23 @@ def _is_copy(run_dir: Path) -> bool:
     return bool(variants.get(run_dir.name, {}).get("reused_from"))
 
 
+def _print_estimate(run_dir: Path, cfg: ExperimentConfig, executor: ExecutorSpec | None, enabled: bool) -> None:
+    """Print the estimated wall time of the iterations ``run_dir`` has left to train (stderr), if ``enabled``."""
+    if not enabled:
+        return
+    from .costs import estimate
+
+    try:
+        done = len(read_results_rows(run_dir)) // cfg.population
+    except FileNotFoundError:
+        done = 0
+    left = cfg.iterations * cfg.repeats - done
+    if left <= 0:
+        return
+    est = estimate(cfg, executor, iterations_left=left)
+    print(f"assistrl: {run_dir}: {est.line()}", file=sys.stderr, flush=True)
+
+
 def _figures_root(out: Any) -> Path:
     """``out`` as the folder the figures go to; an empty path (which would train into the current folder
     without naming it) is refused in one line."""
@@ -215,8 +232,13 @@ def _figures_root(out: Any) -> Path:
 
 def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", progress: bool = True,
               overrides: dict | None = None, plots: bool = True, tensorboard: bool = True,
-              variants_only: list[str] | None = None, executor: ExecutorSpec | None = None) -> Path:
+              variants_only: list[str] | None = None, executor: ExecutorSpec | None = None,
+              estimate: bool = False) -> Path:
     """Run every variant of ``figure`` (skipping finished ones), then plot and report; returns the folder.
+
+    :param estimate: before a variant trains, print (stderr) its estimated wall time on this machine,
+        from a timed cut of its own spec on ``executor`` (:func:`assistrl.costs.estimate`; ``assistrl
+        reproduce --budget paper`` does, unless ``--no-estimate``)
 
     :param executor: where the variants train (e.g. ``ExecutorSpec(shards=2)``); the numbers do not depend
         on it, so it is not part of the preset
@@ -263,6 +285,7 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
         else:
             _note_commit(info)
             trained_before = _checkpoints(run_dir)
+            _print_estimate(run_dir, cfg, executor, estimate)
             try:
                 if (run_dir / CONFIG_FILE).is_file():
                     run(None, run_dir, resume=True, progress=progress, tensorboard=tensorboard, executor=executor)

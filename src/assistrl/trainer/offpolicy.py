@@ -94,12 +94,17 @@ class OffPolicyConfig(AlgoConfig):
     train_freq: int = 1
     #: gradient steps each time it learns
     gradient_steps: int = 1
+    #: discount factor
     gamma: float = 0.99
     #: Polyak coefficient of the target networks
     tau: float = 0.005
+    #: Adam's learning rate of the actor
     actor_lr: float = 1e-3
+    #: Adam's learning rate of the critic(s)
     critic_lr: float = 1e-3
+    #: hidden layer widths of the actor and of each critic
     hidden_sizes: HiddenSizes = (400, 300)
+    #: activation between hidden layers: "relu" or "tanh"
     activation: Literal["tanh", "relu"] = "relu"
     #: exploration noise: "gaussian" or "ou" (Ornstein-Uhlenbeck)
     noise: Literal["gaussian", "ou"] = "gaussian"
