@@ -1,6 +1,6 @@
 """Whether this tree's trainer gives the same numbers as an earlier revision's, on a set of small runs.
 
-    python benchmarks/identity.py --against REV [--keep DIR]
+    python benchmarks/identity.py --against REV [--keep DIR] [--only RUN ...]
 
 Runs the same small ``assistrl train`` experiments (below) with the package of git revision ``REV``
 (checked out in a temporary worktree) and with this tree's, then compares what each pair wrote:
@@ -12,7 +12,7 @@ anything differs. A change that claims to
 leave a member's numbers alone (a speed-up, a refactoring) is checked with it; the runs cover PPO on
 LunarLander-v3 in one process, in two shards and with environment workers, PPO with observation
 normalisation on FetchReach-v4 and on FetchPush-v4 (time-limit truncations, the staged assist),
-TD3 + HER on FetchReach-v4, PPO on MountainCarContinuous-v0 (continuous actions), and PPO and TD3 on
+TD3 + HER and DDPG + HER on FetchReach-v4, PPO on MountainCarContinuous-v0 (continuous actions), and PPO and TD3 on
 FetchPush-v4 under the jump-start guide (hidden guide steps, executed replay). About three minutes
 per side on 2 cores.
 """
@@ -44,6 +44,9 @@ RUNS: dict[str, list[str]] = {
     "td3-her": ["--env", "FetchReach-v4", "--algo", "td3", "--population", "2", "--iterations", "2",
                 "--steps-per-iteration", "200", "--eval-episodes", "4", "--set", "td3.her=true",
                 "--set", "td3.learning_starts=100", "--set", "td3.batch_size=32"],
+    "ddpg-her": ["--env", "FetchReach-v4", "--algo", "ddpg", "--population", "2", "--iterations", "2",
+                 "--steps-per-iteration", "200", "--eval-episodes", "4", "--set", "ddpg.her=true",
+                 "--set", "ddpg.learning_starts=100", "--set", "ddpg.batch_size=32"],
     "mountaincar-continuous": ["--env", "MountainCarContinuous-v0", "--population", "4", "--iterations", "2",
                                "--steps-per-iteration", "256", "--eval-episodes", "4", "--alpha-high", "1"],
     # the jump-start guide: PPO, whose guide steps run inside its resets, and TD3, which stores what ran
@@ -123,6 +126,8 @@ def main() -> int:
     ap.add_argument("--ignore", metavar="COLUMN", action="append", default=[],
                     help="leave this column out of every comparison (repeatable): a diagnostic a change redefines "
                          "on purpose, named in the line it prints")
+    ap.add_argument("--only", metavar="RUN", nargs="+", choices=sorted(RUNS), default=None,
+                    help="run only these of the runs (default: all)")
     args = ap.parse_args()
     this = tree_label()
     CLOCK.update(args.ignore)
@@ -130,6 +135,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp, worktree(args.against) as wt:
         base = Path(args.keep) if args.keep else Path(tmp)
         for name, run_args in RUNS.items():
+            if args.only is not None and name not in args.only:
+                continue
             train(wt / "src", base / args.against / name, run_args)
             train(REPO / "src", base / "this" / name, run_args)
             for f, same, added in compare(base / args.against / name, base / "this" / name):

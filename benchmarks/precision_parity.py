@@ -17,8 +17,8 @@ set to ``--seeds``, and trained once with ``precision = "fp32"`` and once with `
 A seed is the same member in both runs: the same initial weights, exploration and replay samples, so a
 difference is the precision's. Each seed's final is its mean evaluation success (alpha 0, deterministic)
 over the last ``--last`` iterations; printed per task and precision: every seed's final, their mean and
-a 95% t-interval, and the paired difference bf16 - fp32 with its 95% interval. The decision rule (issue
-"Fetch arms in half the time", stated before any run): bf16 may become the default of the off-policy
+a 95% t-interval, and the paired difference bf16 - fp32 with its 95% interval. The decision rule (stated before
+any run): bf16 may become the default of the off-policy
 presets only if no task's bf16 mean falls outside that task's fp32 interval. The wall time of each run is
 printed too, but it is not a speed measurement (``benchmarks/offpolicy_speed.py`` is); say when it ran
 under load.

@@ -604,3 +604,52 @@ def test_joint_inference_of_a_member_does_not_depend_on_the_members_beside_it(hi
         for sl in (slice(s, s + n) for n in (1, 2, 3) for s in range(5 - n)):
             h, v = pop._head_and_value([(w[sl], b[sl]) for w, b in joint], x[sl])
             assert torch.equal(h, head[sl]) and torch.equal(v, value[sl]), sl
+
+
+def test_concatenated_networks_equal_each_network_bit_for_bit():
+    """``StackedMLP.concat`` (TD3's twin critics as one batched product): row ``k * P + i`` of one pass over
+    the stack is member ``i`` of network ``k``, forward and in its weights' gradient, bit for bit."""
+    P, B = 3, 5
+    gens = [torch.Generator().manual_seed(s) for s in range(P)]
+    nets = [StackedMLP(P, (6, 16, 8, 1), "relu", generator=gens) for _ in range(2)]
+    both = StackedMLP.concat(nets)
+    x = torch.randn(P, B, 6, generator=torch.Generator().manual_seed(9))
+    out = both(x.repeat(2, 1, 1))
+    out.sum().backward()
+    for k, net in enumerate(nets):
+        mine = net(x)
+        mine.sum().backward()
+        assert torch.equal(out[k * P:(k + 1) * P], mine)
+        assert torch.equal(both(x, rows=slice(k * P, (k + 1) * P)), mine)
+        for w_all, w in zip(both.weights, net.weights):
+            assert torch.equal(w_all.grad[k * P:(k + 1) * P], w.grad)
+    # the weights are copies: training the stack leaves the parts alone
+    with torch.no_grad():
+        both.weights[0].add_(1.0)
+    assert not torch.equal(both.weights[0][:P], nets[0].weights[0])
+    with pytest.raises(ValueError, match="same sizes"):
+        StackedMLP.concat([nets[0], StackedMLP(P, (6, 4, 1))])
+
+
+def test_grouped_adam_steps_each_row_with_its_members_learning_rate():
+    """``StackedAdam(groups=K)`` over ``K`` stacks of ``P`` members equals one Adam per stack, and a
+    member's state is its rows of every group."""
+    P, K = 4, 2
+    lr = torch.tensor([1e-3, 3e-3, 1e-2, 3e-2], dtype=torch.float64)
+    parts = [torch.randn(P, 3, generator=torch.Generator().manual_seed(k)) for k in range(K)]
+    stacked = torch.cat(parts).requires_grad_(True)
+    alone = [p.clone().requires_grad_(True) for p in parts]
+    opt = StackedAdam([stacked], lr, groups=K)
+    opts = [StackedAdam([a], lr) for a in alone]
+    for step in range(3):
+        g = torch.randn(K * P, 3, generator=torch.Generator().manual_seed(100 + step))
+        stacked.grad = g.clone()
+        opt.step()
+        for k, (a, o) in enumerate(zip(alone, opts)):
+            a.grad = g[k * P:(k + 1) * P].clone()
+            o.step()
+    assert torch.equal(stacked.detach(), torch.cat([a.detach() for a in alone]))
+    state = opt.member_state(2)
+    assert torch.equal(state["m0"], torch.stack([o.m[0][2] for o in opts]))
+    opt.load_member_state(0, state)
+    assert torch.equal(opt.m[0][0], opts[0].m[0][2]) and torch.equal(opt.m[0][P], opts[1].m[0][2])

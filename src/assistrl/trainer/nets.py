@@ -105,10 +105,32 @@ class StackedMLP(nn.Module):
         # (parameters are only ever changed in place, so the tuple stays valid)
         self._layers = tuple(zip(self.weights, self.biases))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """``x``: ``(P, B, in)`` -> ``(P, B, out)``."""
+    @classmethod
+    def concat(cls, nets: Sequence[StackedMLP]) -> StackedMLP:
+        """One network of ``sum(P_k)`` members: the members of ``nets`` (alike in sizes and activation) one
+        after another, their weights copied (not shared). Twin critics stacked this way run as one batched
+        product per layer; member ``p`` of ``nets[k]`` is member ``k * P + p`` of the result."""
+        first = nets[0]
+        if any(n.sizes != first.sizes or n.act is not first.act for n in nets):
+            raise ValueError("StackedMLP.concat needs networks of the same sizes and activation")
+        out = cls.__new__(cls)
+        nn.Module.__init__(out)
+        out.population = sum(n.population for n in nets)
+        out.sizes, out.act = first.sizes, first.act
+        with torch.no_grad():
+            out.weights = nn.ParameterList([nn.Parameter(torch.cat([n.weights[j] for n in nets]))
+                                            for j in range(len(first.weights))])
+            out.biases = nn.ParameterList([nn.Parameter(torch.cat([n.biases[j] for n in nets]))
+                                           for j in range(len(first.biases))])
+        out._layers = tuple(zip(out.weights, out.biases))
+        return out
+
+    def forward(self, x: torch.Tensor, rows: slice | None = None) -> torch.Tensor:
+        """``x``: ``(P, B, in)`` -> ``(P, B, out)``; with ``rows``, only those members' networks (``x`` then
+        has one row per member of ``rows``)."""
         last = len(self._layers) - 1
-        for layer, (w, b) in enumerate(self._layers):
+        layers = self._layers if rows is None else tuple((w[rows], b[rows]) for w, b in self._layers)
+        for layer, (w, b) in enumerate(layers):
             if w.shape[-1] == 1:
                 # a one-unit layer (a value head) as a product and a sum over the inputs: torch's batched
                 # matmul takes another kernel for a matrix-vector product when the batch (P) is 1, which
@@ -188,9 +210,13 @@ class StackedAdam:
     [-0.099999, -0.01]
     """
 
-    def __init__(self, params: Sequence[torch.Tensor], lr: torch.Tensor, betas=(0.9, 0.999), eps: float = 1e-5):
+    def __init__(self, params: Sequence[torch.Tensor], lr: torch.Tensor, betas=(0.9, 0.999), eps: float = 1e-5,
+                 groups: int = 1):
         self.params = list(params)
         self.lr = lr.clone().double()
+        #: parameters hold ``groups`` stacks of the ``P`` members one after another (``StackedMLP.concat``):
+        #: row ``k * P + i`` belongs to member ``i`` and steps with its learning rate
+        self.groups = int(groups)
         self.b1, self.b2 = betas
         self.eps = eps
         self.t = 0
@@ -220,22 +246,28 @@ class StackedAdam:
         torch._foreach_sqrt_(denom)
         torch._foreach_add_(denom, self.eps)
         lr = self.lr.to(ps[0].dtype) / c1
+        if self.groups > 1:
+            lr = lr.repeat(self.groups)
         steps = torch._foreach_mul(ms, [lr.view(-1, *([1] * (p.dim() - 1))) for p in ps])
         torch._foreach_div_(steps, denom)
         torch._foreach_sub_(ps, steps)
 
+    def _rows(self, t: torch.Tensor, i: int) -> torch.Tensor:
+        """Member ``i``'s rows of a moment (one per group)."""
+        return t[i] if self.groups == 1 else t.view(self.groups, -1, *t.shape[1:])[:, i]
+
     def member_state(self, i: int) -> dict[str, torch.Tensor]:
         """A CPU copy of member ``i``'s moments and learning rate."""
-        out = {f"m{j}": cpu_copy(m[i]) for j, m in enumerate(self.m)}
-        out.update({f"v{j}": cpu_copy(v[i]) for j, v in enumerate(self.v)})
+        out = {f"m{j}": cpu_copy(self._rows(m, i)) for j, m in enumerate(self.m)}
+        out.update({f"v{j}": cpu_copy(self._rows(v, i)) for j, v in enumerate(self.v)})
         out["lr"] = cpu_copy(self.lr[i])
         return out
 
     def load_member_state(self, i: int, state: dict[str, torch.Tensor]) -> None:
         for j, m in enumerate(self.m):
-            m[i].copy_(state[f"m{j}"])
+            self._rows(m, i).copy_(state[f"m{j}"])
         for j, v in enumerate(self.v):
-            v[i].copy_(state[f"v{j}"])
+            self._rows(v, i).copy_(state[f"v{j}"])
         self.lr[i] = state["lr"]
 
     def state_dict(self) -> dict:

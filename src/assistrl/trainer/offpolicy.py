@@ -20,7 +20,10 @@ smoothing (clipped Gaussian noise on the target action) and delayed actor and ta
 (every ``policy_delay`` critic updates).
 
 Every member's loss is a mean over its own batch and the summed loss gives each member exactly its
-own gradient (stacked networks, ``nets.py``), as in PPO.
+own gradient (stacked networks, ``nets.py``), as in PPO. TD3's two critics are one stacked network of
+``2P`` rows (``StackedMLP.concat``: critic ``k`` of member ``i`` is row ``k * P + i``), so each layer of
+both is one batched product, forward and backward, with the same numbers as two networks; checkpoints
+and member states still name each critic's tensors apart (``critic0.*``, ``critic1.*``).
 
 Defaults follow Stable-Baselines3's DDPG/TD3 (networks 400-300 with ReLU, Adam 1e-3, batch 256,
 tau 0.005, gamma 0.99, one gradient step per vector step), except: the exploration noise is Gaussian
@@ -37,7 +40,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from typing import Any, ClassVar, Literal, cast
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import torch
@@ -245,22 +248,33 @@ class OffPolicyPopulation(Population):
         g = [self.rng.init_generator(k) for k in range(P)]  # each member's networks from its own generator
         self.actor = StackedMLP(P, (D, *hid, A), c.activation, out_gain=0.01, generator=g, device=dev)
         n_critics = c.critics
-        self.critics = [StackedMLP(P, (D + A, *hid, 1), c.activation, out_gain=1.0, generator=g, device=dev)
-                        for _ in range(n_critics)]
+        critics = [StackedMLP(P, (D + A, *hid, 1), c.activation, out_gain=1.0, generator=g, device=dev)
+                   for _ in range(n_critics)]
         self.actor_target = StackedMLP(P, (D, *hid, A), c.activation, generator=g, device=dev)
-        self.critic_targets = [StackedMLP(P, (D + A, *hid, 1), c.activation, generator=g, device=dev)
-                               for _ in range(n_critics)]
+        # the targets are drawn (each member's generator advances as it always has), then overwritten
+        critic_targets = [StackedMLP(P, (D + A, *hid, 1), c.activation, generator=g, device=dev)
+                          for _ in range(n_critics)]
+        #: the critics as one network of ``n_critics * P`` members (critic ``k`` of member ``i`` is row
+        #: ``k * P + i``): TD3's twin critics run as one batched product per layer, forward and backward
+        self.n_critics = n_critics
+        self.critic = StackedMLP.concat(critics)
+        self.critic_target = StackedMLP.concat(critic_targets)
         with torch.no_grad():
-            for dst, src in zip([self.actor_target, *self.critic_targets], [self.actor, *self.critics]):
+            for dst, src in ((self.actor_target, self.actor), (self.critic_target, self.critic)):
                 for pd, ps in zip(dst.parameters(), src.parameters()):
                     pd.copy_(ps)
                     pd.requires_grad_(False)
         self.actor_params = list(self.actor.parameters())
-        self.critic_params = [p for q in self.critics for p in q.parameters()]
+        self.critic_params = list(self.critic.parameters())
+        #: (target, source) parameter lists of the Polyak average, kept rather than rebuilt per update
+        self._polyak_pairs: list[tuple[list[torch.Tensor], list[torch.Tensor]]] = [
+            (list(dst.parameters()), list(src.parameters()))
+            for dst, src in ((self.actor_target, self.actor), (self.critic_target, self.critic))]
         self.actor_opt = StackedAdam(self.actor_params,
                                      torch.full((P,), float(c.actor_lr), dtype=torch.float64, device=dev), eps=1e-8)
         self.critic_opt = StackedAdam(self.critic_params,
-                                      torch.full((P,), float(c.critic_lr), dtype=torch.float64, device=dev), eps=1e-8)
+                                      torch.full((P,), float(c.critic_lr), dtype=torch.float64, device=dev), eps=1e-8,
+                                      groups=n_critics)
         self._acc: dict | None = None
         #: the exploration noise of the last action :meth:`_explore` drew, in the actions' units (None: none)
         self._noise: torch.Tensor | None = None
@@ -286,8 +300,15 @@ class OffPolicyPopulation(Population):
         """Deterministic action in the environment's bounds, from normalised observations."""
         return self._center + self._scale * torch.tanh(net(x))
 
-    def _q(self, net: StackedMLP, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        return net(torch.cat([x, (a - self._center) / self._scale], -1)).squeeze(-1)
+    def _q(self, net: StackedMLP, x: torch.Tensor, a: torch.Tensor, first: bool = False) -> torch.Tensor:
+        """Every critic's value of ``(x, a)`` (``(P, B, ...)`` each), ``(n_critics, P, B)``; with ``first``,
+        only the first critic's, ``(P, B)``."""
+        xa = torch.cat([x, (a - self._center) / self._scale], -1)
+        if first:
+            return net(xa, rows=slice(0, self.P)).squeeze(-1)
+        if self.n_critics > 1:
+            xa = xa.repeat(self.n_critics, 1, 1)
+        return net(xa).squeeze(-1).view(self.n_critics, self.P, -1)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = True, rng=None) -> np.ndarray:
@@ -434,11 +455,11 @@ class OffPolicyPopulation(Population):
                 eps = self.rng.normal(*a2.shape[1:]) * c.target_policy_noise
                 eps = eps.clamp(-c.target_noise_clip, c.target_noise_clip) * self._scale
                 a2 = torch.maximum(torch.minimum(a2 + eps, self._high), self._low)
-            q2 = torch.stack([self._q(q, x2, a2) for q in self.critic_targets]).min(0).values
+            q2 = self._q(self.critic_target, x2, a2).min(0).values
             target = b["reward"] + c.gamma * (1.0 - b["terminated"]) * q2
         with update_autocast(c.precision, self.device):
-            qs = [self._q(q, x, b["action"]) for q in self.critics]
-        critic_loss = cast(torch.Tensor, sum(((qv - target) ** 2).mean(1) for qv in qs))
+            qs = self._q(self.critic, x, b["action"])
+        critic_loss = ((qs - target) ** 2).mean(2).sum(0)  # each critic's mean squared error, summed: (P,)
         self.critic_opt.zero_grad()
         critic_loss.sum().backward()
         self.critic_opt.step()
@@ -451,7 +472,7 @@ class OffPolicyPopulation(Population):
             acc["critic_n"] += 1
         if c.algo == "ddpg" or self.updates % c.policy_delay == 0:
             with update_autocast(c.precision, self.device):
-                actor_loss = -self._q(self.critics[0], x, self._mu(self.actor, x)).mean(1)
+                actor_loss = -self._q(self.critic, x, self._mu(self.actor, x), first=True).mean(1)
             self.actor_opt.zero_grad()
             actor_loss.sum().backward()
             self.actor_opt.step()
@@ -465,28 +486,31 @@ class OffPolicyPopulation(Population):
     @torch.no_grad()
     def _polyak(self) -> None:
         tau = self.config.tau
-        for dst, src in zip([self.actor_target, *self.critic_targets], [self.actor, *self.critics]):
-            dparams: list[torch.Tensor] = list(dst.parameters())
-            sparams: list[torch.Tensor] = list(src.parameters())
+        for dparams, sparams in self._polyak_pairs:
             torch._foreach_mul_(dparams, 1.0 - tau)
             torch._foreach_add_(dparams, sparams, alpha=tau)
 
     # -- state -------------------------------------------------------------------------------------
     def _member_tensors(self) -> dict[str, torch.Tensor]:
         out: dict[str, torch.Tensor] = {}
-        nets = {"actor": self.actor, "actor_target": self.actor_target}
-        for k, q in enumerate(self.critics):
-            nets[f"critic{k}"] = q
-        for k, q in enumerate(self.critic_targets):
-            nets[f"critic{k}_target"] = q
-        for name, net in nets.items():
+        P, K = self.P, self.n_critics
+        for name, net in (("actor", self.actor), ("actor_target", self.actor_target)):
             for pname, p in net.named_parameters():
                 out[f"{name}.{pname}"] = p.data
-        for oname, opt in (("actor_adam", self.actor_opt), ("critic_adam", self.critic_opt)):
-            for j, (m, v) in enumerate(zip(opt.m, opt.v)):
-                out[f"{oname}.m{j}"] = m
-                out[f"{oname}.v{j}"] = v
-            out[f"{oname}.lr"] = opt.lr
+        # critic k's tensors as views of its rows of the stacked critics, named as one network per critic
+        for name, net in (("critic{k}", self.critic), ("critic{k}_target", self.critic_target)):
+            for k in range(K):
+                for pname, p in net.named_parameters():
+                    out[f"{name.format(k=k)}.{pname}"] = p.data[k * P:(k + 1) * P]
+        for j, (m, v) in enumerate(zip(self.actor_opt.m, self.actor_opt.v)):
+            out[f"actor_adam.m{j}"], out[f"actor_adam.v{j}"] = m, v
+        out["actor_adam.lr"] = self.actor_opt.lr
+        n = len(self.critic_opt.m)  # critic k's moment of parameter l was moment k * n + l of one list per critic
+        for k in range(K):
+            for j, (m, v) in enumerate(zip(self.critic_opt.m, self.critic_opt.v)):
+                out[f"critic_adam.m{k * n + j}"] = m[k * P:(k + 1) * P]
+                out[f"critic_adam.v{k * n + j}"] = v[k * P:(k + 1) * P]
+        out["critic_adam.lr"] = self.critic_opt.lr
         if self.obs_rms is not None:
             out["obs_rms.mean"], out["obs_rms.var"], out["obs_rms.count"] = (
                 self.obs_rms.mean, self.obs_rms.var, self.obs_rms.count)
