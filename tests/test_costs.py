@@ -19,12 +19,22 @@ TD3 = {"population": 2, "iterations": 5, "algo": "td3", "env": "FetchReach-v4", 
 def test_the_cut_is_a_valid_short_copy_of_the_spec():
     cut = cut_spec(ExperimentConfig.from_dict(PPO), fraction=0.05)
     # 5% of 640 is 32 steps: a multiple of num_envs that PPO's 4 minibatches divide
-    assert (cut.steps_per_iteration, cut.iterations, cut.repeats, cut.eval_episodes) == (32, 2, 1, 1)
+    assert (cut.steps_per_iteration, cut.iterations, cut.repeats, cut.eval_episodes) == (32, 7, 1, 1)
     assert cut.population == 2 and cut.algo_config().num_minibatches == 4
     off = cut_spec(ExperimentConfig.from_dict(TD3), fraction=0.05)
     assert off.steps_per_iteration == 10
     assert off.algo_config().learning_starts == 0  # the cut learns from its first step, as the run after its start
     assert off.algo_config().batch_size == 16 and off.schedule == "none"
+
+
+def test_a_schedule_that_names_iterations_of_the_run_is_cut_with_them():
+    """A step schedule switched off at iteration 30 of 60 (fig3) and a decay over 48 (her-push-handover's
+    fixed-decay arm) keep the run's iterations in their cut, which names them."""
+    for preset in ("fig3", "her-push-handover"):
+        for cfg in preset_configs(preset, "paper"):
+            cut = cut_spec(cfg, fraction=0.05)
+            assert cut.iterations == cfg.iterations and cut.schedule == cfg.schedule
+            assert cut.steps_per_iteration < cfg.steps_per_iteration
 
 
 def test_a_cut_too_small_for_ppos_minibatches_grows_until_each_has_two_samples():

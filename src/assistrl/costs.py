@@ -66,8 +66,10 @@ class CostEstimate:
 
 
 def cut_spec(cfg: ExperimentConfig, fraction: float = CUT) -> ExperimentConfig:
-    """``cfg`` with two iterations of about ``fraction`` of its steps, one evaluation episode, one repeat,
-    and (off-policy) learning from the first step. The steps are the largest multiple of the algorithm's
+    """``cfg`` with iterations of about ``fraction`` of its steps, one evaluation episode, one repeat, and
+    (off-policy) learning from the first step. Its ``iterations`` stay the run's: a schedule's options
+    name iterations of the run (a step's ``step_until``, a decay's ``decay_iterations``), and
+    :func:`estimate` trains two of them whatever the field says. The steps are the largest multiple of the algorithm's
     ``num_envs`` at or under ``fraction x steps_per_iteration`` that its options accept (at least
     ``num_envs``): PPO's minibatches must fit too, with two samples each at least."""
     from .spec import ExperimentConfig
@@ -80,7 +82,7 @@ def cut_spec(cfg: ExperimentConfig, fraction: float = CUT) -> ExperimentConfig:
     want = max(n, int(S * fraction) // n * n)
     if "learning_starts" in table:
         table["learning_starts"] = 0
-    d.update(iterations=2, repeats=1, eval_episodes=1, name=cfg.name or "cut")
+    d.update(repeats=1, eval_episodes=1, name=cfg.name or "cut")
     # PPO's minibatches: two samples each at least, so that an advantage's normalisation has a spread
     floor = 2 * int(getattr(cfg.algo_config(), "num_minibatches", 0))
     for steps in range(want, S + 1, n):
