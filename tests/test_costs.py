@@ -29,12 +29,15 @@ def test_the_cut_is_a_valid_short_copy_of_the_spec():
 
 def test_a_schedule_that_names_iterations_of_the_run_is_cut_with_them():
     """A step schedule switched off at iteration 30 of 60 (fig3) and a decay over 48 (her-push-handover's
-    fixed-decay arm) keep the run's iterations in their cut, which names them."""
-    for preset in ("fig3", "her-push-handover"):
+    fixed-decay arm) keep the run's iterations in their cut, which names them; PBT's evidence rule, which
+    tests halves of the evaluation episodes, keeps four."""
+    for preset in ("fig3", "her-push-handover", "her-push-evidence2"):
         for cfg in preset_configs(preset, "paper"):
             cut = cut_spec(cfg, fraction=0.05)
             assert cut.iterations == cfg.iterations and cut.schedule == cfg.schedule
             assert cut.steps_per_iteration < cfg.steps_per_iteration
+            evidence = cfg.schedule == "pbt" and cfg.pbt.selection == "evidence"
+            assert cut.eval_episodes == (4 if evidence else 1)
 
 
 def test_a_cut_too_small_for_ppos_minibatches_grows_until_each_has_two_samples():

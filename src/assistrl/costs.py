@@ -66,8 +66,9 @@ class CostEstimate:
 
 
 def cut_spec(cfg: ExperimentConfig, fraction: float = CUT) -> ExperimentConfig:
-    """``cfg`` with iterations of about ``fraction`` of its steps, one evaluation episode, one repeat, and
-    (off-policy) learning from the first step. Its ``iterations`` stay the run's: a schedule's options
+    """``cfg`` with iterations of about ``fraction`` of its steps, the fewest evaluation episodes it
+    accepts (one; four under PBT's evidence rule), one repeat, and (off-policy) learning from the first
+    step. Its ``iterations`` stay the run's: a schedule's options
     name iterations of the run (a step's ``step_until``, a decay's ``decay_iterations``), and
     :func:`estimate` trains two of them whatever the field says. The steps are the largest multiple of the algorithm's
     ``num_envs`` at or under ``fraction x steps_per_iteration`` that its options accept (at least
@@ -82,19 +83,23 @@ def cut_spec(cfg: ExperimentConfig, fraction: float = CUT) -> ExperimentConfig:
     want = max(n, int(S * fraction) // n * n)
     if "learning_starts" in table:
         table["learning_starts"] = 0
-    d.update(repeats=1, eval_episodes=1, name=cfg.name or "cut")
+    d.update(repeats=1, name=cfg.name or "cut")
+    d[cfg.algo] = table
     # PPO's minibatches: two samples each at least, so that an advantage's normalisation has a spread
     floor = 2 * int(getattr(cfg.algo_config(), "num_minibatches", 0))
-    for steps in range(want, S + 1, n):
-        if steps < floor:
+    # the fewest evaluation episodes the spec accepts (PBT's evidence rule tests halves of 2 or more)
+    for episodes in sorted({1, 4, cfg.eval_episodes}):
+        if episodes > cfg.eval_episodes:
             continue
-        d.update(steps_per_iteration=steps)
-        d[cfg.algo] = table
-        try:
-            return ExperimentConfig.from_dict(dict(d))
-        except ValueError:
-            continue
-    d.update(steps_per_iteration=S)
+        for steps in range(want, S + 1, n):
+            if steps < floor:
+                continue
+            d.update(steps_per_iteration=steps, eval_episodes=episodes)
+            try:
+                return ExperimentConfig.from_dict(dict(d))
+            except ValueError:
+                continue
+    d.update(steps_per_iteration=S, eval_episodes=cfg.eval_episodes)
     return ExperimentConfig.from_dict(dict(d))
 
 
@@ -126,7 +131,7 @@ def estimate(cfg: ExperimentConfig, executor: ExecutorSpec | None = None, iterat
     S, cut_steps = cfg.steps_per_iteration, cut.steps_per_iteration
     assert S is not None and cut_steps is not None  # set by the spec's validation
     per_train = train * S / cut_steps
-    per_eval = ev * cfg.eval_episodes
+    per_eval = ev * cfg.eval_episodes / cut.eval_episodes
     n = cfg.iterations * cfg.repeats if iterations_left is None else int(iterations_left)
     return CostEstimate(seconds=n * (per_train + per_eval), train_per_iteration=per_train,
                         eval_per_iteration=per_eval, iterations=n, cut_steps=cut_steps)
