@@ -50,10 +50,10 @@ nav:
       - assistrl.spec: api/spec.md
       - assistrl.algorithms: api/algorithms.md
       - assistrl.plugins: api/plugins.md
-      - assistrl.pbt: api/pbt.md
+      - assistrl.schedules.pbt: api/pbt.md
       - assistrl.schedules: api/schedules.md
-      - assistrl.curriculum: api/curriculum.md
-      - assistrl.schedule_facts: api/schedule_facts.md
+      - assistrl.schedules.curriculum: api/curriculum.md
+      - assistrl.schedules.facts: api/schedule_facts.md
       - assistrl.lineage: api/lineage.md
       - assistrl.assist: api/assist.md
       - assistrl.runfolder: api/runfolder.md

@@ -26,7 +26,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=7)
     args = ap.parse_args()
 
-    from assistrl.pbt import PBT, TESTS, Evidence, PBTConfig, paper_alpha_space
+    from assistrl.schedules.evidence import TESTS, Evidence
+    from assistrl.schedules.pbt import PBT
+    from assistrl.schedules.pbt_config import PBTConfig, paper_alpha_space
 
     rng = np.random.default_rng(args.seed)
     P, E = args.members, args.episodes

@@ -5,8 +5,8 @@
 
 **Pairs.** One bottom-quantile member and the parent drawn for it, evaluated at alpha 0 from shared
 starting states, ``--episodes`` episodes per member and iteration, over ``window`` iterations without a
-copy; the test is :class:`assistrl.pbt.EvidenceWindow` ``.pooled`` then :func:`assistrl.pbt.better_on`, as
-:meth:`assistrl.pbt.PBT.step` calls them (level 0.05, the paired test). ``window = 1`` is the rule
+copy; the test is :class:`assistrl.schedules.evidence.EvidenceWindow` ``.pooled`` then :func:`assistrl.schedules.evidence.better_on`, as
+:meth:`assistrl.schedules.pbt.PBT.step` calls them (level 0.05, the paired test). ``window = 1`` is the rule
 without a window: the current iteration's test half alone. Two kinds of episode:
 
 * **goal** (FetchPush-like): success is Bernoulli (the parent 0.45, the member 0.10; equal members both
@@ -24,7 +24,7 @@ Each row prints, per ``eval_episodes`` and window, the episodes each side of the
 the better parent (power) and the share that copy an equal one (false copies).
 
 **Population.** 16 equal members (goal, success 0.10; and returns) for 40 iterations under
-:meth:`assistrl.pbt.PBT.step` itself (ranking on the first half, one drawn parent per bottom member,
+:meth:`assistrl.schedules.pbt.PBT.step` itself (ranking on the first half, one drawn parent per bottom member,
 copies restarting windows): the share of the bottom members' decisions that copied, which the rule
 keeps below the level.
 
@@ -46,7 +46,9 @@ from pathlib import Path
 
 import numpy as np
 
-from assistrl.pbt import PBT, Evidence, EvidenceWindow, PBTConfig, better_on
+from assistrl.schedules.evidence import Evidence, EvidenceWindow, better_on
+from assistrl.schedules.pbt import PBT
+from assistrl.schedules.pbt_config import PBTConfig
 
 LEVEL = 0.05
 GOAL = {"better": 0.45, "member": 0.10}

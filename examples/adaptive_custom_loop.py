@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 import assistrl
-from assistrl.schedules import Adaptive
+from assistrl.schedules.adaptive import Adaptive
 
 
 def evaluate(env, policy, episodes: int, seed: int) -> float:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from assistrl.experiment import ExperimentConfig, run
-from assistrl.schedules import Adaptive
+from assistrl.schedules.adaptive import Adaptive
 
 
 def test_bandit_tries_every_arm_then_prefers_the_one_that_made_progress():

@@ -16,7 +16,7 @@ import pytest
 from pydantic import Field
 
 from assistrl.algorithms import algorithm, algorithm_names
-from assistrl.pbt import PBTConfig
+from assistrl.schedules.pbt_config import PBTConfig
 from assistrl.spec import _OPTION_CLASSES, ExperimentConfig, HandoverConfig, ScheduleSpec
 from assistrl.validation import SpecModel
 

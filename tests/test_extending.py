@@ -18,8 +18,8 @@ from assistrl import ActionAssist, register_assist
 from assistrl.algorithms import Algorithm, algorithm_names, register_algorithm, unregister_algorithm
 from assistrl.assist import unregister_assist
 from assistrl.cli import main
-from assistrl.curriculum import Curriculum
-from assistrl.schedule_facts import ScheduleFacts
+from assistrl.schedules.curriculum import Curriculum
+from assistrl.schedules.facts import ScheduleFacts
 from assistrl.spec import ScheduleSpec, register_schedule, unregister_schedule
 from assistrl.trainer import OnPolicyPopulation, Population, Rollout
 from assistrl.trainer.config import AlgoConfig, HiddenSizes
@@ -251,7 +251,7 @@ def test_a_schedule_learner_from_outside_sets_alpha_resumes_and_reads_back(halvi
     assert whole.config.halving_start == 0.4 and whole.config.halving_factor == 4.0  # flat, as built-in options are
     assert main(["report", str(whole.path), "--out", str(tmp_path / "REPORT.md")]) == 0
     assert "halving" in (tmp_path / "REPORT.md").read_text()
-    # its facts give it an alpha plot, as the built-in learners have (assistrl.schedule_facts)
+    # its facts give it an alpha plot, as the built-in learners have (assistrl.schedules.facts)
     assert main(["plot", str(whole.path)]) == 0
     assert any(p.name.endswith("_alpha.png") for p in whole.path.iterdir())
 

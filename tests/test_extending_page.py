@@ -17,7 +17,7 @@ import assistrl
 from assistrl import spec
 from assistrl.algorithms import algorithm_names, unregister_algorithm
 from assistrl.assist import unregister_assist
-from assistrl.schedule_facts import schedule_facts
+from assistrl.schedules.facts import schedule_facts
 from assistrl.spec import unregister_schedule
 
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "extending.md"

@@ -15,7 +15,8 @@ import pytest
 
 import assistrl
 from assistrl.cli import main
-from assistrl.pbt import PBT, LogUniform, PBTConfig
+from assistrl.schedules.pbt import PBT
+from assistrl.schedules.pbt_config import LogUniform, PBTConfig
 
 FLAGS = ["--population", "4", "--iterations", "3", "--steps-per-iteration", "64", "--eval-episodes", "1",
          "--num-workers", "0", "--set", "env_kwargs.max_episode_steps=50", "--set", "ppo.num_envs=2",

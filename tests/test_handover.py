@@ -11,10 +11,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from assistrl.curriculum import HandoverPBTCurriculum, ScheduleCurriculum
 from assistrl.experiment import ExperimentConfig, run
-from assistrl.pbt import PBT, PBTConfig
-from assistrl.schedules import Handover, Schedule
+from assistrl.schedules.curriculum import HandoverPBTCurriculum, ScheduleCurriculum
+from assistrl.schedules.fixed import Schedule
+from assistrl.schedules.handover import Handover
+from assistrl.schedules.pbt import PBT
+from assistrl.schedules.pbt_config import PBTConfig
 
 
 def _feed(h: Handover, member: int, successes: list[float], start: int = 0) -> list[int]:

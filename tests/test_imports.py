@@ -159,7 +159,7 @@ FILE_IO_MODULES = {"assistrl.runfolder", "assistrl.analysis.io", "assistrl.tblog
                    "assistrl.reproduce"}
 
 
-@pytest.mark.parametrize("module", ["assistrl.pbt", "assistrl.schedules"])
+@pytest.mark.parametrize("module", ["assistrl.schedules.pbt", "assistrl.schedules"])
 def test_schedules_and_pbt_are_pure(module):
     graph = import_graph()
     path = _modules()[module]

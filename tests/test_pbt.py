@@ -9,7 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from assistrl.pbt import PBT, Exploit, LogUniform, PBTConfig, Uniform, paper_alpha_space, rank_members
+from assistrl.schedules.evidence import rank_members
+from assistrl.schedules.pbt import PBT, Exploit
+from assistrl.schedules.pbt_config import LogUniform, PBTConfig, Uniform, paper_alpha_space
 
 # A fixed shuffle of 0..15 used as scores: member i scores SCORES[i].
 SCORES = [float(s) for s in np.random.default_rng(123).permutation(16)]

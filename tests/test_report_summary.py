@@ -101,7 +101,7 @@ def test_the_selection_signal_replays_the_quantiles_pbt_picked_in_committed_runs
     from collections import defaultdict
 
     from assistrl.analysis.selection import exploit_quantiles
-    from assistrl.pbt import PBTConfig
+    from assistrl.schedules.pbt_config import PBTConfig
 
     root = Path(__file__).resolve().parents[1] / "docs" / "results"
     checked = 0

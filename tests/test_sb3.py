@@ -11,7 +11,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import assistrl
 from assistrl.sb3 import AlphaScheduleCallback
-from assistrl.schedules import Constant, Step
+from assistrl.schedules.fixed import Constant, Step
 
 
 class _Recorder(AlphaScheduleCallback):
@@ -45,7 +45,7 @@ def test_callback_per_env_and_step_based_iterations():
 
 @pytest.mark.slow
 def test_adaptive_schedule_learns_in_an_sb3_loop_from_evaluations_without_assist():
-    from assistrl.schedules import Adaptive
+    from assistrl.schedules.adaptive import Adaptive
 
     env = make_vec_env(lambda: assistrl.make("LunarLander-v3", max_episode_steps=60), n_envs=2, seed=0)
     eval_env = assistrl.make("LunarLander-v3", max_episode_steps=60, alpha=0.5)  # the callback zeroes it

@@ -16,17 +16,16 @@ from tiny_specs import PPO
 import assistrl
 from assistrl.analysis.io import load_run
 from assistrl.analysis.selection import selection_signal
-from assistrl.pbt import (
-    PBT,
+from assistrl.schedules.evidence import (
     Evidence,
     EvidenceWindow,
-    PBTConfig,
     better_on,
     paired_p_greater,
-    paper_alpha_space,
     parent_is_better,
     welch_p_greater,
 )
+from assistrl.schedules.pbt import PBT
+from assistrl.schedules.pbt_config import PBTConfig, paper_alpha_space
 
 DATA = Path(__file__).parent / "data" / "paper_rule"
 

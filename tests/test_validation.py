@@ -56,8 +56,10 @@ def test_numpy_scalars_are_numbers_everywhere():
     d = cfg.to_dict()
     json.dumps(d)  # config.json holds Python numbers
     assert d["population"] == 2 and type(d["seed"]) is int and type(d["ppo"]["learning_rate"]) is float
-    from assistrl.pbt import PBT, LogUniform
-    from assistrl.schedules import Adaptive, Constant, Step
+    from assistrl.schedules.adaptive import Adaptive
+    from assistrl.schedules.fixed import Constant, Step
+    from assistrl.schedules.pbt import PBT
+    from assistrl.schedules.pbt_config import LogUniform
 
     assert Constant(np.float32(0.5))(0) == 0.5 and Step([np.float64(0.1)], until=np.int64(1))(0) == 0.1
     assert Adaptive(grid=np.array([0.0, 0.1]), patience=np.int64(2)).patience == 2
@@ -82,7 +84,7 @@ def test_the_api_and_the_command_line_give_the_same_line(tmp_path, capsys, field
 
 
 def test_schedules_assist_and_spec_word_a_bad_alpha_alike():
-    from assistrl.schedules import Constant
+    from assistrl.schedules.fixed import Constant
 
     messages = []
     for build in (lambda: Constant(-1), lambda: assistrl.make("LunarLander-v3", alpha=-1),

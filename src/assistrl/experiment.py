@@ -27,7 +27,6 @@ from typing import Any
 
 import numpy as np
 
-from .curriculum import Curriculum
 from .executors import Executor, ExecutorSpec, load_executor_state, make_executor
 from .executors.local import auto_workers
 from .holdpoint import check_hold, hold_point
@@ -56,6 +55,7 @@ from .runfolder import (
     write_tables,
 )
 from .runlog import RunLog
+from .schedules.curriculum import Curriculum
 from .spec import (
     SCHEDULES,
     ExperimentConfig,

@@ -3,7 +3,7 @@
 >>> from stable_baselines3 import PPO                                       # doctest: +SKIP
 >>> from stable_baselines3.common.env_util import make_vec_env              # doctest: +SKIP
 >>> import assistrl
->>> from assistrl.schedules import Step
+>>> from assistrl.schedules.fixed import Step
 >>> from assistrl.sb3 import AlphaScheduleCallback
 >>> env = make_vec_env(lambda: assistrl.make("LunarLander-v3"), n_envs=4)   # doctest: +SKIP
 >>> model = PPO("MlpPolicy", env, n_steps=1000)                             # doctest: +SKIP
@@ -35,7 +35,7 @@ except ImportError as exc:  # pragma: no cover - exercised only without SB3
     raise ImportError("assistrl.sb3 needs Stable-Baselines3: pip install 'assistrl[sb3]'") from exc
 
 from .assist.core import GUIDE_MODES
-from .schedules import Schedule
+from .schedules.fixed import Schedule
 from .validation import check_int
 
 __all__ = ["AlphaScheduleCallback"]
@@ -44,7 +44,7 @@ __all__ = ["AlphaScheduleCallback"]
 class AlphaScheduleCallback(BaseCallback):
     """Set ``alpha`` on every training environment from ``schedule`` before each rollout.
 
-    :param schedule: an :class:`assistrl.schedules.Schedule` (``schedule(iteration, member)``)
+    :param schedule: an :class:`assistrl.schedules.fixed.Schedule` (``schedule(iteration, member)``)
     :param steps_per_iteration: if given, the iteration is ``num_timesteps // steps_per_iteration``
         instead of the number of rollouts so far
     :param per_env: pass each environment's index as the schedule's ``member`` (spreads the values of
@@ -67,7 +67,7 @@ class AlphaScheduleCallback(BaseCallback):
         if steps_per_iteration is not None:
             steps_per_iteration = check_int("steps_per_iteration", steps_per_iteration, minimum=1)
         eval_episodes = check_int("eval_episodes", eval_episodes, minimum=1)
-        learns = bool(getattr(schedule, "learns", False))  # a Schedule that learns (assistrl.schedules.Adaptive)
+        learns = bool(getattr(schedule, "learns", False))  # a Schedule that learns (assistrl.schedules.adaptive.Adaptive)
         if learns and eval_env is None:
             raise ValueError(f"{type(schedule).__name__} learns from evaluations without assist: pass eval_env= "
                              "(e.g. assistrl.make(env_id)) so the callback can evaluate after every rollout")

@@ -11,7 +11,7 @@
 built-in ones are :data:`ScheduleOptions`): each schedule declares exactly the options it uses
 (:class:`StepOptions` has ``alpha`` and ``step_until``, :class:`PBTOptions` has ``pbt``, ...), so an
 option the chosen schedule would ignore is refused, naming the schedules that use it. Each builds the
-:class:`~assistrl.curriculum.Curriculum` that sets alpha in a run (``build_curriculum``).
+:class:`~assistrl.schedules.curriculum.Curriculum` that sets alpha in a run (``build_curriculum``).
 The algorithm is chosen by ``algo``; its table (``[ppo]``, ``[ddpg]`` or ``[td3]``) is validated by
 that algorithm's config (:class:`~assistrl.trainer.ppo.PPOConfig`,
 :class:`~assistrl.trainer.offpolicy.OffPolicyConfig`) and a table of another algorithm is refused.
@@ -46,15 +46,18 @@ from typing import Annotated, Any, ClassVar, Literal, NoReturn, cast
 
 from pydantic import BeforeValidator, Field, PrivateAttr, field_validator, model_validator
 
-from . import schedules as sched
 from .algorithms import Algorithm, algorithm, algorithm_names, builtin_algorithms, reserve_names_from
 from .assist import assisted_env_ids
 from .assist.core import is_builtin_env, max_alpha_of
-from .curriculum import Curriculum, HandoverPBTCurriculum, PBTCurriculum, ScheduleCurriculum
 from .lineage import best_final_member, lineage_trace
-from .pbt import PBT, PBTConfig
 from .runfolder import CONFIG_FILE, pbt_seed, read_results_rows, read_run_config
-from .schedule_facts import BUILTIN_FACTS, ScheduleFacts, register_facts, schedule_facts
+from .schedules.adaptive import Adaptive
+from .schedules.curriculum import Curriculum, HandoverPBTCurriculum, PBTCurriculum, ScheduleCurriculum
+from .schedules.facts import BUILTIN_FACTS, ScheduleFacts, register_facts, schedule_facts
+from .schedules.fixed import Constant, Exponential, Linear, NoAssist, Replay, Schedule, Step
+from .schedules.handover import Handover
+from .schedules.pbt import PBT
+from .schedules.pbt_config import PBTConfig
 from .validation import SpecError, SpecModel, is_real
 
 __all__ = ["OPTION_KEYS", "SCHEDULES", "ScheduleSpec", "register_schedule", "unregister_schedule",
@@ -67,7 +70,7 @@ __all__ = ["OPTION_KEYS", "SCHEDULES", "ScheduleSpec", "register_schedule", "unr
 #: a context variable because pydantic passes no validation context through a model's ``__init__``
 _RECORDED: ContextVar[bool] = ContextVar("assistrl_spec_recorded", default=False)
 
-#: another name of :class:`~assistrl.pbt.PBTConfig` (the ``[pbt]`` table); both names import the same
+#: another name of :class:`~assistrl.schedules.pbt_config.PBTConfig` (the ``[pbt]`` table); both names import the same
 #: class
 PBTSection = PBTConfig
 
@@ -98,22 +101,22 @@ _DECAY = ("iterations over which a linear/exponential decay runs: alpha is alpha
 
 class ScheduleSpec(SpecModel):
     """A schedule and its options. Each schedule's options model checks its options against the rest of
-    the spec (:meth:`check`) and builds what sets alpha in a run: a :class:`~assistrl.schedules.Schedule`
-    (:meth:`build`) or, for the PBT schedules, a :class:`~assistrl.pbt.PBT` (:meth:`build_pbt`).
+    the spec (:meth:`check`) and builds what sets alpha in a run: a :class:`~assistrl.schedules.fixed.Schedule`
+    (:meth:`build`) or, for the PBT schedules, a :class:`~assistrl.schedules.pbt.PBT` (:meth:`build_pbt`).
 
     A schedule of your own is a subclass with a ``schedule: Literal["name"] = "name"`` field, its options
     as further fields (each a flat key of the spec: ``--set name_option=...``, or in the spec file's top
-    table), and :meth:`build_curriculum` (or :meth:`build`, a :class:`~assistrl.schedules.Schedule`),
+    table), and :meth:`build_curriculum` (or :meth:`build`, a :class:`~assistrl.schedules.fixed.Schedule`),
     given to :func:`register_schedule` (docs/extending.md). The built-in ones are registered the same
-    way. Its :attr:`facts` (:class:`~assistrl.schedule_facts.ScheduleFacts`: whether it learns, whether
+    way. Its :attr:`facts` (:class:`~assistrl.schedules.facts.ScheduleFacts`: whether it learns, whether
     PBT selects its members, how its alpha is plotted, whether its members are grouped by alpha) are
     what the plots, the report and the spec read of it.
     """
 
     #: the schedule's name (each subclass narrows it to ``Literal["<name>"]`` with that default)
     schedule: str
-    #: what the plots, the report and the spec need to know of it (``assistrl.schedule_facts``); a built-in
-    #: schedule's are :data:`~assistrl.schedule_facts.BUILTIN_FACTS`
+    #: what the plots, the report and the spec need to know of it (``assistrl.schedules.facts``); a built-in
+    #: schedule's are :data:`~assistrl.schedules.facts.BUILTIN_FACTS`
     facts: ClassVar[ScheduleFacts] = ScheduleFacts()
 
     def check(self, cfg: ExperimentConfig) -> None:
@@ -125,7 +128,7 @@ class ScheduleSpec(SpecModel):
         effect may not be the one meant (none by default)."""
         return []
 
-    def build(self, cfg: ExperimentConfig) -> sched.Schedule | None:
+    def build(self, cfg: ExperimentConfig) -> Schedule | None:
         """The schedule of alpha of a run of ``cfg`` (None: PBT sets alpha, see :meth:`build_pbt`)."""
         raise NotImplementedError
 
@@ -135,7 +138,7 @@ class ScheduleSpec(SpecModel):
 
     def build_curriculum(self, cfg: ExperimentConfig, repeat: int) -> Curriculum:
         """What sets every member's alpha in repeat ``repeat`` of a run of ``cfg``
-        (:class:`~assistrl.curriculum.Curriculum`): PBT for the PBT schedules, else the schedule of
+        (:class:`~assistrl.schedules.curriculum.Curriculum`): PBT for the PBT schedules, else the schedule of
         :meth:`build`, new for each repeat (an adaptive schedule starts each repeat afresh)."""
         pbt = self.build_pbt(cfg, repeat)
         if pbt is not None:
@@ -158,8 +161,8 @@ class NoAssistOptions(ScheduleSpec):
     schedule: Literal["none"] = "none"
     facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["none"]
 
-    def build(self, cfg: ExperimentConfig) -> sched.Schedule:
-        return sched.NoAssist()
+    def build(self, cfg: ExperimentConfig) -> Schedule:
+        return NoAssist()
 
 
 def _check_alphas(cfg: ExperimentConfig, alpha: list[float]) -> None:
@@ -188,8 +191,8 @@ class ConstantOptions(ScheduleSpec):
     def check(self, cfg: ExperimentConfig) -> None:
         _check_alphas(cfg, self.alpha)
 
-    def build(self, cfg: ExperimentConfig) -> sched.Schedule:
-        return sched.Constant([float(a) for a in self.alpha])
+    def build(self, cfg: ExperimentConfig) -> Schedule:
+        return Constant([float(a) for a in self.alpha])
 
 
 class StepOptions(ScheduleSpec):
@@ -208,9 +211,9 @@ class StepOptions(ScheduleSpec):
                                                    f"switched off at that iteration, and the run's last iteration "
                                                    f"is {cfg.iterations - 1}")
 
-    def build(self, cfg: ExperimentConfig) -> sched.Schedule:
+    def build(self, cfg: ExperimentConfig) -> Schedule:
         until = cfg.iterations // 2 if self.step_until is None else self.step_until
-        return sched.Step([float(a) for a in self.alpha], until)
+        return Step([float(a) for a in self.alpha], until)
 
 
 def _decay_notes(cfg: ExperimentConfig, options: LinearOptions | ExponentialOptions) -> list[str]:
@@ -251,8 +254,8 @@ class LinearOptions(ScheduleSpec):
     def notes(self, cfg: ExperimentConfig) -> list[str]:
         return _decay_notes(cfg, self)
 
-    def build(self, cfg: ExperimentConfig) -> sched.Schedule:
-        return sched.Linear([float(a) for a in self.alpha], self.alpha_end, self.decay_iterations or cfg.iterations)
+    def build(self, cfg: ExperimentConfig) -> Schedule:
+        return Linear([float(a) for a in self.alpha], self.alpha_end, self.decay_iterations or cfg.iterations)
 
 
 class ExponentialOptions(ScheduleSpec):
@@ -270,16 +273,16 @@ class ExponentialOptions(ScheduleSpec):
     def check(self, cfg: ExperimentConfig) -> None:
         _check_alphas(cfg, self.alpha)
         _check_alpha_end(cfg, self.alpha_end)
-        if any(float(a) <= 0 for a in self.alpha):  # a geometric path starts above 0 (schedules.Exponential)
+        if any(float(a) <= 0 for a in self.alpha):  # a geometric path starts above 0 (schedules.fixed.Exponential)
             _refuse("alpha", self.alpha, "every value must be > 0 for an exponential schedule, which decays "
                                          "geometrically from it (give --alpha)")
 
     def notes(self, cfg: ExperimentConfig) -> list[str]:
         return _decay_notes(cfg, self)
 
-    def build(self, cfg: ExperimentConfig) -> sched.Schedule:
+    def build(self, cfg: ExperimentConfig) -> Schedule:
         alphas = [float(a) for a in self.alpha]
-        return sched.Exponential(alphas, self.alpha_end, self.decay_iterations or cfg.iterations)
+        return Exponential(alphas, self.alpha_end, self.decay_iterations or cfg.iterations)
 
 
 def _check_pbt(cfg: ExperimentConfig, pbt: PBTConfig) -> None:
@@ -297,7 +300,7 @@ def _check_pbt(cfg: ExperimentConfig, pbt: PBTConfig) -> None:
 
 
 class HandoverConfig(SpecModel):
-    """Jump-Start RL's stage rule (:class:`assistrl.schedules.Handover`): the ``[handover]`` table of a spec,
+    """Jump-Start RL's stage rule (:class:`assistrl.schedules.handover.Handover`): the ``[handover]`` table of a spec,
     read by ``schedule = "handover"`` and by PBT with ``pbt.explore = "handover"``."""
 
     _label: ClassVar[str] = "handover"
@@ -314,8 +317,8 @@ class HandoverConfig(SpecModel):
     start: float = Field(1.0, gt=0, description=(
         "alpha at the top stage (1: a jump-start guide's whole horizon); at most the environment's max_alpha"))
 
-    def build(self) -> sched.Handover:
-        return sched.Handover(self.stages, self.window, self.tolerance, self.min_success, self.start)
+    def build(self) -> Handover:
+        return Handover(self.stages, self.window, self.tolerance, self.min_success, self.start)
 
 
 def _check_handover(cfg: ExperimentConfig, handover: HandoverConfig) -> None:
@@ -337,7 +340,7 @@ class PBTOptions(ScheduleSpec):
     schedule: Literal["pbt"] = "pbt"
     facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["pbt"]
     pbt: PBTConfig = Field(default_factory=PBTConfig, description=(
-        "the [pbt] table: PBT's exploit, explore and ranges of alpha (assistrl.pbt.PBTConfig)"))
+        "the [pbt] table: PBT's exploit, explore and ranges of alpha (assistrl.schedules.pbt_config.PBTConfig)"))
     handover: HandoverConfig | None = Field(None, description=(
         "pbt.explore = 'handover': the stage rule (default: its defaults); refused under pbt.explore = 'perturb'"))
 
@@ -374,7 +377,7 @@ class PBTOptions(ScheduleSpec):
 
 
 class HandoverOptions(ScheduleSpec):
-    """``handover``: Jump-Start RL's curriculum for each member alone (:class:`assistrl.schedules.Handover`):
+    """``handover``: Jump-Start RL's curriculum for each member alone (:class:`assistrl.schedules.handover.Handover`):
     it starts at the top stage and moves down one when its learner's own success at its stage reaches the
     threshold (the ``[handover]`` table)."""
 
@@ -385,7 +388,7 @@ class HandoverOptions(ScheduleSpec):
     def check(self, cfg: ExperimentConfig) -> None:
         _check_handover(cfg, self.handover or HandoverConfig())
 
-    def build(self, cfg: ExperimentConfig) -> sched.Handover:
+    def build(self, cfg: ExperimentConfig) -> Handover:
         return (self.handover or HandoverConfig()).build()
 
     def to_dict(self) -> dict[str, Any]:
@@ -398,7 +401,7 @@ class PBTNoAssistOptions(ScheduleSpec):
     schedule: Literal["pbt-no-assist"] = "pbt-no-assist"
     facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["pbt-no-assist"]
     pbt: PBTConfig = Field(default_factory=PBTConfig, description=(
-        "the [pbt] table: PBT's exploit (assistrl.pbt.PBTConfig), with alpha held at 0"))
+        "the [pbt] table: PBT's exploit (assistrl.schedules.pbt_config.PBTConfig), with alpha held at 0"))
 
     def check(self, cfg: ExperimentConfig) -> None:
         _check_pbt(cfg, self.pbt)
@@ -436,26 +439,26 @@ class ReplayOptions(ScheduleSpec):
             _refuse("replay_from", self.replay_from, f"its repeat 0 has {done} iteration(s) of alpha schedule; "
                     f"this run needs {cfg.iterations} (lower iterations or finish the source run)")
 
-    def build(self, cfg: ExperimentConfig) -> sched.Schedule:
+    def build(self, cfg: ExperimentConfig) -> Schedule:
         rows = read_results_rows(Path(self.replay_from))
         best = best_final_member(rows, repeat=0)
-        return sched.Replay(lineage_trace(rows, best, repeat=0))
+        return Replay(lineage_trace(rows, best, repeat=0))
 
 
 class AdaptiveOptions(ScheduleSpec):
-    """``adaptive``: each member learns its own alpha from its own results (:class:`assistrl.schedules.Adaptive`)."""
+    """``adaptive``: each member learns its own alpha from its own results (:class:`assistrl.schedules.adaptive.Adaptive`)."""
 
     schedule: Literal["adaptive"] = "adaptive"
     facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["adaptive"]
     adaptive: dict[str, Any] = Field(
-        {}, description="options of assistrl.schedules.Adaptive, e.g. {rule = \"progress\"}")
+        {}, description="options of assistrl.schedules.adaptive.Adaptive, e.g. {rule = \"progress\"}")
 
     def check(self, cfg: ExperimentConfig) -> None:
         self.build(cfg)
 
-    def build(self, cfg: ExperimentConfig) -> sched.Adaptive:
+    def build(self, cfg: ExperimentConfig) -> Adaptive:
         opts = dict(self.adaptive)
-        known = [p for p in inspect.signature(sched.Adaptive.__init__).parameters if p != "self"]
+        known = [p for p in inspect.signature(Adaptive.__init__).parameters if p != "self"]
         unknown = sorted(set(opts) - set(known))
         if unknown:
             raise ValueError(f"unknown key(s) in [adaptive]: {unknown}; allowed: {', '.join(known)}")
@@ -464,7 +467,7 @@ class AdaptiveOptions(ScheduleSpec):
             if any(is_real(a) and a > top for a in opts["grid"]):
                 raise ValueError(f"adaptive.grid = {opts['grid']!r} is not allowed: values must be at most {top:g} "
                                  f"({cfg.env}'s max_alpha)")
-        return sched.Adaptive(**opts)
+        return Adaptive(**opts)
 
 
 #: the built-in schedules' options models, one per ``schedule`` name
@@ -574,7 +577,7 @@ def _with_selection(table: Any, recorded: bool, eval_episodes: Any) -> Any:
 
 
 def recorded_pbt(config: dict[str, Any]) -> PBTConfig:
-    """The :class:`~assistrl.pbt.PBTConfig` a recorded ``config.json`` (as a dict) trained under, read by the
+    """The :class:`~assistrl.schedules.pbt_config.PBTConfig` a recorded ``config.json`` (as a dict) trained under, read by the
     rule :meth:`ExperimentConfig.from_dict` applies to a recorded file: a table that names no rule is the
     paper's, and an evidence-rule table that names no window was made with a window of 1. What replays a
     run's exploit from its tables (the report) reads the options through this, never through today's
@@ -926,12 +929,12 @@ class ExperimentConfig(SpecModel):
         """PBT for repeat ``repeat`` (its seed derived from the run's), or None for a schedule without PBT."""
         return self.options.build_pbt(self, repeat)
 
-    def make_schedule(self) -> sched.Schedule | None:
+    def make_schedule(self) -> Schedule | None:
         """A new schedule of alpha for one repeat, or None for the schedules PBT drives."""
         return self.options.build(self)
 
     def make_curriculum(self, repeat: int) -> Curriculum:
-        """What sets every member's alpha in repeat ``repeat`` (:class:`~assistrl.curriculum.Curriculum`):
+        """What sets every member's alpha in repeat ``repeat`` (:class:`~assistrl.schedules.curriculum.Curriculum`):
         the one object the driver asks, whatever the schedule."""
         return self.options.build_curriculum(self, repeat)
 

@@ -1,7 +1,7 @@
 """The typed base of every part of the experiment spec, and the one-line messages of its errors.
 
 Every part of a spec (:class:`~assistrl.spec.ExperimentConfig`, each schedule's options,
-:class:`~assistrl.pbt.PBTConfig`, :class:`~assistrl.trainer.ppo.PPOConfig`,
+:class:`~assistrl.schedules.pbt_config.PBTConfig`, :class:`~assistrl.trainer.ppo.PPOConfig`,
 :class:`~assistrl.trainer.offpolicy.OffPolicyConfig`) is a :class:`SpecModel`: a pydantic model
 that refuses unknown keys and values of the wrong type (``strict``: the string ``"False"`` is not a
 boolean, ``1.5`` is not an integer, but an integer is a fine float), and non-finite floats.

@@ -45,7 +45,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from ..preset_files import read_preset
-from ..schedule_facts import schedule_facts
+from ..schedules.facts import schedule_facts
 from .io import PathArg, RunData, group_by_figure, load_metrics, load_runs
 from .stats import (
     GROUPED_SCHEDULES,

@@ -4,7 +4,7 @@ Under the paper rule (``pbt.selection = "paper"``) exploit ranks members by eval
 ties to the lower member index; :func:`selection_signal` replays that rule from ``results.csv`` at the
 steps ``lineage.csv`` records and counts the steps the scores alone decided. Under the evidence rule it
 reads every decision from ``selection.csv`` and replays each copy's test on the ``episodes.csv`` rows of
-its step (:func:`assistrl.pbt.parent_is_better`), so a copy member index made would show. The report
+its step (:func:`assistrl.schedules.evidence.parent_is_better`), so a copy member index made would show. The report
 prints the counts (:mod:`assistrl.analysis.summary`) and claim E2 reads them
 (:mod:`assistrl.analysis.selection_claims`).
 """
@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..pbt import Evidence, EvidenceWindow, PBTConfig, better_on, parent_is_better, rank_members
 from ..runfolder import (
     EPISODES_FILE,
     SELECTION_FILE,
@@ -24,7 +23,9 @@ from ..runfolder import (
     read_lineage_table,
     read_selection_table,
 )
-from ..schedule_facts import BUILTIN_FACTS, schedule_facts
+from ..schedules.evidence import Evidence, EvidenceWindow, better_on, parent_is_better, rank_members
+from ..schedules.facts import BUILTIN_FACTS, schedule_facts
+from ..schedules.pbt_config import PBTConfig
 from ..spec import recorded_pbt
 from .io import RunData
 
@@ -78,7 +79,7 @@ class SelectionSignal:
 
 def exploit_quantiles(scores: np.ndarray, failed: np.ndarray, q: int) -> tuple[list[int], list[int]]:
     """``(top, bottom)``: the possible parents and the replaced members of one exploit step, as
-    :meth:`assistrl.pbt.PBT.step` picks them from the members' scores and failed flags."""
+    :meth:`assistrl.schedules.pbt.PBT.step` picks them from the members' scores and failed flags."""
     order = rank_members([float(x) for x in scores])
     dead = {int(m) for m in np.flatnonzero(failed)}
     top = [m for m in order if m not in dead][:q]
@@ -105,7 +106,7 @@ def _decided(scores: np.ndarray, failed: np.ndarray, q: int) -> tuple[bool, bool
 
 
 #: the built-in schedules whose members PBT's exploit selects (``pbt-no-assist``: the same selection, alpha
-#: held at 0); any schedule whose facts say ``pbt`` (``assistrl.schedule_facts``) is replayed the same way
+#: held at 0); any schedule whose facts say ``pbt`` (``assistrl.schedules.facts``) is replayed the same way
 PBT_SCHEDULES = tuple(n for n, f in BUILTIN_FACTS.items() if f.pbt)
 
 
@@ -114,7 +115,7 @@ def selection_signal(run: RunData) -> SelectionSignal | None:
 
     The steps are those its ``lineage.csv`` records before the last iteration; each is replayed from
     ``results.csv`` (the members' ``eval_return``, the score exploit ranks by, and ``failed``) with the
-    rule of :mod:`assistrl.pbt` (ties go to the lower member index) and the quantile of the run's ``pbt``
+    rule of :mod:`assistrl.schedules.pbt` (ties go to the lower member index) and the quantile of the run's ``pbt``
     settings."""
     if not schedule_facts(run.schedule).pbt:
         return None
@@ -195,9 +196,9 @@ def _tied(steps: set[tuple[int, int]], evidence: dict[tuple[int, int], Evidence]
 
 def _evidence_signal(run: RunData, cfg: PBTConfig) -> SelectionSignal:
     """The :class:`SelectionSignal` of a run of the evidence rule: its ``selection.csv`` decisions, each copy
-    replayed with :func:`~assistrl.pbt.parent_is_better` on the test half (:meth:`~assistrl.pbt.Evidence.halves`)
+    replayed with :func:`~assistrl.schedules.evidence.parent_is_better` on the test half (:meth:`~assistrl.schedules.evidence.Evidence.halves`)
     of the ``episodes.csv`` rows of its step, or, under ``pbt.evidence_window`` above 1, on the episodes the
-    window pooled (:class:`~assistrl.pbt.EvidenceWindow`, rebuilt from ``episodes.csv`` and the copies
+    window pooled (:class:`~assistrl.schedules.evidence.EvidenceWindow`, rebuilt from ``episodes.csv`` and the copies
     ``selection.csv`` records). A copy whose episodes ``episodes.csv`` lacks is counted as not replayed,
     never as decided by index."""
     table = read_selection_table(run.path)

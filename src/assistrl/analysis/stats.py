@@ -40,7 +40,7 @@ from typing import Literal
 import numpy as np
 from scipy import stats as _sps
 
-from ..schedule_facts import BUILTIN_FACTS, schedule_facts
+from ..schedules.facts import BUILTIN_FACTS, schedule_facts
 from .io import RunData, is_goal_env, registered_facts
 
 __all__ = [
@@ -96,7 +96,7 @@ FINAL_FRACTION = 0.1
 MIN_LEAD = 5
 #: The built-in schedules whose members keep the alpha they were assigned (no exploit): each alpha is a
 #: group of independent runs (:func:`alpha_groups`), reported and plotted group by group; any schedule whose
-#: facts say ``grouped`` (``assistrl.schedule_facts``, :func:`is_grouped`) is treated the same way.
+#: facts say ``grouped`` (``assistrl.schedules.facts``, :func:`is_grouped`) is treated the same way.
 GROUPED_SCHEDULES: tuple[str, ...] = tuple(n for n, f in BUILTIN_FACTS.items() if f.grouped)
 
 

@@ -60,7 +60,7 @@ _REGISTRY: dict[str, ScheduleFacts] = dict(BUILTIN_FACTS)
 def register_facts(name: str, facts: ScheduleFacts) -> None:
     """Record the facts of schedule ``name`` (``register_schedule`` calls it)."""
     if not isinstance(facts, ScheduleFacts):
-        raise ValueError(f"facts = {facts!r} is not allowed: must be an assistrl.schedule_facts.ScheduleFacts")
+        raise ValueError(f"facts = {facts!r} is not allowed: must be an assistrl.schedules.facts.ScheduleFacts")
     _REGISTRY[str(name)] = facts
 
 

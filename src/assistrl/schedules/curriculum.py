@@ -9,9 +9,9 @@ from each member's own history (``adaptive``) and PBT are three kinds of the sam
 curriculum (``build_curriculum`` in :mod:`assistrl.spec`), and a schedule a user registers brings its
 own (CONTRIBUTING.md, "Extending assistrl").
 
-:class:`ScheduleCurriculum` drives a :class:`~assistrl.schedules.Schedule` (and feeds one that learns,
-:attr:`~assistrl.schedules.Schedule.learns`); :class:`PBTCurriculum` drives :class:`~assistrl.pbt.PBT`.
-Both checkpoint as ``{"hparams": ..., "pbt": ..., "schedule": ...}``. Like :mod:`assistrl.pbt` and
+:class:`ScheduleCurriculum` drives a :class:`~assistrl.schedules.fixed.Schedule` (and feeds one that learns,
+:attr:`~assistrl.schedules.fixed.Schedule.learns`); :class:`PBTCurriculum` drives :class:`~assistrl.schedules.pbt.PBT`.
+Both checkpoint as ``{"hparams": ..., "pbt": ..., "schedule": ...}``. Like :mod:`assistrl.schedules.pbt` and
 :mod:`assistrl.schedules`, this module knows no torch and no files.
 """
 
@@ -22,8 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from .fixed import Schedule
+from .handover import Handover
 from .pbt import PBT, Evidence, Exploit
-from .schedules import Handover, Schedule
 
 __all__ = ["Curriculum", "HandoverPBTCurriculum", "PBTCurriculum", "ScheduleCurriculum", "learner_success"]
 
@@ -81,9 +82,9 @@ def learner_success(stats: Any) -> np.ndarray:
 
 
 class ScheduleCurriculum(Curriculum):
-    """A :class:`~assistrl.schedules.Schedule` of alpha, told each member's results when it learns.
+    """A :class:`~assistrl.schedules.fixed.Schedule` of alpha, told each member's results when it learns.
 
-    >>> from assistrl.schedules import Step
+    >>> from assistrl.schedules.fixed import Step
     >>> c = ScheduleCurriculum(Step(0.1, until=1))
     >>> c.start(2)
     >>> c.alphas(0), c.alphas(1)
@@ -132,7 +133,7 @@ class ScheduleCurriculum(Curriculum):
 
 
 class PBTCurriculum(Curriculum):
-    """Population based training of alpha: :class:`~assistrl.pbt.PBT`'s exploits after each ready
+    """Population based training of alpha: :class:`~assistrl.schedules.pbt.PBT`'s exploits after each ready
     iteration but the last (so that the final checkpoint holds, for every member, the weights whose
     evaluation the last row records).
 
@@ -175,7 +176,7 @@ class PBTCurriculum(Curriculum):
 class HandoverPBTCurriculum(PBTCurriculum):
     """PBT whose explore of alpha is Jump-Start RL's rule (``pbt.explore = "handover"``): exploit is PBT's,
     unchanged (who copies whom, on the evaluation at alpha 0, under the spec's selection rule), and each
-    member's alpha is its :class:`~assistrl.schedules.Handover` stage, lowered on its learner's own success;
+    member's alpha is its :class:`~assistrl.schedules.handover.Handover` stage, lowered on its learner's own success;
     a member that copies a parent takes the parent's stage, its successes at that stage and its best.
 
     :param pbt: the PBT of this repeat, with nothing to search (its explore copies the parent's alpha)
