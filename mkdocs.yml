@@ -54,9 +54,9 @@ nav:
       - assistrl.schedules: api/schedules.md
       - assistrl.schedules.curriculum: api/curriculum.md
       - assistrl.schedules.facts: api/schedule_facts.md
-      - assistrl.lineage: api/lineage.md
+      - assistrl.run.lineage: api/lineage.md
       - assistrl.assist: api/assist.md
-      - assistrl.runfolder: api/runfolder.md
+      - assistrl.run.folder: api/runfolder.md
       - assistrl.experiment: api/experiment.md
       - assistrl.executors: api/executors.md
       - assistrl.trainer: api/trainer.md

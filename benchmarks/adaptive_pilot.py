@@ -33,7 +33,8 @@ def main() -> None:
     args = ap.parse_args()
 
     from assistrl.experiment import ExperimentConfig, run
-    from assistrl.runfolder import CHECKPOINT_FILE, CONFIG_FILE, read_results_table
+    from assistrl.run.folder import CHECKPOINT_FILE, CONFIG_FILE
+    from assistrl.run.tables import read_results_table
 
     last = args.iterations
     window = range(max(0, last - 5), last)

@@ -38,7 +38,7 @@ def _timed(args: argparse.Namespace, folder: Path, executor) -> float:
 
 
 def _table(folder: Path):
-    from assistrl.runfolder import read_results_table
+    from assistrl.run.tables import read_results_table
 
     return read_results_table(folder).drop(columns="wall_time_s")
 

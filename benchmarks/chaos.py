@@ -172,7 +172,7 @@ def _same(a: Any, b: Any, where: str, out: list[str]) -> None:
 def differences(run: Path, ref: Path) -> list[str]:
     """What differs between run folder ``run`` and ``ref``: the tables without clock columns, and every
     tensor (and other value) of each ``final_repeat*.pt``; ``[]`` when they are the same."""
-    from assistrl.runfolder import load_checkpoint
+    from assistrl.run.checkpoint import load_checkpoint
 
     out = []
     for name in ("results.csv", "lineage.csv", "metrics.csv"):

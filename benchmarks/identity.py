@@ -93,7 +93,7 @@ def compare(old: Path, new: Path) -> list[tuple[str, bool, list[str]]]:
     """``(file, same, added)`` for every table and final state the two run folders hold: ``same`` compares
     every column (state entry) the earlier revision wrote; ``added`` names those only this tree writes (a
     new column moves no number of the old ones)."""
-    from assistrl.runfolder import load_checkpoint
+    from assistrl.run.checkpoint import load_checkpoint
 
     out = []
     for name in TABLES:

@@ -24,7 +24,7 @@ from pathlib import Path
 
 def one(iterations: int, diagnostics: bool, folder: Path, seed: int) -> float:
     from assistrl.experiment import ExperimentConfig, run
-    from assistrl.runfolder import read_results_rows
+    from assistrl.run.tables import read_results_rows
     from assistrl.trainer.ppo import PPOPopulation
 
     PPOPopulation.diagnostics = diagnostics

@@ -196,7 +196,7 @@ def test_bad_readings_stage_options_and_alphas_are_refused_in_one_line():
 
 
 def test_the_stages_are_reported_and_add_the_stage_column_to_metrics():
-    from assistrl.runfolder import metric_columns
+    from assistrl.run.folder import metric_columns
 
     assert STAGES == ("over", "down", "close", "carry")
     for env_id in PICK_IDS:

@@ -155,7 +155,7 @@ def test_bad_readings_and_alphas_are_refused_in_one_line():
 
 
 def test_only_an_assist_with_stages_adds_the_stage_column_to_metrics():
-    from assistrl.runfolder import metric_columns
+    from assistrl.run.folder import metric_columns
 
     assert metric_columns("ppo", "FetchPush-v4")[-1] == "assist_stage"
     assert "assist_stage" in metric_columns("td3", "FetchPushDense-v4")

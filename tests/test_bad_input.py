@@ -234,7 +234,7 @@ def test_an_out_below_a_file_or_in_proc_is_one_line(tmp_path, capsys):
 
 
 def test_a_full_disk_is_one_line_and_leaves_no_temporary_file(tmp_path, capsys, monkeypatch):
-    from assistrl import runfolder
+    from assistrl.run import atomic
 
     real = os.replace
     calls = {"n": 0}
@@ -245,7 +245,7 @@ def test_a_full_disk_is_one_line_and_leaves_no_temporary_file(tmp_path, capsys, 
             raise OSError(errno.ENOSPC, "No space left on device", str(dst))
         return real(src, dst)
 
-    monkeypatch.setattr(runfolder.os, "replace", replace)
+    monkeypatch.setattr(atomic.os, "replace", replace)
     out = tmp_path / "run"
     refused(capsys, ["train", *TINY_FLAGS, "--out", str(out)], "disk is full", "checkpoint.pt")
     leftovers = [p.name for p in out.rglob("*")] if out.exists() else []
@@ -256,7 +256,7 @@ def test_a_full_disk_is_one_line_and_leaves_no_temporary_file(tmp_path, capsys, 
 _HOLD = """
 import sys, time
 from pathlib import Path
-from assistrl.runfolder import lock_run_folder
+from assistrl.run.folder import lock_run_folder
 f = lock_run_folder(Path(sys.argv[1]))
 print("locked", flush=True)
 time.sleep(60)
@@ -336,7 +336,7 @@ def test_sigterm_and_sigint_keep_the_last_checkpoint_and_say_how_to_resume(tmp_p
     assert p.returncode == status, err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err
     assert f"assistrl train --resume {out}" in err.strip().splitlines()[-1]
-    from assistrl.runfolder import load_checkpoint
+    from assistrl.run.checkpoint import load_checkpoint
 
     assert load_checkpoint(out / "checkpoint.pt")["rows"]  # the last finished iteration is kept
 

@@ -55,7 +55,7 @@ def test_the_comparison_sees_a_changed_weight(chaos, alone, tmp_path):
     ref = alone[0]
     other = tmp_path / "other"
     shutil.copytree(ref, other)
-    from assistrl.runfolder import load_checkpoint, save_checkpoint
+    from assistrl.run.checkpoint import load_checkpoint, save_checkpoint
 
     state = load_checkpoint(other / "final_repeat0.pt")
     name = sorted(state["population"]["tensors"])[0]

@@ -17,7 +17,7 @@ import torch
 from assistrl.cli import main
 from assistrl.experiment import ExperimentConfig, run
 from assistrl.reproduce import _spec_key
-from assistrl.runfolder import load_checkpoint, save_checkpoint
+from assistrl.run.checkpoint import load_checkpoint, save_checkpoint
 from assistrl.trainer import OffPolicyConfig, OffPolicyPopulation, PPOConfig, PPOPopulation
 from assistrl.trainer.device import check_device_name, resolve_device
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from assistrl.experiment import ExperimentConfig, run
-from assistrl.runfolder import metric_columns
+from assistrl.run.folder import metric_columns
 from assistrl.trainer import PPOConfig, PPOPopulation
 from assistrl.trainer.ppo import PPO_METRICS
 

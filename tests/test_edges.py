@@ -135,7 +135,7 @@ def test_a_bad_assistrl_hold_is_refused_when_the_run_starts(tmp_path, monkeypatc
 
 
 def test_a_hold_whose_path_cannot_be_written_when_reached_names_assistrl_hold(tmp_path, monkeypatch):
-    from assistrl import holdpoint
+    from assistrl.run import holdpoint
 
     monkeypatch.setattr(holdpoint, "_HELD", False)
     monkeypatch.setenv("ASSISTRL_HOLD", f"4:{tmp_path}/gone/held")  # its folder removed after the run started

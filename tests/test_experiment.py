@@ -87,7 +87,7 @@ def test_step_and_constant_schedules_spread_alphas_over_members(tmp_path):
 
 def test_replay_applies_the_best_members_lineage(tmp_path):
     src = run(ExperimentConfig.from_dict(TINY), tmp_path / "pbt", progress=False)
-    from assistrl.lineage import best_final_member, lineage_trace
+    from assistrl.run.lineage import best_final_member, lineage_trace
 
     rows = _rows(src)
     trace = lineage_trace(rows, best_final_member(rows))

@@ -160,7 +160,7 @@ def test_pbt_replaces_every_failed_member_and_never_clones_one(tmp_path):
 
 def test_a_table_without_the_failed_column_reads_as_all_zero(tmp_path):
     from assistrl.analysis.io import load_run
-    from assistrl.runfolder import read_results_columns
+    from assistrl.run.tables import read_results_columns
 
     out = tmp_path / "old"
     assert main(["train", *FLAGS, "--schedule", "constant", "--alpha", "0", "--iterations", "1",

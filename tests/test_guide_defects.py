@@ -156,7 +156,7 @@ def test_config_json_records_the_replay_action_that_ran(figure, variant):
     from pathlib import Path
 
     from assistrl.reproduce import _spec_key, preset_configs
-    from assistrl.runfolder import read_run_config
+    from assistrl.run.json_files import read_run_config
     from assistrl.spec import ExperimentConfig
 
     path = Path(__file__).parents[1] / "docs" / "results" / figure / variant / "config.json"
@@ -190,7 +190,8 @@ def test_a_run_whose_files_recorded_replay_action_none_resumes(tmp_path):
     import json
 
     from assistrl.experiment import ExperimentConfig, run
-    from assistrl.runfolder import CHECKPOINT_FILE, CONFIG_FILE, load_checkpoint, save_checkpoint
+    from assistrl.run.checkpoint import load_checkpoint, save_checkpoint
+    from assistrl.run.folder import CHECKPOINT_FILE, CONFIG_FILE
 
     spec = {"env": "FetchPush-v4", "algo": "td3", "population": 2, "iterations": 3, "steps_per_iteration": 16,
             "eval_episodes": 1, "num_workers": 0, "schedule": "constant", "alpha": [0.5],

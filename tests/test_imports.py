@@ -137,7 +137,7 @@ def test_relative_imports_resolve():
 
 def test_graph_sees_module_and_function_level_imports():
     graph = import_graph()
-    assert "assistrl.runfolder" in graph["assistrl.experiment"]  # module level, relative
+    assert "assistrl.run.folder" in graph["assistrl.experiment"]  # module level, relative
     assert "assistrl.trainer.vec_env" in graph["assistrl.experiment"]  # inside check_env
 
 
@@ -155,7 +155,7 @@ def test_analysis_never_imports_the_trainer():
 
 
 #: package modules that read or write files; the schedules and PBT must not need them
-FILE_IO_MODULES = {"assistrl.runfolder", "assistrl.analysis.io", "assistrl.tblog", "assistrl.experiment",
+FILE_IO_MODULES = {"assistrl.run.folder", "assistrl.analysis.io", "assistrl.run.tblog", "assistrl.experiment",
                    "assistrl.reproduce"}
 
 

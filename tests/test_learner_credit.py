@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import assistrl
-from assistrl.runfolder import GUIDE_RESULTS_COLUMNS, RESULTS_COLUMNS
+from assistrl.run.folder import GUIDE_RESULTS_COLUMNS, RESULTS_COLUMNS
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

@@ -60,7 +60,7 @@ def test_ray_gives_the_local_results_at_any_number_of_actors(algo, actors, ray_c
     assert (out / "lineage.csv").read_text() == (local / "lineage.csv").read_text()
     assert len(pd.read_csv(out / "lineage.csv")) > 0  # PBT did exploit across shards
     # the final checkpoint holds the same members as the local one's
-    from assistrl.runfolder import load_checkpoint
+    from assistrl.run.checkpoint import load_checkpoint
 
     a, b = load_checkpoint(out / "final_repeat0.pt"), load_checkpoint(local / "final_repeat0.pt")
     for k, t in a["population"]["tensors"].items():

@@ -216,7 +216,7 @@ def test_render_writes_a_gif_of_the_best_member(tmp_path):
 
 def test_a_resumed_variant_reports_its_checkpointed_training_time(tmp_path):
     from assistrl.experiment import run
-    from assistrl.runfolder import read_results_rows
+    from assistrl.run.tables import read_results_rows
 
     overrides = {**TINY, "iterations": 3, "env_kwargs": {"max_episode_steps": 100}}
     cfg = {c.name: c for c in preset_configs("fig1", "quick", overrides)}["pbt"]
@@ -328,7 +328,7 @@ def test_an_ablation_gets_the_claim_of_its_figure_in_the_report(tmp_path):
 
 def test_an_ablation_folder_holding_another_reading_is_refused(tmp_path):
     from assistrl.experiment import run
-    from assistrl.runfolder import read_results_rows
+    from assistrl.run.tables import read_results_rows
 
     overrides = {**TINY, "env_kwargs": {"max_episode_steps": 100}}
     plain = preset_configs("fig3-plain", "quick", overrides)[0]

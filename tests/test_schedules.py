@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from assistrl.lineage import best_final_member, lineage_members, lineage_trace
+from assistrl.run.lineage import best_final_member, lineage_members, lineage_trace
 from assistrl.schedules.fixed import Constant, Exponential, Linear, NoAssist, Replay, Step
 
 FIGURE4 = (0.0, 1e-4, 1e-3, 1e-2, 0.1, 1.0)

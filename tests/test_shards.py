@@ -16,7 +16,7 @@ from assistrl.cli import main
 from assistrl.executors import ExecutorSpec, make_executor
 from assistrl.executors.process import ProcessExecutor, ShardDied
 from assistrl.experiment import ExperimentConfig, run
-from assistrl.runfolder import load_checkpoint
+from assistrl.run.checkpoint import load_checkpoint
 
 
 def _table(out: Path) -> pd.DataFrame:

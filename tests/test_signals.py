@@ -63,7 +63,7 @@ def test_sigterm_to_the_process_group_is_one_line_and_resume_finishes_the_run(tm
     status, err = terminate_group_mid_run(out, [])
     assert status == 143, err
     _one_resume_line(err, out)
-    from assistrl.runfolder import load_checkpoint
+    from assistrl.run.checkpoint import load_checkpoint
 
     done = len(load_checkpoint(out / "checkpoint.pt")["rows"]) // 2
     assert done == 1, f"the signal should land inside iteration 1, {done} iterations were done"

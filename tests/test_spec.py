@@ -10,7 +10,7 @@ import pytest
 
 from assistrl.cli import build_parser, main
 from assistrl.reproduce import _spec_key, preset_configs
-from assistrl.runfolder import read_run_config
+from assistrl.run.json_files import read_run_config
 from assistrl.schedules.pbt_config import PBTConfig
 from assistrl.spec import DEFAULT_SELECTION, OPTION_KEYS, SCHEDULES, ExperimentConfig, schedules_using, spec_flags
 
@@ -181,7 +181,7 @@ def test_more_bad_values_are_named(spec, message):
 def test_each_schedule_builds_the_curriculum_of_its_name(tmp_path):
     """One registry: every schedule a spec takes is built by its options model into a curriculum, PBT's
     for the PBT schedules, else one that drives the :class:`assistrl.schedules.fixed.Schedule` of that name."""
-    from assistrl.runfolder import RESULTS_COLUMNS
+    from assistrl.run.folder import RESULTS_COLUMNS
     from assistrl.schedules.curriculum import PBTCurriculum, ScheduleCurriculum
     from assistrl.schedules.pbt import PBT
 

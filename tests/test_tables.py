@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from assistrl.cli import main
-from assistrl.runfolder import read_csv_table
+from assistrl.run.tables import read_csv_table
 
 FLAGS = ["--population", "2", "--iterations", "3", "--steps-per-iteration", "32", "--eval-episodes", "1",
          "--num-workers", "0", "--set", "env_kwargs.max_episode_steps=50", "--set", "ppo.num_envs=2",
@@ -122,7 +122,7 @@ def _table(out: Path, name: str) -> list[dict]:
 @pytest.mark.parametrize("damage", ["results-cut-last-row", "results-missing-column", "metrics-not-a-number"])
 def test_resume_rewrites_damaged_tables_from_the_checkpoint(tmp_path, capsys, pbt_run, damage):
     from assistrl.experiment import ExperimentConfig, run
-    from assistrl.runfolder import read_run_config
+    from assistrl.run.json_files import read_run_config
 
     cfg = ExperimentConfig.from_dict(read_run_config(pbt_run), recorded=True)
     cut = tmp_path / "cut"

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from assistrl import runfolder
 from assistrl.cli import main
+from assistrl.run import atomic, json_files
 
 FLAGS = ["--population", "2", "--iterations", "4", "--steps-per-iteration", "32", "--eval-episodes", "1",
          "--num-workers", "0", "--schedule", "constant", "--alpha", "0", "0.1",
@@ -42,7 +42,7 @@ def one_line(capsys) -> str:
 
 
 def resumed_equals_reference(out: Path, reference: Path) -> None:
-    from assistrl.runfolder import load_checkpoint
+    from assistrl.run.checkpoint import load_checkpoint
 
     assert load_checkpoint(out / "checkpoint.pt")["rows"]  # the last checkpoint is intact
     assert main(["train", "--resume", str(out), "--quiet", "--no-tensorboard"]) == 0
@@ -55,7 +55,7 @@ def resumed_equals_reference(out: Path, reference: Path) -> None:
 def test_a_write_error_mid_run_is_one_line_naming_the_folder_and_the_resume(tmp_path, capsys, monkeypatch,
                                                                              reference, code, target):
     out = tmp_path / "run"
-    real, writes = runfolder.os.replace, {"n": 0}
+    real, writes = atomic.os.replace, {"n": 0}
 
     def replace(src, dst):  # the third write of ``target`` fails (after two finished iterations)
         if str(dst).endswith(target):
@@ -64,7 +64,7 @@ def test_a_write_error_mid_run_is_one_line_naming_the_folder_and_the_resume(tmp_
                 raise OSError(code, os.strerror(code))
         return real(src, dst)
 
-    monkeypatch.setattr(runfolder.os, "replace", replace)
+    monkeypatch.setattr(atomic.os, "replace", replace)
     assert main(["train", *FLAGS, "--no-tensorboard", "--out", str(out)]) == 2
     line = one_line(capsys)
     assert f"the run folder {out} keeps its last checkpoint" in line, line
@@ -99,7 +99,7 @@ def test_a_tensorboard_write_error_is_one_line_without_the_threads_traceback(tmp
 
 def test_a_run_folder_removed_mid_run_is_named(tmp_path, capsys, monkeypatch):
     out = tmp_path / "run"
-    real, writes = runfolder.os.replace, {"n": 0}
+    real, writes = atomic.os.replace, {"n": 0}
 
     def replace(src, dst):
         writes["n"] += 1
@@ -107,7 +107,7 @@ def test_a_run_folder_removed_mid_run_is_named(tmp_path, capsys, monkeypatch):
             shutil.rmtree(out)  # the folder vanishes (removed, or its disk unmounted)
         return real(src, dst)
 
-    monkeypatch.setattr(runfolder.os, "replace", replace)
+    monkeypatch.setattr(atomic.os, "replace", replace)
     assert main(["train", *FLAGS, "--no-tensorboard", "--out", str(out)]) == 2
     line = one_line(capsys)
     assert f"the run folder {out} is gone" in line and f"assistrl train --resume {out}" in line, line
@@ -119,11 +119,11 @@ def test_stale_temporary_files_are_removed_at_the_next_start(tmp_path, reference
     out = tmp_path / "run"
     assert main(["train", *FLAGS, "--no-tensorboard", "--out", str(out), "--iterations", "4"]) == 0
     # a run cut after 2 iterations, with a checkpoint write of a killed process left behind
-    cfg = ExperimentConfig.from_dict(runfolder.read_run_config(out), recorded=True)
+    cfg = ExperimentConfig.from_dict(json_files.read_run_config(out), recorded=True)
     cut = tmp_path / "cut"
     run(cfg, cut, progress=False, tensorboard=False, stop_after=2)
-    stale = [runfolder.temporary_name(cut / "checkpoint.pt", 4_000_000),  # no such pid
-             runfolder.temporary_name(cut / "results.csv", os.getppid())]  # a live pid, but the lock is ours
+    stale = [atomic.temporary_name(cut / "checkpoint.pt", 4_000_000),  # no such pid
+             atomic.temporary_name(cut / "results.csv", os.getppid())]  # a live pid, but the lock is ours
     for p in stale:
         p.write_bytes(b"half a file")
     keep = cut / ".notes.tmp1"  # not a run file's temporary: left alone

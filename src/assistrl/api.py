@@ -100,7 +100,7 @@ def train(spec_or_path: ExperimentConfig | Mapping[str, Any] | str | os.PathLike
     :param fields: spec fields on top of ``spec_or_path`` (``iterations=2``, ``ppo={"num_envs": 4}``)
     :raises AssistRLError: the spec is refused, or the run fails (the message is one line)
     """
-    from .runfolder import check_run_path
+    from .run.folder import check_run_path
 
     try:
         folder = None if out is None else check_run_path(out)
@@ -135,7 +135,7 @@ def resume(path: str | os.PathLike[str], *, progress: bool = True, tensorboard: 
         not an :class:`~assistrl.executors.ExecutorSpec`, a flag that is not True or False), the folder cannot
         be resumed, or the run fails (the message is one line)
     """
-    from .runfolder import check_run_path
+    from .run.folder import check_run_path
 
     folder: Path | None = None
     try:
@@ -164,7 +164,8 @@ def load(path: str | os.PathLike[str]) -> Run:
 
     :raises AssistRLError: ``path`` is not a run folder, or its spec cannot be read
     """
-    from .runfolder import CONFIG_FILE, read_run_config
+    from .run.folder import CONFIG_FILE
+    from .run.json_files import read_run_config
     from .spec import ExperimentConfig
 
     folder = Path(path)
@@ -214,7 +215,8 @@ class Run:
         """``results.csv``: one row per repeat, iteration and member (no rows before the first iteration)."""
         import pandas as pd
 
-        from .runfolder import RESULTS_COLUMNS, RESULTS_FILE, read_results_table
+        from .run.folder import RESULTS_COLUMNS, RESULTS_FILE
+        from .run.tables import read_results_table
 
         if not (self.path / RESULTS_FILE).is_file():
             return pd.DataFrame(columns=RESULTS_COLUMNS, dtype=float)
@@ -223,7 +225,7 @@ class Run:
     @property
     def lineage(self) -> pd.DataFrame:
         """``lineage.csv``: one row per PBT exploit (none for a schedule without PBT)."""
-        from .runfolder import read_lineage_table
+        from .run.tables import read_lineage_table
 
         return _numeric(self._read(read_lineage_table))
 
@@ -232,7 +234,8 @@ class Run:
         """``metrics.csv``: the training diagnostics, one row per repeat, iteration and member."""
         import pandas as pd
 
-        from .runfolder import metric_columns, read_metrics_table
+        from .run.folder import metric_columns
+        from .run.tables import read_metrics_table
 
         table = self._read(read_metrics_table)
         if table is None:
@@ -252,8 +255,8 @@ class Run:
 
         :raises AssistRLError: the run has no results yet
         """
-        from .lineage import best_final_member
-        from .runfolder import read_results_rows
+        from .run.lineage import best_final_member
+        from .run.tables import read_results_rows
 
         rows = self._read(read_results_rows)
         repeats = sorted({int(r["repeat"]) for r in rows}) if repeat is None else [repeat]

@@ -107,7 +107,7 @@ def _executor(args: argparse.Namespace):
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from .runfolder import check_run_path
+    from .run.folder import check_run_path
 
     for flag, value in (("--out", args.out), ("--resume", args.resume)):
         if value is not None and not value.strip():

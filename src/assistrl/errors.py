@@ -25,7 +25,7 @@ def user_errors() -> tuple[type[BaseException], ...]:
     bad values (``ValueError``, :class:`AssistRLError` among them), missing or existing files, a run
     folder in use, Ray missing, the operating system's errors and running out of memory."""
     from .executors.ray import RayUnavailable, ShardLost
-    from .runfolder import RunFolderBusy
+    from .run.lock import RunFolderBusy
 
     return (ValueError, FileNotFoundError, FileExistsError, RayUnavailable, ShardLost, RunFolderBusy, OSError,
             MemoryError)
@@ -38,7 +38,7 @@ _WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EP
 
 def run_folder_of(path: Path) -> Path | None:
     """The run folder holding ``path`` (itself or up to four levels up: ``tb/repeat0/member00/...``)."""
-    from .runfolder import CHECKPOINT_FILE, CONFIG_FILE
+    from .run.folder import CHECKPOINT_FILE, CONFIG_FILE
 
     for folder in [path, *path.parents][:5]:
         if (folder / CHECKPOINT_FILE).is_file() or (folder / CONFIG_FILE).is_file():
@@ -53,7 +53,7 @@ def one_line(exc: BaseException, run_dir: Path | None = None, hint: str | None =
         keeps its last checkpoint and how to continue once it is writable again (``hint``, the resume
         command), not to choose another folder
     """
-    from .runfolder import CHECKPOINT_FILE
+    from .run.folder import CHECKPOINT_FILE
 
     if isinstance(exc, MemoryError):
         return ("out of memory (" + (str(exc) or "an allocation failed")

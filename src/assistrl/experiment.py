@@ -2,9 +2,9 @@
 
 ``ExperimentConfig`` is the whole spec (a TOML file, CLI flags, or Python); :func:`run` executes it and
 writes a *run folder* (``config.json``, ``results.csv``, ``lineage.csv``, ``metrics.csv``, ``tb/``,
-``checkpoint.pt``, ``final_repeat{r}.pt``): :mod:`assistrl.runfolder` owns that folder, and its docstring
+``checkpoint.pt``, ``final_repeat{r}.pt``): :mod:`assistrl.run.folder` owns that folder, and its docstring
 says what each file holds. This module keeps :data:`COLUMNS` as another name of
-:data:`~assistrl.runfolder.RESULTS_COLUMNS`.
+:data:`~assistrl.run.folder.RESULTS_COLUMNS`.
 
 Resume: ``run(..., resume=True)`` (``assistrl train --resume RUN_DIR``) reloads ``checkpoint.pt`` and
 continues. Each iteration is a pure function of the checkpointed state (the running training
@@ -29,8 +29,9 @@ import numpy as np
 
 from .executors import Executor, ExecutorSpec, load_executor_state, make_executor
 from .executors.local import auto_workers
-from .holdpoint import check_hold, hold_point
-from .runfolder import (
+from .run.atomic import remove_stale_temporaries
+from .run.checkpoint import load_checkpoint
+from .run.folder import (
     CHECKPOINT_FILE,
     CONFIG_FILE,
     EPISODES_FILE,
@@ -41,20 +42,14 @@ from .runfolder import (
     RESULTS_FILE,
     SELECTION_FILE,
     check_run_path,
-    check_tables,
-    load_checkpoint,
-    lock_run_folder,
     population_seed,
-    read_backend,
-    read_results_rows,
-    read_run_config,
-    remove_stale_temporaries,
     run_files_in,
-    write_backend,
-    write_run_config,
-    write_tables,
 )
-from .runlog import RunLog
+from .run.holdpoint import check_hold, hold_point
+from .run.json_files import read_backend, read_run_config, write_backend, write_run_config
+from .run.lock import lock_run_folder
+from .run.log import RunLog
+from .run.tables import check_tables, read_results_rows, write_tables
 from .schedules.curriculum import Curriculum
 from .spec import (
     SCHEDULES,
@@ -69,7 +64,7 @@ from .spec import (
 __all__ = ["COLUMNS", "ExperimentConfig", "PBTSection", "check_env", "load_config", "merge_overrides",
            "open_run_folder", "read_config_file", "run", "SCHEDULES"]
 
-#: the columns of ``results.csv``: another name of :data:`assistrl.runfolder.RESULTS_COLUMNS`, which is
+#: the columns of ``results.csv``: another name of :data:`assistrl.run.folder.RESULTS_COLUMNS`, which is
 #: the definition
 COLUMNS = RESULTS_COLUMNS
 
@@ -200,7 +195,7 @@ def run(cfg: ExperimentConfig | Mapping[str, Any] | None, out_dir: str | os.Path
     :param progress: show a progress bar on stderr
     :param stop_after: stop after this many iterations in this call (for tests and time-boxed runs);
         the run can be resumed later
-    :param tensorboard: also write TensorBoard event files under ``out_dir/tb`` (``assistrl.tblog``)
+    :param tensorboard: also write TensorBoard event files under ``out_dir/tb`` (``assistrl.run.tblog``)
     :param restart: with ``resume``, start over from iteration 0 a run whose ``checkpoint.pt`` is gone
         (without it, such a resume is refused)
     :param executor: where the members train (:class:`~assistrl.executors.ExecutorSpec`; default local).
@@ -325,7 +320,7 @@ def _say_edited_rows(out: Path, state: dict) -> None:
     """Say, one line per table, which rows of an intact table differ from the checkpoint's (edited by hand,
     or written by another run) and how many rows beyond the checkpoint's it holds: the next checkpoint
     rewrites every table from ``checkpoint.pt``, so those edits and rows are replaced or dropped."""
-    from .runfolder import rows_to_csv
+    from .run.tables import rows_to_csv
 
     for name, key in _CHECKPOINTED_TABLES:
         path = out / name

@@ -33,15 +33,10 @@ from typing import Any, cast
 from .executors import ExecutorSpec
 from .experiment import ExperimentConfig, merge_overrides, read_config_file, run
 from .preset_files import has_preset, read_preset
-from .runfolder import (
-    CHECKPOINT_FILE,
-    CONFIG_FILE,
-    atomic_write_text,
-    final_file,
-    read_results_rows,
-    read_run_config,
-    write_run_config,
-)
+from .run.atomic import atomic_write_text
+from .run.folder import CHECKPOINT_FILE, CONFIG_FILE, final_file
+from .run.json_files import read_run_config, write_run_config
+from .run.tables import read_results_rows
 from .system import cores_available
 
 __all__ = ["ABLATIONS", "ATTRIBUTION_RUNS", "BUDGETS", "EVIDENCE_RERUNS", "FIGURES", "HANDOVER_RUNS", "PRESETS",

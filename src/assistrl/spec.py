@@ -49,8 +49,10 @@ from pydantic import BeforeValidator, Field, PrivateAttr, field_validator, model
 from .algorithms import Algorithm, algorithm, algorithm_names, builtin_algorithms, reserve_names_from
 from .assist import assisted_env_ids
 from .assist.core import is_builtin_env, max_alpha_of
-from .lineage import best_final_member, lineage_trace
-from .runfolder import CONFIG_FILE, pbt_seed, read_results_rows, read_run_config
+from .run.folder import CONFIG_FILE, pbt_seed
+from .run.json_files import read_run_config
+from .run.lineage import best_final_member, lineage_trace
+from .run.tables import read_results_rows
 from .schedules.adaptive import Adaptive
 from .schedules.curriculum import Curriculum, HandoverPBTCurriculum, PBTCurriculum, ScheduleCurriculum
 from .schedules.facts import BUILTIN_FACTS, ScheduleFacts, register_facts, schedule_facts

@@ -95,8 +95,8 @@ from typing import Any
 from .executors import load_executor_state
 from .executors.local import make_population
 from .experiment import ExperimentConfig, check_env
-from .runfolder import population_seed
-from .runlog import member_numbers
+from .run.folder import population_seed
+from .run.log import member_numbers
 from .validation import check_alpha, check_int, check_real, is_real
 
 __all__ = ["METRICS", "STATE_FILE", "base_spec", "clip_alpha", "load_population", "make_trainable", "member_of_trial",

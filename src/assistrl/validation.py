@@ -218,7 +218,7 @@ class SpecModel(BaseModel):
 def parse_cell(text: str | None) -> float:
     """One table cell as a float: empty, ``None``, ``nan``, ``none``, ``null`` or ``na`` (any case, any
     surrounding spaces) give NaN. The one rule for an empty cell, which ``results.csv``'s reader
-    (:func:`assistrl.runfolder.parse_float`) and the lineage of a run (:mod:`assistrl.lineage`) share.
+    (:func:`assistrl.run.tables.parse_float`) and the lineage of a run (:mod:`assistrl.run.lineage`) share.
 
     >>> parse_cell(" 2.5 "), parse_cell(""), parse_cell("NaN"), parse_cell("null")
     (2.5, nan, nan, nan)

@@ -1,7 +1,7 @@
 """Read run folders and figure folders written by the trainer.
 
 This module reads *only files*: it never imports the trainer. It reads them with
-:mod:`assistrl.runfolder`, which owns the run folder (its docstring says what each file holds). Of a
+:mod:`assistrl.run.folder`, which owns the run folder (its docstring says what each file holds). Of a
 **run folder** it uses
 
 * ``config.json``: the resolved config (a JSON object; keys used here: ``name``, ``figure``, ``env``,
@@ -30,18 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from ..runfolder import (
-    CONFIG_FILE,
-    KEY_COLUMNS,
-    METRICS_FILE,
-    REQUIRED_RESULTS_COLUMNS,
-    RESULTS_FILE,
-    parse_float,
-    read_lineage_table,
-    read_metrics_table,
-    read_results_columns,
-    read_run_config,
-)
+from ..run.folder import CONFIG_FILE, KEY_COLUMNS, METRICS_FILE, REQUIRED_RESULTS_COLUMNS, RESULTS_FILE
+from ..run.json_files import read_run_config
+from ..run.tables import parse_float, read_lineage_table, read_metrics_table, read_results_columns
 from ..validation import is_int
 
 __all__ = [
@@ -68,7 +59,7 @@ __all__ = [
 #: the file of a figure folder that describes it (written by ``assistrl reproduce``)
 FIGURE_FILE = "figure.json"
 
-#: Columns every ``results.csv`` must have (:data:`assistrl.runfolder.REQUIRED_RESULTS_COLUMNS`).
+#: Columns every ``results.csv`` must have (:data:`assistrl.run.folder.REQUIRED_RESULTS_COLUMNS`).
 RESULT_COLUMNS: tuple[str, ...] = REQUIRED_RESULTS_COLUMNS
 
 PathArg = str | PathLike[str]

@@ -15,14 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..runfolder import (
-    EPISODES_FILE,
-    SELECTION_FILE,
-    parse_float,
-    read_episodes_table,
-    read_lineage_table,
-    read_selection_table,
-)
+from ..run.folder import EPISODES_FILE, SELECTION_FILE
+from ..run.tables import parse_float, read_episodes_table, read_lineage_table, read_selection_table
 from ..schedules.evidence import Evidence, EvidenceWindow, better_on, parent_is_better, rank_members
 from ..schedules.facts import BUILTIN_FACTS, schedule_facts
 from ..schedules.pbt_config import PBTConfig

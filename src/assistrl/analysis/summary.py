@@ -16,7 +16,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..runfolder import EPISODES_FILE
+from ..run.folder import EPISODES_FILE
 from .evidence import Figures
 from .fmt import fmt_ci, fmt_num
 from .io import RunData

@@ -48,7 +48,7 @@ def make_population(cfg: ExperimentConfig, seed: int, members: list[int] | None 
                     num_workers: int | None = None, device: str | None = None) -> Population:
     """A new population of ``cfg`` (its algorithm's population class: PPOPopulation, OffPolicyPopulation
     for ddpg/td3, ...; :mod:`assistrl.algorithms`) seeded with ``seed`` (a run uses
-    :func:`~assistrl.runfolder.population_seed`).
+    :func:`~assistrl.run.folder.population_seed`).
 
     :param members: the ids of the members it holds (default: all of ``cfg.population``); a shard of
         the Ray executor holds a contiguous part

@@ -52,7 +52,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from ..holdpoint import before_hold, hold_named
+from ..run.holdpoint import before_hold, hold_named
 from ..spec import ExperimentConfig
 from ..system import cores_available
 from .shards import Call, ShardedExecutor, shard_sizes

@@ -114,7 +114,7 @@ def paired_p_greater(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.nd
     return float(stdtr(d.size - 1, -mean / (sd / math.sqrt(d.size))))
 
 
-#: the one-sided tests of :class:`PBTConfig` ``test``
+#: the one-sided tests of :class:`~assistrl.schedules.pbt_config.PBTConfig` ``test``
 TESTS = {"paired": paired_p_greater, "welch": welch_p_greater}
 
 

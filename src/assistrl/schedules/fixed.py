@@ -10,7 +10,7 @@ paper's baselines and ablations:
   (Figure 4 holds 0, 1e-4, 1e-3, 1e-2, 0.1 and 1 across 16 members);
 * :class:`Step`: constant, then switched off (Figure 3 switches assist off at iteration 30 of 60);
 * :class:`Linear` and :class:`Exponential`: annealing from a start to an end value;
-* :class:`Replay`: replay a recorded trace, e.g. the schedule PBT found (:func:`assistrl.lineage.lineage_trace`).
+* :class:`Replay`: replay a recorded trace, e.g. the schedule PBT found (:func:`assistrl.run.lineage.lineage_trace`).
 
 Two learn from each member's own results (:attr:`Schedule.learns`): :class:`~assistrl.schedules.adaptive.Adaptive`
 (from its alpha-0 evaluation) and :class:`~assistrl.schedules.handover.Handover` (Jump-Start RL's curriculum:
@@ -23,7 +23,7 @@ A spec names a schedule by its options model in :mod:`assistrl.spec` (the one re
 training (:mod:`assistrl.schedules.pbt`) rather than set in advance. :mod:`assistrl.schedules.curriculum` drives a
 :class:`Schedule` in a run.
 
-:func:`assistrl.lineage.lineage_trace` recovers, from a PBT results table, the alpha schedule that a
+:func:`assistrl.run.lineage.lineage_trace` recovers, from a PBT results table, the alpha schedule that a
 final member's weights actually experienced, which :class:`Replay` replays.
 """
 
@@ -73,7 +73,7 @@ class Schedule:
 
     #: the schedule's name in a spec (set by each named schedule)
     name: ClassVar[str]
-    #: whether it learns from each member's results (:meth:`observe`; :class:`Adaptive` does)
+    #: whether it learns from each member's results (:meth:`observe`; :class:`~assistrl.schedules.adaptive.Adaptive` does)
     learns: ClassVar[bool] = False
 
     def observe(self, iteration: int, member: int, alpha: float, eval_return: float, train_return: float | None = None,

@@ -6,7 +6,7 @@ numbers), the alpha schedule that a final member's weights actually experienced,
 ``cloned_from`` copies backwards; :func:`best_final_member` picks the member to trace (``assistrl
 render`` and the ``replay`` schedule use it). A cell is read as :func:`assistrl.validation.parse_cell`
 reads it, the rule ``results.csv``'s reader uses too. Like :mod:`assistrl.schedules`, this module
-reads no file and knows no torch: the caller hands it the rows (:func:`assistrl.runfolder.read_results_rows`).
+reads no file and knows no torch: the caller hands it the rows (:func:`assistrl.run.tables.read_results_rows`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import math
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from .validation import check_int, is_real, parse_cell
+from ..validation import check_int, is_real, parse_cell
 
 __all__ = ["best_final_member", "lineage_members", "lineage_trace"]
 

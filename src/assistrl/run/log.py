@@ -3,7 +3,7 @@
 :class:`RunLog` holds the rows of ``results.csv``, ``lineage.csv``, ``metrics.csv``, ``episodes.csv`` and
 (under PBT's ``"evidence"`` rule) ``selection.csv`` (those of a resumed run's checkpoint first), writes
 each iteration's rows to TensorBoard, and after every iteration saves ``checkpoint.pt`` and rewrites the
-tables (:mod:`assistrl.runfolder` owns the files).
+tables (:mod:`assistrl.run.folder` owns the files).
 :func:`member_numbers` is one member's results of one iteration, the part of a ``results.csv`` row
 that ``assistrl.tune`` reports to Tune as well.
 """
@@ -15,16 +15,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .runfolder import (
-    CHECKPOINT_FILE,
-    GUIDE_RESULTS_COLUMNS,
-    TB_DIR,
-    final_file,
-    metric_columns,
-    results_columns,
-    save_checkpoint,
-    write_tables,
-)
+from .checkpoint import save_checkpoint
+from .folder import CHECKPOINT_FILE, GUIDE_RESULTS_COLUMNS, TB_DIR, final_file, metric_columns, results_columns
+from .tables import write_tables
 
 __all__ = ["RunLog", "guide_numbers", "member_numbers"]
 
@@ -39,7 +32,7 @@ def member_numbers(stats: Any, ev: Any, m: int) -> dict[str, float | int]:
 
 
 def guide_numbers(stats: Any, m: int) -> dict[str, float | int | None]:
-    """Member ``m``'s columns of a jump-start run (:data:`~assistrl.runfolder.GUIDE_RESULTS_COLUMNS`): the
+    """Member ``m``'s columns of a jump-start run (:data:`~assistrl.run.folder.GUIDE_RESULTS_COLUMNS`): the
     learner's credit and the whole episodes, from the executor's ``IterationStats``."""
     def number(name: str) -> float | None:
         a = getattr(stats, name, None)
