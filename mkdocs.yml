@@ -47,7 +47,7 @@ nav:
   - API reference:
       - api/index.md
       - assistrl: api/assistrl.md
-      - assistrl.spec: api/spec.md
+      - assistrl.spec.config: api/spec.md
       - assistrl.algorithms: api/algorithms.md
       - assistrl.plugins: api/plugins.md
       - assistrl.schedules.pbt: api/pbt.md
@@ -57,7 +57,7 @@ nav:
       - assistrl.run.lineage: api/lineage.md
       - assistrl.assist: api/assist.md
       - assistrl.run.folder: api/runfolder.md
-      - assistrl.experiment: api/experiment.md
+      - assistrl.driver.experiment: api/experiment.md
       - assistrl.executors: api/executors.md
       - assistrl.trainer: api/trainer.md
       - assistrl.analysis: api/analysis.md

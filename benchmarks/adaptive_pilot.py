@@ -32,9 +32,10 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=4000)
     args = ap.parse_args()
 
-    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.driver.experiment import run
     from assistrl.run.folder import CHECKPOINT_FILE, CONFIG_FILE
     from assistrl.run.tables import read_results_table
+    from assistrl.spec.config import ExperimentConfig
 
     last = args.iterations
     window = range(max(0, last - 5), last)

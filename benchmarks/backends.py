@@ -20,7 +20,7 @@ from pathlib import Path
 
 
 def _config(args: argparse.Namespace):
-    from assistrl.experiment import ExperimentConfig
+    from assistrl.spec.config import ExperimentConfig
 
     return ExperimentConfig.from_dict({
         "name": "bench", "env": args.env, "algo": "ppo", "schedule": "pbt", "population": args.population,
@@ -30,7 +30,7 @@ def _config(args: argparse.Namespace):
 
 
 def _timed(args: argparse.Namespace, folder: Path, executor) -> float:
-    from assistrl.experiment import run
+    from assistrl.driver.experiment import run
 
     t = time.perf_counter()
     run(_config(args), folder, progress=False, tensorboard=False, executor=executor)

@@ -3,7 +3,7 @@
     python benchmarks/estimate_cost.py PRESET [PRESET ...] | all  [--precision fp32 bf16] [--shards 2]
                                        [--results docs/results] [--markdown] [--full-iterations N]
 
-For each variant of each preset: the estimate of ``assistrl.costs.estimate`` (the variant's own spec at
+For each variant of each preset: the estimate of ``assistrl.driver.costs.estimate`` (the variant's own spec at
 its paper budget, timed on a cut of about 5% of an iteration's steps after an untimed cut, scaled to
 every iteration and repeat; a jump-start guide's hidden steps run and are timed as they are), once per
 ``--precision`` for an algorithm that has one (DDPG, TD3; PPO runs in fp32 only), and the time its
@@ -41,8 +41,8 @@ def full_estimate(cfg, iterations: int, shards: int | None) -> float:
     """Seconds of the whole variant from ``iterations`` whole iterations timed (the first not counted)."""
     import pandas as pd
 
+    from assistrl.driver.experiment import run
     from assistrl.executors import ExecutorSpec
-    from assistrl.experiment import run
 
     short = cfg.model_copy(update={"iterations": iterations, "repeats": 1})
     with tempfile.TemporaryDirectory() as tmp:
@@ -65,7 +65,7 @@ def main() -> None:
     if args.shards is not None and args.shards < 1:
         ap.error(f"--shards {args.shards}: must be >= 1")
 
-    from assistrl.costs import estimate
+    from assistrl.driver.costs import estimate
     from assistrl.executors import ExecutorSpec
     from assistrl.reproduce import _spec_key, available_presets, preset_configs
     from assistrl.trainer.device import check_precision

@@ -3,7 +3,7 @@
     python benchmarks/logging_overhead.py [--iterations 2] [--rounds 2]
 
 Runs the default experiment's shape (LunarLander-v3 PPO, 16 members, 4,000 steps per member per
-iteration, 10 evaluation episodes) through ``assistrl.experiment.run`` in two settings, alternating
+iteration, 10 evaluation episodes) through ``assistrl.driver.experiment.run`` in two settings, alternating
 A B A B ... in one process so that drift hits both alike:
 
   (A) everything off: no per-minibatch diagnostics (``PPOPopulation.diagnostics = False``), no
@@ -23,8 +23,9 @@ from pathlib import Path
 
 
 def one(iterations: int, diagnostics: bool, folder: Path, seed: int) -> float:
-    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.driver.experiment import run
     from assistrl.run.tables import read_results_rows
+    from assistrl.spec.config import ExperimentConfig
     from assistrl.trainer.ppo import PPOPopulation
 
     PPOPopulation.diagnostics = diagnostics

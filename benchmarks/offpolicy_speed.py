@@ -36,7 +36,7 @@ from throughput import _dims, raw, update_flops
 
 def spec(env: str, population: int, precision: str):
     from assistrl.reproduce import preset_configs
-    from assistrl.spec import ExperimentConfig
+    from assistrl.spec.config import ExperimentConfig
 
     cfg = next(c for c in preset_configs("her-push", "paper") if c.name == "no-assist")
     d = cfg.to_dict()

@@ -66,7 +66,7 @@ def spec_for(task: str, precision: str, seeds: int, iterations: int):
         table["algo"] = algo
     d.update(algo=algo, population=seeds, iterations=iterations, repeats=1, name=f"{task}-{precision}")
     d[algo] = {k: v for k, v in table.items() if k != "algo"}
-    from assistrl.spec import ExperimentConfig
+    from assistrl.spec.config import ExperimentConfig
 
     return ExperimentConfig.from_dict(d)
 
@@ -97,8 +97,8 @@ def main() -> None:
     if args.last < 1:
         ap.error(f"--last {args.last}: must be >= 1")
 
+    from assistrl.driver.experiment import run
     from assistrl.executors import ExecutorSpec
-    from assistrl.experiment import run
     from assistrl.trainer.device import check_precision
 
     try:

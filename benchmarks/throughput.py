@@ -92,7 +92,7 @@ def _own_cpu() -> float:
 def experiment(env_id: str, algo: str, P: int, workers: int):
     """The spec of the measured population: the paper's settings for ``algo`` (PPO: 4,000 steps per member
     per iteration; DDPG/TD3: Figure 6's 1,000), 10 evaluation episodes."""
-    from assistrl.spec import ExperimentConfig
+    from assistrl.spec.config import ExperimentConfig
 
     return ExperimentConfig.from_dict({"env": env_id, "algo": algo, "population": P, "eval_episodes": 10,
                                        "steps_per_iteration": 4000 if algo == "ppo" else 1000,

@@ -13,7 +13,7 @@ each docstring of a loaded package, before it is parsed, so that it renders as i
   definition list (the ``def_list`` extension);
 - the ``::`` that ends a paragraph before a literal block becomes ``:`` (the indented block is code in
   Markdown as it is);
-- a role (``:class:`~assistrl.spec.ExperimentConfig```, ``:func:`run```) becomes a cross-reference when
+- a role (``:class:`~assistrl.spec.config.ExperimentConfig```, ``:func:`run```) becomes a cross-reference when
   its target is an object of the loaded package, looked up from the docstring's scope outwards as
   Sphinx does, and inline code otherwise (``:func:`scipy.stats.bootstrap```). The reference is
   ``optional`` for mkdocs-autorefs: a target the site does not render (a private helper, a module

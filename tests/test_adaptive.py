@@ -8,8 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from assistrl.experiment import ExperimentConfig, run
+from assistrl.driver.experiment import run
 from assistrl.schedules.adaptive import Adaptive
+from assistrl.spec.config import ExperimentConfig
 
 
 def test_bandit_tries_every_arm_then_prefers_the_one_that_made_progress():

@@ -11,7 +11,8 @@ import pytest
 
 import assistrl
 from assistrl.cli import main
-from assistrl.experiment import ExperimentConfig, run
+from assistrl.driver.experiment import run
+from assistrl.spec.config import ExperimentConfig
 
 #: a run of a few seconds: two members, two iterations of 64 steps
 TINY = {"population": 2, "iterations": 2, "steps_per_iteration": 64, "eval_episodes": 1, "num_workers": 0,
@@ -148,7 +149,7 @@ def test_one_train_validates_its_spec_once_and_resume_too(tmp_path, monkeypatch)
     from tiny_specs import PPO
 
     from assistrl.cli import main
-    from assistrl.spec import ExperimentConfig
+    from assistrl.spec.config import ExperimentConfig
 
     calls = []
     real = ExperimentConfig.from_dict.__func__
@@ -166,7 +167,7 @@ def test_one_train_validates_its_spec_once_and_resume_too(tmp_path, monkeypatch)
              "--set", "env_kwargs.max_episode_steps=60", "--quiet", "--no-tensorboard"]
     assert main(["train", *flags, "--out", str(tmp_path / "cli")]) == 0
     assert len(calls) == 1
-    from assistrl.experiment import run
+    from assistrl.driver.experiment import run
 
     run(ExperimentConfig.from_dict(dict(PPO, iterations=3)), tmp_path / "cut", progress=False, tensorboard=False,
         stop_after=1)

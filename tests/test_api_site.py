@@ -17,7 +17,8 @@ from pydantic import Field
 
 from assistrl.algorithms import algorithm, algorithm_names
 from assistrl.schedules.pbt_config import PBTConfig
-from assistrl.spec import _OPTION_CLASSES, ExperimentConfig, HandoverConfig, ScheduleSpec
+from assistrl.spec.config import _OPTION_CLASSES, ExperimentConfig
+from assistrl.spec.schedule import HandoverConfig, ScheduleSpec
 from assistrl.validation import SpecModel
 
 pytest.importorskip("griffe")  # the renderer's one dependency: pip install -e ".[docs]"

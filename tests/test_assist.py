@@ -292,7 +292,8 @@ def test_clamp_compensation_is_refused_by_an_assist_without_it():
 
 
 def test_clamp_compensation_through_env_kwargs_of_a_spec():
-    from assistrl.experiment import ExperimentConfig, check_env
+    from assistrl.driver.experiment import check_env
+    from assistrl.spec.config import ExperimentConfig
 
     ok = ExperimentConfig.from_dict({"env": "LunarLander-v3", "env_kwargs": {"clamp_compensation": False}})
     check_env(ok)

@@ -153,7 +153,8 @@ def _copy_run(src: Path, dst: Path) -> Path:
     ("no-checkpoint", "--restart"),
 ])
 def test_a_damaged_run_folder_is_named_and_left_as_it_is(tmp_path, capsys, damage, needle):
-    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.driver.experiment import run
+    from assistrl.spec.config import ExperimentConfig
 
     out = tmp_path / "run"
     cfg = ExperimentConfig.from_dict(dict(population=2, iterations=3, steps_per_iteration=32, eval_episodes=1,
@@ -391,7 +392,8 @@ def test_a_member_that_goes_nan_fails_alone_and_its_neighbours_are_untouched(tmp
     made-up number), and the other members' rows are exactly those of a run where member 1 is healthy."""
     import pandas as pd
 
-    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.driver.experiment import run
+    from assistrl.spec.config import ExperimentConfig
 
     _register_nan_env()
     tables = {}
@@ -410,7 +412,8 @@ def test_a_member_that_goes_nan_fails_alone_and_its_neighbours_are_untouched(tmp
 def test_pbt_replaces_a_failed_member(tmp_path):
     import pandas as pd
 
-    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.driver.experiment import run
+    from assistrl.spec.config import ExperimentConfig
 
     _register_nan_env()
     # initial alphas log-uniform on [0.3, 1]: some members start poisoned (>= 0.5), some do not
@@ -473,8 +476,8 @@ def test_report_and_plot_of_an_all_nan_run_print_only_their_own_lines(finished_r
 def test_resume_names_the_hand_edited_rows_it_rewrites(tmp_path, capsys):
     import pandas as pd
 
-    from assistrl.experiment import run
-    from assistrl.spec import ExperimentConfig
+    from assistrl.driver.experiment import run
+    from assistrl.spec.config import ExperimentConfig
 
     out = tmp_path / "run"
     spec = dict(population=2, iterations=3, steps_per_iteration=32, eval_episodes=1, num_workers=0,
@@ -498,8 +501,8 @@ def test_resume_names_the_hand_edited_rows_it_rewrites(tmp_path, capsys):
 
 
 def _stopped_evidence_run(out):
-    from assistrl.experiment import run
-    from assistrl.spec import ExperimentConfig
+    from assistrl.driver.experiment import run
+    from assistrl.spec.config import ExperimentConfig
 
     spec = dict(population=4, iterations=4, steps_per_iteration=32, eval_episodes=4, num_workers=0,
                 schedule="pbt", pbt={"selection": "evidence"}, env_kwargs={"max_episode_steps": 50},

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from assistrl.costs import CostEstimate, cut_spec, estimate
+from assistrl.driver.costs import CostEstimate, cut_spec, estimate
 from assistrl.reproduce import preset_configs, reproduce
-from assistrl.spec import ExperimentConfig
+from assistrl.spec.config import ExperimentConfig
 
 PPO = {"population": 2, "iterations": 7, "repeats": 2, "steps_per_iteration": 640, "eval_episodes": 3,
        "num_workers": 0, "env_kwargs": {"max_episode_steps": 40},

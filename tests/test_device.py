@@ -15,9 +15,10 @@ import pytest
 import torch
 
 from assistrl.cli import main
-from assistrl.experiment import ExperimentConfig, run
+from assistrl.driver.experiment import run
 from assistrl.reproduce import _spec_key
 from assistrl.run.checkpoint import load_checkpoint, save_checkpoint
+from assistrl.spec.config import ExperimentConfig
 from assistrl.trainer import OffPolicyConfig, OffPolicyPopulation, PPOConfig, PPOPopulation
 from assistrl.trainer.device import check_device_name, resolve_device
 

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from assistrl.experiment import ExperimentConfig, run
+from assistrl.driver.experiment import run
 from assistrl.run.folder import metric_columns
+from assistrl.spec.config import ExperimentConfig
 from assistrl.trainer import PPOConfig, PPOPopulation
 from assistrl.trainer.ppo import PPO_METRICS
 

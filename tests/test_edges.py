@@ -246,7 +246,7 @@ def test_ray_init_is_asked_for_a_local_ray_unless_a_cluster_is_named(monkeypatch
     from types import SimpleNamespace
 
     from assistrl.executors import ray as ray_executor
-    from assistrl.spec import ExperimentConfig
+    from assistrl.spec.config import ExperimentConfig
 
     class Stop(Exception):
         pass

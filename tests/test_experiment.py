@@ -14,7 +14,10 @@ import pytest
 from holding import start_held
 
 from assistrl.cli import main
-from assistrl.experiment import COLUMNS, ExperimentConfig, load_config, run
+from assistrl.driver.experiment import run
+from assistrl.run.folder import RESULTS_COLUMNS
+from assistrl.spec.config import ExperimentConfig
+from assistrl.spec.files import load_config
 
 # short episodes keep the tests fast: an untrained lander can hover for the full 1000 steps
 TINY = dict(population=4, iterations=4, steps_per_iteration=64, eval_episodes=2, num_workers=0,
@@ -35,7 +38,7 @@ def test_run_folder_has_one_row_per_repeat_iteration_member(tmp_path):
     cfg = ExperimentConfig.from_dict({**TINY, "repeats": 2})
     out = run(cfg, tmp_path / "run", progress=False)
     rows = _rows(out)
-    assert list(rows[0]) == COLUMNS
+    assert list(rows[0]) == RESULTS_COLUMNS
     keys = [(int(r["repeat"]), int(r["iteration"]), int(r["member"])) for r in rows]
     assert sorted(keys) == [(r, i, m) for r in range(2) for i in range(4) for m in range(4)]
     assert [int(r["env_steps"]) for r in rows if r["member"] == "0" and r["repeat"] == "0"] == [64, 128, 192, 256]

@@ -20,7 +20,8 @@ from assistrl.assist import unregister_assist
 from assistrl.cli import main
 from assistrl.schedules.curriculum import Curriculum
 from assistrl.schedules.facts import ScheduleFacts
-from assistrl.spec import ScheduleSpec, register_schedule, unregister_schedule
+from assistrl.spec.config import register_schedule, unregister_schedule
+from assistrl.spec.schedule import ScheduleSpec
 from assistrl.trainer import OnPolicyPopulation, Population, Rollout
 from assistrl.trainer.config import AlgoConfig, HiddenSizes
 
@@ -231,8 +232,8 @@ def halving():
 
 @pytest.mark.slow
 def test_a_schedule_learner_from_outside_sets_alpha_resumes_and_reads_back(halving, tmp_path):
-    from assistrl.experiment import run
-    from assistrl.spec import ExperimentConfig
+    from assistrl.driver.experiment import run
+    from assistrl.spec.config import ExperimentConfig
 
     spec = dict(schedule="halving", halving_start=0.4, halving_factor=4.0, population=2, iterations=4,
                 steps_per_iteration=64, eval_episodes=2, num_workers=0, env_kwargs={"max_episode_steps": 40},
@@ -297,14 +298,14 @@ def test_a_built_in_cannot_be_replaced_or_removed(call, needle):
 
 
 def test_a_built_in_schedule_cannot_be_replaced():
-    from assistrl.spec import PBTOptions
+    from assistrl.spec.schedule import PBTOptions
 
     class MyPBT(PBTOptions):
         pass
 
     with pytest.raises(ValueError, match="schedule = 'pbt' is built in and cannot be replaced"):
         register_schedule(MyPBT, overwrite=True)
-    from assistrl.spec import _OPTION_CLASSES
+    from assistrl.spec.config import _OPTION_CLASSES
 
     assert _OPTION_CLASSES["pbt"] is PBTOptions
 
@@ -414,8 +415,8 @@ REINFORCE = Algorithm(name="reinforce", config=ReinforceConfig, population=Reinf
 def test_an_algorithm_on_the_on_policy_base_writes_only_its_action_and_update(tmp_path):
     """The base steps the environments, counts the steps, keeps the rollout and records the update's
     diagnostics: a run of it is resumed exactly and read back as a built-in's."""
-    from assistrl.experiment import run
-    from assistrl.spec import ExperimentConfig
+    from assistrl.driver.experiment import run
+    from assistrl.spec.config import ExperimentConfig
 
     register_algorithm(REINFORCE, overwrite=True)
     try:

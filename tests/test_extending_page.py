@@ -14,11 +14,11 @@ import pandas as pd
 import pytest
 
 import assistrl
-from assistrl import spec
 from assistrl.algorithms import algorithm_names, unregister_algorithm
 from assistrl.assist import unregister_assist
 from assistrl.schedules.facts import schedule_facts
-from assistrl.spec import unregister_schedule
+from assistrl.spec import config
+from assistrl.spec.config import unregister_schedule
 
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "extending.md"
 
@@ -113,7 +113,7 @@ def test_the_pages_algorithm_trains_and_reads_back(door, tmp_path):
 
 
 def test_the_pages_schedule_sets_alpha_and_reads_back(door, tmp_path):
-    _not_taken("halving" in spec.SCHEDULES, "halving")
+    _not_taken("halving" in config.SCHEDULES, "halving")
     try:
         door("A schedule")
         assert schedule_facts("halving").alpha_plot == "members"

@@ -135,7 +135,7 @@ def _register_poisoned_env() -> None:
 
 
 def test_pbt_replaces_every_failed_member_and_never_clones_one(tmp_path):
-    from assistrl.experiment import run
+    from assistrl.driver.experiment import run
 
     _register_poisoned_env()
     spec = dict(env="PoisonedPole-v1", population=8, iterations=4, steps_per_iteration=64, eval_episodes=1,

@@ -248,7 +248,8 @@ def test_ppo_never_sees_the_guides_steps():
 def test_a_run_under_a_guide_resumes_exactly(tmp_path, algo):
     """PBT moves the share between iterations while episodes run on, and a hidden jump-start (PPO) acts
     inside resets: a run stopped and resumed writes the tables of the run left alone."""
-    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.driver.experiment import run
+    from assistrl.spec.config import ExperimentConfig
 
     opts = ({"td3": {"num_envs": 2, "learning_starts": 16, "batch_size": 8, "hidden_sizes": [8]}} if algo == "td3"
             else {"ppo": {"num_envs": 2, "num_minibatches": 2, "update_epochs": 1, "hidden_sizes": [8]}})

@@ -157,7 +157,7 @@ def test_config_json_records_the_replay_action_that_ran(figure, variant):
 
     from assistrl.reproduce import _spec_key, preset_configs
     from assistrl.run.json_files import read_run_config
-    from assistrl.spec import ExperimentConfig
+    from assistrl.spec.config import ExperimentConfig
 
     path = Path(__file__).parents[1] / "docs" / "results" / figure / variant / "config.json"
     recorded = read_run_config(path)
@@ -174,7 +174,7 @@ def test_config_json_records_the_replay_action_that_ran(figure, variant):
 
 @pytest.mark.parametrize("env_kwargs,want", [({"mode": "blend"}, "executed"), ({}, "policy")])
 def test_the_replay_action_left_to_the_environment_is_resolved(env_kwargs, want):
-    from assistrl.spec import ExperimentConfig
+    from assistrl.spec.config import ExperimentConfig
 
     cfg = ExperimentConfig.from_dict({"env": "FetchPush-v4", "algo": "ddpg", "schedule": "none",
                                       "env_kwargs": env_kwargs})
@@ -189,9 +189,10 @@ def test_a_run_whose_files_recorded_replay_action_none_resumes(tmp_path):
     the one it trained with), and trains on as the run left alone."""
     import json
 
-    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.driver.experiment import run
     from assistrl.run.checkpoint import load_checkpoint, save_checkpoint
     from assistrl.run.folder import CHECKPOINT_FILE, CONFIG_FILE
+    from assistrl.spec.config import ExperimentConfig
 
     spec = {"env": "FetchPush-v4", "algo": "td3", "population": 2, "iterations": 3, "steps_per_iteration": 16,
             "eval_episodes": 1, "num_workers": 0, "schedule": "constant", "alpha": [0.5],

@@ -11,12 +11,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from assistrl.experiment import ExperimentConfig, run
+from assistrl.driver.experiment import run
 from assistrl.schedules.curriculum import HandoverPBTCurriculum, ScheduleCurriculum
 from assistrl.schedules.fixed import Schedule
 from assistrl.schedules.handover import Handover
 from assistrl.schedules.pbt import PBT
 from assistrl.schedules.pbt_config import PBTConfig
+from assistrl.spec.config import ExperimentConfig
 
 
 def _feed(h: Handover, member: int, successes: list[float], start: int = 0) -> list[int]:

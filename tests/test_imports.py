@@ -3,6 +3,8 @@ the analysis never reaches the trainer, and the schedules and PBT stay pure (no 
 
 The graph is read from the source with :mod:`ast`, so it counts every import a module can make:
 module-level ones and those inside functions, relative ones resolved against the importing module.
+An import under ``if TYPE_CHECKING:`` is never made (the type checker alone reads it: an options model
+of ``spec.schedule`` names ``spec.config.ExperimentConfig`` in its signatures), so it is no edge.
 """
 
 from __future__ import annotations
@@ -49,7 +51,11 @@ def _imports(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
         if target and target != name:
             found.add(target)
 
+    typing_only = {id(n) for block in ast.walk(tree) if isinstance(block, ast.If)
+                   and "TYPE_CHECKING" in ast.unparse(block.test) for stmt in block.body for n in ast.walk(stmt)}
     for node in ast.walk(tree):
+        if id(node) in typing_only:
+            continue
         if isinstance(node, ast.Import):
             for alias in node.names:
                 if alias.name.split(".")[0] == PACKAGE:
@@ -130,15 +136,15 @@ def test_find_cycle_reports_a_cycle():
 
 
 def test_relative_imports_resolve():
-    assert _resolve("assistrl.executors.ray", False, 2, "experiment") == "assistrl.experiment"
+    assert _resolve("assistrl.executors.ray", False, 2, "spec") == "assistrl.spec"
     assert _resolve("assistrl.executors", True, 1, "local") == "assistrl.executors.local"
     assert _resolve("assistrl.executors.ray", False, 1, None) == "assistrl.executors"
 
 
 def test_graph_sees_module_and_function_level_imports():
     graph = import_graph()
-    assert "assistrl.run.folder" in graph["assistrl.experiment"]  # module level, relative
-    assert "assistrl.trainer.vec_env" in graph["assistrl.experiment"]  # inside check_env
+    assert "assistrl.run.folder" in graph["assistrl.driver.experiment"]  # module level, relative
+    assert "assistrl.trainer.vec_env" in graph["assistrl.driver.experiment"]  # inside check_env
 
 
 def test_no_import_cycles():
@@ -155,7 +161,7 @@ def test_analysis_never_imports_the_trainer():
 
 
 #: package modules that read or write files; the schedules and PBT must not need them
-FILE_IO_MODULES = {"assistrl.run.folder", "assistrl.analysis.io", "assistrl.run.tblog", "assistrl.experiment",
+FILE_IO_MODULES = {"assistrl.run.folder", "assistrl.analysis.io", "assistrl.run.tblog", "assistrl.driver.experiment",
                    "assistrl.reproduce"}
 
 

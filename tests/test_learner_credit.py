@@ -173,7 +173,8 @@ def _header(path: Path) -> list[str]:
 
 
 def test_results_csv_has_the_learners_columns_under_a_jump_start_only(tmp_path):
-    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.driver.experiment import run
+    from assistrl.spec.config import ExperimentConfig
 
     base = {"env": "FetchPush-v4", "algo": "td3", "population": 2, "iterations": 1, "steps_per_iteration": 50,
             "eval_episodes": 1, "num_workers": 0, "schedule": "constant", "alpha": [0.9],

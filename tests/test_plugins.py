@@ -83,7 +83,7 @@ def test_a_plugin_named_with_import_is_recorded_and_resumed_in_a_fresh_process(t
     # the same run stopped after one iteration, then resumed by a fresh process that names no plugin
     cut = tmp_path / "cut"
     _run([], site, tmp_path, code=(
-        "import json, sys; import assistrl_pendulum; from assistrl.experiment import run, ExperimentConfig; "
+        "import json, sys; import assistrl_pendulum; from assistrl.driver.experiment import run, ExperimentConfig; "
         f"cfg = ExperimentConfig.from_dict(json.load(open({str(out / 'config.json')!r})), recorded=True); "
         f"run(cfg, {str(cut)!r}, progress=False, tensorboard=False, stop_after=1)"))
     _run(["train", "--resume", str(cut), "--quiet", "--no-tensorboard"], site, tmp_path)
@@ -91,7 +91,7 @@ def test_a_plugin_named_with_import_is_recorded_and_resumed_in_a_fresh_process(t
     assert rows(cut) == rows(out)
     # two spawn shards (what device=cuda uses) import the plugin from the spec they are sent
     _run([], site, tmp_path, code=(
-        "import json; from assistrl.spec import ExperimentConfig; "
+        "import json; from assistrl.spec.config import ExperimentConfig; "
         "from assistrl.executors.process import ProcessExecutor; "
         f"cfg = ExperimentConfig.from_dict(json.load(open({str(out / 'config.json')!r})), recorded=True); "
         "ex = ProcessExecutor(cfg, 0, shards=2, start_method='spawn'); "

@@ -138,7 +138,7 @@ def test_bf16_is_recorded_and_resumes_exactly(has_bf16, tmp_path):
                                                      "precision": "bf16"})
     straight = assistrl.train(spec, tmp_path / "straight", progress=False, tensorboard=False)
     assert json.loads((tmp_path / "straight" / "config.json").read_text())["td3"]["precision"] == "bf16"
-    from assistrl.experiment import run
+    from assistrl.driver.experiment import run
 
     run(spec, tmp_path / "cut", progress=False, tensorboard=False, stop_after=1)
     run(None, tmp_path / "cut", resume=True, progress=False, tensorboard=False)

@@ -19,9 +19,10 @@ from holding import start_held
 from tiny_specs import DDPG, PPO
 
 from assistrl.cli import main
+from assistrl.driver.experiment import run
 from assistrl.executors import ExecutorSpec
 from assistrl.executors.local import make_population
-from assistrl.experiment import ExperimentConfig, run
+from assistrl.spec.config import ExperimentConfig
 
 ray = pytest.importorskip("ray", reason="Ray is not installed: pip install 'assistrl[ray]' (the test extra has it)")
 

@@ -197,7 +197,7 @@ def test_every_committed_evidence_copy_replays_as_decided_by_evidence():
 
 
 def test_a_recorded_pbt_table_reads_as_the_trainer_that_wrote_it_had_it():
-    from assistrl.spec import recorded_pbt
+    from assistrl.spec.schedule import recorded_pbt
 
     assert recorded_pbt({"pbt": {"selection": "evidence"}, "eval_episodes": 10}).evidence_window == 1
     assert recorded_pbt({"pbt": {"selection": "evidence", "evidence_window": 3}}).evidence_window == 3

@@ -203,8 +203,9 @@ def test_unknown_figure_and_budget_are_refused(capsys):
 
 @pytest.mark.slow
 def test_render_writes_a_gif_of_the_best_member(tmp_path):
-    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.driver.experiment import run
     from assistrl.render import render_run
+    from assistrl.spec.config import ExperimentConfig
 
     cfg = ExperimentConfig.from_dict({**TINY, "population": 2, "env_kwargs": {"max_episode_steps": 60},
                                       "schedule": "none"})
@@ -215,7 +216,7 @@ def test_render_writes_a_gif_of_the_best_member(tmp_path):
 
 
 def test_a_resumed_variant_reports_its_checkpointed_training_time(tmp_path):
-    from assistrl.experiment import run
+    from assistrl.driver.experiment import run
     from assistrl.run.tables import read_results_rows
 
     overrides = {**TINY, "iterations": 3, "env_kwargs": {"max_episode_steps": 100}}
@@ -232,7 +233,7 @@ def test_a_resumed_variant_reports_its_checkpointed_training_time(tmp_path):
 
 def test_an_interrupted_reproduce_records_the_commit_that_trained_its_iterations(tmp_path, monkeypatch):
     """A reproduce stopped by SIGTERM mid-variant keeps in figure.json which code made the rows it left."""
-    import assistrl.experiment as experiment
+    import assistrl.driver.experiment as experiment
     import assistrl.reproduce as rep
 
     overrides = {**TINY, "iterations": 3, "env_kwargs": {"max_episode_steps": 100}}
@@ -327,7 +328,7 @@ def test_an_ablation_gets_the_claim_of_its_figure_in_the_report(tmp_path):
 
 
 def test_an_ablation_folder_holding_another_reading_is_refused(tmp_path):
-    from assistrl.experiment import run
+    from assistrl.driver.experiment import run
     from assistrl.run.tables import read_results_rows
 
     overrides = {**TINY, "env_kwargs": {"max_episode_steps": 100}}

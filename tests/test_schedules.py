@@ -51,7 +51,7 @@ def test_a_decay_reaches_its_end_at_iteration_decay_iterations():
     """The documented rule: alpha is ``end`` from iteration ``iterations`` (the ramp) on, so a run of ``n``
     iterations trains its last at ``end`` with a ramp of ``n - 1``, and one step above it with the default
     ramp of ``n``."""
-    from assistrl.spec import ExperimentConfig
+    from assistrl.spec.config import ExperimentConfig
 
     assert Linear(1.0, 0.0, iterations=5)(5) == 0.0 and Linear(1.0, 0.0, iterations=5)(4) > 0.0
     assert Exponential(1.0, 0.0, iterations=5)(5) == 0.0
@@ -152,7 +152,7 @@ def test_bad_call_arguments_are_refused(iteration, member, match):
 
 
 def test_every_built_in_schedule_is_registered_once_in_the_spec():
-    from assistrl.spec import SCHEDULES
+    from assistrl.spec.config import SCHEDULES
 
     assert SCHEDULES == ("none", "constant", "step", "linear", "exponential", "pbt", "pbt-no-assist", "replay",
                          "adaptive")

@@ -327,9 +327,9 @@ def test_a_windowed_run_is_replayed_as_it_ran_and_damaged_evidence_is_named(tmp_
 
 @pytest.mark.slow
 def test_an_evidence_run_is_the_same_resumed_and_on_two_shards(tmp_path):
+    from assistrl.driver.experiment import run
     from assistrl.executors import ExecutorSpec
-    from assistrl.experiment import run
-    from assistrl.spec import ExperimentConfig
+    from assistrl.spec.config import ExperimentConfig
 
     spec = dict(env="FetchReach-v4", population=4, iterations=4, steps_per_iteration=100, eval_episodes=4,
                 num_workers=0, pbt={"high": 10.0, "selection": "evidence"},
@@ -345,7 +345,7 @@ def test_an_evidence_run_is_the_same_resumed_and_on_two_shards(tmp_path):
 
 
 def test_the_default_rule_is_evidence_with_enough_episodes_and_a_recorded_spec_keeps_its_own():
-    from assistrl.spec import ExperimentConfig
+    from assistrl.spec.config import ExperimentConfig
 
     assert ExperimentConfig().pbt.selection == "evidence"  # what `assistrl train` runs (claim E1 held)
     assert ExperimentConfig(eval_episodes=3).pbt.selection == "paper"  # too few episodes to rank and test

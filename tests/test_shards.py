@@ -13,10 +13,11 @@ import torch
 from tiny_specs import DDPG, PPO
 
 from assistrl.cli import main
+from assistrl.driver.experiment import run
 from assistrl.executors import ExecutorSpec, make_executor
 from assistrl.executors.process import ProcessExecutor, ShardDied
-from assistrl.experiment import ExperimentConfig, run
 from assistrl.run.checkpoint import load_checkpoint
+from assistrl.spec.config import ExperimentConfig
 
 
 def _table(out: Path) -> pd.DataFrame:

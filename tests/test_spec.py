@@ -12,7 +12,9 @@ from assistrl.cli import build_parser, main
 from assistrl.reproduce import _spec_key, preset_configs
 from assistrl.run.json_files import read_run_config
 from assistrl.schedules.pbt_config import PBTConfig
-from assistrl.spec import DEFAULT_SELECTION, OPTION_KEYS, SCHEDULES, ExperimentConfig, schedules_using, spec_flags
+from assistrl.spec.config import OPTION_KEYS, SCHEDULES, ExperimentConfig, schedules_using
+from assistrl.spec.flags import spec_flags
+from assistrl.spec.schedule import DEFAULT_SELECTION
 
 REPO = Path(__file__).resolve().parents[1]
 

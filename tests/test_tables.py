@@ -121,8 +121,9 @@ def _table(out: Path, name: str) -> list[dict]:
 
 @pytest.mark.parametrize("damage", ["results-cut-last-row", "results-missing-column", "metrics-not-a-number"])
 def test_resume_rewrites_damaged_tables_from_the_checkpoint(tmp_path, capsys, pbt_run, damage):
-    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.driver.experiment import run
     from assistrl.run.json_files import read_run_config
+    from assistrl.spec.config import ExperimentConfig
 
     cfg = ExperimentConfig.from_dict(read_run_config(pbt_run), recorded=True)
     cut = tmp_path / "cut"

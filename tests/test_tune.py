@@ -212,7 +212,7 @@ def test_bad_specs_and_configs_are_refused():
         at.make_trainable({**TINY, "schedule": "pbt"})
     with pytest.raises(ValueError, match="ppo_typo|unknown key"):
         at.make_trainable({**TINY, "ppo_typo": 1})
-    from assistrl.experiment import ExperimentConfig
+    from assistrl.spec.config import ExperimentConfig
 
     with pytest.raises(ValueError, match="population = 16 is not allowed"):
         at.base_spec(ExperimentConfig())  # the dataclass's defaults are assistrl train's: 16 members, PBT

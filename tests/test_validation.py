@@ -15,7 +15,8 @@ import pytest
 
 import assistrl
 from assistrl.cli import main
-from assistrl.experiment import ExperimentConfig, run
+from assistrl.driver.experiment import run
+from assistrl.spec.config import ExperimentConfig
 from assistrl.validation import SpecError, check_alpha, check_int, check_real
 
 TINY = dict(population=2, iterations=2, steps_per_iteration=32, eval_episodes=1, num_workers=0,

@@ -114,7 +114,8 @@ def test_a_run_folder_removed_mid_run_is_named(tmp_path, capsys, monkeypatch):
 
 
 def test_stale_temporary_files_are_removed_at_the_next_start(tmp_path, reference):
-    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.driver.experiment import run
+    from assistrl.spec.config import ExperimentConfig
 
     out = tmp_path / "run"
     assert main(["train", *FLAGS, "--no-tensorboard", "--out", str(out), "--iterations", "4"]) == 0

@@ -69,8 +69,8 @@ __all__ = [
 
 #: what ``assistrl.<name>`` imports when first used, and from where (the trainer, pandas and the spec's
 #: models stay unimported until a run is trained, read or extended)
-_LAZY = {"Member": "api", "Run": "api", "load": "api", "resume": "api", "train": "api", "Curriculum": "curriculum",
-         "ScheduleSpec": "spec", "register_schedule": "spec"}
+_LAZY = {"Member": "api", "Run": "api", "load": "api", "resume": "api", "train": "api",
+         "Curriculum": "schedules.curriculum", "ScheduleSpec": "spec.schedule", "register_schedule": "spec.config"}
 
 
 def __getattr__(name: str) -> object:

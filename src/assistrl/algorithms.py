@@ -211,13 +211,13 @@ COMMON_METRICS = ("episodes", "episode_length", "steps_per_s")
 _KEY_COLUMNS = ("repeat", "iteration", "member")
 
 #: what gives the names an algorithm cannot take: the spec's fields and every registered schedule's options
-#: (``assistrl.spec`` sets it when it is imported, :func:`reserve_names_from`, so the list is the spec's own)
+#: (``assistrl.spec.config`` sets it when it is imported, :func:`reserve_names_from`, so the list is the spec's own)
 _RESERVED_SOURCE: Any = None
 
 
 def reserve_names_from(source: Any) -> None:
     """Let ``source()`` (the set of the spec's field names and schedule options) name what an algorithm
-    cannot be called; ``assistrl.spec`` calls it once."""
+    cannot be called; ``assistrl.spec.config`` calls it once."""
     global _RESERVED_SOURCE
     _RESERVED_SOURCE = source
 

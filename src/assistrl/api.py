@@ -1,6 +1,6 @@
 """The Python API: train a spec and read the run folder it leaves, as ``assistrl train`` does.
 
-:func:`train` takes the spec the command line takes (an :class:`~assistrl.spec.ExperimentConfig`, a
+:func:`train` takes the spec the command line takes (an :class:`~assistrl.spec.config.ExperimentConfig`, a
 dict, a TOML file, or nothing for the defaults) with fields on top, validates it in the same place,
 trains, and returns a :class:`Run`; :func:`load` opens a run folder, finished or not. Every refusal
 and failure is an :class:`~assistrl.errors.AssistRLError` carrying the one line the command line
@@ -39,7 +39,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
     from .executors import ExecutorSpec
-    from .spec import ExperimentConfig
+    from .spec.config import ExperimentConfig
 
 __all__ = ["Member", "Run", "default_out", "load", "resolve_spec", "resume", "train"]
 
@@ -65,7 +65,8 @@ def resolve_spec(spec_or_path: ExperimentConfig | Mapping[str, Any] | str | os.P
     """The validated spec: ``spec_or_path`` (a spec, a flat dict as a spec file holds it, a TOML file, or
     None for the defaults) with ``fields`` merged on top as ``assistrl train``'s flags and ``--set``
     are (tables key by key: ``ppo={"learning_rate": 1e-3}`` changes one hyperparameter)."""
-    from .spec import ExperimentConfig, load_config, merge_overrides
+    from .spec.config import ExperimentConfig
+    from .spec.files import load_config, merge_overrides
 
     if isinstance(spec_or_path, ExperimentConfig):
         if not fields:
@@ -108,7 +109,7 @@ def train(spec_or_path: ExperimentConfig | Mapping[str, Any] | str | os.PathLike
     except ValueError as exc:
         raise AssistRLError(str(exc)) from None
     try:
-        from .experiment import run
+        from .driver.experiment import run
 
         cfg = resolve_spec(spec_or_path, **fields)
         folder = default_out(cfg) if folder is None else folder
@@ -141,7 +142,7 @@ def resume(path: str | os.PathLike[str], *, progress: bool = True, tensorboard: 
     try:
         folder = check_run_path(path, "path")
         _check_flags(progress=progress, tensorboard=tensorboard, restart=restart)
-        from .experiment import run
+        from .driver.experiment import run
 
         run(None, folder, resume=True, progress=progress, tensorboard=tensorboard, executor=executor,
             device=device, restart=restart)
@@ -166,7 +167,7 @@ def load(path: str | os.PathLike[str]) -> Run:
     """
     from .run.folder import CONFIG_FILE
     from .run.json_files import read_run_config
-    from .spec import ExperimentConfig
+    from .spec.config import ExperimentConfig
 
     folder = Path(path)
     try:

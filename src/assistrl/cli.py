@@ -77,19 +77,15 @@ def _train_overrides(args: argparse.Namespace, file_algo: str | None = None) -> 
 
 def _default_algo() -> str:
     """The algorithm a spec that names none trains with (the default of its ``algo`` field)."""
-    from .spec import ExperimentConfig
+    from .spec.config import ExperimentConfig
 
     return str(ExperimentConfig.model_fields["algo"].default)
 
 
 def train_config(args: argparse.Namespace):
     """The validated spec of ``assistrl train``: the ``--config`` file (if any) with the flags on top."""
-    from .experiment import (
-        ExperimentConfig,
-        load_config,
-        merge_overrides,
-        read_config_file,
-    )
+    from .spec.config import ExperimentConfig
+    from .spec.files import load_config, merge_overrides, read_config_file
 
     if args.config:
         file_algo = read_config_file(args.config).get("algo")
@@ -262,7 +258,7 @@ def _add_train(sub) -> None:
     p.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
     p.add_argument("--out", help="run folder (default runs/NAME-ENV-TIME)")
     _add_import(p)
-    from .spec import spec_flags
+    from .spec.flags import spec_flags
 
     _SPEC_FLAGS[:] = spec_flags()
     groups = {"spec": p}

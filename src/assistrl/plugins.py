@@ -1,7 +1,7 @@
 """Extensions found in every process a run uses: plugin modules and the entry points that name them.
 
 An extension (an algorithm, a schedule, an assisted environment) registers itself when its module is
-imported (:func:`assistrl.register_algorithm`, :func:`assistrl.spec.register_schedule`,
+imported (:func:`assistrl.register_algorithm`, :func:`assistrl.spec.config.register_schedule`,
 :func:`assistrl.register_assist`). Two routes bring such a module into a process:
 
 * **Entry points.** A package that declares, in its ``pyproject.toml``,

@@ -14,12 +14,12 @@ from typing import Any
 import numpy as np
 
 from .executors.local import make_population
-from .experiment import ExperimentConfig
 from .run.checkpoint import load_checkpoint
 from .run.folder import CHECKPOINT_FILE, CONFIG_FILE, final_file
 from .run.json_files import read_run_config
 from .run.lineage import best_final_member
 from .run.tables import read_results_rows
+from .spec.config import ExperimentConfig
 from .trainer.vec_env import flatten_obs
 from .validation import check_int
 

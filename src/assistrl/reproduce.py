@@ -30,13 +30,15 @@ import time
 from pathlib import Path
 from typing import Any, cast
 
+from .driver.experiment import run
 from .executors import ExecutorSpec
-from .experiment import ExperimentConfig, merge_overrides, read_config_file, run
-from .preset_files import has_preset, read_preset
 from .run.atomic import atomic_write_text
 from .run.folder import CHECKPOINT_FILE, CONFIG_FILE, final_file
 from .run.json_files import read_run_config, write_run_config
 from .run.tables import read_results_rows
+from .spec.config import ExperimentConfig
+from .spec.files import merge_overrides, read_config_file
+from .spec.presets import has_preset, read_preset
 from .system import cores_available
 
 __all__ = ["ABLATIONS", "ATTRIBUTION_RUNS", "BUDGETS", "EVIDENCE_RERUNS", "FIGURES", "HANDOVER_RUNS", "PRESETS",
@@ -204,7 +206,7 @@ def _print_estimate(run_dir: Path, cfg: ExperimentConfig, executor: ExecutorSpec
     """Print the estimated wall time of the iterations ``run_dir`` has left to train (stderr), if ``enabled``."""
     if not enabled:
         return
-    from .costs import estimate
+    from .driver.costs import estimate
 
     try:
         done = len(read_results_rows(run_dir)) // cfg.population
@@ -232,7 +234,7 @@ def reproduce(figure: str, budget: str = "paper", out: str | Path = "runs", prog
     """Run every variant of ``figure`` (skipping finished ones), then plot and report; returns the folder.
 
     :param estimate: before a variant trains, print (stderr) its estimated wall time on this machine,
-        from a timed cut of its own spec on ``executor`` (:func:`assistrl.costs.estimate`; ``assistrl
+        from a timed cut of its own spec on ``executor`` (:func:`assistrl.driver.costs.estimate`; ``assistrl
         reproduce --budget paper`` does, unless ``--no-estimate``)
 
     :param executor: where the variants train (e.g. ``ExecutorSpec(shards=2)``); the numbers do not depend

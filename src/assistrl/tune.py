@@ -2,7 +2,7 @@
 
 This module is for Ray Tune users who want Tune's schedulers (``PopulationBasedTraining``, ``PB2``,
 ASHA, ...) and search algorithms over the assist level ``alpha``. :func:`make_trainable` turns an
-:class:`~assistrl.experiment.ExperimentConfig` (the *base spec*: environment, algorithm and its
+:class:`~assistrl.spec.config.ExperimentConfig` (the *base spec*: environment, algorithm and its
 options, budgets, seed) into a function trainable that trains **one member**: every Tune trial is a
 population of one, its ``alpha`` taken from the trial's config. You write the ``Tuner``: the number
 of trials (``num_samples``), the scheduler, the search space, the resources and the storage are
@@ -92,11 +92,12 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from .driver.experiment import check_env
 from .executors import load_executor_state
 from .executors.local import make_population
-from .experiment import ExperimentConfig, check_env
 from .run.folder import population_seed
 from .run.log import member_numbers
+from .spec.config import ExperimentConfig
 from .validation import check_alpha, check_int, check_real, is_real
 
 __all__ = ["METRICS", "STATE_FILE", "base_spec", "clip_alpha", "load_population", "make_trainable", "member_of_trial",
@@ -215,7 +216,7 @@ def trial_alpha(config: Mapping, cfg: ExperimentConfig) -> float:
     """The alpha a trial's ``config`` asks for (``alpha``, or ``10 ** log10_alpha``), validated
     against the environment's largest alpha; unknown keys are refused.
 
-    >>> from assistrl.experiment import ExperimentConfig
+    >>> from assistrl.spec.config import ExperimentConfig
     >>> cfg = ExperimentConfig(population=1, schedule="none")
     >>> trial_alpha({"alpha": 0.01, "member": 3}, cfg), trial_alpha({"log10_alpha": -2}, cfg)
     (0.01, 0.01)

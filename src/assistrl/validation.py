@@ -1,6 +1,6 @@
 """The typed base of every part of the experiment spec, and the one-line messages of its errors.
 
-Every part of a spec (:class:`~assistrl.spec.ExperimentConfig`, each schedule's options,
+Every part of a spec (:class:`~assistrl.spec.config.ExperimentConfig`, each schedule's options,
 :class:`~assistrl.schedules.pbt_config.PBTConfig`, :class:`~assistrl.trainer.ppo.PPOConfig`,
 :class:`~assistrl.trainer.offpolicy.OffPolicyConfig`) is a :class:`SpecModel`: a pydantic model
 that refuses unknown keys and values of the wrong type (``strict``: the string ``"False"`` is not a

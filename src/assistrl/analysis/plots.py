@@ -44,8 +44,8 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from ..preset_files import read_preset
 from ..schedules.facts import schedule_facts
+from ..spec.presets import read_preset
 from .io import PathArg, RunData, group_by_figure, load_metrics, load_runs
 from .stats import (
     GROUPED_SCHEDULES,

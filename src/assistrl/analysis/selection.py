@@ -20,7 +20,7 @@ from ..run.tables import parse_float, read_episodes_table, read_lineage_table, r
 from ..schedules.evidence import Evidence, EvidenceWindow, better_on, parent_is_better, rank_members
 from ..schedules.facts import BUILTIN_FACTS, schedule_facts
 from ..schedules.pbt_config import PBTConfig
-from ..spec import recorded_pbt
+from ..spec.schedule import recorded_pbt
 from .io import RunData
 
 __all__ = ["PBT_SCHEDULES", "SelectionSignal", "exploit_quantiles", "selection_signal"]

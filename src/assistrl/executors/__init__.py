@@ -1,4 +1,4 @@
-"""Executors: where a population's members train. One driver loop (``assistrl.experiment``) runs over any.
+"""Executors: where a population's members train. One driver loop (``assistrl.driver.experiment``) runs over any.
 
 The driver makes every decision (the schedule's alphas, PBT's exploit and explore, the checkpoints); an
 executor only does what it is told, for all members at once:
@@ -36,7 +36,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any, Protocol
 
-from ..spec import ExperimentConfig
+from ..spec.config import ExperimentConfig
 from ..validation import check_int, check_real
 from .shards import shard_sizes
 

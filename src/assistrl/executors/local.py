@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from ..spec import ExperimentConfig
+from ..spec.config import ExperimentConfig
 from ..system import cores_available
 
 if TYPE_CHECKING:

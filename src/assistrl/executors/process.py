@@ -69,7 +69,7 @@ def _serve(conn: Any, cfg_dict: dict[str, Any], seed: int, members: list[int], n
     try:
         import torch
 
-        from ..spec import ExperimentConfig
+        from ..spec.config import ExperimentConfig
         from .local import make_population
 
         torch.set_num_threads(1)
@@ -109,7 +109,7 @@ def _portable(exc: BaseException) -> BaseException:
 class ProcessExecutor(ShardedExecutor):
     """The members of ``cfg`` on ``shards`` processes of this machine (see the module docstring).
 
-    :param cfg: the experiment spec (an :class:`~assistrl.spec.ExperimentConfig`)
+    :param cfg: the experiment spec (an :class:`~assistrl.spec.config.ExperimentConfig`)
     :param seed: the population's seed (``runfolder.population_seed(cfg.seed, repeat)``)
     :param shards: the number of shard processes ``K`` (2 to ``cfg.population``)
     :param num_workers: environment worker processes per shard (default: the cores beyond one per shard,

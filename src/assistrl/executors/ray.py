@@ -1,7 +1,7 @@
 """The Ray executor: ``K`` Ray actors, each a stacked population of a contiguous shard of the members.
 
 Ray Core only (``ray.remote`` actors and the object store; no Tune). The driver loop in
-``assistrl.experiment`` is the same as for a local run and makes every decision; this executor fans
+``assistrl.driver.experiment`` is the same as for a local run and makes every decision; this executor fans
 each call out to the shards and gathers their answers in member order:
 
 * ``train_iteration`` and ``evaluate`` run on every shard at once; the per-member arrays come back
@@ -53,7 +53,7 @@ from types import FrameType
 from typing import Any
 
 from ..run.holdpoint import before_hold, hold_named
-from ..spec import ExperimentConfig
+from ..spec.config import ExperimentConfig
 from ..system import cores_available
 from .shards import Call, ShardedExecutor, shard_sizes
 
@@ -366,7 +366,7 @@ class ShardActor:
 class RayExecutor(ShardedExecutor):
     """The members of ``cfg`` on ``actors`` Ray actors (see the module docstring).
 
-    :param cfg: the experiment spec (an :class:`~assistrl.spec.ExperimentConfig`)
+    :param cfg: the experiment spec (an :class:`~assistrl.spec.config.ExperimentConfig`)
     :param seed: the population's seed (``runfolder.population_seed(cfg.seed, repeat)``)
     :param actors: number of actors ``K`` (1 to ``cfg.population``)
     :param cpus_per_actor: CPUs each actor reserves; its torch threads and, when above 1, its env workers

@@ -1,6 +1,6 @@
 """The run folder: what one run leaves on disk, and the one module that writes and reads it.
 
-:func:`assistrl.experiment.run` writes a *run folder*, whichever executor trains the members
+:func:`assistrl.driver.experiment.run` writes a *run folder*, whichever executor trains the members
 (``assistrl.executors``):
 
 ``config.json`` (:data:`CONFIG_FILE`)

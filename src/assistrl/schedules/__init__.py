@@ -13,7 +13,7 @@
 =================  ====================================================================================
 
 Each is pure seeded logic: no torch, no files, no process. The package imports only
-:mod:`assistrl.validation`; the spec (:mod:`assistrl.spec`) names each schedule by an options model that
+:mod:`assistrl.validation`; the spec (:mod:`assistrl.spec.config`) names each schedule by an options model that
 builds its curriculum, and the driver, the executors and the analysis import it, never the other way.
 Inside, ``fixed`` and ``pbt_config`` import nothing of the package, ``adaptive`` and ``handover`` import
 ``fixed``, ``pbt`` imports ``evidence`` and ``pbt_config``, and ``curriculum`` imports the schedules and

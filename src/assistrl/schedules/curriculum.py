@@ -5,8 +5,8 @@ after training and the alpha-0 evaluation it decides which members take another 
 (:meth:`~Curriculum.decide`, PBT's exploits) and learns from the results
 (:meth:`~Curriculum.observe`). A fixed schedule (``constant``, ``step``, ...), a schedule that learns
 from each member's own history (``adaptive``) and PBT are three kinds of the same thing, so the driver
-(:mod:`assistrl.experiment`) has one path for all of them: a schedule's options model builds its
-curriculum (``build_curriculum`` in :mod:`assistrl.spec`), and a schedule a user registers brings its
+(:mod:`assistrl.driver.experiment`) has one path for all of them: a schedule's options model builds its
+curriculum (``build_curriculum`` in :mod:`assistrl.spec.config`), and a schedule a user registers brings its
 own (CONTRIBUTING.md, "Extending assistrl").
 
 :class:`ScheduleCurriculum` drives a :class:`~assistrl.schedules.fixed.Schedule` (and feeds one that learns,

@@ -1,6 +1,6 @@
 """What the rest of the package needs to know of a schedule, kept with the schedule registry.
 
-Each schedule (``assistrl.spec.register_schedule``; the built-ins are registered the same way) has
+Each schedule (``assistrl.spec.config.register_schedule``; the built-ins are registered the same way) has
 :class:`ScheduleFacts`: whether it learns from its members' results, whether PBT's exploit selects
 its members, how its alpha is plotted, and whether the report groups its members by the alpha they
 were given. The plots, the statistics, the selection signal and the spec read them here, so a new

@@ -18,8 +18,8 @@ from the learner's own success at its stage).
 
 Everywhere a value may be a sequence, member ``i`` gets ``values[i % len(values)]``.
 
-A spec names a schedule by its options model in :mod:`assistrl.spec` (the one registry of schedules,
-:func:`assistrl.spec.register_schedule`); ``pbt`` and ``pbt-no-assist`` are learned by population based
+A spec names a schedule by its options model in :mod:`assistrl.spec.config` (the one registry of schedules,
+:func:`assistrl.spec.config.register_schedule`); ``pbt`` and ``pbt-no-assist`` are learned by population based
 training (:mod:`assistrl.schedules.pbt`) rather than set in advance. :mod:`assistrl.schedules.curriculum` drives a
 :class:`Schedule` in a run.
 
@@ -67,7 +67,7 @@ class Schedule:
     """Base class: ``schedule(iteration, member=0) -> alpha``.
 
     Subclasses implement :meth:`value`; :meth:`__call__` validates the arguments first. A subclass
-    sets :attr:`name`; a spec's ``schedule = "<name>"`` is an options model in :mod:`assistrl.spec` that
+    sets :attr:`name`; a spec's ``schedule = "<name>"`` is an options model in :mod:`assistrl.spec.config` that
     builds it.
     """
 

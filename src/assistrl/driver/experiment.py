@@ -1,10 +1,9 @@
-"""An experiment: a spec, the run loop over the population, and the run folder it leaves.
+"""An experiment: the run loop over the population, from a spec to the run folder it leaves.
 
-``ExperimentConfig`` is the whole spec (a TOML file, CLI flags, or Python); :func:`run` executes it and
-writes a *run folder* (``config.json``, ``results.csv``, ``lineage.csv``, ``metrics.csv``, ``tb/``,
+:class:`~assistrl.spec.config.ExperimentConfig` is the whole spec (a TOML file, CLI flags, or Python);
+:func:`run` executes it and writes a *run folder* (``config.json``, ``results.csv``, ``lineage.csv``, ``metrics.csv``, ``tb/``,
 ``checkpoint.pt``, ``final_repeat{r}.pt``): :mod:`assistrl.run.folder` owns that folder, and its docstring
-says what each file holds. This module keeps :data:`COLUMNS` as another name of
-:data:`~assistrl.run.folder.RESULTS_COLUMNS`.
+says what each file holds.
 
 Resume: ``run(..., resume=True)`` (``assistrl train --resume RUN_DIR``) reloads ``checkpoint.pt`` and
 continues. Each iteration is a pure function of the checkpointed state (the running training
@@ -27,46 +26,32 @@ from typing import Any
 
 import numpy as np
 
-from .executors import Executor, ExecutorSpec, load_executor_state, make_executor
-from .executors.local import auto_workers
-from .run.atomic import remove_stale_temporaries
-from .run.checkpoint import load_checkpoint
-from .run.folder import (
+from ..executors import Executor, ExecutorSpec, load_executor_state, make_executor
+from ..executors.local import auto_workers
+from ..run.atomic import remove_stale_temporaries
+from ..run.checkpoint import load_checkpoint
+from ..run.folder import (
     CHECKPOINT_FILE,
     CONFIG_FILE,
     EPISODES_FILE,
     LINEAGE_FILE,
     LOCK_FILE,
     METRICS_FILE,
-    RESULTS_COLUMNS,
     RESULTS_FILE,
     SELECTION_FILE,
     check_run_path,
     population_seed,
     run_files_in,
 )
-from .run.holdpoint import check_hold, hold_point
-from .run.json_files import read_backend, read_run_config, write_backend, write_run_config
-from .run.lock import lock_run_folder
-from .run.log import RunLog
-from .run.tables import check_tables, read_results_rows, write_tables
-from .schedules.curriculum import Curriculum
-from .spec import (
-    SCHEDULES,
-    ExperimentConfig,
-    PBTSection,
-    load_config,
-    merge_overrides,
-    read_config_file,
-    resolve_recorded,
-)
+from ..run.holdpoint import check_hold, hold_point
+from ..run.json_files import read_backend, read_run_config, write_backend, write_run_config
+from ..run.lock import lock_run_folder
+from ..run.log import RunLog
+from ..run.tables import check_tables, read_results_rows, write_tables
+from ..schedules.curriculum import Curriculum
+from ..spec.config import ExperimentConfig, resolve_recorded
 
-__all__ = ["COLUMNS", "ExperimentConfig", "PBTSection", "check_env", "load_config", "merge_overrides",
-           "open_run_folder", "read_config_file", "run", "SCHEDULES"]
-
-#: the columns of ``results.csv``: another name of :data:`assistrl.run.folder.RESULTS_COLUMNS`, which is
-#: the definition
-COLUMNS = RESULTS_COLUMNS
+__all__ = ["check_env", "open_run_folder", "run"]
 
 
 def open_run_folder(cfg: ExperimentConfig | None, out: Path, resume: bool,
@@ -120,7 +105,7 @@ def check_env(cfg: ExperimentConfig) -> None:
     the environment are refused before a run folder exists, with the value named."""
     import gymnasium as gym
 
-    from .assist import env_facts, make
+    from ..assist import env_facts, make
 
     try:
         env = make(cfg.env, **cfg.env_kwargs)
@@ -131,7 +116,7 @@ def check_env(cfg: ExperimentConfig) -> None:
         raise ValueError(f"env_kwargs = {cfg.env_kwargs!r} is not accepted by {cfg.env}: {exc}{own}") from None
     try:
         cfg.algorithm.check(cfg.algo_config(), env)
-        from .trainer.vec_env import obs_dim_of
+        from ..trainer.vec_env import obs_dim_of
 
         act: Any = env.action_space  # gymnasium types a space's shape as optional
         act_dim = int(np.prod(act.shape)) if isinstance(act, gym.spaces.Box) else 1
@@ -156,7 +141,7 @@ def estimate_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim:
     out = cfg.algorithm.estimate_memory(cfg, acfg, obs_dim, act_dim, goal_dim)
     P, N, E = cfg.population, acfg.num_envs, cfg.eval_episodes
     workers = auto_workers(cfg, N)
-    from .assist import env_facts
+    from ..assist import env_facts
 
     env_mb = env_facts(cfg.env).memory_mb  # one instance (EnvFacts.memory_mb, given at registration)
     out["environments"] = (P * (N + E) * env_mb + 2 * workers * WORKER_MEMORY_MB) * 2**20
@@ -166,7 +151,7 @@ def estimate_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim:
 def check_memory(cfg: ExperimentConfig, obs_dim: int, act_dim: int, goal_dim: int = 0) -> None:
     """Refuse, with the numbers, a spec whose estimated memory (:func:`estimate_memory`) exceeds what the
     machine has available, before anything is allocated."""
-    from .system import available_memory_bytes
+    from ..system import available_memory_bytes
 
     avail = available_memory_bytes()
     if avail is None:
@@ -228,7 +213,7 @@ def run(cfg: ExperimentConfig | Mapping[str, Any] | None, out_dir: str | os.Path
         check_env(cfg)
         _check_device(cfg.device if device is None else device, executor, cfg)
     if executor.backend == "ray":  # Ray installed, and the cluster there, before any file is touched
-        from .executors.ray import check_address, check_resources, require_ray
+        from ..executors.ray import check_address, check_resources, require_ray
 
         require_ray()
         check_address(executor.address)
@@ -320,7 +305,7 @@ def _say_edited_rows(out: Path, state: dict) -> None:
     """Say, one line per table, which rows of an intact table differ from the checkpoint's (edited by hand,
     or written by another run) and how many rows beyond the checkpoint's it holds: the next checkpoint
     rewrites every table from ``checkpoint.pt``, so those edits and rows are replaced or dropped."""
-    from .run.tables import rows_to_csv
+    from ..run.tables import rows_to_csv
 
     for name, key in _CHECKPOINTED_TABLES:
         path = out / name
@@ -476,7 +461,7 @@ def _check_device(device: str, executor: ExecutorSpec, cfg: ExperimentConfig) ->
     """Refuse, in one line, a device name that is not one, a GPU this machine does not have, or an
     algorithm's ``precision`` that this machine's device would emulate (a Ray cluster's GPUs and CPUs are
     asked by its actors, on the cluster, as every population asks when it is built)."""
-    from .trainer.device import check_device_name, check_precision, resolve_device
+    from ..trainer.device import check_device_name, check_precision, resolve_device
 
     if executor.backend == "ray":
         check_device_name(device)

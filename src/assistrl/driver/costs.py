@@ -29,8 +29,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from .executors import ExecutorSpec
-    from .spec import ExperimentConfig
+    from ..executors import ExecutorSpec
+    from ..spec.config import ExperimentConfig
 
 __all__ = ["CostEstimate", "cut_spec", "estimate"]
 
@@ -70,7 +70,7 @@ def cut_spec(cfg: ExperimentConfig, fraction: float = CUT) -> ExperimentConfig:
     and (off-policy) learning from the first step. The steps are the largest multiple of the algorithm's
     ``num_envs`` at or under ``fraction x steps_per_iteration`` that its options accept (at least
     ``num_envs``): PPO's minibatches must fit too, with two samples each at least."""
-    from .spec import ExperimentConfig
+    from ..spec.config import ExperimentConfig
 
     d = cfg.to_dict()
     table = dict(d.get(cfg.algo) or {})
@@ -101,7 +101,7 @@ def estimate(cfg: ExperimentConfig, executor: ExecutorSpec | None = None, iterat
     """The estimated wall time of ``cfg`` on ``executor`` (of its ``iterations_left`` iterations, over every
     repeat, for a run that is partly done; default all of them), from a timed cut of its own spec (the
     module's docstring)."""
-    from .executors import make_executor
+    from ..executors import make_executor
 
     cut = cut_spec(cfg, fraction)
     plan = cut.make_curriculum(0)
