@@ -47,17 +47,13 @@ nav:
   - API reference:
       - api/index.md
       - assistrl: api/assistrl.md
-      - assistrl.spec.config: api/spec.md
+      - assistrl.spec: api/spec.md
       - assistrl.algorithms: api/algorithms.md
       - assistrl.plugins: api/plugins.md
-      - assistrl.schedules.pbt: api/pbt.md
       - assistrl.schedules: api/schedules.md
-      - assistrl.schedules.curriculum: api/curriculum.md
-      - assistrl.schedules.facts: api/schedule_facts.md
-      - assistrl.run.lineage: api/lineage.md
       - assistrl.assist: api/assist.md
-      - assistrl.run.folder: api/runfolder.md
-      - assistrl.driver.experiment: api/experiment.md
+      - assistrl.run: api/run.md
+      - assistrl.driver: api/driver.md
       - assistrl.executors: api/executors.md
       - assistrl.trainer: api/trainer.md
       - assistrl.analysis: api/analysis.md

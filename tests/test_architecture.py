@@ -1,7 +1,7 @@
 """The package's layers (``docs/architecture.md``): every part of ``src/assistrl`` imports only parts of
 the layers below its own, and the page's table is the import graph as the code has it.
 
-A *part* is a top-level module (``spec``, ``runfolder``) or subpackage (``trainer``, ``analysis``) of
+A *part* is a top-level module (``validation``, ``cli``) or subpackage (``spec``, ``run``, ``analysis``) of
 ``assistrl``, or ``assistrl`` itself (its ``__init__.py``, the public namespace); imports inside a part
 are its own business. The graph is read from the sources with :mod:`ast`, never by importing them:
 
@@ -33,14 +33,14 @@ PAGE = ROOT / "docs" / "architecture.md"
 #: the layers, lowest first: a part may import the parts of the layers below its own, never one of its own
 #: layer or above (docs/architecture.md explains each)
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("validation", "schedule_facts", "plugins", "system", "holdpoint", "tblog", "preset_files"),
-    ("assist", "schedules", "pbt", "lineage"),
-    ("trainer", "curriculum"),
+    ("validation", "plugins", "system"),
+    ("assist", "schedules"),
+    ("trainer",),
     ("algorithms",),
-    ("runfolder",),
-    ("spec", "runlog"),
+    ("run",),
+    ("spec",),
     ("executors", "analysis"),
-    ("experiment", "errors", "costs"),
+    ("driver", "errors"),
     ("api", "render", "reproduce", "tune", "sb3"),
     ("assistrl", "cli"),
 )
@@ -172,8 +172,8 @@ def test_every_part_has_one_layer():
 
 def test_the_graph_is_read_from_every_kind_of_import():
     edges = {(i.source, i.target, i.at_import) for i in GRAPH}
-    assert ("experiment", "executors", True) in edges  # module level
-    assert ("errors", "runfolder", False) in edges and ("errors", "runfolder", True) not in edges  # in a function
+    assert ("driver", "executors", True) in edges  # module level
+    assert ("errors", "run", False) in edges and ("errors", "run", True) not in edges  # in a function
     assert ("algorithms", "trainer", False) in edges  # by name: "assistrl.trainer.ppo:PPOConfig"
     assert ("assistrl", "api", False) in edges  # the namespace's lazy names
     assert any(i.source == "api" and i.target == "executors" and not i.at_import for i in GRAPH)  # TYPE_CHECKING
@@ -221,7 +221,6 @@ def test_the_pages_table_is_the_import_graph():
     assert not wrong, f"docs/architecture.md's table differs from the code for: {wrong}"
 
 
-@pytest.mark.parametrize("part", ["validation", "schedule_facts", "plugins", "system", "holdpoint", "tblog",
-                                  "preset_files"])
+@pytest.mark.parametrize("part", ["validation", "plugins", "system"])
 def test_the_lowest_layer_imports_nothing_of_the_package(part):
     assert not [i for i in GRAPH if i.source == part]
