@@ -29,8 +29,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Algorithm", "algorithm", "algorithm_names", "builtin_algorithms", "register_algorithm",
-           "unregister_algorithm"]
+__all__ = ["DEFAULT_ALGORITHM", "Algorithm", "algorithm", "algorithm_names", "builtin_algorithms",
+           "register_algorithm", "unregister_algorithm"]
+
+#: the algorithm of a spec that names none (``algo``)
+DEFAULT_ALGORITHM = "ppo"
 
 
 def _resolve(target: Any) -> Any:
@@ -205,9 +208,9 @@ def algorithm(name: str) -> Algorithm:
 
 
 #: diagnostics every algorithm reports: training episodes finished, their mean length, and the
-#: population's training steps per second of the iteration (``metrics.csv``, runfolder.py)
+#: population's training steps per second of the iteration (``metrics.csv``, run/folder.py)
 COMMON_METRICS = ("episodes", "episode_length", "steps_per_s")
-#: the columns ``metrics.csv`` keys its rows by (runfolder.KEY_COLUMNS): no algorithm's metric may take them
+#: the columns ``metrics.csv`` keys its rows by (run.folder.KEY_COLUMNS): no algorithm's metric may take them
 _KEY_COLUMNS = ("repeat", "iteration", "member")
 
 #: what gives the names an algorithm cannot take: the spec's fields and every registered schedule's options
@@ -231,7 +234,8 @@ _OFFPOLICY_DIAGNOSTICS = (("critic_loss", "critic loss"), ("q_mean", "mean Q(s, 
 
 def _builtins() -> list[Algorithm]:
     ppo = Algorithm(
-        name="ppo", config="assistrl.trainer.ppo:PPOConfig", population="assistrl.trainer.ppo:PPOPopulation",
+        name=DEFAULT_ALGORITHM, config="assistrl.trainer.ppo:PPOConfig",
+        population="assistrl.trainer.ppo:PPOPopulation",
         metrics="assistrl.trainer.ppo:PPO_METRICS",
         diagnostics=(("approx_kl", "approx KL"), ("entropy", "policy entropy"),
                      ("explained_variance", "explained variance")),

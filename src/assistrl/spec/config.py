@@ -7,10 +7,11 @@
 
 **Shape.** On disk and on the command line the spec is flat (``schedule = "step"``, ``alpha = [...]``,
 ``step_until = 30``, ``[pbt]``, ``[ppo]``). Inside, the schedule and its options are one
-:class:`~assistrl.spec.schedule.ScheduleSpec`, the options model registered for ``schedule`` (:func:`register_schedule`; the
-built-in ones are :data:`~assistrl.spec.schedule.ScheduleOptions`): each schedule declares exactly the options it uses
-(:class:`~assistrl.spec.schedule.StepOptions` has ``alpha`` and ``step_until``, :class:`~assistrl.spec.schedule.PBTOptions` has ``pbt``, ...), so an
-option the chosen schedule would ignore is refused, naming the schedules that use it. Each builds the
+:class:`~assistrl.spec.schedule.ScheduleSpec`, the options model registered for ``schedule`` (:func:`register_schedule`;
+the built-in ones are :data:`~assistrl.spec.schedule.ScheduleOptions`): each schedule declares exactly the options it
+uses (:class:`~assistrl.spec.schedule.StepOptions` has ``alpha`` and ``step_until``,
+:class:`~assistrl.spec.schedule.PBTOptions` has ``pbt``, ...), so an option the chosen schedule would ignore is refused,
+naming the schedules that use it. Each builds the
 :class:`~assistrl.schedules.curriculum.Curriculum` that sets alpha in a run (``build_curriculum``).
 The algorithm is chosen by ``algo``; its table (``[ppo]``, ``[ddpg]`` or ``[td3]``) is validated by
 that algorithm's config (:class:`~assistrl.trainer.ppo.PPOConfig`,
@@ -41,7 +42,14 @@ from typing import Any, Literal, cast
 
 from pydantic import Field, PrivateAttr, field_validator, model_validator
 
-from ..algorithms import Algorithm, algorithm, algorithm_names, builtin_algorithms, reserve_names_from
+from ..algorithms import (
+    DEFAULT_ALGORITHM,
+    Algorithm,
+    algorithm,
+    algorithm_names,
+    builtin_algorithms,
+    reserve_names_from,
+)
 from ..assist import assisted_env_ids
 from ..assist.core import is_builtin_env
 from ..schedules.curriculum import Curriculum
@@ -99,7 +107,8 @@ def register_schedule(options: type[ScheduleSpec], *, overwrite: bool = False) -
     """Make the schedule whose options model is ``options`` one a spec can name (``schedule = "<name>"``,
     its options flat keys of the spec).
 
-    :param options: a :class:`~assistrl.spec.schedule.ScheduleSpec` subclass with ``schedule: Literal["<name>"] = "<name>"``
+    :param options: a :class:`~assistrl.spec.schedule.ScheduleSpec` subclass with
+        ``schedule: Literal["<name>"] = "<name>"``
     :param overwrite: replace a schedule of the same name instead of raising ``ValueError``
     """
     if not (isinstance(options, type) and issubclass(options, ScheduleSpec)):
@@ -210,7 +219,7 @@ class ExperimentConfig(SpecModel):
     env: str = Field("LunarLander-v3", description="environment id with an assist (see `assistrl envs`)")
     env_kwargs: dict[str, Any] = Field({}, description="keyword arguments of the environment, e.g. {continuous = true}",
                                        json_schema_extra={"flag": None})
-    algo: str = Field("ppo", description="the learning algorithm: ppo, ddpg, td3, or one registered with "
+    algo: str = Field(DEFAULT_ALGORITHM, description="the learning algorithm: ppo, ddpg, td3, or one registered with "
                       "assistrl.register_algorithm")
     options: ScheduleSpec = Field(default_factory=PBTOptions, description="the schedule of alpha and its options")
     population: int = Field(16, ge=1, description="members trained side by side")
