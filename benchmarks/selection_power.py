@@ -5,7 +5,8 @@
 
 **Pairs.** One bottom-quantile member and the parent drawn for it, evaluated at alpha 0 from shared
 starting states, ``--episodes`` episodes per member and iteration, over ``window`` iterations without a
-copy; the test is :class:`assistrl.schedules.evidence.EvidenceWindow` ``.pooled`` then :func:`assistrl.schedules.evidence.better_on`, as
+copy; the test is :class:`assistrl.schedules.evidence.EvidenceWindow` ``.pooled`` then
+:func:`assistrl.schedules.evidence.better_on`, as
 :meth:`assistrl.schedules.pbt.PBT.step` calls them (level 0.05, the paired test). ``window = 1`` is the rule
 without a window: the current iteration's test half alone. Two kinds of episode:
 

@@ -1,4 +1,4 @@
-"""Start a run that holds still at a known iteration (``ASSISTRL_HOLD``, src/assistrl/holdpoint.py), and
+"""Start a run that holds still at a known iteration (``ASSISTRL_HOLD``, src/assistrl/run/holdpoint.py), and
 wait for it to say it holds: the tests that kill or interrupt a run act on that event, never after a
 sleep or a poll of its files, so they pass on a machine of any speed. A held run also says so on stderr,
 in one line naming ASSISTRL_HOLD (:func:`without_hold_line` leaves it out of what a test reads)."""

@@ -144,7 +144,7 @@ def test_reproduce_help_names_every_preset():
 
 
 def test_one_train_validates_its_spec_once_and_resume_too(tmp_path, monkeypatch):
-    """The one gate (experiment.run): a spec is checked once per command, from the API and the CLI, for
+    """The one gate (driver.experiment.run): a spec is checked once per command, from the API and the CLI, for
     a new run and for a resume (``assistrl.resume``)."""
     from tiny_specs import PPO
 

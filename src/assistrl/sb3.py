@@ -67,7 +67,7 @@ class AlphaScheduleCallback(BaseCallback):
         if steps_per_iteration is not None:
             steps_per_iteration = check_int("steps_per_iteration", steps_per_iteration, minimum=1)
         eval_episodes = check_int("eval_episodes", eval_episodes, minimum=1)
-        learns = bool(getattr(schedule, "learns", False))  # a Schedule that learns (assistrl.schedules.adaptive.Adaptive)
+        learns = bool(getattr(schedule, "learns", False))  # a Schedule that learns (schedules.adaptive.Adaptive)
         if learns and eval_env is None:
             raise ValueError(f"{type(schedule).__name__} learns from evaluations without assist: pass eval_env= "
                              "(e.g. assistrl.make(env_id)) so the callback can evaluate after every rollout")

@@ -21,7 +21,7 @@ number is (a spec part turns numpy values into Python ones first, :func:`plain`)
     alpha = nan is not allowed: must be a finite number >= 0
 
 This module sits below everything that declares a spec part (it imports nothing of assistrl), so
-``pbt.py`` and ``trainer/`` can use it without knowing about experiments.
+``schedules/`` and ``trainer/`` can use it without knowing about experiments.
 """
 
 from __future__ import annotations

@@ -190,9 +190,10 @@ def _tied(steps: set[tuple[int, int]], evidence: dict[tuple[int, int], Evidence]
 
 def _evidence_signal(run: RunData, cfg: PBTConfig) -> SelectionSignal:
     """The :class:`SelectionSignal` of a run of the evidence rule: its ``selection.csv`` decisions, each copy
-    replayed with :func:`~assistrl.schedules.evidence.parent_is_better` on the test half (:meth:`~assistrl.schedules.evidence.Evidence.halves`)
-    of the ``episodes.csv`` rows of its step, or, under ``pbt.evidence_window`` above 1, on the episodes the
-    window pooled (:class:`~assistrl.schedules.evidence.EvidenceWindow`, rebuilt from ``episodes.csv`` and the copies
+    replayed with :func:`~assistrl.schedules.evidence.parent_is_better` on the test half
+    (:meth:`~assistrl.schedules.evidence.Evidence.halves`) of the ``episodes.csv`` rows of its step, or, under
+    ``pbt.evidence_window`` above 1, on the episodes the window pooled
+    (:class:`~assistrl.schedules.evidence.EvidenceWindow`, rebuilt from ``episodes.csv`` and the copies
     ``selection.csv`` records). A copy whose episodes ``episodes.csv`` lacks is counted as not replayed,
     never as decided by index."""
     table = read_selection_table(run.path)

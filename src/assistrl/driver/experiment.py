@@ -1,7 +1,8 @@
 """An experiment: the run loop over the population, from a spec to the run folder it leaves.
 
 :class:`~assistrl.spec.config.ExperimentConfig` is the whole spec (a TOML file, CLI flags, or Python);
-:func:`run` executes it and writes a *run folder* (``config.json``, ``results.csv``, ``lineage.csv``, ``metrics.csv``, ``tb/``,
+:func:`run` executes it and writes a *run folder* (``config.json``, ``results.csv``, ``lineage.csv``, ``metrics.csv``,
+``tb/``,
 ``checkpoint.pt``, ``final_repeat{r}.pt``): :mod:`assistrl.run.folder` owns that folder, and its docstring
 says what each file holds.
 
@@ -417,7 +418,7 @@ class _Driver:
         alphas = plan.alphas(i)
         pop.set_alphas(alphas)
         stats = pop.train_iteration()
-        hold_point(repeat, i)  # a no-op unless ASSISTRL_HOLD asks for one (holdpoint.py)
+        hold_point(repeat, i)  # a no-op unless ASSISTRL_HOLD asks for one (run/holdpoint.py)
         ev = pop.evaluate(seed_key=i)
         wall = time.perf_counter() - wall0
         failed = failed_members(stats, ev)

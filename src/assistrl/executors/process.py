@@ -110,7 +110,7 @@ class ProcessExecutor(ShardedExecutor):
     """The members of ``cfg`` on ``shards`` processes of this machine (see the module docstring).
 
     :param cfg: the experiment spec (an :class:`~assistrl.spec.config.ExperimentConfig`)
-    :param seed: the population's seed (``runfolder.population_seed(cfg.seed, repeat)``)
+    :param seed: the population's seed (``run.folder.population_seed(cfg.seed, repeat)``)
     :param shards: the number of shard processes ``K`` (2 to ``cfg.population``)
     :param num_workers: environment worker processes per shard (default: the cores beyond one per shard,
         shared out, when a shard has at least 8 environments; else 0, stepping in the shard's process)

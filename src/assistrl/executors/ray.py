@@ -367,7 +367,7 @@ class RayExecutor(ShardedExecutor):
     """The members of ``cfg`` on ``actors`` Ray actors (see the module docstring).
 
     :param cfg: the experiment spec (an :class:`~assistrl.spec.config.ExperimentConfig`)
-    :param seed: the population's seed (``runfolder.population_seed(cfg.seed, repeat)``)
+    :param seed: the population's seed (``run.folder.population_seed(cfg.seed, repeat)``)
     :param actors: number of actors ``K`` (1 to ``cfg.population``)
     :param cpus_per_actor: CPUs each actor reserves; its torch threads and, when above 1, its env workers
     :param address: a Ray cluster to join (``HOST:PORT`` or ``"auto"``); None: the one ``RAY_ADDRESS``
@@ -401,7 +401,7 @@ class RayExecutor(ShardedExecutor):
                 _stop_reaper()
                 raise
             _STARTED_RAY = True
-            hold_named("ray-started")  # a no-op unless ASSISTRL_HOLD asks for it (holdpoint.py)
+            hold_named("ray-started")  # a no-op unless ASSISTRL_HOLD asks for it (run/holdpoint.py)
         total = float(ray.cluster_resources().get("CPU", cores_available()))
         #: CPUs each actor reserves (default: the cluster's CPUs shared evenly, possibly a fraction)
         self.cpus = float(cpus_per_actor) if cpus_per_actor else total / actors

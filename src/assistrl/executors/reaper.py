@@ -15,7 +15,7 @@ The driver starts the watchdog before ``ray.init``, so Ray's agents are watched 
 moment; in its first :data:`FAST_S` seconds, while Ray starts, the watchdog looks every
 :data:`FAST_POLL_S` seconds. A line ``scan`` on the watchdog's standard input makes it look at once and
 answer ``seen N`` (the Ray processes it would end) on its standard output: :func:`scan` is how a driver
-makes sure its watchdog knows every process Ray has started so far (``holdpoint.py`` calls it before a
+makes sure its watchdog knows every process Ray has started so far (``run/holdpoint.py`` calls it before a
 hold). The end of its standard input tells it that the driver may be gone, and it looks at once.
 
 Linux only (it reads ``/proc``); elsewhere :func:`start_reaper` starts nothing. It imports nothing but

@@ -51,8 +51,8 @@ def remove_stale_temporaries(out: Path) -> list[str]:
     """Remove the temporary files (:func:`temporary_name`) of run folder ``out`` that a process killed in
     the middle of a write left behind; the names removed.
 
-    Call it holding the folder's lock (:func:`~assistrl.run.lock.lock_run_folder`): no other process writes the folder then,
-    so every temporary file in it is stale, whichever process wrote it.
+    Call it holding the folder's lock (:func:`~assistrl.run.lock.lock_run_folder`): no other process writes the folder
+    then, so every temporary file in it is stale, whichever process wrote it.
     """
     out = Path(out)
     removed = []

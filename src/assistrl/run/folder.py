@@ -57,20 +57,22 @@
 ``.lock`` (:data:`LOCK_FILE`)
     the lock of the process writing the folder (:func:`~assistrl.run.lock.lock_run_folder`).
 
-Every file is written to a temporary name and renamed into place (:func:`~assistrl.run.atomic.atomic_write_bytes`), so no
-reader, and no crash, ever sees half a file; checkpoints hold only tensors and plain containers and
+Every file is written to a temporary name and renamed into place (:func:`~assistrl.run.atomic.atomic_write_bytes`), so
+no reader, and no crash, ever sees half a file; checkpoints hold only tensors and plain containers and
 are loaded with ``torch.load(..., weights_only=True)``.
 
-Writing: :func:`~assistrl.run.json_files.write_run_config`, :func:`~assistrl.run.tables.write_tables` (``results.csv``, ``lineage.csv``,
-``metrics.csv``), :func:`~assistrl.run.checkpoint.save_checkpoint`. Reading: :func:`~assistrl.run.tables.read_results_table` is the one reader of
-``results.csv`` (every cell as the text written); :func:`~assistrl.run.tables.read_results_rows` (dicts of strings) and
-:func:`~assistrl.run.tables.read_results_columns` (float arrays) are built on it; :func:`~assistrl.run.tables.read_lineage_table`,
-:func:`~assistrl.run.tables.read_metrics_table`, :func:`~assistrl.run.json_files.read_run_config`, :func:`~assistrl.run.checkpoint.load_checkpoint`.
+Writing: :func:`~assistrl.run.json_files.write_run_config`, :func:`~assistrl.run.tables.write_tables`
+(``results.csv``, ``lineage.csv``, ``metrics.csv``), :func:`~assistrl.run.checkpoint.save_checkpoint`. Reading:
+:func:`~assistrl.run.tables.read_results_table` is the one reader of ``results.csv`` (every cell as the text
+written); :func:`~assistrl.run.tables.read_results_rows` (dicts of strings) and
+:func:`~assistrl.run.tables.read_results_columns` (float arrays) are built on it;
+:func:`~assistrl.run.tables.read_lineage_table`, :func:`~assistrl.run.tables.read_metrics_table`,
+:func:`~assistrl.run.json_files.read_run_config`, :func:`~assistrl.run.checkpoint.load_checkpoint`.
 
-Every table is checked when read (:func:`~assistrl.run.tables.read_csv_table`): the columns it must have, as many cells in
-every row as in the header, a last row that ends, and in each cell what its column holds
-(:data:`~assistrl.run.tables.RESULTS_KINDS`, :data:`~assistrl.run.tables.LINEAGE_KINDS`; ``metrics.csv``: integers in the key columns, numbers
-elsewhere). A damaged table is refused in one line naming the file and the line, e.g.
+Every table is checked when read (:func:`~assistrl.run.tables.read_csv_table`): the columns it must have, as many cells
+in every row as in the header, a last row that ends, and in each cell what its column holds
+(:data:`~assistrl.run.tables.RESULTS_KINDS`, :data:`~assistrl.run.tables.LINEAGE_KINDS`; ``metrics.csv``: integers in
+the key columns, numbers elsewhere). A damaged table is refused in one line naming the file and the line, e.g.
 ``run/results.csv, line 7: 4 cell(s) where the header has 11: the row is cut or has extra cells``.
 
 Why one module owns the folder: the driver loop on either executor, resume, the replay schedule (which

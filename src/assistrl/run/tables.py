@@ -70,10 +70,10 @@ def write_tables(out: Path, rows: list[dict[str, Any]], lineage: list[dict[str, 
                  metrics: list[dict[str, Any]] | None = None,
                  metric_cols: list[str] | None = None, episodes: list[dict[str, Any]] | None = None,
                  selection: list[dict[str, Any]] | None = None, results_cols: list[str] | None = None) -> None:
-    """Write ``results.csv`` (with ``results_cols``, :func:`~assistrl.run.folder.results_columns`; default :data:`~assistrl.run.folder.RESULTS_COLUMNS`)
-    and ``lineage.csv`` of run folder ``out``; ``metrics.csv`` when ``metrics`` and its columns
-    (:func:`~assistrl.run.folder.metric_columns`) are given, ``episodes.csv`` and ``selection.csv`` when their rows are (None:
-    the file is left as it is)."""
+    """Write ``results.csv`` (with ``results_cols``, :func:`~assistrl.run.folder.results_columns`; default
+    :data:`~assistrl.run.folder.RESULTS_COLUMNS`) and ``lineage.csv`` of run folder ``out``; ``metrics.csv`` when
+    ``metrics`` and its columns (:func:`~assistrl.run.folder.metric_columns`) are given, ``episodes.csv`` and
+    ``selection.csv`` when their rows are (None: the file is left as it is)."""
     out = Path(out)
     atomic_write_text(out / RESULTS_FILE, rows_to_csv(rows, results_cols or RESULTS_COLUMNS))
     atomic_write_text(out / LINEAGE_FILE, rows_to_csv(lineage, LINEAGE_COLUMNS))
@@ -264,8 +264,8 @@ def _read_optional(path: Path, kinds: dict[str, CellKind], columns: list[str]) -
 
 
 def read_metrics_table(run_dir: str | os.PathLike[str]) -> pd.DataFrame | None:
-    """``run_dir/metrics.csv``, checked (the :data:`~assistrl.run.folder.KEY_COLUMNS` integers, every other column numbers),
-    every cell as the text written; None when the folder has no ``metrics.csv``.
+    """``run_dir/metrics.csv``, checked (the :data:`~assistrl.run.folder.KEY_COLUMNS` integers, every other column
+    numbers), every cell as the text written; None when the folder has no ``metrics.csv``.
 
     :raises ValueError: the table is damaged (the message names the file and the line)
     """

@@ -73,7 +73,8 @@ class Schedule:
 
     #: the schedule's name in a spec (set by each named schedule)
     name: ClassVar[str]
-    #: whether it learns from each member's results (:meth:`observe`; :class:`~assistrl.schedules.adaptive.Adaptive` does)
+    #: whether it learns from each member's results (:meth:`observe`; :class:`~assistrl.schedules.adaptive.Adaptive`
+    #: does)
     learns: ClassVar[bool] = False
 
     def observe(self, iteration: int, member: int, alpha: float, eval_return: float, train_return: float | None = None,

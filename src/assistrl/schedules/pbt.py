@@ -18,14 +18,14 @@ of §3.3 of the paper:
   run. Ties are broken by member index: among equal scores the *lower* index ranks *higher*.
 * **Selection rule** (``selection``): ``"paper"`` is the truncation selection above, Ray Tune's and
   the paper's, where ties go to the lower member index and the bottom quantile copies the top whatever
-  the scores say. ``"evidence"`` (:meth:`PBT.step` with ``evidence=``, see :class:`~assistrl.schedules.evidence.Evidence`) copies a
-  parent only when the parent's per-episode alpha-0 evaluation is better than the member's by a
-  one-sided t-test at ``level`` (``test``: paired on the shared starting states, the default, or
-  Welch's; :func:`~assistrl.schedules.evidence.parent_is_better`). The members are ranked on the first half of the evaluation
-  episodes, with ties broken at random (seeded), never by member index; each bottom-quantile member
+  the scores say. ``"evidence"`` (:meth:`PBT.step` with ``evidence=``, see
+  :class:`~assistrl.schedules.evidence.Evidence`) copies a parent only when the parent's per-episode alpha-0 evaluation
+  is better than the member's by a one-sided t-test at ``level`` (``test``: paired on the shared starting states, the
+  default, or Welch's; :func:`~assistrl.schedules.evidence.parent_is_better`). The members are ranked on the first half
+  of the evaluation episodes, with ties broken at random (seeded), never by member index; each bottom-quantile member
   draws one parent from the top quantile, as under the paper rule, and tests it on the other half
-  (:meth:`~assistrl.schedules.evidence.Evidence.halves`); a member whose parent is not better keeps its weights and explores its
-  own hyperparameters (an :class:`Exploit` with ``copied=False``). Failed members are replaced under
+  (:meth:`~assistrl.schedules.evidence.Evidence.halves`); a member whose parent is not better keeps its weights and
+  explores its own hyperparameters (an :class:`Exploit` with ``copied=False``). Failed members are replaced under
   both rules.
 * **Failed members** (``failed``, a mask given to :meth:`PBT.step`: members whose loss, weights or
   returns became non-finite) are never parents, and every one of them is replaced, as the bottom
@@ -39,8 +39,8 @@ of §3.3 of the paper:
   explored; any other keys are copied from the parent unchanged.
 
 The paper initialises ``alpha`` log-uniformly on ``[1e-5, 1]`` and resamples on ``[1e-4, 1]`` (upper
-bound 10 for FetchReach): :func:`~assistrl.schedules.pbt_config.paper_alpha_space` returns that pair. The ablation "PBT without
-assist" is ``PBT({}, hold={"alpha": 0.0})``: exploit only, with alpha held at 0.
+bound 10 for FetchReach): :func:`~assistrl.schedules.pbt_config.paper_alpha_space` returns that pair. The ablation "PBT
+without assist" is ``PBT({}, hold={"alpha": 0.0})``: exploit only, with alpha held at 0.
 
 The knob names mirror Ray Tune's ``PopulationBasedTraining`` (``quantile_fraction``,
 ``resample_probability``, ``perturbation_factors``, ``perturbation_interval``) with the same
@@ -120,8 +120,10 @@ class PBT:
     """Exploit/explore for a population, seeded and checkpointable.
 
     :param search_space: the hyperparameters explore may change, each with its range (a
-        :class:`~assistrl.schedules.pbt_config.LogUniform` or :class:`~assistrl.schedules.pbt_config.Uniform`); may be empty (exploit only)
-    :param config: the exploit/explore knobs (:class:`~assistrl.schedules.pbt_config.PBTConfig`; default: Ray Tune's defaults)
+        :class:`~assistrl.schedules.pbt_config.LogUniform` or :class:`~assistrl.schedules.pbt_config.Uniform`); may be
+        empty (exploit only)
+    :param config: the exploit/explore knobs (:class:`~assistrl.schedules.pbt_config.PBTConfig`; default: Ray Tune's
+        defaults)
     :param init_space: the ranges :meth:`initial` samples from; defaults to ``search_space`` and must
         have the same keys
     :param seed: seed of the random stream behind every decision
@@ -184,7 +186,8 @@ class PBT:
     def initial(self, population: int) -> list[dict[str, float]]:
         """Sample the starting hyperparameters of each member from ``init_space`` (plus held values).
 
-        :param population: the number of members (validated with :meth:`~assistrl.schedules.pbt_config.PBTConfig.validate`)
+        :param population: the number of members (validated with
+            :meth:`~assistrl.schedules.pbt_config.PBTConfig.validate`)
         :return: one dict per member
         """
         self.config.validate(population)

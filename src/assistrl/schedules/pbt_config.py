@@ -151,8 +151,8 @@ class PBTConfig(SpecModel):
     ...
     assistrl.validation.SpecError: pbt.quantile_fraction = 0.6 is not allowed: must be <= 0.5
 
-    :class:`~assistrl.schedules.pbt.PBT` uses the four knobs; ``init_low``, ``low`` and ``high`` are the ranges the experiment
-    gives alpha (:meth:`alpha_spaces`).
+    :class:`~assistrl.schedules.pbt.PBT` uses the four knobs; ``init_low``, ``low`` and ``high`` are the ranges the
+    experiment gives alpha (:meth:`alpha_spaces`).
     """
 
     _label: ClassVar[str] = "pbt"

@@ -58,7 +58,8 @@ def spec_flags() -> list[Flag]:
     for name, field in ExperimentConfig.model_fields.items():
         if name == "options":
             out.append(Flag("--schedule", ("schedule",), str, None,
-                            " | ".join(config.SCHEDULES) + " (default pbt; each takes only its own options below)", "spec"))
+                            " | ".join(config.SCHEDULES) + " (default pbt; each takes only its own options below)",
+                            "spec"))
             seen: set[str] = set()
             for cls in config._OPTION_CLASSES.values():
                 for key, f in cls.model_fields.items():

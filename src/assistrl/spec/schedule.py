@@ -72,8 +72,8 @@ class ScheduleSpec(SpecModel):
     A schedule of your own is a subclass with a ``schedule: Literal["name"] = "name"`` field, its options
     as further fields (each a flat key of the spec: ``--set name_option=...``, or in the spec file's top
     table), and :meth:`build_curriculum` (or :meth:`build`, a :class:`~assistrl.schedules.fixed.Schedule`),
-    given to :func:`~assistrl.spec.config.register_schedule` (docs/extending.md). The built-in ones are registered the same
-    way. Its :attr:`facts` (:class:`~assistrl.schedules.facts.ScheduleFacts`: whether it learns, whether
+    given to :func:`~assistrl.spec.config.register_schedule` (docs/extending.md). The built-in ones are registered the
+    same way. Its :attr:`facts` (:class:`~assistrl.schedules.facts.ScheduleFacts`: whether it learns, whether
     PBT selects its members, how its alpha is plotted, whether its members are grouped by alpha) are
     what the plots, the report and the spec read of it.
     """
@@ -411,7 +411,8 @@ class ReplayOptions(ScheduleSpec):
 
 
 class AdaptiveOptions(ScheduleSpec):
-    """``adaptive``: each member learns its own alpha from its own results (:class:`assistrl.schedules.adaptive.Adaptive`)."""
+    """``adaptive``: each member learns its own alpha from its own results
+    (:class:`assistrl.schedules.adaptive.Adaptive`)."""
 
     schedule: Literal["adaptive"] = "adaptive"
     facts: ClassVar[ScheduleFacts] = BUILTIN_FACTS["adaptive"]
@@ -469,9 +470,9 @@ def _with_selection(table: Any, recorded: bool, eval_episodes: Any) -> Any:
 
 
 def recorded_pbt(config: dict[str, Any]) -> PBTConfig:
-    """The :class:`~assistrl.schedules.pbt_config.PBTConfig` a recorded ``config.json`` (as a dict) trained under, read by the
-    rule :meth:`~assistrl.spec.config.ExperimentConfig.from_dict` applies to a recorded file: a table that names no rule is the
-    paper's, and an evidence-rule table that names no window was made with a window of 1. What replays a
+    """The :class:`~assistrl.schedules.pbt_config.PBTConfig` a recorded ``config.json`` (as a dict) trained under, read
+    by the rule :meth:`~assistrl.spec.config.ExperimentConfig.from_dict` applies to a recorded file: a table that names
+    no rule is the paper's, and an evidence-rule table that names no window was made with a window of 1. What replays a
     run's exploit from its tables (the report) reads the options through this, never through today's
     defaults."""
     return PBTConfig(**_with_selection(config.get("pbt"), True, config.get("eval_episodes")))
