@@ -9,7 +9,7 @@ each call out to the shards and gathers their answers in member order:
 * an exploit between shards moves the member's state through the driver (fetched from the source
   shard, sent to the destination shard), so the driver holds what it needs to redo the move;
 * ``state_dict`` gathers the shards' states into the one checkpoint a local run writes
-  (:func:`assistrl.trainer.base.merge_states`), so a checkpoint resumes on either executor.
+  (:func:`assistrl.trainer.shards.merge_states`), so a checkpoint resumes on either executor.
 
 A member's randomness is keyed by its id (``trainer/rng.py``), not by its position in a shard, so the
 numbers do not depend on ``K``.

@@ -8,7 +8,7 @@ the shards side by side and return their results in order. Subclasses provide th
 
 A member's randomness is keyed by its id (``trainer/rng.py``), so the numbers do not depend on ``K``;
 ``state_dict`` merges the shards' states into the one checkpoint a single population writes
-(:func:`assistrl.trainer.base.merge_states`), so a checkpoint resumes on any executor.
+(:func:`assistrl.trainer.shards.merge_states`), so a checkpoint resumes on any executor.
 """
 
 from __future__ import annotations
@@ -86,14 +86,14 @@ class ShardedExecutor:
         self._gather([(k, "set_alphas", ([alphas[i] for i in m],), True) for k, m in enumerate(self._members)])
 
     def train_iteration(self) -> Any:
-        from ..trainer.base import merge_iteration_stats
+        from ..trainer.shards import merge_iteration_stats
 
         parts = self._gather([(k, "train_iteration", (), True) for k in range(self.K)])
         self.iteration += 1
         return merge_iteration_stats(parts)
 
     def evaluate(self, episodes: int | None = None, seed_key: int | None = None) -> Any:
-        from ..trainer.base import merge_eval_results
+        from ..trainer.shards import merge_eval_results
 
         key = self.iteration if seed_key is None else seed_key
         return merge_eval_results(self._gather([(k, "evaluate", (episodes, key), True) for k in range(self.K)]))
@@ -118,7 +118,7 @@ class ShardedExecutor:
             self.set_member_state(dst, self.get_member_state(src))
 
     def state_dict(self) -> dict[str, Any]:
-        from ..trainer.base import merge_states
+        from ..trainer.shards import merge_states
 
         parts = self._gather([(k, "state_dict", (), False) for k in range(self.K)])
         self._saved(parts)
@@ -126,7 +126,7 @@ class ShardedExecutor:
         return merged
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        from ..trainer.base import split_state
+        from ..trainer.shards import split_state
 
         parts = split_state(state, self.sizes, self._num_envs)
         # a state from another grouping of the members (one population, other K) holds every member's
