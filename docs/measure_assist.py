@@ -331,7 +331,7 @@ def solve_steps(env_id: str, seeds=range(100)) -> tuple[list[int | None], np.nda
     first step (1-based) after which ``info["is_success"]`` holds (``None``: never within the episode), and
     a (seeds, T) array of whether it holds after each step. Checks that every step is the guide's: the
     hand-over at alpha 1 is at step T, and ``info["guided"]`` is true for every step before it."""
-    from assistrl.assist.core import handover_step
+    from assistrl.assist.base import handover_step
 
     firsts: list[int | None] = []
     solved_rows = []

@@ -354,7 +354,7 @@ def _register_nan_env():
     import numpy as np
 
     import assistrl
-    from assistrl.assist.core import Assist
+    from assistrl.assist.base import Assist
 
     class PoisonAssist(Assist):
         dim = 0

@@ -14,7 +14,7 @@ import pytest
 
 import assistrl
 from assistrl.assist import FetchPushAssist, make_robotics_env
-from assistrl.assist.core import GUIDE_MODES, handover_step
+from assistrl.assist.base import GUIDE_MODES, handover_step
 from assistrl.trainer.vec_env import flatten_obs
 
 GUIDED = [("FetchPush-v4", m) for m in GUIDE_MODES] + [("FetchPickAndPlace-v4", m) for m in GUIDE_MODES] + \
@@ -113,7 +113,7 @@ def test_guide_modes_take_a_share_and_need_a_time_limit():
         assistrl.make("FetchPush-v4", alpha=1.5, mode="blend")
     from gymnasium_robotics.envs.fetch.push import MujocoFetchPushEnv
 
-    from assistrl.assist.core import AssistWrapper
+    from assistrl.assist.wrapper import AssistWrapper
 
     with pytest.raises(ValueError, match="mode = 'jumpstart' needs the environment's time limit"):
         AssistWrapper(MujocoFetchPushEnv(), FetchPushAssist(mode="jumpstart"))

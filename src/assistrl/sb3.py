@@ -34,7 +34,7 @@ try:
 except ImportError as exc:  # pragma: no cover - exercised only without SB3
     raise ImportError("assistrl.sb3 needs Stable-Baselines3: pip install 'assistrl[sb3]'") from exc
 
-from .assist.core import GUIDE_MODES
+from .assist.base import GUIDE_MODES
 from .schedules.fixed import Schedule
 from .validation import check_int
 
@@ -143,7 +143,7 @@ def _require_assist(env, what: str) -> None:
 
 def _refuse_guide_modes(env) -> None:
     """Raise ValueError (one line) if an environment of ``env`` (an SB3 VecEnv, or a Gymnasium env) has an
-    assist in a guide mode (:data:`~assistrl.assist.core.GUIDE_MODES`)."""
+    assist in a guide mode (:data:`~assistrl.assist.base.GUIDE_MODES`)."""
     if hasattr(env, "env_method"):
         has = env.env_method("has_wrapper_attr", "assist")
         assists = [env.env_method("get_wrapper_attr", "assist", indices=[i])[0] for i, h in enumerate(has) if h]

@@ -1,6 +1,22 @@
 """The dynamics curriculum itself: what alpha does to each environment.
 
 Importing this package registers the built-in assists (``assistrl/<id>`` with Gymnasium too).
+
+==================  ===============================================================================
+``base``            what an assist is (:class:`~.base.Assist`, :class:`~.base.ActionAssist`), the guide modes
+``wrapper``         the Gymnasium wrapper that owns alpha (:class:`~.wrapper.AssistWrapper`)
+``core``            the registry (:func:`~.core.register_assist`, :func:`~.core.make`, :func:`~.core.env_facts`)
+``lunar_lander``,   each built-in environment family's assist
+``mountain_car``,
+``fetch``,
+``fetch_push``,
+``fetch_pick``
+==================  ===============================================================================
+
+An assist knows its environment and nothing of training: the package imports only
+:mod:`assistrl.validation` (and Gymnasium, MuJoCo, Box2D), so the trainer, the spec, the run folder
+and the analysis can all ask it what an environment is. Inside, ``wrapper`` imports ``base``, ``core``
+imports both, and each environment's module imports those three.
 """
 
 from __future__ import annotations
@@ -8,14 +24,11 @@ from __future__ import annotations
 from functools import partial
 from typing import Any
 
+from ..validation import check_alpha
+from .base import ActionAssist, Assist
 from .core import (
-    ActionAssist,
-    Assist,
-    AssistWrapper,
     EnvFacts,
-    GoalAssistWrapper,
     assisted_env_ids,
-    check_alpha,
     env_facts,
     make,
     mark_builtins,
@@ -28,6 +41,7 @@ from .fetch_pick import FetchPickAndPlaceAssist
 from .fetch_push import FetchPushAssist
 from .lunar_lander import LunarLanderAssist
 from .mountain_car import MountainCarAssist, make_mountain_car
+from .wrapper import AssistWrapper, GoalAssistWrapper
 
 __all__ = [
     "ActionAssist",

@@ -25,7 +25,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .core import ActionAssist
+from .base import ActionAssist
 
 __all__ = ["FetchReachAssist", "make_robotics_env"]
 

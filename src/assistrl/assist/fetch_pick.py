@@ -4,7 +4,7 @@ FetchReach's assist nudges the gripper toward the goal. Picking and placing need
 order: the gripper must get above the block, come down to it with its fingers open, close them on the
 block, then carry the grasped block to the goal, which half of the episodes put in the air (up to
 0.45 m above the table). The assist's reading is ``mode="waypoint"`` (``"jumpstart"`` and ``"blend"``
-make the same staged controller a guide, :data:`~assistrl.assist.core.GUIDE_MODES`): the nudge
+make the same staged controller a guide, :data:`~assistrl.assist.base.GUIDE_MODES`): the nudge
 
     alpha * (w - x_grip)        on the action's position deltas (dx, dy, dz), and
     alpha * (f - f_grip)        on the finger command (action dimension 3),
@@ -56,12 +56,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .core import GUIDE_MODES, Assist
+from .base import GUIDE_MODES, Assist
 
 __all__ = ["FetchPickAndPlaceAssist", "OVER_HEIGHT_RANGE", "PICK_MODES", "STAGES"]
 
 #: the readings of the FetchPickAndPlace assist (``mode=...``): the additive staged nudge and the staged
-#: controller as a guide (:data:`~assistrl.assist.core.GUIDE_MODES`)
+#: controller as a guide (:data:`~assistrl.assist.base.GUIDE_MODES`)
 PICK_MODES = ("waypoint", *GUIDE_MODES)
 #: the stages, in order (``info["stage"]`` is the index)
 STAGES = ("over", "down", "close", "carry")

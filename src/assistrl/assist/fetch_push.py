@@ -30,7 +30,7 @@ must get behind the block without knocking it, then push it onto the goal. Two r
     whatever alpha is (at ``alpha = 0`` it only reports where the assist would lead).
 
 ``mode="jumpstart"`` and ``mode="blend"``
-    The waypoint controller as a guide (:data:`~assistrl.assist.core.GUIDE_MODES`, docs/assist.md): its
+    The waypoint controller as a guide (:data:`~assistrl.assist.base.GUIDE_MODES`, docs/assist.md): its
     action is the waypoint nudge on a zero action at :attr:`FetchPushAssist.guide_gain` (10), and alpha
     is its share in [0, 1]. One thing the guide adds to the waypoint controller: once the block is on the
     goal (within ``AT_GOAL`` = 0.04 m) it retreats, to ``R_RETREAT`` = 0.15 m from the block on the
@@ -66,12 +66,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .core import GUIDE_MODES, Assist
+from .base import GUIDE_MODES, Assist
 
 __all__ = ["FetchPushAssist", "PUSH_MODES", "STAGES"]
 
 #: the readings of the FetchPush assist (``mode=...``): the two additive ones and the waypoint controller as a
-#: guide (:data:`~assistrl.assist.core.GUIDE_MODES`)
+#: guide (:data:`~assistrl.assist.base.GUIDE_MODES`)
 PUSH_MODES = ("waypoint", "force", *GUIDE_MODES)
 #: the waypoint stages, in order (``info["stage"]`` is the index)
 STAGES = ("lift", "over", "down", "push")

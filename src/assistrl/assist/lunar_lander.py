@@ -51,7 +51,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .core import Assist
+from .base import Assist
 
 __all__ = ["LunarLanderAssist"]
 

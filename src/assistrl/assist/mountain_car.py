@@ -41,7 +41,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import load_env_creator
 
-from .core import Assist
+from .base import Assist
 
 __all__ = ["MountainCarAssist", "car_options", "make_mountain_car"]
 

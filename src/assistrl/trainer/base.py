@@ -35,8 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..assist.core import check_alpha, guide_mode_of, stages_of
-from ..validation import check_int
+from ..assist.core import guide_mode_of, stages_of
+from ..validation import check_alpha, check_int
 from .device import cpu_copy, from_numpy, resolve_device, to_numpy
 from .rng import MemberRNG
 from .vec_env import EnvSpec, EpisodeSummary, PopulationVecEnv
