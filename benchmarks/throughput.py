@@ -121,7 +121,8 @@ def update_flops(cfg, obs_dim: int, act_dim: int, discrete: bool) -> float:
 
 
 def _dims(env_id: str) -> tuple[int, int, bool]:
-    from assistrl.trainer.vec_env import EnvSpec, PopulationVecEnv
+    from assistrl.trainer.population_env import PopulationVecEnv
+    from assistrl.trainer.vec_env import EnvSpec
 
     v = PopulationVecEnv(EnvSpec(env_id), 1, num_workers=0)
     dims = (v.obs_dim, v.act_dim if not v.discrete else int(v.action_space.n), v.discrete)

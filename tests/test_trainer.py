@@ -354,7 +354,7 @@ def test_a_checkpoint_whose_environments_do_not_replay_is_refused(tiny_ppo):
 @pytest.mark.parametrize("env_id,kwargs", [("LunarLander-v3", {}), ("LunarLander-v3", {"continuous": True}),
                                            ("FetchReach-v4", {})])
 def test_box2d_and_mujoco_environments_replay_deterministically(env_id, kwargs):
-    from assistrl.trainer.vec_env import PopulationVecEnv
+    from assistrl.trainer.population_env import PopulationVecEnv
 
     spec = EnvSpec(env_id, tuple(sorted(kwargs.items())))
     rng = np.random.default_rng(0)
@@ -387,7 +387,7 @@ def test_box2d_and_mujoco_environments_replay_deterministically(env_id, kwargs):
 @pytest.mark.parametrize("env_id,kwargs", [("LunarLander-v3", {}), ("FetchReach-v4", {})])
 def test_environments_saved_right_after_a_reset_restore(env_id, kwargs):
     # FetchReach's 50-step episodes end exactly at an iteration boundary: every env has 0 steps
-    from assistrl.trainer.vec_env import PopulationVecEnv
+    from assistrl.trainer.population_env import PopulationVecEnv
 
     spec = EnvSpec(env_id, tuple(sorted(kwargs.items())))
     a = PopulationVecEnv(spec, 2, record=True)

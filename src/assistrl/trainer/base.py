@@ -38,8 +38,9 @@ import torch
 from ..assist.core import guide_mode_of, stages_of
 from ..validation import check_alpha, check_int
 from .device import cpu_copy, from_numpy, resolve_device, to_numpy
+from .population_env import PopulationVecEnv
 from .rng import MemberRNG
-from .vec_env import EnvSpec, EpisodeSummary, PopulationVecEnv
+from .vec_env import EnvSpec, EpisodeSummary
 
 __all__ = ["EvalResult", "IterationStats", "Population"]
 
