@@ -90,6 +90,7 @@ plugins:
                   google:
                     - assistrl.analysis.adaptive_report
                     - assistrl.analysis.claims
+                    - assistrl.analysis.groups
                     - assistrl.analysis.io
                     - assistrl.analysis.plots
                     - assistrl.analysis.readings

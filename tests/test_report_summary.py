@@ -10,7 +10,7 @@ from test_analysis import ALPHAS, NR, fig1_folder, fig4_folder, write_run
 
 from assistrl.analysis import load_runs, write_report
 from assistrl.analysis.fmt import fmt_ci
-from assistrl.analysis.stats import alpha_groups, group_final
+from assistrl.analysis.groups import alpha_groups, group_final
 from assistrl.analysis.summary import GOAL_THRESHOLD, selection_signal, summary_threshold
 
 

@@ -3,6 +3,27 @@
 This package reads only the files a run writes (``config.json``, ``results.csv``, ``figure.json``);
 it never imports the trainer.
 
+=======================================  ======================================================================
+``io``                                   run folders and figure folders, read through :mod:`assistrl.run`
+``stats``, ``groups``                    the statistics (top half, bootstrap, final window; assigned-alpha
+                                         groups and whole populations)
+``selection``                            PBT's selection signal, replayed from a run's tables
+``claims``, ``evidence``                 the paper's claims, their rules and the numbers they are decided on
+``attribution_claims``, ``beyond``,      the claims beyond the paper, each family in its module
+``guide_claims``, ``selection_claims``
+``plots``                                the figures
+``report``, ``readings``, ``summary``,   ``REPORT.md`` and its sections; ``fmt`` how a number is written
+``adaptive_report``, ``fmt``
+=======================================  ======================================================================
+
+The analysis reads what the spec (:mod:`assistrl.spec`), the schedules' facts
+(:mod:`assistrl.schedules.facts`) and the run folder (:mod:`assistrl.run`) say a run is, and imports the
+algorithm registry, the assists and the plugins only inside the functions that need them (a run's
+metric names, its environment's facts, the plugins its ``config.json`` names); it imports no torch
+(``tests/test_imports.py``). Only the front ends (``api``, ``cli``, ``reproduce``) import it. Inside,
+``io`` is the base, ``stats`` imports ``io``, ``groups`` imports ``stats``, the claims import the
+statistics and ``report`` imports them all.
+
 >>> from assistrl.analysis import plot_runs, write_report          # doctest: +SKIP
 >>> plot_runs(["runs/fig1", "runs/fig3"], "report/")                # doctest: +SKIP
 >>> write_report(["runs/fig1", "runs/fig3"], "report/REPORT.md")    # doctest: +SKIP

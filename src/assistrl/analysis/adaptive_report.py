@@ -18,7 +18,8 @@ from typing import Any
 
 from .claims import NOT_RUN
 from .fmt import fmt_ci, fmt_num, md_cell
-from .io import RunData
+from .groups import population_final, population_mean
+from .io import RunData, is_goal_env
 from .plots import PlotFile, is_adaptive_figure
 from .stats import (
     FINAL_FRACTION,
@@ -28,9 +29,6 @@ from .stats import (
     FinalStat,
     compare_ci,
     first_reach,
-    is_goal_env,
-    population_final,
-    population_mean,
     threshold_for,
     top_half_final,
     top_half_mean,
@@ -93,7 +91,7 @@ class AdaptiveFigure:
 def adaptive_metric(env: str, thresholds: Mapping[str, tuple[str, float]] | None = None) -> tuple[str, float]:
     """``(column, threshold)`` of the adaptive section for ``env``: the speed statistic of claim 1
     (:func:`~assistrl.analysis.stats.threshold_for`); an env without one gets ``eval_success >= 0.5``
-    if it is a goal environment (:func:`~assistrl.analysis.stats.is_goal_env`), else ``eval_return >=
+    if it is a goal environment (:func:`~assistrl.analysis.io.is_goal_env`), else ``eval_return >=
     100``.
 
     >>> adaptive_metric("LunarLander-v3"), adaptive_metric("FetchReach-v4"), adaptive_metric("FetchPush-v4")
@@ -126,8 +124,8 @@ def adaptive_figure(
 
     The metric is :func:`adaptive_metric` of the env of the ``adaptive`` variant (else of the first
     variant). Top half as in claim 1 (ranked by ``eval_return`` at every iteration); population mean:
-    every member (:func:`~assistrl.analysis.stats.population_mean`,
-    :func:`~assistrl.analysis.stats.population_final`). Final values: final window (last 10%), pooled
+    every member (:func:`~assistrl.analysis.groups.population_mean`,
+    :func:`~assistrl.analysis.groups.population_final`). Final values: final window (last 10%), pooled
     over repeats, bootstrap 95% CI. A variant of :data:`ADAPTIVE_VARIANTS` absent from ``variants`` gets
     a row with ``ran=False``; other variants follow in their order.
     """

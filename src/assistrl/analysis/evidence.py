@@ -45,6 +45,7 @@ from .claims import (
     claim_7,
     claim_8,
 )
+from .groups import alpha_groups, group_final, group_mean, step_switch_iteration
 from .guide_claims import GUIDE_FIGURES, claim_g, claim_w, guided_learner_success, guided_train_success
 from .io import RunData, base_figure, group_by_figure
 from .selection import selection_signal
@@ -53,11 +54,7 @@ from .stats import (
     N_RESAMPLES,
     RANDOM_STATE,
     VariantSummary,
-    alpha_groups,
     first_reach,
-    group_final,
-    group_mean,
-    step_switch_iteration,
     summarize_variant,
     top_half_mean,
     top_half_median,

@@ -134,7 +134,7 @@ class RunData:
 
     @property
     def is_goal_env(self) -> bool:
-        """True for an env registered as a goal environment (:func:`~assistrl.analysis.stats.is_goal_env`)
+        """True for an env registered as a goal environment (:func:`is_goal_env`)
         or when ``eval_success`` has any finite value."""
         if is_goal_env(self.env):
             return True

@@ -46,17 +46,14 @@ from matplotlib.ticker import MaxNLocator
 
 from ..schedules.facts import schedule_facts
 from ..spec.presets import read_preset
+from .groups import alpha_groups, group_band, population_quantiles, step_switch_iteration
 from .io import PathArg, RunData, group_by_figure, load_metrics, load_runs
 from .stats import (
     GROUPED_SCHEDULES,
     N_RESAMPLES,
     RANDOM_STATE,
     Band,
-    alpha_groups,
-    group_band,
     is_grouped,
-    population_quantiles,
-    step_switch_iteration,
     top_half_band,
     top_half_mean,
     top_half_median,

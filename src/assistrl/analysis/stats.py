@@ -41,48 +41,13 @@ import numpy as np
 from scipy import stats as _sps
 
 from ..schedules.facts import BUILTIN_FACTS, schedule_facts
-from .io import RunData, is_goal_env, registered_facts
+from .io import RunData, registered_facts
 
-__all__ = [
-    "CONFIDENCE",
-    "GOAL_SUCCESS_THRESHOLD",
-    "GROUPED_SCHEDULES",
-    "is_grouped",
-    "is_goal_env",
-    "FINAL_FRACTION",
-    "MIN_LEAD",
-    "N_RESAMPLES",
-    "RANDOM_STATE",
-    "STATISTIC_DEFINITIONS",
-    "Band",
-    "FinalStat",
-    "VariantSummary",
-    "alpha_groups",
-    "assigned_alpha",
-    "band",
-    "beats",
-    "compare_ci",
-    "beats_reason",
-    "bootstrap_ci",
-    "final_stat",
-    "final_window",
-    "first_reach",
-    "group_band",
-    "group_final",
-    "group_mean",
-    "population_final",
-    "population_mean",
-    "population_quantiles",
-    "step_switch_iteration",
-    "summarize_variant",
-    "threshold_for",
-    "top_half_band",
-    "top_half_count",
-    "top_half_final",
-    "top_half_mask",
-    "top_half_mean",
-    "top_half_median",
-]
+__all__ = ["CONFIDENCE", "GOAL_SUCCESS_THRESHOLD", "GROUPED_SCHEDULES", "is_grouped", "FINAL_FRACTION", "MIN_LEAD",
+           "N_RESAMPLES", "RANDOM_STATE", "STATISTIC_DEFINITIONS", "Band", "FinalStat", "VariantSummary", "band",
+           "beats", "compare_ci", "beats_reason", "bootstrap_ci", "final_stat", "final_window", "first_reach",
+           "summarize_variant", "threshold_for", "top_half_band", "top_half_count", "top_half_final",
+           "top_half_mask", "top_half_mean", "top_half_median", "Statistic"]
 
 #: Bootstrap resamples used unless a caller passes ``n_resamples``.
 N_RESAMPLES = 1000
@@ -95,8 +60,8 @@ FINAL_FRACTION = 0.1
 #: Iterations by which A must reach the threshold earlier than B to count as faster.
 MIN_LEAD = 5
 #: The built-in schedules whose members keep the alpha they were assigned (no exploit): each alpha is a
-#: group of independent runs (:func:`alpha_groups`), reported and plotted group by group; any schedule whose
-#: facts say ``grouped`` (``assistrl.schedules.facts``, :func:`is_grouped`) is treated the same way.
+#: group of independent runs (:func:`~assistrl.analysis.groups.alpha_groups`), reported and plotted group by group; any
+#: schedule whose facts say ``grouped`` (``assistrl.schedules.facts``, :func:`is_grouped`) is treated the same way.
 GROUPED_SCHEDULES: tuple[str, ...] = tuple(n for n, f in BUILTIN_FACTS.items() if f.grouped)
 
 
@@ -305,23 +270,6 @@ def top_half_band(
                 random_state=random_state)
 
 
-def group_band(
-    values: np.ndarray,
-    members: np.ndarray,
-    statistic: Statistic = "mean",
-    *,
-    iterations: np.ndarray | None = None,
-    n_resamples: int = N_RESAMPLES,
-    random_state: int = RANDOM_STATE,
-) -> Band:
-    """:func:`band` over a fixed group of members: ``members`` is a ``(repeats, members)`` boolean mask."""
-    v = _as_rtm(values)
-    g = np.asarray(members, dtype=bool)
-    g = g[None] if g.ndim == 1 else g
-    mask = np.broadcast_to(g[:, None, :], v.shape)
-    return band(v, mask, statistic, iterations=iterations, n_resamples=n_resamples, random_state=random_state)
-
-
 # ------------------------------------------------------------------------------ decision statistics
 @dataclass(frozen=True)
 class FinalStat:
@@ -390,40 +338,6 @@ def top_half_final(
     """:func:`final_stat` over the top half by ``rank_by`` at each iteration of the window."""
     return final_stat(values, top_half_mask(_as_rtm(rank_by)), iterations=iterations, fraction=fraction,
                       n_resamples=n_resamples, random_state=random_state)
-
-
-def _group_mask(values: np.ndarray, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``values`` as ``(repeats, iterations, members)`` and a fixed group mask broadcast to that shape."""
-    v = _as_rtm(values)
-    g = np.asarray(members, dtype=bool)
-    g = g[None] if g.ndim == 1 else g
-    return v, np.broadcast_to(g[:, None, :], v.shape)
-
-
-def group_mean(values: np.ndarray, members: np.ndarray) -> np.ndarray:
-    """Per iteration, the mean of a fixed ``(repeats, members)`` group's finite values pooled over repeats."""
-    v, mask = _group_mask(values, members)
-    out = np.full(v.shape[1], np.nan)
-    for t in range(v.shape[1]):
-        s = _pooled(v, mask, t)
-        if s.size:
-            out[t] = float(np.mean(s))
-    return out
-
-
-def group_final(
-    values: np.ndarray,
-    members: np.ndarray,
-    *,
-    iterations: np.ndarray | None = None,
-    fraction: float = FINAL_FRACTION,
-    n_resamples: int = N_RESAMPLES,
-    random_state: int = RANDOM_STATE,
-) -> FinalStat:
-    """:func:`final_stat` over a fixed ``(repeats, members)`` group mask."""
-    v, mask = _group_mask(values, members)
-    return final_stat(v, mask, iterations=iterations, fraction=fraction, n_resamples=n_resamples,
-                      random_state=random_state)
 
 
 def first_reach(curve: np.ndarray, threshold: float | None, iterations: np.ndarray | None = None) -> int | None:
@@ -532,88 +446,6 @@ def summarize_variant(
         succ = top_half_final(run.grid("eval_success"), ev, iterations=its, fraction=fraction, n_resamples=n_resamples,
                               random_state=random_state)
     return VariantSummary(run.name, final, reach, metric, thr, len(its), succ)
-
-
-# -------------------------------------------------------------------------- assigned-alpha groups
-def assigned_alpha(run: RunData) -> np.ndarray:
-    """``(repeats, members)``: each member's alpha at the first iteration (its assigned alpha)."""
-    return run.grid("alpha")[:, 0, :]
-
-
-def _alpha_key(a: float) -> float:
-    return float(f"{a:.6g}")
-
-
-def alpha_groups(run: RunData) -> dict[float, np.ndarray]:
-    """``{assigned alpha: (repeats, members) mask}``, alphas ascending (rounded to 6 significant digits)."""
-    a = assigned_alpha(run)
-    keys = sorted({_alpha_key(x) for x in a[np.isfinite(a)].tolist()})
-    rounded = np.vectorize(lambda x: _alpha_key(x) if np.isfinite(x) else math.nan)(a) if a.size else a
-    return {k: (rounded == k) for k in keys}
-
-
-def step_switch_iteration(run: RunData) -> int | None:
-    """The iteration at which a step schedule switches assist off.
-
-    ``config["step_until"]`` if set; else inferred as the first iteration from which every member's
-    alpha is 0 to the end, provided some earlier alpha was > 0; else ``None``.
-    """
-    s = run.config.get("step_until")
-    if s is not None:
-        return int(s)
-    alpha = run.grid("alpha")
-    per_it = np.nanmax(np.where(np.isfinite(alpha), alpha, -np.inf), axis=(0, 2))
-    zero = per_it <= 0
-    if not zero.any() or zero.all():
-        return None
-    # last nonzero index + 1
-    last_nonzero = int(np.flatnonzero(~zero)[-1])
-    if last_nonzero + 1 >= len(per_it):
-        return None
-    return int(run.iterations[last_nonzero + 1])
-
-
-# ------------------------------------------------------------------------ population (all members)
-def population_mean(values: np.ndarray) -> np.ndarray:
-    """Per iteration, the mean of every member's finite value, pooled over repeats (no selection).
-
-    >>> population_mean(np.array([[[1.0, 3.0], [np.nan, 4.0]], [[5.0, 7.0], [2.0, 2.0]]])).tolist()
-    [4.0, 2.6666666666666665]
-    """
-    v = _as_rtm(values)
-    return group_mean(v, np.ones((v.shape[0], v.shape[2]), dtype=bool))
-
-
-def population_quantiles(values: np.ndarray, quantiles: tuple[float, ...] = (0.25, 0.5, 0.75)) -> np.ndarray:
-    """``(iterations, len(quantiles))``: quantiles of every member's finite value pooled over repeats
-    at each iteration (linear interpolation, :func:`numpy.quantile`; NaN where there is none).
-
-    >>> population_quantiles(np.array([[0.0, 1.0, 2.0, 3.0, 4.0]]))[0].tolist()
-    [1.0, 2.0, 3.0]
-    """
-    v = _as_rtm(values)
-    out = np.full((v.shape[1], len(quantiles)), np.nan)
-    for t in range(v.shape[1]):
-        s = v[:, t, :].ravel()
-        s = s[np.isfinite(s)]
-        if s.size:
-            out[t] = np.quantile(s, quantiles)
-    return out
-
-
-def population_final(
-    values: np.ndarray,
-    *,
-    iterations: np.ndarray | None = None,
-    fraction: float = FINAL_FRACTION,
-    n_resamples: int = N_RESAMPLES,
-    random_state: int = RANDOM_STATE,
-) -> FinalStat:
-    """:func:`final_stat` over every member (no top-half selection): the mean of all members' finite
-    values over all repeats and the final window, with its bootstrap 95% CI."""
-    v = _as_rtm(values)
-    return final_stat(v, np.ones(v.shape, dtype=bool), iterations=iterations, fraction=fraction,
-                      n_resamples=n_resamples, random_state=random_state)
 
 
 def compare_ci(a: FinalStat, b: FinalStat) -> str:

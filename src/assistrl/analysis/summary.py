@@ -19,6 +19,7 @@ import numpy as np
 from ..run.folder import EPISODES_FILE
 from .evidence import Figures
 from .fmt import fmt_ci, fmt_num
+from .groups import alpha_groups, group_final, group_mean, population_final
 from .io import RunData
 from .selection import SelectionSignal, exploit_quantiles, selection_signal
 from .stats import (
@@ -26,13 +27,9 @@ from .stats import (
     GROUPED_SCHEDULES,
     N_RESAMPLES,
     RANDOM_STATE,
-    alpha_groups,
     final_window,
     first_reach,
-    group_final,
-    group_mean,
     is_grouped,
-    population_final,
     threshold_for,
     top_half_final,
     top_half_mean,
