@@ -28,6 +28,12 @@ executor only does what it is told, for all members at once:
 A member's random numbers are its own (``trainer/rng.py``), so all give the same numbers: the same
 spec writes the same ``results.csv`` (except ``wall_time_s``) with ``local`` at any number of shards and
 with ``ray`` at any number of actors, and a checkpoint of one resumes on another.
+
+The executors import the spec (a shard rebuilds it from its ``to_dict()``), the run's hold point
+(:mod:`assistrl.run.holdpoint`), :mod:`assistrl.system` and :mod:`assistrl.validation`, and the trainer
+only inside the functions that build a population, so that importing them imports no torch; the driver
+and the front ends import them. Inside, ``shards`` and ``reaper`` import no other module of the package,
+``local`` builds the population, ``process`` and ``ray`` run ``local``'s population in shards.
 """
 
 from __future__ import annotations
