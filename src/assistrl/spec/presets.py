@@ -29,7 +29,7 @@ def has_preset(name: str) -> bool:
     return bool(_NAME.fullmatch(name)) and ".." not in name and _resource(name).is_file()
 
 
-def read_preset(name: str) -> dict | None:
+def read_preset(name: str) -> dict[str, Any] | None:
     """The table of the shipped preset ``name``, or ``None`` if this version has none of that name.
 
     >>> read_preset("fig1")["figure"], read_preset("no-such-figure")
