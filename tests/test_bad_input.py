@@ -257,7 +257,7 @@ def test_a_full_disk_is_one_line_and_leaves_no_temporary_file(tmp_path, capsys, 
 _HOLD = """
 import sys, time
 from pathlib import Path
-from assistrl.run.folder import lock_run_folder
+from assistrl.run.lock import lock_run_folder
 f = lock_run_folder(Path(sys.argv[1]))
 print("locked", flush=True)
 time.sleep(60)
@@ -284,7 +284,8 @@ def test_a_second_writer_is_refused_at_once_naming_the_holder(tmp_path, capsys, 
 
 _WORKERS = """
 import time
-from assistrl.trainer.vec_env import EnvSpec, PopulationVecEnv
+from assistrl.trainer.population_env import PopulationVecEnv
+from assistrl.trainer.vec_env import EnvSpec
 a = PopulationVecEnv(EnvSpec("LunarLander-v3"), 4, num_workers=2)
 b = PopulationVecEnv(EnvSpec("LunarLander-v3"), 4, num_workers=2, autoreset=False)
 print(" ".join(str(p.pid) for p in a._procs + b._procs), flush=True)
