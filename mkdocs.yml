@@ -50,14 +50,10 @@ nav:
       - assistrl.spec: api/spec.md
       - assistrl.algorithms: api/algorithms.md
       - assistrl.plugins: api/plugins.md
-      - assistrl.pbt: api/pbt.md
       - assistrl.schedules: api/schedules.md
-      - assistrl.curriculum: api/curriculum.md
-      - assistrl.schedule_facts: api/schedule_facts.md
-      - assistrl.lineage: api/lineage.md
       - assistrl.assist: api/assist.md
-      - assistrl.runfolder: api/runfolder.md
-      - assistrl.experiment: api/experiment.md
+      - assistrl.run: api/run.md
+      - assistrl.driver: api/driver.md
       - assistrl.executors: api/executors.md
       - assistrl.trainer: api/trainer.md
       - assistrl.analysis: api/analysis.md
@@ -94,6 +90,7 @@ plugins:
                   google:
                     - assistrl.analysis.adaptive_report
                     - assistrl.analysis.claims
+                    - assistrl.analysis.groups
                     - assistrl.analysis.io
                     - assistrl.analysis.plots
                     - assistrl.analysis.readings

@@ -92,7 +92,7 @@ def _own_cpu() -> float:
 def experiment(env_id: str, algo: str, P: int, workers: int):
     """The spec of the measured population: the paper's settings for ``algo`` (PPO: 4,000 steps per member
     per iteration; DDPG/TD3: Figure 6's 1,000), 10 evaluation episodes."""
-    from assistrl.spec import ExperimentConfig
+    from assistrl.spec.config import ExperimentConfig
 
     return ExperimentConfig.from_dict({"env": env_id, "algo": algo, "population": P, "eval_episodes": 10,
                                        "steps_per_iteration": 4000 if algo == "ppo" else 1000,
@@ -121,7 +121,8 @@ def update_flops(cfg, obs_dim: int, act_dim: int, discrete: bool) -> float:
 
 
 def _dims(env_id: str) -> tuple[int, int, bool]:
-    from assistrl.trainer.vec_env import EnvSpec, PopulationVecEnv
+    from assistrl.trainer.population_env import PopulationVecEnv
+    from assistrl.trainer.vec_env import EnvSpec
 
     v = PopulationVecEnv(EnvSpec(env_id), 1, num_workers=0)
     dims = (v.obs_dim, v.act_dim if not v.discrete else int(v.action_space.n), v.discrete)

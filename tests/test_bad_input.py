@@ -153,7 +153,8 @@ def _copy_run(src: Path, dst: Path) -> Path:
     ("no-checkpoint", "--restart"),
 ])
 def test_a_damaged_run_folder_is_named_and_left_as_it_is(tmp_path, capsys, damage, needle):
-    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.driver.experiment import run
+    from assistrl.spec.config import ExperimentConfig
 
     out = tmp_path / "run"
     cfg = ExperimentConfig.from_dict(dict(population=2, iterations=3, steps_per_iteration=32, eval_episodes=1,
@@ -234,7 +235,7 @@ def test_an_out_below_a_file_or_in_proc_is_one_line(tmp_path, capsys):
 
 
 def test_a_full_disk_is_one_line_and_leaves_no_temporary_file(tmp_path, capsys, monkeypatch):
-    from assistrl import runfolder
+    from assistrl.run import atomic
 
     real = os.replace
     calls = {"n": 0}
@@ -245,7 +246,7 @@ def test_a_full_disk_is_one_line_and_leaves_no_temporary_file(tmp_path, capsys, 
             raise OSError(errno.ENOSPC, "No space left on device", str(dst))
         return real(src, dst)
 
-    monkeypatch.setattr(runfolder.os, "replace", replace)
+    monkeypatch.setattr(atomic.os, "replace", replace)
     out = tmp_path / "run"
     refused(capsys, ["train", *TINY_FLAGS, "--out", str(out)], "disk is full", "checkpoint.pt")
     leftovers = [p.name for p in out.rglob("*")] if out.exists() else []
@@ -256,7 +257,7 @@ def test_a_full_disk_is_one_line_and_leaves_no_temporary_file(tmp_path, capsys, 
 _HOLD = """
 import sys, time
 from pathlib import Path
-from assistrl.runfolder import lock_run_folder
+from assistrl.run.lock import lock_run_folder
 f = lock_run_folder(Path(sys.argv[1]))
 print("locked", flush=True)
 time.sleep(60)
@@ -283,7 +284,8 @@ def test_a_second_writer_is_refused_at_once_naming_the_holder(tmp_path, capsys, 
 
 _WORKERS = """
 import time
-from assistrl.trainer.vec_env import EnvSpec, PopulationVecEnv
+from assistrl.trainer.population_env import PopulationVecEnv
+from assistrl.trainer.vec_env import EnvSpec
 a = PopulationVecEnv(EnvSpec("LunarLander-v3"), 4, num_workers=2)
 b = PopulationVecEnv(EnvSpec("LunarLander-v3"), 4, num_workers=2, autoreset=False)
 print(" ".join(str(p.pid) for p in a._procs + b._procs), flush=True)
@@ -336,7 +338,7 @@ def test_sigterm_and_sigint_keep_the_last_checkpoint_and_say_how_to_resume(tmp_p
     assert p.returncode == status, err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err
     assert f"assistrl train --resume {out}" in err.strip().splitlines()[-1]
-    from assistrl.runfolder import load_checkpoint
+    from assistrl.run.checkpoint import load_checkpoint
 
     assert load_checkpoint(out / "checkpoint.pt")["rows"]  # the last finished iteration is kept
 
@@ -353,7 +355,7 @@ def _register_nan_env():
     import numpy as np
 
     import assistrl
-    from assistrl.assist.core import Assist
+    from assistrl.assist.base import Assist
 
     class PoisonAssist(Assist):
         dim = 0
@@ -391,7 +393,8 @@ def test_a_member_that_goes_nan_fails_alone_and_its_neighbours_are_untouched(tmp
     made-up number), and the other members' rows are exactly those of a run where member 1 is healthy."""
     import pandas as pd
 
-    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.driver.experiment import run
+    from assistrl.spec.config import ExperimentConfig
 
     _register_nan_env()
     tables = {}
@@ -410,7 +413,8 @@ def test_a_member_that_goes_nan_fails_alone_and_its_neighbours_are_untouched(tmp
 def test_pbt_replaces_a_failed_member(tmp_path):
     import pandas as pd
 
-    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.driver.experiment import run
+    from assistrl.spec.config import ExperimentConfig
 
     _register_nan_env()
     # initial alphas log-uniform on [0.3, 1]: some members start poisoned (>= 0.5), some do not
@@ -473,8 +477,8 @@ def test_report_and_plot_of_an_all_nan_run_print_only_their_own_lines(finished_r
 def test_resume_names_the_hand_edited_rows_it_rewrites(tmp_path, capsys):
     import pandas as pd
 
-    from assistrl.experiment import run
-    from assistrl.spec import ExperimentConfig
+    from assistrl.driver.experiment import run
+    from assistrl.spec.config import ExperimentConfig
 
     out = tmp_path / "run"
     spec = dict(population=2, iterations=3, steps_per_iteration=32, eval_episodes=1, num_workers=0,
@@ -498,8 +502,8 @@ def test_resume_names_the_hand_edited_rows_it_rewrites(tmp_path, capsys):
 
 
 def _stopped_evidence_run(out):
-    from assistrl.experiment import run
-    from assistrl.spec import ExperimentConfig
+    from assistrl.driver.experiment import run
+    from assistrl.spec.config import ExperimentConfig
 
     spec = dict(population=4, iterations=4, steps_per_iteration=32, eval_episodes=4, num_workers=0,
                 schedule="pbt", pbt={"selection": "evidence"}, env_kwargs={"max_episode_steps": 50},

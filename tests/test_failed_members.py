@@ -15,7 +15,8 @@ import pytest
 
 import assistrl
 from assistrl.cli import main
-from assistrl.pbt import PBT, LogUniform, PBTConfig
+from assistrl.schedules.pbt import PBT
+from assistrl.schedules.pbt_config import LogUniform, PBTConfig
 
 FLAGS = ["--population", "4", "--iterations", "3", "--steps-per-iteration", "64", "--eval-episodes", "1",
          "--num-workers", "0", "--set", "env_kwargs.max_episode_steps=50", "--set", "ppo.num_envs=2",
@@ -134,7 +135,7 @@ def _register_poisoned_env() -> None:
 
 
 def test_pbt_replaces_every_failed_member_and_never_clones_one(tmp_path):
-    from assistrl.experiment import run
+    from assistrl.driver.experiment import run
 
     _register_poisoned_env()
     spec = dict(env="PoisonedPole-v1", population=8, iterations=4, steps_per_iteration=64, eval_episodes=1,
@@ -159,7 +160,7 @@ def test_pbt_replaces_every_failed_member_and_never_clones_one(tmp_path):
 
 def test_a_table_without_the_failed_column_reads_as_all_zero(tmp_path):
     from assistrl.analysis.io import load_run
-    from assistrl.runfolder import read_results_columns
+    from assistrl.run.tables import read_results_columns
 
     out = tmp_path / "old"
     assert main(["train", *FLAGS, "--schedule", "constant", "--alpha", "0", "--iterations", "1",

@@ -14,7 +14,7 @@ import pytest
 
 import assistrl
 from assistrl.assist import FetchPushAssist, make_robotics_env
-from assistrl.assist.core import GUIDE_MODES, handover_step
+from assistrl.assist.base import GUIDE_MODES, handover_step
 from assistrl.trainer.vec_env import flatten_obs
 
 GUIDED = [("FetchPush-v4", m) for m in GUIDE_MODES] + [("FetchPickAndPlace-v4", m) for m in GUIDE_MODES] + \
@@ -113,7 +113,7 @@ def test_guide_modes_take_a_share_and_need_a_time_limit():
         assistrl.make("FetchPush-v4", alpha=1.5, mode="blend")
     from gymnasium_robotics.envs.fetch.push import MujocoFetchPushEnv
 
-    from assistrl.assist.core import AssistWrapper
+    from assistrl.assist.wrapper import AssistWrapper
 
     with pytest.raises(ValueError, match="mode = 'jumpstart' needs the environment's time limit"):
         AssistWrapper(MujocoFetchPushEnv(), FetchPushAssist(mode="jumpstart"))
@@ -248,7 +248,8 @@ def test_ppo_never_sees_the_guides_steps():
 def test_a_run_under_a_guide_resumes_exactly(tmp_path, algo):
     """PBT moves the share between iterations while episodes run on, and a hidden jump-start (PPO) acts
     inside resets: a run stopped and resumed writes the tables of the run left alone."""
-    from assistrl.experiment import ExperimentConfig, run
+    from assistrl.driver.experiment import run
+    from assistrl.spec.config import ExperimentConfig
 
     opts = ({"td3": {"num_envs": 2, "learning_starts": 16, "batch_size": 8, "hidden_sizes": [8]}} if algo == "td3"
             else {"ppo": {"num_envs": 2, "num_minibatches": 2, "update_epochs": 1, "hidden_sizes": [8]}})

@@ -19,9 +19,10 @@ from holding import start_held
 from tiny_specs import DDPG, PPO
 
 from assistrl.cli import main
+from assistrl.driver.experiment import run
 from assistrl.executors import ExecutorSpec
 from assistrl.executors.local import make_population
-from assistrl.experiment import ExperimentConfig, run
+from assistrl.spec.config import ExperimentConfig
 
 ray = pytest.importorskip("ray", reason="Ray is not installed: pip install 'assistrl[ray]' (the test extra has it)")
 
@@ -60,7 +61,7 @@ def test_ray_gives_the_local_results_at_any_number_of_actors(algo, actors, ray_c
     assert (out / "lineage.csv").read_text() == (local / "lineage.csv").read_text()
     assert len(pd.read_csv(out / "lineage.csv")) > 0  # PBT did exploit across shards
     # the final checkpoint holds the same members as the local one's
-    from assistrl.runfolder import load_checkpoint
+    from assistrl.run.checkpoint import load_checkpoint
 
     a, b = load_checkpoint(out / "final_repeat0.pt"), load_checkpoint(local / "final_repeat0.pt")
     for k, t in a["population"]["tensors"].items():

@@ -10,7 +10,7 @@ from test_analysis import ALPHAS, NR, fig1_folder, fig4_folder, write_run
 
 from assistrl.analysis import load_runs, write_report
 from assistrl.analysis.fmt import fmt_ci
-from assistrl.analysis.stats import alpha_groups, group_final
+from assistrl.analysis.groups import alpha_groups, group_final
 from assistrl.analysis.summary import GOAL_THRESHOLD, selection_signal, summary_threshold
 
 
@@ -101,7 +101,7 @@ def test_the_selection_signal_replays_the_quantiles_pbt_picked_in_committed_runs
     from collections import defaultdict
 
     from assistrl.analysis.selection import exploit_quantiles
-    from assistrl.pbt import PBTConfig
+    from assistrl.schedules.pbt_config import PBTConfig
 
     root = Path(__file__).resolve().parents[1] / "docs" / "results"
     checked = 0
@@ -197,7 +197,7 @@ def test_every_committed_evidence_copy_replays_as_decided_by_evidence():
 
 
 def test_a_recorded_pbt_table_reads_as_the_trainer_that_wrote_it_had_it():
-    from assistrl.spec import recorded_pbt
+    from assistrl.spec.schedule import recorded_pbt
 
     assert recorded_pbt({"pbt": {"selection": "evidence"}, "eval_episodes": 10}).evidence_window == 1
     assert recorded_pbt({"pbt": {"selection": "evidence", "evidence_window": 3}}).evidence_window == 3

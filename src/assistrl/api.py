@@ -1,6 +1,6 @@
 """The Python API: train a spec and read the run folder it leaves, as ``assistrl train`` does.
 
-:func:`train` takes the spec the command line takes (an :class:`~assistrl.spec.ExperimentConfig`, a
+:func:`train` takes the spec the command line takes (an :class:`~assistrl.spec.config.ExperimentConfig`, a
 dict, a TOML file, or nothing for the defaults) with fields on top, validates it in the same place,
 trains, and returns a :class:`Run`; :func:`load` opens a run folder, finished or not. Every refusal
 and failure is an :class:`~assistrl.errors.AssistRLError` carrying the one line the command line
@@ -39,7 +39,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
     from .executors import ExecutorSpec
-    from .spec import ExperimentConfig
+    from .spec.config import ExperimentConfig
 
 __all__ = ["Member", "Run", "default_out", "load", "resolve_spec", "resume", "train"]
 
@@ -65,7 +65,8 @@ def resolve_spec(spec_or_path: ExperimentConfig | Mapping[str, Any] | str | os.P
     """The validated spec: ``spec_or_path`` (a spec, a flat dict as a spec file holds it, a TOML file, or
     None for the defaults) with ``fields`` merged on top as ``assistrl train``'s flags and ``--set``
     are (tables key by key: ``ppo={"learning_rate": 1e-3}`` changes one hyperparameter)."""
-    from .spec import ExperimentConfig, load_config, merge_overrides
+    from .spec.config import ExperimentConfig
+    from .spec.files import load_config, merge_overrides
 
     if isinstance(spec_or_path, ExperimentConfig):
         if not fields:
@@ -100,7 +101,7 @@ def train(spec_or_path: ExperimentConfig | Mapping[str, Any] | str | os.PathLike
     :param fields: spec fields on top of ``spec_or_path`` (``iterations=2``, ``ppo={"num_envs": 4}``)
     :raises AssistRLError: the spec is refused, or the run fails (the message is one line)
     """
-    from .runfolder import check_run_path
+    from .run.folder import check_run_path
 
     try:
         folder = None if out is None else check_run_path(out)
@@ -108,7 +109,7 @@ def train(spec_or_path: ExperimentConfig | Mapping[str, Any] | str | os.PathLike
     except ValueError as exc:
         raise AssistRLError(str(exc)) from None
     try:
-        from .experiment import run
+        from .driver.experiment import run
 
         cfg = resolve_spec(spec_or_path, **fields)
         folder = default_out(cfg) if folder is None else folder
@@ -135,13 +136,13 @@ def resume(path: str | os.PathLike[str], *, progress: bool = True, tensorboard: 
         not an :class:`~assistrl.executors.ExecutorSpec`, a flag that is not True or False), the folder cannot
         be resumed, or the run fails (the message is one line)
     """
-    from .runfolder import check_run_path
+    from .run.folder import check_run_path
 
     folder: Path | None = None
     try:
         folder = check_run_path(path, "path")
         _check_flags(progress=progress, tensorboard=tensorboard, restart=restart)
-        from .experiment import run
+        from .driver.experiment import run
 
         run(None, folder, resume=True, progress=progress, tensorboard=tensorboard, executor=executor,
             device=device, restart=restart)
@@ -164,8 +165,9 @@ def load(path: str | os.PathLike[str]) -> Run:
 
     :raises AssistRLError: ``path`` is not a run folder, or its spec cannot be read
     """
-    from .runfolder import CONFIG_FILE, read_run_config
-    from .spec import ExperimentConfig
+    from .run.folder import CONFIG_FILE
+    from .run.json_files import read_run_config
+    from .spec.config import ExperimentConfig
 
     folder = Path(path)
     try:
@@ -214,7 +216,8 @@ class Run:
         """``results.csv``: one row per repeat, iteration and member (no rows before the first iteration)."""
         import pandas as pd
 
-        from .runfolder import RESULTS_COLUMNS, RESULTS_FILE, read_results_table
+        from .run.folder import RESULTS_COLUMNS, RESULTS_FILE
+        from .run.tables import read_results_table
 
         if not (self.path / RESULTS_FILE).is_file():
             return pd.DataFrame(columns=RESULTS_COLUMNS, dtype=float)
@@ -223,7 +226,7 @@ class Run:
     @property
     def lineage(self) -> pd.DataFrame:
         """``lineage.csv``: one row per PBT exploit (none for a schedule without PBT)."""
-        from .runfolder import read_lineage_table
+        from .run.tables import read_lineage_table
 
         return _numeric(self._read(read_lineage_table))
 
@@ -232,7 +235,8 @@ class Run:
         """``metrics.csv``: the training diagnostics, one row per repeat, iteration and member."""
         import pandas as pd
 
-        from .runfolder import metric_columns, read_metrics_table
+        from .run.folder import metric_columns
+        from .run.tables import read_metrics_table
 
         table = self._read(read_metrics_table)
         if table is None:
@@ -252,8 +256,8 @@ class Run:
 
         :raises AssistRLError: the run has no results yet
         """
-        from .lineage import best_final_member
-        from .runfolder import read_results_rows
+        from .run.lineage import best_final_member
+        from .run.tables import read_results_rows
 
         rows = self._read(read_results_rows)
         repeats = sorted({int(r["repeat"]) for r in rows}) if repeat is None else [repeat]

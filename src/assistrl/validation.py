@@ -1,7 +1,7 @@
 """The typed base of every part of the experiment spec, and the one-line messages of its errors.
 
-Every part of a spec (:class:`~assistrl.spec.ExperimentConfig`, each schedule's options,
-:class:`~assistrl.pbt.PBTConfig`, :class:`~assistrl.trainer.ppo.PPOConfig`,
+Every part of a spec (:class:`~assistrl.spec.config.ExperimentConfig`, each schedule's options,
+:class:`~assistrl.schedules.pbt_config.PBTConfig`, :class:`~assistrl.trainer.ppo.PPOConfig`,
 :class:`~assistrl.trainer.offpolicy.OffPolicyConfig`) is a :class:`SpecModel`: a pydantic model
 that refuses unknown keys and values of the wrong type (``strict``: the string ``"False"`` is not a
 boolean, ``1.5`` is not an integer, but an integer is a fine float), and non-finite floats.
@@ -21,7 +21,7 @@ number is (a spec part turns numpy values into Python ones first, :func:`plain`)
     alpha = nan is not allowed: must be a finite number >= 0
 
 This module sits below everything that declares a spec part (it imports nothing of assistrl), so
-``pbt.py`` and ``trainer/`` can use it without knowing about experiments.
+``schedules/`` and ``trainer/`` can use it without knowing about experiments.
 """
 
 from __future__ import annotations
@@ -218,7 +218,7 @@ class SpecModel(BaseModel):
 def parse_cell(text: str | None) -> float:
     """One table cell as a float: empty, ``None``, ``nan``, ``none``, ``null`` or ``na`` (any case, any
     surrounding spaces) give NaN. The one rule for an empty cell, which ``results.csv``'s reader
-    (:func:`assistrl.runfolder.parse_float`) and the lineage of a run (:mod:`assistrl.lineage`) share.
+    (:func:`assistrl.run.tables.parse_float`) and the lineage of a run (:mod:`assistrl.run.lineage`) share.
 
     >>> parse_cell(" 2.5 "), parse_cell(""), parse_cell("NaN"), parse_cell("null")
     (2.5, nan, nan, nan)

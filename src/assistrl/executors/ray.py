@@ -1,7 +1,7 @@
 """The Ray executor: ``K`` Ray actors, each a stacked population of a contiguous shard of the members.
 
 Ray Core only (``ray.remote`` actors and the object store; no Tune). The driver loop in
-``assistrl.experiment`` is the same as for a local run and makes every decision; this executor fans
+``assistrl.driver.experiment`` is the same as for a local run and makes every decision; this executor fans
 each call out to the shards and gathers their answers in member order:
 
 * ``train_iteration`` and ``evaluate`` run on every shard at once; the per-member arrays come back
@@ -9,7 +9,7 @@ each call out to the shards and gathers their answers in member order:
 * an exploit between shards moves the member's state through the driver (fetched from the source
   shard, sent to the destination shard), so the driver holds what it needs to redo the move;
 * ``state_dict`` gathers the shards' states into the one checkpoint a local run writes
-  (:func:`assistrl.trainer.base.merge_states`), so a checkpoint resumes on either executor.
+  (:func:`assistrl.trainer.shards.merge_states`), so a checkpoint resumes on either executor.
 
 A member's randomness is keyed by its id (``trainer/rng.py``), not by its position in a shard, so the
 numbers do not depend on ``K``.
@@ -52,8 +52,8 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from ..holdpoint import before_hold, hold_named
-from ..spec import ExperimentConfig
+from ..run.holdpoint import before_hold, hold_named
+from ..spec.config import ExperimentConfig
 from ..system import cores_available
 from .shards import Call, ShardedExecutor, shard_sizes
 
@@ -366,8 +366,8 @@ class ShardActor:
 class RayExecutor(ShardedExecutor):
     """The members of ``cfg`` on ``actors`` Ray actors (see the module docstring).
 
-    :param cfg: the experiment spec (an :class:`~assistrl.spec.ExperimentConfig`)
-    :param seed: the population's seed (``runfolder.population_seed(cfg.seed, repeat)``)
+    :param cfg: the experiment spec (an :class:`~assistrl.spec.config.ExperimentConfig`)
+    :param seed: the population's seed (``run.folder.population_seed(cfg.seed, repeat)``)
     :param actors: number of actors ``K`` (1 to ``cfg.population``)
     :param cpus_per_actor: CPUs each actor reserves; its torch threads and, when above 1, its env workers
     :param address: a Ray cluster to join (``HOST:PORT`` or ``"auto"``); None: the one ``RAY_ADDRESS``
@@ -401,7 +401,7 @@ class RayExecutor(ShardedExecutor):
                 _stop_reaper()
                 raise
             _STARTED_RAY = True
-            hold_named("ray-started")  # a no-op unless ASSISTRL_HOLD asks for it (holdpoint.py)
+            hold_named("ray-started")  # a no-op unless ASSISTRL_HOLD asks for it (run/holdpoint.py)
         total = float(ray.cluster_resources().get("CPU", cores_available()))
         #: CPUs each actor reserves (default: the cluster's CPUs shared evenly, possibly a fraction)
         self.cpus = float(cpus_per_actor) if cpus_per_actor else total / actors
