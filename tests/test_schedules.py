@@ -155,7 +155,7 @@ def test_every_built_in_schedule_is_registered_once_in_the_spec():
     from assistrl.spec.config import SCHEDULES
 
     assert SCHEDULES == ("none", "constant", "step", "linear", "exponential", "pbt", "pbt-no-assist", "replay",
-                         "adaptive")
+                         "adaptive", "handover")
 
 
 # --- lineage -------------------------------------------------------------------------------------

@@ -20,12 +20,17 @@ REPO = Path(__file__).resolve().parents[1]
 
 #: a valid non-default value of every schedule option
 NON_DEFAULT = {"alpha": [0.1], "alpha_end": 0.01, "step_until": 2, "decay_iterations": 3,
-               "replay_from": "runs/somewhere", "pbt": {"high": 0.5}, "adaptive": {"rule": "progress"}}
+               "replay_from": "runs/somewhere", "pbt": {"high": 0.5}, "adaptive": {"rule": "progress"},
+               "handover": {"stages": 4}}
 USES = {
     "none": set(), "constant": {"alpha"}, "step": {"alpha", "step_until"},
     "linear": {"alpha", "alpha_end", "decay_iterations"}, "exponential": {"alpha", "alpha_end", "decay_iterations"},
-    "pbt": {"pbt"}, "pbt-no-assist": {"pbt"}, "replay": {"replay_from"}, "adaptive": {"adaptive"},
+    "pbt": {"pbt", "handover"}, "pbt-no-assist": {"pbt"}, "replay": {"replay_from"}, "adaptive": {"adaptive"},
+    "handover": {"handover"},
 }
+#: what a schedule needs besides its options: the handover schedule reads the learner's success (a goal
+#: environment), and PBT takes a handover table only as the rule of its handover explore
+NEEDS = {"handover": {"env": "FetchReach-v4"}}
 
 
 def test_the_schedules_and_their_options_are_the_documented_ones():
@@ -37,9 +42,12 @@ def test_the_schedules_and_their_options_are_the_documented_ones():
 @pytest.mark.parametrize("schedule", sorted(USES))
 @pytest.mark.parametrize("option", sorted(NON_DEFAULT))
 def test_each_schedule_refuses_the_options_it_would_ignore(schedule, option):
-    spec = {"schedule": schedule, "population": 4, "iterations": 4, option: NON_DEFAULT[option]}
+    spec = {"schedule": schedule, "population": 4, "iterations": 4, option: NON_DEFAULT[option],
+            **NEEDS.get(schedule, {})}
     if schedule == "exponential" and option != "alpha":
         spec["alpha"] = [0.1]  # its default, 0, cannot start a geometric decay
+    if schedule == "pbt" and option == "handover":
+        spec.update(env="FetchReach-v4", pbt={"explore": "handover"})
     if option in USES[schedule]:
         if option == "replay_from":
             with pytest.raises(ValueError, match="replay_from = 'runs/somewhere'.*results.csv"):
@@ -47,6 +55,9 @@ def test_each_schedule_refuses_the_options_it_would_ignore(schedule, option):
             return
         cfg = ExperimentConfig.from_dict(spec)
         value = getattr(cfg, option)
+        if option == "handover":  # a table: the options given, beside the defaults of the others
+            assert value.model_dump().items() >= NON_DEFAULT[option].items()
+            return
         # a [pbt] table that names no rule gets the spec's default one (eval_episodes is 10 here)
         assert (value.to_dict() if isinstance(value, PBTConfig) else value) == (
             PBTConfig.from_dict({"selection": DEFAULT_SELECTION, **NON_DEFAULT[option]}).to_dict() if option == "pbt"
@@ -196,7 +207,7 @@ def test_each_schedule_builds_the_curriculum_of_its_name(tmp_path):
             for m in range(2)]
     (source / "results.csv").write_text(",".join(columns) + "\n" + "\n".join(rows) + "\n")
     for name in SCHEDULES:
-        extra = {"replay": {"replay_from": str(source)}, "exponential": {"alpha": [0.1]}}.get(name, {})
+        extra = {"replay": {"replay_from": str(source)}, "exponential": {"alpha": [0.1]}, **NEEDS}.get(name, {})
         cfg = ExperimentConfig(schedule=name, population=2, iterations=3, **extra)
         plan = cfg.make_curriculum(0)
         if name.startswith("pbt"):
