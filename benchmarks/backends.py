@@ -58,16 +58,16 @@ def main() -> None:
     import ray
 
     from assistrl.executors import ExecutorSpec
-    from assistrl.executors.ray import ray_cores
+    from assistrl.system import cores_available
 
     print(f"{args.env} PPO PBT: {args.population} members x {args.iterations} iterations x {args.steps} steps, "
-          f"{ray_cores()} cores")
+          f"{cores_available()} cores")
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(args.out) if args.out else Path(tmp)
         local = _timed(args, out / "local", None)
         print(f"local:            {local:8.1f} s")
         t = time.perf_counter()
-        ray.init(num_cpus=ray_cores(), include_dashboard=False, logging_level="ERROR")
+        ray.init(address="local", num_cpus=cores_available(), include_dashboard=False, logging_level="ERROR")
         startup = time.perf_counter() - t
         print(f"ray.init:         {startup:8.1f} s (once per process; not counted below)")
         for k in args.actors:
