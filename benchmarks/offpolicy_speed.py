@@ -31,7 +31,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from throughput import _dims, raw, update_flops
+from throughput import _dims, matmul_ceiling, raw, update_flops
 
 
 def spec(env: str, population: int, precision: str):
@@ -105,41 +105,6 @@ def sb3(env_id: str, steps: int) -> float:
     return out
 
 
-def _bmm_worker(shapes, dtype_name: str, seconds: float, q) -> None:
-    import torch
-
-    torch.set_num_threads(1)
-    dtype = getattr(torch, dtype_name)
-    xs = [(torch.randn(p, m, k).to(dtype), torch.randn(p, k, n).to(dtype)) for p, m, k, n in shapes]
-    flops = sum(2.0 * p * m * k * n for p, m, k, n in shapes)
-    for a, b in xs:
-        torch.bmm(a, b)
-    done, t = 0, time.perf_counter()
-    while time.perf_counter() - t < seconds:
-        for a, b in xs:
-            torch.bmm(a, b)
-        done += 1
-    q.put(done * flops / (time.perf_counter() - t))
-
-
-def ceiling(cfg, cores: int, dtype_name: str, seconds: float = 3.0) -> float:
-    """GFLOP/s of batched products of the critic's layer shapes in ``dtype_name``, on every core at once."""
-    obs_dim, act_dim, _ = _dims(cfg.env)
-    c = cfg.algo_config()
-    sizes = [obs_dim + act_dim, *c.hidden_sizes, 1]
-    per = max(1, cfg.population // cores)
-    shapes = [(per, c.batch_size, a, b) for a, b in zip(sizes[:-1], sizes[1:])]
-    ctx = mp.get_context("spawn")
-    q = ctx.Queue()
-    procs = [ctx.Process(target=_bmm_worker, args=(shapes, dtype_name, seconds, q)) for _ in range(cores)]
-    for p in procs:
-        p.start()
-    total = sum(q.get() for _ in procs)
-    for p in procs:
-        p.join()
-    return total / 1e9
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--env", default="FetchPush-v4", choices=["FetchPush-v4", "FetchPickAndPlace-v4", "FetchReach-v4"])
@@ -174,7 +139,7 @@ def main() -> None:
         core_ms = per * cores * 1e3
         flops = update_flops(cfg, *_dims(cfg.env))
         achieved = flops / max(update, 1e-9) / 1e9
-        top = ceiling(cfg, cores, "float32" if precision == "fp32" else "bfloat16")
+        top = matmul_ceiling(cfg, cores, dtype_name="float32" if precision == "fp32" else "bfloat16")
         ratio = f", {core_ms / (s * 1e3):.2f}x SB3" if s is not None else ""
         print(f"(b) ours, {precision}: {core_ms:.2f} core-ms per member-step{ratio}; update {update:.1f} s per "
               f"iteration, {achieved:.1f} GFLOP/s = {achieved / top:.0%} of the {precision} ceiling (m) "

@@ -181,11 +181,12 @@ def _tree_cpu() -> float:
     return total
 
 
-def _bmm_worker(shapes: list[tuple[int, int, int, int]], seconds: float, q) -> None:
+def _bmm_worker(shapes: list[tuple[int, int, int, int]], dtype_name: str, seconds: float, q) -> None:
     import torch
 
     torch.set_num_threads(1)
-    xs = [(torch.randn(p, m, k), torch.randn(p, k, n)) for p, m, k, n in shapes]
+    dtype = getattr(torch, dtype_name)
+    xs = [(torch.randn(p, m, k).to(dtype), torch.randn(p, k, n).to(dtype)) for p, m, k, n in shapes]
     flops = sum(2.0 * p * m * k * n for p, m, k, n in shapes)
     for a, b in xs:  # warm-up
         torch.bmm(a, b)
@@ -197,9 +198,9 @@ def _bmm_worker(shapes: list[tuple[int, int, int, int]], seconds: float, q) -> N
     q.put(done * flops / (time.perf_counter() - t))
 
 
-def matmul_ceiling(cfg, cores: int, seconds: float = 3.0) -> float:
-    """GFLOP/s of plain batched matrix products of the update's layer shapes (forward only), one
-    single-threaded process per core, all at once: the ceiling the update is measured against."""
+def matmul_ceiling(cfg, cores: int, seconds: float = 3.0, dtype_name: str = "float32") -> float:
+    """GFLOP/s of plain batched matrix products of the update's layer shapes (forward only) in ``dtype_name``,
+    one single-threaded process per core, all at once: the ceiling the update is measured against."""
     obs_dim, act_dim, _ = _dims(cfg.env)
     c = cfg.algo_config()
     hidden = list(c.hidden_sizes)
@@ -210,7 +211,7 @@ def matmul_ceiling(cfg, cores: int, seconds: float = 3.0) -> float:
     shapes = [(per, batch, a, b) for a, b in zip(sizes[:-1], sizes[1:])]
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    procs = [ctx.Process(target=_bmm_worker, args=(shapes, seconds, q)) for _ in range(cores)]
+    procs = [ctx.Process(target=_bmm_worker, args=(shapes, dtype_name, seconds, q)) for _ in range(cores)]
     for p in procs:
         p.start()
     total = sum(q.get() for _ in procs)
