@@ -40,10 +40,7 @@ def group_band(
 ) -> Band:
     """:func:`~assistrl.analysis.stats.band` over a fixed group of members: ``members`` is a ``(repeats, members)``
     boolean mask."""
-    v = _as_rtm(values)
-    g = np.asarray(members, dtype=bool)
-    g = g[None] if g.ndim == 1 else g
-    mask = np.broadcast_to(g[:, None, :], v.shape)
+    v, mask = _group_mask(values, members)
     return band(v, mask, statistic, iterations=iterations, n_resamples=n_resamples, random_state=random_state)
 
 
