@@ -33,6 +33,7 @@ def snapshot(folder: Path) -> dict[str, str]:
 
 
 def refused(capsys, argv: list[str], *needles: str, status: int = 2) -> str:
+    """Run ``assistrl argv``: it exits ``status`` with one line on stderr holding every needle; that line."""
     assert main(argv) == status
     err = capsys.readouterr().err
     lines = [ln for ln in err.strip().splitlines() if ln]

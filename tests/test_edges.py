@@ -8,6 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from test_bad_input import refused  # one line on stderr naming every needle, that line
 
 import assistrl
 from assistrl.cli import main
@@ -17,18 +18,6 @@ TINY_FLAGS = ["--population", "2", "--iterations", "2", "--steps-per-iteration",
               "--num-workers", "0", "--schedule", "constant", "--alpha", "0", "0.1",
               "--set", "env_kwargs.max_episode_steps=50", "--set", "ppo.num_envs=2", "--set", "ppo.num_minibatches=2",
               "--set", "ppo.update_epochs=1", "--quiet", "--no-tensorboard"]
-
-
-def refused(capsys, argv: list[str], *needles: str, status: int = 2) -> str:
-    """Run ``assistrl argv``: it exits ``status`` with one line on stderr holding every needle; that line."""
-    assert main(argv) == status
-    err = capsys.readouterr().err
-    lines = [ln for ln in err.strip().splitlines() if ln]
-    assert len(lines) == 1, err  # one line, no traceback
-    assert "Traceback" not in err
-    for n in needles:
-        assert n in lines[0], (n, lines[0])
-    return lines[0]
 
 
 # ------------------------------------------------------------------------------ run folders
