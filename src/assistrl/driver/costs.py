@@ -74,6 +74,7 @@ def cut_spec(cfg: ExperimentConfig, fraction: float = CUT) -> ExperimentConfig:
     ``num_envs`` at or under ``fraction x steps_per_iteration`` that its options accept (at least
     ``num_envs``): PPO's minibatches must fit too, with two samples each at least."""
     from ..spec.config import ExperimentConfig
+    from ..spec.schedule import EVIDENCE_EPISODES
 
     d = cfg.to_dict()
     table = dict(d.get(cfg.algo) or {})
@@ -88,7 +89,7 @@ def cut_spec(cfg: ExperimentConfig, fraction: float = CUT) -> ExperimentConfig:
     # PPO's minibatches: two samples each at least, so that an advantage's normalisation has a spread
     floor = 2 * int(getattr(cfg.algo_config(), "num_minibatches", 0))
     # the fewest evaluation episodes the spec accepts (PBT's evidence rule tests halves of 2 or more)
-    for episodes in sorted({1, 4, cfg.eval_episodes}):
+    for episodes in sorted({1, EVIDENCE_EPISODES, cfg.eval_episodes}):
         if episodes > cfg.eval_episodes:
             continue
         for steps in range(want, S + 1, n):

@@ -259,9 +259,10 @@ def _check_pbt(cfg: ExperimentConfig, pbt: PBTConfig) -> None:
         pbt.validate(cfg.population)
     except ValueError as exc:
         raise ValueError(f"pbt: {exc}") from None
-    if pbt.selection == "evidence" and cfg.eval_episodes < 4:
-        _refuse("eval_episodes", cfg.eval_episodes, "must be >= 4 with pbt.selection = 'evidence' (it ranks on half "
-                "of the evaluation episodes and tests on the other half, and a t-test needs 2 or more)")
+    if pbt.selection == "evidence" and cfg.eval_episodes < EVIDENCE_EPISODES:
+        _refuse("eval_episodes", cfg.eval_episodes,
+                f"must be >= {EVIDENCE_EPISODES} with pbt.selection = 'evidence' (it ranks on half of the "
+                "evaluation episodes and tests on the other half, and a t-test needs 2 or more)")
 
 
 class HandoverConfig(SpecModel):
